@@ -1,0 +1,120 @@
+"""Run a protocol's analysis plan on a raw trial table: every ANOVA, post hoc, assumption
+check, descriptive and confusion matrix the report shows, as tidy tables."""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import pandas as pd
+
+from analysis._design import build_design
+from analysis.anova import anova_from_design
+from analysis.assumptions import outliers_by_cell, shapiro_by_cell
+from analysis.confusion import confusion_matrix
+from analysis.measures import cell_means, trial_scores
+from analysis.posthoc import pairwise_from_design
+from emostudy.protocol import RESPONSES, Protocol
+
+__all__ = ["AnovaResult", "StudyResults", "run_plan"]
+
+
+@dataclass
+class AnovaResult:
+    spec_id: str
+    title: str
+    measure: str
+    split: dict
+    within: tuple
+    between: tuple
+    n_subjects: int
+    dropped: tuple
+    table: pd.DataFrame
+    posthoc: pd.DataFrame
+    shapiro: pd.DataFrame
+    outliers: pd.DataFrame
+
+    @property
+    def label(self) -> str:
+        split = ", ".join(f"{k}={v}" for k, v in self.split.items())
+        return f"{self.spec_id} · {self.measure}" + (f" · {split}" if split else "")
+
+
+@dataclass
+class StudyResults:
+    protocol: Protocol
+    scores: pd.DataFrame
+    anovas: list[AnovaResult] = field(default_factory=list)
+    descriptives: pd.DataFrame | None = None
+    figure_summary: pd.DataFrame | None = None
+    confusion: dict[tuple, pd.DataFrame] = field(default_factory=dict)
+
+
+def _jobs(protocol: Protocol):
+    for spec in protocol.analysis.anovas:
+        splits = [dict(zip(spec.split_by, combo, strict=True)) for combo in
+                  itertools.product(*[protocol.levels(f) for f in spec.split_by])] or [{}]
+        for measure in protocol.analysis.measures:
+            for split in splits:
+                yield spec, measure, split
+
+
+def run_plan(raw: pd.DataFrame, protocol: Protocol, drop_incomplete: bool = False,
+             progress: Callable | None = None) -> StudyResults:
+    """All analyses of ``protocol.analysis`` on validated raw trials (see emostudy.rawcsv)."""
+    plan = protocol.analysis
+    scores = trial_scores(raw, protocol)
+    results = StudyResults(protocol=protocol, scores=scores)
+    kind_by = protocol.stimulus_kind_by
+    jobs = list(_jobs(protocol))
+    for spec, measure, split in (progress(jobs) if progress else jobs):
+        part = scores
+        for f, level in split.items():
+            part = part[part[f] == level]
+        if part.empty:
+            continue
+        between = tuple(spec.between)
+        long = cell_means(part, measure, spec.within, roles=spec.roles,
+                          between=tuple(dict.fromkeys((kind_by, *between))))
+        for f in (*spec.within, *between):
+            long[f] = pd.Categorical(long[f], categories=list(protocol.levels(f)))
+        design = build_design(long, dv="value", subject="participant_id", within=spec.within,
+                              between=between, drop_incomplete=drop_incomplete)
+        table = anova_from_design(design, correction=plan.correction, ss_type=plan.ss_type)
+        posthoc = [pairwise_from_design(design, effect=e, padjust=plan.posthoc.adjust,
+                                        alpha=plan.alpha)
+                   for e in plan.posthoc.effects if e in design.within + design.between]
+        kept = long[long["participant_id"].isin(design.subjects)]
+        results.anovas.append(AnovaResult(
+            spec_id=spec.id, title=spec.title, measure=measure, split=split,
+            within=tuple(spec.within), between=between, n_subjects=design.n_subjects,
+            dropped=design.dropped, table=table,
+            posthoc=pd.concat(posthoc, ignore_index=True) if posthoc else pd.DataFrame(),
+            shapiro=shapiro_by_cell(kept, "value", "participant_id", spec.within, between,
+                                    alpha=plan.alpha),
+            outliers=outliers_by_cell(kept, "value", "participant_id", spec.within, between)))
+
+    measures = list(plan.measures)
+    per_person = scores.groupby(["participant_id", kind_by, "role", "method"],
+                                observed=True)[measures].mean().reset_index()
+    desc = per_person.melt(id_vars=["participant_id", kind_by, "role", "method"],
+                           value_vars=measures, var_name="measure")
+    desc["role"] = desc["role"].where(desc["role"] == "human", "character")
+    results.descriptives = (desc.groupby([kind_by, "measure", "role", "method"], observed=True)
+                            ["value"].agg(n="count", mean="mean", sd="std").reset_index())
+
+    x, hue = plan.figure_x, plan.figure_hue
+    chars = scores[scores["role"] != "human"]
+    fig = chars.groupby(["participant_id", kind_by, x, hue], observed=True)[measures].mean()
+    fig = fig.reset_index().melt(id_vars=["participant_id", kind_by, x, hue],
+                                 value_vars=measures, var_name="measure")
+    results.figure_summary = (fig.groupby([kind_by, "measure", x, hue], observed=True)["value"]
+                              .agg(mean="mean", sd="std").reset_index())
+
+    by = list(plan.confusion_by)
+    first = next(m for m in plan.measures.values() if m.kind == "match")
+    for key, part in scores.groupby(by, sort=False, observed=True):
+        results.confusion[key if isinstance(key, tuple) else (key,)] = confusion_matrix(
+            part, first.target, first.column, protocol.levels(first.target), RESPONSES)
+    return results

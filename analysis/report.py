@@ -1,0 +1,198 @@
+"""Write a study's results as a report folder: index.html (tables, the paper's sentences,
+figures embedded), anova.json, CSV tables and the figures. Whole or not at all."""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from analysis.apa import apa_f, fmt_num, fmt_p
+from analysis.figures import figure_confusion, figure_means, save_figure
+from analysis.plan import AnovaResult, StudyResults
+from emostudy import __version__
+from emostudy._io import atomic_directory
+
+__all__ = ["write_report", "effects_json", "to_jsonable"]
+
+JSON_EFFECT_KEYS = ["effect", "df1", "df2", "SS", "MS", "F", "p", "np2", "ges", "sphericity",
+                    "mauchly_W", "mauchly_chi2", "mauchly_df", "mauchly_p", "eps_gg", "eps_hf",
+                    "eps_lb", "df1_gg", "df2_gg", "p_gg", "df1_hf", "df2_hf", "p_hf",
+                    "correction", "df1_corrected", "df2_corrected", "p_corrected"]
+
+
+def to_jsonable(value):
+    """NaN/inf/NA → None; numpy scalars → Python."""
+    if isinstance(value, dict):
+        return {str(k): to_jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [to_jsonable(v) for v in value]
+    if value is pd.NA or value is None:
+        return None
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def effects_json(table: pd.DataFrame) -> list[dict]:
+    """ANOVA rows as the documented JSON objects (a missing quantity is null)."""
+    return [to_jsonable({k: row[k] for k in JSON_EFFECT_KEYS}) for row in
+            table.to_dict("records")]
+
+
+def _table_html(df: pd.DataFrame, digits: int = 3) -> str:
+    def cell(v):
+        if isinstance(v, float | np.floating):
+            return "" if math.isnan(v) else fmt_num(float(v), digits, leading_zero=True)
+        return html.escape(str(v))
+
+    head = "".join(f"<th>{html.escape(str(c))}</th>" for c in df.columns)
+    body = "".join("<tr>" + "".join(f"<td>{cell(v)}</td>" for v in row) + "</tr>"
+                   for row in df.itertuples(index=False))
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def _sentences(res: AnovaResult, protocol, alpha: float) -> str:
+    """The paper's way of reporting: the method main effect, its post hocs, interactions."""
+    t = res.table.set_index("effect")
+    parts = []
+    for effect in t.index:
+        row = t.loc[effect].to_dict()
+        verdict = "was significant" if row["p_corrected"] < alpha else "was not significant"
+        name = effect.replace(":", " × ")
+        kind = "interaction" if ":" in effect else "main effect"
+        parts.append(f"The {kind} of {html.escape(name)} {verdict}, {apa_f(row)}.")
+    if not res.posthoc.empty:
+        adj = res.posthoc["adjust"].iloc[0].capitalize()
+        pairs = "; ".join(f"{html.escape(r.A)} vs {html.escape(r.B)}: M<sub>diff</sub> = "
+                          f"{fmt_num(r.mean_diff, leading_zero=True)}, {fmt_p(r.p_adj)}"
+                          for r in res.posthoc.itertuples())
+        parts.append(f"{adj} post-hoc comparisons ({html.escape(res.posthoc['effect'].iloc[0])}"
+                     f"): {pairs}.")
+    return " ".join(parts)
+
+
+def _png_tag(path: Path, alt: str) -> str:
+    data = base64.b64encode(path.read_bytes()).decode()
+    return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{data}">'
+
+
+CSS = """body{font:14px/1.45 system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;
+color:#222}table{border-collapse:collapse;margin:.5em 0 1.2em;font-size:12px}
+td,th{border-bottom:1px solid #ddd;padding:2px 6px;text-align:right}th{background:#f4f4f4}
+td:first-child,th:first-child{text-align:left}img{max-width:100%}h2{margin-top:2em}
+.apa{background:#f8f8f2;padding:.6em .9em;border-left:3px solid #0072B2}
+.note{color:#555;font-size:12px}"""
+
+
+def write_report(results: StudyResults, out_dir: str | Path, source: dict) -> Path:
+    """Write the report folder for ``results``; ``source`` describes the input (path, sha256)."""
+    protocol = results.protocol
+    plan = protocol.analysis
+    kind_by = protocol.stimulus_kind_by
+    out_dir = Path(out_dir)
+    with atomic_directory(out_dir) as tmp:
+        (tmp / "tables").mkdir()
+        (tmp / "figures").mkdir()
+        measure_labels = {k: m.label for k, m in plan.measures.items()}
+        method_labels = {lv: protocol.factors["method"].labels.get(lv, {}).get("en", lv)
+                         for lv in protocol.levels("method")} | {"human": "Human"}
+        fig4 = figure_means(results.figure_summary, measure_labels,
+                            panels=protocol.levels(kind_by),
+                            x_levels=protocol.levels(plan.figure_x),
+                            hue_levels=protocol.levels(plan.figure_hue),
+                            hue_labels=method_labels, panel_factor=kind_by,
+                            x=plan.figure_x, hue=plan.figure_hue)
+        save_figure(fig4, tmp / "figures" / "figure4_means")
+        conf_cols = ["human", *protocol.levels("method")]
+        fig5 = figure_confusion(results.confusion, rows=protocol.levels(kind_by),
+                                cols=conf_cols, col_labels=method_labels)
+        save_figure(fig5, tmp / "figures" / "figure5_confusion")
+
+        results.descriptives.to_csv(tmp / "tables" / "descriptives.csv", index=False)
+        results.figure_summary.to_csv(tmp / "tables" / "figure4_means.csv", index=False)
+        conf_rows = []
+        for key, m in results.confusion.items():
+            long = m.reset_index().melt(id_vars="intended", var_name="perceived",
+                                        value_name="percent")
+            for f, v in zip(plan.confusion_by, key, strict=True):
+                long[f] = v
+            conf_rows.append(long)
+        pd.concat(conf_rows).to_csv(tmp / "tables" / "confusion.csv", index=False)
+
+        analyses_json, sections = [], []
+        for i, res in enumerate(results.anovas):
+            stem = f"{i + 1:02d}_{res.spec_id}_{res.measure}" + "".join(
+                f"_{v}" for v in res.split.values())
+            res.table.to_csv(tmp / "tables" / f"{stem}_anova.csv", index=False)
+            if not res.posthoc.empty:
+                res.posthoc.to_csv(tmp / "tables" / f"{stem}_posthoc.csv", index=False)
+            res.shapiro.to_csv(tmp / "tables" / f"{stem}_shapiro.csv", index=False)
+            res.outliers.to_csv(tmp / "tables" / f"{stem}_outliers.csv", index=False)
+            analyses_json.append(to_jsonable({
+                "id": res.spec_id, "title": res.title, "measure": res.measure,
+                "split": res.split, "within": list(res.within), "between": list(res.between),
+                "n_subjects": res.n_subjects, "dropped": list(res.dropped),
+                "effects": effects_json(res.table),
+                "posthoc": res.posthoc.to_dict("records") if not res.posthoc.empty else [],
+                "shapiro_cells_below_alpha": int((res.shapiro["p"] < plan.alpha).sum()),
+                "cells": len(res.shapiro),
+                "outliers": int(len(res.outliers)),
+                "extreme_outliers": int(res.outliers["is_extreme"].sum())
+                if len(res.outliers) else 0}))
+            shown = res.table[["effect", "df1", "df2", "F", "p", "np2", "ges", "sphericity",
+                               "mauchly_W", "mauchly_p", "eps_gg", "eps_hf", "correction",
+                               "p_corrected"]].copy()
+            shown.insert(1, "APA", [apa_f(r) for r in res.table.to_dict("records")])
+            n_sw = int((res.shapiro["p"] < plan.alpha).sum())
+            sections.append(
+                f"<h3>{html.escape(res.title)} — {html.escape(measure_labels[res.measure])}"
+                f"{' — ' + html.escape(', '.join(map(str, res.split.values()))) if res.split else ''}"
+                f"</h3><p class='apa'>{_sentences(res, protocol, plan.alpha)}</p>"
+                f"{_table_html(shown)}"
+                + (_table_html(res.posthoc[["A", "B", "mean_diff", "SE", "t", "df", "p_unc",
+                                            "p_adj", "ci_low", "ci_high"]])
+                   if not res.posthoc.empty else "")
+                + f"<p class='note'>n = {res.n_subjects} participants"
+                f"{'; dropped (incomplete): ' + html.escape(str(list(res.dropped))) if res.dropped else ''}."
+                f" Shapiro–Wilk p &lt; {fmt_num(plan.alpha)} in {n_sw} of {len(res.shapiro)} cells;"
+                f" {len(res.outliers)} boxplot outliers"
+                f" ({int(res.outliers['is_extreme'].sum()) if len(res.outliers) else 0} extreme)."
+                f" * = Greenhouse–Geisser corrected (Mauchly p &lt; .05 or not testable).</p>")
+
+        report = {"schema": "emostudy.analysis/1", "emostudy_version": __version__,
+                  "protocol": {"id": protocol.id, "version": protocol.version},
+                  "input": source, "correction": plan.correction, "ss_type": plan.ss_type,
+                  "analyses": analyses_json,
+                  "descriptives": to_jsonable(results.descriptives.to_dict("records"))}
+        (tmp / "anova.json").write_text(json.dumps(report, indent=1, ensure_ascii=False) + "\n",
+                                        encoding="utf-8")
+
+        desc = results.descriptives
+        wide = desc.pivot_table(index=[kind_by, "method"], columns="measure", values="mean",
+                                observed=True).reset_index()
+        page = f"""<!doctype html><html lang="en"><head><meta charset="utf-8">
+<title>emostudy report — {html.escape(protocol.id)}</title><style>{CSS}</style></head><body>
+<h1>{html.escape(protocol.title)}</h1>
+<p class="note">Protocol {html.escape(protocol.id)} v{html.escape(protocol.version)} ·
+input {html.escape(str(source.get('path')))} (sha256 {html.escape(str(source.get('sha256'))[:16])}…,
+{source.get('participants')} participants, {source.get('rows')} rows) · emostudy {__version__}.
+Every number below is computed from that file by <code>emostudy analyze</code>; anova.json has
+them unrounded.</p>
+<h2>Means per method</h2>{_table_html(wide)}
+<h2>Figure 4 — mean ± SD per method and character</h2>
+{_png_tag(tmp / 'figures' / 'figure4_means.png', 'Figure 4')}
+<h2>Figure 5 — confusion matrices (% of responses)</h2>
+{_png_tag(tmp / 'figures' / 'figure5_confusion.png', 'Figure 5')}
+<h2>ANOVAs</h2>{''.join(sections)}
+</body></html>
+"""
+        (tmp / "index.html").write_text(page, encoding="utf-8")
+    return out_dir / "index.html"

@@ -1,0 +1,194 @@
+"""Simulated raw trial data with known true effects, to exercise the analysis before (or
+instead of) real sessions, and to power-plan a study.
+
+The defaults are shaped like Pan et al. 2023 (section 5.5): the per-media mean recognition,
+intensity and appeal of each method. Each trial's answer is drawn from a participant-level
+model (random intercepts, emotion difficulty, a neutral bias in errors); the intercepts are
+calibrated so the expected cell means equal the given targets.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import yaml
+from scipy import optimize, special, stats
+
+from emostudy.protocol import RESPONSES, Protocol
+
+__all__ = ["SimulationEffects", "PAPER_EFFECTS", "load_effects", "simulate_raw"]
+
+# Paper 5.5: means over all characters per method, for video and image.
+_PAPER = {
+    "video": {"recognition": {"baseline": 0.116, "interpolation": 0.321, "blendshape": 0.348,
+                              "human": 0.60},
+              "intensity": {"baseline": 4.286, "interpolation": 5.021, "blendshape": 5.048,
+                            "human": 4.6},
+              "appeal": {"baseline": 4.158, "interpolation": 4.568, "blendshape": 4.524,
+                         "human": 4.3}},
+    "image": {"recognition": {"baseline": 0.146, "interpolation": 0.515, "blendshape": 0.396,
+                              "human": 0.60},
+              "intensity": {"baseline": 4.107, "interpolation": 4.765, "blendshape": 4.336,
+                            "human": 4.4},
+              "appeal": {"baseline": 4.024, "interpolation": 4.741, "blendshape": 4.503,
+                         "human": 4.3}},
+}
+# Emotion difficulty on the logit scale: joy and surprise easy, fear and disgust hard
+# (the paper's human confusion matrices, section 6.1).
+_EMOTION_LOGIT = {"neutral": 0.3, "anger": 0.0, "sadness": 0.0, "fear": -0.6,
+                  "disgust": -0.5, "happiness": 0.6, "surprise": 0.4}
+
+
+@dataclass(frozen=True)
+class SimulationEffects:
+    """True effects of a simulated study (all keyword, all with paper-shaped defaults).
+
+    ``means[media][measure][method]``: expected mean recognition (0..1) or rating (1..7).
+    ``participant_sd``: SD of participants' random intercepts (logit units for
+    recognition, rating points for ratings); ``trial_sd``: rating noise per trial;
+    ``emotion_logit``: emotion difficulty; ``neutral_bias[method]``: share of wrong answers
+    that are "neutral" (the paper saw baseline errors go mostly to neutral).
+    """
+
+    means: Mapping = field(default_factory=lambda: _PAPER)
+    participant_sd: float = 0.5
+    rating_participant_sd: float = 0.5
+    trial_sd: float = 1.2
+    emotion_logit: Mapping = field(default_factory=lambda: dict(_EMOTION_LOGIT))
+    neutral_bias: Mapping = field(default_factory=lambda: {
+        "human": 0.3, "baseline": 0.6, "interpolation": 0.3, "blendshape": 0.3})
+
+
+PAPER_EFFECTS = SimulationEffects()
+
+
+def load_effects(path: str | Path) -> SimulationEffects:
+    """Read effects from YAML/JSON: any field of :class:`SimulationEffects`; ``means``
+    entries override the defaults one by one."""
+    path = Path(path)
+    try:
+        raw = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise ValueError(f"{path}: cannot read effects: {exc}") from None
+    if not isinstance(raw, dict):
+        raise ValueError(f"{path}: effects must be a mapping")
+    allowed = set(SimulationEffects.__dataclass_fields__)
+    unknown = set(raw) - allowed
+    if unknown:
+        raise ValueError(f"{path}: unknown key(s) {sorted(unknown)}; allowed: {sorted(allowed)}")
+    means = {m: {k: dict(v) for k, v in d.items()} for m, d in _PAPER.items()}
+    for media, by_measure in (raw.pop("means", None) or {}).items():
+        for measure, by_method in by_measure.items():
+            for method, value in by_method.items():
+                means.setdefault(media, {}).setdefault(measure, {})[method] = float(value)
+    return SimulationEffects(means=means, **raw)
+
+
+def _calibrate_logit(target: float, offsets: np.ndarray, sd: float) -> float:
+    """Intercept b with mean over offsets and u~N(0, sd) of expit(b + o + u) = target."""
+    nodes, weights = np.polynomial.hermite_e.hermegauss(40)
+    weights = weights / weights.sum()
+
+    def mean_p(b: float) -> float:
+        return float(np.mean([np.sum(weights * special.expit(b + o + sd * nodes))
+                              for o in offsets]))
+
+    if not 0 < target < 1:
+        raise ValueError(f"recognition targets must be in (0, 1), got {target}")
+    return optimize.brentq(lambda b: mean_p(b) - target, -20, 20)
+
+
+def _calibrate_rating(target: float, sd: float, lo: int, hi: int) -> float:
+    """Latent mean μ with E[clip(round(μ + N(0, sd)), lo, hi)] = target."""
+    if not lo < target < hi:
+        raise ValueError(f"rating targets must be inside ({lo}, {hi}), got {target}")
+    cuts = np.arange(lo, hi) + 0.5
+
+    def mean_r(mu: float) -> float:
+        return lo + float(np.sum(stats.norm.sf(cuts, mu, sd)))
+
+    return optimize.brentq(lambda mu: mean_r(mu) - target, lo - 10, hi + 10)
+
+
+def simulate_raw(
+    protocol: Protocol, n_participants: int = 24, seed: int = 7,
+    effects: SimulationEffects = PAPER_EFFECTS,
+) -> pd.DataFrame:
+    """A raw trial table (contract columns + actor, kind) for ``n_participants``.
+
+    Conditions of the assignment factor are balanced (alternating over a seeded order).
+    Same arguments → identical table.
+    """
+    if n_participants < 1:
+        raise ValueError("n_participants must be ≥ 1")
+    cond_levels = protocol.levels(protocol.stimulus_kind_by)
+    emotions = protocol.levels("emotion")
+    offsets = np.array([effects.emotion_logit.get(e, 0.0) for e in emotions])
+    scales = {q: (protocol.question(q).min, protocol.question(q).max)
+              for q in ("intensity", "appeal")}
+    total_sd = float(np.hypot(effects.rating_participant_sd, effects.trial_sd))
+    intercept, latent = {}, {}
+    for media in cond_levels:
+        m = effects.means.get(media)
+        if m is None:
+            raise ValueError(f"effects give no means for {protocol.stimulus_kind_by} '{media}'")
+        for method in ("human", *protocol.levels("method")):
+            try:
+                intercept[media, method] = _calibrate_logit(
+                    m["recognition"][method], offsets, effects.participant_sd)
+                for q, (lo, hi) in scales.items():
+                    latent[media, method, q] = _calibrate_rating(m[q][method], total_sd, lo, hi)
+            except KeyError as exc:
+                raise ValueError(f"effects lack a mean for {media}/{exc.args[0]}") from None
+
+    root = np.random.SeedSequence(seed)
+    order_rng = np.random.default_rng(root.spawn(1)[0])
+    assign = [cond_levels[i % len(cond_levels)] for i in range(n_participants)]
+    order_rng.shuffle(assign)
+    streams = root.spawn(n_participants + 1)[1:]
+    start = dt.datetime(2026, 1, 5, 9, 0, tzinfo=dt.UTC)
+    emo_index = {e: i for i, e in enumerate(emotions)}
+    rows = []
+    for p in range(n_participants):
+        rng = np.random.default_rng(streams[p])
+        media = assign[p]
+        pid = f"P{p + 1:03d}"
+        u = rng.normal(0, effects.participant_sd)
+        v = {q: rng.normal(0, effects.rating_participant_sd) for q in scales}
+        trials = [protocol.practice_trial(media)]
+        measured = protocol.trials(media)
+        trials += [measured[i] for i in rng.permutation(len(measured))]
+        clock = start + dt.timedelta(hours=p)
+        for index, t in enumerate(trials):
+            prob = special.expit(intercept[media, t.method] + offsets[emo_index[t.emotion]] + u)
+            if rng.random() < prob:
+                response = t.emotion
+            else:
+                wrong = [r for r in RESPONSES if r != t.emotion]
+                bias = effects.neutral_bias.get(t.method, 0.3) if t.emotion != "neutral" else 0
+                w = np.array([bias if r == "neutral" else (1 - bias) / (len(wrong) - 1)
+                              for r in wrong]) if bias else np.full(len(wrong), 1 / len(wrong))
+                response = wrong[rng.choice(len(wrong), p=w / w.sum())]
+            ratings = {}
+            for q, (lo, hi) in scales.items():
+                x = latent[media, t.method, q] + v[q] + rng.normal(0, effects.trial_sd)
+                ratings[q] = int(np.clip(np.round(x), lo, hi))
+            rt = float(np.round(rng.lognormal(np.log(3500), 0.35), 1))
+            presented = clock
+            clock = clock + dt.timedelta(milliseconds=rt + 1500)
+            rows.append(dict(
+                participant_id=pid, media=media, trial_index=index, practice=index == 0,
+                stimulus_id=t.stimulus_id, character=t.character, role=t.role,
+                method=t.method, emotion=t.emotion, response_expression=response,
+                intensity=ratings["intensity"], appeal=ratings["appeal"], rt_ms=rt,
+                presented_at=presented.isoformat(timespec="milliseconds"),
+                answered_at=clock.isoformat(timespec="milliseconds"),
+                protocol_id=protocol.id, protocol_version=protocol.version,
+                actor=t.actor, kind=t.kind))
+            clock += dt.timedelta(milliseconds=500)
+    return pd.DataFrame(rows)

@@ -1,0 +1,3 @@
+from emostudy.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,363 @@
+"""The study protocol as data: typed, frozen models and one validating loader.
+
+``load_protocol(path)`` reads a YAML protocol (see ``protocols/mm23.yaml`` and
+``docs/contracts.md``), validates it once and raises :class:`ProtocolError` naming the file,
+the line and the key at fault. study_app and analysis both use it.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections import Counter
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+__all__ = [
+    "ProtocolError", "Protocol", "Factor", "Character", "TrialSet", "Question", "Trial",
+    "AnalysisPlan", "AnovaSpec", "Measure", "load_protocol", "parse_protocol",
+    "EMOTIONS", "RESPONSES", "METHODS", "ROLES",
+]
+
+EMOTIONS = ("neutral", "anger", "sadness", "fear", "disgust", "happiness", "surprise")
+RESPONSES = (*EMOTIONS, "other")
+METHODS = ("human", "baseline", "interpolation", "blendshape")
+ROLES = ("human", "primary", "secondary")
+MEDIA_KINDS = ("image", "video")
+RAW_ANSWER_COLUMNS = ("response_expression", "intensity", "appeal")
+
+Name = Annotated[str, Field(pattern=r"^[a-z][a-z0-9_]*$", max_length=64)]
+LocalText = dict[str, str]
+
+
+class ProtocolError(ValueError):
+    """A protocol file that cannot be used, with where and why."""
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class Factor(_Model):
+    kind: Literal["within", "between"]
+    levels: tuple[Name, ...] = Field(min_length=2)
+    labels: dict[str, LocalText] = {}
+    assignment: Literal["balanced"] | None = None
+
+    @model_validator(mode="after")
+    def _check(self) -> Factor:
+        dup = [v for v, c in Counter(self.levels).items() if c > 1]
+        if dup:
+            raise ValueError(f"levels repeat: {dup}")
+        if self.assignment and self.kind != "between":
+            raise ValueError("assignment applies to between factors only")
+        extra = set(self.labels) - set(self.levels)
+        if extra:
+            raise ValueError(f"labels for unknown levels {sorted(extra)}")
+        return self
+
+
+class Character(_Model):
+    id: Name
+    role: Literal["primary", "secondary"]
+    sex: Literal["female", "male"]
+    actor: str = Field(pattern=r"^[0-9]{2}$", description="RAVDESS-style actor id driving it")
+
+
+class TrialSet(_Model):
+    id: Name
+    role: Literal["human", "primary", "secondary"]
+    characters: tuple[Name, ...] = Field(min_length=1)
+    methods: tuple[Name, ...] = Field(min_length=1)
+    emotions: tuple[Name, ...] | Literal["all"] = "all"
+    actor: str | None = Field(default=None, pattern=r"^[0-9]{2}$")
+
+
+class Option(_Model):
+    value: Name
+    label: LocalText
+    key: str = Field(min_length=1, max_length=1)
+
+
+class Question(_Model):
+    id: Literal["response_expression", "intensity", "appeal"]
+    type: Literal["choice", "scale"]
+    text: LocalText
+    options: tuple[Option, ...] = ()
+    min: int | None = None
+    max: int | None = None
+    anchors: dict[int, LocalText] = {}
+
+    @model_validator(mode="after")
+    def _check(self) -> Question:
+        if self.type == "choice" and not self.options:
+            raise ValueError("a choice question needs options")
+        if self.type == "scale":
+            if self.min is None or self.max is None or self.min >= self.max:
+                raise ValueError("a scale question needs min < max")
+            bad = [a for a in self.anchors if not self.min <= a <= self.max]
+            if bad:
+                raise ValueError(f"anchors {bad} outside {self.min}..{self.max}")
+        return self
+
+
+class PracticeTrial(_Model):
+    character: Name
+    method: Name
+    emotion: Name
+    actor: str = Field(pattern=r"^[0-9]{2}$")
+
+
+class Randomization(_Model):
+    order: Literal["random"] = "random"
+    no_immediate_repeat: Name | None = None
+
+
+class Assignment(_Model):
+    factor: Name
+    method: Literal["balanced"] = "balanced"
+    # A participant who started but has not answered for this long no longer holds a place.
+    stale_after_minutes: int = Field(default=60, gt=0)
+
+
+class Measure(_Model):
+    kind: Literal["match", "rating"]
+    column: Literal["response_expression", "intensity", "appeal"]
+    target: Name | None = None
+    label: str
+
+    @model_validator(mode="after")
+    def _check(self) -> Measure:
+        if self.kind == "match" and not self.target:
+            raise ValueError("a match measure needs a target column (e.g. emotion)")
+        return self
+
+
+class AnovaSpec(_Model):
+    id: Name
+    title: str
+    roles: tuple[Literal["primary", "secondary", "human"], ...] = ("primary", "secondary")
+    split_by: tuple[Name, ...] = ()
+    within: tuple[Name, ...] = Field(min_length=1)
+    between: tuple[Name, ...] = ()
+
+
+class PosthocSpec(_Model):
+    adjust: Literal["bonferroni", "holm", "none"] = "bonferroni"
+    effects: tuple[Name, ...] = ()
+
+
+class AnalysisPlan(_Model):
+    measures: dict[Name, Measure] = Field(min_length=1)
+    anovas: tuple[AnovaSpec, ...] = Field(min_length=1)
+    correction: Literal["auto", "gg", "hf", "none"] = "auto"
+    ss_type: Literal[2, 3] = 3
+    alpha: float = Field(default=0.05, gt=0, lt=1)
+    posthoc: PosthocSpec = PosthocSpec()
+    confusion_by: tuple[Name, ...] = ("media", "method")
+    figure_x: Name = "character"
+    figure_hue: Name = "method"
+
+
+class Trial(BaseModel):
+    """One stimulus a participant of a between-condition sees (resolved from trial sets)."""
+
+    model_config = ConfigDict(frozen=True)
+    trial_set: str
+    role: str
+    character: str
+    method: str
+    emotion: str
+    actor: str
+    kind: str
+
+    @property
+    def stimulus_id(self) -> str:
+        from emostudy.manifest import stimulus_id
+
+        return stimulus_id(self.character, self.method, self.emotion, self.kind, self.actor)
+
+
+class Protocol(_Model):
+    id: Name
+    version: str = Field(min_length=1)
+    title: str
+    languages: tuple[str, ...] = ("en",)
+    factors: dict[Name, Factor]
+    stimulus_kind_by: Name
+    characters: tuple[Character, ...] = Field(min_length=1)
+    trial_sets: tuple[TrialSet, ...] = Field(min_length=1)
+    practice: PracticeTrial
+    questions: tuple[Question, ...] = Field(min_length=1)
+    information_sheet: LocalText
+    consent: dict[str, Any]
+    instructions: LocalText
+    randomization: Randomization = Randomization()
+    assignment: Assignment
+    analysis: AnalysisPlan
+    expected_trials: int | None = None
+
+    @model_validator(mode="after")
+    def _cross_check(self) -> Protocol:
+        f = self.factors
+        for name in ("character", "emotion", "method"):
+            if name not in f or f[name].kind != "within":
+                raise ValueError(f"factors must include '{name}' as a within factor")
+        kind_factor = f.get(self.stimulus_kind_by)
+        if kind_factor is None or kind_factor.kind != "between":
+            raise ValueError(f"stimulus_kind_by '{self.stimulus_kind_by}' must be a between factor")
+        bad = set(kind_factor.levels) - set(MEDIA_KINDS)
+        if bad:
+            raise ValueError(f"levels of '{self.stimulus_kind_by}' must be among {MEDIA_KINDS}")
+        if self.assignment.factor not in f or f[self.assignment.factor].kind != "between":
+            raise ValueError(f"assignment.factor '{self.assignment.factor}' is no between factor")
+        unknown = set(f["emotion"].levels) - set(EMOTIONS)
+        if unknown:
+            raise ValueError(f"emotion levels {sorted(unknown)} are not among {EMOTIONS}")
+        unknown = set(f["method"].levels) - set(METHODS[1:])
+        if unknown:
+            raise ValueError(f"method levels {sorted(unknown)} are not among {METHODS[1:]}")
+        chars = {c.id: c for c in self.characters}
+        if set(chars) != set(f["character"].levels):
+            raise ValueError("characters must list exactly the levels of factor 'character'")
+        if sum(c.role == "primary" for c in self.characters) != 1:
+            raise ValueError("exactly one character must have role 'primary'")
+        for ts in self.trial_sets:
+            if ts.role == "human":
+                if ts.characters != ("human",) or ts.methods != ("human",) or not ts.actor:
+                    raise ValueError(f"trial set '{ts.id}': a human set has characters [human], "
+                                     "methods [human] and an actor")
+                continue
+            for c in ts.characters:
+                if c not in chars or chars[c].role != ts.role:
+                    raise ValueError(f"trial set '{ts.id}': '{c}' is not a {ts.role} character")
+            bad = set(ts.methods) - set(f["method"].levels)
+            if bad:
+                raise ValueError(f"trial set '{ts.id}': unknown methods {sorted(bad)}")
+        for ts in self.trial_sets:
+            if ts.emotions != "all" and set(ts.emotions) - set(f["emotion"].levels):
+                raise ValueError(f"trial set '{ts.id}': unknown emotions")
+        ids = [q.id for q in self.questions]
+        if sorted(ids) != sorted(RAW_ANSWER_COLUMNS):
+            raise ValueError(f"questions must be exactly {list(RAW_ANSWER_COLUMNS)}")
+        choice = next(q for q in self.questions if q.id == "response_expression")
+        if tuple(o.value for o in choice.options) != RESPONSES:
+            raise ValueError(f"response_expression options must be {list(RESPONSES)} in order")
+        for key in ("version", "text"):
+            if key not in self.consent:
+                raise ValueError(f"consent needs '{key}'")
+        p = self.practice
+        if p.character not in chars or p.method not in f["method"].levels \
+                or p.emotion not in f["emotion"].levels:
+            raise ValueError("practice trial names an unknown character, method or emotion")
+        if self.randomization.no_immediate_repeat not in (None, "character", "emotion", "method"):
+            raise ValueError("randomization.no_immediate_repeat must be character, emotion "
+                             "or method")
+        a = self.analysis
+        for m in a.measures.values():
+            if m.target and m.target not in f:
+                raise ValueError(f"measure target '{m.target}' is not a factor")
+        for spec in a.anovas:
+            for name in (*spec.within, *spec.between, *spec.split_by):
+                if name not in f:
+                    raise ValueError(f"analysis '{spec.id}': unknown factor '{name}'")
+            for name in spec.within:
+                if f[name].kind != "within":
+                    raise ValueError(f"analysis '{spec.id}': '{name}' is not a within factor")
+        for name in (*a.posthoc.effects, *a.confusion_by, a.figure_x, a.figure_hue):
+            if name not in f:
+                raise ValueError(f"analysis: unknown factor '{name}'")
+        n = len(self.trials(kind_factor.levels[0]))
+        if self.expected_trials is not None and n != self.expected_trials:
+            raise ValueError(f"the trial sets give {n} trials, expected_trials says "
+                             f"{self.expected_trials}")
+        return self
+
+    # -- derived views ------------------------------------------------------------------
+    @property
+    def between_factors(self) -> dict[str, Factor]:
+        return {k: v for k, v in self.factors.items() if v.kind == "between"}
+
+    @property
+    def primary(self) -> Character:
+        return next(c for c in self.characters if c.role == "primary")
+
+    def levels(self, factor: str) -> tuple[str, ...]:
+        return self.factors[factor].levels
+
+    def trials(self, condition: str) -> list[Trial]:
+        """All measured trials for one level of the stimulus-kind factor, in protocol order."""
+        if condition not in self.levels(self.stimulus_kind_by):
+            raise ValueError(f"unknown {self.stimulus_kind_by} '{condition}'")
+        chars = {c.id: c for c in self.characters}
+        out = []
+        for ts in self.trial_sets:
+            emotions = self.levels("emotion") if ts.emotions == "all" else ts.emotions
+            for c, m, e in itertools.product(ts.characters, ts.methods, emotions):
+                actor = ts.actor or chars[c].actor
+                out.append(Trial(trial_set=ts.id, role=ts.role, character=c, method=m,
+                                 emotion=e, actor=actor, kind=condition))
+        return out
+
+    def practice_trial(self, condition: str) -> Trial:
+        p = self.practice
+        return Trial(trial_set="practice", role=next(c.role for c in self.characters
+                                                     if c.id == p.character),
+                     character=p.character, method=p.method, emotion=p.emotion,
+                     actor=p.actor, kind=condition)
+
+    def question(self, qid: str) -> Question:
+        return next(q for q in self.questions if q.id == qid)
+
+
+def _line_of(node: yaml.Node | None, loc: tuple) -> int | None:
+    """The 1-based line of the YAML node at pydantic location ``loc`` (deepest found)."""
+    line = node.start_mark.line + 1 if node is not None else None
+    for key in loc:
+        if isinstance(node, yaml.MappingNode):
+            nxt = next((v for k, v in node.value if k.value == str(key)), None)
+            if nxt is None:
+                break
+            node = nxt
+        elif isinstance(node, yaml.SequenceNode) and isinstance(key, int) \
+                and key < len(node.value):
+            node = node.value[key]
+        else:
+            break
+        line = node.start_mark.line + 1
+    return line
+
+
+def parse_protocol(text: str, source: str = "<protocol>") -> Protocol:
+    """Validate protocol YAML ``text``; errors name ``source``, the line and the key."""
+    try:
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"{source}:{mark.line + 1}" if mark else source
+        raise ProtocolError(f"{where}: not valid YAML: {getattr(exc, 'problem', exc)}") from None
+    if not isinstance(raw, dict):
+        raise ProtocolError(f"{source}: a protocol is a YAML mapping at the top level")
+    try:
+        return Protocol.model_validate(raw)
+    except ValidationError as exc:
+        lines = []
+        for err in exc.errors()[:10]:
+            loc = tuple(err["loc"])
+            key = ".".join(str(p) for p in loc) or "(top level)"
+            msg = err["msg"].removeprefix("Value error, ")
+            lines.append(f"{source}:{_line_of(root, loc)}: {key}: {msg}")
+        raise ProtocolError("invalid protocol\n  " + "\n  ".join(lines)) from None
+
+
+def load_protocol(path: str | Path) -> Protocol:
+    """Read and validate a protocol YAML file (see :func:`parse_protocol`)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ProtocolError(f"{path}: cannot read protocol: {exc.strerror}") from None
+    return parse_protocol(text, source=str(path))

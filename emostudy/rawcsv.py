@@ -1,0 +1,156 @@
+"""The raw trial CSV contract: one row per answered trial (see docs/contracts.md).
+
+Written by study_app (and ``emostudy simulate``), read by analysis. :func:`read_raw_csv`
+checks every row and raises :class:`RawCsvError` naming the file, row and field.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from emostudy._io import atomic_write_text
+from emostudy.protocol import EMOTIONS, METHODS, RESPONSES, ROLES, Protocol
+
+__all__ = ["RAW_COLUMNS", "CODEBOOK", "RawCsvError", "read_raw_csv", "validate_raw",
+           "write_raw_csv"]
+
+# column → (required, description). Order is the file's column order.
+CODEBOOK: dict[str, tuple[bool, str]] = {
+    "participant_id": (True, "random participant code (no personal data)"),
+    "media": (True, "between-subject condition: the level of the protocol's stimulus-kind "
+                    "factor (mm23: video or image)"),
+    "trial_index": (True, "0 for the practice trial, then 1..n in the order presented"),
+    "practice": (True, "true for the practice trial (excluded from analysis), else false"),
+    "stimulus_id": (True, "manifest id: {character}-{method}-{emotion}-a{actor}-{kind}"),
+    "character": (True, "character id, or 'human' for the actor's own recording"),
+    "role": (True, "human | primary | secondary"),
+    "method": (True, "human | baseline | interpolation | blendshape"),
+    "emotion": (True, "intended emotion: " + " | ".join(EMOTIONS)),
+    "response_expression": (True, "perceived expression: " + " | ".join(RESPONSES)),
+    "intensity": (True, "rating 1 (Not at all) .. 7 (Extremely)"),
+    "appeal": (True, "attractiveness rating 1 (Not at all) .. 7 (Extremely)"),
+    "rt_ms": (True, "ms from stimulus onset (image painted / video playing) to submit"),
+    "presented_at": (True, "ISO 8601 UTC time the trial was served"),
+    "answered_at": (True, "ISO 8601 UTC time the answer was stored"),
+    "protocol_id": (True, "protocol id (mm23)"),
+    "protocol_version": (True, "protocol version string"),
+    # Optional columns written by study_app / simulate.
+    "actor": (False, "two-digit actor id of the performance behind the stimulus"),
+    "kind": (False, "image | video"),
+    "video_started_ms": (False, "ms from serving the trial to the video's first frame"),
+    "playback_events": (False, "video play/stall/error events, ';'-separated"),
+    "playback_error": (False, "true when the video failed to play"),
+    "language": (False, "interface language of the session (en | zh)"),
+}
+RAW_COLUMNS = [c for c, (req, _) in CODEBOOK.items() if req]
+
+_TRUE = {"true", "1", "yes"}
+_FALSE = {"false", "0", "no"}
+_MAX_ERRORS = 20
+
+
+class RawCsvError(ValueError):
+    """A raw trial CSV that does not follow the contract."""
+
+
+def _row(i: int) -> int:
+    return i + 2  # header is line 1
+
+
+def validate_raw(df: pd.DataFrame, protocol: Protocol | None = None,
+                 source: str = "raw.csv") -> pd.DataFrame:
+    """Check a raw trial table (strings as read) and return it with typed columns."""
+    missing = [c for c in RAW_COLUMNS if c not in df.columns]
+    if missing:
+        raise RawCsvError(f"{source}: missing column(s) {missing}; a raw trial CSV has "
+                          f"{RAW_COLUMNS} (see docs/contracts.md)")
+    df = df.reset_index(drop=True).copy()
+    errors: list[str] = []
+
+    def bad(mask: np.ndarray, field: str, why) -> None:
+        for i in np.flatnonzero(mask)[: _MAX_ERRORS - len(errors)]:
+            errors.append(f"{source}:row {_row(i)}: field '{field}': {why(df.at[i, field])}")
+
+    for col in RAW_COLUMNS:
+        s = df[col].astype(str).str.strip()
+        df[col] = s
+        bad((s == "") | (s.str.lower() == "nan"), col, lambda v: "is empty")
+
+    choices = {"role": ROLES, "method": METHODS, "emotion": EMOTIONS,
+               "response_expression": RESPONSES}
+    if protocol is not None:
+        choices["media"] = protocol.levels(protocol.stimulus_kind_by)
+        choices["character"] = (*protocol.levels("character"), "human")
+    for col, allowed in choices.items():
+        s = df[col]
+        bad((s != "") & ~s.isin(allowed), col, lambda v, a=allowed: f"{v!r} is not one of {list(a)}")
+
+    prac = df["practice"].str.lower()
+    bad((prac != "") & ~prac.isin(_TRUE | _FALSE), "practice", lambda v: f"{v!r} is not true/false")
+    df["practice"] = prac.isin(_TRUE)
+
+    ti = pd.to_numeric(df["trial_index"], errors="coerce")
+    bad(df["trial_index"].ne("") & (ti.isna() | (ti < 0) | (ti % 1 != 0)), "trial_index",
+        lambda v: f"{v!r} is not a whole number ≥ 0")
+
+    for col in ("intensity", "appeal"):
+        lo, hi = 1, 7
+        if protocol is not None:
+            q = protocol.question(col)
+            lo, hi = q.min, q.max
+        x = pd.to_numeric(df[col], errors="coerce")
+        bad(df[col].ne("") & (x.isna() | (x % 1 != 0) | (x < lo) | (x > hi)), col,
+            lambda v, lo=lo, hi=hi: f"{v!r} is not a whole number in {lo}..{hi}")
+        df[col] = x
+    rt = pd.to_numeric(df["rt_ms"], errors="coerce")
+    bad(df["rt_ms"].ne("") & (rt.isna() | (rt < 0)), "rt_ms", lambda v: f"{v!r} is not a time ≥ 0")
+    df["rt_ms"] = rt
+    for col in ("presented_at", "answered_at"):
+        t = pd.to_datetime(df[col], errors="coerce", utc=True, format="ISO8601")
+        bad(df[col].ne("") & t.isna(), col, lambda v: f"{v!r} is not an ISO 8601 time")
+
+    if protocol is not None:
+        bad(df["protocol_id"].ne(protocol.id) & df["protocol_id"].ne(""), "protocol_id",
+            lambda v: f"{v!r} is not this protocol ({protocol.id!r})")
+        bad(df["protocol_version"].ne(protocol.version) & df["protocol_version"].ne(""),
+            "protocol_version", lambda v: f"{v!r} differs from the protocol's "
+                                          f"{protocol.version!r}")
+    if errors:
+        raise RawCsvError(f"{source}: {len(errors)}+ problem(s)\n  " + "\n  ".join(errors))
+
+    df["trial_index"] = ti.astype(int)
+    dup = df.duplicated(["participant_id", "trial_index"], keep=False)
+    if dup.any():
+        rows = [str(_row(i)) for i in np.flatnonzero(dup)[:10]]
+        raise RawCsvError(f"{source}: rows {', '.join(rows)}: the same participant_id and "
+                          "trial_index appear more than once (duplicate rows)")
+    media = df.groupby("participant_id")["media"].nunique()
+    if (media > 1).any():
+        raise RawCsvError(f"{source}: participant(s) {list(media.index[media > 1][:10])} have "
+                          "rows in more than one media condition")
+    return df
+
+
+def read_raw_csv(path: str | Path, protocol: Protocol | None = None) -> pd.DataFrame:
+    """Read and validate a raw trial CSV (against ``protocol`` when given)."""
+    path = Path(path)
+    try:
+        df = pd.read_csv(path, dtype=str, keep_default_na=False, encoding="utf-8")
+    except FileNotFoundError:
+        raise RawCsvError(f"{path}: no such file") from None
+    except (pd.errors.ParserError, UnicodeDecodeError, pd.errors.EmptyDataError) as exc:
+        raise RawCsvError(f"{path}: not a readable CSV: {exc}") from None
+    if df.empty:
+        raise RawCsvError(f"{path}: no data rows")
+    return validate_raw(df, protocol, source=str(path))
+
+
+def write_raw_csv(df: pd.DataFrame, path: str | Path) -> Path:
+    """Write the contract columns first (then any extra ones), atomically."""
+    extra = [c for c in df.columns if c not in RAW_COLUMNS]
+    out = df[RAW_COLUMNS + extra].copy()
+    out["practice"] = out["practice"].map(lambda v: "true" if bool(v) else "false")
+    return atomic_write_text(path, out.to_csv(index=False, lineterminator="\n"))
