@@ -16,12 +16,13 @@ from scipy import stats
 
 from analysis._design import Design, DesignError, as_factor_list, build_design
 
-__all__ = ["rm_anova", "anova_from_design", "ANOVA_COLUMNS", "CORRECTIONS"]
+__all__ = ["rm_anova", "anova_from_design", "subject_error", "ANOVA_COLUMNS", "CORRECTIONS"]
 
 CORRECTIONS = ("auto", "gg", "hf", "none")
 
 ANOVA_COLUMNS = [
-    "effect", "kind", "SS", "df1", "df2", "MS", "F", "p", "np2", "ges", "SS_error", "MS_error",
+    "effect", "kind", "SS", "df1", "df2", "MS", "F", "p", "np2", "ges", "n2", "SS_error",
+    "MS_error",
     "sphericity", "mauchly_W", "mauchly_chi2", "mauchly_df", "mauchly_p",
     "eps_gg", "eps_hf", "eps_lb", "df1_gg", "df2_gg", "p_gg", "df1_hf", "df2_hf", "p_hf",
     "correction", "df1_corrected", "df2_corrected", "p_corrected",
@@ -116,8 +117,13 @@ def anova_from_design(
     ss_type: int = 3,
     observed: Sequence[str] = (),
     alpha_sphericity: float = 0.05,
+    include_intercept: bool = False,
 ) -> pd.DataFrame:
-    """The ANOVA table for a built :class:`~analysis._design.Design` (see :func:`rm_anova`)."""
+    """The ANOVA table for a built :class:`~analysis._design.Design` (see :func:`rm_anova`).
+
+    ``include_intercept`` adds the grand-mean test as a first row "(Intercept)" (car prints
+    it); it never enters η² or generalized η².
+    """
     if correction not in CORRECTIONS:
         raise ValueError(f"correction must be one of {CORRECTIONS}, got {correction!r}")
     if ss_type not in (2, 3):
@@ -183,9 +189,10 @@ def anova_from_design(
                 mdf = d * (d + 1) // 2 - 1
             sph = dict(gg=gg, hf=hf, lb=1 / d, W=w, chi2=chi2, mdf=mdf, mp=mp)
         for t, term in enumerate(terms):
-            if not stratum and not term:
+            if not stratum and not term and not include_intercept:
                 continue  # the grand mean is not an effect of interest
             names = [design.between[f] for f in term] + [design.within[f] for f in stratum]
+            names = names or ["(Intercept)"]
             df_t = int(np.prod([b_levels[f] - 1 for f in term])) if term else 1
             ss = float(np.trace(M.T @ H[t] @ M))
             rows.append(dict(effect=":".join(names), between_idx=term, within_idx=stratum,
@@ -193,6 +200,7 @@ def anova_from_design(
 
     out = pd.DataFrame(rows)
     out["kind"] = np.where(out["within_idx"].map(len) > 0, "within", "between")
+    out.loc[out["effect"] == "(Intercept)", "kind"] = "intercept"
     out["MS"] = out["SS"] / out["df1"]
     out["MS_error"] = out["SS_error"] / out["df2"]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -202,10 +210,14 @@ def anova_from_design(
 
     # Generalized eta squared (Olejnik & Algina 2003, as ez/afex): all error SS in the
     # denominator, plus the SS of effects that involve an observed (measured) factor.
+    effects = out["effect"] != "(Intercept)"
     involves_observed = out["effect"].map(lambda e: any(f in e.split(":") for f in observed))
     obs_ss = float(out.loc[involves_observed, "SS"].sum())
     out["ges"] = out["SS"] / (out["SS"] + error_ss_total + obs_ss
                               - np.where(involves_observed, out["SS"], 0.0))
+    # Eta squared: share of the total (corrected) sum of squares, as pingouin/JAMOVI.
+    out["n2"] = out["SS"] / (out.loc[effects, "SS"].sum() + error_ss_total)
+    out.loc[~effects, ["ges", "n2"]] = np.nan
 
     for col in ("gg", "hf", "lb", "W", "chi2", "mdf", "mp"):
         if col not in out:
@@ -236,6 +248,16 @@ def anova_from_design(
             out.loc[sel, col] = out.loc[sel, f"{base}_{tag}"]
     out["mauchly_df"] = out["mauchly_df"].astype("Int64")
     return out[ANOVA_COLUMNS].reset_index(drop=True)
+
+
+def subject_error(design: Design) -> dict:
+    """The between-subjects error stratum (JASP's "Residuals" row): SS, df, MS."""
+    Y, group, sizes = design.Y, design.group, design.group_sizes
+    subject_mean = Y.mean(axis=1)
+    group_mean = np.bincount(group, weights=subject_mean) / sizes
+    ss = float(Y.shape[1] * np.sum((subject_mean - group_mean[group]) ** 2))
+    df = design.n_subjects - design.n_groups
+    return {"SS": ss, "df": df, "MS": ss / df}
 
 
 def rm_anova(
@@ -272,7 +294,8 @@ def rm_anova(
     "1 df", "met", "violated" or "untestable" (the effect's dimension d exceeds the error df,
     so Mauchly's test is undefined and its W/χ²/p are NaN); ``eps_gg``, ``eps_hf`` (printed
     uncapped like ez/car; capped at 1 for ``p_hf``), ``eps_lb``; the GG/HF df and p; the
-    ``correction`` applied and ``df1_corrected``, ``df2_corrected``, ``p_corrected``.
+    ``correction`` applied and ``df1_corrected``, ``df2_corrected``, ``p_corrected``;
+    ``n2`` η² (share of the total SS).
 
     Notes
     -----

@@ -38,11 +38,26 @@ def fmt_p(p: float) -> str:
     return f"p = {fmt_num(p)}"
 
 
-def apa_f(row: Mapping) -> str:
-    """The paper's sentence fragment for one ANOVA row (uses the applied correction)."""
+def apa_f(row: Mapping, style: str = "mm23") -> str:
+    """The sentence fragment for one ANOVA row, with the correction it had applied.
+
+    ``style="mm23"``: the paper's "F(2.776, 30.54) = .264, p = .836*".
+    ``style="apa"``: APA 7 as R's apa::anova_apa, "F(1.15, 21.93) = 5.11, p = .030,
+    petasq = .21" (two decimals, p with three, partial η² appended).
+    """
     corrected = row.get("correction") not in (None, "none")
     df1 = row["df1_corrected"] if corrected else row["df1"]
     df2 = row["df2_corrected"] if corrected else row["df2"]
     p = row["p_corrected"] if corrected else row["p"]
+    if style == "apa":
+        def df(x: float) -> str:
+            return str(int(round(x))) if abs(x - round(x)) < 1e-9 else f"{x:.2f}"
+
+        ptxt = "p < .001" if p < 0.001 else f"p = {p:.3f}".replace("0.", ".", 1)
+        es = row["np2"]
+        estxt = "petasq < .01" if es < 0.01 else f"petasq = {es:.2f}".replace("0.", ".", 1)
+        return f"F({df(df1)}, {df(df2)}) = {row['F']:.2f}, {ptxt}, {estxt}"
+    if style != "mm23":
+        raise ValueError(f"style must be 'mm23' or 'apa', got {style!r}")
     mark = "*" if corrected else ""
     return f"F({fmt_df(df1)}, {fmt_df(df2)}) = {fmt_num(row['F'])}, {fmt_p(p)}{mark}"
