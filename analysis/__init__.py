@@ -10,8 +10,8 @@ from analysis.assumptions import outliers_by_cell, shapiro_by_cell
 from analysis.confusion import confusion_matrices, confusion_matrix
 from analysis.posthoc import adjust_pvalues, pairwise_from_design, pairwise_tests
 
-__all__ = sorted([
+__all__ = [
     "Design", "DesignError", "adjust_pvalues", "anova_from_design", "build_design",
     "confusion_matrices", "confusion_matrix", "outliers_by_cell", "pairwise_from_design",
     "pairwise_tests", "rm_anova", "shapiro_by_cell",
-])
+]

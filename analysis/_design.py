@@ -29,12 +29,20 @@ def as_factor_list(factors: str | Sequence[str] | None) -> tuple[str, ...]:
     return tuple(factors)
 
 
-def _levels(col: pd.Series) -> tuple:
-    """Levels in categorical order if declared, else in order of first appearance."""
+def _coded(col: pd.Series) -> tuple[np.ndarray, tuple]:
+    """(codes, levels): levels in categorical order if declared, else by first appearance."""
     if isinstance(col.dtype, pd.CategoricalDtype):
-        present = set(col.dropna().unique())
-        return tuple(c for c in col.cat.categories if c in present)
-    return tuple(pd.unique(col.dropna()))
+        codes = col.cat.codes.to_numpy()
+        used = np.unique(codes[codes >= 0])
+        remap = np.full(len(col.cat.categories), -1)
+        remap[used] = np.arange(len(used))
+        return remap[codes], tuple(col.cat.categories[used].tolist())
+    codes, uniques = pd.factorize(col, sort=False)
+    return codes, tuple(uniques.tolist())
+
+
+def _levels(col: pd.Series) -> tuple:
+    return _coded(col)[1]
 
 
 def _rows(index: Sequence[int], limit: int = 8) -> str:
@@ -118,7 +126,8 @@ def build_design(
     bad = values.isna() | ~np.isfinite(values.to_numpy(dtype=float, na_value=np.nan))
     if bad.any():
         raise DesignError(
-            f"column '{dv}' has missing or non-numeric values in row(s) {_rows(np.flatnonzero(bad))}"
+            f"column '{dv}' has missing or non-numeric values in row(s) "
+            f"{_rows(np.flatnonzero(bad))}"
         )
     for col in [subject, *within, *between]:
         na = df[col].isna()
@@ -127,17 +136,17 @@ def build_design(
     if not within and not between:
         raise DesignError("give at least one within or between factor")
 
-    within_levels = tuple(_levels(df[f]) for f in within)
+    coded = [_coded(df[f]) for f in within]
+    within_levels = tuple(lv for _, lv in coded)
     for f, lv in zip(within, within_levels, strict=True):
         if len(lv) < 2:
             raise DesignError(f"within factor '{f}' needs at least 2 levels, has {list(lv)}")
 
-    subj_codes, subjects = pd.factorize(df[subject], sort=False)
+    subj_codes, subj_index = pd.factorize(df[subject], sort=False)
+    subjects = subj_index.tolist()  # plain Python values, readable in messages
     n = len(subjects)
     if within:
-        codes = [pd.Categorical(df[f], categories=list(lv)).codes for f, lv in
-                 zip(within, within_levels, strict=True)]
-        cell = np.ravel_multi_index(codes, [len(lv) for lv in within_levels])
+        cell = np.ravel_multi_index([c for c, _ in coded], [len(lv) for lv in within_levels])
         k = int(np.prod([len(lv) for lv in within_levels]))
     else:
         cell = np.zeros(len(df), dtype=np.int64)

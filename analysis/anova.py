@@ -7,12 +7,13 @@ costs a few small matrix products, whatever the number of subjects.
 
 from __future__ import annotations
 
+import functools
 import itertools
 from collections.abc import Sequence
 
 import numpy as np
 import pandas as pd
-from scipy import stats
+from scipy import special
 
 from analysis._design import Design, DesignError, as_factor_list, build_design
 
@@ -38,13 +39,20 @@ def _orthonormal_contrasts(levels: int) -> np.ndarray:
     return helmert / np.linalg.norm(helmert, axis=0)
 
 
-def _within_transform(levels: Sequence[int], subset: tuple[int, ...]) -> np.ndarray:
+@functools.lru_cache(maxsize=256)
+def _within_transform(levels: tuple[int, ...], subset: tuple[int, ...]) -> np.ndarray:
     """Kronecker product: contrasts for factors in ``subset``, the normalised mean otherwise."""
     m = np.ones((1, 1))
     for i, n in enumerate(levels):
         part = _orthonormal_contrasts(n) if i in subset else np.full((n, 1), 1 / np.sqrt(n))
         m = np.kron(m, part)
+    m.setflags(write=False)  # cached: shared between calls
     return m
+
+
+def _f_sf(F, df1, df2):
+    """Upper tail of the F distribution (scipy.special directly: the stats wrapper is slow)."""
+    return special.fdtrc(df1, df2, F)
 
 
 def _sum_coding(levels: int) -> np.ndarray:
@@ -97,8 +105,8 @@ def _mauchly(cov: np.ndarray, df_e: int, n_cells: int) -> tuple[float, float, in
           / (288 * (df_e * d * rho) ** 2))
     z = -df_e * rho * log_w
     f = d * (d + 1) // 2 - 1
-    p1 = stats.chi2.sf(z, f)
-    p2 = stats.chi2.sf(z, f + 4)
+    p1 = special.chdtrc(f, z)
+    p2 = special.chdtrc(f + 4, z)
     return float(np.exp(log_w)), float(z), int(f), float(min(max(p1 + w2 * (p2 - p1), 0.0), 1.0))
 
 
@@ -167,7 +175,7 @@ def anova_from_design(
                          if u != t and set(term) < set(other)]
             H.append(hyp(relatives + [t]) - hyp(relatives))
 
-    w_levels = [len(lv) for lv in design.within_levels]
+    w_levels = tuple(len(lv) for lv in design.within_levels)
     strata = [()] + [s for r in range(1, len(w_levels) + 1)
                      for s in itertools.combinations(range(len(w_levels)), r)]
     rows = []
@@ -198,55 +206,60 @@ def anova_from_design(
             rows.append(dict(effect=":".join(names), between_idx=term, within_idx=stratum,
                              SS=ss, df1=df_t * d, df2=df_e * d, SS_error=ss_err, d=d, **sph))
 
-    out = pd.DataFrame(rows)
-    out["kind"] = np.where(out["within_idx"].map(len) > 0, "within", "between")
-    out.loc[out["effect"] == "(Intercept)", "kind"] = "intercept"
-    out["MS"] = out["SS"] / out["df1"]
-    out["MS_error"] = out["SS_error"] / out["df2"]
+    # Assemble columns as arrays (one DataFrame at the end: pandas per-column work dominated).
+    col = {key: np.array([r.get(key, np.nan) for r in rows], dtype=float)
+           for key in ("SS", "df1", "df2", "SS_error", "d", "gg", "hf", "lb", "W", "chi2",
+                       "mdf", "mp")}
+    effect = np.array([r["effect"] for r in rows], dtype=object)
+    is_icpt = effect == "(Intercept)"
+    kind = np.where(is_icpt, "intercept",
+                    np.where([len(r["within_idx"]) > 0 for r in rows], "within", "between"))
+    ss, df1, df2, ss_err, d = col["SS"], col["df1"], col["df2"], col["SS_error"], col["d"]
+    ms, ms_err = ss / df1, ss_err / df2
     with np.errstate(divide="ignore", invalid="ignore"):
-        out["F"] = out["MS"] / out["MS_error"]
-        out["np2"] = out["SS"] / (out["SS"] + out["SS_error"])
-    out["p"] = stats.f.sf(out["F"], out["df1"], out["df2"])
+        F = ms / ms_err
+        np2 = ss / (ss + ss_err)
+    p = _f_sf(F, df1, df2)
 
     # Generalized eta squared (Olejnik & Algina 2003, as ez/afex): all error SS in the
     # denominator, plus the SS of effects that involve an observed (measured) factor.
-    effects = out["effect"] != "(Intercept)"
-    involves_observed = out["effect"].map(lambda e: any(f in e.split(":") for f in observed))
-    obs_ss = float(out.loc[involves_observed, "SS"].sum())
-    out["ges"] = out["SS"] / (out["SS"] + error_ss_total + obs_ss
-                              - np.where(involves_observed, out["SS"], 0.0))
+    involves_obs = np.array([any(f in e.split(":") for f in observed) for e in effect])
+    obs_ss = float(ss[involves_obs].sum())
+    ges = ss / (ss + error_ss_total + obs_ss - np.where(involves_obs, ss, 0.0))
     # Eta squared: share of the total (corrected) sum of squares, as pingouin/JAMOVI.
-    out["n2"] = out["SS"] / (out.loc[effects, "SS"].sum() + error_ss_total)
-    out.loc[~effects, ["ges", "n2"]] = np.nan
+    n2 = ss / (ss[~is_icpt].sum() + error_ss_total)
+    ges[is_icpt] = n2[is_icpt] = np.nan
 
-    for col in ("gg", "hf", "lb", "W", "chi2", "mdf", "mp"):
-        if col not in out:
-            out[col] = np.nan
-    out = out.rename(columns={"gg": "eps_gg", "hf": "eps_hf", "lb": "eps_lb", "W": "mauchly_W",
-                              "chi2": "mauchly_chi2", "mdf": "mauchly_df", "mp": "mauchly_p"})
-    multi = out["d"] > 1
-    testable = multi & out["mauchly_p"].notna()
-    out["sphericity"] = np.select(
-        [~multi, ~testable, out["mauchly_p"] < alpha_sphericity],
-        ["1 df", "untestable", "violated"], "met")
-    eps_hf_capped = np.minimum(out["eps_hf"].fillna(1.0), 1.0)
-    for tag, eps in (("gg", out["eps_gg"]), ("hf", eps_hf_capped)):
-        out[f"df1_{tag}"] = np.where(multi, out["df1"] * eps, np.nan)
-        out[f"df2_{tag}"] = np.where(multi, out["df2"] * eps, np.nan)
-        out[f"p_{tag}"] = np.where(multi, stats.f.sf(out["F"], out[f"df1_{tag}"],
-                                                     out[f"df2_{tag}"]), np.nan)
-
+    multi = d > 1
+    testable = multi & ~np.isnan(col["mp"])
+    sphericity = np.select([~multi, ~testable, col["mp"] < alpha_sphericity],
+                           ["1 df", "untestable", "violated"], "met")
+    eps_hf_capped = np.minimum(np.nan_to_num(col["hf"], nan=1.0), 1.0)
+    corr = {}
+    for tag, eps in (("gg", col["gg"]), ("hf", eps_hf_capped)):
+        e = np.where(multi, eps, np.nan)
+        corr[f"df1_{tag}"], corr[f"df2_{tag}"] = df1 * e, df2 * e
+        corr[f"p_{tag}"] = _f_sf(F, df1 * e, df2 * e)
     if correction == "auto":
-        applied = np.where(out["sphericity"].isin(["violated", "untestable"]), "gg", "none")
+        applied = np.where(np.isin(sphericity, ["violated", "untestable"]), "gg", "none")
     else:
         applied = np.where(multi, correction, "none")
-    out["correction"] = applied
-    for col, base in (("df1_corrected", "df1"), ("df2_corrected", "df2"), ("p_corrected", "p")):
-        out[col] = out[base].astype(float)
-        for tag in ("gg", "hf"):
-            sel = out["correction"] == tag
-            out.loc[sel, col] = out.loc[sel, f"{base}_{tag}"]
-    out["mauchly_df"] = out["mauchly_df"].astype("Int64")
+    df1_c, df2_c, p_c = df1.copy(), df2.copy(), p.copy()
+    for tag in ("gg", "hf"):
+        sel = applied == tag
+        df1_c[sel] = corr[f"df1_{tag}"][sel]
+        df2_c[sel] = corr[f"df2_{tag}"][sel]
+        p_c[sel] = corr[f"p_{tag}"][sel]
+    out = pd.DataFrame({
+        "effect": effect, "kind": kind, "SS": ss, "df1": df1.astype(int), "df2": df2.astype(int),
+        "MS": ms, "F": F, "p": p, "np2": np2, "ges": ges, "n2": n2, "SS_error": ss_err,
+        "MS_error": ms_err, "sphericity": sphericity, "mauchly_W": col["W"],
+        "mauchly_chi2": col["chi2"], "mauchly_df": pd.array(
+            [None if np.isnan(v) else int(v) for v in col["mdf"]], dtype="Int64"),
+        "mauchly_p": col["mp"], "eps_gg": col["gg"], "eps_hf": col["hf"], "eps_lb": col["lb"],
+        **corr, "correction": applied, "df1_corrected": df1_c, "df2_corrected": df2_c,
+        "p_corrected": p_c,
+    })
     return out[ANOVA_COLUMNS].reset_index(drop=True)
 
 

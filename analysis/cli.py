@@ -17,6 +17,7 @@ from analysis.plan import run_plan
 from analysis.report import effects_json, write_report
 from analysis.simulate import PAPER_EFFECTS, load_effects, simulate_raw
 from emostudy._io import atomic_write_text
+from emostudy.errors import UsageError
 from emostudy.protocol import load_protocol
 from emostudy.rawcsv import read_raw_csv, write_raw_csv
 
@@ -78,7 +79,10 @@ def cmd_anova(args: argparse.Namespace) -> int:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     protocol = load_protocol(args.protocol)
-    effects = load_effects(args.effects) if args.effects else PAPER_EFFECTS
+    try:
+        effects = load_effects(args.effects) if args.effects else PAPER_EFFECTS
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     raw = simulate_raw(protocol, n_participants=args.participants, seed=args.seed,
                        effects=effects)
     write_raw_csv(raw, args.out)

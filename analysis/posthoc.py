@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 import pandas as pd
-from scipy import stats
+from scipy import special
 
 from analysis._design import Design, as_factor_list, build_design
 
@@ -44,16 +44,22 @@ def adjust_pvalues(p: Sequence[float], method: str) -> np.ndarray:
     raise ValueError(f"padjust must be one of {ADJUSTMENTS}, got {method!r}")
 
 
-def _weights(design: Design, fixed: dict) -> np.ndarray:
+def _cell_codes(levels: tuple[tuple, ...]) -> list[np.ndarray]:
+    """Per factor, the level index of every cell (C order), for vectorised matching."""
+    shape = [len(lv) for lv in levels]
+    return list(np.unravel_index(np.arange(int(np.prod(shape))), shape)) if shape else []
+
+
+def _weights(design: Design, codes: dict, fixed: dict) -> np.ndarray:
     """Λ for the unweighted marginal mean over all cells that match ``fixed`` levels."""
-    w = np.ones(len(design.within_cells))
-    for i, f in enumerate(design.within):
+    w = np.ones(codes["within_n"])
+    for f, lv, cc in zip(design.within, design.within_levels, codes["within"], strict=True):
         if f in fixed:
-            w *= np.array([cell[i] == fixed[f] for cell in design.within_cells], dtype=float)
+            w = w * (cc == lv.index(fixed[f]))
     c = np.ones(design.n_groups)
-    for i, f in enumerate(design.between):
+    for f, lv, cc in zip(design.between, design.between_levels, codes["between"], strict=True):
         if f in fixed:
-            c *= np.array([cell[i] == fixed[f] for cell in design.between_cells], dtype=float)
+            c = c * (cc == lv.index(fixed[f]))
     return np.outer(c / c.sum(), w / w.sum())
 
 
@@ -90,38 +96,47 @@ def pairwise_from_design(
     df = design.n_subjects - design.n_groups
     sigma = resid.T @ resid / df
     sd_cells = np.sqrt(np.mean(np.diag(sigma)))  # JASP's Cohen's d denominator
+    codes = {"within": _cell_codes(design.within_levels), "within_n": Y.shape[1],
+             "between": _cell_codes(design.between_levels)}
 
-    rows = []
+    cols: dict[str, list] = {c: [] for c in POSTHOC_COLUMNS}
+    inv_n = 1 / sizes
     for by_levels in itertools.product(*[levels[f] for f in by]):
         fixed_by = dict(zip(by, by_levels, strict=True))
-        family = []
-        for a, b in itertools.combinations(itertools.product(*[levels[f] for f in effect]), 2):
-            lam_a = _weights(design, {**fixed_by, **dict(zip(effect, a, strict=True))})
-            lam_b = _weights(design, {**fixed_by, **dict(zip(effect, b, strict=True))})
-            lam = lam_a - lam_b
-            var = float(np.einsum("gk,kl,gl,g->", lam, sigma, lam, 1 / sizes))
-            est = float(np.sum(lam * means))
-            family.append(dict(
-                effect=":".join(effect), by=_label(by_levels) if by else "",
-                A=_label(a), B=_label(b), mean_A=float(np.sum(lam_a * means)),
-                mean_B=float(np.sum(lam_b * means)), mean_diff=est, SE=np.sqrt(var)))
-        fam = pd.DataFrame(family)
+        pairs = list(itertools.combinations(
+            itertools.product(*[levels[f] for f in effect]), 2))
+        lam_a = np.array([_weights(design, codes, {**fixed_by, **dict(zip(effect, a,
+                                                                          strict=True))})
+                          for a, _ in pairs])
+        lam_b = np.array([_weights(design, codes, {**fixed_by, **dict(zip(effect, b,
+                                                                          strict=True))})
+                          for _, b in pairs])
+        lam = lam_a - lam_b
+        mean_a = np.einsum("pgk,gk->p", lam_a, means)
+        mean_b = np.einsum("pgk,gk->p", lam_b, means)
+        est = mean_a - mean_b
+        se = np.sqrt(np.einsum("pgk,kl,pgl,g->p", lam, sigma, lam, inv_n))
         with np.errstate(divide="ignore", invalid="ignore"):
-            fam["t"] = fam["mean_diff"] / fam["SE"]
-        fam["df"] = float(df)
-        fam["p_unc"] = 2 * stats.t.sf(np.abs(fam["t"]), df)
-        fam["p_bonferroni"] = adjust_pvalues(fam["p_unc"], "bonferroni")
-        fam["p_holm"] = adjust_pvalues(fam["p_unc"], "holm")
-        fam["adjust"] = padjust
-        fam["p_adj"] = adjust_pvalues(fam["p_unc"], padjust)
+            t = est / se
+        p_unc = 2 * special.stdtr(df, -np.abs(t))
         # Simultaneous Bonferroni intervals (SPSS); Holm has no interval of its own.
-        m = len(fam) if padjust != "none" else 1
-        crit = stats.t.ppf(1 - alpha / (2 * m), df)
-        fam["ci_low"] = fam["mean_diff"] - crit * fam["SE"]
-        fam["ci_high"] = fam["mean_diff"] + crit * fam["SE"]
-        fam["cohen_d"] = fam["mean_diff"] / sd_cells
-        rows.append(fam)
-    return pd.concat(rows, ignore_index=True)[POSTHOC_COLUMNS]
+        m = len(pairs) if padjust != "none" else 1
+        crit = special.stdtrit(df, 1 - alpha / (2 * m))
+        cols["effect"] += [":".join(effect)] * len(pairs)
+        cols["by"] += [_label(by_levels) if by else ""] * len(pairs)
+        cols["A"] += [_label(a) for a, _ in pairs]
+        cols["B"] += [_label(b) for _, b in pairs]
+        for name, values in (("mean_A", mean_a), ("mean_B", mean_b), ("mean_diff", est),
+                             ("SE", se), ("t", t), ("p_unc", p_unc),
+                             ("p_bonferroni", adjust_pvalues(p_unc, "bonferroni")),
+                             ("p_holm", adjust_pvalues(p_unc, "holm")),
+                             ("p_adj", adjust_pvalues(p_unc, padjust)),
+                             ("ci_low", est - crit * se), ("ci_high", est + crit * se),
+                             ("cohen_d", est / sd_cells)):
+            cols[name] += values.tolist()
+        cols["df"] += [float(df)] * len(pairs)
+        cols["adjust"] += [padjust] * len(pairs)
+    return pd.DataFrame(cols)[POSTHOC_COLUMNS]
 
 
 def pairwise_tests(

@@ -152,16 +152,20 @@ def write_report(results: StudyResults, out_dir: str | Path, source: dict) -> Pa
                                "p_corrected"]].copy()
             shown.insert(1, "APA", [apa_f(r) for r in res.table.to_dict("records")])
             n_sw = int((res.shapiro["p"] < plan.alpha).sum())
+            split_txt = (" — " + html.escape(", ".join(map(str, res.split.values())))
+                         if res.split else "")
+            dropped_txt = (f"; dropped (incomplete): {html.escape(str(list(res.dropped)))}"
+                           if res.dropped else "")
             sections.append(
                 f"<h3>{html.escape(res.title)} — {html.escape(measure_labels[res.measure])}"
-                f"{' — ' + html.escape(', '.join(map(str, res.split.values()))) if res.split else ''}"
+                f"{split_txt}"
                 f"</h3><p class='apa'>{_sentences(res, protocol, plan.alpha)}</p>"
                 f"{_table_html(shown)}"
                 + (_table_html(res.posthoc[["A", "B", "mean_diff", "SE", "t", "df", "p_unc",
                                             "p_adj", "ci_low", "ci_high"]])
                    if not res.posthoc.empty else "")
                 + f"<p class='note'>n = {res.n_subjects} participants"
-                f"{'; dropped (incomplete): ' + html.escape(str(list(res.dropped))) if res.dropped else ''}."
+                f"{dropped_txt}."
                 f" Shapiro–Wilk p &lt; {fmt_num(plan.alpha)} in {n_sw} of {len(res.shapiro)} cells;"
                 f" {len(res.outliers)} boxplot outliers"
                 f" ({int(res.outliers['is_extreme'].sum()) if len(res.outliers) else 0} extreme)."

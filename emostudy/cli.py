@@ -9,16 +9,13 @@ from collections.abc import Sequence
 from analysis import cli as analysis_cli
 from analysis._design import DesignError
 from emostudy import __version__
+from emostudy.errors import UsageError
 from emostudy.manifest import ManifestError
 from emostudy.protocol import ProtocolError
 from emostudy.rawcsv import RawCsvError
 
 # Errors that mean "your input is wrong": exit 2 with the message, no traceback.
 INPUT_ERRORS = (ProtocolError, RawCsvError, ManifestError, DesignError, FileNotFoundError)
-
-
-class UsageError(ValueError):
-    """A command-line value that cannot be used (bad option, unreadable effects file)."""
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -86,7 +86,8 @@ def validate_raw(df: pd.DataFrame, protocol: Protocol | None = None,
         choices["character"] = (*protocol.levels("character"), "human")
     for col, allowed in choices.items():
         s = df[col]
-        bad((s != "") & ~s.isin(allowed), col, lambda v, a=allowed: f"{v!r} is not one of {list(a)}")
+        bad((s != "") & ~s.isin(allowed), col,
+            lambda v, a=allowed: f"{v!r} is not one of {list(a)}")
 
     prac = df["practice"].str.lower()
     bad((prac != "") & ~prac.isin(_TRUE | _FALSE), "practice", lambda v: f"{v!r} is not true/false")

@@ -153,7 +153,7 @@ def test_field_tutor_ez_and_bonferroni(ref):
     ph = pairwise_tests(data, "value", "subject", effect="tutor", within="tutor")
     for pair, p in j["expected"][0]["bonferroni_paired_p_3dp"].items():
         a, b = pair.split("-")
-        row = ph[(ph.A == a) & (ph.B == b)].iloc[0]
+        row = ph[(a == ph.A) & (b == ph.B)].iloc[0]
         assert round(row.p_bonferroni, 3) == p, pair
 
 
@@ -298,11 +298,11 @@ def test_weightloss_rstatix(ref):
         if pair == "note":
             continue
         a, b = pair.split("-")
-        row = cell[(cell.A == a) & (cell.B == b)].iloc[0]
+        row = cell[(a == cell.A) & (b == cell.B)].iloc[0]
         # rstatix tests the pair within the diet=no, exercises=yes cell alone: df = n - 1.
         sub = data[(data.diet == "no") & (data.exercises == "yes")]
         alone = pairwise_tests(sub, "value", "subject", effect="time", within="time")
-        alone = alone[(alone.A == a) & (alone.B == b)].iloc[0]
+        alone = alone[(a == alone.A) & (b == alone.B)].iloc[0]
         # rstatix rounds p to 3 significant digits before adjusting (.000247 × 3 = .000741).
         check(min(float(f"{alone.p_unc:.3g}") * 3, 1.0), p, f"Bonferroni {pair} (rstatix way)")
         for ours in (alone.p_bonferroni, row.p_bonferroni):
