@@ -121,7 +121,8 @@ def build_design(
         raise DesignError(
             f"missing column(s) {missing}; the data have {list(map(str, data.columns))}"
         )
-    df = data.reset_index(drop=True)
+    df = data if isinstance(data.index, pd.RangeIndex) and data.index.start == 0 \
+        and data.index.step == 1 else data.reset_index(drop=True)
     values = pd.to_numeric(df[dv], errors="coerce")
     bad = values.isna() | ~np.isfinite(values.to_numpy(dtype=float, na_value=np.nan))
     if bad.any():
@@ -129,10 +130,12 @@ def build_design(
             f"column '{dv}' has missing or non-numeric values in row(s) "
             f"{_rows(np.flatnonzero(bad))}"
         )
-    for col in [subject, *within, *between]:
-        na = df[col].isna()
-        if na.any():
-            raise DesignError(f"column '{col}' is empty in row(s) {_rows(np.flatnonzero(na))}")
+    keys = [subject, *within, *between]
+    na = df[keys].isna().to_numpy()
+    if na.any():
+        j = int(np.flatnonzero(na.any(axis=0))[0])
+        raise DesignError(
+            f"column '{keys[j]}' is empty in row(s) {_rows(np.flatnonzero(na[:, j]))}")
     if not within and not between:
         raise DesignError("give at least one within or between factor")
 

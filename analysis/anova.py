@@ -260,7 +260,7 @@ def anova_from_design(
         **corr, "correction": applied, "df1_corrected": df1_c, "df2_corrected": df2_c,
         "p_corrected": p_c,
     })
-    return out[ANOVA_COLUMNS].reset_index(drop=True)
+    return out  # built in ANOVA_COLUMNS order (tests check it)
 
 
 def subject_error(design: Design) -> dict:

@@ -136,7 +136,7 @@ def pairwise_from_design(
             cols[name] += values.tolist()
         cols["df"] += [float(df)] * len(pairs)
         cols["adjust"] += [padjust] * len(pairs)
-    return pd.DataFrame(cols)[POSTHOC_COLUMNS]
+    return pd.DataFrame(cols)  # cols is keyed in POSTHOC_COLUMNS order
 
 
 def pairwise_tests(

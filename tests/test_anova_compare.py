@@ -139,3 +139,12 @@ def test_untestable_sphericity_is_reported_never_faked():
         assert t.loc[eff, "p_corrected"] == t.loc[eff, "p_gg"]
     assert t.loc["method", "df1"] == 2 and t.loc["method", "df2"] == 22
     assert t.loc["emotion", "sphericity"] in ("met", "violated")
+
+
+def test_output_columns_are_the_documented_ones():
+    from analysis.anova import ANOVA_COLUMNS
+    from analysis.posthoc import POSTHOC_COLUMNS
+    df = make_data(6, {"a": 3}, 1, between=2)
+    assert list(rm_anova(df, "value", "subject", "a", "group").columns) == ANOVA_COLUMNS
+    assert list(pairwise_tests(df, "value", "subject", "a", within="a",
+                               between="group").columns) == POSTHOC_COLUMNS
