@@ -68,11 +68,12 @@ def _sentences(res: AnovaResult, protocol, alpha: float) -> str:
         verdict = "was significant" if row["p_corrected"] < alpha else "was not significant"
         name = effect.replace(":", " × ")
         kind = "interaction" if ":" in effect else "main effect"
-        parts.append(f"The {kind} of {html.escape(name)} {verdict}, {apa_f(row)}.")
+        parts.append(f"The {kind} of {html.escape(name)} {verdict}, {html.escape(apa_f(row))}.")
     if not res.posthoc.empty:
         adj = res.posthoc["adjust"].iloc[0].capitalize()
         pairs = "; ".join(f"{html.escape(r.A)} vs {html.escape(r.B)}: M<sub>diff</sub> = "
-                          f"{fmt_num(r.mean_diff, leading_zero=True)}, {fmt_p(r.p_adj)}"
+                          f"{fmt_num(r.mean_diff, leading_zero=True)}, "
+                          f"{html.escape(fmt_p(r.p_adj))}"
                           for r in res.posthoc.itertuples())
         parts.append(f"{adj} post-hoc comparisons ({html.escape(res.posthoc['effect'].iloc[0])}"
                      f"): {pairs}.")

@@ -34,6 +34,7 @@ def test_report_contents(study, mm23):
     report = study / "report"
     html = (report / "index.html").read_text()
     assert "F(2, 22) = " in html and "data:image/png;base64," in html
+    assert "p &lt; .001" in html and "p < ." not in html  # sentences are HTML-escaped
     for name in ("figure4_means", "figure5_confusion"):
         assert (report / "figures" / f"{name}.png").stat().st_size > 10_000
         assert (report / "figures" / f"{name}.svg").exists()
