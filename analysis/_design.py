@@ -82,10 +82,6 @@ class Design:
         return len(self.between_cells)
 
     @property
-    def within_cells(self) -> list[tuple]:
-        return list(itertools.product(*self.within_levels))
-
-    @property
     def group_sizes(self) -> np.ndarray:
         return np.bincount(self.group, minlength=self.n_groups)
 

@@ -162,8 +162,7 @@ def anova_from_design(
     def hyp(term_ids: list[int]) -> np.ndarray:
         if not term_ids:
             return np.zeros((k, k))
-        rows = np.concatenate([np.arange(k_)[slices[t]] for t in term_ids
-                               for k_ in [C.shape[1]]])
+        rows = np.concatenate([np.arange(C.shape[1])[slices[t]] for t in term_ids])
         return _hypothesis_ssp(Cinv[rows], means, sizes)
 
     H = []

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 
 import numpy as np
@@ -13,16 +14,18 @@ from analysis._design import as_factor_list, build_design
 __all__ = ["shapiro_by_cell", "outliers_by_cell"]
 
 
-def _cells(data: pd.DataFrame, dv: str, subject: str, within, between) -> pd.DataFrame:
-    """Validated long data, one row per subject × cell (via the shared design checks)."""
-    factors = [*as_factor_list(between), *as_factor_list(within)]
+def _cells(data: pd.DataFrame, dv: str, subject: str, within, between):
+    """Yield (levels, subjects, values) per between × within cell, via the shared checks."""
     design = build_design(data, dv=dv, subject=subject, within=within, between=between)
-    rows = []
-    for i, subj in enumerate(design.subjects):
-        bcell = design.between_cells[design.group[i]]
-        for k, wcell in enumerate(design.within_cells):
-            rows.append((*bcell, *wcell, subj, design.Y[i, k]))
-    return pd.DataFrame(rows, columns=[*design.between, *design.within, subject, dv]), factors
+    subjects = np.asarray(design.subjects, dtype=object)
+    for g, bcell in enumerate(design.between_cells):
+        rows = design.group == g
+        for k, wcell in enumerate(itertools.product(*design.within_levels)):
+            yield (*bcell, *wcell), subjects[rows], design.Y[rows, k]
+
+
+def _factors(within, between) -> list[str]:
+    return [*as_factor_list(between), *as_factor_list(within)]
 
 
 def shapiro_by_cell(
@@ -45,16 +48,14 @@ def shapiro_by_cell(
     0  a  6  0.882  0.277    True
     1  b  6  0.866  0.212    True
     """
-    long, factors = _cells(data, dv, subject, within, between)
     rows = []
-    for key, part in long.groupby(factors, sort=False):
-        x = part[dv].to_numpy(dtype=float)
+    for levels, _, x in _cells(data, dv, subject, within, between):
         if len(x) >= 3 and np.ptp(x) > 0:
             w, p = stats.shapiro(x)
         else:
             w = p = np.nan
-        rows.append((*np.atleast_1d(key), len(x), float(w), float(p), bool(p > alpha)))
-    return pd.DataFrame(rows, columns=[*factors, "n", "W", "p", "normal"])
+        rows.append((*levels, len(x), float(w), float(p), bool(p > alpha)))
+    return pd.DataFrame(rows, columns=[*_factors(within, between), "n", "W", "p", "normal"])
 
 
 def outliers_by_cell(
@@ -67,19 +68,13 @@ def outliers_by_cell(
     flagged values: the factor levels, the subject, the value, ``is_outlier`` and
     ``is_extreme``. An empty frame means no outliers.
     """
-    long, factors = _cells(data, dv, subject, within, between)
     flagged = []
-    for _, part in long.groupby(factors, sort=False):
-        x = part[dv].to_numpy(dtype=float)
+    for levels, subjects, x in _cells(data, dv, subject, within, between):
         q1, q3 = np.percentile(x, [25, 75])
         iqr = q3 - q1
         out = (x < q1 - 1.5 * iqr) | (x > q3 + 1.5 * iqr)
         ext = (x < q1 - 3 * iqr) | (x > q3 + 3 * iqr)
-        sel = part.loc[out].copy()
-        sel["is_outlier"] = True
-        sel["is_extreme"] = ext[out]
-        flagged.append(sel)
-    cols = [*factors, subject, dv, "is_outlier", "is_extreme"]
-    if not flagged:
-        return pd.DataFrame(columns=cols)
-    return pd.concat(flagged, ignore_index=True)[cols]
+        flagged += [(*levels, s, v, True, bool(e))
+                    for s, v, e in zip(subjects[out], x[out], ext[out], strict=True)]
+    return pd.DataFrame(flagged, columns=[*_factors(within, between), subject, dv,
+                                          "is_outlier", "is_extreme"])

@@ -37,11 +37,13 @@ def save_figure(fig: plt.Figure, stem: Path) -> list[Path]:
 def figure_means(
     summary: pd.DataFrame, measures: Mapping[str, str], panels: Sequence[str],
     x_levels: Sequence[str], hue_levels: Sequence[str], hue_labels: Mapping[str, str],
-    panel_factor: str = "media", x: str = "character", hue: str = "method",
+    limits: Mapping[str, tuple[float, float]], panel_factor: str = "media",
+    x: str = "character", hue: str = "method",
 ) -> plt.Figure:
     """Figure 4: rows = panels (media), columns = measures; bars = mean, error bars = SD.
 
-    ``summary`` has columns panel_factor, measure, x, hue, mean, sd (participants' means).
+    ``summary`` has columns panel_factor, measure, x, hue, mean, sd (participants' means);
+    ``limits`` gives each measure's y range (0..1 for a proportion, the rating scale).
     """
     with plt.rc_context(_RC):
         fig, axes = plt.subplots(len(panels), len(measures), squeeze=False,
@@ -60,10 +62,7 @@ def figure_means(
                            color=METHOD_COLOURS.get(level), error_kw={"linewidth": 0.8})
                 ax.set_xticks(xs, [str(v).capitalize() for v in x_levels])
                 ax.set_title(f"({next(letters)}) {label} — {panel}", fontsize=9)
-                if measure == "recognition":
-                    ax.set_ylim(0, 1)
-                else:
-                    ax.set_ylim(1, 7)
+                ax.set_ylim(*limits[measure])
                 ax.grid(axis="y", linewidth=0.3, alpha=0.6)
         axes[0][0].legend(fontsize=7, frameon=False, loc="upper left")
         fig.tight_layout()

@@ -59,7 +59,7 @@ def _table_html(df: pd.DataFrame, digits: int = 3) -> str:
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
-def _sentences(res: AnovaResult, protocol, alpha: float) -> str:
+def _sentences(res: AnovaResult, alpha: float) -> str:
     """The paper's way of reporting: the method main effect, its post hocs, interactions."""
     t = res.table.set_index("effect")
     parts = []
@@ -103,13 +103,16 @@ def write_report(results: StudyResults, out_dir: str | Path, source: dict) -> Pa
         (tmp / "tables").mkdir()
         (tmp / "figures").mkdir()
         measure_labels = {k: m.label for k, m in plan.measures.items()}
+        limits = {k: (0.0, 1.0) if m.kind == "match" else
+                  (protocol.question(m.column).min, protocol.question(m.column).max)
+                  for k, m in plan.measures.items()}
         method_labels = {lv: protocol.factors["method"].labels.get(lv, {}).get("en", lv)
                          for lv in protocol.levels("method")} | {"human": "Human"}
         fig4 = figure_means(results.figure_summary, measure_labels,
                             panels=protocol.levels(kind_by),
                             x_levels=protocol.levels(plan.figure_x),
                             hue_levels=protocol.levels(plan.figure_hue),
-                            hue_labels=method_labels, panel_factor=kind_by,
+                            hue_labels=method_labels, limits=limits, panel_factor=kind_by,
                             x=plan.figure_x, hue=plan.figure_hue)
         save_figure(fig4, tmp / "figures" / "figure4_means")
         conf_cols = ["human", *protocol.levels("method")]
@@ -160,7 +163,7 @@ def write_report(results: StudyResults, out_dir: str | Path, source: dict) -> Pa
             sections.append(
                 f"<h3>{html.escape(res.title)} — {html.escape(measure_labels[res.measure])}"
                 f"{split_txt}"
-                f"</h3><p class='apa'>{_sentences(res, protocol, plan.alpha)}</p>"
+                f"</h3><p class='apa'>{_sentences(res, plan.alpha)}</p>"
                 f"{_table_html(shown)}"
                 + (_table_html(res.posthoc[["A", "B", "mean_diff", "SE", "t", "df", "p_unc",
                                             "p_adj", "ci_low", "ci_high"]])

@@ -146,11 +146,11 @@ def simulate_raw(
             except KeyError as exc:
                 raise ValueError(f"effects lack a mean for {media}/{exc.args[0]}") from None
 
-    root = np.random.SeedSequence(seed)
-    order_rng = np.random.default_rng(root.spawn(1)[0])
+    children = np.random.SeedSequence(seed).spawn(n_participants + 1)
+    order_rng = np.random.default_rng(children[0])
     assign = [cond_levels[i % len(cond_levels)] for i in range(n_participants)]
     order_rng.shuffle(assign)
-    streams = root.spawn(n_participants + 1)[1:]
+    streams = children[1:]
     start = dt.datetime(2026, 1, 5, 9, 0, tzinfo=dt.UTC)
     emo_index = {e: i for i, e in enumerate(emotions)}
     rows = []

@@ -15,6 +15,8 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from emostudy.manifest import stimulus_id
+
 __all__ = [
     "ProtocolError", "Protocol", "Factor", "Character", "TrialSet", "Question", "Trial",
     "AnalysisPlan", "AnovaSpec", "Measure", "load_protocol", "parse_protocol",
@@ -175,8 +177,6 @@ class Trial(BaseModel):
 
     @property
     def stimulus_id(self) -> str:
-        from emostudy.manifest import stimulus_id
-
         return stimulus_id(self.character, self.method, self.emotion, self.kind, self.actor)
 
 

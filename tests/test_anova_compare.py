@@ -77,7 +77,7 @@ def test_three_way_matches_statsmodels(seed):
     ours = rm_anova(df, "value", "subject", ["a", "b", "c"]).set_index("effect")
     theirs = AnovaRM(df, "value", "subject", within=["a", "b", "c"]).fit().anova_table
     for eff in theirs.index:
-        o = ours.loc[eff.replace(":", ":")]
+        o = ours.loc[eff]
         assert pytest.approx(theirs.loc[eff, "F Value"], rel=1e-9) == o.F
         assert o.p == pytest.approx(theirs.loc[eff, "Pr > F"], rel=1e-8, abs=1e-300)
         assert o.df2 == theirs.loc[eff, "Den DF"]
