@@ -39,3 +39,32 @@ def cell_means(
     keys = [subject, *between, *factors]
     out = part.groupby(keys, sort=False, observed=True)[measure].mean().reset_index()
     return out.rename(columns={measure: "value"})
+
+
+def wide_table(raw: pd.DataFrame, protocol: Protocol,
+               factors: Sequence[str] = ("method", "character", "emotion")) -> pd.DataFrame:
+    """One row per participant, one column per measure and cell, as SPSS and JASP expect.
+
+    Columns are ``{measure}_{method}_{character}_{emotion}`` (human trials appear as
+    ``..._human_human_...``); participants missing a cell get an empty value.
+
+    >>> from emostudy.protocol import load_protocol
+    >>> from analysis.simulate import simulate_raw
+    >>> p = load_protocol("protocols/mm23.yaml")
+    >>> wide = wide_table(simulate_raw(p, 2, seed=1), p)
+    >>> wide.shape, list(wide.columns[:3])
+    ((2, 275), ['participant_id', 'media', 'recognition_baseline_nova_neutral'])
+    """
+    scores = trial_scores(raw, protocol)
+    between = list(protocol.between_factors)
+    out = scores[["participant_id", *between]].drop_duplicates("participant_id")
+    out = out.set_index("participant_id")
+    rank = {f: {v: i for i, v in enumerate(("human", *protocol.levels(f)))} for f in factors}
+    for name in protocol.analysis.measures:
+        means = scores.groupby(["participant_id", *factors], sort=False)[name].mean()
+        wide = means.unstack(list(factors))
+        wide = wide[sorted(wide.columns, key=lambda c: tuple(
+            rank[f].get(v, len(rank[f])) for f, v in zip(factors, c, strict=True)))]
+        wide.columns = ["_".join([name, *map(str, c)]) for c in wide.columns]
+        out = out.join(wide)
+    return out.reset_index()

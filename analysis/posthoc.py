@@ -115,7 +115,8 @@ def pairwise_from_design(
         mean_a = np.einsum("pgk,gk->p", lam_a, means)
         mean_b = np.einsum("pgk,gk->p", lam_b, means)
         est = mean_a - mean_b
-        se = np.sqrt(np.einsum("pgk,kl,pgl,g->p", lam, sigma, lam, inv_n))
+        # A variance is ≥ 0; rounding can give -1e-17 when sigma is rank-deficient (small n).
+        se = np.sqrt(np.maximum(np.einsum("pgk,kl,pgl,g->p", lam, sigma, lam, inv_n), 0.0))
         with np.errstate(divide="ignore", invalid="ignore"):
             t = est / se
         p_unc = 2 * special.stdtr(df, -np.abs(t))

@@ -13,9 +13,13 @@ from emostudy.errors import UsageError
 from emostudy.manifest import ManifestError
 from emostudy.protocol import ProtocolError
 from emostudy.rawcsv import RawCsvError
+from stimuli_gen import cli as stimuli_cli
+from study_app import cli as app_cli
+from study_app.db import DatabaseMismatch
 
 # Errors that mean "your input is wrong": exit 2 with the message, no traceback.
-INPUT_ERRORS = (ProtocolError, RawCsvError, ManifestError, DesignError, FileNotFoundError)
+INPUT_ERRORS = (ProtocolError, RawCsvError, ManifestError, DesignError, FileNotFoundError,
+                DatabaseMismatch)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -23,6 +27,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"emostudy {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     analysis_cli.register(sub)
+    stimuli_cli.register(sub)
+    app_cli.register(sub)
     return parser
 
 

@@ -15,7 +15,7 @@ from emostudy._io import atomic_write_text
 from emostudy.protocol import EMOTIONS, METHODS, RESPONSES, ROLES, Protocol
 
 __all__ = ["RAW_COLUMNS", "CODEBOOK", "RawCsvError", "read_raw_csv", "validate_raw",
-           "write_raw_csv"]
+           "write_raw_csv", "raw_csv_text"]
 
 # column → (required, description). Order is the file's column order.
 CODEBOOK: dict[str, tuple[bool, str]] = {
@@ -149,9 +149,22 @@ def read_raw_csv(path: str | Path, protocol: Protocol | None = None) -> pd.DataF
     return validate_raw(df, protocol, source=str(path))
 
 
-def write_raw_csv(df: pd.DataFrame, path: str | Path) -> Path:
-    """Write the contract columns first (then any extra ones), atomically."""
+def _bool_text(v) -> str:
+    if isinstance(v, str):
+        return v
+    return "" if pd.isna(v) else "true" if v else "false"
+
+
+def raw_csv_text(df: pd.DataFrame) -> str:
+    """The CSV text: contract columns first, in order, then any extra ones."""
     extra = [c for c in df.columns if c not in RAW_COLUMNS]
     out = df[RAW_COLUMNS + extra].copy()
-    out["practice"] = out["practice"].map(lambda v: "true" if bool(v) else "false")
-    return atomic_write_text(path, out.to_csv(index=False, lineterminator="\n"))
+    for col in ("practice", "playback_error"):
+        if col in out:
+            out[col] = out[col].map(_bool_text)
+    return out.to_csv(index=False, lineterminator="\n")
+
+
+def write_raw_csv(df: pd.DataFrame, path: str | Path) -> Path:
+    """Write the contract columns first (then any extra ones), atomically."""
+    return atomic_write_text(path, raw_csv_text(df))

@@ -1,0 +1,188 @@
+"""The experimenter side: login, live dashboard, withdrawal with an audit trail, exports."""
+
+from __future__ import annotations
+
+import json
+from datetime import UTC, datetime, timedelta
+
+import sqlalchemy as sa
+from flask import (
+    Blueprint,
+    Response,
+    abort,
+    current_app,
+    g,
+    redirect,
+    render_template,
+    request,
+    session,
+    url_for,
+)
+from werkzeug.security import check_password_hash, generate_password_hash
+
+from study_app import db
+from study_app.export import raw_csv, wide_csv
+from study_app.participant import now_iso
+from study_app.security import login_required
+
+__all__ = ["bp", "add_user"]
+
+bp = Blueprint("admin", __name__, url_prefix="/admin")
+
+
+def _state():
+    return current_app.extensions["emostudy"]
+
+
+def add_user(engine: sa.Engine, name: str, password: str) -> None:
+    """Create an experimenter account (or reset its password); the password is hashed."""
+    if not name or len(name) > 64 or not name.replace("_", "").replace("-", "").isalnum():
+        raise ValueError(f"user name {name!r}: use 1-64 letters, digits, '-' or '_'")
+    if len(password) < 10:
+        raise ValueError("the password must have at least 10 characters")
+    pw_hash = generate_password_hash(password)
+    with engine.begin() as conn:
+        u = db.users.c
+        if conn.execute(sa.select(u.id).where(u.name == name)).first():
+            conn.execute(db.users.update().where(u.name == name).values(password_hash=pw_hash))
+            action = "reset-password"
+        else:
+            conn.execute(db.users.insert().values(name=name, password_hash=pw_hash,
+                                                  created_at=now_iso()))
+            action = "add-user"
+        _audit(conn, "cli", action, {"user": name})
+
+
+def _audit(conn, actor: str, action: str, detail: dict) -> None:
+    conn.execute(db.audit.insert().values(at=now_iso(), actor=actor, action=action,
+                                          detail=json.dumps(detail, sort_keys=True)))
+
+
+@bp.before_app_request
+def _load_user() -> None:
+    g.user = None
+    uid = session.get("user_id")
+    if isinstance(uid, int):
+        with db.reading(_state().engine) as conn:
+            g.user = conn.execute(sa.select(db.users).where(db.users.c.id == uid)).first()
+
+
+@bp.route("/login", methods=["GET", "POST"])
+def login():
+    error = None
+    if request.method == "POST":
+        name = request.form.get("name", "")
+        with db.reading(_state().engine) as conn:
+            user = conn.execute(sa.select(db.users).where(db.users.c.name == name)).first()
+        if user is None or not check_password_hash(user.password_hash,
+                                                   request.form.get("password", "")):
+            error = "Unknown user name or wrong password."
+        else:
+            session.clear()
+            session["user_id"] = user.id
+            target = request.args.get("next", "")
+            # Only our own admin pages, never another host.
+            if not target.startswith("/admin/") or target.startswith("//"):
+                target = url_for(".dashboard")
+            return redirect(target)
+    with db.reading(_state().engine) as conn:
+        has_users = conn.execute(sa.select(sa.func.count()).select_from(db.users)).scalar()
+    return render_template("admin_login.html", error=error, has_users=has_users), \
+        401 if error else 200
+
+
+@bp.post("/logout")
+def logout():
+    session.pop("user_id", None)
+    return redirect(url_for(".login"))
+
+
+def overview() -> dict:
+    """Participants with state and progress, and the live balance of conditions."""
+    st = _state()
+    p = db.participants.c
+    stale = now_iso(datetime.now(UTC) - timedelta(
+        minutes=st.protocol.assignment.stale_after_minutes))
+    with db.reading(st.engine) as conn:
+        rows = conn.execute(sa.select(p.code, p.state, p.condition, p.language, p.next_index,
+                                      p.n_trials, p.created_at, p.last_seen_at,
+                                      p.completed_at, p.completion_code)
+                            .order_by(p.id)).mappings().all()
+        n_responses = conn.execute(sa.select(sa.func.count())
+                                   .select_from(db.responses)).scalar()
+    people = []
+    balance = {lv: {"active": 0, "stale": 0, "completed": 0, "withdrawn": 0}
+               for lv in st.protocol.levels(st.condition_factor)}
+    for r in rows:
+        state = r["state"]
+        if state == "active" and r["last_seen_at"] < stale:
+            state = "stale"
+        if r["condition"] in balance and state in balance[r["condition"]]:
+            balance[r["condition"]][state] += 1
+        people.append({**r, "state": state,
+                       "answered": r["next_index"], "total": r["n_trials"]})
+    return {"participants": people, "balance": balance, "responses": n_responses,
+            "declined": sum(r["state"] == "declined" for r in rows),
+            "stale_after_minutes": st.protocol.assignment.stale_after_minutes,
+            "stimuli_problem": st.stimuli.problem}
+
+
+@bp.get("/")
+@login_required
+def dashboard():
+    return render_template("admin_dashboard.html", data=overview())
+
+
+@bp.get("/participants.json")
+@login_required
+def participants_json():
+    return overview()
+
+
+@bp.post("/participants/<code>/withdraw")
+@login_required
+def withdraw(code: str):
+    """Remove a participant's responses; the audit log keeps who, when and how many."""
+    st = _state()
+    p = db.participants.c
+    with st.engine.begin() as conn:
+        row = conn.execute(sa.select(db.participants).where(p.code == code)).first()
+        if row is None:
+            abort(404, description=f"no participant {code!r}")
+        if row.state == "withdrawn":
+            abort(409, description=f"participant {code} is already withdrawn")
+        n = conn.execute(db.responses.delete()
+                         .where(db.responses.c.participant_id == row.id)).rowcount
+        conn.execute(db.participants.update().where(p.id == row.id)
+                     .values(state="withdrawn", last_seen_at=now_iso()))
+        _audit(conn, g.user.name, "withdraw",
+               {"participant": code, "responses_removed": n, "previous_state": row.state,
+                "reason": request.form.get("reason", "")[:500]})
+    return redirect(url_for(".dashboard"))
+
+
+@bp.get("/audit.json")
+@login_required
+def audit_json():
+    with db.reading(_state().engine) as conn:
+        rows = conn.execute(sa.select(db.audit).order_by(db.audit.c.id)).mappings().all()
+    return {"audit": [{**r, "detail": json.loads(r["detail"])} for r in rows]}
+
+
+def _csv(text: str, name: str) -> Response:
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
+    protocol = _state().protocol
+    return Response(text, mimetype="text/csv", headers={
+        "Content-Disposition": f'attachment; filename="{protocol.id}-{name}-{stamp}.csv"'})
+
+
+@bp.get("/export/raw.csv")
+@login_required
+def export_raw():
+    return _csv(raw_csv(_state().engine, _state().protocol), "raw")
+
+
+@bp.get("/export/wide.csv")
+@login_required
+def export_wide():
+    return _csv(wide_csv(_state().engine, _state().protocol), "wide")

@@ -1,0 +1,298 @@
+"""Bots that take the study over HTTP as a browser does (as oTree's bots play a game).
+
+Each bot reads the pages, follows the links, posts the consent and every trial's form with its
+CSRF token, fetches each stimulus' bytes and lets a *policy* decide the answers. A policy sees
+only what a participant sees: the trial as the page describes it (kind, practice, options) and
+the stimulus bytes, never the manifest id, method or intended emotion.
+
+A policy is any object with ``answer(view, stimulus, rng) -> dict`` giving the three answers
+and ``rt_ms``. ``--policy FILE`` loads a Python file that defines ``answer`` (or ``make_policy``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import http.client
+import importlib.util
+import json
+import random
+import time
+import urllib.parse
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from html.parser import HTMLParser
+from pathlib import Path
+from typing import Any, Protocol
+
+__all__ = ["TrialView", "RandomPolicy", "load_policy", "Bot", "BotResult", "run_bots",
+           "BotError"]
+
+
+class BotError(RuntimeError):
+    """The app answered something a participant's browser could not continue from."""
+
+
+@dataclass(frozen=True)
+class TrialView:
+    """What the trial page shows: no stimulus id, method, character or intended emotion."""
+
+    index: int
+    measured: int
+    practice: bool
+    kind: str
+    width: int
+    height: int
+    options: dict[str, tuple[str, ...]]   # question → allowed values, as on the page
+
+
+class Policy(Protocol):
+    def answer(self, view: TrialView, stimulus: bytes, rng: random.Random) -> dict[str, Any]: ...
+
+
+class RandomPolicy:
+    """Uniform answers and log-normal response times (a dry run's null participant)."""
+
+    def answer(self, view: TrialView, stimulus: bytes, rng: random.Random) -> dict[str, Any]:
+        out: dict[str, Any] = {q: rng.choice(vals) for q, vals in view.options.items()}
+        out["rt_ms"] = round(rng.lognormvariate(7.4, 0.35), 1)   # median ≈ 1.6 s
+        return out
+
+
+class _FunctionPolicy:
+    def __init__(self, fn: Callable):
+        self._fn = fn
+
+    def answer(self, view, stimulus, rng):
+        return self._fn(view, stimulus, rng)
+
+
+def load_policy(spec: str, seed: int = 0) -> Policy:
+    """``random`` or a Python file defining ``answer(view, stimulus, rng)`` or
+    ``make_policy(seed)``."""
+    if spec == "random":
+        return RandomPolicy()
+    path = Path(spec)
+    if not path.is_file():
+        raise FileNotFoundError(f"--policy {spec}: neither 'random' nor a Python file")
+    mod_spec = importlib.util.spec_from_file_location(f"emostudy_policy_{path.stem}", path)
+    module = importlib.util.module_from_spec(mod_spec)
+    mod_spec.loader.exec_module(module)
+    if hasattr(module, "make_policy"):
+        return module.make_policy(seed)
+    if hasattr(module, "answer"):
+        return _FunctionPolicy(module.answer)
+    raise ValueError(f"--policy {spec}: the file defines neither answer() nor make_policy()")
+
+
+class _Page(HTMLParser):
+    """The parts of a page a bot acts on: links by id, form fields, the trial's JSON."""
+
+    def __init__(self, html: str):
+        super().__init__()
+        self.links: dict[str, str] = {}
+        self.hidden: dict[str, str] = {}
+        self.options: dict[str, list[str]] = {}
+        self.trial: dict | None = None
+        self.ids: dict[str, str] = {}
+        self._in: str | None = None
+        self._text: list[str] = []
+        self.feed(html)
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if tag == "a" and a.get("id") and a.get("href"):
+            self.links[a["id"]] = a["href"]
+        if tag == "input":
+            if a.get("type") == "hidden" and a.get("name"):
+                self.hidden.setdefault(a["name"], a.get("value") or "")
+            elif a.get("type") == "radio":
+                self.options.setdefault(a["name"], []).append(a["value"])
+        if a.get("id") in ("trial-data", "completion-code"):
+            self._in, self._text = a["id"], []
+
+    def handle_data(self, data):
+        if self._in:
+            self._text.append(data)
+
+    def handle_endtag(self, tag):
+        if self._in and tag in ("script", "p"):
+            text = "".join(self._text).strip()
+            if self._in == "trial-data":
+                self.trial = json.loads(text)
+            else:
+                self.ids[self._in] = text
+            self._in = None
+
+
+@dataclass
+class BotResult:
+    number: int
+    completion_code: str | None = None
+    acknowledged: list[int] = field(default_factory=list)   # trial indexes the server stored
+    submit_ms: list[float] = field(default_factory=list)    # POST round trips
+    retries: int = 0
+    error: str | None = None
+
+
+class _Client:
+    """One browser's HTTP: a keep-alive connection, cookies, redirects, patient retries."""
+
+    def __init__(self, base: str, timeout: float, patience: float):
+        u = urllib.parse.urlsplit(base)
+        if u.scheme != "http" or not u.hostname:
+            raise ValueError(f"--url {base}: give http://HOST:PORT")
+        self.host, self.port = u.hostname, u.port or 80
+        self.timeout, self.patience = timeout, patience
+        self.cookies: dict[str, str] = {}
+        self.conn: http.client.HTTPConnection | None = None
+        self.retries = 0
+
+    def _once(self, method: str, path: str, body: bytes | None, headers: dict) -> tuple:
+        if self.conn is None:
+            self.conn = http.client.HTTPConnection(self.host, self.port, timeout=self.timeout)
+        h = {"User-Agent": "emostudy-bot", **headers}
+        if self.cookies:
+            h["Cookie"] = "; ".join(f"{k}={v}" for k, v in self.cookies.items())
+        self.conn.request(method, path, body=body, headers=h)
+        resp = self.conn.getresponse()
+        data = resp.read()
+        for value in resp.headers.get_all("Set-Cookie") or []:
+            name, _, rest = value.partition("=")
+            self.cookies[name.strip()] = rest.split(";", 1)[0]
+        if resp.headers.get("Connection", "").lower() == "close":
+            self.close()
+        return resp.status, resp.headers, data
+
+    def request(self, method: str, path: str, form: dict | None = None,
+                headers: dict | None = None) -> tuple[int, Any, bytes]:
+        """Send, resending the same request while the server is unreachable or 5xx."""
+        body = urllib.parse.urlencode(form).encode() if form is not None else None
+        hdrs = dict(headers or {})
+        if body is not None:
+            hdrs["Content-Type"] = "application/x-www-form-urlencoded"
+        deadline = time.monotonic() + self.patience
+        delay = 0.1
+        while True:
+            try:
+                status, resp_headers, data = self._once(method, path, body, hdrs)
+                if status < 500:
+                    break
+            except (OSError, http.client.HTTPException):
+                self.close()
+            if time.monotonic() > deadline:
+                raise BotError(f"{method} {path}: no answer for {self.patience:.0f} s")
+            self.retries += 1
+            time.sleep(delay)
+            delay = min(delay * 2, 1.0)
+        if status in (301, 302, 303, 307) and resp_headers.get("Location"):
+            loc = urllib.parse.urlsplit(resp_headers["Location"])
+            target = loc.path + (f"?{loc.query}" if loc.query else "")
+            return self.request("GET", target)
+        return status, resp_headers, data
+
+    def page(self, path: str) -> _Page:
+        status, _, data = self.request("GET", path)
+        if status != 200:
+            raise BotError(f"GET {path}: HTTP {status}: {data[:200]!r}")
+        return _Page(data.decode("utf-8"))
+
+    def close(self) -> None:
+        if self.conn is not None:
+            self.conn.close()
+            self.conn = None
+
+
+class Bot:
+    """One participant, from the welcome page to the completion code."""
+
+    def __init__(self, url: str, policy: Policy, seed: int, number: int = 0,
+                 think_s: tuple[float, float] = (0.0, 0.0), timeout: float = 10.0,
+                 patience: float = 60.0, stop_after: int | None = None):
+        self.client = _Client(url, timeout, patience)
+        self.policy, self.number, self.think_s = policy, number, think_s
+        self.rng = random.Random(seed)
+        self.stop_after = stop_after  # leave after this many trials (to test resuming)
+
+    def run(self) -> BotResult:
+        res = BotResult(self.number)
+        try:
+            self._run(res)
+        except (BotError, OSError, ValueError) as exc:
+            res.error = str(exc)
+        finally:
+            res.retries = self.client.retries
+            self.client.close()
+        return res
+
+    def _run(self, res: BotResult) -> None:
+        c = self.client
+        welcome = c.page("/")
+        if "continue" in welcome.links:
+            page = c.page(welcome.links["continue"])
+        else:
+            info = c.page(welcome.links["start"])
+            consent = c.page(info.links["next"])
+            status, _, data = c.request("POST", "/consent", {
+                "csrf_token": consent.hidden["csrf_token"], "decision": "agree"})
+            if status != 200:
+                raise BotError(f"POST /consent: HTTP {status}: {data[:200]!r}")
+            page = c.page(_Page(data.decode()).links["begin"])
+        if page.trial is None:
+            raise BotError("the trial page carries no trial")
+        token, trial = page.hidden["csrf_token"], page.trial
+        options = {q: tuple(v) for q, v in page.options.items()}
+        answered = 0
+        while trial is not None:
+            if self.stop_after is not None and answered >= self.stop_after:
+                return
+            status, _, stimulus = c.request("GET", trial["src"])
+            if status != 200:
+                raise BotError(f"GET stimulus of trial {trial['index']}: HTTP {status}")
+            view = TrialView(trial["index"], trial["measured"], trial["practice"],
+                             trial["kind"], trial["width"], trial["height"], options)
+            ans = self.policy.answer(view, stimulus, self.rng)
+            if self.think_s[1] > 0:
+                time.sleep(self.rng.uniform(*self.think_s))
+            form = {"csrf_token": token, "trial_index": trial["index"],
+                    "playback_events": "", "playback_error": "false", **ans}
+            t0 = time.perf_counter()
+            status, _, data = c.request("POST", "/trial", form,
+                                        {"Accept": "application/json"})
+            res.submit_ms.append((time.perf_counter() - t0) * 1000)
+            if status != 200:
+                raise BotError(f"POST /trial {trial['index']}: HTTP {status}: {data[:200]!r}")
+            ack = json.loads(data)
+            res.acknowledged.append(trial["index"])
+            answered += 1
+            trial = None if ack["done"] else ack["next"]
+            if ack["done"]:
+                done = c.page(urllib.parse.urlsplit(ack["done_url"]).path)
+                res.completion_code = done.ids.get("completion-code")
+
+
+def bot_seed(seed: int, number: int) -> int:
+    return int.from_bytes(hashlib.sha256(f"bot:{seed}:{number}".encode()).digest()[:6], "big")
+
+
+def run_bots(url: str, n: int, seed: int, policy: Policy | None = None,
+             concurrency: int | None = None, think_s: tuple[float, float] = (0.0, 0.0),
+             progress: bool = False, **bot_args: Any) -> list[BotResult]:
+    """Run ``n`` bots against ``url``, ``concurrency`` at a time (default: all at once)."""
+    policy = policy or RandomPolicy()
+    workers = max(1, min(concurrency or n, n))
+    results: list[BotResult] = []
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=n, desc="bots", unit="participant")
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        futures = [pool.submit(Bot(url, policy, bot_seed(seed, i), i, think_s,
+                                   **bot_args).run) for i in range(n)]
+        for fut in as_completed(futures):
+            results.append(fut.result())
+            if bar is not None:
+                bar.update(1)
+    if bar is not None:
+        bar.close()
+    return sorted(results, key=lambda r: r.number)

@@ -1,0 +1,130 @@
+"""Subcommands of the study app: serve, admin, export, bots."""
+
+from __future__ import annotations
+
+import argparse
+import getpass
+import os
+import sys
+from pathlib import Path
+
+from emostudy._io import atomic_write_text
+from emostudy.errors import UsageError
+
+__all__ = ["register"]
+
+
+def _database_url(args: argparse.Namespace) -> str:
+    from study_app import db
+
+    url = args.database or os.environ.get("EMOSTUDY_DATABASE_URL")
+    return url or db.default_url(Path(args.instance).resolve())
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    from study_app import create_app
+    from study_app.server import serve
+
+    app = create_app(args.protocol, args.stimuli, database_url=_database_url(args),
+                     instance_path=args.instance, seed=args.seed)
+    store = app.extensions["emostudy"].stimuli
+    if not store.ready:
+        print(f"warning: sessions cannot start: {store.problem}", file=sys.stderr)
+    print(f"emostudy: serving {app.extensions['emostudy'].protocol.id} on "
+          f"http://{args.host}:{args.port}/ (experimenters: /admin/)", flush=True)
+    serve(app, args.host, args.port, threads=args.threads)
+    return 0
+
+
+def cmd_add_user(args: argparse.Namespace) -> int:
+    from study_app import db
+    from study_app.admin import add_user
+
+    if args.password_stdin:
+        password = sys.stdin.readline().rstrip("\n")
+    else:
+        password = getpass.getpass(f"password for {args.name}: ")
+        if getpass.getpass("again: ") != password:
+            raise UsageError("the two passwords differ")
+    engine = db.make_engine(_database_url(args))
+    db.metadata.create_all(engine)
+    try:
+        add_user(engine, args.name, password)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    print(f"experimenter {args.name!r} can now log in at /admin/")
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from emostudy.protocol import load_protocol
+    from study_app import db
+    from study_app.export import raw_csv, wide_csv
+
+    protocol = load_protocol(args.protocol) if args.protocol else None
+    engine = db.make_engine(_database_url(args))
+    if args.wide and protocol is None:
+        raise UsageError("--wide needs --protocol (its measures define the columns)")
+    text = wide_csv(engine, protocol) if args.wide else raw_csv(engine, protocol)
+    atomic_write_text(args.out, text)
+    print(f"wrote {text.count(chr(10)) - 1} rows to {args.out}")
+    return 0
+
+
+def cmd_bots(args: argparse.Namespace) -> int:
+    from study_app.bots import load_policy, run_bots
+
+    policy = load_policy(args.policy, args.seed)
+    results = run_bots(args.url, args.n, args.seed, policy, concurrency=args.concurrency,
+                       think_s=(0.0, args.think), progress=True)
+    failed = [r for r in results if r.error]
+    n_ack = sum(len(r.acknowledged) for r in results)
+    print(f"{len(results) - len(failed)} of {len(results)} bots completed; "
+          f"{n_ack} answers acknowledged")
+    for r in failed:
+        print(f"bot {r.number}: {r.error}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    def instance(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--instance", default=os.environ.get("EMOSTUDY_INSTANCE", "instance"),
+                       help="folder for the SQLite database and the secret key")
+        p.add_argument("--database", help="SQLAlchemy URL (default: EMOSTUDY_DATABASE_URL, "
+                                          "else SQLite in the instance folder)")
+
+    p = sub.add_parser("serve", help="run the study's lab sessions (waitress WSGI server)")
+    p.add_argument("--protocol", required=True)
+    p.add_argument("--stimuli", help="built stimulus folder with manifest.json")
+    p.add_argument("--host", default="127.0.0.1")
+    p.add_argument("--port", type=int, default=5000)
+    p.add_argument("--threads", type=int, default=16)
+    p.add_argument("--seed", type=int, default=0, help="study seed for trial orders")
+    instance(p)
+    p.set_defaults(func=cmd_serve)
+
+    p = sub.add_parser("admin", help="experimenter accounts")
+    asub = p.add_subparsers(dest="admin_command", required=True, metavar="ACTION")
+    q = asub.add_parser("add-user", help="add an experimenter (or reset their password)")
+    q.add_argument("name")
+    q.add_argument("--password-stdin", action="store_true",
+                   help="read the password from standard input (for scripts)")
+    instance(q)
+    q.set_defaults(func=cmd_add_user)
+
+    p = sub.add_parser("export", help="the raw trial CSV (or the wide CSV) from a database")
+    p.add_argument("--out", required=True)
+    p.add_argument("--protocol", help="check the export against this protocol")
+    p.add_argument("--wide", action="store_true", help="one row per participant instead")
+    instance(p)
+    p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser("bots", help="simulated participants that take the study over HTTP")
+    p.add_argument("--url", default="http://127.0.0.1:5000")
+    p.add_argument("--n", type=int, default=24)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--policy", default="random", help="random, or a Python file (see "
+                                                      "study_app/bots.py)")
+    p.add_argument("--concurrency", type=int, help="bots at a time (default: all)")
+    p.add_argument("--think", type=float, default=0.0, help="max seconds of thought per trial")
+    p.set_defaults(func=cmd_bots)

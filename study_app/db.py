@@ -1,0 +1,158 @@
+"""The study database: tables, engine and transactions (SQLAlchemy Core).
+
+SQLite (WAL, default) or PostgreSQL (``EMOSTUDY_DATABASE_URL``). Every write is one
+transaction committed before the app answers, so an acknowledged response is on disk.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import sqlalchemy as sa
+from sqlalchemy.engine import Connection, Engine
+
+__all__ = ["metadata", "users", "participants", "responses", "audit", "make_engine",
+           "study", "init_db", "default_url", "reading", "lock_for_assignment",
+           "study_info", "DatabaseMismatch"]
+
+metadata = sa.MetaData()
+
+users = sa.Table(
+    "users", metadata,
+    sa.Column("id", sa.Integer, primary_key=True),
+    sa.Column("name", sa.String(64), nullable=False, unique=True),
+    sa.Column("password_hash", sa.String(256), nullable=False),
+    sa.Column("created_at", sa.String(32), nullable=False),
+)
+
+participants = sa.Table(
+    "participants", metadata,
+    sa.Column("id", sa.Integer, primary_key=True),
+    sa.Column("code", sa.String(32), nullable=False, unique=True),    # participant_id in CSV
+    sa.Column("token", sa.String(64), nullable=False, unique=True),   # secret, in the cookie
+    # consented → active → completed; or declined; or withdrawn (by the experimenter)
+    sa.Column("state", sa.String(16), nullable=False),
+    sa.Column("condition", sa.String(32)),
+    sa.Column("language", sa.String(8), nullable=False),
+    sa.Column("seed", sa.BigInteger),
+    sa.Column("trial_order", sa.Text),          # JSON list of stimulus ids, practice first
+    sa.Column("n_trials", sa.Integer, nullable=False, default=0),
+    sa.Column("next_index", sa.Integer, nullable=False, default=0),
+    sa.Column("presented_at", sa.String(32)),   # when trial next_index was last served
+    sa.Column("consent_version", sa.String(64)),
+    sa.Column("consent_at", sa.String(32)),
+    sa.Column("created_at", sa.String(32), nullable=False),
+    sa.Column("last_seen_at", sa.String(32), nullable=False),
+    sa.Column("completed_at", sa.String(32)),
+    sa.Column("completion_code", sa.String(32)),
+    sa.Index("ix_participants_state_condition", "state", "condition"),
+)
+
+responses = sa.Table(
+    "responses", metadata,
+    sa.Column("id", sa.Integer, primary_key=True),
+    sa.Column("participant_id", sa.Integer, sa.ForeignKey("participants.id"), nullable=False),
+    sa.Column("trial_index", sa.Integer, nullable=False),
+    sa.Column("stimulus_id", sa.String(128), nullable=False),
+    sa.Column("practice", sa.Boolean, nullable=False),
+    # The stimulus' levels, copied from the protocol when stored, so an export needs no lookup.
+    sa.Column("role", sa.String(16), nullable=False),
+    sa.Column("character", sa.String(64), nullable=False),
+    sa.Column("method", sa.String(32), nullable=False),
+    sa.Column("emotion", sa.String(32), nullable=False),
+    sa.Column("actor", sa.String(8), nullable=False),
+    sa.Column("kind", sa.String(8), nullable=False),
+    sa.Column("response_expression", sa.String(32), nullable=False),
+    sa.Column("intensity", sa.Integer, nullable=False),
+    sa.Column("appeal", sa.Integer, nullable=False),
+    sa.Column("rt_ms", sa.Float, nullable=False),
+    sa.Column("presented_at", sa.String(32), nullable=False),
+    sa.Column("answered_at", sa.String(32), nullable=False),
+    sa.Column("video_started_ms", sa.Float),
+    sa.Column("playback_events", sa.Text),
+    sa.Column("playback_error", sa.Boolean, nullable=False, default=False),
+    # A double submit (double click, resend after a time-out) hits this and stores once.
+    sa.UniqueConstraint("participant_id", "trial_index", name="uq_response_trial"),
+)
+
+# One row per key: the protocol this database belongs to (id, version, condition factor).
+study = sa.Table(
+    "study", metadata,
+    sa.Column("key", sa.String(64), primary_key=True),
+    sa.Column("value", sa.Text, nullable=False),
+)
+
+audit = sa.Table(
+    "audit", metadata,
+    sa.Column("id", sa.Integer, primary_key=True),
+    sa.Column("at", sa.String(32), nullable=False),
+    sa.Column("actor", sa.String(64), nullable=False),
+    sa.Column("action", sa.String(32), nullable=False),
+    sa.Column("detail", sa.Text, nullable=False),
+)
+
+
+def default_url(instance_path: str | Path) -> str:
+    return f"sqlite:///{Path(instance_path) / 'emostudy.sqlite'}"
+
+
+def make_engine(url: str) -> Engine:
+    """An engine for ``url``; SQLite gets WAL, full fsync and write-locking transactions."""
+    if not url.startswith("sqlite"):
+        return sa.create_engine(url, pool_size=10, max_overflow=20, pool_pre_ping=True)
+    engine = sa.create_engine(url, connect_args={"timeout": 30, "check_same_thread": False})
+
+    @sa.event.listens_for(engine, "connect")
+    def _pragmas(dbapi_conn, _record) -> None:
+        dbapi_conn.isolation_level = None  # we issue BEGIN ourselves, below
+        cur = dbapi_conn.cursor()
+        cur.execute("PRAGMA journal_mode=WAL")
+        cur.execute("PRAGMA synchronous=FULL")   # a commit survives power loss, not just a crash
+        cur.execute("PRAGMA foreign_keys=ON")
+        cur.execute("PRAGMA busy_timeout=30000")
+        cur.close()
+
+    @sa.event.listens_for(engine, "begin")
+    def _begin(conn: Connection) -> None:
+        # IMMEDIATE takes the write lock at the start, so read-then-write transactions
+        # (assignment, submit) cannot interleave; reads (see `reading`) do not block.
+        readonly = conn.get_execution_options().get("emostudy_readonly")
+        conn.exec_driver_sql("BEGIN" if readonly else "BEGIN IMMEDIATE")
+
+    return engine
+
+
+def reading(engine: Engine) -> Connection:
+    """A connection for reads only: ``with reading(engine) as conn: ...``."""
+    return engine.connect().execution_options(emostudy_readonly=True)
+
+
+def init_db(engine: Engine, protocol) -> None:
+    """Create the tables; a database belongs to one protocol id and version."""
+    metadata.create_all(engine)
+    want = {"protocol_id": protocol.id, "protocol_version": protocol.version,
+            "condition_factor": protocol.stimulus_kind_by}
+    with engine.begin() as conn:
+        have = dict(conn.execute(sa.select(study.c.key, study.c.value)).all())
+        if not have:
+            conn.execute(study.insert(), [{"key": k, "value": v} for k, v in want.items()])
+        elif have != want:
+            raise DatabaseMismatch(
+                f"{engine.url.render_as_string(hide_password=True)}: this database holds "
+                f"protocol {have.get('protocol_id')} {have.get('protocol_version')}, not "
+                f"{protocol.id} {protocol.version}; use another database (--database) or "
+                "instance folder for another protocol or version")
+
+
+def study_info(conn: Connection) -> dict[str, str]:
+    return dict(conn.execute(sa.select(study.c.key, study.c.value)).all())
+
+
+class DatabaseMismatch(ValueError):
+    """The database was made for another protocol or version."""
+
+
+def lock_for_assignment(conn: Connection) -> None:
+    """Serialise balanced assignment across workers (SQLite: BEGIN IMMEDIATE already does)."""
+    if conn.dialect.name == "postgresql":
+        conn.execute(sa.text("SELECT pg_advisory_xact_lock(4242)"))

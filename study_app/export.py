@@ -1,0 +1,61 @@
+"""From the database to the raw trial CSV contract (and the wide per-participant table)."""
+
+from __future__ import annotations
+
+import pandas as pd
+import sqlalchemy as sa
+from sqlalchemy.engine import Engine
+
+from emostudy.rawcsv import CODEBOOK, raw_csv_text, validate_raw
+from study_app import db
+
+__all__ = ["raw_frame", "raw_csv", "wide_csv"]
+
+EXPORT_COLUMNS = list(CODEBOOK)
+
+
+def raw_frame(engine: Engine) -> pd.DataFrame:
+    """Every stored response of participants not withdrawn, as contract columns (text).
+
+    Practice rows are included and flagged (``practice = true``); analysis skips them.
+    """
+    p, r = db.participants.c, db.responses.c
+    query = (sa.select(p.code.label("participant_id"), p.condition.label("media"),
+                       r.trial_index, r.practice, r.stimulus_id, r.character, r.role,
+                       r.method, r.emotion, r.response_expression, r.intensity, r.appeal,
+                       r.rt_ms, r.presented_at, r.answered_at, r.actor, r.kind,
+                       r.video_started_ms, r.playback_events, r.playback_error,
+                       p.language)
+             .select_from(db.responses.join(db.participants))
+             .where(p.state != "withdrawn")
+             .order_by(p.id, r.trial_index))
+    with db.reading(engine) as conn:
+        info = db.study_info(conn)
+        rows = conn.execute(query).mappings().all()
+    df = pd.DataFrame(rows, columns=[c for c in EXPORT_COLUMNS
+                                     if c not in ("protocol_id", "protocol_version")])
+    df["protocol_id"] = info["protocol_id"]
+    df["protocol_version"] = info["protocol_version"]
+    df["rt_ms"] = df["rt_ms"].map(lambda v: f"{v:g}")
+    df["video_started_ms"] = df["video_started_ms"].map(lambda v: "" if pd.isna(v) else f"{v:g}")
+    df["playback_events"] = df["playback_events"].fillna("")
+    return df[EXPORT_COLUMNS]
+
+
+def raw_csv(engine: Engine, protocol=None) -> str:
+    """The raw trial CSV text, checked against the contract before it leaves."""
+    df = raw_frame(engine)
+    if not df.empty:
+        validate_raw(df.astype(str), protocol, source="export")
+    return raw_csv_text(df)
+
+
+def wide_csv(engine: Engine, protocol) -> str:
+    """One row per participant, one column per measure × cell (for SPSS/JASP)."""
+    from analysis.measures import wide_table  # analysis reads the raw table, never the db
+
+    df = raw_frame(engine)
+    if df.empty:
+        return "participant_id,media\n"
+    raw = validate_raw(df.astype(str), protocol, source="export")
+    return wide_table(raw, protocol).to_csv(index=False, lineterminator="\n")

@@ -1,0 +1,327 @@
+"""The participant's flow: welcome → information → consent → assignment → instructions →
+practice → trials → completion code. Each answer is committed before the next trial is shown.
+"""
+
+from __future__ import annotations
+
+import json
+import secrets
+from datetime import UTC, datetime, timedelta
+from typing import Any
+
+import sqlalchemy as sa
+from flask import (
+    Blueprint,
+    abort,
+    current_app,
+    g,
+    jsonify,
+    redirect,
+    render_template,
+    request,
+    session,
+    url_for,
+)
+from sqlalchemy.engine import Connection, Row
+
+from study_app import db
+from study_app.design import choose_condition, participant_seed, trial_order
+from study_app.texts import ui
+
+__all__ = ["bp", "current_participant", "now_iso", "parse_answer", "AnswerError"]
+
+bp = Blueprint("participant", __name__)
+_MAX_EVENTS_CHARS = 4000
+
+
+def _state():
+    return current_app.extensions["emostudy"]
+
+
+def now_iso(t: datetime | None = None) -> str:
+    """UTC, fixed width, so that stored times also sort as text."""
+    return (t or datetime.now(UTC)).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
+def _lang() -> str:
+    langs = _state().protocol.languages
+    return session.get("lang") if session.get("lang") in langs else langs[0]
+
+
+@bp.app_context_processor
+def _inject() -> dict[str, Any]:
+    lang = _lang()
+    langs = _state().protocol.languages
+
+    def local(text: dict[str, str]) -> str:
+        return text.get(lang) or next(iter(text.values()))
+
+    other = next((x for x in langs if x != lang), None)
+    return {"t": ui(lang), "lang": lang, "other_lang": other, "local": local,
+            "protocol": _state().protocol}
+
+
+def current_participant() -> Row | None:
+    """The participant of this browser's cookie, or None; cached for the request."""
+    if "participant" not in g:
+        token = session.get("ptoken")
+        row = None
+        if isinstance(token, str):
+            with db.reading(_state().engine) as conn:
+                row = conn.execute(sa.select(db.participants)
+                                   .where(db.participants.c.token == token)).first()
+        g.participant = row
+        g.participant_order = set(json.loads(row.trial_order)) \
+            if row is not None and row.trial_order else set()
+    return g.participant
+
+
+@bp.get("/")
+def welcome():
+    lang = request.args.get("lang")
+    if lang is not None:
+        if lang not in _state().protocol.languages:
+            abort(400, description=f"unknown language {lang!r}; this study offers "
+                                   f"{list(_state().protocol.languages)}")
+        session["lang"] = lang
+        return redirect(url_for(".welcome"))
+    p = current_participant()
+    resumable = p is not None and p.state == "active"
+    return render_template("welcome.html", resumable=resumable,
+                           ready=_state().stimuli.ready)
+
+
+@bp.get("/info")
+def info():
+    return render_template("info.html")
+
+
+@bp.get("/consent")
+def consent():
+    if not _state().stimuli.ready:
+        return render_template("closed.html"), 503
+    p = current_participant()
+    if p is not None and p.state in ("active", "completed"):
+        return redirect(url_for(".trial"))
+    return render_template("consent.html")
+
+
+@bp.post("/consent")
+def consent_post():
+    st = _state()
+    if not st.stimuli.ready:
+        return render_template("closed.html"), 503
+    p = current_participant()
+    if p is not None and p.state in ("active", "completed"):
+        return redirect(url_for(".trial"))  # a second click on "I agree" assigns nothing new
+    decision = request.form.get("decision")
+    if decision not in ("agree", "decline"):
+        abort(400, description="field 'decision' must be 'agree' or 'decline'")
+    token = secrets.token_urlsafe(32)
+    with st.engine.begin() as conn:
+        if decision == "decline":
+            _insert_participant(conn, token, state="declined")
+        else:
+            _start_session(conn, token)
+    session.permanent = True
+    session["ptoken"] = token
+    return redirect(url_for(".declined" if decision == "decline" else ".instructions"))
+
+
+def _insert_participant(conn: Connection, token: str, state: str, **values: Any) -> int:
+    now = now_iso()
+    res = conn.execute(db.participants.insert().values(
+        code="P" + secrets.token_hex(5), token=token, state=state, language=_lang(),
+        created_at=now, last_seen_at=now, **values))
+    return res.inserted_primary_key[0]
+
+
+def _start_session(conn: Connection, token: str) -> None:
+    """Consent, balanced assignment and the recorded trial order, in one transaction."""
+    st = _state()
+    proto = st.protocol
+    db.lock_for_assignment(conn)
+    levels = proto.levels(st.condition_factor)
+    stale = now_iso(datetime.now(UTC) - timedelta(minutes=proto.assignment.stale_after_minutes))
+    pt = db.participants.c
+    holding = sa.or_(pt.state == "completed",
+                     sa.and_(pt.state == "active", pt.last_seen_at >= stale))
+    counts = dict(conn.execute(sa.select(pt.condition, sa.func.count())
+                               .where(holding).group_by(pt.condition)).all())
+    pid = _insert_participant(conn, token, state="active",
+                              consent_version=str(proto.consent["version"]), consent_at=now_iso())
+    seed = participant_seed(st.seed, pid)
+    condition = choose_condition(levels, counts, seed)
+    order = [proto.practice_trial(condition)] + trial_order(
+        proto.trials(condition), seed, proto.randomization.no_immediate_repeat)
+    conn.execute(db.participants.update().where(pt.id == pid).values(
+        condition=condition, seed=seed, n_trials=len(order),
+        trial_order=json.dumps([t.stimulus_id for t in order])))
+
+
+@bp.get("/declined")
+def declined():
+    return render_template("declined.html")
+
+
+@bp.get("/instructions")
+def instructions():
+    p = current_participant()
+    if p is None or p.state != "active":
+        return redirect(url_for(".welcome"))
+    return render_template("instructions.html")
+
+
+def trial_payload(p: Row, index: int) -> dict[str, Any]:
+    """What the page shows for trial ``index``: no id, method or emotion, only an opaque URL."""
+    store = _state().stimuli
+    order = json.loads(p.trial_order)
+    entry = store.entry(order[index])
+    nxt = store.key(order[index + 1]) if index + 1 < len(order) else None
+    return {"index": index, "measured": len(order) - 1, "practice": index == 0,
+            "kind": entry.kind, "mime": entry.mime, "width": entry.width,
+            "height": entry.height,
+            "src": url_for("stimuli.serve", key=store.key(order[index])),
+            "next_src": url_for("stimuli.serve", key=nxt) if nxt else None,
+            "progress": round(index / len(order), 4)}
+
+
+def _gate(p: Row | None):
+    """Where a participant who may not answer now belongs, or None."""
+    if p is None:
+        return redirect(url_for(".welcome"))
+    if p.state == "completed":
+        return redirect(url_for(".done"))
+    if p.state == "withdrawn":
+        return render_template("error.html", error=None, message=ui(_lang())["withdrawn_body"])
+    if p.state != "active":
+        return redirect(url_for(".welcome"))
+    return None
+
+
+@bp.get("/trial")
+def trial():
+    p = current_participant()
+    gate = _gate(p)
+    if gate is not None:
+        return gate
+    with _state().engine.begin() as conn:
+        conn.execute(db.participants.update().where(db.participants.c.id == p.id)
+                     .values(presented_at=now_iso(), last_seen_at=now_iso()))
+    return render_template("trial.html", trial=trial_payload(p, p.next_index),
+                           questions=_state().protocol.questions)
+
+
+class AnswerError(ValueError):
+    def __init__(self, field: str, message: str):
+        super().__init__(f"field '{field}': {message}")
+        self.field = field
+
+
+def parse_answer(form, protocol) -> dict[str, Any]:
+    """The submitted answer, typed and checked against the protocol's questions."""
+    out: dict[str, Any] = {}
+    for q in protocol.questions:
+        raw = (form.get(q.id) or "").strip()
+        if not raw:
+            raise AnswerError(q.id, "is missing; answer all three questions")
+        if q.type == "choice":
+            if raw not in {o.value for o in q.options}:
+                raise AnswerError(q.id, f"{raw!r} is not one of the options")
+            out[q.id] = raw
+        else:
+            if not raw.isdigit() or not q.min <= int(raw) <= q.max:
+                raise AnswerError(q.id, f"{raw!r} is not a whole number in {q.min}..{q.max}")
+            out[q.id] = int(raw)
+    for name, required in (("rt_ms", True), ("video_started_ms", False)):
+        raw = (form.get(name) or "").strip()
+        if not raw:
+            if required:
+                raise AnswerError(name, "is missing (this study needs JavaScript)")
+            out[name] = None
+            continue
+        try:
+            value = float(raw)
+        except ValueError:
+            raise AnswerError(name, f"{raw!r} is not a number of milliseconds") from None
+        if not 0 <= value < 86_400_000:
+            raise AnswerError(name, f"{raw!r} is outside 0..86400000 ms")
+        out[name] = round(value, 1)
+    events = form.get("playback_events") or ""
+    if len(events) > _MAX_EVENTS_CHARS:
+        raise AnswerError("playback_events", f"longer than {_MAX_EVENTS_CHARS} characters")
+    out["playback_events"] = events or None
+    err = (form.get("playback_error") or "false").lower()
+    if err not in ("true", "false"):
+        raise AnswerError("playback_error", f"{err!r} is not true/false")
+    out["playback_error"] = err == "true"
+    return out
+
+
+@bp.post("/trial")
+def submit():
+    """Store one answer (once, however often it is sent), then acknowledge."""
+    st = _state()
+    p = current_participant()
+    wants_json = request.accept_mimetypes.best == "application/json"
+    gate = _gate(p)
+    if gate is not None:
+        if wants_json:
+            abort(409, description="this session is not open for answers")
+        return gate
+    raw_index = request.form.get("trial_index", "")
+    if not raw_index.isdigit():
+        abort(400, description="field 'trial_index' must be a whole number")
+    index = int(raw_index)
+    try:
+        answer = parse_answer(request.form, st.protocol)
+    except AnswerError as exc:
+        if wants_json:
+            return jsonify(error=str(exc), field=exc.field, status=400), 400
+        abort(400, description=str(exc))
+    pt = db.participants.c
+    stored = False
+    with st.engine.begin() as conn:
+        row = conn.execute(sa.select(db.participants).where(pt.id == p.id)
+                           .with_for_update()).first()
+        if row.state != "active" and not (row.state == "completed" and index < row.next_index):
+            abort(409, description="this session is not open for answers")
+        if index > row.next_index or index >= row.n_trials:
+            abort(409, description=f"trial {index} is not the current trial "
+                                   f"({row.next_index}); reload the page")
+        if index == row.next_index:
+            now = now_iso()
+            t = st.trials_by_id[json.loads(row.trial_order)[index]]
+            conn.execute(db.responses.insert().values(
+                participant_id=row.id, trial_index=index, stimulus_id=t.stimulus_id,
+                practice=index == 0, role=t.role, character=t.character, method=t.method,
+                emotion=t.emotion, actor=t.actor, kind=t.kind,
+                presented_at=row.presented_at or now, answered_at=now, **answer))
+            values: dict[str, Any] = {"next_index": index + 1, "last_seen_at": now,
+                                      "presented_at": now}
+            if index + 1 == row.n_trials:
+                values.update(state="completed", completed_at=now,
+                              completion_code=secrets.token_hex(4).upper())
+            conn.execute(db.participants.update().where(pt.id == row.id).values(**values))
+            stored = True
+        row = conn.execute(sa.select(db.participants).where(pt.id == p.id)).first()
+    if not wants_json:
+        return redirect(url_for(".trial"))
+    done = row.next_index >= row.n_trials
+    return jsonify(ok=True, stored=stored, done=done, done_url=url_for(".done"),
+                   next=None if done else trial_payload(row, row.next_index))
+
+
+@bp.get("/done")
+def done():
+    p = current_participant()
+    if p is None or p.state != "completed":
+        return redirect(url_for(".welcome"))
+    return render_template("done.html", code=p.completion_code)
+
+
+@bp.get("/healthz")
+def healthz():
+    """For process supervisors and the tests: up, and whether sessions can start."""
+    store = _state().stimuli
+    return {"ok": True, "sessions_open": store.ready, "problem": store.problem}

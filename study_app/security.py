@@ -1,0 +1,63 @@
+"""CSRF tokens, security headers and the experimenter login check."""
+
+from __future__ import annotations
+
+import functools
+import hmac
+import secrets
+from collections.abc import Callable
+
+from flask import Flask, abort, g, redirect, request, session, url_for
+
+__all__ = ["csrf_token", "install", "login_required", "CSP"]
+
+CSP = ("default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self'; "
+       "media-src 'self'; connect-src 'self'; object-src 'none'; base-uri 'none'; "
+       "frame-ancestors 'none'; form-action 'self'")
+
+
+def csrf_token() -> str:
+    """The session's CSRF token (made on first use); every form carries it."""
+    if "csrf" not in session:
+        session["csrf"] = secrets.token_urlsafe(32)
+    return session["csrf"]
+
+
+def _check_csrf() -> None:
+    if request.method not in ("POST", "PUT", "PATCH", "DELETE"):
+        return
+    sent = request.form.get("csrf_token") or request.headers.get("X-CSRF-Token") or ""
+    if not session.get("csrf") or not hmac.compare_digest(sent, session["csrf"]):
+        abort(400, description="the form's security token is missing or expired; reload "
+                               "the page and try again")
+
+
+def _headers(resp):
+    resp.headers["Content-Security-Policy"] = CSP
+    resp.headers["X-Content-Type-Options"] = "nosniff"
+    resp.headers["Referrer-Policy"] = "no-referrer"
+    resp.headers["X-Frame-Options"] = "DENY"
+    if "Cache-Control" not in resp.headers:
+        resp.headers["Cache-Control"] = "no-store"
+    return resp
+
+
+def install(app: Flask) -> None:
+    app.config.update(SESSION_COOKIE_HTTPONLY=True, SESSION_COOKIE_SAMESITE="Lax")
+    app.before_request(_check_csrf)
+    app.after_request(_headers)
+    app.jinja_env.globals["csrf_token"] = csrf_token
+
+
+def login_required(view: Callable) -> Callable:
+    """Experimenter pages: redirect to the login page; data routes (CSV, JSON) answer 401."""
+
+    @functools.wraps(view)
+    def wrapped(*args, **kwargs):
+        if g.get("user") is None:
+            if request.path.endswith((".csv", ".json")) or request.method != "GET":
+                abort(401)
+            return redirect(url_for("admin.login", next=request.path))
+        return view(*args, **kwargs)
+
+    return wrapped

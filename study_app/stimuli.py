@@ -1,0 +1,92 @@
+"""Stimuli from a built manifest, served by opaque key with HTTP range requests.
+
+The URL carries an HMAC of the manifest id, never a path or the id itself: no part of the
+URL reaches the disk, and a participant cannot read the method or intended emotion from it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from flask import Blueprint, abort, current_app, g, send_file
+
+from emostudy.manifest import (
+    Manifest,
+    ManifestError,
+    StimulusEntry,
+    load_manifest,
+    missing_for_protocol,
+)
+from emostudy.protocol import Protocol
+
+__all__ = ["StimulusStore", "bp"]
+
+bp = Blueprint("stimuli", __name__)
+
+
+@dataclass
+class StimulusStore:
+    """The manifest the app serves from, and why sessions cannot start when it is unusable."""
+
+    folder: Path | None
+    secret: bytes
+    manifest: Manifest | None = None
+    problem: str | None = None
+    _by_key: dict[str, StimulusEntry] = field(default_factory=dict)
+    _key_of: dict[str, str] = field(default_factory=dict)
+
+    @classmethod
+    def open(cls, folder: str | Path | None, protocol: Protocol, secret: bytes,
+             verify: bool = True) -> StimulusStore:
+        store = cls(Path(folder) if folder else None, secret)
+        how = ("build one with `emostudy stimuli build --protocol PROTOCOL --out DIR`, then "
+               "`emostudy serve --stimuli DIR`")
+        if folder is None:
+            store.problem = f"no stimulus folder was given; {how}"
+            return store
+        try:
+            store.manifest = load_manifest(folder, verify=verify)
+        except ManifestError as exc:
+            store.problem = f"{exc}; {how}"
+            return store
+        missing = missing_for_protocol(store.manifest, protocol)
+        if missing:
+            store.problem = (f"{Path(folder) / 'manifest.json'}: lacks {len(missing)} stimuli "
+                             f"the protocol needs (e.g. {missing[:3]}); {how}")
+        for e in store.manifest.stimuli:
+            key = hmac.new(secret, e.id.encode(), hashlib.sha256).hexdigest()[:24]
+            store._by_key[key] = e
+            store._key_of[e.id] = key
+        return store
+
+    @property
+    def ready(self) -> bool:
+        return self.problem is None
+
+    def key(self, stimulus_id: str) -> str:
+        return self._key_of[stimulus_id]
+
+    def entry(self, stimulus_id: str) -> StimulusEntry:
+        return self.manifest.by_id()[stimulus_id]
+
+    def by_key(self, key: str) -> StimulusEntry | None:
+        return self._by_key.get(key)
+
+
+@bp.get("/stimulus/<key>")
+def serve(key: str):
+    from study_app.participant import current_participant  # the participant blueprint owns it
+
+    p = current_participant()
+    store: StimulusStore = current_app.extensions["emostudy"].stimuli
+    entry = store.by_key(key) if len(key) == 24 else None
+    if p is None or entry is None or entry.id not in g.participant_order:
+        abort(404)
+    resp = send_file(store.folder / entry.path, mimetype=entry.mime, conditional=True,
+                     etag=entry.sha256, max_age=3600)
+    resp.cache_control.private = True
+    resp.cache_control.public = False
+    return resp
