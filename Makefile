@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.emostudy-installed
 DEMO_OUT ?= demo-output
 
-.PHONY: install demo test bench lint clean
+.PHONY: install sysdeps demo test bench lint clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -16,10 +16,14 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
+# Chromium and PostgreSQL from Debian, for the browser tests and the PostgreSQL test run.
+sysdeps:
+	@scripts/system-deps.sh
+
 demo: install
 	$(VENV)/bin/emostudy demo --protocol protocols/mm23.yaml --out $(DEMO_OUT)
 
-test: install
+test: install sysdeps
 	$(VENV)/bin/ruff check .
 	$(PY) -m pytest -q
 

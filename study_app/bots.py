@@ -25,7 +25,7 @@ from html.parser import HTMLParser
 from pathlib import Path
 from typing import Any, Protocol
 
-__all__ = ["TrialView", "RandomPolicy", "load_policy", "Bot", "BotResult", "run_bots",
+__all__ = ["Page", "TrialView", "RandomPolicy", "load_policy", "Bot", "BotResult", "run_bots",
            "BotError"]
 
 
@@ -85,7 +85,7 @@ def load_policy(spec: str, seed: int = 0) -> Policy:
     raise ValueError(f"--policy {spec}: the file defines neither answer() nor make_policy()")
 
 
-class _Page(HTMLParser):
+class Page(HTMLParser):
     """The parts of a page a bot acts on: links by id, form fields, the trial's JSON."""
 
     def __init__(self, html: str):
@@ -191,11 +191,11 @@ class _Client:
             return self.request("GET", target)
         return status, resp_headers, data
 
-    def page(self, path: str) -> _Page:
+    def page(self, path: str) -> Page:
         status, _, data = self.request("GET", path)
         if status != 200:
             raise BotError(f"GET {path}: HTTP {status}: {data[:200]!r}")
-        return _Page(data.decode("utf-8"))
+        return Page(data.decode("utf-8"))
 
     def close(self) -> None:
         if self.conn is not None:
@@ -237,7 +237,7 @@ class Bot:
                 "csrf_token": consent.hidden["csrf_token"], "decision": "agree"})
             if status != 200:
                 raise BotError(f"POST /consent: HTTP {status}: {data[:200]!r}")
-            page = c.page(_Page(data.decode()).links["begin"])
+            page = c.page(Page(data.decode()).links["begin"])
         if page.trial is None:
             raise BotError("the trial page carries no trial")
         token, trial = page.hidden["csrf_token"], page.trial

@@ -33,3 +33,98 @@ def ref():
 def mm23():
     from emostudy.protocol import load_protocol
     return load_protocol(PROTOCOL)
+
+
+# -- study app ----------------------------------------------------------------------------
+
+def _pg_bin(name: str) -> str | None:
+    import glob
+    import shutil
+
+    found = sorted(glob.glob(f"/usr/lib/postgresql/*/bin/{name}"))
+    return found[-1] if found else shutil.which(name)
+
+
+@pytest.fixture(scope="session")
+def postgres_server():
+    """A throw-away PostgreSQL server on 127.0.0.1 for this test session, stopped after it.
+
+    EMOSTUDY_TEST_POSTGRES_URL points the tests at a server of your own instead.
+    """
+    import os
+    import shutil
+    import subprocess
+    import tempfile
+
+    if os.environ.get("EMOSTUDY_TEST_POSTGRES_URL"):
+        yield os.environ["EMOSTUDY_TEST_POSTGRES_URL"]
+        return
+    initdb, pg_ctl = _pg_bin("initdb"), _pg_bin("pg_ctl")
+    if not initdb or not pg_ctl:
+        msg = "PostgreSQL is not installed (make sysdeps installs it)"
+        if os.environ.get("CI"):
+            pytest.fail(msg)
+        pytest.skip(msg)
+    from study_app.server import free_port
+
+    data = Path(tempfile.mkdtemp(prefix="emostudy-pg-"))
+    prefix: list[str] = []
+    if os.geteuid() == 0:  # initdb refuses root: run the server as the postgres user
+        shutil.chown(data, "postgres")
+        prefix = ["runuser", "-u", "postgres", "--"]
+    port = free_port()
+    subprocess.run([*prefix, initdb, "-D", str(data / "db"), "-A", "trust", "-U", "emostudy",
+                    "--no-sync", "-E", "UTF8"], check=True, capture_output=True)
+    opts = f"-p {port} -k {data} -c listen_addresses=127.0.0.1 -c fsync=off -c max_connections=300"
+    subprocess.run([*prefix, pg_ctl, "-D", str(data / "db"), "-o", opts, "-l",
+                    str(data / "log"), "-w", "-t", "60", "start"], check=True, capture_output=True)
+    try:
+        yield f"postgresql+psycopg://emostudy@127.0.0.1:{port}/postgres"
+    finally:
+        subprocess.run([*prefix, pg_ctl, "-D", str(data / "db"), "-m", "immediate", "stop"],
+                       capture_output=True)
+        shutil.rmtree(data, ignore_errors=True)
+
+
+def _fresh_pg_database(server_url: str) -> str:
+    import uuid
+
+    import sqlalchemy as sa
+
+    name = "t_" + uuid.uuid4().hex[:12]
+    engine = sa.create_engine(server_url, isolation_level="AUTOCOMMIT")
+    with engine.connect() as conn:
+        conn.execute(sa.text(f"CREATE DATABASE {name}"))
+    engine.dispose()
+    return server_url.rsplit("/", 1)[0] + "/" + name
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def db_url(request, tmp_path):
+    """The same app tests on SQLite (WAL) and on PostgreSQL."""
+    if request.param == "sqlite":
+        return f"sqlite:///{tmp_path / 'study.sqlite'}"
+    return _fresh_pg_database(request.getfixturevalue("postgres_server"))
+
+
+@pytest.fixture(scope="session")
+def cards(tmp_path_factory, mm23):
+    """Manifest-complete test-card stimuli for mm23, one video deliberately corrupt."""
+    from stimuli_gen.cards import build_cards
+
+    return build_cards(mm23, tmp_path_factory.mktemp("stimuli") / "cards", size=48,
+                       frames=12, corrupt=[CORRUPT_VIDEO])
+
+
+CORRUPT_VIDEO = "bruno-baseline-fear-a01-video"
+
+
+@pytest.fixture
+def make_app(tmp_path, mm23, cards):
+    from study_app import create_app
+
+    def make(database_url: str | None = None, stimuli=cards, **kw):
+        return create_app(mm23, stimuli, database_url=database_url
+                          or f"sqlite:///{tmp_path / 'study.sqlite'}",
+                          instance_path=tmp_path / "instance", **kw)
+    return make
