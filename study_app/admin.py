@@ -41,7 +41,7 @@ def add_user(engine: sa.Engine, name: str, password: str) -> None:
     if len(password) < 10:
         raise ValueError("the password must have at least 10 characters")
     pw_hash = generate_password_hash(password)
-    with engine.begin() as conn:
+    with db.writing(engine) as conn:
         u = db.users.c
         if conn.execute(sa.select(u.id).where(u.name == name)).first():
             conn.execute(db.users.update().where(u.name == name).values(password_hash=pw_hash))
@@ -145,7 +145,7 @@ def withdraw(code: str):
     """Remove a participant's responses; the audit log keeps who, when and how many."""
     st = _state()
     p = db.participants.c
-    with st.engine.begin() as conn:
+    with db.writing(st.engine) as conn:
         row = conn.execute(sa.select(db.participants).where(p.code == code)).first()
         if row is None:
             abort(404, description=f"no participant {code!r}")

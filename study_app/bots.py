@@ -213,9 +213,10 @@ class Bot:
         self.policy, self.number, self.think_s = policy, number, think_s
         self.rng = random.Random(seed)
         self.stop_after = stop_after  # leave after this many trials (to test resuming)
+        self.result = BotResult(number)  # filled as the bot goes (readable while it runs)
 
     def run(self) -> BotResult:
-        res = BotResult(self.number)
+        res = self.result
         try:
             self._run(res)
         except (BotError, OSError, ValueError) as exc:

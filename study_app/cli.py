@@ -14,11 +14,33 @@ from emostudy.errors import UsageError
 __all__ = ["register"]
 
 
-def _database_url(args: argparse.Namespace) -> str:
+def _database_url(args: argparse.Namespace, must_exist: bool = False) -> str:
     from study_app import db
 
     url = args.database or os.environ.get("EMOSTUDY_DATABASE_URL")
-    return url or db.default_url(Path(args.instance).resolve())
+    if url is None:
+        instance = Path(args.instance).resolve()
+        if must_exist and not (instance / "emostudy.sqlite").exists():
+            raise UsageError(f"no study database in {instance} (give --instance or --database)")
+        instance.mkdir(parents=True, exist_ok=True)
+        url = db.default_url(instance)
+    return url
+
+
+def _engine(url: str):
+    """An engine that has answered once, or a UsageError saying why it cannot."""
+    import sqlalchemy as sa
+
+    from study_app import db
+
+    try:
+        engine = db.make_engine(url)
+        with engine.connect():
+            pass
+    except (sa.exc.ArgumentError, sa.exc.OperationalError, ImportError) as exc:
+        shown = url.split("@")[-1]  # never print a password
+        raise UsageError(f"cannot open database {shown}: {str(exc).splitlines()[0]}") from None
+    return engine
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
@@ -32,7 +54,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         print(f"warning: sessions cannot start: {store.problem}", file=sys.stderr)
     print(f"emostudy: serving {app.extensions['emostudy'].protocol.id} on "
           f"http://{args.host}:{args.port}/ (experimenters: /admin/)", flush=True)
-    serve(app, args.host, args.port, threads=args.threads)
+    serve(app, args.host, args.port, workers=args.workers, threads=args.threads)
     return 0
 
 
@@ -46,7 +68,7 @@ def cmd_add_user(args: argparse.Namespace) -> int:
         password = getpass.getpass(f"password for {args.name}: ")
         if getpass.getpass("again: ") != password:
             raise UsageError("the two passwords differ")
-    engine = db.make_engine(_database_url(args))
+    engine = _engine(_database_url(args))
     db.metadata.create_all(engine)
     try:
         add_user(engine, args.name, password)
@@ -58,11 +80,10 @@ def cmd_add_user(args: argparse.Namespace) -> int:
 
 def cmd_export(args: argparse.Namespace) -> int:
     from emostudy.protocol import load_protocol
-    from study_app import db
     from study_app.export import raw_csv, wide_csv
 
     protocol = load_protocol(args.protocol) if args.protocol else None
-    engine = db.make_engine(_database_url(args))
+    engine = _engine(_database_url(args, must_exist=True))
     if args.wide and protocol is None:
         raise UsageError("--wide needs --protocol (its measures define the columns)")
     text = wide_csv(engine, protocol) if args.wide else raw_csv(engine, protocol)
@@ -93,12 +114,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         p.add_argument("--database", help="SQLAlchemy URL (default: EMOSTUDY_DATABASE_URL, "
                                           "else SQLite in the instance folder)")
 
-    p = sub.add_parser("serve", help="run the study's lab sessions (waitress WSGI server)")
+    p = sub.add_parser("serve", help="run the study's lab sessions (gunicorn WSGI server)")
     p.add_argument("--protocol", required=True)
     p.add_argument("--stimuli", help="built stimulus folder with manifest.json")
     p.add_argument("--host", default="127.0.0.1")
     p.add_argument("--port", type=int, default=5000)
-    p.add_argument("--threads", type=int, default=16)
+    p.add_argument("--workers", type=int, default=1,
+                   help="processes (keep 1 with SQLite; more with PostgreSQL)")
+    p.add_argument("--threads", type=int, default=8, help="threads per worker")
     p.add_argument("--seed", type=int, default=0, help="study seed for trial orders")
     instance(p)
     p.set_defaults(func=cmd_serve)

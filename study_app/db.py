@@ -6,6 +6,9 @@ transaction committed before the app answers, so an acknowledged response is on 
 
 from __future__ import annotations
 
+import contextlib
+import threading
+from collections.abc import Iterator
 from pathlib import Path
 
 import sqlalchemy as sa
@@ -13,7 +16,7 @@ from sqlalchemy.engine import Connection, Engine
 
 __all__ = ["metadata", "users", "participants", "responses", "audit", "make_engine",
            "study", "init_db", "default_url", "reading", "lock_for_assignment",
-           "study_info", "DatabaseMismatch"]
+           "study_info", "DatabaseMismatch", "writing"]
 
 metadata = sa.MetaData()
 
@@ -97,10 +100,14 @@ def default_url(instance_path: str | Path) -> str:
 
 
 def make_engine(url: str) -> Engine:
-    """An engine for ``url``; SQLite gets WAL, full fsync and write-locking transactions."""
+    """An engine for ``url``; SQLite gets WAL, full fsync and one serialised connection."""
     if not url.startswith("sqlite"):
         return sa.create_engine(url, pool_size=10, max_overflow=20, pool_pre_ping=True)
-    engine = sa.create_engine(url, connect_args={"timeout": 30, "check_same_thread": False})
+    # One connection per process, used by one thread at a time (see `_sqlite_lock`): SQLite
+    # writes one transaction at a time anyway, and connections of one process that wait on
+    # each other inside SQLite (its busy handler sleeps) cost 100x the work under load.
+    engine = sa.create_engine(url, poolclass=sa.pool.StaticPool,
+                              connect_args={"timeout": 30, "check_same_thread": False})
 
     @sa.event.listens_for(engine, "connect")
     def _pragmas(dbapi_conn, _record) -> None:
@@ -109,22 +116,43 @@ def make_engine(url: str) -> Engine:
         cur.execute("PRAGMA journal_mode=WAL")
         cur.execute("PRAGMA synchronous=FULL")   # a commit survives power loss, not just a crash
         cur.execute("PRAGMA foreign_keys=ON")
-        cur.execute("PRAGMA busy_timeout=30000")
+        cur.execute("PRAGMA busy_timeout=30000")  # other processes (several workers)
         cur.close()
 
     @sa.event.listens_for(engine, "begin")
     def _begin(conn: Connection) -> None:
-        # IMMEDIATE takes the write lock at the start, so read-then-write transactions
-        # (assignment, submit) cannot interleave; reads (see `reading`) do not block.
+        # IMMEDIATE takes the write lock at the start, so that read-then-write transactions
+        # (assignment, submit) of different processes cannot interleave.
         readonly = conn.get_execution_options().get("emostudy_readonly")
         conn.exec_driver_sql("BEGIN" if readonly else "BEGIN IMMEDIATE")
 
     return engine
 
 
-def reading(engine: Engine) -> Connection:
+_SQLITE_LOCKS: dict[int, threading.Lock] = {}
+
+
+@contextlib.contextmanager
+def _sqlite_lock(engine: Engine) -> Iterator[None]:
+    if engine.dialect.name != "sqlite":
+        yield
+        return
+    with _SQLITE_LOCKS.setdefault(id(engine), threading.Lock()):
+        yield
+
+
+@contextlib.contextmanager
+def writing(engine: Engine) -> Iterator[Connection]:
+    """One write transaction, committed on exit: ``with writing(engine) as conn: ...``."""
+    with _sqlite_lock(engine), engine.begin() as conn:
+        yield conn
+
+
+@contextlib.contextmanager
+def reading(engine: Engine) -> Iterator[Connection]:
     """A connection for reads only: ``with reading(engine) as conn: ...``."""
-    return engine.connect().execution_options(emostudy_readonly=True)
+    with _sqlite_lock(engine), engine.connect() as conn:
+        yield conn.execution_options(emostudy_readonly=True)
 
 
 def init_db(engine: Engine, protocol) -> None:

@@ -118,7 +118,7 @@ def consent_post():
     if decision not in ("agree", "decline"):
         abort(400, description="field 'decision' must be 'agree' or 'decline'")
     token = secrets.token_urlsafe(32)
-    with st.engine.begin() as conn:
+    with db.writing(st.engine) as conn:
         if decision == "decline":
             _insert_participant(conn, token, state="declined")
         else:
@@ -205,7 +205,7 @@ def trial():
     gate = _gate(p)
     if gate is not None:
         return gate
-    with _state().engine.begin() as conn:
+    with db.writing(_state().engine) as conn:
         conn.execute(db.participants.update().where(db.participants.c.id == p.id)
                      .values(presented_at=now_iso(), last_seen_at=now_iso()))
     return render_template("trial.html", trial=trial_payload(p, p.next_index),
@@ -281,7 +281,7 @@ def submit():
         abort(400, description=str(exc))
     pt = db.participants.c
     stored = False
-    with st.engine.begin() as conn:
+    with db.writing(st.engine) as conn:
         row = conn.execute(sa.select(db.participants).where(pt.id == p.id)
                            .with_for_update()).first()
         if row.state != "active" and not (row.state == "completed" and index < row.next_index):

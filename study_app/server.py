@@ -1,4 +1,4 @@
-"""Serve the app with a production WSGI server (waitress), in this process or a child."""
+"""Serve the app with a production WSGI server (gunicorn), in this process or a child."""
 
 from __future__ import annotations
 
@@ -15,12 +15,29 @@ from pathlib import Path
 __all__ = ["serve", "ServerProcess", "free_port"]
 
 
-def serve(app, host: str = "127.0.0.1", port: int = 5000, threads: int = 16) -> None:
-    """Block serving ``app``. waitress: threaded, pure Python, no C build needed."""
-    import waitress
+def serve(app, host: str = "127.0.0.1", port: int = 5000, workers: int = 1,
+          threads: int = 8) -> None:
+    """Block serving ``app`` with gunicorn's threaded workers.
 
-    waitress.serve(app, host=host, port=port, threads=threads, connection_limit=1000,
-                   channel_timeout=60, ident="emostudy", _quiet=True)
+    (waitress was tried first: with more than one thread its throughput fell to a third under
+    20 concurrent sessions, see docs/benchmarks.md.) Workers are processes: with SQLite keep
+    one; with PostgreSQL use several.
+    """
+    from gunicorn.app.base import BaseApplication
+
+    class _Server(BaseApplication):
+        def load_config(self) -> None:
+            for key, value in {"bind": f"{host}:{port}", "workers": workers,
+                               "threads": threads, "worker_class": "gthread",
+                               "timeout": 60, "graceful_timeout": 10, "keepalive": 30,
+                               "accesslog": None, "errorlog": "-", "loglevel": "warning",
+                               "preload_app": False}.items():
+                self.cfg.set(key, value)
+
+        def load(self):
+            return app
+
+    _Server().run()
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -51,8 +68,9 @@ class ServerProcess:
 
     def start(self) -> ServerProcess:
         out = open(self.log, "ab") if self.log else subprocess.DEVNULL  # noqa: SIM115
+        # A session of its own, so that kill() takes the master and its workers at once.
         self.proc = subprocess.Popen(self.args, env=self.env, stdout=out,
-                                     stderr=subprocess.STDOUT)
+                                     stderr=subprocess.STDOUT, start_new_session=True)
         deadline = time.monotonic() + self.startup_timeout
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
@@ -69,9 +87,9 @@ class ServerProcess:
                            f"{self.startup_timeout:.0f} s")
 
     def kill(self) -> None:
-        """SIGKILL, as a crash or power cut would stop it: no clean-up runs."""
+        """SIGKILL to every process of the server, as a crash would stop it: no clean-up."""
         if self.proc and self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGKILL)
+            os.killpg(self.proc.pid, signal.SIGKILL)
             self.proc.wait(10)
 
     def stop(self) -> None:

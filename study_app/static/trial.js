@@ -38,10 +38,17 @@
       media.addEventListener("waiting", function () { log("stall"); });
       media.addEventListener("stalled", function () { log("stalled"); });
       media.addEventListener("ended", function () { log("ended"); });
-      media.addEventListener("error", function () { fail(media); });
+      media.addEventListener("error", function () { if (!failed) { fail(media); } });
       log("play");
+      if (media.error) { fail(media); return; }   // the preloaded copy failed already
       var p = media.play();
-      if (p && p.catch) { p.catch(function () { if (!failed) { log("play-rejected"); } }); }
+      if (p && p.catch) {
+        p.catch(function () {
+          if (failed) { return; }
+          if (media.error || media.networkState === 3) { fail(media); }  // NETWORK_NO_SOURCE
+          else { log("play-rejected"); }
+        });
+      }
     } else {
       var painted = function () {
         // Two frames after decoding: the image is on the screen.
@@ -97,6 +104,8 @@
     else { el.alt = ""; }
     figure.replaceChild(el, old);
     form.reset();
+    // Hidden inputs keep a value set by script across reset(): clear them.
+    ["rt_ms", "video_started_ms", "playback_events"].forEach(function (n) { field(n).value = ""; });
     field("trial_index").value = next.index;
     field("playback_error").value = "false";
     counter.textContent = next.practice ? counter.dataset.practice :
