@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -17,7 +19,7 @@ def test_order_is_a_permutation_without_immediate_repeats(mm23, seed, factor):
     order = trial_order(trials, seed, factor)
     assert sorted(t.stimulus_id for t in order) == sorted(t.stimulus_id for t in trials)
     if factor:
-        assert all(getattr(a, factor) != getattr(b, factor) for a, b in zip(order, order[1:]))
+        assert all(getattr(a, factor) != getattr(b, factor) for a, b in pairwise(order))
     assert order == trial_order(trials, seed, factor)
 
 
