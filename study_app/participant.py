@@ -33,6 +33,16 @@ __all__ = ["bp", "current_participant", "now_iso", "parse_answer", "AnswerError"
 bp = Blueprint("participant", __name__)
 _MAX_EVENTS_CHARS = 4000
 
+# The statements of the hot path, built once (building them per request cost more than
+# running them).
+_PARTICIPANT_FOR_UPDATE = (sa.select(db.participants)
+                           .where(db.participants.c.id == sa.bindparam("pid")).with_for_update())
+_INSERT_RESPONSE = db.responses.insert()
+_ADVANCE = (db.participants.update().where(db.participants.c.id == sa.bindparam("pid"))
+            .values(next_index=sa.bindparam("next_index"), last_seen_at=sa.bindparam("now"),
+                    presented_at=sa.bindparam("now")))
+_BY_TOKEN = sa.select(db.participants).where(db.participants.c.token == sa.bindparam("token"))
+
 
 def _state():
     return current_app.extensions["emostudy"]
@@ -68,8 +78,7 @@ def current_participant() -> Row | None:
         row = None
         if isinstance(token, str):
             with db.reading(_state().engine) as conn:
-                row = conn.execute(sa.select(db.participants)
-                                   .where(db.participants.c.token == token)).first()
+                row = conn.execute(_BY_TOKEN, {"token": token}).first()
         g.participant = row
         g.participant_order = set(json.loads(row.trial_order)) \
             if row is not None and row.trial_order else set()
@@ -279,11 +288,9 @@ def submit():
         if wants_json:
             return jsonify(error=str(exc), field=exc.field, status=400), 400
         abort(400, description=str(exc))
-    pt = db.participants.c
     stored = False
     with db.writing(st.engine) as conn:
-        row = conn.execute(sa.select(db.participants).where(pt.id == p.id)
-                           .with_for_update()).first()
+        row = conn.execute(_PARTICIPANT_FOR_UPDATE, {"pid": p.id}).first()
         if row.state != "active" and not (row.state == "completed" and index < row.next_index):
             abort(409, description="this session is not open for answers")
         if index > row.next_index or index >= row.n_trials:
@@ -292,24 +299,27 @@ def submit():
         if index == row.next_index:
             now = now_iso()
             t = st.trials_by_id[json.loads(row.trial_order)[index]]
-            conn.execute(db.responses.insert().values(
-                participant_id=row.id, trial_index=index, stimulus_id=t.stimulus_id,
-                practice=index == 0, role=t.role, character=t.character, method=t.method,
-                emotion=t.emotion, actor=t.actor, kind=t.kind,
-                presented_at=row.presented_at or now, answered_at=now, **answer))
-            values: dict[str, Any] = {"next_index": index + 1, "last_seen_at": now,
-                                      "presented_at": now}
-            if index + 1 == row.n_trials:
-                values.update(state="completed", completed_at=now,
-                              completion_code=secrets.token_hex(4).upper())
-            conn.execute(db.participants.update().where(pt.id == row.id).values(**values))
+            conn.execute(_INSERT_RESPONSE, {
+                "participant_id": row.id, "trial_index": index, "stimulus_id": t.stimulus_id,
+                "practice": index == 0, "role": t.role, "character": t.character,
+                "method": t.method, "emotion": t.emotion, "actor": t.actor, "kind": t.kind,
+                "presented_at": row.presented_at or now, "answered_at": now, **answer})
+            if index + 1 < row.n_trials:
+                conn.execute(_ADVANCE, {"pid": row.id, "next_index": index + 1, "now": now})
+            else:
+                conn.execute(db.participants.update().where(db.participants.c.id == row.id)
+                             .values(next_index=index + 1, last_seen_at=now, presented_at=now,
+                                     state="completed", completed_at=now,
+                                     completion_code=secrets.token_hex(4).upper()))
             stored = True
-        row = conn.execute(sa.select(db.participants).where(pt.id == p.id)).first()
+            next_index = index + 1
+        else:
+            next_index = row.next_index
     if not wants_json:
         return redirect(url_for(".trial"))
-    done = row.next_index >= row.n_trials
+    done = next_index >= row.n_trials
     return jsonify(ok=True, stored=stored, done=done, done_url=url_for(".done"),
-                   next=None if done else trial_payload(row, row.next_index))
+                   next=None if done else trial_payload(row, next_index))
 
 
 @bp.get("/done")

@@ -55,12 +55,14 @@ class ServerProcess:
 
     def __init__(self, serve_args: Sequence[str], instance: str | Path, port: int | None = None,
                  env: dict[str, str] | None = None, log: str | Path | None = None,
-                 startup_timeout: float = 30.0):
+                 startup_timeout: float = 30.0, command: Sequence[str] | None = None):
         self.port = port or free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.args = [sys.executable, "-m", "emostudy", "serve", *serve_args,
                      "--instance", str(instance), "--host", "127.0.0.1",
                      "--port", str(self.port)]
+        if command is not None:  # another server for the same app (benchmarks compare them)
+            self.args = [a.replace("{port}", str(self.port)) for a in command]
         self.env = {**os.environ, **(env or {})}
         self.log = Path(log) if log else None
         self.startup_timeout = startup_timeout

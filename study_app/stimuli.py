@@ -70,7 +70,7 @@ class StimulusStore:
         return self._key_of[stimulus_id]
 
     def entry(self, stimulus_id: str) -> StimulusEntry:
-        return self.manifest.by_id()[stimulus_id]
+        return self._by_key[self._key_of[stimulus_id]]
 
     def by_key(self, key: str) -> StimulusEntry | None:
         return self._by_key.get(key)
