@@ -28,7 +28,9 @@ test: install sysdeps
 	$(PY) -m pytest -q
 
 bench: install
+	$(PY) -m pip install --quiet --disable-pip-version-check -e '.[bench]'
 	$(PY) benchmarks/bench_anova.py
+	$(PY) benchmarks/bench_app.py
 
 lint: install
 	$(VENV)/bin/ruff check .

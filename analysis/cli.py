@@ -1,4 +1,4 @@
-"""Subcommands of the analysis part: analyze, anova, simulate, demo."""
+"""Subcommands of the analysis part: analyze, anova, simulate."""
 
 from __future__ import annotations
 
@@ -90,19 +90,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_demo(args: argparse.Namespace) -> int:
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    protocol = load_protocol(args.protocol)
-    raw = simulate_raw(protocol, n_participants=args.participants, seed=args.seed)
-    raw_path = write_raw_csv(raw, out / "raw.csv")
-    print(f"simulated {args.participants} participants of {protocol.id} "
-          f"(seed {args.seed}, paper-shaped effects): {raw_path}")
-    index = analyze_file(raw_path, Path(args.protocol), out / "report")
-    print(f"report: {index.resolve()}")
-    return 0
-
-
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("analyze", help="every table and figure of a protocol's plan from a "
                                        "raw trial CSV")
@@ -132,10 +119,3 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--effects", help="YAML/JSON of true effects (default: shaped like the paper)")
     p.add_argument("--out", required=True)
     p.set_defaults(func=cmd_simulate)
-
-    p = sub.add_parser("demo", help="simulate the paper's study and analyse it")
-    p.add_argument("--protocol", required=True)
-    p.add_argument("--participants", type=int, default=24)
-    p.add_argument("--seed", type=int, default=7)
-    p.add_argument("--out", default="demo-output")
-    p.set_defaults(func=cmd_demo)

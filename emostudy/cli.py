@@ -8,7 +8,7 @@ from collections.abc import Sequence
 
 from analysis import cli as analysis_cli
 from analysis._design import DesignError
-from emostudy import __version__
+from emostudy import __version__, demo
 from emostudy.errors import UsageError
 from emostudy.manifest import ManifestError
 from emostudy.protocol import ProtocolError
@@ -29,6 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     analysis_cli.register(sub)
     stimuli_cli.register(sub)
     app_cli.register(sub)
+    demo.register(sub)
     return parser
 
 

@@ -41,7 +41,7 @@ class StimulusStore:
     @classmethod
     def open(cls, folder: str | Path | None, protocol: Protocol, secret: bytes,
              verify: bool = True) -> StimulusStore:
-        store = cls(Path(folder) if folder else None, secret)
+        store = cls(Path(folder).resolve() if folder else None, secret)
         how = ("build one with `emostudy stimuli build --protocol PROTOCOL --out DIR`, then "
                "`emostudy serve --stimuli DIR`")
         if folder is None:

@@ -11,8 +11,8 @@ PASSWORD = "correct horse battery"
 
 
 @pytest.fixture
-def app(make_app):
-    return make_app()
+def app(make_app, db_url):
+    return make_app(db_url)
 
 
 def _login(app, client, password: str = PASSWORD):

@@ -38,9 +38,17 @@ def _engine(instance: Path):
 
 def test_bots_take_the_study_and_the_cli_exports_it(tmp_path, cards, mm23):
     instance = tmp_path / "instance"
+    policy = tmp_path / "always_happy.py"
+    policy.write_text(
+        "def answer(view, stimulus, rng):\n"
+        "    # It gets the served bytes: a PNG or an MP4.\n"
+        "    assert stimulus[:4] == b'\\x89PNG' or stimulus[4:8] == b'ftyp'\n"
+        "    return {'response_expression': 'happiness', 'intensity': 7, 'appeal': 6,\n"
+        "            'rt_ms': 900}\n")
     with _serve(cards, instance) as srv:
         results = run_bots(srv.url, 6, seed=3)
-        proc = _emostudy("bots", "--url", srv.url, "--n", "2", "--seed", "4")
+        proc = _emostudy("bots", "--url", srv.url, "--n", "2", "--seed", "4",
+                         "--policy", str(policy))
         assert proc.returncode == 0, proc.stderr
         assert "2 of 2 bots completed; 184 answers acknowledged" in proc.stdout
     assert all(r.error is None and r.completion_code for r in results)
@@ -51,6 +59,8 @@ def test_bots_take_the_study_and_the_cli_exports_it(tmp_path, cards, mm23):
     raw = read_raw_csv(out, mm23)
     assert len(raw) == 8 * 92 and raw["participant_id"].nunique() == 8
     assert Counter(raw.groupby("participant_id")["media"].first()) == {"video": 4, "image": 4}
+    happy = raw.groupby("participant_id")["response_expression"].agg(set)
+    assert sum(v == {"happiness"} for v in happy) == 2   # the two policy-file bots
     proc = _emostudy("analyze", str(out), "--protocol", PROTOCOL, "--out", str(tmp_path / "r"))
     assert proc.returncode == 0, proc.stderr
     with _engine(instance).connect() as conn:
@@ -162,3 +172,15 @@ def _stored(instance: Path) -> dict[str, set[int]]:
     for token, index in rows:
         out.setdefault(token, set()).add(index)
     return out
+
+
+def test_demo_end_to_end_with_relative_paths(tmp_path):
+    """`emostudy demo` from another folder: cards → server → bots → export → reports."""
+    proc = subprocess.run([sys.executable, "-m", "emostudy", "demo", "--protocol", PROTOCOL,
+                           "--participants", "4", "--out", "out"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    raw = read_raw_csv(tmp_path / "out" / "raw.csv")
+    assert raw["participant_id"].nunique() == 4 and len(raw) == 4 * 92
+    assert (tmp_path / "out" / "report" / "index.html").exists()
+    assert (tmp_path / "out" / "simulated" / "report" / "index.html").exists()

@@ -121,9 +121,10 @@ def test_full_sessions_in_both_conditions_by_keyboard(server, browser_context, t
     assert all(r["video_started_ms"] is None and not r["playback_error"] for r in image)
 
 
-def test_mouse_answers_and_chinese(server, browser_context):
+def test_mouse_answers_and_chinese_on_a_tablet(server, browser_context):
     ctx = browser_context()
     page = ctx.new_page()
+    page.set_viewport_size({"width": 768, "height": 1024})   # an iPad in portrait
     page.goto(server.url + "/?lang=zh")
     assert "欢迎" in page.content()
     page.click("#start")
@@ -131,6 +132,11 @@ def test_mouse_answers_and_chinese(server, browser_context):
     page.click("#agree")
     page.click("#begin")
     assert "角色表现的是哪种表情" in page.content()
+    # Everything to answer fits the tablet's width (no sideways scrolling).
+    for sel in ("#submit", "#q-response_expression label >> nth=-1", "#q-appeal label >> nth=-1",
+                "#media"):
+        box = page.locator(sel).bounding_box()
+        assert box is not None and box["x"] >= 0 and box["x"] + box["width"] <= 768, sel
     page.click("#q-response_expression input[value=happiness]")
     page.click("#q-intensity input[value='7']")
     page.click("#q-appeal input[value='2']")
