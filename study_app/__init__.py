@@ -48,13 +48,22 @@ class StudyState:
 
 def _secret_key(instance: Path) -> str:
     """EMOSTUDY_SECRET_KEY, else one made once and kept in the instance folder, so cookies
-    (and resumable sessions) survive a restart."""
+    (and resumable sessions) survive a restart. Several workers starting at once agree on
+    one key: it is written to a temporary file and linked into place, which fails if another
+    worker was first."""
     if os.environ.get("EMOSTUDY_SECRET_KEY"):
         return os.environ["EMOSTUDY_SECRET_KEY"]
     path = instance / "secret_key"
     if not path.exists():
-        atomic_write_text(path, secrets.token_hex(32))
-        path.chmod(0o600)
+        tmp = instance / f".secret_key.{os.getpid()}"
+        atomic_write_text(tmp, secrets.token_hex(32))
+        tmp.chmod(0o600)
+        try:
+            os.link(tmp, path)
+        except FileExistsError:
+            pass
+        finally:
+            tmp.unlink()
     return path.read_text().strip()
 
 

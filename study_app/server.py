@@ -25,13 +25,18 @@ def serve(app, host: str = "127.0.0.1", port: int = 5000, workers: int = 1,
     """
     from gunicorn.app.base import BaseApplication
 
+    def post_fork(_server, _worker) -> None:
+        # The app (and its engine) was made before the fork: a child must not use the
+        # parent's database connections.
+        app.extensions["emostudy"].engine.dispose(close=False)
+
     class _Server(BaseApplication):
         def load_config(self) -> None:
             for key, value in {"bind": f"{host}:{port}", "workers": workers,
                                "threads": threads, "worker_class": "gthread",
                                "timeout": 60, "graceful_timeout": 10, "keepalive": 30,
                                "accesslog": None, "errorlog": "-", "loglevel": "warning",
-                               "preload_app": False}.items():
+                               "preload_app": False, "post_fork": post_fork}.items():
                 self.cfg.set(key, value)
 
         def load(self):

@@ -184,3 +184,24 @@ def test_demo_end_to_end_with_relative_paths(tmp_path):
     assert raw["participant_id"].nunique() == 4 and len(raw) == 4 * 92
     assert (tmp_path / "out" / "report" / "index.html").exists()
     assert (tmp_path / "out" / "simulated" / "report" / "index.html").exists()
+
+
+def test_several_workers_on_postgresql(tmp_path, cards, mm23, postgres_server):
+    """gunicorn with 3 worker processes on one PostgreSQL database: 12 concurrent bots,
+    balanced 6/6, every session complete, nothing stored twice."""
+    from conftest import _fresh_pg_database
+
+    url = _fresh_pg_database(postgres_server)
+    instance = tmp_path / "instance"
+    srv = ServerProcess(["--protocol", PROTOCOL, "--stimuli", str(cards), "--database", url,
+                         "--workers", "3", "--threads", "4"], instance=instance,
+                        log=tmp_path / "server.log")
+    with srv:
+        results = run_bots(srv.url, 12, seed=8)
+    assert [r.error for r in results if r.error] == []
+    out = tmp_path / "raw.csv"
+    proc = _emostudy("export", "--database", url, "--out", str(out), "--protocol", PROTOCOL)
+    assert proc.returncode == 0, proc.stderr
+    raw = read_raw_csv(out, mm23)   # rejects duplicated (participant, trial) rows
+    assert len(raw) == 12 * 92
+    assert Counter(raw.groupby("participant_id")["media"].first()) == {"video": 6, "image": 6}
