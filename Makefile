@@ -16,11 +16,11 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# Chromium and PostgreSQL from Debian, for the browser tests and the PostgreSQL test run.
+# Debian packages: Mesa EGL (renderer), Chromium (browser tests), PostgreSQL (test run).
 sysdeps:
 	@scripts/system-deps.sh
 
-demo: install
+demo: install sysdeps
 	$(VENV)/bin/emostudy demo --protocol protocols/mm23.yaml --out $(DEMO_OUT)
 
 test: install sysdeps

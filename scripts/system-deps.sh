@@ -1,9 +1,13 @@
 #!/usr/bin/env bash
-# Debian packages the tests need: Chromium (browser tests) and PostgreSQL (the same test
-# suite runs on SQLite and PostgreSQL). Installs only what is missing; needs root or sudo.
+# Debian packages the project needs: Mesa's EGL and llvmpipe (the headless renderer),
+# Chromium (browser tests) and PostgreSQL (the same test suite runs on SQLite and PostgreSQL).
+# Installs only what is missing; needs root or sudo.
 set -euo pipefail
 need=()
 [ -x /usr/bin/chromium ] || need+=(chromium)
+for pkg in libegl1 libgl1-mesa-dri libegl-mesa0; do
+  dpkg -s "$pkg" >/dev/null 2>&1 || need+=("$pkg")
+done
 ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || need+=(postgresql)
 [ ${#need[@]} -eq 0 ] && exit 0
 SUDO=""

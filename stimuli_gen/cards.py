@@ -19,8 +19,9 @@ from PIL import Image
 from emostudy._io import atomic_directory, atomic_write_bytes
 from emostudy.manifest import write_manifest
 from emostudy.protocol import Protocol, Trial
+from stimuli_gen.video import encode_mp4
 
-__all__ = ["build_cards", "card_frames", "encode_mp4"]
+__all__ = ["build_cards", "card_frames"]
 
 GENERATOR = {"name": "emostudy.stimuli_gen.cards", "version": "1", "seed": 0}
 
@@ -40,24 +41,6 @@ def card_frames(stimulus_id: str, size: int, frames: int) -> np.ndarray:
         img[bar] = accent
         out[f] = np.clip(img, 0, 255).astype(np.uint8)
     return out
-
-
-def encode_mp4(frames: np.ndarray, path: Path, fps: float = 24.0) -> None:
-    """H.264 yuv420p with faststart (byte-deterministic for the same frames)."""
-    import imageio_ffmpeg
-
-    tmp = path.with_name(f".{path.name}.tmp.mp4")
-    h, w = frames.shape[1:3]
-    writer = imageio_ffmpeg.write_frames(
-        str(tmp), (w, h), fps=fps, codec="libx264", pix_fmt_out="yuv420p", macro_block_size=1,
-        output_params=["-movflags", "+faststart", "-preset", "veryfast", "-threads", "1",
-                       "-fflags", "+bitexact", "-map_metadata", "-1"],
-        ffmpeg_log_level="error")
-    writer.send(None)
-    for frame in frames:
-        writer.send(np.ascontiguousarray(frame))
-    writer.close()
-    tmp.replace(path)
 
 
 def _needed(protocol: Protocol) -> list[Trial]:

@@ -1,0 +1,146 @@
+"""Headless toon rendering on the CPU (OpenGL 3.3 through EGL on Mesa's llvmpipe).
+
+A fixed camera and light; banded (cel) diffuse shading, a soft rim light and ink outlines
+(the inverted-hull trick: the back faces of a slightly inflated copy, drawn black). Same
+inputs give the same bytes: the pose is computed with numpy, the rasteriser is llvmpipe.
+Needs Debian's libegl1, libgl1-mesa-dri and libegl-mesa0 (``make sysdeps``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from stimuli_gen.mesh import vertex_normals
+
+__all__ = ["Renderer", "look_at", "perspective"]
+
+_VERTEX = """
+#version 330
+uniform mat4 mvp;
+uniform mat4 model;
+uniform float inflate;
+in vec3 in_pos;
+in vec3 in_normal;
+in vec3 in_color;
+out vec3 v_normal;
+out vec3 v_color;
+out vec3 v_world;
+void main() {
+    vec3 p = in_pos + inflate * in_normal;
+    v_normal = mat3(model) * in_normal;
+    v_color = in_color;
+    v_world = (model * vec4(p, 1.0)).xyz;
+    gl_Position = mvp * vec4(p, 1.0);
+}
+"""
+
+_FRAGMENT = """
+#version 330
+uniform vec3 light_dir;
+uniform vec3 eye;
+uniform int ink;
+in vec3 v_normal;
+in vec3 v_color;
+in vec3 v_world;
+out vec4 color;
+void main() {
+    if (ink == 1) { color = vec4(0.08, 0.07, 0.09, 1.0); return; }
+    vec3 n = normalize(v_normal);
+    float d = max(dot(n, normalize(light_dir)), 0.0);
+    // Three bands: shadow, mid, lit (a cel look that reads at a glance).
+    float band = d > 0.65 ? 1.0 : (d > 0.25 ? 0.78 : 0.56);
+    vec3 view = normalize(eye - v_world);
+    float rim = pow(1.0 - max(dot(n, view), 0.0), 3.0);
+    vec3 c = v_color * band + 0.10 * smoothstep(0.55, 0.75, rim);
+    color = vec4(min(c, vec3(1.0)), 1.0);
+}
+"""
+
+
+def perspective(fov_y_deg: float, aspect: float, near: float, far: float) -> np.ndarray:
+    f = 1.0 / np.tan(np.radians(fov_y_deg) / 2)
+    return np.array([[f / aspect, 0, 0, 0], [0, f, 0, 0],
+                     [0, 0, (far + near) / (near - far), 2 * far * near / (near - far)],
+                     [0, 0, -1, 0]])
+
+
+def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
+    f = target - eye
+    f = f / np.linalg.norm(f)
+    s = np.cross(f, up)
+    s = s / np.linalg.norm(s)
+    u = np.cross(s, f)
+    m = np.eye(4)
+    m[0, :3], m[1, :3], m[2, :3] = s, u, -f
+    m[:3, 3] = -m[:3, :3] @ eye
+    return m
+
+
+class Renderer:
+    """One GL context and framebuffer; ``render`` returns H × W × 3 uint8 (top row first).
+
+    >>> from stimuli_gen.mesh import ellipsoid
+    >>> img = Renderer(64).render_mesh(ellipsoid((0, 0, 0), (1, 1, 1)))  # doctest: +SKIP
+    """
+
+    def __init__(self, size: int = 512, samples: int = 4, eye=(0.0, 0.15, 6.2),
+                 target=(0.0, 0.0, 0.0), fov: float = 30.0, background=(0.93, 0.93, 0.90),
+                 outline: float = 0.018):
+        import moderngl
+
+        self.size, self.background, self.outline = size, tuple(background), outline
+        self.ctx = moderngl.create_standalone_context(backend="egl")
+        self.prog = self.ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
+        self.eye = np.asarray(eye, dtype=np.float64)
+        self.view = look_at(self.eye, np.asarray(target, dtype=np.float64),
+                            np.array([0.0, 1.0, 0.0]))
+        self.proj = perspective(fov, 1.0, 0.5, 50.0)
+        self.mvp = self.proj @ self.view
+        self.prog["mvp"].write(self.mvp.T.astype("f4").tobytes())
+        self.prog["model"].write(np.eye(4, dtype="f4").tobytes())
+        self.prog["light_dir"].value = (0.45, 0.6, 0.9)
+        self.prog["eye"].value = tuple(self.eye)
+        self.msaa = self.ctx.framebuffer(
+            color_attachments=[self.ctx.renderbuffer((size, size), 4, samples=samples)],
+            depth_attachment=self.ctx.depth_renderbuffer((size, size), samples=samples))
+        self.resolved = self.ctx.framebuffer(
+            color_attachments=[self.ctx.renderbuffer((size, size), 4)])
+
+    def project(self, points: np.ndarray) -> np.ndarray:
+        """Pixel coordinates (x right, y down) of world points, as the camera sees them."""
+        p = np.c_[np.asarray(points, dtype=np.float64), np.ones(len(points))] @ self.mvp.T
+        ndc = p[:, :2] / p[:, 3:4]
+        return np.c_[(ndc[:, 0] + 1) / 2 * self.size, (1 - ndc[:, 1]) / 2 * self.size]
+
+    def render(self, positions: np.ndarray, colors: np.ndarray, faces: np.ndarray,
+               normals: np.ndarray | None = None) -> np.ndarray:
+        normals = vertex_normals(positions, faces) if normals is None else normals
+        data = np.concatenate([positions, normals, colors], axis=1).astype("f4")
+        vbo = self.ctx.buffer(data.tobytes())
+        ibo = self.ctx.buffer(np.ascontiguousarray(faces, dtype="u4").tobytes())
+        vao = self.ctx.vertex_array(self.prog, [(vbo, "3f 3f 3f", "in_pos", "in_normal",
+                                                 "in_color")], index_buffer=ibo)
+        try:
+            self.msaa.use()
+            self.ctx.clear(*self.background, 1.0)
+            self.ctx.enable(self.ctx.DEPTH_TEST | self.ctx.CULL_FACE)
+            # Ink first: the inflated hull's back faces, then the surface over it.
+            self.ctx.front_face = "cw"
+            self.prog["ink"].value = 1
+            self.prog["inflate"].value = self.outline
+            vao.render()
+            self.ctx.front_face = "ccw"
+            self.prog["ink"].value = 0
+            self.prog["inflate"].value = 0.0
+            vao.render()
+            self.ctx.copy_framebuffer(self.resolved, self.msaa)
+            raw = self.resolved.read(components=3)
+        finally:
+            vao.release()
+            vbo.release()
+            ibo.release()
+        img = np.frombuffer(raw, dtype=np.uint8).reshape(self.size, self.size, 3)
+        return np.ascontiguousarray(img[::-1])
+
+    def render_mesh(self, mesh, target_weights=None, joint_angles=None) -> np.ndarray:
+        return self.render(mesh.pose(target_weights, joint_angles), mesh.colors, mesh.faces)

@@ -1,0 +1,55 @@
+"""The headless toon renderer: deterministic bytes, outward faces, projection."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from stimuli_gen.mesh import Joint, ellipsoid, merge, vertex_normals
+
+pytest.importorskip("moderngl")
+
+SCRIPT = """
+import hashlib, sys
+from stimuli_gen.mesh import ellipsoid, merge
+from stimuli_gen.render import Renderer
+m = merge({"a": ellipsoid((0, 0, 0), (1, 1.2, 1)), "b": ellipsoid((0.4, 0, 0.9), (.2, .2, .2),
+          color=(0.1, 0.2, 0.7))})
+print(hashlib.sha256(Renderer(128).render_mesh(m).tobytes()).hexdigest())
+"""
+
+
+def test_same_inputs_same_bytes_across_processes():
+    runs = {subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True,
+                           check=True).stdout.strip() for _ in range(2)}
+    assert len(runs) == 1
+
+
+def test_render_shows_the_mesh_where_project_says():
+    from stimuli_gen.render import Renderer
+
+    r = Renderer(128)
+    m = ellipsoid((0, 0, 0), (1, 1, 1), color=(1.0, 0.0, 0.0))
+    img = r.render_mesh(m)
+    assert img.shape == (128, 128, 3) and img.dtype == np.uint8
+    (cx, cy), = r.project(np.array([[0.0, 0.0, 1.0]]))
+    assert img[int(cy), int(cx), 0] > 150 and img[int(cy), int(cx), 1] < 60   # red surface
+    assert tuple(img[2, 2]) == tuple(round(c * 255) for c in r.background)    # background
+
+
+def test_faces_point_outward_and_joints_rotate():
+    m = ellipsoid((0, 0, 0), (1, 1, 1), nu=16, nv=8)
+    n = vertex_normals(m.positions, m.faces)
+    assert np.all(np.sum(n * m.positions, axis=1) > 0)
+    w = (m.positions[:, 1] < 0).astype(float)
+    m.joints["jaw"] = Joint(np.zeros(3), np.array([1.0, 0, 0]), w)
+    posed = m.pose(joint_angles={"jaw": np.pi / 2})
+    moved = m.positions[:, 1] < 0
+    assert np.allclose(posed[~moved], m.positions[~moved])
+    assert np.allclose(np.linalg.norm(posed, axis=1), np.linalg.norm(m.positions, axis=1),
+                       atol=1e-5)
+    two = merge({"a": m, "b": m})
+    assert two.n_vertices == 2 * m.n_vertices and list(two.groups) == ["a", "b"]
