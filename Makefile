@@ -20,7 +20,7 @@ install: $(STAMP)
 sysdeps:
 	@scripts/system-deps.sh
 
-demo: install sysdeps
+demo: install
 	$(VENV)/bin/emostudy demo --protocol protocols/mm23.yaml --out $(DEMO_OUT)
 
 test: install sysdeps
