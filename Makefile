@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.emostudy-installed
 DEMO_OUT ?= demo-output
 
-.PHONY: install sysdeps demo test bench lint clean
+.PHONY: install sysdeps tools demo test bench lint clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -23,7 +23,14 @@ sysdeps:
 demo: install
 	$(VENV)/bin/emostudy demo --protocol protocols/mm23.yaml --out $(DEMO_OUT)
 
-test: install sysdeps
+# The Khronos glTF validator (npm) for the tests of the characters' .glb files.
+TOOLS := .tools/node_modules/gltf-validator/package.json
+$(TOOLS):
+	npm install --silent --no-audit --no-fund --prefix .tools gltf-validator@2.0.0-dev.3.10
+
+tools: $(TOOLS)
+
+test: install sysdeps tools
 	$(VENV)/bin/ruff check .
 	$(PY) -m pytest -q
 

@@ -40,15 +40,20 @@ class Mesh:
 
     def pose(self, target_weights: Mapping[str, float] | None = None,
              joint_angles: Mapping[str, float] | None = None) -> np.ndarray:
-        """Posed vertex positions: morph targets first, then joints (radians)."""
+        """Posed vertex positions: morph targets first, then joints (radians), each in the
+        mesh's own order (so a head turn comes after the jaw it carries)."""
+        tw, ja = dict(target_weights or {}), dict(joint_angles or {})
+        unknown = (set(tw) - set(self.targets)) | (set(ja) - set(self.joints))
+        if unknown:
+            raise KeyError(f"unknown shape(s) {sorted(unknown)}")
         p = self.positions.astype(np.float64)
-        for name, w in sorted((target_weights or {}).items()):
-            if w:
-                p = p + w * self.targets[name]
-        for name, angle in sorted((joint_angles or {}).items()):
+        for name, t in self.targets.items():
+            if tw.get(name):
+                p = p + tw[name] * t
+        for name, j in self.joints.items():
+            angle = ja.get(name)
             if not angle:
                 continue
-            j = self.joints[name]
             moved = (p - j.origin) @ rotation(j.axis, angle).T + j.origin
             p = p + j.weights[:, None] * (moved - p)
         return p.astype(F32)
