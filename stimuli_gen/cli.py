@@ -41,7 +41,36 @@ def cmd_characters_sheet(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_performances(args: argparse.Namespace) -> int:
+    import sys
+
+    from tqdm import tqdm
+
+    from stimuli_gen.recordings import write_ravdess
+
+    written = write_ravdess(args.out, actors=args.actors, emotions=args.emotions,
+                            intensities=args.intensities, size=args.size, seed=args.seed,
+                            progress=lambda jobs: tqdm(jobs, desc="recordings", unit="clip",
+                                                       file=sys.stderr))
+    print(f"wrote {len(written)} recordings (mp4 + Live Link Face CSV + 68-point landmarks) "
+          f"to {args.out}")
+    return 0
+
+
 def register(sub: argparse._SubParsersAction) -> None:
+    from emostudy.protocol import EMOTIONS
+
+    p = sub.add_parser("performances", help="the human actors' performances as a RAVDESS "
+                                            "folder (video, Live Link Face CSV, landmarks)")
+    p.add_argument("--out", required=True)
+    p.add_argument("--actors", nargs="+", default=["01", "02", "03", "04"])
+    p.add_argument("--emotions", nargs="+", default=list(EMOTIONS), choices=EMOTIONS)
+    p.add_argument("--intensities", nargs="+", default=["normal", "strong"],
+                   choices=["normal", "strong"])
+    p.add_argument("--size", type=int, default=512)
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_performances)
+
     p = sub.add_parser("characters", help="the stylized characters and human actors")
     csub = p.add_subparsers(dest="characters_command", required=True, metavar="ACTION")
     q = csub.add_parser("build", help="build meshes (.glb), rigs and solved poses from the "

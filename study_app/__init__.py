@@ -17,7 +17,6 @@ from typing import Any
 from flask import Flask, render_template
 from sqlalchemy.engine import Engine
 
-from emostudy._io import atomic_write_text
 from emostudy.protocol import Protocol, Trial, load_protocol
 from study_app import db
 from study_app.stimuli import StimulusStore
@@ -56,8 +55,11 @@ def _secret_key(instance: Path) -> str:
     path = instance / "secret_key"
     if not path.exists():
         tmp = instance / f".secret_key.{os.getpid()}"
-        atomic_write_text(tmp, secrets.token_hex(32))
-        tmp.chmod(0o600)
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)   # never readable
+        with os.fdopen(fd, "w") as fh:
+            fh.write(secrets.token_hex(32))
+            fh.flush()
+            os.fsync(fh.fileno())
         try:
             os.link(tmp, path)
         except FileExistsError:

@@ -1,0 +1,75 @@
+"""Render human performances into a RAVDESS-layout folder.
+
+``Actor_XX/02-01-EE-II-02-RR-XX.mp4`` (video only, speech, statement 2; RAVDESS codes for
+emotion and intensity; odd actors male), each beside ``<stem>.csv`` (its Live Link Face CSV)
+and ``<stem>.landmarks.csv`` (per frame, the 68 points in pixels: ``frame, x0, y0, …``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+import numpy as np
+
+from emostudy._io import atomic_directory, atomic_write_text
+from emostudy.protocol import EMOTIONS
+from stimuli_gen.assets_io import actor as load_actor
+from stimuli_gen.landmarks import landmark_vertices
+from stimuli_gen.performance import Performance, generate, write_livelinkface
+from stimuli_gen.ravdess import ravdess_name
+from stimuli_gen.render import Renderer
+from stimuli_gen.video import encode_mp4
+
+__all__ = ["render_performance", "write_ravdess"]
+
+
+def render_performance(perf: Performance, renderer: Renderer, actor=None
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """(T × H × W × 3 frames, T × 68 × 2 landmarks) of a performance on its actor's face."""
+    actor = actor or load_actor(perf.actor)
+    lm = landmark_vertices(actor.mesh)
+    frames, points = [], []
+    for f in range(len(perf.weights)):
+        targets, joints = actor.shapes(perf.weights[f])
+        yaw, pitch, roll = perf.head[f]
+        joints.update(headYaw=yaw, headPitch=pitch, headRoll=roll)
+        pos = actor.mesh.pose(targets, joints)
+        frames.append(renderer.render(pos, actor.mesh.colors, actor.mesh.faces))
+        points.append(renderer.project(pos[lm]))
+    return np.stack(frames), np.stack(points)
+
+
+def _landmarks_csv(points: np.ndarray) -> str:
+    header = ["frame"] + [f"{a}{k}" for k in range(points.shape[1]) for a in ("x", "y")]
+    rows = [",".join(header)]
+    for f, p in enumerate(points):
+        rows.append(",".join([str(f)] + [f"{v:.2f}" for v in p.reshape(-1)]))
+    return "\n".join(rows) + "\n"
+
+
+def write_ravdess(out: str | Path, actors: Iterable[str] = ("01", "02", "03", "04"),
+                  emotions: Iterable[str] = EMOTIONS,
+                  intensities: Iterable[str] = ("normal", "strong"), size: int = 512,
+                  seed: int = 0, progress: Callable | None = None) -> list[Path]:
+    """Generate, render and write every recording; the folder is replaced whole."""
+    jobs = [(a, e, i) for a in actors for e in emotions for i in intensities
+            if not (e == "neutral" and i == "strong")]
+    renderer = Renderer(size)
+    written = []
+    out = Path(out)
+    with atomic_directory(out) as tmp:
+        cache = {}
+        for a, e, i in progress(jobs) if progress else jobs:
+            if a not in cache:
+                cache[a] = load_actor(a)
+            perf = generate(a, e, i, 1, seed)
+            frames, points = render_performance(perf, renderer, cache[a])
+            stem = ravdess_name("video", "speech", e, i, 2, 1, a)
+            folder = tmp / f"Actor_{a}"
+            folder.mkdir(exist_ok=True)
+            encode_mp4(frames, folder / f"{stem}.mp4", fps=perf.fps)
+            write_livelinkface(perf, folder / f"{stem}.csv")
+            atomic_write_text(folder / f"{stem}.landmarks.csv", _landmarks_csv(points))
+            written.append(out / f"Actor_{a}" / f"{stem}.mp4")
+    return written
