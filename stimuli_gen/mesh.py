@@ -75,8 +75,9 @@ def vertex_normals(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
     a, b, c = p[faces[:, 0]], p[faces[:, 1]], p[faces[:, 2]]
     fn = np.cross(b - a, c - a)
     n = np.zeros_like(p)
-    for k in range(3):
-        np.add.at(n, faces[:, k], fn)
+    idx = faces.reshape(-1)
+    for d in range(3):   # bincount: a scatter-add many times faster than np.add.at
+        n[:, d] = np.bincount(idx, weights=np.repeat(fn[:, d], 3), minlength=len(p))
     norm = np.linalg.norm(n, axis=1, keepdims=True)
     return (n / np.where(norm == 0, 1, norm)).astype(F32)
 

@@ -105,6 +105,7 @@ class Renderer:
             depth_attachment=self.ctx.depth_renderbuffer((size, size), samples=samples))
         self.resolved = self.ctx.framebuffer(
             color_attachments=[self.ctx.renderbuffer((size, size), 4)])
+        self._cached = None
 
     def project(self, points: np.ndarray) -> np.ndarray:
         """Pixel coordinates (x right, y down) of world points, as the camera sees them."""
@@ -112,33 +113,40 @@ class Renderer:
         ndc = p[:, :2] / p[:, 3:4]
         return np.c_[(ndc[:, 0] + 1) / 2 * self.size, (1 - ndc[:, 1]) / 2 * self.size]
 
+    def _buffers(self, n_vertices: int, faces: np.ndarray):
+        """GPU buffers for a mesh, kept while the same faces are drawn (one clip's frames)."""
+        key = (n_vertices, faces.shape, hash(faces.tobytes()))
+        if self._cached is None or self._cached[0] != key:
+            if self._cached is not None:
+                for obj in self._cached[1:]:
+                    obj.release()
+            vbo = self.ctx.buffer(reserve=n_vertices * 9 * 4, dynamic=True)
+            ibo = self.ctx.buffer(np.ascontiguousarray(faces, dtype="u4").tobytes())
+            vao = self.ctx.vertex_array(self.prog, [(vbo, "3f 3f 3f", "in_pos", "in_normal",
+                                                     "in_color")], index_buffer=ibo)
+            self._cached = (key, vbo, ibo, vao)
+        return self._cached[1], self._cached[3]
+
     def render(self, positions: np.ndarray, colors: np.ndarray, faces: np.ndarray,
                normals: np.ndarray | None = None) -> np.ndarray:
         normals = vertex_normals(positions, faces) if normals is None else normals
         data = np.concatenate([positions, normals, colors], axis=1).astype("f4")
-        vbo = self.ctx.buffer(data.tobytes())
-        ibo = self.ctx.buffer(np.ascontiguousarray(faces, dtype="u4").tobytes())
-        vao = self.ctx.vertex_array(self.prog, [(vbo, "3f 3f 3f", "in_pos", "in_normal",
-                                                 "in_color")], index_buffer=ibo)
-        try:
-            self.msaa.use()
-            self.ctx.clear(*self.background, 1.0)
-            self.ctx.enable(self.ctx.DEPTH_TEST | self.ctx.CULL_FACE)
-            # Ink first: the inflated hull's back faces, then the surface over it.
-            self.ctx.front_face = "cw"
-            self.prog["ink"].value = 1
-            self.prog["inflate"].value = self.outline
-            vao.render()
-            self.ctx.front_face = "ccw"
-            self.prog["ink"].value = 0
-            self.prog["inflate"].value = 0.0
-            vao.render()
-            self.ctx.copy_framebuffer(self.resolved, self.msaa)
-            raw = self.resolved.read(components=3)
-        finally:
-            vao.release()
-            vbo.release()
-            ibo.release()
+        vbo, vao = self._buffers(len(positions), faces)
+        vbo.write(data.tobytes())
+        self.msaa.use()
+        self.ctx.clear(*self.background, 1.0)
+        self.ctx.enable(self.ctx.DEPTH_TEST | self.ctx.CULL_FACE)
+        # Ink first: the inflated hull's back faces, then the surface over it.
+        self.ctx.front_face = "cw"
+        self.prog["ink"].value = 1
+        self.prog["inflate"].value = self.outline
+        vao.render()
+        self.ctx.front_face = "ccw"
+        self.prog["ink"].value = 0
+        self.prog["inflate"].value = 0.0
+        vao.render()
+        self.ctx.copy_framebuffer(self.resolved, self.msaa)
+        raw = self.resolved.read(components=3)
         img = np.frombuffer(raw, dtype=np.uint8).reshape(self.size, self.size, 3)
         return np.ascontiguousarray(img[::-1])
 
