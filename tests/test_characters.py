@@ -146,3 +146,8 @@ def test_prototypes_are_arkit_vectors():
     assert w.shape == (52,) and w[ARKIT_52.index("mouthSmileLeft")] == 1.0
     assert not prototype_weights("neutral").any()
     assert np.all(prototype_weights("anger", 3.0) <= 1.0)
+
+
+def test_every_prototype_uses_known_action_units():
+    for emotion in EMOTIONS:
+        assert prototype_weights(emotion).shape == (52,)

@@ -25,34 +25,36 @@ emotions:
     press: 0.2
     lidUpper_B: 0.35
   fear:                       # AU1+2 brows up, AU4 (drawn together), AU5 upper lid raiser,
-    browInnerUp_B: 1.0        # AU20 lip stretcher, AU26 jaw drop
-    browOuterUp_B: 0.5
-    stretch_B: 0.9
-    mouthOpen: 0.9
-    jaw: 0.12
-    lidUpper_B: -0.45
-  disgust:                    # AU9 nose wrinkler, AU10 upper lip raiser (stronger on one side),
-    noseSneer_L: 1.0          # AU4 (slight), AU6 cheek raiser, AU15/17
-    noseSneer_R: 0.7
-    upperLipUp_L: 1.0
-    upperLipUp_R: 0.5
-    browDown_B: 0.45
-    cheekRaise_B: 0.7
+    browInnerUp_B: 1.0        # AU20 lip stretcher (corners back and down), AU16 + AU25
+    browOuterUp_B: 0.4
+    browDown_B: 0.3
+    stretch_B: 1.0
     frown_B: 0.5
-    lowerLipDown_L: 0.3
-    lidLower_B: 0.4
+    lowerLipDown_B: 0.6
+    mouthOpen: 0.5
+    jaw: 0.05
+    lidUpper_B: -0.55
+  disgust:                    # AU9 nose wrinkler, AU10 upper lip raiser (stronger on one side),
+    noseSneer_B: 1.0          # AU4 (slight), AU6 cheek raiser, AU15/16
+    upperLipUp_L: 1.0
+    upperLipUp_R: 0.7
+    browDown_B: 0.5
+    cheekRaise_B: 0.8
+    frown_B: 0.6
+    lowerLipDown_B: 0.4
+    lidLower_B: 0.45
   happiness:                  # AU6 cheek raiser, AU12 lip corner puller, AU25 lips part
     smile_B: 1.0
     cheekRaise_B: 0.9
     mouthOpen: 0.6
     jaw: 0.08
     lidLower_B: 0.35
-  surprise:                   # AU1+2 brows up, AU5 upper lid raiser, AU26/27 jaw drop
+  surprise:                   # AU1+2 brows up, AU5 upper lid raiser, AU26/27 jaw drop (round)
     browInnerUp_B: 1.0
     browOuterUp_B: 1.0
-    funnel: 0.3
+    funnel: 0.5
     mouthOpen: 1.0
-    jaw: 0.3
+    jaw: 0.38
     lidUpper_B: -0.5
 
 # The 52 ARKit blendshapes at weight 1, as our face shows them. This table drives the human
@@ -127,6 +129,7 @@ action_units:
   AU15: {mouthFrownLeft: 1.0, mouthFrownRight: 1.0}             # lip corner depressor
   AU16: {mouthLowerDownLeft: 1.0, mouthLowerDownRight: 1.0}     # lower lip depressor
   AU17: {mouthShrugLower: 1.0}                                  # chin raiser
+  AU18: {mouthFunnel: 1.0}                                      # lip pucker (a round O)
   AU20: {mouthStretchLeft: 1.0, mouthStretchRight: 1.0}         # lip stretcher
   AU23: {mouthPressLeft: 0.6, mouthPressRight: 0.6}             # lip tightener
   AU25: {jawOpen: 0.15}                                         # lips part
@@ -136,7 +139,7 @@ prototypes:
   neutral: {}
   anger: {AU4: 1.0, AU5: 0.4, AU7: 0.6, AU10: 0.6, AU16: 0.6, AU23: 0.3, AU25: 1.0, AU9: 0.3}
   sadness: {AU1: 1.0, AU4: 0.3, AU15: 0.9, AU17: 0.5, AU43: 0.35}
-  fear: {AU1: 1.0, AU2: 0.6, AU4: 0.3, AU5: 0.9, AU20: 0.9, AU26: 0.4}
-  disgust: {AU9: 1.0, AU10: 0.8, AU15: 0.5, AU16: 0.3, AU4: 0.4, AU6: 0.5}
+  fear: {AU1: 1.0, AU2: 0.5, AU4: 0.5, AU5: 0.9, AU20: 1.0, AU16: 0.5, AU15: 0.4, AU25: 1.0}
+  disgust: {AU9: 1.0, AU10: 0.9, AU15: 0.6, AU16: 0.4, AU4: 0.5, AU6: 0.7}
   happiness: {AU6: 0.9, AU12: 1.0, AU25: 1.0}
-  surprise: {AU1: 1.0, AU2: 1.0, AU5: 0.9, AU26: 0.8}
+  surprise: {AU1: 1.0, AU2: 1.0, AU5: 0.9, AU26: 1.0, AU18: 0.5}
