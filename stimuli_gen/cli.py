@@ -57,6 +57,12 @@ def cmd_performances(args: argparse.Namespace) -> int:
     return 0
 
 
+def _group(sub: argparse._SubParsersAction, name: str, help: str):
+    """A command with actions (``emostudy NAME ACTION``)."""
+    return sub.add_parser(name, help=help).add_subparsers(dest=f"{name}_command", required=True,
+                                                          metavar="ACTION")
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     from emostudy.protocol import EMOTIONS
 
@@ -71,8 +77,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_performances)
 
-    p = sub.add_parser("characters", help="the stylized characters and human actors")
-    csub = p.add_subparsers(dest="characters_command", required=True, metavar="ACTION")
+    csub = _group(sub, "characters", "the stylized characters and human actors")
     q = csub.add_parser("build", help="build meshes (.glb), rigs and solved poses from the "
                                       "authored YAML in stimuli_gen/assets/")
     q.set_defaults(func=cmd_characters_build)
@@ -82,11 +87,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--size", type=int, default=256)
     q.set_defaults(func=cmd_characters_sheet)
 
-    p = sub.add_parser("stimuli", help="stimulus folders with a manifest")
-    ssub = p.add_subparsers(dest="stimuli_command", required=True, metavar="ACTION")
+    ssub = _group(sub, "stimuli", "stimulus folders with a manifest")
     q = ssub.add_parser("cards", help="abstract test cards for every stimulus a protocol "
                                       "needs (to dry-run the app; not faces)")
-    q.add_argument("--protocol", required=True)
-    q.add_argument("--out", required=True)
+    for flag in ("--protocol", "--out"):
+        q.add_argument(flag, required=True)
     q.add_argument("--size", type=int, default=64)
     q.set_defaults(func=cmd_cards)
