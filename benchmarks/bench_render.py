@@ -30,9 +30,9 @@ from stimuli_gen.video import encode_mp4  # noqa: E402
 CLIP_FRAMES_24 = int(3.5 * 24)
 
 
-def fps(size: int, n: int = 40) -> dict[str, float]:
+def fps(size: int, samples: int = 4, n: int = 40) -> dict[str, float]:
     ch = character("nova")
-    r = Renderer(size)
+    r = Renderer(size, samples=samples)
     poses = [ch.key_poses[e] for e in ch.key_poses]
     r.render(ch.pose(poses[0]), ch.mesh.colors, ch.mesh.faces)          # warm-up
     t_pose = t_norm = t_draw = 0.0
@@ -50,13 +50,13 @@ def fps(size: int, n: int = 40) -> dict[str, float]:
             "draw_ms": 1000 * t_draw / n}
 
 
-def clip_seconds(size: int) -> tuple[float, float]:
+def clip_seconds(size: int, samples: int) -> tuple[float, float]:
     """(render, encode) seconds of one 3.5 s human clip at 24 fps."""
     perf = generate("02", "happiness")
     keep = np.linspace(0, len(perf.weights) - 1, CLIP_FRAMES_24).round().astype(int)
     from dataclasses import replace
     perf = replace(perf, weights=perf.weights[keep], head=perf.head[keep], fps=24.0)
-    r = Renderer(size)
+    r = Renderer(size, samples=samples)
     a = actor("02")
     t0 = time.perf_counter()
     frames, _ = render_performance(perf, r, a)
@@ -69,18 +69,22 @@ def clip_seconds(size: int) -> tuple[float, float]:
 def main() -> None:
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"Python {platform.python_version()}; renderer: OpenGL 3.3 on Mesa llvmpipe (EGL)")
-    for size in (256, 512):
-        f = fps(size)
-        print(f"{size}²: {f['fps']:6.1f} frames/s  (pose {f['pose_ms']:.1f} ms, normals "
-              f"{f['normals_ms']:.1f} ms, draw+readback {f['draw_ms']:.1f} ms per frame)")
-    render_s, encode_s = clip_seconds(512)
-    clip = render_s + encode_s
-    print(f"one 3.5 s clip at 512², 24 fps ({CLIP_FRAMES_24} frames): render {render_s:.2f} s"
-          f" + H.264 {encode_s:.2f} s = {clip:.2f} s")
-    n_clips = 84 + 28          # 4 characters x 3 methods x 7 emotions, + 4 actors x 7
-    est = n_clips * clip + (84 + 28) * clip / CLIP_FRAMES_24
-    print(f"stimulus set ({n_clips} clips + {n_clips} images) in one process: ~{est:.0f} s "
-          f"(target <= 90 s on 2 cores) -> {'met' if est <= 90 else 'NOT met'}")
+    for samples in (4, 0):
+        for size in (256, 512):
+            f = fps(size, samples)
+            print(f"{size}², MSAA {samples}: {f['fps']:6.1f} frames/s  (pose "
+                  f"{f['pose_ms']:.1f} ms, normals {f['normals_ms']:.1f} ms, draw+readback "
+                  f"{f['draw_ms']:.1f} ms per frame)")
+    # mm23 needs 84 character clips + 7 human + 1 practice, and as many stills.
+    n_clips = 84 + 7 + 1
+    for samples in (4, 0):
+        render_s, encode_s = clip_seconds(512, samples)
+        clip = render_s + encode_s
+        print(f"one 3.5 s clip at 512², 24 fps ({CLIP_FRAMES_24} frames), MSAA {samples}: "
+              f"render {render_s:.2f} s + H.264 {encode_s:.2f} s = {clip:.2f} s")
+        est = n_clips * clip + n_clips * render_s / CLIP_FRAMES_24
+        print(f"  mm23 stimulus set ({n_clips} clips + {n_clips} stills) in one process: "
+              f"~{est:.0f} s (target <= 90 s on 2 cores) -> {'met' if est <= 90 else 'NOT met'}")
 
 
 if __name__ == "__main__":
