@@ -53,3 +53,21 @@ def test_faces_point_outward_and_joints_rotate():
                        atol=1e-5)
     two = merge({"a": m, "b": m})
     assert two.n_vertices == 2 * m.n_vertices and list(two.groups) == ["a", "b"]
+
+
+def test_character_landmarks_follow_the_face():
+    from stimuli_gen.assets_io import character
+    from stimuli_gen.landmarks import SUBSET_49, landmark_vertices
+    from stimuli_gen.render import Renderer
+
+    ch = character("bruno")
+    lm = landmark_vertices(ch.mesh)
+    assert len(lm) == 68 and len(set(lm.tolist())) == 68 and len(SUBSET_49) == 49
+    r = Renderer(256)
+    rest = r.project(ch.pose({})[lm])
+    assert rest.min() > 0 and rest.max() < 256
+    assert rest[8, 1] > rest[30, 1] > rest[19, 1]          # chin below nose tip below brow
+    assert rest[36, 0] < rest[45, 0]                         # right eye on the image's left
+    shut = r.project(ch.pose({"lids_closed": 10.0})[lm])
+    assert shut[37, 1] > rest[37, 1] + 2                     # the upper lid point came down
+    assert np.allclose(shut[:17], rest[:17])                 # the jaw line did not move
