@@ -1,12 +1,17 @@
-"""Clips as files: H.264 MP4 (yuv420p, faststart), the same bytes for the same frames."""
+"""Stimuli as files: PNG stills and H.264 MP4 clips (yuv420p, faststart); the same pixels
+give the same bytes."""
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
 
-__all__ = ["encode_mp4"]
+from emostudy._io import atomic_write_bytes
+
+__all__ = ["encode_mp4", "write_png"]
 
 
 def encode_mp4(frames: np.ndarray, path: Path, fps: float = 24.0) -> None:
@@ -25,3 +30,11 @@ def encode_mp4(frames: np.ndarray, path: Path, fps: float = 24.0) -> None:
         writer.send(np.ascontiguousarray(frame))
     writer.close()
     tmp.replace(path)
+
+
+def write_png(image: np.ndarray, path: Path) -> Path:
+    """An H × W × 3 uint8 image as PNG (no timestamps or metadata: stable bytes)."""
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(image, dtype=np.uint8)).save(buf, format="PNG",
+                                                                      compress_level=6)
+    return atomic_write_bytes(path, buf.getvalue())

@@ -71,3 +71,15 @@ def test_character_landmarks_follow_the_face():
     shut = r.project(ch.pose({"lids_closed": 10.0})[lm])
     assert shut[37, 1] > rest[37, 1] + 2                     # the upper lid point came down
     assert np.allclose(shut[:17], rest[:17])                 # the jaw line did not move
+
+
+def test_png_and_mp4_bytes_are_stable(tmp_path):
+    from stimuli_gen.video import encode_mp4, write_png
+
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 255, (6, 32, 32, 3), dtype=np.uint8)
+    a = write_png(frames[0], tmp_path / "a.png").read_bytes()
+    assert a == write_png(frames[0], tmp_path / "b.png").read_bytes() and a[:4] == b"\x89PNG"
+    encode_mp4(frames, tmp_path / "a.mp4")
+    encode_mp4(frames, tmp_path / "b.mp4")
+    assert (tmp_path / "a.mp4").read_bytes() == (tmp_path / "b.mp4").read_bytes()
