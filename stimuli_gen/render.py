@@ -12,7 +12,7 @@ import numpy as np
 
 from stimuli_gen.mesh import vertex_normals
 
-__all__ = ["Renderer", "look_at", "perspective"]
+__all__ = ["Camera", "Renderer", "look_at", "perspective"]
 
 _VERTEX = """
 #version 330
@@ -76,6 +76,31 @@ def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
     return m
 
 
+class Camera:
+    """The fixed study camera: a pinhole looking at the head from the front.
+
+    Projection needs no GL context, so landmarks of many poses are cheap (CED-2D).
+    """
+
+    def __init__(self, size: int = 512, eye=(0.0, 0.15, 6.2), target=(0.0, 0.0, 0.0),
+                 fov: float = 30.0):
+        self.size = size
+        self.eye = np.asarray(eye, dtype=np.float64)
+        self.view = look_at(self.eye, np.asarray(target, dtype=np.float64),
+                            np.array([0.0, 1.0, 0.0]))
+        self.proj = perspective(fov, 1.0, 0.5, 50.0)
+        self.mvp = self.proj @ self.view
+
+    def project(self, points: np.ndarray) -> np.ndarray:
+        """Pixel coordinates (x right, y down) of world points (N × 3, or B × N × 3)."""
+        pts = np.asarray(points, dtype=np.float64)
+        p = pts @ self.mvp[:3, :3].T + self.mvp[:3, 3]
+        w = pts @ self.mvp[3, :3] + self.mvp[3, 3]
+        ndc = p[..., :2] / w[..., None]
+        return np.stack([(ndc[..., 0] + 1) / 2 * self.size, (1 - ndc[..., 1]) / 2 * self.size],
+                        axis=-1)
+
+
 class Renderer:
     """One GL context and framebuffer; ``render`` returns H × W × 3 uint8 (top row first).
 
@@ -92,13 +117,10 @@ class Renderer:
         import moderngl
 
         self.size, self.background, self.outline = size, tuple(background), outline
+        self.camera = Camera(size, eye, target, fov)
+        self.eye, self.mvp = self.camera.eye, self.camera.mvp
         self.ctx = moderngl.create_standalone_context(backend="egl")
         self.prog = self.ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
-        self.eye = np.asarray(eye, dtype=np.float64)
-        self.view = look_at(self.eye, np.asarray(target, dtype=np.float64),
-                            np.array([0.0, 1.0, 0.0]))
-        self.proj = perspective(fov, 1.0, 0.5, 50.0)
-        self.mvp = self.proj @ self.view
         self.prog["mvp"].write(self.mvp.T.astype("f4").tobytes())
         self.prog["model"].write(np.eye(4, dtype="f4").tobytes())
         self.prog["light_dir"].value = (0.45, 0.6, 0.9)
@@ -112,9 +134,7 @@ class Renderer:
 
     def project(self, points: np.ndarray) -> np.ndarray:
         """Pixel coordinates (x right, y down) of world points, as the camera sees them."""
-        p = np.c_[np.asarray(points, dtype=np.float64), np.ones(len(points))] @ self.mvp.T
-        ndc = p[:, :2] / p[:, 3:4]
-        return np.c_[(ndc[:, 0] + 1) / 2 * self.size, (1 - ndc[:, 1]) / 2 * self.size]
+        return self.camera.project(points)
 
     def _buffers(self, n_vertices: int, faces: np.ndarray):
         """GPU buffers for a mesh, kept while the same faces are drawn (one clip's frames)."""
