@@ -69,7 +69,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("performances", help="the human actors' performances as a RAVDESS "
                                             "folder (video, Live Link Face CSV, landmarks)")
     p.add_argument("--out", required=True)
-    p.add_argument("--actors", nargs="+", default=["01", "02", "03", "04"])
+    p.add_argument("--actors", nargs="+", default=["01", "02", "03", "04"],
+                   choices=["01", "02", "03", "04"])
     p.add_argument("--emotions", nargs="+", default=list(EMOTIONS), choices=EMOTIONS)
     p.add_argument("--intensities", nargs="+", default=["normal", "strong"],
                    choices=["normal", "strong"])

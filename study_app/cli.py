@@ -95,7 +95,10 @@ def cmd_export(args: argparse.Namespace) -> int:
 def cmd_bots(args: argparse.Namespace) -> int:
     from study_app.bots import load_policy, run_bots
 
-    policy = load_policy(args.policy, args.seed)
+    try:
+        policy = load_policy(args.policy, args.seed)
+    except ValueError as exc:   # a policy file without answer()/make_policy()
+        raise UsageError(str(exc)) from None
     results = run_bots(args.url, args.n, args.seed, policy, concurrency=args.concurrency,
                        think_s=(0.0, args.think), progress=True)
     failed = [r for r in results if r.error]
