@@ -132,7 +132,9 @@ def test_stimuli_only_by_opaque_key_and_only_ones_own(app, mm23):
     part = client.get(src, headers={"Range": "bytes=0-99"})
     assert part.status_code == 206 and len(part.data) == 100
     assert part.headers["Content-Range"].startswith("bytes 0-99/")
-    for bad in ("../manifest.json", "..%2Fmanifest.json", "manifest.json", key[:-1] + "0",
+    # A key one character off (never equal to the real one, whatever its last digit).
+    off_by_one = key[:-1] + ("1" if key.endswith("0") else "0")
+    for bad in ("../manifest.json", "..%2Fmanifest.json", "manifest.json", off_by_one,
                 "%2e%2e%2f%2e%2e%2fetc%2fpasswd", "nova-blendshape-anger-a02-video"):
         assert client.get(f"/stimulus/{bad}").status_code == 404, bad
     # Without a participant cookie, and from the other condition: not served.
