@@ -11,7 +11,6 @@ no rendering needed) and the nine geometric features against the character's neu
 
 from __future__ import annotations
 
-import hashlib
 import io
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +23,7 @@ from stimuli_gen.characters import Character
 from stimuli_gen.features import geometric_features
 from stimuli_gen.landmarks import landmark_vertices
 from stimuli_gen.render import Camera
+from stimuli_gen.seeds import rng_for
 
 __all__ = ["ExpressionDB", "ced3d", "ced2d"]
 
@@ -53,14 +53,9 @@ class ExpressionDB:
                        z.get("landmarks"), z.get("features"))
 
 
-def _rng(*key) -> np.random.Generator:
-    return np.random.default_rng(int.from_bytes(
-        hashlib.sha256(":".join(map(str, key)).encode()).digest()[:8], "big"))
-
-
 def ced3d(ch: Character, n: int = 10_000, seed: int = 0) -> ExpressionDB:
     """``n`` labelled controller vectors of ``ch`` (balanced over the seven emotions)."""
-    rng = _rng("ced3d", seed, ch.id)
+    rng = rng_for("ced3d", seed, ch.id)
     rig = ch.rig
     keys = np.stack([rig.vector(ch.key_poses[e]) for e in EMOTIONS])
     labels = np.arange(n) % len(EMOTIONS)

@@ -2,9 +2,11 @@
 
 The paper's multi-character adaptation network (section 3.4) is an MLP with two hidden ReLU
 layers trained with mini-batch SGD (batch 10, learning rate 0.01) on a square loss; the
-blendshape adaptation network (section 4) is the same kind of model on other inputs. Both
-are this class. Training needs nothing beyond numpy (so no training framework is a runtime
-dependency); inference at run time goes through onnxruntime only (``OnnxModel``).
+blendshape adaptation network (section 4) is the same kind of model on other inputs; the 3D
+expression transfer network (section 3.3) too, with the loss of the paper's eq. 2
+(``loss="eq2"``: −Σ a′ᵢ log softmax(aᵢ), the targets a′ scaled to 0..1 by the controllers'
+ranges). All are this class. Training needs nothing beyond numpy; inference at run time
+goes through onnxruntime only (``OnnxModel``).
 """
 
 from __future__ import annotations
@@ -26,10 +28,16 @@ class MLP:
 
     Inputs and outputs are standardised with the training data's mean and SD, and the
     standardisation is part of the exported graph, so callers pass raw values.
+
+    With ``loss="eq2"`` the outputs are logits whose softmax is fitted to the targets'
+    proportions; eq. 2 says nothing of their sum, so the prediction is the softmax times
+    the training targets' mean sum (``mass``), mapped back to the controllers' ranges.
     """
 
     sizes: Sequence[int]
     seed: int = 0
+    loss: str = "mse"
+    mass: float | None = None
     weights: list[np.ndarray] = field(default_factory=list)
     biases: list[np.ndarray] = field(default_factory=list)
     x_mean: np.ndarray | None = None
@@ -52,20 +60,41 @@ class MLP:
         return acts
 
     def fit(self, x: np.ndarray, y: np.ndarray, epochs: int = 50, batch: int = 10,
-            lr: float = 0.01, progress: Callable | None = None) -> list[float]:
-        """Mini-batch SGD on the mean squared error; returns the loss after each epoch."""
+            lr: float = 0.01, progress: Callable | None = None,
+            y_range: tuple[np.ndarray, np.ndarray] | None = None,
+            x_noise: np.ndarray | None = None) -> list[float]:
+        """Mini-batch SGD on the loss; returns the loss after each epoch.
+
+        ``y_range`` (lower, upper) is needed for eq. 2. ``x_noise`` (an SD per input,
+        raw units) is added to the inputs of every batch (the blendshape network's history,
+        so that it learns to recover from its own errors when run autoregressively).
+        """
         x, y = np.asarray(x, float), np.asarray(y, float)
         self.x_mean, self.x_sd = x.mean(0), x.std(0) + 1e-8
-        self.y_mean, self.y_sd = y.mean(0), y.std(0) + 1e-8
-        xs, ys = (x - self.x_mean) / self.x_sd, (y - self.y_mean) / self.y_sd
+        if self.loss == "eq2":
+            if y_range is None:
+                raise ValueError("eq. 2 needs the controllers' ranges (y_range)")
+            lo, hi = (np.asarray(v, float) for v in y_range)
+            self.y_mean, self.y_sd = lo, np.maximum(hi - lo, 1e-8)
+            ys = (y - self.y_mean) / self.y_sd
+            self.mass = float(ys.sum(1).mean())
+        elif self.loss == "mse":
+            self.y_mean, self.y_sd = y.mean(0), y.std(0) + 1e-8
+            ys = (y - self.y_mean) / self.y_sd
+        else:
+            raise ValueError(f"unknown loss {self.loss!r} (mse or eq2)")
+        xs = (x - self.x_mean) / self.x_sd
+        noise = None if x_noise is None else np.asarray(x_noise, float) / self.x_sd
         rng = np.random.default_rng(self.seed + 1)
         history = []
         for _ in progress(range(epochs)) if progress else range(epochs):
             order = rng.permutation(len(xs))
             for s in range(0, len(xs), batch):
                 idx = order[s:s + batch]
-                acts = self._forward(xs[idx])
-                grad = 2 * (acts[-1] - ys[idx]) / len(idx)          # d MSE / d output
+                xb = xs[idx] if noise is None else xs[idx] + rng.normal(0, 1, (len(idx),
+                                                                             len(noise))) * noise
+                acts = self._forward(xb)
+                grad = self._grad(acts[-1], ys[idx]) / len(idx)
                 for k in range(len(self.weights) - 1, -1, -1):
                     gw = acts[k].T @ grad
                     gb = grad.sum(0)
@@ -73,12 +102,28 @@ class MLP:
                         grad = (grad @ self.weights[k].T) * (acts[k] > 0)
                     self.weights[k] -= lr * gw
                     self.biases[k] -= lr * gb
-            history.append(float(np.mean((self._forward(xs)[-1] - ys) ** 2)))
+            history.append(self._loss(self._forward(xs)[-1], ys))
         return history
+
+    def _grad(self, out: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """d loss / d output, per sample."""
+        if self.loss == "eq2":
+            return target.sum(1, keepdims=True) * _softmax(out) - target
+        return 2 * (out - target)
+
+    def _loss(self, out: np.ndarray, target: np.ndarray) -> float:
+        if self.loss == "eq2":
+            logp = out - out.max(1, keepdims=True)
+            logp -= np.log(np.exp(logp).sum(1, keepdims=True))
+            return float(np.mean(-(target * logp).sum(1)))
+        return float(np.mean((out - target) ** 2))
 
     def predict(self, x: np.ndarray) -> np.ndarray:
         xs = (np.asarray(x, float) - self.x_mean) / self.x_sd
-        return self._forward(xs)[-1] * self.y_sd + self.y_mean
+        out = self._forward(xs)[-1]
+        if self.loss == "eq2":
+            out = _softmax(out) * self.mass
+        return out * self.y_sd + self.y_mean
 
     def to_onnx(self, path: str | Path, name: str = "mlp") -> Path:
         """The network (with its standardisation) as an ONNX graph: input ``x`` → ``y``."""
@@ -99,7 +144,14 @@ class MLP:
             if k < len(self.weights) - 1:
                 nodes.append(helper.make_node("Relu", [f"z{k}"], [f"h{k + 1}"]))
         last = len(self.weights) - 1
-        nodes += [helper.make_node("Mul", [f"z{last}", "y_sd"], ["ys"]),
+        if self.loss == "eq2":
+            inits.append(const("mass", self.mass))
+            nodes += [helper.make_node("Softmax", [f"z{last}"], ["sm"], axis=-1),
+                      helper.make_node("Mul", ["sm", "mass"], [f"u{last}"])]
+            last_out = f"u{last}"
+        else:
+            last_out = f"z{last}"
+        nodes += [helper.make_node("Mul", [last_out, "y_sd"], ["ys"]),
                   helper.make_node("Add", ["ys", "y_mean"], ["y"])]
         graph = helper.make_graph(
             nodes, name,
@@ -111,6 +163,11 @@ class MLP:
         model.ir_version = 8
         onnx.checker.check_model(model)
         return atomic_write_bytes(path, model.SerializeToString())
+
+
+def _softmax(z: np.ndarray) -> np.ndarray:
+    e = np.exp(z - z.max(1, keepdims=True))
+    return e / e.sum(1, keepdims=True)
 
 
 class OnnxModel:
@@ -125,7 +182,13 @@ class OnnxModel:
         self.session = ort.InferenceSession(str(path), opts,
                                             providers=["CPUExecutionProvider"])
         self.input = self.session.get_inputs()[0].name
+        self.outputs = [o.name for o in self.session.get_outputs()]
+
+    def run(self, x: np.ndarray) -> dict[str, np.ndarray]:
+        """Every output of the graph, by name."""
+        x = np.asarray(x, dtype=np.float32)
+        return dict(zip(self.outputs, self.session.run(None, {self.input: x}), strict=True))
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        x = np.atleast_2d(np.asarray(x, dtype=np.float32))
-        return self.session.run(None, {self.input: x})[0]
+        """The first output, for a batch (or one row) of inputs."""
+        return self.run(np.atleast_2d(np.asarray(x, dtype=np.float32)))[self.outputs[0]]

@@ -10,7 +10,6 @@ beside its Live Link Face CSV and its per-frame 68-point landmarks.
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,6 +18,7 @@ import numpy as np
 from emostudy._io import atomic_write_text
 from stimuli_gen.arkit import ARKIT_52
 from stimuli_gen.characters import expressions
+from stimuli_gen.seeds import rng_for
 
 __all__ = ["Performance", "generate", "INTENSITY", "SYLLABLES", "write_livelinkface"]
 
@@ -43,11 +43,6 @@ class Performance:
     fps: float = FPS
 
 
-def _rng(*key) -> np.random.Generator:
-    digest = hashlib.sha256(":".join(map(str, key)).encode()).digest()
-    return np.random.default_rng(int.from_bytes(digest[:8], "big"))
-
-
 def _smooth(t: np.ndarray, a: float, b: float) -> np.ndarray:
     x = np.clip((t - a) / max(b - a, 1e-9), 0, 1)
     return x * x * (3 - 2 * x)
@@ -65,10 +60,10 @@ def _prototype(emotion: str, gains: dict[str, float]) -> np.ndarray:
 def generate(actor: str, emotion: str, intensity: str = "normal", repetition: int = 1,
              seed: int = 0) -> Performance:
     """One seeded performance; the same arguments give the same numbers."""
-    person = _rng("actor", seed, actor)               # the actor's style, fixed per actor
+    person = rng_for("actor", seed, actor)               # the actor's style, fixed per actor
     gains = {au: float(person.uniform(0.8, 1.15)) for au in expressions()["action_units"]}
     onset, hold = person.uniform(0.35, 0.6), person.uniform(1.6, 2.1)
-    take = _rng("take", seed, actor, emotion, intensity, repetition)
+    take = rng_for("take", seed, actor, emotion, intensity, repetition)
     n = int(round(DURATION * FPS))
     t = np.arange(n) / FPS
     start = onset + take.uniform(-0.05, 0.1)
