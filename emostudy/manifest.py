@@ -17,7 +17,8 @@ from emostudy._io import atomic_write_text
 
 __all__ = [
     "MANIFEST_SCHEMA", "ManifestError", "Manifest", "StimulusEntry", "Generator",
-    "stimulus_id", "load_manifest", "write_manifest", "missing_for_protocol", "sha256_file",
+    "stimulus_id", "load_manifest", "write_manifest", "missing_for_protocol", "needed_stimuli",
+    "sha256_file",
 ]
 
 MANIFEST_SCHEMA = "emostudy.stimulus-manifest/1"
@@ -141,11 +142,17 @@ def write_manifest(folder: str | Path, entries: list[dict], generator: dict,
     return atomic_write_text(folder / "manifest.json", text + "\n")
 
 
+def needed_stimuli(protocol) -> list:
+    """The protocol's trials (and practice trials) with distinct stimuli, in protocol order:
+    what a stimulus folder for it must hold."""
+    out: dict = {}
+    for cond in protocol.levels(protocol.stimulus_kind_by):
+        for t in [*protocol.trials(cond), protocol.practice_trial(cond)]:
+            out.setdefault(t.stimulus_id, t)
+    return list(out.values())
+
+
 def missing_for_protocol(manifest: Manifest, protocol) -> list[str]:
     """Stimulus ids the protocol's trials (and practice) need that the manifest lacks."""
     have = manifest.by_id()
-    need = []
-    for cond in protocol.levels(protocol.stimulus_kind_by):
-        need += [t.stimulus_id for t in protocol.trials(cond)]
-        need.append(protocol.practice_trial(cond).stimulus_id)
-    return [s for s in dict.fromkeys(need) if s not in have]
+    return [t.stimulus_id for t in needed_stimuli(protocol) if t.stimulus_id not in have]

@@ -17,8 +17,8 @@ import numpy as np
 from PIL import Image
 
 from emostudy._io import atomic_directory, atomic_write_bytes
-from emostudy.manifest import write_manifest
-from emostudy.protocol import Protocol, Trial
+from emostudy.manifest import needed_stimuli, write_manifest
+from emostudy.protocol import Protocol
 from stimuli_gen.video import encode_mp4
 
 __all__ = ["build_cards", "card_frames"]
@@ -43,14 +43,6 @@ def card_frames(stimulus_id: str, size: int, frames: int) -> np.ndarray:
     return out
 
 
-def _needed(protocol: Protocol) -> list[Trial]:
-    out: dict[str, Trial] = {}
-    for cond in protocol.levels(protocol.stimulus_kind_by):
-        for t in [protocol.practice_trial(cond), *protocol.trials(cond)]:
-            out.setdefault(t.stimulus_id, t)
-    return list(out.values())
-
-
 def build_cards(protocol: Protocol, out: str | Path, size: int = 64, frames: int = 24,
                 corrupt: Iterable[str] = ()) -> Path:
     """Write test cards for every stimulus ``protocol`` needs, and ``manifest.json``.
@@ -62,7 +54,7 @@ def build_cards(protocol: Protocol, out: str | Path, size: int = 64, frames: int
     corrupt = set(corrupt)
     with atomic_directory(out) as tmp:
         entries = []
-        for t in _needed(protocol):
+        for t in needed_stimuli(protocol):
             sid = t.stimulus_id
             levels = {"id": sid, "kind": t.kind, "role": t.role, "character": t.character,
                       "method": t.method, "emotion": t.emotion, "actor": t.actor,

@@ -24,8 +24,8 @@ from emostudy._io import atomic_write_bytes
 from emostudy.protocol import EMOTIONS
 from stimuli_gen.snapshots import INPUT_SIZE
 
-__all__ = ["build_network", "train_classifier", "export_onnx", "ExpressionClassifier",
-           "EMBEDDING"]
+__all__ = ["build_network", "train_classifier", "train_observer", "export_onnx",
+           "ExpressionClassifier", "torch_outputs", "EMBEDDING"]
 
 EMBEDDING = 512
 _MEAN, _SD = 0.5, 0.25          # pixel standardisation (after /255), inside the graph
@@ -62,7 +62,7 @@ def _fit(net, images: np.ndarray, labels: np.ndarray, epochs: int, lr: float, se
     loss_fn = torch.nn.CrossEntropyLoss()
     history = []
     epochs_iter = range(epochs)
-    for _ in progress(epochs_iter, desc) if progress else epochs_iter:
+    for _ in progress(epochs_iter, desc, epochs) if progress else epochs_iter:
         net.train()
         order = torch.randperm(len(x), generator=gen)
         total = 0.0
@@ -100,6 +100,18 @@ def train_classifier(human_images: np.ndarray, human_labels: np.ndarray,
     hist["finetune"] = _fit(net, character_images, character_labels, epochs[1], 3e-4,
                             seed + 1, progress, "classifier: fine-tune on CED-2D")
     return net, hist
+
+
+def train_observer(images: np.ndarray, labels: np.ndarray, seed: int = 1, epochs: int = 6,
+                   progress: Callable | None = None):
+    """A second classifier, from scratch on character renders only (for ``stimuli
+    metrics``: an observer that had no part in making the stimuli)."""
+    import torch
+
+    torch.use_deterministic_algorithms(True)
+    net = build_network(seed)
+    _fit(net, images, labels, epochs, 1e-3, seed, progress, "observer classifier")
+    return net
 
 
 def torch_outputs(net, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

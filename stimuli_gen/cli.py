@@ -50,11 +50,58 @@ def cmd_performances(args: argparse.Namespace) -> int:
 
     written = write_ravdess(args.out, actors=args.actors, emotions=args.emotions,
                             intensities=args.intensities, size=args.size, seed=args.seed,
-                            progress=lambda jobs: tqdm(jobs, desc="recordings", unit="clip",
-                                                       file=sys.stderr))
+                            progress=lambda jobs, total: tqdm(jobs, desc="recordings",
+                                                              unit="clip", total=total,
+                                                              file=sys.stderr))
     print(f"wrote {len(written)} recordings (mp4 + Live Link Face CSV + 68-point landmarks) "
           f"to {args.out}")
     return 0
+
+
+def _tqdm_progress():
+    import sys
+
+    from tqdm import tqdm
+
+    return lambda it, desc, total: tqdm(it, desc=desc, total=total, file=sys.stderr,
+                                        leave=False)
+
+
+def cmd_build(args: argparse.Namespace) -> int:
+    from emostudy.protocol import load_protocol
+    from stimuli_gen.build import build_stimuli
+    from stimuli_gen.solutions import MODELS_DIR
+
+    out, reused = build_stimuli(load_protocol(args.protocol), args.out, args.performances,
+                                args.models or MODELS_DIR, workers=args.workers,
+                                progress=_tqdm_progress())
+    print(f"{'reused' if reused else 'built'} {out / 'manifest.json'}")
+    return 0
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    import json
+
+    from stimuli_gen.solutions import MODELS_DIR
+    from stimuli_gen.training import SMALL, TrainConfig, train
+
+    cfg = SMALL if args.small else TrainConfig()
+    if args.seed is not None:
+        from dataclasses import replace
+        cfg = replace(cfg, seed=args.seed)
+    out = args.out or MODELS_DIR
+    metrics = train(out, cfg, progress=_tqdm_progress())
+    print(json.dumps({k: metrics[k] for k in ("classifier", "transfer", "adaptation",
+                                               "blendshape", "observer")}, indent=1,
+                     default=str)[:4000])
+    print(f"wrote the models to {out}")
+    return 0
+
+
+def _actor_id(value: str) -> str:
+    if not (len(value) == 2 and value.isdigit() and value != "00"):
+        raise argparse.ArgumentTypeError(f"actor ids are two digits 01-99, got {value!r}")
+    return value
 
 
 def _group(sub: argparse._SubParsersAction, name: str, help: str):
@@ -69,14 +116,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("performances", help="the human actors' performances as a RAVDESS "
                                             "folder (video, Live Link Face CSV, landmarks)")
     p.add_argument("--out", required=True)
-    p.add_argument("--actors", nargs="+", default=["01", "02", "03", "04"],
-                   choices=["01", "02", "03", "04"])
+    p.add_argument("--actors", nargs="+", default=["01", "02", "03", "04"], type=_actor_id,
+                   help="01-04 are the authored actors; other two-digit ids are generated")
     p.add_argument("--emotions", nargs="+", default=list(EMOTIONS), choices=EMOTIONS)
     p.add_argument("--intensities", nargs="+", default=["normal", "strong"],
                    choices=["normal", "strong"])
     p.add_argument("--size", type=int, default=512)
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_performances)
+
+    p = sub.add_parser("train", help="rebuild the databases and every network of the two "
+                                     "solutions from seeds (needs the train extra; ~15 min)")
+    p.add_argument("--out", help="models folder (default: stimuli_gen/models, replaced whole)")
+    p.add_argument("--seed", type=int)
+    p.add_argument("--small", action="store_true",
+                   help="tiny databases and few epochs: a smoke run, not usable models")
+    p.set_defaults(func=cmd_train)
 
     csub = _group(sub, "characters", "the stylized characters and human actors")
     q = csub.add_parser("build", help="build meshes (.glb), rigs and solved poses from the "
@@ -95,3 +150,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         q.add_argument(flag, required=True)
     q.add_argument("--size", type=int, default=64)
     q.set_defaults(func=cmd_cards)
+    q = ssub.add_parser("build", help="render every stimulus the protocol needs with the "
+                                      "three methods, and write manifest.json (reused when "
+                                      "its inputs are unchanged)")
+    for flag in ("--protocol", "--out"):
+        q.add_argument(flag, required=True)
+    q.add_argument("--performances", help="RAVDESS-layout folder of the human takes (video, "
+                                          "Live Link Face CSV, landmarks); default: generated")
+    q.add_argument("--models", help="models folder (default: stimuli_gen/models)")
+    q.add_argument("--workers", type=int, help="render processes (default: one per core)")
+    q.set_defaults(func=cmd_build)

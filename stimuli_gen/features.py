@@ -22,11 +22,13 @@ Image coordinates: x right, y down; "above" is −y.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from stimuli_gen.landmarks import SUBSET_49
 
-__all__ = ["FEATURE_NAMES", "register_affine", "geometric_features"]
+__all__ = ["FEATURE_NAMES", "register_affine", "geometric_features", "FeatureSpace"]
 
 FEATURE_NAMES = ("mouth_width", "closed_mouth_height", "nose_width", "right_brow_height",
                  "left_brow_height", "right_lid_height", "left_lid_height",
@@ -74,3 +76,40 @@ def geometric_features(points: np.ndarray, reference: np.ndarray) -> np.ndarray:
         centre[:, 1] - p[:, 54, 1],
     ], axis=1) / iod
     return f[0] if single else f
+
+
+@dataclass(frozen=True)
+class FeatureSpace:
+    """Normalised features of one kind of face: ``(features - centre) / scale``.
+
+    The paper normalises the nine distances without saying how. Ours: the centre is the
+    neutral face's features, the scale their SD over the face's database, so that a human
+    and a character with other proportions meet in units of their own variation (a wide
+    stylized eye and a narrow human one both read 0 at rest). For humans the reference and
+    centre are the human set's mean neutral face; for a character, its own neutral face.
+    """
+
+    reference: np.ndarray      # 68 × 2 landmarks that points are registered to
+    centre: np.ndarray         # 9
+    scale: np.ndarray          # 9
+
+    @classmethod
+    def fit(cls, points: np.ndarray, neutral: np.ndarray) -> FeatureSpace:
+        """From a database's landmarks (N × 68 × 2) and its neutral face(s) (K × 68 × 2)."""
+        # Rounded as stored (to_dict), so that a reloaded space gives the same numbers.
+        reference = np.asarray(neutral, dtype=np.float64).reshape(-1, 68, 2).mean(0).round(4)
+        centre = geometric_features(reference, reference)
+        scale = geometric_features(points, reference).std(0)
+        return cls(reference, centre, np.maximum(scale, 1e-6))
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        return (geometric_features(points, self.reference) - self.centre) / self.scale
+
+    def to_dict(self) -> dict:
+        return {"reference": self.reference.tolist(),
+                "centre": self.centre.tolist(), "scale": self.scale.tolist()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> FeatureSpace:
+        return cls(np.asarray(d["reference"], float), np.asarray(d["centre"], float),
+                   np.asarray(d["scale"], float))

@@ -14,8 +14,9 @@ import numpy as np
 
 from emostudy._io import atomic_directory, atomic_write_text
 from emostudy.protocol import EMOTIONS
-from stimuli_gen.assets_io import actor as load_actor
+from stimuli_gen.humans import identity
 from stimuli_gen.landmarks import landmark_vertices
+from stimuli_gen.parallel import run_jobs
 from stimuli_gen.performance import Performance, generate, write_livelinkface
 from stimuli_gen.ravdess import ravdess_name
 from stimuli_gen.render import Renderer
@@ -27,7 +28,7 @@ __all__ = ["render_performance", "write_ravdess"]
 def render_performance(perf: Performance, renderer: Renderer, actor=None
                        ) -> tuple[np.ndarray, np.ndarray]:
     """(T × H × W × 3 frames, T × 68 × 2 landmarks) of a performance on its actor's face."""
-    actor = actor or load_actor(perf.actor)
+    actor = actor or identity(perf.actor)
     lm = landmark_vertices(actor.mesh)
     frames, points = [], []
     for f in range(len(perf.weights)):
@@ -48,28 +49,42 @@ def _landmarks_csv(points: np.ndarray) -> str:
     return "\n".join(rows) + "\n"
 
 
+_WORKER: dict = {}
+
+
+def _record(job: tuple) -> Path:
+    """Worker: render and write one recording (mp4, Live Link Face CSV, landmarks)."""
+    folder, a, e, i, size, seed = job
+    if ("renderer", size) not in _WORKER:
+        # Clips without MSAA: twice as fast, and H.264 softens the edges anyway.
+        _WORKER[("renderer", size)] = Renderer(size, samples=0)
+    perf = generate(a, e, i, 1, seed)
+    frames, points = render_performance(perf, _WORKER[("renderer", size)], identity(a))
+    stem = ravdess_name("video", "speech", e, i, 2, 1, a)
+    folder = Path(folder) / f"Actor_{a}"
+    folder.mkdir(exist_ok=True)
+    encode_mp4(frames, folder / f"{stem}.mp4", fps=perf.fps)
+    write_livelinkface(perf, folder / f"{stem}.csv")
+    atomic_write_text(folder / f"{stem}.landmarks.csv", _landmarks_csv(points))
+    return Path(f"Actor_{a}") / f"{stem}.mp4"
+
+
 def write_ravdess(out: str | Path, actors: Iterable[str] = ("01", "02", "03", "04"),
                   emotions: Iterable[str] = EMOTIONS,
                   intensities: Iterable[str] = ("normal", "strong"), size: int = 512,
-                  seed: int = 0, progress: Callable | None = None) -> list[Path]:
-    """Generate, render and write every recording; the folder is replaced whole."""
+                  seed: int = 0, progress: Callable | None = None,
+                  workers: int | None = None) -> list[Path]:
+    """Generate, render and write every recording; the folder is replaced whole.
+
+    Actors 01–04 are the authored ones; any other two-digit id is a generated identity
+    (``humans.identity``). ``progress(stream, total)`` wraps the finished recordings.
+    """
     jobs = [(a, e, i) for a in actors for e in emotions for i in intensities
             if not (e == "neutral" and i == "strong")]
-    renderer = Renderer(size)
-    written = []
     out = Path(out)
     with atomic_directory(out) as tmp:
-        cache = {}
-        for a, e, i in progress(jobs) if progress else jobs:
-            if a not in cache:
-                cache[a] = load_actor(a)
-            perf = generate(a, e, i, 1, seed)
-            frames, points = render_performance(perf, renderer, cache[a])
-            stem = ravdess_name("video", "speech", e, i, 2, 1, a)
-            folder = tmp / f"Actor_{a}"
-            folder.mkdir(exist_ok=True)
-            encode_mp4(frames, folder / f"{stem}.mp4", fps=perf.fps)
-            write_livelinkface(perf, folder / f"{stem}.csv")
-            atomic_write_text(folder / f"{stem}.landmarks.csv", _landmarks_csv(points))
-            written.append(out / f"Actor_{a}" / f"{stem}.mp4")
-    return written
+        for a in dict.fromkeys(a for a, _, _ in jobs):
+            (tmp / f"Actor_{a}").mkdir(exist_ok=True)
+        done = run_jobs(_record, [(str(tmp), a, e, i, size, seed) for a, e, i in jobs],
+                        workers, progress)
+    return [out / rel for rel in done]

@@ -11,7 +11,7 @@ from PIL import Image
 
 from emostudy._io import atomic_write_bytes
 
-__all__ = ["encode_mp4", "write_png"]
+__all__ = ["encode_mp4", "read_frames", "write_png"]
 
 
 def encode_mp4(frames: np.ndarray, path: Path, fps: float = 24.0) -> None:
@@ -30,6 +30,19 @@ def encode_mp4(frames: np.ndarray, path: Path, fps: float = 24.0) -> None:
         writer.send(np.ascontiguousarray(frame))
     writer.close()
     tmp.replace(path)
+
+
+def read_frames(path: str | Path) -> tuple[np.ndarray, float]:
+    """(T × H × W × 3 uint8 frames, fps) of a video file, decoded by ffmpeg."""
+    import imageio_ffmpeg
+
+    reader = imageio_ffmpeg.read_frames(str(path), pix_fmt="rgb24")
+    meta = reader.__next__()
+    w, h = meta["size"]
+    frames = [np.frombuffer(f, dtype=np.uint8).reshape(h, w, 3) for f in reader]
+    if not frames:
+        raise ValueError(f"{path}: no video frames")
+    return np.stack(frames), float(meta["fps"])
 
 
 def write_png(image: np.ndarray, path: Path) -> Path:

@@ -1,0 +1,260 @@
+"""``emostudy stimuli build``: every stimulus a protocol needs, and its manifest.
+
+For each (actor, emotion) take the protocol uses, the human recording (a RAVDESS-layout
+folder: video, Live Link Face CSV, 68-point landmarks; generated when none is given) goes
+through the three methods (``solutions.py``). Each character × method × emotion becomes a
+24 fps H.264 clip and a still of the apex frame; the human stimuli are the recording itself,
+re-timed to 24 fps, and its apex frame. Rendering runs on every core.
+
+Apex rule: the output frame where the take's ARKit weights, summed over the shapes that are
+not speech or blinks and smoothed over 5 frames, peak; the middle frame for neutral. The
+same frame is used for the human still and every method's still (paper 5.2.2: "the same
+frame via Faceware, Interpolation, and Blendshape").
+
+The folder is built in a temporary sibling and renamed when complete. A folder whose
+manifest records the same inputs (protocol's stimuli, models, assets, recordings, settings:
+``inputs_sha256``) and whose files verify is reused as it is.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from emostudy._io import atomic_directory
+from emostudy.manifest import ManifestError, load_manifest, needed_stimuli, write_manifest
+from stimuli_gen.arkit import ARKIT_52, BlendshapeTrack, read_livelinkface
+from stimuli_gen.characters import ASSETS
+from stimuli_gen.ravdess import ravdess_name, scan_ravdess
+from stimuli_gen.solutions import (
+    MODELS_DIR,
+    OUTPUT_FPS,
+    Baseline,
+    Blendshape,
+    Interpolation,
+    Models,
+    Take,
+)
+
+__all__ = ["BuildSettings", "build_stimuli", "apex_frame", "read_take", "GENERATOR"]
+
+GENERATOR = {"name": "emostudy.stimuli_gen.build", "version": "1", "seed": 0}
+# Shapes that move with speech or blinks, not with the emotion (left out of the apex rule).
+_NOT_EXPRESSION = {"eyeBlinkLeft", "eyeBlinkRight", "jawOpen", "mouthClose", "mouthFunnel",
+                   "mouthPucker"}
+_EXPRESSION = np.array([n not in _NOT_EXPRESSION for n in ARKIT_52])
+
+
+@dataclass(frozen=True)
+class BuildSettings:
+    size: int = 512
+    clip_samples: int = 0          # MSAA for clips (H.264 softens edges anyway)
+    still_samples: int = 4         # MSAA for stills
+    fps: float = OUTPUT_FPS
+    seed: int = 0                  # of the generated recordings
+
+
+def apex_frame(weights: np.ndarray, emotion: str) -> int:
+    """The apex frame of T × 52 weights (see the module docstring)."""
+    if emotion == "neutral":
+        return len(weights) // 2
+    energy = weights[:, _EXPRESSION].sum(1)
+    smooth = np.convolve(energy, np.ones(5) / 5, mode="same")
+    return int(np.argmax(smooth))
+
+
+def read_take(mp4: Path, fps: float = 30.0) -> tuple[Take, np.ndarray]:
+    """A recording of a RAVDESS-layout folder as a ``Take`` (+ its decoded frames).
+
+    Beside ``X.mp4`` it needs ``X.csv`` (Live Link Face) and ``X.landmarks.csv``.
+    """
+    from stimuli_gen.snapshots import classifier_input
+    from stimuli_gen.video import read_frames
+
+    csv, lm_csv = mp4.with_suffix(".csv"), mp4.with_name(mp4.stem + ".landmarks.csv")
+    for f in (csv, lm_csv):
+        if not f.is_file():
+            raise FileNotFoundError(f"{f}: missing beside {mp4.name} (each recording needs its "
+                                    "Live Link Face CSV and its landmarks CSV)")
+    frames, video_fps = read_frames(mp4)
+    track = read_livelinkface(csv, fps=video_fps)
+    rows = np.loadtxt(lm_csv, delimiter=",", skiprows=1, ndmin=2)
+    if rows.shape[1] != 1 + 136:
+        raise ValueError(f"{lm_csv}: expected frame + 68 x/y pairs per row, got "
+                         f"{rows.shape[1]} columns")
+    n = min(len(frames), track.n_frames, len(rows))
+    landmarks = rows[:n, 1:].reshape(n, 68, 2)
+    take = Take(track.weights[:n], landmarks, lambda idx: classifier_input(frames[idx]),
+                video_fps, mp4.stem)
+    return take, frames[:n]
+
+
+def _hash_files(h, root: Path, paths: list[Path]) -> None:
+    for p in sorted(paths):
+        h.update(str(p.relative_to(root)).encode())
+        h.update(hashlib.sha256(p.read_bytes()).digest())
+
+
+_WORKER: dict = {}
+
+
+def _renderer(size: int, samples: int):
+    from stimuli_gen.render import Renderer
+
+    key = ("renderer", size, samples)
+    if key not in _WORKER:
+        _WORKER[key] = Renderer(size, samples=samples)
+    return _WORKER[key]
+
+
+def _render_stimulus(job: dict) -> tuple[int, int]:
+    """Worker: write one stimulus file; returns its (width, height)."""
+    from stimuli_gen.assets_io import character
+    from stimuli_gen.video import encode_mp4, read_frames, write_png
+
+    path = Path(job["out"])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if job["character"] == "human":
+        frames, fps = read_frames(Path(job["recording"]))
+        grid = np.minimum(np.round(np.arange(job["n_out"]) / job["fps"] * fps).astype(int),
+                          len(frames) - 1)
+        if job["kind"] == "video":
+            encode_mp4(frames[grid], path, fps=job["fps"])
+        else:
+            write_png(frames[grid[job["apex"]]], path)
+        return frames.shape[2], frames.shape[1]
+    cid = job["character"]
+    if ("character", cid) not in _WORKER:
+        _WORKER[("character", cid)] = character(cid)
+    ch = _WORKER[("character", cid)]
+    controls = job["controls"]
+    if job["kind"] == "video":
+        r = _renderer(job["size"], job["clip_samples"])
+        frames = np.stack([r.render(ch.pose(c), ch.mesh.colors, ch.mesh.faces)
+                           for c in controls])
+        encode_mp4(frames, path, fps=job["fps"])
+    else:
+        r = _renderer(job["size"], job["still_samples"])
+        write_png(r.render(ch.pose(controls[job["apex"]]), ch.mesh.colors, ch.mesh.faces),
+                  path)
+    return job["size"], job["size"]
+
+
+def _recordings(folder: Path, takes: set[tuple[str, str]]) -> dict[tuple[str, str], Path]:
+    """The normal-intensity, statement-2, first-repetition video of each (actor, emotion)."""
+    found = {(r.actor, r.emotion): r.path for r in scan_ravdess(
+        folder, modality="video", intensity="normal", statement=2, repetition=1,
+        extensions=(".mp4",))}
+    missing = sorted(takes - set(found))
+    if missing:
+        names = [ravdess_name("video", "speech", e, "normal", 2, 1, a) + ".mp4"
+                 for a, e in missing[:5]]
+        raise FileNotFoundError(f"{folder}: no recording for {len(missing)} take(s) the protocol "
+                                f"needs, e.g. {', '.join(names)}")
+    return {k: found[k] for k in takes}
+
+
+def build_stimuli(protocol, out: str | Path, performances: str | Path | None = None,
+                  models: str | Path = MODELS_DIR, settings: BuildSettings = BuildSettings(),
+                  workers: int | None = None, progress: Callable | None = None,
+                  log: Callable[[str], None] = print) -> tuple[Path, bool]:
+    """Build (or reuse) the stimulus folder ``out`` for ``protocol``.
+
+    ``performances``: a RAVDESS-layout folder with the takes; ``None`` generates them into
+    a sibling folder ``.<out>-performances`` (kept, and reused while complete).
+    ``progress(stream, desc, total)`` wraps long loops. Returns ``(out, reused)``.
+    """
+    from stimuli_gen.parallel import run_jobs
+    from stimuli_gen.recordings import write_ravdess
+
+    out = Path(out)
+    needed = needed_stimuli(protocol)
+    takes = {(t.actor, t.emotion) for t in needed}
+    if performances is None:
+        performances = out.parent / f".{out.name}-performances"
+        try:
+            recordings = _recordings(performances, takes)
+        except FileNotFoundError:
+            actors = sorted({a for a, _ in takes})
+            emotions = sorted({e for _, e in takes})
+            log(f"generating {len(actors) * len(emotions)} human recordings in {performances}")
+            write_ravdess(performances, actors, emotions, ("normal",), settings.size,
+                          settings.seed, _bar(progress, "recordings"), workers)
+            recordings = _recordings(performances, takes)
+    else:
+        performances = Path(performances)
+        recordings = _recordings(performances, takes)
+    models_dir = Path(models)
+    h = hashlib.sha256()
+    h.update(json.dumps({"generator": GENERATOR, "settings": asdict(settings),
+                         "stimuli": [t.stimulus_id for t in needed]}).encode())
+    _hash_files(h, models_dir, [p for p in models_dir.iterdir() if p.is_file()])
+    _hash_files(h, ASSETS, [p for p in ASSETS.rglob("*") if p.is_file()])
+    rec_files = [p for mp4 in recordings.values()
+                 for p in (mp4, mp4.with_suffix(".csv"),
+                           mp4.with_name(mp4.stem + ".landmarks.csv"))]
+    _hash_files(h, performances, rec_files)
+    inputs = h.hexdigest()
+    if (out / "manifest.json").is_file():
+        try:
+            old = load_manifest(out, verify=True)
+            if old.inputs_sha256 == inputs:
+                log(f"{out}: inputs unchanged, reusing {len(old.stimuli)} stimuli")
+                return out, True
+        except ManifestError:
+            pass
+    methods_needed = {t.method for t in needed} - {"human"}
+    characters = sorted({t.character for t in needed} - {"human"})
+    loaded = Models(models_dir)
+    solvers = {"baseline": lambda: Baseline(characters, settings.fps),
+               "interpolation": lambda: Interpolation(loaded, fps=settings.fps),
+               "blendshape": lambda: Blendshape(loaded, fps=settings.fps)}
+    solvers = {m: solvers[m]() for m in sorted(methods_needed)}
+    controls: dict[tuple[str, str, str], dict[str, np.ndarray]] = {}
+    apex: dict[tuple[str, str], int] = {}
+    n_out: dict[tuple[str, str], int] = {}
+    for key in sorted(takes):
+        take, _ = read_take(recordings[key])
+        w24 = BlendshapeTrack(take.weights, take.fps).resample(settings.fps).weights
+        apex[key], n_out[key] = apex_frame(w24, key[1]), len(w24)
+        for m, solver in solvers.items():
+            if any(t.method == m and (t.actor, t.emotion) == key for t in needed):
+                controls[(m, *key)] = solver.run(take)
+    jobs, entries = [], []
+    for t in needed:
+        key = (t.actor, t.emotion)
+        ext, mime = ("mp4", "video/mp4") if t.kind == "video" else ("png", "image/png")
+        rel = f"{t.kind}/{t.stimulus_id}.{ext}"
+        job = {"kind": t.kind, "character": t.character, "apex": apex[key],
+               "n_out": n_out[key], "fps": settings.fps, "size": settings.size,
+               "clip_samples": settings.clip_samples, "still_samples": settings.still_samples,
+               "recording": str(recordings[key])}
+        if t.character != "human":
+            job["controls"] = controls[(t.method, *key)][t.character]
+        jobs.append(job)
+        entry = {"id": t.stimulus_id, "kind": t.kind, "role": t.role,
+                 "character": t.character, "method": t.method, "emotion": t.emotion,
+                 "actor": t.actor, "path": rel, "mime": mime}
+        if t.kind == "video":
+            entry.update(fps=settings.fps, frames=n_out[key])
+        entries.append(entry)
+    with atomic_directory(out) as tmp:
+        for job, e in zip(jobs, entries, strict=True):
+            job["out"] = str(tmp / e["path"])
+        sizes = run_jobs(_render_stimulus, jobs, workers, _bar(progress, "stimuli"))
+        for e, (w, hgt) in zip(entries, sizes, strict=True):
+            e.update(width=w, height=hgt)
+        write_manifest(tmp, entries, GENERATOR, inputs)
+    log(f"wrote {len(entries)} stimuli and {out / 'manifest.json'}")
+    return out, False
+
+
+def _bar(progress: Callable | None, desc: str):
+    if progress is None:
+        return None
+    return lambda stream, total: progress(stream, desc, total)
