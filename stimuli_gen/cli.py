@@ -79,6 +79,22 @@ def cmd_build(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_metrics(args: argparse.Namespace) -> int:
+    import os
+    import platform
+    from pathlib import Path
+
+    from stimuli_gen.metrics import stimulus_metrics, write_metrics_markdown
+    from stimuli_gen.solutions import MODELS_DIR
+
+    stimuli = Path(args.stimuli)
+    performances = args.performances or stimuli.parent / f".{stimuli.name}-performances"
+    m = stimulus_metrics(stimuli, performances, args.models or MODELS_DIR)
+    machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
+    print(write_metrics_markdown(m, args.out, machine))
+    return 0
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     import json
 
@@ -160,3 +176,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--models", help="models folder (default: stimuli_gen/models)")
     q.add_argument("--workers", type=int, help="render processes (default: one per core)")
     q.set_defaults(func=cmd_build)
+    q = ssub.add_parser("metrics", help="retarget error, jitter and observer-model recognition "
+                                        "of a built stimulus set, as Markdown")
+    q.add_argument("--stimuli", required=True, help="a folder made by `stimuli build`")
+    q.add_argument("--performances", help="its human takes (default: the build's generated "
+                                          "folder beside it)")
+    q.add_argument("--models", help="models folder (default: stimuli_gen/models)")
+    q.add_argument("--out", default="docs/stimuli-metrics.md")
+    q.set_defaults(func=cmd_metrics)

@@ -125,17 +125,16 @@ class MLP:
             out = _softmax(out) * self.mass
         return out * self.y_sd + self.y_mean
 
-    def to_onnx(self, path: str | Path, name: str = "mlp") -> Path:
-        """The network (with its standardisation) as an ONNX graph: input ``x`` → ``y``."""
-        import onnx
-        from onnx import TensorProto, helper, numpy_helper
+    def _onnx_nodes(self, x: str, y: str) -> tuple[list, list]:
+        """(nodes, initializers) computing ``y`` from ``x`` (standardisation included)."""
+        from onnx import helper, numpy_helper
 
         def const(n: str, a: np.ndarray):
             return numpy_helper.from_array(np.asarray(a, dtype=np.float32), n)
 
         inits = [const("x_mean", self.x_mean), const("x_sd", self.x_sd),
                  const("y_mean", self.y_mean), const("y_sd", self.y_sd)]
-        nodes = [helper.make_node("Sub", ["x", "x_mean"], ["xc"]),
+        nodes = [helper.make_node("Sub", [x, "x_mean"], ["xc"]),
                  helper.make_node("Div", ["xc", "x_sd"], ["h0"])]
         for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             inits += [const(f"W{k}", w), const(f"b{k}", b)]
@@ -152,17 +151,80 @@ class MLP:
         else:
             last_out = f"z{last}"
         nodes += [helper.make_node("Mul", [last_out, "y_sd"], ["ys"]),
-                  helper.make_node("Add", ["ys", "y_mean"], ["y"])]
+                  helper.make_node("Add", ["ys", "y_mean"], [y])]
+        return nodes, inits
+
+    def to_onnx(self, path: str | Path, name: str = "mlp") -> Path:
+        """The network (with its standardisation) as an ONNX graph: input ``x`` → ``y``."""
+        from onnx import TensorProto, helper
+
+        nodes, inits = self._onnx_nodes("x", "y")
         graph = helper.make_graph(
             nodes, name,
             [helper.make_tensor_value_info("x", TensorProto.FLOAT, [None, self.sizes[0]])],
             [helper.make_tensor_value_info("y", TensorProto.FLOAT, [None, self.sizes[-1]])],
             inits)
-        model = helper.make_model(graph, producer_name="emostudy",
-                                  opset_imports=[helper.make_opsetid("", 17)])
-        model.ir_version = 8
-        onnx.checker.check_model(model)
-        return atomic_write_bytes(path, model.SerializeToString())
+        return _save(graph, path)
+
+    def to_onnx_rollout(self, path: str | Path, history: int, lower: np.ndarray,
+                        upper: np.ndarray, start: np.ndarray, name: str = "rollout") -> Path:
+        """The network run autoregressively over a whole sequence, in one ONNX Scan.
+
+        The inputs of step t are ``[w_t, y_{t-1}, …, y_{t-history}]`` (newest first; ``start``
+        before the sequence); each output is clamped to [lower, upper] before it is fed
+        back. Input ``weights`` (T × W) → output ``y`` (T × N). One call per sequence keeps
+        the per-frame cost to the arithmetic.
+        """
+        from onnx import TensorProto, helper, numpy_helper
+
+        n_out = self.sizes[-1]
+        n_w = self.sizes[0] - history * n_out
+        if n_w <= 0:
+            raise ValueError(f"{self.sizes[0]} inputs cannot hold {history} × {n_out} history")
+
+        def const(n: str, a, dtype=np.float32):
+            return numpy_helper.from_array(np.asarray(a, dtype=dtype), n)
+
+        mlp_nodes, mlp_inits = self._onnx_nodes("x2", "yraw")
+        body_nodes = [
+            helper.make_node("Concat", ["w_t", "past_in"], ["x1"], axis=0),
+            helper.make_node("Unsqueeze", ["x1", "axis0"], ["x2"]),
+            *mlp_nodes,
+            helper.make_node("Max", ["yraw", "lower"], ["ylo"]),
+            helper.make_node("Min", ["ylo", "upper"], ["y2"]),
+            helper.make_node("Squeeze", ["y2", "axis0"], ["y_t"]),
+            helper.make_node("Slice", ["past_in", "zero", "keep", "axis0"], ["older"]),
+            helper.make_node("Concat", ["y_t", "older"], ["past_out"], axis=0),
+            helper.make_node("Identity", ["y_t"], ["y_out"])]
+        body_inits = [*mlp_inits, const("lower", lower), const("upper", upper),
+                      const("axis0", [0], np.int64), const("zero", [0], np.int64),
+                      const("keep", [(history - 1) * n_out], np.int64)]
+        body = helper.make_graph(
+            body_nodes, f"{name}_step",
+            [helper.make_tensor_value_info("past_in", TensorProto.FLOAT, [history * n_out]),
+             helper.make_tensor_value_info("w_t", TensorProto.FLOAT, [n_w])],
+            [helper.make_tensor_value_info("past_out", TensorProto.FLOAT, [history * n_out]),
+             helper.make_tensor_value_info("y_out", TensorProto.FLOAT, [n_out])],
+            body_inits)
+        scan = helper.make_node("Scan", ["past0", "weights"], ["past_end", "y"], body=body,
+                                num_scan_inputs=1)
+        graph = helper.make_graph(
+            [scan], name,
+            [helper.make_tensor_value_info("weights", TensorProto.FLOAT, [None, n_w])],
+            [helper.make_tensor_value_info("y", TensorProto.FLOAT, [None, n_out])],
+            [const("past0", np.tile(np.asarray(start, float), history))])
+        return _save(graph, path)
+
+
+def _save(graph, path: str | Path) -> Path:
+    import onnx
+    from onnx import helper
+
+    model = helper.make_model(graph, producer_name="emostudy",
+                              opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 8
+    onnx.checker.check_model(model)
+    return atomic_write_bytes(path, model.SerializeToString())
 
 
 def _softmax(z: np.ndarray) -> np.ndarray:

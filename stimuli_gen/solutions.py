@@ -176,25 +176,31 @@ class Blendshape:
     def __init__(self, models: Models, fps: float = OUTPUT_FPS, history: bool = True):
         self.models = models
         self.fps = fps
-        self.history = history
         self.n_history = int(models.config["history"]) if history else 0
-        self.net = models.session("blendshape" if history else "blendshape_frame")
+        # With history: the whole rollout is one ONNX Scan (one call per take).
+        self.net = models.session("blendshape_rollout" if history else "blendshape_frame")
 
     def primary_controls(self, weights: np.ndarray) -> np.ndarray:
-        """T × 52 weights (at the output rate) → T × M primary controllers, frame by frame,
-        each frame fed the network's own last ``history`` outputs (neutral before the
-        start)."""
+        """T × 52 weights (at the output rate) → T × M primary controllers; each frame is
+        fed the network's own last ``history`` outputs (neutral before the start)."""
+        from stimuli_gen.assets_io import character
+
+        rig = character(self.models.primary).rig
+        y = self.net.run(np.asarray(weights, dtype=np.float32))["y"]
+        return np.clip(y.astype(np.float64), rig.lower, rig.upper)
+
+    def primary_controls_stepwise(self, weights: np.ndarray) -> np.ndarray:
+        """The same rollout one frame at a time through the single-step network (the
+        reference the Scan graph is checked against, and the benchmark's alternative)."""
         from stimuli_gen.assets_io import character
 
         rig = character(self.models.primary).rig
         lo, hi = rig.lower, rig.upper
-        if not self.n_history:
-            return np.clip(self.net(weights).astype(np.float64), lo, hi)
+        step = self.models.session("blendshape")
         past = [rig.vector({})] * self.n_history       # newest first
         out = np.empty((len(weights), len(rig.names)))
         for t, w in enumerate(weights):
-            c = np.clip(self.net(np.concatenate([w, *past])[None])[0].astype(np.float64),
-                        lo, hi)
+            c = np.clip(step(np.concatenate([w, *past])[None])[0].astype(np.float64), lo, hi)
             out[t] = c
             past = [c, *past[:-1]]
         return out

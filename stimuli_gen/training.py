@@ -168,7 +168,8 @@ def train(out: str | Path, cfg: TrainConfig = TrainConfig(),
     files = {"classifier": "classifier.onnx", "observer": "observer.onnx",
              "transfer": f"transfer_{cfg.transfer_loss}.onnx", "transfer_eq2":
              "transfer_eq2.onnx", "transfer_mse": "transfer_mse.onnx",
-             "blendshape": "blendshape.onnx", "blendshape_frame": "blendshape_frame.onnx",
+             "blendshape": "blendshape.onnx", "blendshape_rollout": "blendshape_rollout.onnx",
+             "blendshape_frame": "blendshape_frame.onnx",
              **{f"adapt_{c}": f"adapt_{c}.onnx" for c in SECONDARIES}}
     with atomic_directory(out) as tmp:
         # 1. HED.
@@ -315,6 +316,8 @@ def train(out: str | Path, cfg: TrainConfig = TrainConfig(),
                  cfg.blend_epochs, 10, 0.01, None, None)]
         ar, fr = run_jobs(_fit_mlp, jobs, cfg.workers)
         ar.to_onnx(tmp / files["blendshape"], "blendshape")
+        ar.to_onnx_rollout(tmp / files["blendshape_rollout"], cfg.history, rig_p.lower,
+                           rig_p.upper, neutral, "blendshape_rollout")
         fr.to_onnx(tmp / files["blendshape_frame"], "blendshape_frame")
         from stimuli_gen.solutions import Blendshape
 

@@ -1,0 +1,115 @@
+"""``stimuli build``: complete for the protocol, the same bytes twice, reused, clear errors."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from emostudy.manifest import load_manifest, missing_for_protocol
+from emostudy.protocol import load_protocol
+from stimuli_gen.build import BuildSettings, apex_frame, build_stimuli
+from stimuli_gen.performance import generate
+
+ROOT = Path(__file__).resolve().parents[1]
+SETTINGS = BuildSettings(size=96)
+
+
+@pytest.fixture(scope="module")
+def small_protocol(tmp_path_factory):
+    """mm23 cut to two characters and two emotions (the same schema and rules)."""
+    spec = yaml.safe_load((ROOT / "protocols" / "mm23.yaml").read_text())
+    spec["id"] = "mm23-small"
+    spec["factors"]["emotion"]["levels"] = ["neutral", "happiness"]
+    spec["factors"]["character"]["levels"] = ["nova", "tess"]
+    spec["characters"] = [c for c in spec["characters"] if c["id"] in ("nova", "tess")]
+    spec["trial_sets"][2]["characters"] = ["tess"]
+    spec["expected_trials"] = 2 + 6 + 6
+    spec.pop("analysis", None)
+    path = tmp_path_factory.mktemp("protocol") / "small.yaml"
+    path.write_text(yaml.safe_dump(spec, allow_unicode=True, sort_keys=False))
+    return load_protocol(path)
+
+
+@pytest.fixture(scope="module")
+def built(small_protocol, tmp_path_factory):
+    root = tmp_path_factory.mktemp("build")
+    out, reused = build_stimuli(small_protocol, root / "a", settings=SETTINGS,
+                                log=lambda _: None)
+    assert not reused
+    return root, out
+
+
+def test_build_is_complete_and_follows_the_contract(built, small_protocol):
+    _, out = built
+    manifest = load_manifest(out, verify=True)
+    assert missing_for_protocol(manifest, small_protocol) == []
+    by_kind = {k: [e for e in manifest.stimuli if e.kind == k] for k in ("image", "video")}
+    assert len(by_kind["image"]) == len(by_kind["video"]) == 15      # 14 trials + practice
+    for e in by_kind["video"]:
+        assert e.fps == 24.0 and e.frames == 84 and e.mime == "video/mp4"
+    assert {e.method for e in manifest.stimuli} == {"human", "baseline", "interpolation",
+                                                   "blendshape"}
+    assert manifest.inputs_sha256 and len(manifest.inputs_sha256) == 64
+
+
+def test_methods_give_different_faces_and_stills_are_pngs(built):
+    _, out = built
+    from PIL import Image
+
+    images = {m: np.asarray(Image.open(out / "image" / f"nova-{m}-happiness-a02-image.png"))
+              for m in ("baseline", "interpolation", "blendshape")}
+    assert all(img.shape == (96, 96, 3) for img in images.values())
+    assert not np.array_equal(images["baseline"], images["interpolation"])
+    assert not np.array_equal(images["baseline"], images["blendshape"])
+
+
+def test_same_inputs_same_bytes_and_reuse(built, small_protocol):
+    root, out = built
+    performances = root / ".a-performances"
+    again, reused = build_stimuli(small_protocol, root / "b", performances=performances,
+                                  settings=SETTINGS, log=lambda _: None)
+    assert not reused
+    files = sorted(p.relative_to(out) for p in out.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(again) for p in again.rglob("*") if p.is_file())
+    for f in files:
+        assert (out / f).read_bytes() == (again / f).read_bytes(), f
+    messages = []
+    _, reused = build_stimuli(small_protocol, again, performances=performances,
+                              settings=SETTINGS, log=messages.append)
+    assert reused and "reusing" in messages[0]
+    # Another input (a changed take) is not reused.
+    csv = next(performances.rglob("*-06.csv"))
+    original = csv.read_text()
+    try:
+        csv.write_text(original.replace("0.0000000000,", "0.0100000000,", 1))
+        _, reused = build_stimuli(small_protocol, again, performances=performances,
+                                  settings=SETTINGS, log=lambda _: None)
+        assert not reused
+    finally:
+        csv.write_text(original)
+
+
+def test_missing_recording_is_named(small_protocol, tmp_path):
+    empty = tmp_path / "ravdess"
+    (empty / "Actor_02").mkdir(parents=True)
+    with pytest.raises(FileNotFoundError, match=r"02-01-01-01-02-01-02\.mp4"):
+        build_stimuli(small_protocol, tmp_path / "out", performances=empty, settings=SETTINGS,
+                      log=lambda _: None)
+    assert not (tmp_path / "out").exists()
+
+
+def test_apex_rule_finds_the_expression_peak():
+    from stimuli_gen.arkit import BlendshapeTrack
+
+    for emotion in ("happiness", "anger", "surprise"):
+        perf = generate("03", emotion)
+        w24 = BlendshapeTrack(perf.weights, perf.fps).resample(24).weights
+        apex = apex_frame(w24, emotion)
+        # The envelope is flat at its peak for a while; the apex lies on the plateau.
+        env = w24[:, [i for i in range(52)]].sum(1)
+        assert env[apex] >= 0.9 * env.max()
+        assert abs(apex / 24 - perf.apex_frame / perf.fps) < 2.5
+    assert apex_frame(np.zeros((84, 52)), "neutral") == 42

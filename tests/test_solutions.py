@@ -1,0 +1,144 @@
+"""The solutions' networks: eq. 2, the classifier's export, the rollout, keyframes."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from emostudy.protocol import EMOTIONS
+from stimuli_gen.mlp import MLP, OnnxModel
+from stimuli_gen.solutions import MODELS_DIR, Blendshape, Interpolation, Models, Take
+
+
+def test_eq2_gradient_matches_finite_differences():
+    rng = np.random.default_rng(0)
+    net = MLP((4, 6, 5), seed=0, loss="eq2")
+    out = rng.normal(size=(3, 5))
+    target = rng.random((3, 5))
+    grad = net._grad(out, target)
+    eps = 1e-6
+    for i in range(3):
+        for j in range(5):
+            up, down = out.copy(), out.copy()
+            up[i, j] += eps
+            down[i, j] -= eps
+            # _loss is the batch mean; the per-sample gradient is 3 × its derivative.
+            num = 3 * (net._loss(up, target) - net._loss(down, target)) / (2 * eps)
+            assert grad[i, j] == pytest.approx(num, abs=1e-6)
+
+
+def test_eq2_learns_proportions_and_exports(tmp_path):
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=(400, 3))
+    lo, hi = np.zeros(4), np.full(4, 2.0)
+    # Targets whose proportions depend on x and whose sum is constant: eq. 2's blind spot
+    # (the sum) is then known, and the fit should be close.
+    logits = np.c_[x, -x.sum(1)]
+    share = np.exp(logits) / np.exp(logits).sum(1, keepdims=True)
+    y = lo + share * 2.0 * (hi - lo) / 2
+    net = MLP((3, 16, 4), seed=0, loss="eq2")
+    hist = net.fit(x, y, epochs=60, batch=10, lr=0.05, y_range=(lo, hi))
+    assert hist[-1] < hist[0]
+    pred = net.predict(x)
+    assert np.abs(pred - y).mean() < 0.05
+    net.to_onnx(tmp_path / "eq2.onnx")
+    onnx_pred = OnnxModel(tmp_path / "eq2.onnx")(x)
+    np.testing.assert_allclose(onnx_pred, pred, atol=1e-5)
+    with pytest.raises(ValueError, match="y_range"):
+        MLP((3, 4), loss="eq2").fit(x, y)
+
+
+def test_classifier_onnx_matches_torch(tmp_path):
+    from stimuli_gen.classifier import (
+        ExpressionClassifier,
+        build_network,
+        export_onnx,
+        torch_outputs,
+    )
+
+    net = build_network(seed=3).eval()
+    images = np.random.default_rng(0).integers(0, 256, (5, 64, 64)).astype(np.uint8)
+    export_onnx(net, tmp_path / "c.onnx")
+    probs, emb = ExpressionClassifier(tmp_path / "c.onnx")(images)
+    t_probs, t_emb = torch_outputs(net, images)
+    assert probs.shape == (5, len(EMOTIONS)) and emb.shape == (5, 512)
+    np.testing.assert_allclose(probs, t_probs, atol=1e-5)
+    np.testing.assert_allclose(emb, t_emb, atol=1e-4, rtol=1e-4)
+    np.testing.assert_allclose(probs.sum(1), 1.0, atol=1e-5)
+    with pytest.raises(ValueError, match="classifier_input"):
+        ExpressionClassifier(tmp_path / "c.onnx")(np.zeros((2, 32, 32)))
+
+
+def test_rollout_scan_equals_the_stepwise_loop(tmp_path):
+    rng = np.random.default_rng(2)
+    c, h, w = 5, 3, 7
+    net = MLP((w + h * c, 12, c), seed=1)
+    net.fit(rng.random((200, w + h * c)), rng.random((200, c)), epochs=2)
+    lo, hi, start = np.zeros(c), np.full(c, 0.8), np.full(c, 0.1)
+    net.to_onnx(tmp_path / "step.onnx")
+    net.to_onnx_rollout(tmp_path / "roll.onnx", h, lo, hi, start)
+    step, roll = OnnxModel(tmp_path / "step.onnx"), OnnxModel(tmp_path / "roll.onnx")
+    weights = rng.random((30, w))
+    past, expected = [start] * h, []
+    for wt in weights:
+        y = np.clip(step(np.concatenate([wt, *past])[None])[0], lo, hi)
+        expected.append(y)
+        past = [y, *past[:-1]]             # newest first
+    got = roll.run(weights.astype(np.float32))["y"]
+    np.testing.assert_allclose(got, np.array(expected), atol=1e-6)
+    # The feedback matters: the same weights with another start give other outputs.
+    net.to_onnx_rollout(tmp_path / "roll2.onnx", h, lo, hi, np.zeros(c))
+    assert not np.allclose(OnnxModel(tmp_path / "roll2.onnx")(weights)[:3], got[:3])
+
+
+needs_models = pytest.mark.skipif(not (MODELS_DIR / "config.json").is_file(),
+                                  reason="no trained models committed")
+
+
+@needs_models
+def test_committed_models_are_complete_and_their_metrics_recorded():
+    models = Models()
+    for name, file in models.config["files"].items():
+        assert (MODELS_DIR / file).is_file(), name
+    metrics = json.loads((MODELS_DIR / "metrics.json").read_text())
+    assert set(metrics["adaptation"]) == set(models.secondaries)
+    assert metrics["classifier"]["human_test_accuracy"] > 1 / 7
+    assert metrics["observer"]["test_accuracy"] > 1 / 7
+
+
+@needs_models
+def test_committed_blendshape_rollout_equals_stepwise():
+    bs = Blendshape(Models())
+    w = np.random.default_rng(0).random((40, 52)) * 0.5
+    np.testing.assert_allclose(bs.primary_controls(w), bs.primary_controls_stepwise(w),
+                               atol=1e-5)
+
+
+@needs_models
+def test_interpolation_keyframes_and_linear_inbetweens():
+    models = Models()
+    interp = Interpolation(models, keyframe_fps=4)
+    n, fps = 105, 30.0
+    calls = []
+
+    def inputs(idx):
+        calls.append(idx)
+        return np.random.default_rng(len(idx)).integers(0, 256, (len(idx), 64, 64)).astype(
+            np.uint8)
+
+    landmarks = np.tile(models.space("human").reference, (n, 1, 1))
+    take = Take(np.zeros((n, 52)), landmarks, inputs, fps)
+    out = interp.run(take)
+    idx = calls[0]
+    # Every 0.25 s (7.5 source frames, rounded) and the last frame.
+    assert idx[0] == 0 and idx[-1] == n - 1 and np.all(np.diff(idx) <= 8)
+    assert set(out) == {models.primary, *models.secondaries}
+    primary = out[models.primary]
+    assert primary.shape[0] == 84             # 3.47 s at 24 fps
+    t_out = np.arange(84) / 24
+    key = interp.models.adapt(interp.primary_controls(inputs(idx), landmarks[idx]))
+    for j in range(primary.shape[1]):
+        np.testing.assert_allclose(primary[:, j], np.interp(t_out, idx / fps,
+                                                            key[models.primary][:, j]))
