@@ -1,7 +1,8 @@
 """``emostudy demo``: the platform end to end on one machine, in minutes.
 
-1. stimuli  — test cards for every stimulus the protocol needs (until the renderer of
-              stimuli_gen lands, the demo has no faces; see docs/study_app.md);
+1. stimuli  — ``stimuli build``: the three methods on the four characters, rendered
+              (reused when its inputs are unchanged); ``--stimuli cards`` writes abstract
+              test cards instead (seconds; for a dry run of the app);
 2. serve    — the study app on 127.0.0.1 (gunicorn, SQLite), a fresh database;
 3. bots     — 24 participants take every trial over HTTP (random policy: a dry run);
 4. export   — the raw trial CSV from the database;
@@ -24,21 +25,31 @@ from emostudy.protocol import load_protocol
 __all__ = ["register", "run_demo"]
 
 
-def _stimuli(protocol, folder: Path) -> Path:
+def _stimuli(protocol, folder: Path, kind: str) -> Path:
+    if kind == "build":
+        from stimuli_gen.build import build_stimuli
+        from stimuli_gen.cli import _tqdm_progress
+
+        print(f"[1/5] stimuli: building {folder} (or reusing it when its inputs are unchanged)")
+        out, _ = build_stimuli(protocol, folder, progress=_tqdm_progress(),
+                               log=lambda m: print(f"      {m}"))
+        return out
     from stimuli_gen.cards import build_cards
 
     try:
-        if not missing_for_protocol(load_manifest(folder), protocol):
-            print(f"[1/5] stimuli: reusing {folder}")
+        manifest = load_manifest(folder)
+        if manifest.generator.name == "emostudy.stimuli_gen.cards" and \
+                not missing_for_protocol(manifest, protocol):
+            print(f"[1/5] stimuli: reusing the test cards in {folder}")
             return folder
     except ManifestError:
         pass
-    print(f"[1/5] stimuli: writing test cards to {folder} (no faces yet: the renderer is "
-          "not built)")
+    print(f"[1/5] stimuli: writing test cards to {folder} (abstract pictures, no faces)")
     return build_cards(protocol, folder, size=128)
 
 
-def run_demo(protocol_path: Path, out: Path, participants: int = 24, seed: int = 7) -> Path:
+def run_demo(protocol_path: Path, out: Path, participants: int = 24, seed: int = 7,
+             stimuli_kind: str = "build") -> Path:
     from analysis.cli import analyze_file
     from analysis.simulate import simulate_raw
     from emostudy.rawcsv import write_raw_csv
@@ -49,7 +60,8 @@ def run_demo(protocol_path: Path, out: Path, participants: int = 24, seed: int =
 
     protocol = load_protocol(protocol_path)
     out.mkdir(parents=True, exist_ok=True)
-    stimuli = _stimuli(protocol, out / "stimuli")
+    stimuli = _stimuli(protocol, out / ("stimuli" if stimuli_kind == "build" else "cards"),
+                       stimuli_kind)
     instance = out / "instance"
     shutil.rmtree(instance, ignore_errors=True)
     print("[2/5] serve: starting the study app on 127.0.0.1")
@@ -82,7 +94,8 @@ def run_demo(protocol_path: Path, out: Path, participants: int = 24, seed: int =
 
 def cmd_demo(args: argparse.Namespace) -> int:
     try:
-        run_demo(Path(args.protocol), Path(args.out), args.participants, args.seed)
+        run_demo(Path(args.protocol), Path(args.out), args.participants, args.seed,
+                 args.stimuli)
     except RuntimeError as exc:
         print(f"emostudy demo: {exc}", file=sys.stderr)
         return 1
@@ -95,4 +108,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--participants", type=int, default=24)
     p.add_argument("--seed", type=int, default=7)
     p.add_argument("--out", default="demo-output")
+    p.add_argument("--stimuli", choices=["build", "cards"], default="build",
+                   help="render the real stimuli (default) or write test cards (fast)")
     p.set_defaults(func=cmd_demo)

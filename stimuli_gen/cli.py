@@ -89,9 +89,13 @@ def cmd_metrics(args: argparse.Namespace) -> int:
 
     stimuli = Path(args.stimuli)
     performances = args.performances or stimuli.parent / f".{stimuli.name}-performances"
+    from stimuli_gen.sheet import stimulus_sheet
+
     m = stimulus_metrics(stimuli, performances, args.models or MODELS_DIR)
     machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
-    print(write_metrics_markdown(m, args.out, machine))
+    sheet = Path(args.out).parent / "img" / "stimuli.png"
+    print(stimulus_sheet(stimuli, sheet))
+    print(write_metrics_markdown(m, args.out, machine, sheet))
     return 0
 
 

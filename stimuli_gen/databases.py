@@ -3,7 +3,8 @@
 CED-3D: labelled controller vectors of one character, around its seven key poses, with
 variation and intensity: each sample is ``s × key pose`` (s, the intensity, uniform in
 [0.25, 1.15]; neutral is the rest pose) plus Gaussian noise on a random third of the
-controllers (SD 8 % of each range), clamped to the ranges. Seeded.
+expression controllers (SD 8 % of each range; none on gaze and head turns), clamped to the
+ranges. Seeded.
 
 CED-2D: the same samples' 68 landmarks as the study camera sees them (projected vertices:
 no rendering needed) and the nine geometric features against the character's neutral face.
@@ -25,7 +26,7 @@ from stimuli_gen.landmarks import landmark_vertices
 from stimuli_gen.render import Camera
 from stimuli_gen.seeds import rng_for
 
-__all__ = ["ExpressionDB", "ced3d", "ced2d"]
+__all__ = ["ExpressionDB", "ced3d", "ced2d", "pose_controllers"]
 
 
 @dataclass
@@ -53,6 +54,19 @@ class ExpressionDB:
                        z.get("landmarks"), z.get("features"))
 
 
+POSE_SHAPES = ("eyeYaw_L", "eyeYaw_R", "eyePitch_L", "eyePitch_R", "headPitch", "headYaw",
+               "headRoll")
+
+
+def pose_controllers(rig) -> np.ndarray:
+    """Indices of the controllers that only turn the eyes or the head."""
+    drives: dict[str, set[str]] = {}
+    for d in rig.drivers:
+        drives.setdefault(d.controller, set()).add(d.shape)
+    return np.array([k for k, name in enumerate(rig.names)
+                     if drives.get(name) and drives[name] <= set(POSE_SHAPES)], dtype=int)
+
+
 def ced3d(ch: Character, n: int = 10_000, seed: int = 0) -> ExpressionDB:
     """``n`` labelled controller vectors of ``ch`` (balanced over the seven emotions)."""
     rng = rng_for("ced3d", seed, ch.id)
@@ -65,6 +79,9 @@ def ced3d(ch: Character, n: int = 10_000, seed: int = 0) -> ExpressionDB:
     span = rig.upper - rig.lower
     noise = rng.normal(0.0, 0.08, (n, len(rig.names))) * span
     noise *= rng.random((n, len(rig.names))) < 1 / 3
+    # Gaze and head turns carry no expression: no noise there, or the networks would
+    # learn to predict random turns.
+    noise[:, pose_controllers(rig)] = 0.0
     controls = np.clip(keys[labels] * scale[:, None] + noise, rig.lower, rig.upper)
     return ExpressionDB(ch.id, controls, labels, scale)
 

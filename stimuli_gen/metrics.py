@@ -117,8 +117,11 @@ def _table(header: list[str], rows: list[list]) -> str:
     return "\n".join(out)
 
 
-def write_metrics_markdown(m: dict, path: str | Path, machine: str = "") -> Path:
-    """docs/stimuli-metrics.md from ``stimulus_metrics``' numbers."""
+def write_metrics_markdown(m: dict, path: str | Path, machine: str = "",
+                           sheet: str | Path | None = None) -> Path:
+    """docs/stimuli-metrics.md from ``stimulus_metrics``' numbers (and a contact sheet)."""
+    import os
+
     from emostudy._io import atomic_write_text
 
     secondaries = list(m["adaptation"])
@@ -126,6 +129,8 @@ def write_metrics_markdown(m: dict, path: str | Path, machine: str = "") -> Path
              "Written by `emostudy stimuli metrics` from the built stimulus set and the models' "
              "own test metrics; regenerate it after `emostudy train` or `stimuli build`."
              + (f" Machine: {machine}." if machine else ""), "",
+             *(["![the stills of every method](" +
+                os.path.relpath(sheet, Path(path).parent) + ")", ""] if sheet else []),
              "## Retarget error of the multi-character adaptation networks", "",
              "Held-out pairs; errors in units of each controller's range.", "",
              _table(["secondary", "L2 per controller (mean squared)", "RMS", "paper"],

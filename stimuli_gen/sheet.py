@@ -1,4 +1,5 @@
-"""Contact sheets: the characters' key poses and the human actors' apex frames."""
+"""Contact sheets: the characters' key poses, the human actors' apex frames, and the stills
+of a built stimulus set (character × method rows)."""
 
 from __future__ import annotations
 
@@ -14,11 +15,11 @@ from stimuli_gen.assets_io import actor, character
 from stimuli_gen.characters import ACTOR_IDS, CHARACTER_IDS, prototype_weights
 from stimuli_gen.render import Renderer
 
-__all__ = ["character_sheet", "actor_sheet"]
+__all__ = ["character_sheet", "actor_sheet", "stimulus_sheet"]
 
 
 def _grid(rows: list[tuple[str, list[np.ndarray]]], size: int) -> bytes:
-    label_w, label_h = 90, 28
+    label_w, label_h = max(90, 9 * max(len(name) for name, _ in rows)), 28
     w, h = label_w + size * len(EMOTIONS), label_h + size * len(rows)
     sheet = Image.new("RGB", (w, h), (255, 255, 255))
     draw = ImageDraw.Draw(sheet)
@@ -55,4 +56,25 @@ def actor_sheet(out: str | Path, size: int = 256) -> Path:
         a = actor(aid)
         rows.append((f"actor {aid}", [r.render(a.pose(prototype_weights(e)), a.mesh.colors,
                                                a.mesh.faces) for e in EMOTIONS]))
+    return atomic_write_bytes(out, _grid(rows, size))
+
+
+def stimulus_sheet(stimuli: str | Path, out: str | Path, size: int = 160) -> Path:
+    """The stills of a built stimulus folder: one row per character × method (the human
+    row first), the seven emotions across, as PNG."""
+    from emostudy.manifest import load_manifest
+
+    stimuli = Path(stimuli)
+    stills = [e for e in load_manifest(stimuli).stimuli if e.kind == "image"]
+    by_row: dict[str, dict[str, Path]] = {}
+    for e in stills:
+        label = "human" if e.character == "human" else f"{e.character} {e.method}"
+        if e.method == "blendshape" and e.actor == "06":
+            continue                                  # the practice trial
+        by_row.setdefault(label, {})[e.emotion] = stimuli / e.path
+    blank = np.full((size, size, 3), 255, dtype=np.uint8)
+    rows = []
+    for label, cells in by_row.items():
+        rows.append((label, [np.asarray(Image.open(cells[em]).convert("RGB").resize(
+            (size, size), Image.LANCZOS)) if em in cells else blank for em in EMOTIONS]))
     return atomic_write_bytes(out, _grid(rows, size))

@@ -62,7 +62,8 @@ class TrainConfig:
     observer_per_character: int = 2500
     observer_epochs: int = 6
     top_k: int = 30
-    transfer_loss: str = "eq2"           # what solution 1 uses; "mse" is trained beside it
+    # What solution 1 uses; both are trained and compared (docs/methods.md: why MSE).
+    transfer_loss: str = "mse"
     transfer_hidden: tuple[int, ...] = (128, 128)
     transfer_epochs: int = 40
     adapt_hidden: tuple[int, int] = (64, 64)

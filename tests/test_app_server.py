@@ -175,9 +175,11 @@ def _stored(instance: Path) -> dict[str, set[int]]:
 
 
 def test_demo_end_to_end_with_relative_paths(tmp_path):
-    """`emostudy demo` from another folder: cards → server → bots → export → reports."""
+    """`emostudy demo` from another folder: cards → server → bots → export → reports (the
+    real stimulus build is tested in test_build.py; here the cards keep it fast)."""
     proc = subprocess.run([sys.executable, "-m", "emostudy", "demo", "--protocol", PROTOCOL,
-                           "--participants", "4", "--out", "out"], cwd=tmp_path,
+                           "--participants", "4", "--out", "out", "--stimuli", "cards"],
+                          cwd=tmp_path,
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     raw = read_raw_csv(tmp_path / "out" / "raw.csv")
