@@ -70,7 +70,7 @@ class MLP:
         so that it learns to recover from its own errors when run autoregressively).
         """
         x, y = np.asarray(x, float), np.asarray(y, float)
-        self.x_mean, self.x_sd = x.mean(0), x.std(0) + 1e-8
+        self.x_mean, self.x_sd = x.mean(0), _sd(x)
         if self.loss == "eq2":
             if y_range is None:
                 raise ValueError("eq. 2 needs the controllers' ranges (y_range)")
@@ -79,7 +79,7 @@ class MLP:
             ys = (y - self.y_mean) / self.y_sd
             self.mass = float(ys.sum(1).mean())
         elif self.loss == "mse":
-            self.y_mean, self.y_sd = y.mean(0), y.std(0) + 1e-8
+            self.y_mean, self.y_sd = y.mean(0), _sd(y)
             ys = (y - self.y_mean) / self.y_sd
         else:
             raise ValueError(f"unknown loss {self.loss!r} (mse or eq2)")
@@ -103,6 +103,9 @@ class MLP:
                     self.weights[k] -= lr * gw
                     self.biases[k] -= lr * gb
             history.append(self._loss(self._forward(xs)[-1], ys))
+            if not np.isfinite(history[-1]):
+                raise FloatingPointError(f"training diverged after {len(history)} epoch(s) "
+                                         f"(loss {history[-1]}); lower the learning rate")
         return history
 
     def _grad(self, out: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -214,6 +217,12 @@ class MLP:
             [helper.make_tensor_value_info("y", TensorProto.FLOAT, [None, n_out])],
             [const("past0", np.tile(np.asarray(start, float), history))])
         return _save(graph, path)
+
+
+def _sd(a: np.ndarray) -> np.ndarray:
+    """Column SDs for standardising; 1 for constant columns (centred, not blown up)."""
+    sd = a.std(0)
+    return np.where(sd < 1e-6, 1.0, sd)
 
 
 def _save(graph, path: str | Path) -> Path:
