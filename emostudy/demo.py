@@ -4,7 +4,9 @@
               (reused when its inputs are unchanged); ``--stimuli cards`` writes abstract
               test cards instead (seconds; for a dry run of the app);
 2. serve    — the study app on 127.0.0.1 (gunicorn, SQLite), a fresh database;
-3. bots     — 24 participants take every trial over HTTP (random policy: a dry run);
+3. bots     — 24 participants take every trial over HTTP; with built stimuli they are
+              perceiving bots (the observer model judges what is served), with test
+              cards they answer at random (a dry run);
 4. export   — the raw trial CSV from the database;
 5. analyse  — the protocol's plan on that export → HTML report;
 6. and, beside it, the analysis of a simulated study with the paper's effect sizes, so a
@@ -71,8 +73,14 @@ def run_demo(protocol_path: Path, out: Path, participants: int = 24, seed: int =
         print(f"      {srv.url}/ (log: {out / 'server.log'})")
         print(f"[3/5] bots: {participants} participants take all "
               f"{len(protocol.trials(protocol.levels(protocol.stimulus_kind_by)[0])) + 1} "
-              "trials")
-        results = run_bots(srv.url, participants, seed=seed, progress=True)
+              "trials" + (" (perceiving: the observer model judges each stimulus)"
+                          if stimuli_kind == "build" else " (random answers)"))
+        policy = None
+        if stimuli_kind == "build":
+            from study_app.bots import load_policy
+            policy = load_policy("perceiving", seed)
+        results = run_bots(srv.url, participants, seed=seed, policy=policy, progress=True,
+                           concurrency=4)
     failed = [r for r in results if r.error]
     if failed:
         raise RuntimeError(f"{len(failed)} bots failed, e.g. {failed[0].error}; "

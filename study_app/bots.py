@@ -6,13 +6,17 @@ only what a participant sees: the trial as the page describes it (kind, practice
 the stimulus bytes, never the manifest id, method or intended emotion.
 
 A policy is any object with ``answer(view, stimulus, rng) -> dict`` giving the three answers
-and ``rt_ms``. ``--policy FILE`` loads a Python file that defines ``answer`` (or ``make_policy``).
+and ``rt_ms``; if it has ``participant(seed)``, each bot gets its own policy from it (traits
+per participant). ``--policy`` takes ``random``, ``perceiving`` (the observer-model bots of
+``stimuli_gen.perception``), ``module:function`` or a Python file that defines ``answer``
+(or ``make_policy``).
 """
 
 from __future__ import annotations
 
 import hashlib
 import http.client
+import importlib
 import importlib.util
 import json
 import random
@@ -67,11 +71,27 @@ class _FunctionPolicy:
         return self._fn(view, stimulus, rng)
 
 
+# Named policies: a name for a ``module:function`` that makes one (loaded only when asked for,
+# so the app itself needs nothing of the stimulus generator).
+NAMED_POLICIES = {"perceiving": "stimuli_gen.perception:make_policy"}
+
+
 def load_policy(spec: str, seed: int = 0) -> Policy:
-    """``random`` or a Python file defining ``answer(view, stimulus, rng)`` or
-    ``make_policy(seed)``."""
+    """``random``, a name of ``NAMED_POLICIES``, ``module:function`` (called with the seed),
+    or a Python file defining ``answer(view, stimulus, rng)`` or ``make_policy(seed)``."""
     if spec == "random":
         return RandomPolicy()
+    spec = NAMED_POLICIES.get(spec, spec)
+    if ":" in spec and not Path(spec).exists():
+        module_name, _, attr = spec.partition(":")
+        try:
+            module = importlib.import_module(module_name)
+        except ImportError as exc:
+            raise FileNotFoundError(f"--policy {spec}: cannot import {module_name}: {exc}") \
+                from None
+        if not hasattr(module, attr):
+            raise ValueError(f"--policy {spec}: {module_name} has no {attr}()")
+        return getattr(module, attr)(seed)
     path = Path(spec)
     if not path.is_file():
         raise FileNotFoundError(f"--policy {spec}: neither 'random' nor a Python file")
@@ -210,6 +230,8 @@ class Bot:
                  think_s: tuple[float, float] = (0.0, 0.0), timeout: float = 10.0,
                  patience: float = 60.0, stop_after: int | None = None):
         self.client = _Client(url, timeout, patience)
+        if hasattr(policy, "participant"):
+            policy = policy.participant(seed)
         self.policy, self.number, self.think_s = policy, number, think_s
         self.rng = random.Random(seed)
         self.stop_after = stop_after  # leave after this many trials (to test resuming)

@@ -149,8 +149,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--url", default="http://127.0.0.1:5000")
     p.add_argument("--n", type=int, default=24)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--policy", default="random", help="random, or a Python file (see "
-                                                      "study_app/bots.py)")
+    p.add_argument("--policy", default="random",
+                   help="random, perceiving (judges the stimuli with the observer model), "
+                        "module:function, or a Python file (see study_app/bots.py)")
     p.add_argument("--concurrency", type=int, help="bots at a time (default: all)")
     p.add_argument("--think", type=float, default=0.0, help="max seconds of thought per trial")
     p.set_defaults(func=cmd_bots)
