@@ -93,6 +93,29 @@ td:first-child,th:first-child{text-align:left}img{max-width:100%}h2{margin-top:2
 .note{color:#555;font-size:12px}"""
 
 
+def _paper_section(results: StudyResults, tmp: Path) -> str:
+    """For the paper's protocol: our means and method effects beside the paper's (also as
+    tables/paper_comparison.csv). Empty for other protocols."""
+    from analysis.paper import paper_comparison
+
+    protocol = results.protocol
+    if protocol.id != "mm23":
+        return ""
+    kind_by = protocol.stimulus_kind_by
+    tests = {}
+    for res in results.anovas:
+        if kind_by in res.split and "method" in res.within and not res.between:
+            row = res.table[res.table["effect"] == "method"]
+            if len(row):
+                tests[(res.split[kind_by], res.measure)] = apa_f(row.iloc[0].to_dict())
+    table = paper_comparison(results.descriptives, tests, kind_by)
+    table.to_csv(tmp / "tables" / "paper_comparison.csv", index=False)
+    return ("<h2>Beside the paper</h2><p class='note'>The paper's means per method (section "
+            "5.5) and the main effect of method in each media condition's repeated-measures "
+            "ANOVA, beside ours from this file. The paper's participants were people; ours "
+            "may be bots (see how the data were made).</p>" + _table_html(table))
+
+
 def write_report(results: StudyResults, out_dir: str | Path, source: dict) -> Path:
     """Write the report folder for ``results``; ``source`` describes the input (path, sha256)."""
     protocol = results.protocol
@@ -183,6 +206,7 @@ def write_report(results: StudyResults, out_dir: str | Path, source: dict) -> Pa
         (tmp / "anova.json").write_text(json.dumps(report, indent=1, ensure_ascii=False) + "\n",
                                         encoding="utf-8")
 
+        comparison = _paper_section(results, tmp)
         desc = results.descriptives
         wide = desc.pivot_table(index=[kind_by, "method"], columns="measure", values="mean",
                                 observed=True).reset_index()
@@ -195,6 +219,7 @@ input {html.escape(str(source.get('path')))} (sha256 {html.escape(str(source.get
 Every number below is computed from that file by <code>emostudy analyze</code>; anova.json has
 them unrounded.</p>
 <h2>Means per method</h2>{_table_html(wide)}
+{comparison}
 <h2>Figure 4 — mean ± SD per method and character</h2>
 {_png_tag(tmp / 'figures' / 'figure4_means.png', 'Figure 4')}
 <h2>Figure 5 — confusion matrices (% of responses)</h2>

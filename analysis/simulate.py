@@ -19,25 +19,17 @@ import pandas as pd
 import yaml
 from scipy import optimize, special, stats
 
+from analysis.paper import PAPER_MEANS
 from emostudy.protocol import RESPONSES, Protocol
 
 __all__ = ["SimulationEffects", "PAPER_EFFECTS", "load_effects", "simulate_raw"]
 
-# Paper 5.5: means over all characters per method, for video and image.
-_PAPER = {
-    "video": {"recognition": {"baseline": 0.116, "interpolation": 0.321, "blendshape": 0.348,
-                              "human": 0.60},
-              "intensity": {"baseline": 4.286, "interpolation": 5.021, "blendshape": 5.048,
-                            "human": 4.6},
-              "appeal": {"baseline": 4.158, "interpolation": 4.568, "blendshape": 4.524,
-                         "human": 4.3}},
-    "image": {"recognition": {"baseline": 0.146, "interpolation": 0.515, "blendshape": 0.396,
-                              "human": 0.60},
-              "intensity": {"baseline": 4.107, "interpolation": 4.765, "blendshape": 4.336,
-                            "human": 4.4},
-              "appeal": {"baseline": 4.024, "interpolation": 4.741, "blendshape": 4.503,
-                         "human": 4.3}},
-}
+# Paper 5.5: means over all characters per method, for video and image. The human stimuli's
+# means are not reported; those here are our assumptions.
+_HUMAN = {"recognition": 0.60, "intensity": {"video": 4.6, "image": 4.4}, "appeal": 4.3}
+_PAPER = {media: {measure: {**by_method, "human": (
+    _HUMAN[measure][media] if isinstance(_HUMAN[measure], dict) else _HUMAN[measure])}
+    for measure, by_method in measures.items()} for media, measures in PAPER_MEANS.items()}
 # Emotion difficulty on the logit scale: joy and surprise easy, fear and disgust hard
 # (the paper's human confusion matrices, section 6.1).
 _EMOTION_LOGIT = {"neutral": 0.3, "anger": 0.0, "sadness": 0.0, "fear": -0.6,
