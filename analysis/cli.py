@@ -90,6 +90,37 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_power(args: argparse.Namespace) -> int:
+    import sys
+
+    from tqdm import tqdm
+
+    from analysis.power import effects_from_raw, power_analysis, write_power
+    from emostudy.rawcsv import read_raw_csv
+
+    protocol = load_protocol(args.protocol)
+    try:
+        if args.effect_from:
+            effects = effects_from_raw(read_raw_csv(args.effect_from, protocol), protocol)
+        else:
+            effects = load_effects(args.effects) if args.effects else PAPER_EFFECTS
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    table = power_analysis(
+        protocol, effects, args.n, sims=args.sims, seed=args.seed, workers=args.workers,
+        progress=lambda it, total: tqdm(it, total=total, desc="simulated studies",
+                                        file=sys.stderr))
+    write_power(table, args.out)
+    main = table[table["test"] == "method"]
+    wide = main.pivot_table(index=["analysis", "measure", "split"], columns="n",
+                            values="power", sort=False)
+    print(f"power of the method main effect ({args.sims} simulated studies per n, "
+          f"alpha {protocol.analysis.alpha}):")
+    print(wide.round(3).to_string())
+    print(f"every test: {args.out}/power.csv; figure: {args.out}/power.png")
+    return 0
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("analyze", help="every table and figure of a protocol's plan from a "
                                        "raw trial CSV")
@@ -111,6 +142,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--drop-incomplete", action="store_true")
     p.add_argument("--json", help="write the effects as JSON here")
     p.set_defaults(func=cmd_anova)
+
+    p = sub.add_parser("power", help="power of every test of the plan at given sample sizes, "
+                                     "by simulating studies through the real analysis")
+    p.add_argument("--protocol", required=True)
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--effect-from", metavar="RAW_CSV",
+                     help="take the true effects from an observed raw CSV's means")
+    src.add_argument("--effects", metavar="FILE", help="effects YAML (as for simulate); "
+                                                       "default: the paper's")
+    p.add_argument("--n", type=int, nargs="+", default=[8, 12, 16, 24],
+                   help="total participants (split over the media conditions)")
+    p.add_argument("--sims", type=int, default=500)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, help="processes (default: one per core)")
+    p.add_argument("--out", default="power")
+    p.set_defaults(func=cmd_power)
 
     p = sub.add_parser("simulate", help="a simulated raw trial CSV with known true effects")
     p.add_argument("--protocol", required=True)

@@ -61,8 +61,12 @@ def _jobs(protocol: Protocol):
 
 
 def run_plan(raw: pd.DataFrame, protocol: Protocol, drop_incomplete: bool = False,
-             progress: Callable | None = None) -> StudyResults:
-    """All analyses of ``protocol.analysis`` on validated raw trials (see emostudy.rawcsv)."""
+             progress: Callable | None = None, checks: bool = True) -> StudyResults:
+    """All analyses of ``protocol.analysis`` on validated raw trials (see emostudy.rawcsv).
+
+    ``checks=False`` skips the assumption checks (Shapiro–Wilk, outliers), for the
+    thousands of simulated datasets of a power analysis.
+    """
     plan = protocol.analysis
     scores = trial_scores(raw, protocol)
     results = StudyResults(protocol=protocol, scores=scores)
@@ -92,8 +96,9 @@ def run_plan(raw: pd.DataFrame, protocol: Protocol, drop_incomplete: bool = Fals
             dropped=design.dropped, table=table,
             posthoc=pd.concat(posthoc, ignore_index=True) if posthoc else pd.DataFrame(),
             shapiro=shapiro_by_cell(kept, "value", "participant_id", spec.within, between,
-                                    alpha=plan.alpha),
-            outliers=outliers_by_cell(kept, "value", "participant_id", spec.within, between)))
+                                    alpha=plan.alpha) if checks else pd.DataFrame(),
+            outliers=outliers_by_cell(kept, "value", "participant_id", spec.within, between)
+            if checks else pd.DataFrame()))
 
     measures = list(plan.measures)
     per_person = scores.groupby(["participant_id", kind_by, "role", "method"],

@@ -169,7 +169,7 @@ def build_stimuli(protocol, out: str | Path, performances: str | Path | None = N
     a sibling folder ``.<out>-performances`` (kept, and reused while complete).
     ``progress(stream, desc, total)`` wraps long loops. Returns ``(out, reused)``.
     """
-    from stimuli_gen.parallel import run_jobs
+    from emostudy.parallel import run_jobs
     from stimuli_gen.recordings import write_ravdess
 
     out = Path(out)

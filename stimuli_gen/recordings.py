@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 
 from emostudy._io import atomic_directory, atomic_write_text
+from emostudy.parallel import run_jobs
 from emostudy.protocol import EMOTIONS
 from stimuli_gen.humans import identity
 from stimuli_gen.landmarks import landmark_vertices
-from stimuli_gen.parallel import run_jobs
 from stimuli_gen.performance import Performance, generate, write_livelinkface
 from stimuli_gen.ravdess import ravdess_name
 from stimuli_gen.render import Renderer

@@ -15,8 +15,8 @@ from collections.abc import Callable
 import numpy as np
 from PIL import Image
 
+from emostudy.parallel import run_jobs
 from stimuli_gen.landmarks import landmark_vertices
-from stimuli_gen.parallel import run_jobs
 from stimuli_gen.render import Camera, Renderer
 
 __all__ = ["INPUT_SIZE", "classifier_input", "human_snapshots", "character_snapshots"]

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from emostudy._io import atomic_directory, atomic_write_text
+from emostudy.parallel import run_jobs
 from emostudy.protocol import EMOTIONS
 from stimuli_gen.arkit import BlendshapeTrack
 from stimuli_gen.assets_io import character
@@ -39,7 +40,6 @@ from stimuli_gen.humans import HED_IDENTITIES, HEVD_ACTORS, hed_samples
 from stimuli_gen.landmarks import landmark_vertices
 from stimuli_gen.matching import combined_match, js_divergence, two_step_match
 from stimuli_gen.mlp import MLP
-from stimuli_gen.parallel import run_jobs
 from stimuli_gen.performance import generate
 from stimuli_gen.render import Camera
 from stimuli_gen.snapshots import character_snapshots, human_snapshots

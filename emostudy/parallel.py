@@ -1,9 +1,9 @@
-"""Rendering on every core: one worker process per core, each with its own GL context.
+"""Work on every core: one worker process per core (renders, trainings, simulations).
 
 llvmpipe draws most of a frame on the calling thread, so two processes render about twice
 as fast as one on this 2-core machine. Workers are started with ``spawn`` (a GL context
-must not cross a fork) and keep their renderers between jobs. Results come back in job
-order, so the output does not depend on scheduling.
+must not cross a fork) and keep what they load (renderers, models) between jobs. Results
+come back in job order, so the output does not depend on scheduling.
 """
 
 from __future__ import annotations
