@@ -49,6 +49,8 @@ class StudyResults:
     descriptives: pd.DataFrame | None = None
     figure_summary: pd.DataFrame | None = None
     confusion: dict[tuple, pd.DataFrame] = field(default_factory=dict)
+    # (analysis id, split text) → (GlmmFit, comparison with the ANOVA's post hocs)
+    glmm: dict[tuple[str, str], tuple] = field(default_factory=dict)
 
 
 def _jobs(protocol: Protocol):
@@ -100,6 +102,8 @@ def run_plan(raw: pd.DataFrame, protocol: Protocol, drop_incomplete: bool = Fals
             outliers=outliers_by_cell(kept, "value", "participant_id", spec.within, between)
             if checks else pd.DataFrame()))
 
+    if checks:
+        _recognition_models(results)
     measures = list(plan.measures)
     per_person = scores.groupby(["participant_id", kind_by, "role", "method"],
                                 observed=True)[measures].mean().reset_index()
@@ -123,3 +127,29 @@ def run_plan(raw: pd.DataFrame, protocol: Protocol, drop_incomplete: bool = Fals
         results.confusion[key if isinstance(key, tuple) else (key,)] = confusion_matrix(
             part, first.target, first.column, protocol.levels(first.target), RESPONSES)
     return results
+
+
+def _recognition_models(results: StudyResults) -> None:
+    """The logistic mixed model of recognition for each split of each within-subject
+    analysis of the match measure (beside its ANOVA)."""
+    from analysis.glmm import compare_with_anova, recognition_glmm
+
+    protocol = results.protocol
+    plan = protocol.analysis
+    match = [k for k, m in plan.measures.items() if m.kind == "match"]
+    if not match or "method" not in protocol.factors:
+        return
+    scores = results.scores
+    for res in results.anovas:
+        if res.measure != match[0] or res.between or "method" not in res.within:
+            continue
+        spec = next(s for s in plan.anovas if s.id == res.spec_id)
+        part = scores[scores["role"].isin(spec.roles)]
+        for f, level in res.split.items():
+            part = part[part[f] == level]
+        fit = recognition_glmm(part, "method", reference=protocol.levels("method")[0],
+                               outcome=match[0])
+        post = res.posthoc[res.posthoc["effect"] == "method"] if (
+            not res.posthoc.empty and "effect" in res.posthoc) else res.posthoc
+        split = ", ".join(f"{k}={v}" for k, v in res.split.items())
+        results.glmm[(res.spec_id, split)] = (fit, compare_with_anova(fit, post, plan.alpha))

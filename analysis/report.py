@@ -116,6 +116,33 @@ def _paper_section(results: StudyResults, tmp: Path) -> str:
             "may be bots (see how the data were made).</p>" + _table_html(table))
 
 
+def _glmm_section(results: StudyResults, tmp: Path) -> str:
+    """The logistic mixed models of recognition, and where they agree with the ANOVA."""
+    if not results.glmm:
+        return ""
+    parts = ["<h2>Recognition as a logistic mixed model</h2><p class='note'>Trial-level "
+             "model: logit P(recognised) ~ method, random intercepts for participants and "
+             "stimuli (statsmodels BinomialBayesMixedGLM, variational Bayes). Estimates are "
+             "log-odds against the first method; a contrast is credible when its 95 % "
+             "interval excludes 0 (variational posteriors are often too narrow).</p>"]
+    for (spec_id, split), (fit, cmp) in results.glmm.items():
+        stem = f"glmm_{spec_id}" + (f"_{split.split('=')[-1]}" if split else "")
+        fit.terms.to_csv(tmp / "tables" / f"{stem}_terms.csv", index=False)
+        cmp.to_csv(tmp / "tables" / f"{stem}_vs_anova.csv", index=False)
+        known = cmp[cmp["agree"].notna()]
+        agree = int(known["agree"].sum())
+        differ = [f"{r['A']} vs {r['B']}" for r in known.to_dict("records") if not r["agree"]]
+        verdict = (f"The model agrees with the ANOVA's Bonferroni post hocs on {agree} of "
+                   f"{len(known)} pairs" + (f"; it disagrees on {', '.join(differ)}." if differ
+                                            else "."))
+        parts.append(f"<h3>{html.escape(spec_id)}{' — ' + html.escape(split) if split else ''}"
+                     f"</h3><p class='apa'>{html.escape(verdict)}</p>"
+                     f"<p class='note'>{fit.n_trials} trials, {fit.n_participants} participants,"
+                     f" {fit.n_stimuli} stimuli.</p>"
+                     + _table_html(fit.terms) + _table_html(cmp) + _table_html(fit.variance))
+    return "".join(parts)
+
+
 def write_report(results: StudyResults, out_dir: str | Path, source: dict) -> Path:
     """Write the report folder for ``results``; ``source`` describes the input (path, sha256)."""
     protocol = results.protocol
@@ -207,6 +234,7 @@ def write_report(results: StudyResults, out_dir: str | Path, source: dict) -> Pa
                                         encoding="utf-8")
 
         comparison = _paper_section(results, tmp)
+        glmm = _glmm_section(results, tmp)
         desc = results.descriptives
         wide = desc.pivot_table(index=[kind_by, "method"], columns="measure", values="mean",
                                 observed=True).reset_index()
@@ -225,6 +253,7 @@ them unrounded.</p>
 <h2>Figure 5 — confusion matrices (% of responses)</h2>
 {_png_tag(tmp / 'figures' / 'figure5_confusion.png', 'Figure 5')}
 <h2>ANOVAs</h2>{''.join(sections)}
+{glmm}
 </body></html>
 """
         (tmp / "index.html").write_text(page, encoding="utf-8")
