@@ -34,15 +34,15 @@ class GlmmFit:
 
 def recognition_glmm(trials: pd.DataFrame, factor: str = "method", reference: str | None = None,
                      outcome: str = "recognition", subject: str = "participant_id",
-                     item: str = "stimulus_id") -> GlmmFit:
-    """Fit the model to trial rows (one per response) with a 0/1 ``outcome``."""
+                     item: str = "stimulus_id", levels: list[str] | None = None) -> GlmmFit:
+    """Fit the model to trial rows (one per response) with a 0/1 ``outcome``; ``levels``
+    orders the factor's levels (default: sorted), the reference first."""
     from statsmodels.genmod.bayes_mixed_glm import BinomialBayesMixedGLM
 
     d = trials[[outcome, factor, subject, item]].copy()
     d[outcome] = d[outcome].astype(float)
-    levels = list(pd.Categorical(d[factor]).categories) if not isinstance(
-        d[factor].dtype, pd.CategoricalDtype) else [c for c in d[factor].cat.categories
-                                                     if (d[factor] == c).any()]
+    present = set(d[factor].astype(str))
+    levels = [lv for lv in (levels or sorted(present)) if lv in present]
     reference = reference if reference in levels else levels[0]
     d["_level"] = pd.Categorical(d[factor].astype(str),
                                  categories=[reference, *[lv for lv in levels if lv != reference]])

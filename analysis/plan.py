@@ -148,7 +148,7 @@ def _recognition_models(results: StudyResults) -> None:
         for f, level in res.split.items():
             part = part[part[f] == level]
         fit = recognition_glmm(part, "method", reference=protocol.levels("method")[0],
-                               outcome=match[0])
+                               outcome=match[0], levels=list(protocol.levels("method")))
         post = res.posthoc[res.posthoc["effect"] == "method"] if (
             not res.posthoc.empty and "effect" in res.posthoc) else res.posthoc
         split = ", ".join(f"{k}={v}" for k, v in res.split.items())
