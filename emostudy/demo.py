@@ -27,14 +27,14 @@ from emostudy.protocol import load_protocol
 __all__ = ["register", "run_demo"]
 
 
-def _stimuli(protocol, folder: Path, kind: str) -> Path:
+def _stimuli(protocol, folder: Path, kind: str, settings=None) -> Path:
     if kind == "build":
-        from stimuli_gen.build import build_stimuli
+        from stimuli_gen.build import BuildSettings, build_stimuli
         from stimuli_gen.cli import _tqdm_progress
 
         print(f"[1/5] stimuli: building {folder} (or reusing it when its inputs are unchanged)")
-        out, _ = build_stimuli(protocol, folder, progress=_tqdm_progress(),
-                               log=lambda m: print(f"      {m}"))
+        out, _ = build_stimuli(protocol, folder, settings=settings or BuildSettings(),
+                               progress=_tqdm_progress(), log=lambda m: print(f"      {m}"))
         return out
     from stimuli_gen.cards import build_cards
 
@@ -51,7 +51,7 @@ def _stimuli(protocol, folder: Path, kind: str) -> Path:
 
 
 def run_demo(protocol_path: Path, out: Path, participants: int = 24, seed: int = 7,
-             stimuli_kind: str = "build") -> Path:
+             stimuli_kind: str = "build", build_settings=None) -> Path:
     from analysis.cli import analyze_file
     from analysis.simulate import simulate_raw
     from emostudy.rawcsv import write_raw_csv
@@ -63,7 +63,7 @@ def run_demo(protocol_path: Path, out: Path, participants: int = 24, seed: int =
     protocol = load_protocol(protocol_path)
     out.mkdir(parents=True, exist_ok=True)
     stimuli = _stimuli(protocol, out / ("stimuli" if stimuli_kind == "build" else "cards"),
-                       stimuli_kind)
+                       stimuli_kind, build_settings)
     instance = out / "instance"
     shutil.rmtree(instance, ignore_errors=True)
     print("[2/5] serve: starting the study app on 127.0.0.1")

@@ -1,8 +1,15 @@
-"""Taking a session through Flask's test client (the HTTP bots cover the real server)."""
+"""Taking a session through Flask's test client (the HTTP bots cover the real server), and
+a small protocol for the end-to-end tests."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
+import yaml
+
 from study_app.bots import Page
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def page(resp) -> Page:
@@ -41,3 +48,17 @@ def complete(client, n: int | None = None) -> tuple[Page, list[dict]]:
         acks.append(resp.get_json())
         trial = acks[-1]["next"]
     return first, acks
+
+
+def write_small_protocol(folder: Path) -> Path:
+    """mm23 cut to two characters and two emotions (the same schema, rules and plan)."""
+    spec = yaml.safe_load((ROOT / "protocols" / "mm23.yaml").read_text())
+    spec["id"] = "mm23-small"
+    spec["factors"]["emotion"]["levels"] = ["neutral", "happiness"]
+    spec["factors"]["character"]["levels"] = ["nova", "tess"]
+    spec["characters"] = [c for c in spec["characters"] if c["id"] in ("nova", "tess")]
+    spec["trial_sets"][2]["characters"] = ["tess"]
+    spec["expected_trials"] = 2 + 6 + 6
+    path = folder / "small.yaml"
+    path.write_text(yaml.safe_dump(spec, allow_unicode=True, sort_keys=False))
+    return path

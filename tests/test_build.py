@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
+from apphelpers import write_small_protocol
 
 from emostudy.manifest import load_manifest, missing_for_protocol
 from emostudy.protocol import load_protocol
@@ -19,18 +19,7 @@ SETTINGS = BuildSettings(size=96)
 
 @pytest.fixture(scope="module")
 def small_protocol(tmp_path_factory):
-    """mm23 cut to two characters and two emotions (the same schema and rules)."""
-    spec = yaml.safe_load((ROOT / "protocols" / "mm23.yaml").read_text())
-    spec["id"] = "mm23-small"
-    spec["factors"]["emotion"]["levels"] = ["neutral", "happiness"]
-    spec["factors"]["character"]["levels"] = ["nova", "tess"]
-    spec["characters"] = [c for c in spec["characters"] if c["id"] in ("nova", "tess")]
-    spec["trial_sets"][2]["characters"] = ["tess"]
-    spec["expected_trials"] = 2 + 6 + 6
-    spec.pop("analysis", None)
-    path = tmp_path_factory.mktemp("protocol") / "small.yaml"
-    path.write_text(yaml.safe_dump(spec, allow_unicode=True, sort_keys=False))
-    return load_protocol(path)
+    return load_protocol(write_small_protocol(tmp_path_factory.mktemp("protocol")))
 
 
 @pytest.fixture(scope="module")
