@@ -7,7 +7,6 @@ Run: .venv/bin/python benchmarks/bench_anova.py   (or `make bench`)
 from __future__ import annotations
 
 import platform
-import time
 from pathlib import Path
 
 import numpy as np
@@ -18,19 +17,11 @@ from analysis import anova_from_design, build_design, pairwise_from_design, rm_a
 from analysis.measures import cell_means, trial_scores
 from analysis.plan import run_plan
 from analysis.simulate import simulate_raw
+from timing import best_of  # benchmarks/timing.py (this script's folder is on sys.path)
 from emostudy.protocol import load_protocol
 
 ROOT = Path(__file__).resolve().parents[1]
 WITHIN = ["method", "character", "emotion"]
-
-
-def best_of(fn, repeat: int = 5) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def main() -> None:

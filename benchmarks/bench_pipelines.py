@@ -21,6 +21,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from timing import best_of  # noqa: E402
 from emostudy.protocol import load_protocol  # noqa: E402
 from stimuli_gen.arkit import BlendshapeTrack  # noqa: E402
 from stimuli_gen.build import build_stimuli  # noqa: E402
@@ -29,16 +30,6 @@ from stimuli_gen.recordings import render_performance  # noqa: E402
 from stimuli_gen.render import Renderer  # noqa: E402
 from stimuli_gen.snapshots import classifier_input  # noqa: E402
 from stimuli_gen.solutions import Baseline, Blendshape, Interpolation, Models  # noqa: E402
-
-
-def best_of(fn, repeat: int = 7) -> float:
-    fn()
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
 
 
 def main() -> None:
@@ -50,8 +41,8 @@ def main() -> None:
     w24 = BlendshapeTrack(perf.weights, perf.fps).resample(24).weights
     n = len(w24)
     bs = Blendshape(models)
-    t_bs = best_of(lambda: models.adapt(bs.primary_controls(w24)))
-    t_step = best_of(lambda: models.adapt(bs.primary_controls_stepwise(w24)), 3)
+    t_bs = best_of(lambda: models.adapt(bs.primary_controls(w24)), 7, warmup=True)
+    t_step = best_of(lambda: models.adapt(bs.primary_controls_stepwise(w24)), 3, warmup=True)
     print(f"Blendshape, 4 characters: {1000 * t_bs / n:.4f} ms per frame (one Scan call per "
           f"clip of {n} frames; target <= 0.05 ms; paper 9 ms)")
     print(f"  frame-by-frame calls instead: {1000 * t_step / n:.4f} ms per frame "
@@ -59,7 +50,7 @@ def main() -> None:
     base = Baseline(chars)
     from stimuli_gen.solutions import Take
     take = Take(perf.weights, np.zeros((len(perf.weights), 68, 2)), lambda i: None, perf.fps)
-    t_base = best_of(lambda: base.run(take))
+    t_base = best_of(lambda: base.run(take), 7, warmup=True)
     print(f"Baseline (correspondence map), 4 characters: {1000 * t_base / n:.4f} ms per frame "
           f"(paper's Faceware 24 ms)")
     # Interpolation from a 512² video frame to the four characters' controllers.
@@ -72,7 +63,7 @@ def main() -> None:
         grey = classifier_input(frames[k])[None]
         models.adapt(interp.primary_controls(grey, points[k:k + 1]))
 
-    t_key = best_of(one_keyframe, 20)
+    t_key = best_of(one_keyframe, 20, warmup=True)
     print(f"Interpolation, image -> 4 characters: {1000 * t_key:.2f} ms per keyframe = "
           f"{1 / t_key:.0f} keyframes/s (target >= 24; paper 3-4 fps)")
     if "--skip-build" in sys.argv:
