@@ -12,12 +12,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 from statsmodels.stats.anova import AnovaRM
+from timing import best_of  # benchmarks/timing.py (this script's folder is on sys.path)
 
 from analysis import anova_from_design, build_design, pairwise_from_design, rm_anova
 from analysis.measures import cell_means, trial_scores
 from analysis.plan import run_plan
 from analysis.simulate import simulate_raw
-from timing import best_of  # benchmarks/timing.py (this script's folder is on sys.path)
 from emostudy.protocol import load_protocol
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -22,6 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from timing import best_of  # noqa: E402
+
 from emostudy.protocol import load_protocol  # noqa: E402
 from stimuli_gen.arkit import BlendshapeTrack  # noqa: E402
 from stimuli_gen.build import build_stimuli  # noqa: E402
