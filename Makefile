@@ -38,6 +38,8 @@ bench: install
 	$(PY) -m pip install --quiet --disable-pip-version-check -e '.[bench]'
 	$(PY) benchmarks/bench_anova.py
 	$(PY) benchmarks/bench_app.py
+	$(PY) benchmarks/bench_render.py
+	$(PY) benchmarks/bench_pipelines.py
 
 lint: install
 	$(VENV)/bin/ruff check .
