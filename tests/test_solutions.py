@@ -93,11 +93,6 @@ def test_rollout_scan_equals_the_stepwise_loop(tmp_path):
     assert not np.allclose(OnnxModel(tmp_path / "roll2.onnx")(weights)[:3], got[:3])
 
 
-needs_models = pytest.mark.skipif(not (MODELS_DIR / "config.json").is_file(),
-                                  reason="no trained models committed")
-
-
-@needs_models
 def test_committed_models_are_complete_and_their_metrics_recorded():
     models = Models()
     for name, file in models.config["files"].items():
@@ -108,7 +103,6 @@ def test_committed_models_are_complete_and_their_metrics_recorded():
     assert metrics["observer"]["test_accuracy"] > 1 / 7
 
 
-@needs_models
 def test_committed_blendshape_rollout_equals_stepwise():
     bs = Blendshape(Models())
     w = np.random.default_rng(0).random((40, 52)) * 0.5
@@ -116,7 +110,6 @@ def test_committed_blendshape_rollout_equals_stepwise():
                                atol=1e-5)
 
 
-@needs_models
 def test_interpolation_keyframes_and_linear_inbetweens():
     models = Models()
     interp = Interpolation(models, keyframe_fps=4)
