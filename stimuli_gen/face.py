@@ -75,6 +75,12 @@ def _eye_colors(p: FaceParams):
     return color
 
 
+def _front(min_z: float):
+    """Keep the directions facing the camera more than ``min_z`` (the rest is never seen:
+    behind the silhouette even with the head turned 20°)."""
+    return lambda d: d[:, 2] > min_z
+
+
 def _gauss(pos: np.ndarray, center, sigma) -> np.ndarray:
     d = (pos - np.asarray(center)) / np.asarray(sigma)
     return np.exp(-0.5 * np.sum(d * d, axis=1))
@@ -84,14 +90,16 @@ def build_face(p: FaceParams) -> Mesh:
     """The head mesh with the shapes of :data:`SHAPES` and joints of :data:`JOINTS`."""
     rx, ry, rz = p.head
     parts: dict[str, Mesh] = {}
-    parts["skin"] = ellipsoid((0, 0, 0), p.head, 72, 54, p.skin, shape=_head_shape(p))
+    parts["skin"] = ellipsoid((0, 0, 0), p.head, 72, 54, p.skin, shape=_head_shape(p),
+                              keep=_front(-0.45))
     er = p.eye_radius
     ez = {}
     for side, sx in (("L", 1), ("R", -1)):
         cx, cy = sx * p.eye_spacing, p.eye_height
         cz = _surface_z(p, cx, cy) - 0.45 * er
         ez[side] = np.array([cx, cy, cz])
-        parts[f"eye_{side}"] = ellipsoid(ez[side], (er, er, er), 40, 28, _eye_colors(p))
+        parts[f"eye_{side}"] = ellipsoid(ez[side], (er, er, er), 40, 28, _eye_colors(p),
+                                         keep=_front(-0.6))
         # Lids: caps of a slightly larger sphere; rotating them about the eye's centre
         # closes or opens the eye.
         parts[f"lidUpper_{side}"] = ellipsoid(ez[side], (er * 1.07,) * 3, 40, 14, p.skin,
@@ -136,7 +144,7 @@ def _add_hair(parts: dict[str, Mesh], p: FaceParams) -> None:
     reach = {"bob": 118, "bun": 72, "short": 64}[p.hair_style]
     parts["hair"] = ellipsoid((0, 0.04, -0.05), (rx * grow, ry * grow, rz * grow), 64, 36,
                               p.hair, v_range=(0, np.radians(reach)),
-                              shape=_fringe(p.hair_style))
+                              shape=_fringe(p.hair_style), keep=_front(-0.65))
     if p.hair_style == "bun":
         parts["bun"] = ellipsoid((0, ry * 1.08, -0.35), (0.34, 0.3, 0.32), 28, 18, p.hair)
 

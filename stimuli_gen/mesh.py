@@ -128,10 +128,12 @@ def _face_tables(faces: np.ndarray) -> tuple:
 def ellipsoid(center: Iterable[float], radii: Iterable[float], nu: int = 48, nv: int = 32,
               color: Iterable[float] | Callable[[np.ndarray], np.ndarray] = (0.8, 0.8, 0.8),
               shape: Callable[[np.ndarray], np.ndarray] | None = None,
-              v_range: tuple[float, float] = (0.0, np.pi)) -> Mesh:
+              v_range: tuple[float, float] = (0.0, np.pi),
+              keep: Callable[[np.ndarray], np.ndarray] | None = None) -> Mesh:
     """A UV ellipsoid; ``shape`` maps unit-sphere directions (N, 3) to radius factors,
     ``color`` is a colour or a function of the unit directions; ``v_range`` cuts a cap
-    (polar angle from +y)."""
+    (polar angle from +y); ``keep`` (directions → bool) drops the other vertices and their
+    faces (the back of a part that the fixed camera never sees)."""
     center, radii = np.asarray(center, dtype=np.float64), np.asarray(radii, dtype=np.float64)
     v = np.linspace(*v_range, nv + 1)
     u = np.linspace(0, 2 * np.pi, nu, endpoint=False)
@@ -148,7 +150,13 @@ def ellipsoid(center: Iterable[float], radii: Iterable[float], nu: int = 48, nv:
             a, b = i * nu + j, i * nu + (j + 1) % nu
             c, e = a + nu, b + nu
             faces += [(a, c, b), (b, c, e)]
-    return Mesh(pos.astype(F32), np.asarray(cols, dtype=F32), np.array(faces, dtype=np.uint32))
+    faces = np.array(faces, dtype=np.int64)
+    if keep is not None:
+        kept = np.asarray(keep(d), dtype=bool)
+        faces = faces[kept[faces].all(axis=1)]
+        new_index = np.cumsum(kept) - 1
+        faces, pos, cols = new_index[faces], pos[kept], np.asarray(cols)[kept]
+    return Mesh(pos.astype(F32), np.asarray(cols, dtype=F32), faces.astype(np.uint32))
 
 
 def merge(parts: Mapping[str, Mesh]) -> Mesh:
