@@ -90,7 +90,8 @@ def run_demo(protocol_path: Path, out: Path, participants: int = 24, seed: int =
     engine.dispose()
     print(f"[4/5] export: {raw_path}")
     index = analyze_file(raw_path, protocol_path, out / "report")
-    print(f"[5/5] report of the dry run: {index.resolve()}")
+    what = "the perceiving bots' study" if stimuli_kind == "build" else "the dry run"
+    print(f"[5/5] report of {what}: {index.resolve()}")
     sim = out / "simulated"
     sim.mkdir(exist_ok=True)
     sim_raw = write_raw_csv(simulate_raw(protocol, n_participants=participants, seed=seed),

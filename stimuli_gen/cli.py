@@ -89,9 +89,11 @@ def cmd_metrics(args: argparse.Namespace) -> int:
 
     stimuli = Path(args.stimuli)
     performances = args.performances or stimuli.parent / f".{stimuli.name}-performances"
+    from emostudy.protocol import load_protocol
     from stimuli_gen.sheet import stimulus_sheet
 
-    m = stimulus_metrics(stimuli, performances, args.models or MODELS_DIR)
+    m = stimulus_metrics(stimuli, performances, args.models or MODELS_DIR,
+                         load_protocol(args.protocol))
     machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
     sheet = Path(args.out).parent / "img" / "stimuli.png"
     print(stimulus_sheet(stimuli, sheet))
@@ -183,6 +185,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     q = ssub.add_parser("metrics", help="retarget error, jitter and observer-model recognition "
                                         "of a built stimulus set, as Markdown")
     q.add_argument("--stimuli", required=True, help="a folder made by `stimuli build`")
+    q.add_argument("--protocol", default="protocols/mm23.yaml",
+                   help="its protocol (its practice stimuli are left out)")
     q.add_argument("--performances", help="its human takes (default: the build's generated "
                                           "folder beside it)")
     q.add_argument("--models", help="models folder (default: stimuli_gen/models)")

@@ -39,8 +39,10 @@ def _confusion(true: list[str], pred: list[str]) -> np.ndarray:
     return m
 
 
-def stimulus_metrics(stimuli: str | Path, performances: str | Path, models: str | Path) -> dict:
-    """Every number of docs/stimuli-metrics.md, from a built folder and its inputs."""
+def stimulus_metrics(stimuli: str | Path, performances: str | Path, models: str | Path,
+                     protocol=None) -> dict:
+    """Every number of docs/stimuli-metrics.md, from a built folder and its inputs (the
+    ``protocol``'s practice stimuli left out)."""
     from stimuli_gen.assets_io import character
     from stimuli_gen.build import _recordings
     from stimuli_gen.classifier import ExpressionClassifier
@@ -55,7 +57,11 @@ def stimulus_metrics(stimuli: str | Path, performances: str | Path, models: str 
     loaded = Models(models_dir)
     train_metrics = json.loads((models_dir / "metrics.json").read_text(encoding="utf-8"))
     observer = ExpressionClassifier(models_dir / loaded.config["files"]["observer"])
-    entries = list(manifest.stimuli)
+    practice = set()
+    if protocol is not None:
+        practice = {protocol.practice_trial(c).stimulus_id
+                    for c in protocol.levels(protocol.stimulus_kind_by)}
+    entries = [e for e in manifest.stimuli if e.id not in practice]
     takes = {(e.actor, e.emotion) for e in entries}
     recordings = _recordings(Path(performances), takes)
     characters = sorted({e.character for e in entries} - {"human"})
