@@ -73,6 +73,15 @@ class Models:
             raise FileNotFoundError(f"{path}: no trained models; run `emostudy train`")
         self.config = json.loads(path.read_text(encoding="utf-8"))
         self._sessions: dict[str, OnnxModel] = {}
+        self._rigs: dict = {}
+
+    def rig(self, cid: str):
+        """The character's rig (loaded once: the per-frame paths must not reread assets)."""
+        if cid not in self._rigs:
+            from stimuli_gen.assets_io import character
+
+            self._rigs[cid] = character(cid).rig
+        return self._rigs[cid]
 
     def session(self, name: str) -> OnnxModel:
         if name not in self._sessions:
@@ -101,11 +110,9 @@ class Models:
 
     def adapt(self, primary_controls: np.ndarray) -> dict[str, np.ndarray]:
         """The secondaries' controllers for T × M primary controllers (clamped)."""
-        from stimuli_gen.assets_io import character
-
         out = {self.primary: primary_controls}
         for cid in self.secondaries:
-            rig = character(cid).rig
+            rig = self.rig(cid)
             y = self.session(f"adapt_{cid}")(primary_controls)
             out[cid] = np.clip(y.astype(np.float64), rig.lower, rig.upper)
         return out
@@ -145,11 +152,9 @@ class Interpolation:
 
     def primary_controls(self, grey: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
         """K keyframes (64² grey inputs, 68 landmarks) → K × M primary controllers."""
-        from stimuli_gen.assets_io import character
-
         probs, _ = self.models.classifier(grey)
         x = np.c_[probs, self.human(landmarks)]
-        rig = character(self.models.primary).rig
+        rig = self.models.rig(self.models.primary)
         return np.clip(self.transfer(x).astype(np.float64), rig.lower, rig.upper)
 
     def keyframes(self, take: Take) -> np.ndarray:
@@ -183,18 +188,14 @@ class Blendshape:
     def primary_controls(self, weights: np.ndarray) -> np.ndarray:
         """T × 52 weights (at the output rate) → T × M primary controllers; each frame is
         fed the network's own last ``history`` outputs (neutral before the start)."""
-        from stimuli_gen.assets_io import character
-
-        rig = character(self.models.primary).rig
+        rig = self.models.rig(self.models.primary)
         y = self.net.run(np.asarray(weights, dtype=np.float32))["y"]
         return np.clip(y.astype(np.float64), rig.lower, rig.upper)
 
     def primary_controls_stepwise(self, weights: np.ndarray) -> np.ndarray:
         """The same rollout one frame at a time through the single-step network (the
         reference the Scan graph is checked against, and the benchmark's alternative)."""
-        from stimuli_gen.assets_io import character
-
-        rig = character(self.models.primary).rig
+        rig = self.models.rig(self.models.primary)
         lo, hi = rig.lower, rig.upper
         step = self.models.session("blendshape")
         past = [rig.vector({})] * self.n_history       # newest first
