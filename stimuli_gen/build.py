@@ -57,6 +57,7 @@ class BuildSettings:
     still_samples: int = 4         # MSAA for stills
     fps: float = OUTPUT_FPS
     seed: int = 0                  # of the generated recordings
+    keyframe_fps: float | None = None   # Interpolation's keyframe rate (None: the models')
 
 
 def apex_frame(weights: np.ndarray, emotion: str) -> int:
@@ -212,7 +213,8 @@ def build_stimuli(protocol, out: str | Path, performances: str | Path | None = N
     characters = sorted({t.character for t in needed} - {"human"})
     loaded = Models(models_dir)
     solvers = {"baseline": lambda: Baseline(characters, settings.fps),
-               "interpolation": lambda: Interpolation(loaded, fps=settings.fps),
+               "interpolation": lambda: Interpolation(loaded, settings.keyframe_fps,
+                                                      fps=settings.fps),
                "blendshape": lambda: Blendshape(loaded, fps=settings.fps)}
     solvers = {m: solvers[m]() for m in sorted(methods_needed)}
     controls: dict[tuple[str, str, str], dict[str, np.ndarray]] = {}

@@ -69,11 +69,12 @@ def _tqdm_progress():
 
 def cmd_build(args: argparse.Namespace) -> int:
     from emostudy.protocol import load_protocol
-    from stimuli_gen.build import build_stimuli
+    from stimuli_gen.build import BuildSettings, build_stimuli
     from stimuli_gen.solutions import MODELS_DIR
 
+    settings = BuildSettings(keyframe_fps=args.keyframe_fps)
     out, reused = build_stimuli(load_protocol(args.protocol), args.out, args.performances,
-                                args.models or MODELS_DIR, workers=args.workers,
+                                args.models or MODELS_DIR, settings, workers=args.workers,
                                 progress=_tqdm_progress())
     print(f"{'reused' if reused else 'built'} {out / 'manifest.json'}")
     return 0
@@ -181,6 +182,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                                           "Live Link Face CSV, landmarks); default: generated")
     q.add_argument("--models", help="models folder (default: stimuli_gen/models)")
     q.add_argument("--workers", type=int, help="render processes (default: one per core)")
+    q.add_argument("--keyframe-fps", type=float,
+                   help="Interpolation's keyframe rate (default: the models' config, 4; the "
+                        "paper: 3-4)")
     q.set_defaults(func=cmd_build)
     q = ssub.add_parser("metrics", help="retarget error, jitter and observer-model recognition "
                                         "of a built stimulus set, as Markdown")

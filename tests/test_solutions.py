@@ -127,6 +127,8 @@ def test_interpolation_keyframes_and_linear_inbetweens():
     idx = calls[0]
     # Every 0.25 s (7.5 source frames, rounded) and the last frame.
     assert idx[0] == 0 and idx[-1] == n - 1 and np.all(np.diff(idx) <= 8)
+    # The rate is a setting (the paper: 3-4 fps): half the rate, about half the keyframes.
+    assert len(Interpolation(models, keyframe_fps=2).keyframes(take)) == len(idx) // 2 + 1
     assert set(out) == {models.primary, *models.secondaries}
     primary = out[models.primary]
     assert primary.shape[0] == 84             # 3.47 s at 24 fps
