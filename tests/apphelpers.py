@@ -53,7 +53,7 @@ def complete(client, n: int | None = None) -> tuple[Page, list[dict]]:
 def write_small_protocol(folder: Path) -> Path:
     """mm23 cut to two characters and two emotions (the same schema, rules and plan)."""
     spec = yaml.safe_load((ROOT / "protocols" / "mm23.yaml").read_text())
-    spec["id"] = "mm23-small"
+    spec["id"] = "mm23_small"
     spec["factors"]["emotion"]["levels"] = ["neutral", "happiness"]
     spec["factors"]["character"]["levels"] = ["nova", "tess"]
     spec["characters"] = [c for c in spec["characters"] if c["id"] in ("nova", "tess")]

@@ -10,7 +10,7 @@ from apphelpers import write_small_protocol
 
 from emostudy.manifest import load_manifest, missing_for_protocol
 from emostudy.protocol import load_protocol
-from stimuli_gen.build import BuildSettings, apex_frame, build_stimuli
+from stimuli_gen.build import _EXPRESSION, BuildSettings, apex_frame, build_stimuli
 from stimuli_gen.performance import generate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -70,7 +70,7 @@ def test_same_inputs_same_bytes_and_reuse(built, small_protocol):
                               settings=SETTINGS, log=messages.append)
     assert reused and "reusing" in messages[0]
     # Another input (a changed take) is not reused.
-    csv = next(performances.rglob("*-06.csv"))
+    csv = performances / "Actor_02" / "02-01-03-01-02-01-02.csv"     # a take the trials use
     original = csv.read_text()
     try:
         csv.write_text(original.replace("0.0000000000,", "0.0100000000,", 1))
@@ -97,8 +97,9 @@ def test_apex_rule_finds_the_expression_peak():
         perf = generate("03", emotion)
         w24 = BlendshapeTrack(perf.weights, perf.fps).resample(24).weights
         apex = apex_frame(w24, emotion)
-        # The envelope is flat at its peak for a while; the apex lies on the plateau.
-        env = w24[:, [i for i in range(52)]].sum(1)
+        # The envelope is flat at its peak for a while; the apex lies on that plateau of
+        # the expression's shapes, not on a speech or blink peak.
+        env = w24[:, _EXPRESSION].sum(1)
         assert env[apex] >= 0.9 * env.max()
         assert abs(apex / 24 - perf.apex_frame / perf.fps) < 2.5
     assert apex_frame(np.zeros((84, 52)), "neutral") == 42
