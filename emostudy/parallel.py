@@ -14,7 +14,7 @@ from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 from typing import Any
 
-__all__ = ["default_workers", "run_jobs"]
+__all__ = ["default_workers", "run_jobs", "labelled"]
 
 
 def default_workers() -> int:
@@ -46,3 +46,10 @@ def run_jobs(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int | None 
                              initializer=_init_worker) as pool:
         stream = pool.map(fn, jobs)
         return list(progress(stream, len(jobs)) if progress else stream)
+
+
+def labelled(progress: Callable | None, desc: str) -> Callable | None:
+    """A ``run_jobs`` progress callback from a ``progress(iterable, desc, total)`` one."""
+    if progress is None:
+        return None
+    return lambda stream, total: progress(stream, desc, total)

@@ -104,18 +104,10 @@ def _hash_files(h, root: Path, paths: list[Path]) -> None:
 _WORKER: dict = {}
 
 
-def _renderer(size: int, samples: int):
-    from stimuli_gen.render import Renderer
-
-    key = ("renderer", size, samples)
-    if key not in _WORKER:
-        _WORKER[key] = Renderer(size, samples=samples)
-    return _WORKER[key]
-
-
 def _render_stimulus(job: dict) -> tuple[int, int]:
     """Worker: write one stimulus file; returns its (width, height)."""
     from stimuli_gen.assets_io import character
+    from stimuli_gen.render import shared_renderer
     from stimuli_gen.video import encode_mp4, read_frames, write_png
 
     path = Path(job["out"])
@@ -135,12 +127,12 @@ def _render_stimulus(job: dict) -> tuple[int, int]:
     ch = _WORKER[("character", cid)]
     controls = job["controls"]
     if job["kind"] == "video":
-        r = _renderer(job["size"], job["clip_samples"])
+        r = shared_renderer(job["size"], job["clip_samples"])
         frames = np.stack([r.render(ch.pose(c), ch.mesh.colors, ch.mesh.faces)
                            for c in controls])
         encode_mp4(frames, path, fps=job["fps"])
     else:
-        r = _renderer(job["size"], job["still_samples"])
+        r = shared_renderer(job["size"], job["still_samples"])
         write_png(r.render(ch.pose(controls[job["apex"]]), ch.mesh.colors, ch.mesh.faces),
                   path)
     return job["size"], job["size"]
@@ -170,7 +162,7 @@ def build_stimuli(protocol, out: str | Path, performances: str | Path | None = N
     a sibling folder ``.<out>-performances`` (kept, and reused while complete).
     ``progress(stream, desc, total)`` wraps long loops. Returns ``(out, reused)``.
     """
-    from emostudy.parallel import run_jobs
+    from emostudy.parallel import labelled, run_jobs
     from stimuli_gen.recordings import write_ravdess
 
     out = Path(out)
@@ -185,7 +177,7 @@ def build_stimuli(protocol, out: str | Path, performances: str | Path | None = N
             emotions = sorted({e for _, e in takes})
             log(f"generating {len(actors) * len(emotions)} human recordings in {performances}")
             write_ravdess(performances, actors, emotions, ("normal",), settings.size,
-                          settings.seed, _bar(progress, "recordings"), workers)
+                          settings.seed, labelled(progress, "recordings"), workers)
             recordings = _recordings(performances, takes)
     else:
         performances = Path(performances)
@@ -248,15 +240,10 @@ def build_stimuli(protocol, out: str | Path, performances: str | Path | None = N
     with atomic_directory(out) as tmp:
         for job, e in zip(jobs, entries, strict=True):
             job["out"] = str(tmp / e["path"])
-        sizes = run_jobs(_render_stimulus, jobs, workers, _bar(progress, "stimuli"))
+        sizes = run_jobs(_render_stimulus, jobs, workers, labelled(progress, "stimuli"))
         for e, (w, hgt) in zip(entries, sizes, strict=True):
             e.update(width=w, height=hgt)
         write_manifest(tmp, entries, GENERATOR, inputs)
     log(f"wrote {len(entries)} stimuli and {out / 'manifest.json'}")
     return out, False
 
-
-def _bar(progress: Callable | None, desc: str):
-    if progress is None:
-        return None
-    return lambda stream, total: progress(stream, desc, total)

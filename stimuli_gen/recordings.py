@@ -19,7 +19,7 @@ from stimuli_gen.humans import identity
 from stimuli_gen.landmarks import landmark_vertices
 from stimuli_gen.performance import Performance, generate, write_livelinkface
 from stimuli_gen.ravdess import ravdess_name
-from stimuli_gen.render import Renderer
+from stimuli_gen.render import Renderer, shared_renderer
 from stimuli_gen.video import encode_mp4
 
 __all__ = ["render_performance", "write_ravdess"]
@@ -49,17 +49,12 @@ def _landmarks_csv(points: np.ndarray) -> str:
     return "\n".join(rows) + "\n"
 
 
-_WORKER: dict = {}
-
-
 def _record(job: tuple) -> Path:
     """Worker: render and write one recording (mp4, Live Link Face CSV, landmarks)."""
     folder, a, e, i, size, seed = job
-    if ("renderer", size) not in _WORKER:
-        # Clips without MSAA: twice as fast, and H.264 softens the edges anyway.
-        _WORKER[("renderer", size)] = Renderer(size, samples=0)
     perf = generate(a, e, i, 1, seed)
-    frames, points = render_performance(perf, _WORKER[("renderer", size)], identity(a))
+    # Clips without MSAA: twice as fast, and H.264 softens the edges anyway.
+    frames, points = render_performance(perf, shared_renderer(size, samples=0), identity(a))
     stem = ravdess_name("video", "speech", e, i, 2, 1, a)
     folder = Path(folder) / f"Actor_{a}"
     folder.mkdir(exist_ok=True)

@@ -12,7 +12,7 @@ import numpy as np
 
 from stimuli_gen.mesh import vertex_normals
 
-__all__ = ["Camera", "Renderer", "look_at", "perspective"]
+__all__ = ["Camera", "Renderer", "look_at", "perspective", "shared_renderer"]
 
 _VERTEX = """
 #version 330
@@ -177,3 +177,14 @@ class Renderer:
 
     def render_mesh(self, mesh, target_weights=None, joint_angles=None) -> np.ndarray:
         return self.render(mesh.pose(target_weights, joint_angles), mesh.colors, mesh.faces)
+
+
+_SHARED: dict[tuple[int, int], Renderer] = {}
+
+
+def shared_renderer(size: int, samples: int = 4) -> Renderer:
+    """This process's renderer of that size and MSAA, made once (a worker keeps its GL
+    context between jobs instead of making one per clip)."""
+    if (size, samples) not in _SHARED:
+        _SHARED[(size, samples)] = Renderer(size, samples=samples)
+    return _SHARED[(size, samples)]

@@ -17,7 +17,7 @@ from PIL import Image
 
 from emostudy.parallel import run_jobs
 from stimuli_gen.landmarks import landmark_vertices
-from stimuli_gen.render import Camera, Renderer
+from stimuli_gen.render import Camera, shared_renderer
 
 __all__ = ["INPUT_SIZE", "classifier_input", "human_snapshots", "character_snapshots"]
 
@@ -42,13 +42,6 @@ def classifier_input(image: np.ndarray) -> np.ndarray:
                       dtype=np.uint8)
 
 
-def _renderer() -> Renderer:
-    if "renderer" not in _WORKER:
-        _WORKER["renderer"] = Renderer(RENDER_SIZE, samples=0)
-        _WORKER["camera"] = Camera(512)
-    return _WORKER["renderer"]
-
-
 def _face(kind: str, key: str):
     cache_key = (kind, key)
     if cache_key not in _WORKER:
@@ -64,7 +57,8 @@ def _face(kind: str, key: str):
 def _render_chunk(job: tuple) -> tuple[np.ndarray, np.ndarray]:
     """Worker: (kind, id, rows…) → (k × 64 × 64 grey images, k × 68 × 2 landmarks)."""
     kind, key = job[0], job[1]
-    r = _renderer()
+    r = shared_renderer(RENDER_SIZE, samples=0)
+    camera = Camera(512)
     face = _face(kind, key)
     mesh = face.mesh
     lm = landmark_vertices(mesh)
@@ -76,12 +70,12 @@ def _render_chunk(job: tuple) -> tuple[np.ndarray, np.ndarray]:
             joints.update(headYaw=float(yaw), headPitch=float(pitch), headRoll=float(roll))
             pos = mesh.pose(targets, joints)
             images.append(classifier_input(r.render(pos, mesh.colors, mesh.faces)))
-            points.append(_WORKER["camera"].project(pos[lm]))
+            points.append(camera.project(pos[lm]))
     else:
         for c in job[2]:
             pos = face.pose(c)
             images.append(classifier_input(r.render(pos, mesh.colors, mesh.faces)))
-            points.append(_WORKER["camera"].project(pos[lm]))
+            points.append(camera.project(pos[lm]))
     return np.stack(images), np.stack(points)
 
 

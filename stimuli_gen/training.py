@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from emostudy._io import atomic_directory, atomic_write_text
-from emostudy.parallel import run_jobs
+from emostudy.parallel import labelled, run_jobs
 from emostudy.protocol import EMOTIONS
 from stimuli_gen.arkit import BlendshapeTrack
 from stimuli_gen.assets_io import character
@@ -84,13 +84,6 @@ SMALL = TrainConfig(hed_per_class=40, ced_size=420, finetune_per_character=200,
                     classifier_epochs=(3, 2), observer_per_character=140, observer_epochs=2,
                     top_k=10, transfer_epochs=5, adapt_epochs=4, blend_epochs=4,
                     hevd_actors=HEVD_ACTORS[:2], hevd_repetitions=1)
-
-
-def _bar(progress: Callable | None, desc: str):
-    """A ``run_jobs`` progress callback with a label (or None)."""
-    if progress is None:
-        return None
-    return lambda stream, total: progress(stream, desc, total)
 
 
 def _neutral_landmarks(cid: str) -> np.ndarray:
@@ -176,7 +169,7 @@ def train(out: str | Path, cfg: TrainConfig = TrainConfig(),
         # 1. HED.
         hed = hed_samples(cfg.hed_per_class, seed=cfg.seed)
         h_img, h_pts = human_snapshots(hed.identity, hed.weights, hed.head, cfg.workers,
-                                       _bar(progress, "render human set"))
+                                       labelled(progress, "render human set"))
         h_test = np.isin(hed.identity, HED_IDENTITIES[-2:])
         log(f"HED: {len(hed)} images of {len(set(hed.identity))} identities "
             f"({int(h_test.sum())} held out)")
@@ -186,7 +179,7 @@ def train(out: str | Path, cfg: TrainConfig = TrainConfig(),
         for cid in (PRIMARY, *SECONDARIES):
             db = ced3d(character(cid), cfg.ced_size, seed=cfg.seed)
             img, pts = character_snapshots(cid, db.controls, cfg.workers,
-                                           _bar(progress, f"render CED-2D {cid}"))
+                                           labelled(progress, f"render CED-2D {cid}"))
             ced[cid] = ExpressionDB(cid, db.controls, db.labels, db.intensity, pts)
             c_img[cid] = img
         c_test = _split(cfg.ced_size, cfg.test_fraction)
@@ -284,7 +277,7 @@ def train(out: str | Path, cfg: TrainConfig = TrainConfig(),
         kw = np.concatenate([perf.weights[idx] for perf, idx in key_jobs])
         kh = np.concatenate([perf.head[idx] for perf, idx in key_jobs])
         k_img, k_pts = human_snapshots(ids, kw, kh, cfg.workers,
-                                       _bar(progress, "render HEVD keyframes"))
+                                       labelled(progress, "render HEVD keyframes"))
         cbd, ccvd, actors = [], [], []
         start = 0
         for perf, idx in key_jobs:
@@ -346,7 +339,7 @@ def train(out: str | Path, cfg: TrainConfig = TrainConfig(),
         for c in (PRIMARY, *SECONDARIES):
             db = ced3d(character(c), cfg.observer_per_character, seed=cfg.seed + 1000)
             img, _ = character_snapshots(c, db.controls, cfg.workers,
-                                         _bar(progress, f"render observer set {c}"))
+                                         labelled(progress, f"render observer set {c}"))
             o_img.append(img)
             o_lab.append(db.labels)
         o_img, o_lab = np.concatenate(o_img), np.concatenate(o_lab)
