@@ -14,12 +14,15 @@ from emostudy.manifest import ManifestError
 from emostudy.protocol import ProtocolError
 from emostudy.rawcsv import RawCsvError
 from stimuli_gen import cli as stimuli_cli
+from stimuli_gen.arkit import BlendshapeFileError
+from stimuli_gen.build import RecordingError
+from stimuli_gen.ravdess import RavdessNameError
 from study_app import cli as app_cli
 from study_app.db import DatabaseMismatch
 
 # Errors that mean "your input is wrong": exit 2 with the message, no traceback.
 INPUT_ERRORS = (ProtocolError, RawCsvError, ManifestError, DesignError, FileNotFoundError,
-                DatabaseMismatch)
+                DatabaseMismatch, BlendshapeFileError, RecordingError, RavdessNameError)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -41,13 +41,18 @@ from stimuli_gen.solutions import (
     Take,
 )
 
-__all__ = ["BuildSettings", "build_stimuli", "apex_frame", "read_take", "GENERATOR"]
+__all__ = ["BuildSettings", "build_stimuli", "apex_frame", "read_take", "GENERATOR",
+           "RecordingError"]
 
 GENERATOR = {"name": "emostudy.stimuli_gen.build", "version": "1", "seed": 0}
 # Shapes that move with speech or blinks, not with the emotion (left out of the apex rule).
 _NOT_EXPRESSION = {"eyeBlinkLeft", "eyeBlinkRight", "jawOpen", "mouthClose", "mouthFunnel",
                    "mouthPucker"}
 _EXPRESSION = np.array([n not in _NOT_EXPRESSION for n in ARKIT_52])
+
+
+class RecordingError(ValueError):
+    """A recording of the performances folder that cannot be read (names the file)."""
 
 
 @dataclass(frozen=True)
@@ -84,10 +89,17 @@ def read_take(mp4: Path, fps: float = 30.0) -> tuple[Take, np.ndarray]:
                                     "Live Link Face CSV and its landmarks CSV)")
     frames, video_fps = read_frames(mp4)
     track = read_livelinkface(csv, fps=video_fps)
-    rows = np.loadtxt(lm_csv, delimiter=",", skiprows=1, ndmin=2)
+    try:
+        rows = np.loadtxt(lm_csv, delimiter=",", skiprows=1, ndmin=2)
+    except ValueError as exc:
+        raise RecordingError(f"{lm_csv}: not a landmarks CSV (frame, x0, y0, … x67, y67): "
+                             f"{exc}") from None
     if rows.shape[1] != 1 + 136:
-        raise ValueError(f"{lm_csv}: expected frame + 68 x/y pairs per row, got "
-                         f"{rows.shape[1]} columns")
+        raise RecordingError(f"{lm_csv}: expected frame + 68 x/y pairs per row, got "
+                             f"{rows.shape[1]} columns")
+    if not np.isfinite(rows).all():
+        bad = int(np.argwhere(~np.isfinite(rows))[0][0]) + 2
+        raise RecordingError(f"{lm_csv}:row {bad}: a landmark is NaN or infinite")
     n = min(len(frames), track.n_frames, len(rows))
     landmarks = rows[:n, 1:].reshape(n, 68, 2)
     take = Take(track.weights[:n], landmarks, lambda idx: classifier_input(frames[idx]),

@@ -103,3 +103,26 @@ def test_apex_rule_finds_the_expression_peak():
         assert env[apex] >= 0.9 * env.max()
         assert abs(apex / 24 - perf.apex_frame / perf.fps) < 2.5
     assert apex_frame(np.zeros((84, 52)), "neutral") == 42
+
+
+def test_a_bad_recording_is_named_and_nothing_is_written(built, tmp_path, capsys):
+    import shutil
+
+    from emostudy.cli import main
+
+    root, _ = built
+    protocol_file = write_small_protocol(tmp_path)
+    take = "02-01-03-01-02-01-02"
+    for suffix, mangle, expect in (
+            (".landmarks.csv", lambda t: t.replace("\n1,", "\n1,abc;", 1), "landmarks CSV"),
+            (".csv", lambda t: t.replace("0.0000000000,", "abc,", 1), "is not a number")):
+        perf = tmp_path / f"perf{suffix}"
+        shutil.copytree(root / ".a-performances", perf)
+        f = perf / "Actor_02" / f"{take}{suffix}"
+        f.write_text(mangle(f.read_text()))
+        out = tmp_path / f"out{suffix}"
+        assert main(["stimuli", "build", "--protocol", str(protocol_file), "--out", str(out),
+                     "--performances", str(perf)]) == 2
+        err = capsys.readouterr().err
+        assert str(f) in err and expect in err, err
+        assert not out.exists()
