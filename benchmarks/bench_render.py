@@ -30,8 +30,10 @@ from stimuli_gen.video import encode_mp4  # noqa: E402
 CLIP_FRAMES_24 = int(3.5 * 24)
 
 
-def fps(size: int, samples: int = 4, n: int = 40) -> dict[str, float]:
+def fps(size: int, samples: int = 4, n: int = 40, culled: bool = True) -> dict[str, float]:
+    """Frames per second of nova; ``culled``: only the triangles the camera can see."""
     ch = character("nova")
+    visible = ch.visible if culled else None
     r = Renderer(size, samples=samples)
     poses = [ch.key_poses[e] for e in ch.key_poses]
     r.render(ch.pose(poses[0]), ch.mesh.colors, ch.mesh.faces)          # warm-up
@@ -42,7 +44,7 @@ def fps(size: int, samples: int = 4, n: int = 40) -> dict[str, float]:
         t1 = time.perf_counter()
         nrm = vertex_normals(pos, ch.mesh.faces)
         t2 = time.perf_counter()
-        r.render(pos, ch.mesh.colors, ch.mesh.faces, nrm)
+        r.render(pos, ch.mesh.colors, ch.mesh.faces, nrm, visible=visible)
         t3 = time.perf_counter()
         t_pose, t_norm, t_draw = t_pose + t1 - t0, t_norm + t2 - t1, t_draw + t3 - t2
     total = t_pose + t_norm + t_draw
@@ -71,8 +73,9 @@ def main() -> None:
           f"Python {platform.python_version()}; renderer: OpenGL 3.3 on Mesa llvmpipe (EGL)")
     for samples in (4, 0):
         for size in (256, 512):
-            f = fps(size, samples)
-            print(f"{size}², MSAA {samples}: {f['fps']:6.1f} frames/s  (pose "
+            f, every = fps(size, samples), fps(size, samples, culled=False)
+            print(f"{size}², MSAA {samples}, every triangle: {every['fps']:6.1f} frames/s")
+            print(f"{size}², MSAA {samples}, visible only:   {f['fps']:6.1f} frames/s  (pose "
                   f"{f['pose_ms']:.1f} ms, normals {f['normals_ms']:.1f} ms, draw+readback "
                   f"{f['draw_ms']:.1f} ms per frame)")
     # mm23 needs 84 character clips + 7 human + 1 practice, and as many stills.

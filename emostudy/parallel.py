@@ -1,20 +1,22 @@
 """Work on every core: one worker process per core (renders, trainings, simulations).
 
-llvmpipe draws most of a frame on the calling thread, so two processes render about twice
-as fast as one on this 2-core machine. Workers are started with ``spawn`` (a GL context
-must not cross a fork) and keep what they load (renderers, models) between jobs. Results
-come back in job order, so the output does not depend on scheduling.
+llvmpipe draws a frame on the calling thread (``LP_NUM_THREADS=0``), so two processes
+render about twice as fast as one on this 2-core machine. Workers are started with
+``spawn`` (a GL context must not cross a fork) and keep what they load (renderers, models)
+between jobs. Results come back in job order, so the output does not depend on
+scheduling.
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 from multiprocessing import get_context
 from typing import Any
 
-__all__ = ["default_workers", "run_jobs", "labelled"]
+__all__ = ["default_workers", "run_jobs", "labelled", "worker_pool"]
 
 
 def default_workers() -> int:
@@ -27,8 +29,44 @@ def default_workers() -> int:
 
 
 def _init_worker() -> None:
-    # One rasteriser thread per process: the processes already fill the cores.
-    os.environ.setdefault("LP_NUM_THREADS", "1")
+    # llvmpipe rasterises on the calling thread: the processes already fill the cores.
+    os.environ.setdefault("LP_NUM_THREADS", "0")
+
+
+class _Pool:
+    """Workers kept across several batches of jobs (what they load stays loaded)."""
+
+    def __init__(self, workers: int | None = None):
+        self.workers = default_workers() if workers is None else workers
+        self._pool: ProcessPoolExecutor | None = None
+
+    def run(self, fn: Callable[[Any], Any], jobs: Sequence[Any],
+            progress: Callable[[Iterable, int], Iterable] | None = None) -> list[Any]:
+        if self.workers <= 1 or len(jobs) <= 1:
+            stream = (fn(job) for job in jobs)
+            return list(progress(stream, len(jobs)) if progress else stream)
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(max_workers=self.workers,
+                                             mp_context=get_context("spawn"),
+                                             initializer=_init_worker)
+        stream = self._pool.map(fn, jobs)
+        return list(progress(stream, len(jobs)) if progress else stream)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(cancel_futures=True)
+            self._pool = None
+
+
+@contextmanager
+def worker_pool(workers: int | None = None) -> Iterator[_Pool]:
+    """``with worker_pool() as pool: pool.run(fn, jobs)`` one batch after another on the
+    same worker processes (started on the first batch that needs them)."""
+    pool = _Pool(workers)
+    try:
+        yield pool
+    finally:
+        pool.close()
 
 
 def run_jobs(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int | None = None,
@@ -39,13 +77,8 @@ def run_jobs(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int | None 
     ``progress(stream, total)`` wraps the stream of finished jobs (e.g. a tqdm bar).
     """
     workers = default_workers() if workers is None else workers
-    if workers <= 1 or len(jobs) <= 1:
-        stream = (fn(job) for job in jobs)
-        return list(progress(stream, len(jobs)) if progress else stream)
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=get_context("spawn"),
-                             initializer=_init_worker) as pool:
-        stream = pool.map(fn, jobs)
-        return list(progress(stream, len(jobs)) if progress else stream)
+    with worker_pool(min(workers, max(1, len(jobs)))) as pool:
+        return pool.run(fn, jobs, progress)
 
 
 def labelled(progress: Callable | None, desc: str) -> Callable | None:

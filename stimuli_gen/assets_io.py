@@ -2,7 +2,8 @@
 
 ``assets/characters/<id>/<id>.glb`` (the mesh with its morph targets and joints),
 ``rig.json`` (controllers, ranges, drivers) and ``poses.json`` (the seven key poses and the 52
-ARKit setup poses in the character's controllers), and ``assets/actors/actor_<id>.glb``.
+ARKit setup poses in the character's controllers), ``visible.json`` (the triangles the study
+camera can see, :mod:`stimuli_gen.visibility`), and ``assets/actors/actor_<id>.glb``.
 ``emostudy characters build`` writes them from the authored YAML; everything else loads them.
 """
 
@@ -25,6 +26,7 @@ from stimuli_gen.characters import (
 )
 from stimuli_gen.gltf import load_glb, save_glb
 from stimuli_gen.rig import Rig
+from stimuli_gen.visibility import find_visible, load_visibility, save_visibility
 
 __all__ = ["build_assets", "character", "actor", "BUILT"]
 
@@ -47,6 +49,7 @@ def build_assets(root: Path = BUILT, progress=None) -> list[Path]:
         written.append(atomic_write_text(d / "poses.json", json.dumps(
             {"schema": "emostudy.poses/1", "character": cid, "emotions": ch.key_poses,
              "arkit": ch.arkit_poses}, indent=1, sort_keys=True) + "\n"))
+        written.append(save_visibility(find_visible(ch), d / "visible.json"))
     for aid in ACTOR_IDS:
         a = load_actor(aid)
         written.append(save_glb(a.mesh, root / "actors" / f"actor_{aid}.glb", f"actor_{aid}"))
@@ -63,7 +66,7 @@ def character(cid: str, root: Path = BUILT) -> Character:
     poses = json.loads((d / "poses.json").read_text(encoding="utf-8"))
     return Character(cid, spec["role"], spec["sex"], face_params(spec["face"]),
                      load_glb(d / f"{cid}.glb"), Rig.load(d / "rig.json"), poses["emotions"],
-                     poses["arkit"])
+                     poses["arkit"], load_visibility(d / "visible.json"))
 
 
 def actor(aid: str, root: Path = BUILT) -> Actor:

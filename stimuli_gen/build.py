@@ -140,13 +140,11 @@ def _render_stimulus(job: dict) -> tuple[int, int]:
     controls = job["controls"]
     if job["kind"] == "video":
         r = shared_renderer(job["size"], job["clip_samples"])
-        frames = np.stack([r.render(ch.pose(c), ch.mesh.colors, ch.mesh.faces)
-                           for c in controls])
+        frames = np.stack([ch.render(r, c) for c in controls])
         encode_mp4(frames, path, fps=job["fps"])
     else:
         r = shared_renderer(job["size"], job["still_samples"])
-        write_png(r.render(ch.pose(controls[job["apex"]]), ch.mesh.colors, ch.mesh.faces),
-                  path)
+        write_png(ch.render(r, controls[job["apex"]]), path)
     return job["size"], job["size"]
 
 
@@ -174,7 +172,7 @@ def build_stimuli(protocol, out: str | Path, performances: str | Path | None = N
     a sibling folder ``.<out>-performances`` (kept, and reused while complete).
     ``progress(stream, desc, total)`` wraps long loops. Returns ``(out, reused)``.
     """
-    from emostudy.parallel import labelled, run_jobs
+    from emostudy.parallel import labelled, worker_pool
     from stimuli_gen.recordings import write_ravdess
 
     out = Path(out)
@@ -213,49 +211,77 @@ def build_stimuli(protocol, out: str | Path, performances: str | Path | None = N
                 return out, True
         except ManifestError:
             pass
-    methods_needed = {t.method for t in needed} - {"human"}
+    methods_needed = sorted({t.method for t in needed} - {"human"})
     characters = sorted({t.character for t in needed} - {"human"})
-    loaded = Models(models_dir)
-    solvers = {"baseline": lambda: Baseline(characters, settings.fps),
-               "interpolation": lambda: Interpolation(loaded, settings.keyframe_fps,
-                                                      fps=settings.fps),
-               "blendshape": lambda: Blendshape(loaded, fps=settings.fps)}
-    solvers = {m: solvers[m]() for m in sorted(methods_needed)}
-    controls: dict[tuple[str, str, str], dict[str, np.ndarray]] = {}
-    apex: dict[tuple[str, str], int] = {}
-    n_out: dict[tuple[str, str], int] = {}
-    for key in sorted(takes):
-        take, _ = read_take(recordings[key])
-        w24 = BlendshapeTrack(take.weights, take.fps).resample(settings.fps).weights
-        apex[key], n_out[key] = apex_frame(w24, key[1]), len(w24)
-        for m, solver in solvers.items():
-            if any(t.method == m and (t.actor, t.emotion) == key for t in needed):
-                controls[(m, *key)] = solver.run(take)
+    take_jobs = [{"recording": str(recordings[key]), "models": str(models_dir),
+                  "methods": [m for m in methods_needed
+                              if any(t.method == m and (t.actor, t.emotion) == key
+                                     for t in needed)],
+                  "characters": characters, "emotion": key[1],
+                  "settings": asdict(settings)} for key in sorted(takes)]
+    # One pool for both steps: the workers keep their models, characters and GL contexts.
+    with worker_pool(workers) as pool:
+        solved = dict(zip(sorted(takes), pool.run(_solve_take, take_jobs,
+                                                  labelled(progress, "solutions")),
+                          strict=True))
+        jobs, entries = _stimulus_jobs(needed, solved, recordings, settings)
+        with atomic_directory(out) as tmp:
+            for job, e in zip(jobs, entries, strict=True):
+                job["out"] = str(tmp / e["path"])
+            # Clips before stills, so that no worker is left with a long clip at the end.
+            order = sorted(range(len(jobs)), key=lambda i: jobs[i]["kind"] != "video")
+            done = pool.run(_render_stimulus, [jobs[i] for i in order],
+                            labelled(progress, "stimuli"))
+            sizes = [size for _, size in sorted(zip(order, done, strict=True))]
+            for e, (w, hgt) in zip(entries, sizes, strict=True):
+                e.update(width=w, height=hgt)
+            write_manifest(tmp, entries, GENERATOR, inputs)
+    log(f"wrote {len(entries)} stimuli and {out / 'manifest.json'}")
+    return out, False
+
+
+def _solve_take(job: dict) -> tuple[int, int, dict[str, dict[str, np.ndarray]]]:
+    """Worker: one recording through each method it is needed for; returns the apex frame,
+    the number of output frames and {method: {character: frames × controllers}}."""
+    settings = BuildSettings(**job["settings"])
+    models = _WORKER.setdefault(("models", job["models"]), Models(Path(job["models"])))
+    makers = {"baseline": lambda: Baseline(job["characters"], settings.fps),
+              "interpolation": lambda: Interpolation(models, settings.keyframe_fps,
+                                                     fps=settings.fps),
+              "blendshape": lambda: Blendshape(models, fps=settings.fps)}
+    solvers = {}
+    for m in job["methods"]:
+        key = ("solver", m, job["models"], tuple(job["characters"]), job["settings"]["fps"],
+               job["settings"]["keyframe_fps"])
+        if key not in _WORKER:
+            _WORKER[key] = makers[m]()
+        solvers[m] = _WORKER[key]
+    take, _ = read_take(Path(job["recording"]))
+    w24 = BlendshapeTrack(take.weights, take.fps).resample(settings.fps).weights
+    return (apex_frame(w24, job["emotion"]), len(w24),
+            {m: solvers[m].run(take) for m in job["methods"]})
+
+
+def _stimulus_jobs(needed, solved: dict, recordings: dict, settings: BuildSettings
+                   ) -> tuple[list[dict], list[dict]]:
+    """One render job and one manifest entry per needed stimulus."""
     jobs, entries = [], []
     for t in needed:
         key = (t.actor, t.emotion)
+        apex, n_out, controls = solved[key]
         ext, mime = ("mp4", "video/mp4") if t.kind == "video" else ("png", "image/png")
         rel = f"{t.kind}/{t.stimulus_id}.{ext}"
-        job = {"kind": t.kind, "character": t.character, "apex": apex[key],
-               "n_out": n_out[key], "fps": settings.fps, "size": settings.size,
+        job = {"kind": t.kind, "character": t.character, "apex": apex,
+               "n_out": n_out, "fps": settings.fps, "size": settings.size,
                "clip_samples": settings.clip_samples, "still_samples": settings.still_samples,
                "recording": str(recordings[key])}
         if t.character != "human":
-            job["controls"] = controls[(t.method, *key)][t.character]
+            job["controls"] = controls[t.method][t.character]
         jobs.append(job)
         entry = {"id": t.stimulus_id, "kind": t.kind, "role": t.role,
                  "character": t.character, "method": t.method, "emotion": t.emotion,
                  "actor": t.actor, "path": rel, "mime": mime}
         if t.kind == "video":
-            entry.update(fps=settings.fps, frames=n_out[key])
+            entry.update(fps=settings.fps, frames=n_out)
         entries.append(entry)
-    with atomic_directory(out) as tmp:
-        for job, e in zip(jobs, entries, strict=True):
-            job["out"] = str(tmp / e["path"])
-        sizes = run_jobs(_render_stimulus, jobs, workers, labelled(progress, "stimuli"))
-        for e, (w, hgt) in zip(entries, sizes, strict=True):
-            e.update(width=w, height=hgt)
-        write_manifest(tmp, entries, GENERATOR, inputs)
-    log(f"wrote {len(entries)} stimuli and {out / 'manifest.json'}")
-    return out, False
-
+    return jobs, entries

@@ -113,9 +113,16 @@ class Character:
     rig: Rig
     key_poses: dict[str, dict[str, float]] = field(default_factory=dict)
     arkit_poses: dict[str, dict[str, float]] = field(default_factory=dict)
+    visible: object = None      # stimuli_gen.visibility.Visibility, from visible.json
 
     def pose(self, controls: dict[str, float] | np.ndarray) -> np.ndarray:
         return self.mesh.pose(*self.rig.evaluate(controls))
+
+    def render(self, renderer, controls: dict[str, float] | np.ndarray) -> np.ndarray:
+        """This character posed by ``controls``, as ``renderer`` draws it (only the
+        triangles its camera can see, when ``visible`` was computed for that camera)."""
+        return renderer.render(self.pose(controls), self.mesh.colors, self.mesh.faces,
+                               visible=self.visible)
 
 
 @dataclass

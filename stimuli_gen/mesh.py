@@ -83,9 +83,12 @@ def rotation(axis: np.ndarray, angle: float) -> np.ndarray:
                      [z * x * C - y * s, z * y * C + x * s, c + z * z * C]])
 
 
-def vertex_normals(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area-weighted vertex normals."""
-    f0, f1, f2, incidence = _face_tables(faces)
+def vertex_normals(positions: np.ndarray, faces: np.ndarray,
+                   only: np.ndarray | None = None) -> np.ndarray:
+    """Area-weighted vertex normals; with ``only`` (sorted vertex indices, kept as one
+    array) just those vertices get theirs, the same bits, from just the faces they touch
+    (the rest are zero)."""
+    f0, f1, f2, incidence = _face_tables(faces) if only is None else _subset_tables(faces, only)
     p = positions.astype(np.float64)
     fn = np.empty((len(f0), 3))
     a, b, c = p.take(f0, axis=0), p.take(f1, axis=0), p.take(f2, axis=0)
@@ -123,6 +126,25 @@ def _face_tables(faces: np.ndarray) -> tuple:
                                             np.ascontiguousarray(f[:, 1]),
                                             np.ascontiguousarray(f[:, 2]), incidence)
     return cached[1:]
+
+
+def _subset_tables(faces: np.ndarray, only: np.ndarray) -> tuple:
+    key = (id(faces), id(only))
+    cached = _FACE_TABLES.get(key)
+    if cached is None or cached[0] is not faces or cached[1] is not only:
+        from scipy.sparse import diags
+
+        f0, f1, f2, incidence = _face_tables(faces)
+        wanted = np.zeros(incidence.shape[0], dtype=bool)
+        wanted[only] = True
+        touching = np.flatnonzero(wanted[f0] | wanted[f1] | wanted[f2])
+        # Columns kept in their order, so each row sums the same faces in the same order.
+        sub = (diags(wanted.astype(float)) @ incidence[:, touching]).tocsr()
+        sub.eliminate_zeros()
+        sub.sort_indices()
+        cached = _FACE_TABLES[key] = (faces, only, f0[touching], f1[touching], f2[touching],
+                                      sub)
+    return cached[2:]
 
 
 def ellipsoid(center: Iterable[float], radii: Iterable[float], nu: int = 48, nv: int = 32,

@@ -84,9 +84,10 @@ class Camera:
 
     def __init__(self, size: int = 512, eye=(0.0, 0.15, 6.2), target=(0.0, 0.0, 0.0),
                  fov: float = 30.0):
-        self.size = size
+        self.size, self.fov = size, float(fov)
         self.eye = np.asarray(eye, dtype=np.float64)
-        self.view = look_at(self.eye, np.asarray(target, dtype=np.float64),
+        self.target = np.asarray(target, dtype=np.float64)
+        self.view = look_at(self.eye, self.target,
                             np.array([0.0, 1.0, 0.0]))
         self.proj = perspective(fov, 1.0, 0.5, 50.0)
         self.mvp = self.proj @ self.view
@@ -119,7 +120,9 @@ class Renderer:
         self.size, self.background, self.outline = size, tuple(background), outline
         self.camera = Camera(size, eye, target, fov)
         self.eye, self.mvp = self.camera.eye, self.camera.mvp
+        self.samples = samples
         self.ctx = moderngl.create_standalone_context(backend="egl")
+        self.vertex_shader = _VERTEX
         self.prog = self.ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
         self.prog["mvp"].write(self.mvp.T.astype("f4").tobytes())
         self.prog["model"].write(np.eye(4, dtype="f4").tobytes())
@@ -136,42 +139,59 @@ class Renderer:
         """Pixel coordinates (x right, y down) of world points, as the camera sees them."""
         return self.camera.project(points)
 
-    def _buffers(self, n_vertices: int, faces: np.ndarray):
-        """GPU buffers for a mesh, kept while the same faces are drawn (one clip's frames)."""
-        key = (n_vertices, faces.shape, hash(faces.tobytes()))
+    def _buffers(self, n_vertices: int, faces: np.ndarray, visible=None):
+        """GPU buffers for a mesh, kept while the same faces are drawn (one clip's frames):
+        one index buffer holding the surface pass's triangles, then the ink pass's."""
+        if visible is not None and not visible.matches(self.camera, len(faces)):
+            visible = None          # computed for another camera: draw everything
+        key = (n_vertices, faces.shape, hash(faces.tobytes()), id(visible))
         if self._cached is None or self._cached[0] != key:
             if self._cached is not None:
-                for obj in self._cached[1:]:
+                for obj in self._cached[1:4]:
                     obj.release()
+            surface, ink = (faces, faces) if visible is None else \
+                (faces[visible.surface], faces[visible.ink])
             vbo = self.ctx.buffer(reserve=n_vertices * 9 * 4, dynamic=True)
-            ibo = self.ctx.buffer(np.ascontiguousarray(faces, dtype="u4").tobytes())
+            ibo = self.ctx.buffer(np.ascontiguousarray(np.concatenate([surface, ink]),
+                                                       dtype="u4").tobytes())
             vao = self.ctx.vertex_array(self.prog, [(vbo, "3f 3f 3f", "in_pos", "in_normal",
                                                      "in_color")], index_buffer=ibo)
-            self._cached = (key, vbo, ibo, vao)
-        return self._cached[1], self._cached[3]
+            self._cached = (key, vbo, ibo, vao, 3 * len(surface), 3 * len(ink), visible)
+        return self._cached[1], self._cached[3], self._cached[4], self._cached[5]
 
     def render(self, positions: np.ndarray, colors: np.ndarray, faces: np.ndarray,
-               normals: np.ndarray | None = None) -> np.ndarray:
-        normals = vertex_normals(positions, faces) if normals is None else normals
-        data = np.concatenate([positions, normals, colors], axis=1).astype("f4")
-        vbo, vao = self._buffers(len(positions), faces)
-        vbo.write(data.tobytes())
-        self.msaa.use()
-        self.ctx.clear(*self.background, 1.0)
-        self.ctx.enable(self.ctx.DEPTH_TEST | self.ctx.CULL_FACE)
-        # The surface first, then the inflated hull's back faces: where the surface is in
-        # front, the depth test rejects the ink early (without MSAA a third faster than
-        # ink first, and the same image).
-        self.ctx.front_face = "ccw"
-        self.prog["ink"].value = 0
-        self.prog["inflate"].value = 0.0
-        vao.render()
-        self.ctx.front_face = "cw"
-        self.prog["ink"].value = 1
-        self.prog["inflate"].value = self.outline
-        vao.render()
-        self.ctx.copy_framebuffer(self.resolved, self.msaa)
-        raw = self.resolved.read(components=3)
+               normals: np.ndarray | None = None, visible=None) -> np.ndarray:
+        """``visible`` (a :class:`stimuli_gen.visibility.Visibility`) limits each pass to
+        the triangles this camera can see; normals still come from every face. A renderer
+        made later in the process does not disturb this one: each call makes this
+        renderer's GL context current."""
+        with self.ctx:
+            vbo, vao, n_surface, n_ink = self._buffers(len(positions), faces, visible)
+            visible = self._cached[6]           # None when computed for another camera
+            if normals is None:
+                normals = vertex_normals(positions, faces,
+                                         None if visible is None else visible.vertices(faces))
+            data = np.concatenate([positions, normals, colors], axis=1).astype("f4")
+            vbo.write(data.tobytes())
+            self.msaa.use()
+            self.ctx.clear(*self.background, 1.0)
+            self.ctx.enable(self.ctx.DEPTH_TEST | self.ctx.CULL_FACE)
+            # The surface first, then the inflated hull's back faces: where the surface is in
+            # front, the depth test rejects the ink early (without MSAA a third faster than
+            # ink first, and the same image).
+            self.ctx.front_face = "ccw"
+            self.prog["ink"].value = 0
+            self.prog["inflate"].value = 0.0
+            vao.render(vertices=n_surface)
+            self.ctx.front_face = "cw"
+            self.prog["ink"].value = 1
+            self.prog["inflate"].value = self.outline
+            vao.render(vertices=n_ink, first=n_surface)
+            target = self.msaa
+            if self.samples:
+                self.ctx.copy_framebuffer(self.resolved, self.msaa)
+                target = self.resolved
+            raw = target.read(components=3)
         img = np.frombuffer(raw, dtype=np.uint8).reshape(self.size, self.size, 3)
         return np.ascontiguousarray(img[::-1])
 

@@ -43,7 +43,7 @@ def character_sheet(out: str | Path, size: int = 256) -> Path:
     rows = []
     for cid in CHARACTER_IDS:
         ch = character(cid)
-        rows.append((cid, [r.render(ch.pose(ch.key_poses[e]), ch.mesh.colors, ch.mesh.faces)
+        rows.append((cid, [ch.render(r, ch.key_poses[e])
                            for e in EMOTIONS]))
     return atomic_write_bytes(out, _grid(rows, size))
 

@@ -22,8 +22,11 @@ def encode_mp4(frames: np.ndarray, path: Path, fps: float = 24.0) -> None:
     h, w = frames.shape[1:3]
     writer = imageio_ffmpeg.write_frames(
         str(tmp), (w, h), fps=fps, codec="libx264", pix_fmt_out="yuv420p", macro_block_size=1,
-        output_params=["-movflags", "+faststart", "-preset", "veryfast", "-threads", "1",
-                       "-fflags", "+bitexact", "-map_metadata", "-1"],
+        # veryfast with the cheapest subpixel search: 18 % less encode time for 4 % more
+        # bytes (docs/benchmarks.md).
+        output_params=["-movflags", "+faststart", "-preset", "veryfast", "-x264-params",
+                       "subme=1", "-threads", "1", "-fflags", "+bitexact", "-map_metadata",
+                       "-1"],
         ffmpeg_log_level="error")
     writer.send(None)
     for frame in frames:

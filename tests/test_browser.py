@@ -4,6 +4,7 @@ a reload that resumes, and a corrupt video that is recorded and does not block."
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 
 import pytest
@@ -50,10 +51,24 @@ def _index(page) -> int:
     return int(page.locator("input[name=trial_index]").input_value())
 
 
+def _wait_until_playing_or_failed(page, timeout_s: float = 15.0) -> None:
+    """A participant answers after the clip has started (or after its error showed); on a
+    busy machine the keyboard is faster than the first decoded frame."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if page.input_value("input[name=video_started_ms]") or \
+                page.locator("#video-error").is_visible():
+            return
+        page.wait_for_timeout(50)
+    raise AssertionError(f"trial {_index(page)}: the clip neither played nor failed")
+
+
 def _answer_by_keyboard(page, keys: str = "351") -> None:
     from playwright.sync_api import expect
 
     before = _index(page)
+    if page.locator("video#media").count():
+        _wait_until_playing_or_failed(page)
     for k in keys:
         page.keyboard.press(k)
     page.keyboard.press("Enter")

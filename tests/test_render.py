@@ -83,3 +83,16 @@ def test_png_and_mp4_bytes_are_stable(tmp_path):
     encode_mp4(frames, tmp_path / "a.mp4")
     encode_mp4(frames, tmp_path / "b.mp4")
     assert (tmp_path / "a.mp4").read_bytes() == (tmp_path / "b.mp4").read_bytes()
+
+
+def test_a_second_renderer_does_not_disturb_the_first():
+    """A build worker holds one renderer for clips and one for stills."""
+    from stimuli_gen.render import Renderer
+
+    m = ellipsoid((0, 0, 0), (1, 1.2, 1), color=(0.2, 0.6, 0.3))
+    first = Renderer(96, samples=0)
+    before = first.render_mesh(m)
+    second = Renderer(96, samples=4)
+    assert np.array_equal(first.render_mesh(m), before)
+    second.render_mesh(m)
+    assert np.array_equal(first.render_mesh(m), before)
