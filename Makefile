@@ -40,6 +40,7 @@ bench: install
 	$(PY) benchmarks/bench_app.py
 	$(PY) benchmarks/bench_render.py
 	$(PY) benchmarks/bench_pipelines.py
+	$(PY) benchmarks/bench_frontend.py
 
 lint: install
 	$(VENV)/bin/ruff check .

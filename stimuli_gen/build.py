@@ -63,6 +63,7 @@ class BuildSettings:
     fps: float = OUTPUT_FPS
     seed: int = 0                  # of the generated recordings
     keyframe_fps: float | None = None   # Interpolation's keyframe rate (None: the models')
+    track: bool = False            # track the videos' faces instead of reading their CSVs
 
 
 def apex_frame(weights: np.ndarray, emotion: str) -> int:
@@ -198,9 +199,14 @@ def build_stimuli(protocol, out: str | Path, performances: str | Path | None = N
                          "stimuli": [t.stimulus_id for t in needed]}).encode())
     _hash_files(h, models_dir, [p for p in models_dir.iterdir() if p.is_file()])
     _hash_files(h, ASSETS, [p for p in ASSETS.rglob("*") if p.is_file()])
+    if settings.track:
+        from stimuli_gen.tracker import TRACKER_DIR
+
+        _hash_files(h, TRACKER_DIR, [p for p in TRACKER_DIR.iterdir() if p.is_file()])
     rec_files = [p for mp4 in recordings.values()
-                 for p in (mp4, mp4.with_suffix(".csv"),
-                           mp4.with_name(mp4.stem + ".landmarks.csv"))]
+                 for p in ((mp4,) if settings.track else
+                           (mp4, mp4.with_suffix(".csv"),
+                            mp4.with_name(mp4.stem + ".landmarks.csv")))]
     _hash_files(h, performances, rec_files)
     inputs = h.hexdigest()
     if (out / "manifest.json").is_file():
@@ -235,6 +241,8 @@ def build_stimuli(protocol, out: str | Path, performances: str | Path | None = N
             sizes = [size for _, size in sorted(zip(order, done, strict=True))]
             for e, (w, hgt) in zip(entries, sizes, strict=True):
                 e.update(width=w, height=hgt)
+            if settings.track:
+                _write_tracking(tmp, solved, recordings)
             write_manifest(tmp, entries, GENERATOR, inputs)
     log(f"wrote {len(entries)} stimuli and {out / 'manifest.json'}")
     return out, False
@@ -256,10 +264,43 @@ def _solve_take(job: dict) -> tuple[int, int, dict[str, dict[str, np.ndarray]]]:
         if key not in _WORKER:
             _WORKER[key] = makers[m]()
         solvers[m] = _WORKER[key]
-    take, _ = read_take(Path(job["recording"]))
+    found = None
+    if settings.track:
+        take, found = _tracked(Path(job["recording"]))
+    else:
+        take, _ = read_take(Path(job["recording"]))
     w24 = BlendshapeTrack(take.weights, take.fps).resample(settings.fps).weights
     return (apex_frame(w24, job["emotion"]), len(w24),
-            {m: solvers[m].run(take) for m in job["methods"]})
+            {m: solvers[m].run(take) for m in job["methods"]}, found)
+
+
+def _tracked(mp4: Path):
+    """A recording without CSVs: its frames through the face tracker (docs/frontend.md)."""
+    from stimuli_gen.frontend import ArkitRegressor, tracked_take
+    from stimuli_gen.tracker import FaceTracker
+    from stimuli_gen.video import read_frames
+
+    if "tracker" not in _WORKER:
+        _WORKER["tracker"] = (FaceTracker(), ArkitRegressor())
+    tracker, regressor = _WORKER["tracker"]
+    frames, fps = read_frames(mp4)
+    try:
+        return tracked_take(frames, fps, mp4.stem, tracker, regressor)
+    except ValueError as exc:
+        raise RecordingError(f"{mp4}: {exc}") from None
+
+
+def _write_tracking(folder: Path, solved: dict, recordings: dict) -> None:
+    """tracking.json: for each tracked recording, the source frames that had no face."""
+    from emostudy._io import atomic_write_text
+
+    rows = {}
+    for key, (*_, found) in sorted(solved.items()):
+        missing = np.flatnonzero(~found).tolist()
+        rows[Path(recordings[key]).name] = {"frames": int(len(found)),
+                                             "frames_without_face": missing}
+    atomic_write_text(folder / "tracking.json", json.dumps(
+        {"schema": "emostudy.tracking/1", "recordings": rows}, indent=1) + "\n")
 
 
 def _stimulus_jobs(needed, solved: dict, recordings: dict, settings: BuildSettings
@@ -268,7 +309,7 @@ def _stimulus_jobs(needed, solved: dict, recordings: dict, settings: BuildSettin
     jobs, entries = [], []
     for t in needed:
         key = (t.actor, t.emotion)
-        apex, n_out, controls = solved[key]
+        apex, n_out, controls, _ = solved[key]
         ext, mime = ("mp4", "video/mp4") if t.kind == "video" else ("png", "image/png")
         rel = f"{t.kind}/{t.stimulus_id}.{ext}"
         job = {"kind": t.kind, "character": t.character, "apex": apex,

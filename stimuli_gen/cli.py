@@ -72,8 +72,9 @@ def cmd_build(args: argparse.Namespace) -> int:
     from stimuli_gen.build import BuildSettings, build_stimuli
     from stimuli_gen.solutions import MODELS_DIR
 
-    settings = BuildSettings(keyframe_fps=args.keyframe_fps)
-    out, reused = build_stimuli(load_protocol(args.protocol), args.out, args.performances,
+    settings = BuildSettings(keyframe_fps=args.keyframe_fps, track=bool(args.input))
+    out, reused = build_stimuli(load_protocol(args.protocol), args.out,
+                                args.input or args.performances,
                                 args.models or MODELS_DIR, settings, workers=args.workers,
                                 progress=_tqdm_progress())
     print(f"{'reused' if reused else 'built'} {out / 'manifest.json'}")
@@ -108,6 +109,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     from stimuli_gen.solutions import MODELS_DIR
     from stimuli_gen.training import SMALL, TrainConfig, train
 
+    if args.frontend:
+        return _train_frontend(args)
     cfg = SMALL if args.small else TrainConfig()
     if args.seed is not None:
         from dataclasses import replace
@@ -118,6 +121,37 @@ def cmd_train(args: argparse.Namespace) -> int:
                                                "blendshape", "observer")}, indent=1,
                      default=str)[:4000])
     print(f"wrote the models to {out}")
+    return 0
+
+
+def _train_frontend(args: argparse.Namespace) -> int:
+    import json
+
+    from stimuli_gen.frontend import train_regressor
+    from stimuli_gen.tracker import TRACKER_DIR
+
+    out = args.out or TRACKER_DIR
+    kw = {"n_per_class": 30, "n_test": 10, "epochs": 5} if args.small else {}
+    metrics = train_regressor(out, seed=args.seed or 0, progress=_tqdm_progress(), **kw)
+    print(json.dumps({k: metrics[k] for k in ("train", "test", "mae", "mae_guessing_the_mean",
+                                               "mae_per_emotion")}, indent=1))
+    print(f"wrote the blendshape regressor to {out}")
+    return 0
+
+
+def cmd_live(args: argparse.Namespace) -> int:
+    from stimuli_gen.live import LivePipeline, frame_source, run_live
+
+    frames, fps = frame_source(args.video, args.camera)
+    pipeline = LivePipeline(args.character, args.method, size=args.size)
+    stats = run_live(frames, fps, pipeline, port=args.port, record=args.record,
+                     seconds=args.seconds)
+    d = stats.to_dict()
+    print(f"{d['frames_shown']} of {d['frames_read']} frames shown at {d['fps']} fps "
+          f"(source {fps:g} fps); no face in {d['frames_without_face']}; mean ms per stage: "
+          + ", ".join(f"{k} {v}" for k, v in d["ms"].items()))
+    if args.record:
+        print(f"recorded {args.record}")
     return 0
 
 
@@ -154,7 +188,25 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int)
     p.add_argument("--small", action="store_true",
                    help="tiny databases and few epochs: a smoke run, not usable models")
+    p.add_argument("--frontend", action="store_true",
+                   help="only the face tracker's blendshape regressor "
+                        "(stimuli_gen/tracker_models; ~3 min)")
     p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("live", help="a character follows a face from a video or a camera, "
+                                    "with a preview at http://127.0.0.1:PORT/")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--video", help="a video file, read at its own pace")
+    src.add_argument("--camera", type=int, help="camera number N (/dev/videoN)")
+    p.add_argument("--character", default="nova", choices=["nova", "tess", "bruno", "kip"])
+    p.add_argument("--method", default="blendshape",
+                   choices=["blendshape", "interpolation", "baseline"])
+    p.add_argument("--port", type=int, default=8765, help="preview port on 127.0.0.1")
+    p.add_argument("--record", help="save the preview as this .mp4")
+    p.add_argument("--seconds", type=float, help="stop after this long (default: at the "
+                                                 "video's end; a camera runs until Ctrl-C)")
+    p.add_argument("--size", type=int, default=384, help="character render size (px)")
+    p.set_defaults(func=cmd_live)
 
     csub = _group(sub, "characters", "the stylized characters and human actors")
     q = csub.add_parser("build", help="build meshes (.glb), rigs and solved poses from the "
@@ -178,8 +230,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                                       "its inputs are unchanged)")
     for flag in ("--protocol", "--out"):
         q.add_argument(flag, required=True)
-    q.add_argument("--performances", help="RAVDESS-layout folder of the human takes (video, "
-                                          "Live Link Face CSV, landmarks); default: generated")
+    src = q.add_mutually_exclusive_group()
+    src.add_argument("--performances", help="RAVDESS-layout folder of the human takes (video, "
+                                            "Live Link Face CSV, landmarks); default: "
+                                            "generated")
+    src.add_argument("--input", help="RAVDESS-layout folder of videos of real faces: each is "
+                                     "tracked (face mesh, blendshape regressor); no CSVs "
+                                     "needed")
     q.add_argument("--models", help="models folder (default: stimuli_gen/models)")
     q.add_argument("--workers", type=int, help="render processes (default: one per core)")
     q.add_argument("--keyframe-fps", type=float,

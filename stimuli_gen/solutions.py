@@ -192,19 +192,29 @@ class Blendshape:
         y = self.net.run(np.asarray(weights, dtype=np.float32))["y"]
         return np.clip(y.astype(np.float64), rig.lower, rig.upper)
 
+    def start(self) -> list[np.ndarray]:
+        """The history before the first frame (neutral), newest first."""
+        return [self.models.rig(self.models.primary).vector({})] * self.n_history
+
+    def step(self, weights: np.ndarray, past: list[np.ndarray]
+             ) -> tuple[np.ndarray, list[np.ndarray]]:
+        """One frame (52 weights) through the single-step network: (primary controllers,
+        the history for the next frame). What ``emostudy live`` runs per frame."""
+        rig = self.models.rig(self.models.primary)
+        x = np.concatenate([weights, *past])[None]
+        c = np.clip(self.models.session("blendshape")(x)[0].astype(np.float64), rig.lower,
+                    rig.upper)
+        return c, [c, *past[:-1]]
+
     def primary_controls_stepwise(self, weights: np.ndarray) -> np.ndarray:
         """The same rollout one frame at a time through the single-step network (the
         reference the Scan graph is checked against, and the benchmark's alternative)."""
-        rig = self.models.rig(self.models.primary)
-        lo, hi = rig.lower, rig.upper
-        step = self.models.session("blendshape")
-        past = [rig.vector({})] * self.n_history       # newest first
-        out = np.empty((len(weights), len(rig.names)))
-        for t, w in enumerate(weights):
-            c = np.clip(step(np.concatenate([w, *past])[None])[0].astype(np.float64), lo, hi)
-            out[t] = c
-            past = [c, *past[:-1]]
-        return out
+        past = self.start()
+        out = []
+        for w in weights:
+            c, past = self.step(w, past)
+            out.append(c)
+        return np.stack(out) if out else np.empty((0, len(past[0]) if past else 0))
 
     def run(self, take: Take) -> dict[str, np.ndarray]:
         w = BlendshapeTrack(take.weights, take.fps).resample(self.fps).weights

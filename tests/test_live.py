@@ -1,0 +1,84 @@
+"""``emostudy live --video``: serves preview frames on 127.0.0.1 and stops by itself."""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("moderngl")
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory) -> Path:
+    from stimuli_gen.samples import real_face_clip
+    from stimuli_gen.video import encode_mp4
+
+    path = tmp_path_factory.mktemp("live") / "hopper.mp4"
+    encode_mp4(real_face_clip(96), path, fps=24.0)     # 4 s
+    return path
+
+
+def _get(url: str) -> tuple[int, bytes]:
+    try:
+        with urllib.request.urlopen(url, timeout=5) as r:
+            return r.status, r.read()
+    except urllib.error.HTTPError as exc:
+        return exc.code, exc.read()
+
+
+def test_live_serves_frames_and_stops_cleanly(clip, tmp_path):
+    port = _free_port()
+    base = f"http://127.0.0.1:{port}"
+    record = tmp_path / "live.mp4"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "emostudy", "live", "--video", str(clip), "--character",
+         "tess", "--method", "blendshape", "--port", str(port), "--record", str(record)],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline, jpeg = time.monotonic() + 60, None
+        while time.monotonic() < deadline and jpeg is None:
+            try:
+                status, body = _get(base + "/frame.jpg")
+                jpeg = body if status == 200 else None
+            except OSError:
+                pass
+            time.sleep(0.1)
+        assert jpeg is not None and jpeg[:2] == b"\xff\xd8"          # a JPEG
+        status, page = _get(base + "/")
+        assert status == 200 and b"/stream.mjpg" in page
+        stats = json.loads(_get(base + "/stats.json")[1])
+        assert stats["frames_shown"] >= 1 and set(stats["ms"]) >= {"track", "render"}
+        assert _get(base + "/nope")[0] == 404
+    finally:
+        out, err = proc.communicate(timeout=60)                # ends with the video
+    assert proc.returncode == 0, err
+    assert "frames shown" in out and record.is_file()
+    from stimuli_gen.video import read_frames
+
+    frames, fps = read_frames(record)
+    assert fps == 24.0 and len(frames) >= 48
+    # The preview: the input on the left, the character (its background) on the right.
+    assert np.abs(frames[10][:, -50:].astype(int).mean() - 236) < 20
+
+
+def test_live_refuses_a_missing_video(tmp_path):
+    run = subprocess.run([sys.executable, "-m", "emostudy", "live", "--video",
+                          str(tmp_path / "absent.mp4")], cwd=ROOT, capture_output=True,
+                         text=True, timeout=60)
+    assert run.returncode == 2 and "absent.mp4: no such video file" in run.stderr
