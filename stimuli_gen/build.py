@@ -121,12 +121,12 @@ def _render_stimulus(job: dict) -> tuple[int, int]:
     """Worker: write one stimulus file; returns its (width, height)."""
     from stimuli_gen.assets_io import character
     from stimuli_gen.render import shared_renderer
-    from stimuli_gen.video import encode_mp4, read_frames, write_png
+    from stimuli_gen.video import encode_mp4, write_png
 
     path = Path(job["out"])
     path.parent.mkdir(parents=True, exist_ok=True)
     if job["character"] == "human":
-        frames, fps = read_frames(Path(job["recording"]))
+        frames, fps = _input_frames(Path(job["recording"]))
         grid = np.minimum(np.round(np.arange(job["n_out"]) / job["fps"] * fps).astype(int),
                           len(frames) - 1)
         if job["kind"] == "video":
@@ -149,14 +149,28 @@ def _render_stimulus(job: dict) -> tuple[int, int]:
     return job["size"], job["size"]
 
 
-def _recordings(folder: Path, takes: set[tuple[str, str]]) -> dict[tuple[str, str], Path]:
-    """The normal-intensity, statement-2, first-repetition video of each (actor, emotion)."""
-    found = {(r.actor, r.emotion): r.path for r in scan_ravdess(
-        folder, modality="video", intensity="normal", statement=2, repetition=1,
-        extensions=(".mp4",))}
+# What ``--input`` reads, best first when a take has several: a video is tracked, a photo
+# is tracked once and held, a Live Link Face CSV alone is rendered on the take's actor.
+INPUT_KINDS = {".mp4": "video", ".mov": "video", ".mkv": "video", ".webm": "video",
+               ".avi": "video", ".png": "photo", ".jpg": "photo", ".jpeg": "photo",
+               ".csv": "blendshapes"}
+STILL_SECONDS = 3.5                 # how long a photo or a CSV-less still is held
+
+
+def _recordings(folder: Path, takes: set[tuple[str, str]],
+                extensions: tuple[str, ...] = (".mp4",)) -> dict[tuple[str, str], Path]:
+    """The normal-intensity, statement-2, first-repetition recording of each (actor,
+    emotion); with several ``extensions``, the first in that order."""
+    rank = {e: k for k, e in enumerate(extensions)}
+    found: dict[tuple[str, str], Path] = {}
+    for r in scan_ravdess(folder, modality="video", intensity="normal", statement=2,
+                          repetition=1, extensions=extensions):
+        key = (r.actor, r.emotion)
+        if key not in found or rank[r.path.suffix.lower()] < rank[found[key].suffix.lower()]:
+            found[key] = r.path
     missing = sorted(takes - set(found))
     if missing:
-        names = [ravdess_name("video", "speech", e, "normal", 2, 1, a) + ".mp4"
+        names = [ravdess_name("video", "speech", e, "normal", 2, 1, a) + extensions[0]
                  for a, e in missing[:5]]
         raise FileNotFoundError(f"{folder}: no recording for {len(missing)} take(s) the protocol "
                                 f"needs, e.g. {', '.join(names)}")
@@ -192,7 +206,8 @@ def build_stimuli(protocol, out: str | Path, performances: str | Path | None = N
             recordings = _recordings(performances, takes)
     else:
         performances = Path(performances)
-        recordings = _recordings(performances, takes)
+        recordings = _recordings(performances, takes,
+                                 tuple(INPUT_KINDS) if settings.track else (".mp4",))
     models_dir = Path(models)
     h = hashlib.sha256()
     h.update(json.dumps({"generator": GENERATOR, "settings": asdict(settings),
@@ -274,20 +289,71 @@ def _solve_take(job: dict) -> tuple[int, int, dict[str, dict[str, np.ndarray]]]:
             {m: solvers[m].run(take) for m in job["methods"]}, found)
 
 
-def _tracked(mp4: Path):
-    """A recording without CSVs: its frames through the face tracker (docs/frontend.md)."""
-    from stimuli_gen.frontend import ArkitRegressor, tracked_take
-    from stimuli_gen.tracker import FaceTracker
+def _input_frames(path: Path) -> tuple[np.ndarray, float]:
+    """(frames, fps) of an input recording: a video decoded, a photo held for
+    ``STILL_SECONDS`` at 30 fps, a Live Link Face CSV rendered on the take's actor."""
     from stimuli_gen.video import read_frames
 
+    kind = INPUT_KINDS.get(path.suffix.lower(), "video")
+    if kind == "video":
+        return read_frames(path)
+    if kind == "photo":
+        from PIL import Image
+
+        try:
+            img = np.asarray(Image.open(path).convert("RGB"))
+        except OSError as exc:
+            raise RecordingError(f"{path}: not an image: {exc}") from None
+        return np.repeat(img[None], round(STILL_SECONDS * 30), axis=0), 30.0
+    return _rendered_csv(path)[0], 30.0
+
+
+def _rendered_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(frames, 68 landmarks, weights) of a Live Link Face CSV on its take's actor (an
+    authored actor 01–04, else a generated identity), at 30 fps and 512²."""
+    from stimuli_gen.performance import Performance
+    from stimuli_gen.ravdess import parse_ravdess_name
+    from stimuli_gen.recordings import render_performance
+    from stimuli_gen.render import shared_renderer
+
+    cached = _WORKER.get("csv")
+    if cached is None or cached[0] != path:          # one take kept: its frames are big
+        name = parse_ravdess_name(path)
+        track = read_livelinkface(path, fps=30.0)
+        perf = Performance(name.actor, name.emotion, "normal", 1, track.weights,
+                           np.zeros((track.n_frames, 3)), 0, 30.0)
+        frames, marks = render_performance(perf, shared_renderer(512, 4))
+        cached = _WORKER["csv"] = (path, frames, marks, track.weights)
+    return cached[1:]
+
+
+def _tracked(path: Path):
+    """A ``--input`` recording as a take: a video through the face tracker, a photo tracked
+    once and held, a CSV rendered on its actor (docs/frontend.md). Returns (take, found)."""
+    from stimuli_gen.frontend import ArkitRegressor, tracked_take
+    from stimuli_gen.snapshots import classifier_input
+
+    kind = INPUT_KINDS.get(path.suffix.lower(), "video")
+    if kind == "blendshapes":
+        frames, marks, weights = _rendered_csv(path)
+        take = Take(weights, marks, lambda idx: classifier_input(frames[idx]), 30.0, path.stem)
+        return take, np.ones(len(weights), dtype=bool)
     if "tracker" not in _WORKER:
+        from stimuli_gen.tracker import FaceTracker
+
         _WORKER["tracker"] = (FaceTracker(), ArkitRegressor())
     tracker, regressor = _WORKER["tracker"]
-    frames, fps = read_frames(mp4)
+    frames, fps = _input_frames(path)
     try:
-        return tracked_take(frames, fps, mp4.stem, tracker, regressor)
+        if kind == "photo":
+            one, found = tracked_take(frames[:1], fps, path.stem, tracker, regressor)
+            n = len(frames)
+            take = Take(np.repeat(one.weights, n, 0), np.repeat(one.landmarks, n, 0),
+                        lambda idx: one.inputs(np.zeros(len(idx), dtype=int)), fps, path.stem)
+            return take, np.repeat(found, n)
+        return tracked_take(frames, fps, path.stem, tracker, regressor)
     except ValueError as exc:
-        raise RecordingError(f"{mp4}: {exc}") from None
+        raise RecordingError(f"{path}: {exc}") from None
 
 
 def _write_tracking(folder: Path, solved: dict, recordings: dict) -> None:

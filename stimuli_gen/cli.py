@@ -234,9 +234,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--performances", help="RAVDESS-layout folder of the human takes (video, "
                                             "Live Link Face CSV, landmarks); default: "
                                             "generated")
-    src.add_argument("--input", help="RAVDESS-layout folder of videos of real faces: each is "
-                                     "tracked (face mesh, blendshape regressor); no CSVs "
-                                     "needed")
+    src.add_argument("--input", help="RAVDESS-layout folder of real faces: videos (tracked), "
+                                     "photos (tracked, held) or Live Link Face CSVs alone "
+                                     "(rendered on the take's actor)")
     q.add_argument("--models", help="models folder (default: stimuli_gen/models)")
     q.add_argument("--workers", type=int, help="render processes (default: one per core)")
     q.add_argument("--keyframe-fps", type=float,

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from apphelpers import write_small_protocol
+from PIL import Image
 
 from emostudy.manifest import load_manifest, missing_for_protocol, needed_stimuli
 from emostudy.protocol import load_protocol
@@ -100,30 +101,54 @@ def test_a_real_face_video_is_followed_and_gaps_are_recorded(tracker):
         track_frames(np.full((3, 64, 64, 3), 128, np.uint8), 30.0, tracker=tracker)
 
 
-def test_stimuli_build_input_on_a_real_face_video(tmp_path):
+def test_stimuli_build_input_on_real_faces(tmp_path):
+    """The takes as a real-face video, a real-face photo, and a real iPhone's Live Link
+    Face CSV alone (../shared/fixtures), each under its RAVDESS name."""
+    import shutil
+
+    from conftest import SHARED, _need
+
     from stimuli_gen.build import BuildSettings, build_stimuli
     from stimuli_gen.ravdess import ravdess_name
     from stimuli_gen.video import encode_mp4
 
+    csv = _need(SHARED / "fixtures" / "livelinkface" / "MySlate_3_Jason_Millers_iPhone.csv")
     protocol = load_protocol(write_small_protocol(tmp_path))
     clip = real_face_clip(30)
     folder = tmp_path / "real"
-    for actor, emotion in sorted({(t.actor, t.emotion) for t in needed_stimuli(protocol)}):
+    takes = sorted({(t.actor, t.emotion) for t in needed_stimuli(protocol)})
+    kinds = {}
+    for k, (actor, emotion) in enumerate(takes):
         d = folder / f"Actor_{actor}"
         d.mkdir(parents=True, exist_ok=True)
-        encode_mp4(clip, d / (ravdess_name("video", "speech", emotion, "normal", 2, 1, actor)
-                              + ".mp4"), fps=30.0)
+        stem = d / ravdess_name("video", "speech", emotion, "normal", 2, 1, actor)
+        kind = ("video", "photo", "csv")[k % 3]
+        if kind == "video":
+            encode_mp4(clip, stem.with_suffix(".mp4"), fps=30.0)
+        elif kind == "photo":
+            Image.fromarray(real_face()).save(stem.with_suffix(".png"))
+        else:
+            shutil.copy(csv, stem.with_suffix(".csv"))
+        kinds[stem.name] = kind
+    assert set(kinds.values()) == {"video", "photo", "csv"}
     settings = BuildSettings(size=96, track=True)
     out, reused = build_stimuli(protocol, tmp_path / "stimuli", performances=folder,
                                 settings=settings, log=lambda _: None)
     assert not reused
     m = load_manifest(out, verify=True)
     assert missing_for_protocol(m, protocol) == []
-    human = [s for s in m.stimuli if s.character == "human" and s.kind == "video"]
-    assert human and all((s.width, s.height) == (512, 600) for s in human)
-    tracking = json.loads((out / "tracking.json").read_text())
-    assert all(r["frames"] == 30 and r["frames_without_face"] == []
-               for r in tracking["recordings"].values())
+    human = {s.actor + s.emotion: s for s in m.stimuli if s.character == "human"
+             and s.kind == "video"}
+    assert {(s.width, s.height) for s in human.values()} <= {(512, 600), (512, 512)}
+    tracking = json.loads((out / "tracking.json").read_text())["recordings"]
+    for name, row in tracking.items():
+        stem = name.rsplit(".", 1)[0]
+        assert row["frames_without_face"] == [], name
+        assert row["frames"] == {"video": 30, "photo": 105}.get(kinds[stem], row["frames"])
+    # The same inputs again: the set is reused.
+    _, reused = build_stimuli(protocol, tmp_path / "stimuli", performances=folder,
+                              settings=settings, log=lambda _: None)
+    assert reused
 
 
 def test_front_end_and_classifier_recognise_the_actors_emotions(tracker):
