@@ -86,8 +86,8 @@ def main() -> None:
         print(f"one 3.5 s clip at 512², 24 fps ({CLIP_FRAMES_24} frames), MSAA {samples}: "
               f"render {render_s:.2f} s + H.264 {encode_s:.2f} s = {clip:.2f} s")
         est = n_clips * clip + n_clips * render_s / CLIP_FRAMES_24
-        print(f"  mm23 stimulus set ({n_clips} clips + {n_clips} stills) in one process: "
-              f"~{est:.0f} s (target <= 90 s on 2 cores) -> {'met' if est <= 90 else 'NOT met'}")
+        print(f"  {n_clips} such clips + {n_clips} stills in one process: ~{est:.0f} s "
+              "(the target, <= 90 s on 2 cores, is measured by bench_pipelines.py)")
 
 
 if __name__ == "__main__":

@@ -177,7 +177,7 @@ class _Latest:
 
     def __init__(self):
         self.cond = threading.Condition()
-        self.jpeg, self.serial = b"", 0
+        self.jpeg, self.serial, self.closed = b"", 0, False
 
     def put(self, image: np.ndarray) -> None:
         buf = io.BytesIO()
@@ -188,8 +188,14 @@ class _Latest:
 
     def wait(self, after: int, timeout: float = 2.0) -> tuple[bytes, int]:
         with self.cond:
-            self.cond.wait_for(lambda: self.serial > after, timeout)
+            self.cond.wait_for(lambda: self.serial > after or self.closed, timeout)
             return self.jpeg, self.serial
+
+    def close(self) -> None:
+        """No more frames: wake every waiting stream so that it ends."""
+        with self.cond:
+            self.closed = True
+            self.cond.notify_all()
 
 
 _PAGE = """<!doctype html><html><head><meta charset="utf-8"><title>emostudy live</title>
@@ -233,8 +239,13 @@ def serve(latest: _Latest, stats: LiveStats, port: int, character: str, method: 
                 self.end_headers()
                 serial = 0
                 try:
-                    while not (stats.done and serial == latest.serial):
-                        jpeg, serial = latest.wait(serial)
+                    while True:
+                        jpeg, new = latest.wait(serial)
+                        if new == serial:           # closed, or no frame for a while
+                            if latest.closed:
+                                break
+                            continue
+                        serial = new
                         self.wfile.write(b"--frame\r\nContent-Type: image/jpeg\r\n"
                                          + f"Content-Length: {len(jpeg)}\r\n\r\n".encode()
                                          + jpeg + b"\r\n")
@@ -290,7 +301,7 @@ def run_live(frames: Iterator[np.ndarray], fps: float, pipeline: LivePipeline,
                 writer, tmp = _record(writer, tmp, record, view, fps)
     finally:
         stats.done = True
-        latest.put(np.zeros((8, 8, 3), np.uint8)) if latest.serial == 0 else None
+        latest.close()
         if writer is not None:
             writer.close()
             Path(tmp).replace(record)

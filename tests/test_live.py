@@ -65,6 +65,10 @@ def test_live_serves_frames_and_stops_cleanly(clip, tmp_path):
         stats = json.loads(_get(base + "/stats.json")[1])
         assert stats["frames_shown"] >= 1 and set(stats["ms"]) >= {"track", "render"}
         assert _get(base + "/nope")[0] == 404
+        with urllib.request.urlopen(base + "/stream.mjpg", timeout=5) as r:
+            assert r.headers["Content-Type"].startswith("multipart/x-mixed-replace")
+            head = r.read(200)
+        assert head.startswith(b"--frame\r\nContent-Type: image/jpeg") and b"\xff\xd8" in head
     finally:
         out, err = proc.communicate(timeout=60)                # ends with the video
     assert proc.returncode == 0, err
