@@ -143,7 +143,7 @@ def cmd_live(args: argparse.Namespace) -> int:
     from stimuli_gen.live import LivePipeline, frame_source, run_live
 
     frames, fps = frame_source(args.video, args.camera)
-    pipeline = LivePipeline(args.character, args.method, size=args.size)
+    pipeline = LivePipeline(args.character, args.method, size=args.size, fps=fps)
     stats = run_live(frames, fps, pipeline, port=args.port, record=args.record,
                      seconds=args.seconds)
     d = stats.to_dict()

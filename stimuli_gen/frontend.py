@@ -34,6 +34,7 @@ __all__ = ["ArkitRegressor", "Tracked", "face_features", "track_frames", "train_
 REGRESSOR_FILE = "arkit_regressor.onnx"
 STUDY_SIZE = 512                   # the frame the pipeline's landmarks are in
 RIGHT_EYE, LEFT_EYE = 33, 263      # outer eye corners in the face mesh
+HOLD_S, FADE_S = 0.5, 0.25         # the dropped-face policy: hold, then fade to neutral
 
 
 def face_features(points: np.ndarray) -> np.ndarray:
@@ -80,8 +81,8 @@ class Tracked:
 
 
 def track_frames(frames, fps: float, tracker: FaceTracker | None = None,
-                 regressor: ArkitRegressor | None = None, hold_s: float = 0.5,
-                 fade_s: float = 0.25, progress: Callable | None = None) -> Tracked:
+                 regressor: ArkitRegressor | None = None, hold_s: float = HOLD_S,
+                 fade_s: float = FADE_S, progress: Callable | None = None) -> Tracked:
     """Track each frame (an iterable of H × W × 3 uint8) and estimate its weights."""
     tracker = tracker or FaceTracker()
     regressor = regressor or ArkitRegressor()
@@ -115,11 +116,19 @@ def _fill_gaps(weights: list, marks: list, fps: float, hold_s: float, fade_s: fl
             m_out.append(m)
             continue
         since += 1
-        t = since / fps - hold_s
-        keep = 1.0 if t <= 0 else max(0.0, 1.0 - t / fade_s) if fade_s > 0 else 0.0
-        w_out.append(last_w * keep)
+        w_out.append(last_w * kept(since / fps, hold_s, fade_s))
         m_out.append(last_m)
     return np.stack(w_out), np.stack(m_out)
+
+
+def kept(seconds_without_face: float, hold_s: float = HOLD_S, fade_s: float = FADE_S
+         ) -> float:
+    """How much of the last face is kept that long after it was lost: all of it for
+    ``hold_s``, then linearly less, none after ``hold_s + fade_s``."""
+    t = seconds_without_face - hold_s
+    if t <= 0:
+        return 1.0
+    return max(0.0, 1.0 - t / fade_s) if fade_s > 0 else 0.0
 
 
 # -- training ---------------------------------------------------------------------------

@@ -61,7 +61,7 @@ class LivePipeline:
     """One frame in, the character's picture out, with the time of each stage."""
 
     def __init__(self, character: str, method: str, size: int = 384,
-                 models_dir: str | Path | None = None):
+                 models_dir: str | Path | None = None, fps: float = 24.0):
         from stimuli_gen.assets_io import character as load_character
         from stimuli_gen.frontend import ArkitRegressor
         from stimuli_gen.render import Renderer
@@ -88,7 +88,9 @@ class LivePipeline:
             ch = self.character
             self.solver = CorrespondenceMap(ch.rig).fit(ch.arkit_poses)
         self.face = None
-        self.controls = self.character.rig.vector({})
+        self.neutral = self.character.rig.vector({})
+        self.controls = self.last_seen = self.neutral
+        self.fps, self.frames_without_face = fps, 0
 
     def _primary_to_character(self, primary: np.ndarray) -> np.ndarray:
         cid = self.character.id
@@ -100,7 +102,7 @@ class LivePipeline:
 
     def __call__(self, frame: np.ndarray) -> tuple[np.ndarray, dict[str, float], bool]:
         """(character image, {stage: ms}, a face was found)."""
-        from stimuli_gen.frontend import register
+        from stimuli_gen.frontend import kept, register
         from stimuli_gen.snapshots import classifier_input
         from stimuli_gen.tracker import to68
 
@@ -123,7 +125,12 @@ class LivePipeline:
                 self.controls = self.solver.transform(w[None])[0]
             t3 = time.perf_counter()
             ms["blendshapes"], ms["solution"] = 1000 * (t2 - t1), 1000 * (t3 - t2)
+            self.last_seen, self.frames_without_face = self.controls, 0
         else:
+            # The dropped-face policy of the build (frontend.kept): hold, then neutral.
+            self.frames_without_face += 1
+            k = kept(self.frames_without_face / self.fps)
+            self.controls = self.neutral + k * (self.last_seen - self.neutral)
             ms["blendshapes"] = ms["solution"] = 0.0
         t3 = time.perf_counter()
         out = self.character.render(self.renderer, self.controls)

@@ -86,3 +86,27 @@ def test_live_refuses_a_missing_video(tmp_path):
                           str(tmp_path / "absent.mp4")], cwd=ROOT, capture_output=True,
                          text=True, timeout=60)
     assert run.returncode == 2 and "absent.mp4: no such video file" in run.stderr
+
+
+def test_live_holds_a_lost_face_then_returns_to_neutral():
+    from stimuli_gen.live import LivePipeline
+    from stimuli_gen.samples import real_face_clip
+
+    pipe = LivePipeline("kip", "baseline", size=64, fps=10.0)
+    face = real_face_clip(2)
+    blank = np.full_like(face[0], 128)
+    for frame in face:
+        _, _, found = pipe(frame)
+        assert found
+    seen = pipe.controls.copy()
+    assert not np.allclose(seen, pipe.neutral)
+    shown = []
+    for _ in range(9):                       # 0.9 s without a face at 10 fps
+        _, ms, found = pipe(blank)
+        assert not found and ms["solution"] == 0.0
+        shown.append(pipe.controls.copy())
+    assert all(np.allclose(c, seen) for c in shown[:5])          # held for 0.5 s
+    assert not np.allclose(shown[6], seen) and not np.allclose(shown[6], pipe.neutral)
+    assert np.allclose(shown[-1], pipe.neutral)                   # neutral after 0.75 s
+    _, _, found = pipe(face[-1])                                   # found again
+    assert found and not np.allclose(pipe.controls, pipe.neutral)
