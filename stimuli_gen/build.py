@@ -267,7 +267,9 @@ def _solve_take(job: dict) -> tuple[int, int, dict[str, dict[str, np.ndarray]]]:
     """Worker: one recording through each method it is needed for; returns the apex frame,
     the number of output frames and {method: {character: frames × controllers}}."""
     settings = BuildSettings(**job["settings"])
-    models = _WORKER.setdefault(("models", job["models"]), Models(Path(job["models"])))
+    if ("models", job["models"]) not in _WORKER:
+        _WORKER[("models", job["models"])] = Models(Path(job["models"]))
+    models = _WORKER[("models", job["models"])]
     makers = {"baseline": lambda: Baseline(job["characters"], settings.fps),
               "interpolation": lambda: Interpolation(models, settings.keyframe_fps,
                                                      fps=settings.fps),
@@ -291,21 +293,25 @@ def _solve_take(job: dict) -> tuple[int, int, dict[str, dict[str, np.ndarray]]]:
 
 def _input_frames(path: Path) -> tuple[np.ndarray, float]:
     """(frames, fps) of an input recording: a video decoded, a photo held for
-    ``STILL_SECONDS`` at 30 fps, a Live Link Face CSV rendered on the take's actor."""
+    ``STILL_SECONDS`` at 30 fps, a Live Link Face CSV rendered on the take's actor. An odd
+    width or height loses its last column or row (H.264 in yuv420p needs even sizes)."""
     from stimuli_gen.video import read_frames
 
     kind = INPUT_KINDS.get(path.suffix.lower(), "video")
     if kind == "video":
-        return read_frames(path)
-    if kind == "photo":
+        frames, fps = read_frames(path)
+    elif kind == "photo":
         from PIL import Image
 
         try:
             img = np.asarray(Image.open(path).convert("RGB"))
         except OSError as exc:
             raise RecordingError(f"{path}: not an image: {exc}") from None
-        return np.repeat(img[None], round(STILL_SECONDS * 30), axis=0), 30.0
-    return _rendered_csv(path)[0], 30.0
+        frames, fps = np.repeat(img[None], round(STILL_SECONDS * 30), axis=0), 30.0
+    else:
+        frames, fps = _rendered_csv(path)[0], 30.0
+    h, w = frames.shape[1:3]
+    return frames[:, :h - h % 2, :w - w % 2], fps
 
 
 def _rendered_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

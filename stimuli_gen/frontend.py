@@ -297,8 +297,13 @@ def tracked_take(frames: np.ndarray, fps: float, name: str = "",
     from stimuli_gen.solutions import Take
 
     tracked = track_frames(frames, fps, tracker, regressor, progress=progress)
-    study = [register(f, p) for f, p in zip(frames, tracked.landmarks, strict=True)]
-    landmarks = np.stack([p for _, p in study])
-    inputs = np.stack([classifier_input(img) for img, _ in study])
-    return Take(tracked.weights, landmarks, lambda idx: inputs[np.asarray(idx)], fps,
-                name), tracked.found
+    mats = [registration(p) for p in tracked.landmarks]
+    landmarks = np.stack([p @ m[:, :2].T + m[:, 2] for p, m in zip(tracked.landmarks, mats,
+                                                                 strict=True)])
+
+    def inputs(idx) -> np.ndarray:
+        # Only the frames asked for (Interpolation's keyframes) are warped.
+        return np.stack([classifier_input(register(frames[i], tracked.landmarks[i])[0])
+                         for i in np.asarray(idx)])
+
+    return Take(tracked.weights, landmarks, inputs, fps, name), tracked.found

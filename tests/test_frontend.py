@@ -125,8 +125,8 @@ def test_stimuli_build_input_on_real_faces(tmp_path):
         kind = ("video", "photo", "csv")[k % 3]
         if kind == "video":
             encode_mp4(clip, stem.with_suffix(".mp4"), fps=30.0)
-        elif kind == "photo":
-            Image.fromarray(real_face()).save(stem.with_suffix(".png"))
+        elif kind == "photo":                     # an odd size, as photos come
+            Image.fromarray(real_face()[:-1, :-1]).save(stem.with_suffix(".png"))
         else:
             shutil.copy(csv, stem.with_suffix(".csv"))
         kinds[stem.name] = kind
@@ -139,7 +139,8 @@ def test_stimuli_build_input_on_real_faces(tmp_path):
     assert missing_for_protocol(m, protocol) == []
     human = {s.actor + s.emotion: s for s in m.stimuli if s.character == "human"
              and s.kind == "video"}
-    assert {(s.width, s.height) for s in human.values()} <= {(512, 600), (512, 512)}
+    assert {(s.width, s.height) for s in human.values()} <= {(512, 600), (510, 598),
+                                                              (512, 512)}
     tracking = json.loads((out / "tracking.json").read_text())["recordings"]
     for name, row in tracking.items():
         stem = name.rsplit(".", 1)[0]
