@@ -352,7 +352,9 @@ def _tracked(path: Path):
     frames, fps = _input_frames(path)
     try:
         if kind == "photo":
-            one, found = tracked_take(frames[:1], fps, path.stem, tracker, regressor)
+            # One picture has no neutral frame of its own: the training faces' mean.
+            one, found = tracked_take(frames[:1], fps, path.stem, tracker, regressor,
+                                      reference="mean")
             n = len(frames)
             take = Take(np.repeat(one.weights, n, 0), np.repeat(one.landmarks, n, 0),
                         lambda idx: one.inputs(np.zeros(len(idx), dtype=int)), fps, path.stem)

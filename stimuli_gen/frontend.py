@@ -35,6 +35,7 @@ REGRESSOR_FILE = "arkit_regressor.onnx"
 STUDY_SIZE = 512                   # the frame the pipeline's landmarks are in
 RIGHT_EYE, LEFT_EYE = 33, 263      # outer eye corners in the face mesh
 HOLD_S, FADE_S = 0.5, 0.25         # the dropped-face policy: hold, then fade to neutral
+NEUTRAL_FRAMES = 5                 # a take's first tracked frames: its neutral reference
 
 
 def face_features(points: np.ndarray) -> np.ndarray:
@@ -52,24 +53,44 @@ def face_features(points: np.ndarray) -> np.ndarray:
 
 
 class ArkitRegressor:
-    """Tracked points → 52 ARKit weights in [0, 1], in onnxruntime."""
+    """Tracked points → 52 ARKit weights in [0, 1], in onnxruntime.
+
+    The network reads a face *relative to that person's neutral face* (features minus the
+    reference's), as the paper's features are read against the neutral face: what a face
+    looks like at rest differs more between people (and between our stylised faces and real
+    ones) than what an expression changes. The reference is the first frames of a take
+    (takes start neutral, as RAVDESS's do); without one, the training faces' mean neutral.
+    """
 
     def __init__(self, folder: str | Path = TRACKER_DIR):
         from stimuli_gen.mlp import OnnxModel
 
         path = Path(folder) / REGRESSOR_FILE
-        if not path.is_file():
+        meta = Path(folder) / "arkit_regressor.json"
+        if not path.is_file() or not meta.is_file():
             raise FileNotFoundError(f"{path}: no blendshape regressor; run "
                                     "`emostudy train --frontend`")
         self.model = OnnxModel(path)
+        self.mean_neutral = np.asarray(json.loads(meta.read_text(encoding="utf-8"))
+                                       ["mean_neutral_features"], dtype=np.float64)
 
-    def __call__(self, points: np.ndarray) -> np.ndarray:
-        """(468, 3) or (N, 468, 3) points → (52,) or (N, 52) weights."""
+    def __call__(self, points: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
+        """(468, 3) or (N, 468, 3) points → (52,) or (N, 52) weights; ``reference``: the
+        features (:func:`face_features`) of this person's neutral face."""
         pts = np.asarray(points)
-        batch = pts.reshape(-1, 468, 3)
-        x = np.stack([face_features(p) for p in batch]).astype(np.float32)
-        y = np.clip(self.model(x), 0.0, 1.0)
-        return y[0] if pts.ndim == 2 else y
+        x = np.stack([face_features(p) for p in pts.reshape(-1, 468, 3)])
+        return self.from_features(x, reference)[0] if pts.ndim == 2 else \
+            self.from_features(x, reference)
+
+    def from_features(self, x: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
+        ref = self.mean_neutral if reference is None else reference
+        return np.clip(self.model((np.atleast_2d(x) - ref).astype(np.float32)), 0.0, 1.0)
+
+
+def neutral_reference(features: np.ndarray, n: int = NEUTRAL_FRAMES) -> np.ndarray:
+    """A take's neutral reference: the median of its first ``n`` tracked frames' features
+    (a blink among them does not move it)."""
+    return np.median(np.atleast_2d(features)[:n], axis=0)
 
 
 @dataclass
@@ -82,24 +103,27 @@ class Tracked:
 
 def track_frames(frames, fps: float, tracker: FaceTracker | None = None,
                  regressor: ArkitRegressor | None = None, hold_s: float = HOLD_S,
-                 fade_s: float = FADE_S, progress: Callable | None = None) -> Tracked:
-    """Track each frame (an iterable of H × W × 3 uint8) and estimate its weights."""
+                 fade_s: float = FADE_S, progress: Callable | None = None,
+                 reference: str = "first") -> Tracked:
+    """Track each frame (an iterable of H × W × 3 uint8) and estimate its weights, against
+    the take's first frames as its neutral (``reference="first"``) or the training faces'
+    mean neutral (``"mean"``, for a single photo)."""
     tracker = tracker or FaceTracker()
     regressor = regressor or ArkitRegressor()
-    weights, marks, found = [], [], []
+    faces = []
     face = None
     for frame in progress(frames) if progress else frames:
         face = tracker.step(np.asarray(frame), face)
-        found.append(face is not None)
-        if face is None:
-            weights.append(None)
-            marks.append(None)
-        else:
-            weights.append(regressor(face.points))
-            marks.append(to68(face.points))
-    if not any(found):
+        faces.append(face)
+    found = np.array([f is not None for f in faces])
+    if not found.any():
         raise ValueError("no face found in any frame")
-    return Tracked(*_fill_gaps(weights, marks, fps, hold_s, fade_s), np.array(found), fps)
+    feats = np.stack([face_features(f.points) for f in faces if f is not None])
+    ref = neutral_reference(feats) if reference == "first" else None
+    est = iter(regressor.from_features(feats, ref))
+    weights = [next(est) if f is not None else None for f in faces]
+    marks = [to68(f.points) if f is not None else None for f in faces]
+    return Tracked(*_fill_gaps(weights, marks, fps, hold_s, fade_s), found, fps)
 
 
 def _fill_gaps(weights: list, marks: list, fps: float, hold_s: float, fade_s: float):
@@ -210,11 +234,22 @@ def train_regressor(out: str | Path = TRACKER_DIR, n_per_class: int = 400, n_tes
                        progress=bar("frontend: train renders"))
     xt, _ = tracked_set(te.identity, te.weights, te.head, workers=workers,
                         progress=bar("frontend: test renders"))
+    # Each identity's neutral face, frontal: the reference its expressions are read against.
+    ids = sorted(set(train_ids) | set(ACTOR_IDS))
+    xn, _ = tracked_set(np.array(ids), np.zeros((len(ids), 52)), np.zeros((len(ids), 3)),
+                        workers=workers)
+    if np.isnan(xn).any():
+        raise RuntimeError("the tracker lost a neutral training face")
+    neutral = dict(zip(ids, xn, strict=True))
+    x = x - np.stack([neutral[i] for i in tr.identity])
+    mean_neutral = xn[[ids.index(i) for i in train_ids]].mean(0)
     ok, okt = ~np.isnan(x).any(1), ~np.isnan(xt).any(1)
     net = MLP((x.shape[1], 256, 128, 52), seed=seed)
     # 1404 inputs: the paper's rate of 0.01 diverges here.
     net.fit(x[ok], tr.weights[ok], epochs=epochs, batch=10, lr=lr)
-    pred = np.clip(net.predict(xt[okt]), 0, 1)
+    own = xt[okt] - np.stack([neutral[i] for i in te.identity[okt]])
+    pred = np.clip(net.predict(own), 0, 1)
+    pred_mean_ref = np.clip(net.predict(xt[okt] - mean_neutral), 0, 1)
     true = te.weights[okt]
     mae = np.abs(pred - true).mean(0)
     base = np.abs(true.mean(0) - true).mean(0)          # always guessing the mean
@@ -229,9 +264,11 @@ def train_regressor(out: str | Path = TRACKER_DIR, n_per_class: int = 400, n_tes
         "test": {"identities": list(ACTOR_IDS), "renders": int(len(xt)),
                  "tracked": int(okt.sum())},
         "mae": float(mae.mean()), "mae_guessing_the_mean": float(base.mean()),
+        "mae_against_the_mean_neutral": float(np.abs(pred_mean_ref - true).mean()),
         "mae_per_blendshape": {n: round(float(v), 4) for n, v in zip(ARKIT_52, mae,
                                                                      strict=True)},
         "mae_per_emotion": {k: round(v, 4) for k, v in per_emotion.items()},
+        "mean_neutral_features": [round(float(v), 6) for v in mean_neutral],
     }
     atomic_write_text(out / "arkit_regressor.json", json.dumps(metrics, indent=1) + "\n")
     return metrics
@@ -289,14 +326,15 @@ def register(frame: np.ndarray, points68: np.ndarray) -> tuple[np.ndarray, np.nd
 
 def tracked_take(frames: np.ndarray, fps: float, name: str = "",
                  tracker: FaceTracker | None = None, regressor: ArkitRegressor | None = None,
-                 progress: Callable | None = None):
+                 progress: Callable | None = None, reference: str = "first"):
     """A :class:`stimuli_gen.solutions.Take` from video frames of a real face: weights from
     the regressor, landmarks and classifier inputs registered to the mean frontal face.
     Returns (take, found per frame)."""
     from stimuli_gen.snapshots import classifier_input
     from stimuli_gen.solutions import Take
 
-    tracked = track_frames(frames, fps, tracker, regressor, progress=progress)
+    tracked = track_frames(frames, fps, tracker, regressor, progress=progress,
+                           reference=reference)
     mats = [registration(p) for p in tracked.landmarks]
     landmarks = np.stack([p @ m[:, :2].T + m[:, 2] for p, m in zip(tracked.landmarks, mats,
                                                                  strict=True)])

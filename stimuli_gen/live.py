@@ -2,7 +2,8 @@
 
 Frames are read as a stream at their own pace (a file is not read faster than it plays;
 when the pipeline falls behind, frames are dropped, and the rate reached is reported). Each
-frame goes: tracker (detect or follow, 468 points) → blendshape regressor (52 weights) →
+frame goes: tracker (detect or follow, 468 points) → blendshape regressor (52 weights,
+against the first frames with a face as the person's neutral: start neutral) →
 the chosen method → the character rendered. A side-by-side preview (the input with its
 landmarks | the character) with each stage's latency is served as MJPEG at
 ``http://127.0.0.1:PORT/`` (``/stats.json`` gives the numbers); ``record`` saves the
@@ -91,6 +92,7 @@ class LivePipeline:
         self.neutral = self.character.rig.vector({})
         self.controls = self.last_seen = self.neutral
         self.fps, self.frames_without_face = fps, 0
+        self.first_seen: list[np.ndarray] = []
 
     def _primary_to_character(self, primary: np.ndarray) -> np.ndarray:
         cid = self.character.id
@@ -102,7 +104,13 @@ class LivePipeline:
 
     def __call__(self, frame: np.ndarray) -> tuple[np.ndarray, dict[str, float], bool]:
         """(character image, {stage: ms}, a face was found)."""
-        from stimuli_gen.frontend import kept, register
+        from stimuli_gen.frontend import (
+            NEUTRAL_FRAMES,
+            face_features,
+            kept,
+            neutral_reference,
+            register,
+        )
         from stimuli_gen.snapshots import classifier_input
         from stimuli_gen.tracker import to68
 
@@ -112,7 +120,12 @@ class LivePipeline:
         t1 = time.perf_counter()
         ms["track"] = 1000 * (t1 - t0)
         if self.face is not None:
-            w = self.regressor(self.face.points)
+            # The first frames with a face are this person's neutral (start neutral).
+            feats = face_features(self.face.points)
+            if len(self.first_seen) < NEUTRAL_FRAMES:
+                self.first_seen.append(feats)
+            w = self.regressor.from_features(feats, neutral_reference(
+                np.stack(self.first_seen)))[0]
             t2 = time.perf_counter()
             if self.method == "blendshape":
                 primary, self.past = self.solver.step(w, self.past)

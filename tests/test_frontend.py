@@ -60,20 +60,39 @@ def test_a_real_face_is_found_and_its_points_are_in_place(tracker):
 
 
 def test_the_regressor_recovers_weights_on_actors_it_never_saw(tracker):
-    """Fresh renders of the four stimulus actors (training used other identities)."""
+    """Fresh renders of the four stimulus actors (training used other identities), read
+    against each actor's neutral face."""
     from stimuli_gen.characters import ACTOR_IDS
     from stimuli_gen.frontend import tracked_set
     from stimuli_gen.humans import hed_samples
 
     test = hed_samples(2, ACTOR_IDS, seed=999)
     feats, _ = tracked_set(test.identity, test.weights, test.head, workers=1)
+    neutral, _ = tracked_set(np.array(ACTOR_IDS), np.zeros((4, 52)), np.zeros((4, 3)),
+                             workers=1)
     ok = ~np.isnan(feats).any(1)
     assert ok.mean() > 0.9
+    ref = neutral[[ACTOR_IDS.index(a) for a in test.identity[ok]]]
     reg = ArkitRegressor()
-    pred = np.clip(reg.model(feats[ok].astype(np.float32)), 0, 1)
+    pred = np.stack([reg.from_features(f, r)[0] for f, r in zip(feats[ok], ref, strict=True)])
     mae = np.abs(pred - test.weights[ok]).mean()
     guess = np.abs(test.weights[ok].mean(0) - test.weights[ok]).mean()
     assert mae < 0.6 * guess, (mae, guess)
+    # Each actor's own neutral face reads as neutral.
+    for n in neutral:
+        assert reg.from_features(n, n).max() < 0.3
+
+
+def test_a_real_face_with_open_eyes_does_not_blink(tracker):
+    """Grace Hopper's eyes are open in every frame of the clip: read against the clip's
+    first frames, no blink; the camera's zoom, pan and roll make no expression."""
+    from stimuli_gen.arkit import ARKIT_52
+
+    tracked = track_frames(real_face_clip(20), 30.0, tracker=tracker)
+    blinks = tracked.weights[:, [ARKIT_52.index("eyeBlinkLeft"),
+                                 ARKIT_52.index("eyeBlinkRight")]]
+    assert blinks.max() < 0.5
+    assert tracked.weights.mean() < 0.1
 
 
 def test_dropped_faces_hold_then_fade_to_neutral():
