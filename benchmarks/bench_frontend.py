@@ -24,7 +24,6 @@ from timing import best_of  # noqa: E402
 
 from stimuli_gen.live import LivePipeline, run_live  # noqa: E402
 from stimuli_gen.samples import real_face_clip  # noqa: E402
-from stimuli_gen.tracker import to68  # noqa: E402
 
 CHARACTER = "tess"
 N_FRAMES = 96
@@ -52,16 +51,7 @@ def main() -> None:
         p.face = face
 
         def solve(p=p):
-            if p.method == "blendshape":
-                primary, p.past = p.solver.step(w, p.past)
-                return p._primary_to_character(primary)
-            if p.method == "baseline":
-                return p.solver.transform(w[None])[0]
-            from stimuli_gen.frontend import register
-            from stimuli_gen.snapshots import classifier_input
-            img, pts = register(frame, to68(face.points))
-            return p._primary_to_character(
-                p.solver.primary_controls(classifier_input(img)[None], pts[None])[0])
+            return p.solve(frame, w)
 
         t = best_of(solve, 20, warmup=True)
         paper = {"blendshape": "paper 9 ms", "baseline": "paper's Faceware 24 ms",

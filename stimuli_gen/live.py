@@ -102,17 +102,25 @@ class LivePipeline:
         y = self.models.session(f"adapt_{cid}")(primary[None])[0]
         return np.clip(y.astype(np.float64), rig.lower, rig.upper)
 
+    def solve(self, frame: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        """The character's controllers for one frame whose face is ``self.face`` and whose
+        estimated ARKit weights are ``weights``, by this pipeline's method."""
+        if self.method == "blendshape":
+            primary, self.past = self.solver.step(weights, self.past)
+            return self._primary_to_character(primary)
+        if self.method == "interpolation":
+            from stimuli_gen.frontend import register
+            from stimuli_gen.snapshots import classifier_input
+            from stimuli_gen.tracker import to68
+
+            img, pts = register(frame, to68(self.face.points))
+            primary = self.solver.primary_controls(classifier_input(img)[None], pts[None])
+            return self._primary_to_character(primary[0])
+        return self.solver.transform(weights[None])[0]
+
     def __call__(self, frame: np.ndarray) -> tuple[np.ndarray, dict[str, float], bool]:
         """(character image, {stage: ms}, a face was found)."""
-        from stimuli_gen.frontend import (
-            NEUTRAL_FRAMES,
-            face_features,
-            kept,
-            neutral_reference,
-            register,
-        )
-        from stimuli_gen.snapshots import classifier_input
-        from stimuli_gen.tracker import to68
+        from stimuli_gen.frontend import NEUTRAL_FRAMES, face_features, kept, neutral_reference
 
         ms = {}
         t0 = time.perf_counter()
@@ -127,15 +135,7 @@ class LivePipeline:
             w = self.regressor.from_features(feats, neutral_reference(
                 np.stack(self.first_seen)))[0]
             t2 = time.perf_counter()
-            if self.method == "blendshape":
-                primary, self.past = self.solver.step(w, self.past)
-                self.controls = self._primary_to_character(primary)
-            elif self.method == "interpolation":
-                img, pts = register(frame, to68(self.face.points))
-                primary = self.solver.primary_controls(classifier_input(img)[None], pts[None])
-                self.controls = self._primary_to_character(primary[0])
-            else:
-                self.controls = self.solver.transform(w[None])[0]
+            self.controls = self.solve(frame, w)
             t3 = time.perf_counter()
             ms["blendshapes"], ms["solution"] = 1000 * (t2 - t1), 1000 * (t3 - t2)
             self.last_seen, self.frames_without_face = self.controls, 0
@@ -292,7 +292,7 @@ def run_live(frames: Iterator[np.ndarray], fps: float, pipeline: LivePipeline,
         if port is not None else None
     if server is not None:
         log(f"preview at http://127.0.0.1:{server.server_address[1]}/")
-    writer, tmp = None, None
+    writer, tmp, failed = None, None, False
     sums = dict.fromkeys(STAGES, 0.0)
     try:
         start = time.monotonic()
@@ -319,12 +319,20 @@ def run_live(frames: Iterator[np.ndarray], fps: float, pipeline: LivePipeline,
             latest.put(view)
             if record is not None:
                 writer, tmp = _record(writer, tmp, record, view, fps)
+    except KeyboardInterrupt:
+        pass                                          # Ctrl-C: how a camera session ends
+    except BaseException:
+        failed = True
+        raise
     finally:
         stats.done = True
         latest.close()
         if writer is not None:
             writer.close()
-            Path(tmp).replace(record)
+            if failed:                                # no half-written recording
+                Path(tmp).unlink(missing_ok=True)
+            else:
+                Path(tmp).replace(record)
         if server is not None:
             server.shutdown()
             server.server_close()

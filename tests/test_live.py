@@ -110,3 +110,18 @@ def test_live_holds_a_lost_face_then_returns_to_neutral():
     assert np.allclose(shown[-1], pipe.neutral)                   # neutral after 0.75 s
     _, _, found = pipe(face[-1])                                   # found again
     assert found and not np.allclose(pipe.controls, pipe.neutral)
+
+
+def test_a_failed_live_run_leaves_no_recording(tmp_path):
+    from stimuli_gen.live import LivePipeline, run_live
+    from stimuli_gen.samples import real_face_clip
+
+    def frames():
+        yield from real_face_clip(3)
+        raise OSError("the camera went away")
+
+    record = tmp_path / "out.mp4"
+    with pytest.raises(OSError, match="camera went away"):
+        run_live(frames(), 24.0, LivePipeline("nova", "baseline", size=64), record=record,
+                 paced=False, log=lambda _: None)
+    assert list(tmp_path.iterdir()) == []
