@@ -14,10 +14,12 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from emostudy.errors import InputError
+
 __all__ = ["DesignError", "Design", "build_design", "as_factor_list"]
 
 
-class DesignError(ValueError):
+class DesignError(InputError):
     """The data do not fit the requested repeated-measures design."""
 
 
@@ -104,6 +106,29 @@ def build_design(
     """
     within = as_factor_list(within)
     between = as_factor_list(between)
+    df, values = _checked_columns(data, dv, subject, within, between)
+    coded = [_coded(df[f]) for f in within]
+    within_levels = tuple(lv for _, lv in coded)
+    for f, lv in zip(within, within_levels, strict=True):
+        if len(lv) < 2:
+            raise DesignError(f"within factor '{f}' needs at least 2 levels, has {list(lv)}")
+    subj_codes, subj_index = pd.factorize(df[subject], sort=False)
+    subjects = subj_index.tolist()  # plain Python values, readable in messages
+    Y, keep, dropped = _subject_by_cell(df, values, subject, within, coded, within_levels,
+                                        subj_codes, subjects, drop_incomplete, aggregate)
+    between_levels, between_cells, group = _between_groups(df, between, subj_codes,
+                                                           subjects, keep)
+    return Design(
+        dv=dv, subject=subject, within=within, between=between,
+        within_levels=within_levels, between_levels=between_levels,
+        subjects=tuple(subjects[i] for i in keep), Y=Y[keep], group=group.astype(np.int64),
+        between_cells=between_cells, dropped=dropped,
+    )
+
+
+def _checked_columns(data, dv: str, subject: str, within: tuple, between: tuple):
+    """The data (with a plain row index) and its numeric ``dv``, once every column is
+    there, distinct and filled."""
     if not isinstance(data, pd.DataFrame):
         raise DesignError(f"data must be a pandas DataFrame, got {type(data).__name__}")
     overlap = set(within) & set(between)
@@ -134,15 +159,12 @@ def build_design(
             f"column '{keys[j]}' is empty in row(s) {_rows(np.flatnonzero(na[:, j]))}")
     if not within and not between:
         raise DesignError("give at least one within or between factor")
+    return df, values
 
-    coded = [_coded(df[f]) for f in within]
-    within_levels = tuple(lv for _, lv in coded)
-    for f, lv in zip(within, within_levels, strict=True):
-        if len(lv) < 2:
-            raise DesignError(f"within factor '{f}' needs at least 2 levels, has {list(lv)}")
 
-    subj_codes, subj_index = pd.factorize(df[subject], sort=False)
-    subjects = subj_index.tolist()  # plain Python values, readable in messages
+def _subject_by_cell(df, values, subject: str, within: tuple, coded, within_levels,
+                     subj_codes, subjects: list, drop_incomplete: bool, aggregate: bool):
+    """Y (subjects × within cells), the complete subjects' rows, and those dropped."""
     n = len(subjects)
     if within:
         cell = np.ravel_multi_index([c for c, _ in coded], [len(lv) for lv in within_levels])
@@ -178,7 +200,12 @@ def build_design(
     keep = np.flatnonzero(complete)
     if len(keep) < 2:
         raise DesignError("fewer than 2 complete subjects")
+    return Y, keep, dropped
 
+
+def _between_groups(df, between: tuple, subj_codes, subjects: list, keep):
+    """The between factors' levels, their cells and each kept subject's cell."""
+    n = len(subjects)
     # Between factors: constant within each subject.
     group_vals = []
     between_levels = []
@@ -208,10 +235,4 @@ def build_design(
     if (sizes == 0).any():
         empty = [between_cells[g] for g in np.flatnonzero(sizes == 0)]
         raise DesignError(f"between cell(s) {empty} of {list(between)} have no subjects")
-
-    return Design(
-        dv=dv, subject=subject, within=within, between=between,
-        within_levels=within_levels, between_levels=between_levels,
-        subjects=tuple(subjects[i] for i in keep), Y=Y[keep], group=group.astype(np.int64),
-        between_cells=between_cells, dropped=dropped,
-    )
+    return between_levels, between_cells, group

@@ -140,7 +140,14 @@ def anova_from_design(
     unknown = [f for f in observed if f not in design.within + design.between]
     if unknown:
         raise ValueError(f"observed factor(s) {unknown} are not in the design")
+    rows, error_ss_total = _effect_rows(design, ss_type, include_intercept)
+    return _anova_table(rows, error_ss_total, observed, correction, alpha_sphericity)
 
+
+def _between_hypotheses(design: Design, ss_type: int):
+    """The error SSP matrix E (k × k, within the between-subject groups), one hypothesis
+    SSP matrix per between-subject term (type II or III), the terms, the between factors'
+    level counts and the error df."""
     Y, group, sizes = design.Y, design.group, design.group_sizes
     n, k = Y.shape
     n_groups = design.n_groups
@@ -173,7 +180,15 @@ def anova_from_design(
             relatives = [u for u, other in enumerate(terms)
                          if u != t and set(term) < set(other)]
             H.append(hyp(relatives + [t]) - hyp(relatives))
+    return E, H, terms, b_levels, df_e
 
+
+def _effect_rows(design: Design, ss_type: int, include_intercept: bool
+                 ) -> tuple[list[dict], float]:
+    """One row per effect (between term × within stratum): SS, df, the stratum's error SS
+    and its sphericity statistics; and the total error SS."""
+    E, H, terms, b_levels, df_e = _between_hypotheses(design, ss_type)
+    k = E.shape[0]
     w_levels = tuple(len(lv) for lv in design.within_levels)
     strata = [()] + [s for r in range(1, len(w_levels) + 1)
                      for s in itertools.combinations(range(len(w_levels)), r)]
@@ -204,7 +219,12 @@ def anova_from_design(
             ss = float(np.trace(M.T @ H[t] @ M))
             rows.append(dict(effect=":".join(names), between_idx=term, within_idx=stratum,
                              SS=ss, df1=df_t * d, df2=df_e * d, SS_error=ss_err, d=d, **sph))
+    return rows, error_ss_total
 
+
+def _anova_table(rows: list[dict], error_ss_total: float, observed: list[str],
+                 correction: str, alpha_sphericity: float) -> pd.DataFrame:
+    """F, p, effect sizes, Mauchly's verdict and the corrections, in ANOVA_COLUMNS order."""
     # Assemble columns as arrays (one DataFrame at the end: pandas per-column work dominated).
     col = {key: np.array([r.get(key, np.nan) for r in rows], dtype=float)
            for key in ("SS", "df1", "df2", "SS_error", "d", "gg", "hf", "lb", "W", "chi2",

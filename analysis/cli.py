@@ -8,33 +8,23 @@ import json
 import sys
 from pathlib import Path
 
-import pandas as pd
-from tqdm import tqdm
-
-from analysis._design import DesignError, build_design
-from analysis.anova import ANOVA_COLUMNS, CORRECTIONS, anova_from_design
-from analysis.plan import run_plan
-from analysis.report import effects_json, write_report
-from analysis.simulate import PAPER_EFFECTS, load_effects, simulate_raw
-from emostudy._io import atomic_write_text
 from emostudy.errors import UsageError
-from emostudy.protocol import load_protocol
-from emostudy.rawcsv import read_raw_csv, write_raw_csv
 
 __all__ = ["register"]
 
 
-def _progress(desc: str):
-    return lambda items: tqdm(items, desc=desc, unit="anova", file=sys.stderr,
-                              disable=None, leave=False)
-
-
 def analyze_file(raw_path: Path, protocol_path: Path, out: Path,
                  drop_incomplete: bool = False) -> Path:
+    from analysis.plan import run_plan
+    from analysis.report import write_report
+    from emostudy.progress import tqdm_progress
+    from emostudy.protocol import load_protocol
+    from emostudy.rawcsv import read_raw_csv
+
     protocol = load_protocol(protocol_path)
     raw = read_raw_csv(raw_path, protocol)
     results = run_plan(raw, protocol, drop_incomplete=drop_incomplete,
-                       progress=_progress("analysing"))
+                       progress=tqdm_progress())
     source = {"path": raw_path.name, "sha256": hashlib.sha256(raw_path.read_bytes()).hexdigest(),
               "rows": int(len(raw)), "participants": int(raw["participant_id"].nunique())}
     for res in results.anovas:
@@ -52,6 +42,16 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
 
 def cmd_anova(args: argparse.Namespace) -> int:
+    import pandas as pd
+
+    from analysis._design import DesignError, build_design
+    from analysis.anova import ANOVA_COLUMNS, CORRECTIONS, anova_from_design
+    from analysis.report import effects_json
+    from emostudy.atomic import atomic_write_text
+
+    if args.correction not in CORRECTIONS:
+        raise UsageError(f"--correction must be one of {', '.join(CORRECTIONS)}, "
+                         f"got {args.correction!r}")
     path = Path(args.data)
     try:
         data = pd.read_csv(path)
@@ -78,6 +78,10 @@ def cmd_anova(args: argparse.Namespace) -> int:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
+    from analysis.simulate import PAPER_EFFECTS, load_effects, simulate_raw
+    from emostudy.protocol import load_protocol
+    from emostudy.rawcsv import write_raw_csv
+
     protocol = load_protocol(args.protocol)
     try:
         effects = load_effects(args.effects) if args.effects else PAPER_EFFECTS
@@ -85,17 +89,16 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     raw = simulate_raw(protocol, n_participants=args.participants, seed=args.seed,
                        effects=effects)
-    write_raw_csv(raw, args.out)
+    write_raw_csv(raw, args.out, protocol)
     print(f"wrote {len(raw)} trials of {args.participants} participants to {args.out}")
     return 0
 
 
 def cmd_power(args: argparse.Namespace) -> int:
-    import sys
-
-    from tqdm import tqdm
-
     from analysis.power import effects_from_raw, power_analysis, write_power
+    from analysis.simulate import PAPER_EFFECTS, load_effects
+    from emostudy.progress import tqdm_progress
+    from emostudy.protocol import load_protocol
     from emostudy.rawcsv import read_raw_csv
 
     protocol = load_protocol(args.protocol)
@@ -108,8 +111,7 @@ def cmd_power(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     table = power_analysis(
         protocol, effects, args.n, sims=args.sims, seed=args.seed, workers=args.workers,
-        progress=lambda it, total: tqdm(it, total=total, desc="simulated studies",
-                                        file=sys.stderr))
+        progress=tqdm_progress(leave=True))
     write_power(table, args.out)
     main = table[table["test"] == "method"]
     wide = main.pivot_table(index=["analysis", "measure", "split"], columns="n",
@@ -137,7 +139,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--subject", required=True)
     p.add_argument("--within", nargs="+", default=[])
     p.add_argument("--between", nargs="+", default=[])
-    p.add_argument("--correction", choices=CORRECTIONS, default="auto")
+    p.add_argument("--correction", default="auto", metavar="{auto,gg,hf,none}",
+                   help="sphericity correction (default: auto, by Mauchly's test)")
     p.add_argument("--ss-type", type=int, choices=(2, 3), default=3)
     p.add_argument("--drop-incomplete", action="store_true")
     p.add_argument("--json", help="write the effects as JSON here")

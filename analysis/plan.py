@@ -4,7 +4,6 @@ check, descriptive and confusion matrix the report shows, as tidy tables."""
 from __future__ import annotations
 
 import itertools
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import pandas as pd
@@ -15,6 +14,7 @@ from analysis.assumptions import outliers_by_cell, shapiro_by_cell
 from analysis.confusion import confusion_matrix
 from analysis.measures import cell_means, trial_scores
 from analysis.posthoc import pairwise_from_design
+from emostudy.progress import Progress, track
 from emostudy.protocol import RESPONSES, Protocol
 
 __all__ = ["AnovaResult", "StudyResults", "run_plan"]
@@ -63,7 +63,7 @@ def _jobs(protocol: Protocol):
 
 
 def run_plan(raw: pd.DataFrame, protocol: Protocol, drop_incomplete: bool = False,
-             progress: Callable | None = None, checks: bool = True) -> StudyResults:
+             progress: Progress | None = None, checks: bool = True) -> StudyResults:
     """All analyses of ``protocol.analysis`` on validated raw trials (see emostudy.rawcsv).
 
     ``checks=False`` skips the assumption checks (Shapiro–Wilk, outliers), for the
@@ -74,7 +74,7 @@ def run_plan(raw: pd.DataFrame, protocol: Protocol, drop_incomplete: bool = Fals
     results = StudyResults(protocol=protocol, scores=scores)
     kind_by = protocol.stimulus_kind_by
     jobs = list(_jobs(protocol))
-    for spec, measure, split in (progress(jobs) if progress else jobs):
+    for spec, measure, split in track(jobs, progress, "analysing"):
         part = scores
         for f, level in split.items():
             part = part[part[f] == level]

@@ -16,7 +16,7 @@ targets; the variance components keep their defaults, which the docs state).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
@@ -24,11 +24,10 @@ import numpy as np
 import pandas as pd
 
 from analysis.simulate import SimulationEffects, simulate_raw
+from emostudy.progress import Progress
 from emostudy.protocol import Protocol
 
 __all__ = ["power_analysis", "effects_from_raw", "figure_power"]
-
-_WORKER: dict = {}
 
 
 def effects_from_raw(raw: pd.DataFrame, protocol: Protocol,
@@ -77,7 +76,7 @@ def _p_values(job: tuple) -> list[dict]:
 
 def power_analysis(protocol: Protocol, effects: SimulationEffects, ns: Sequence[int],
                    sims: int = 500, seed: int = 0, workers: int | None = None,
-                   progress: Callable | None = None) -> pd.DataFrame:
+                   progress: Progress | None = None) -> pd.DataFrame:
     """Power of every test of the plan at each n: one row per n × analysis × measure ×
     split × test, with ``power`` and its Monte Carlo SE."""
     from emostudy.parallel import run_jobs
@@ -86,7 +85,7 @@ def power_analysis(protocol: Protocol, effects: SimulationEffects, ns: Sequence[
         raise ValueError("need sims >= 1 and sample sizes >= 2")
     jobs = [(protocol, effects, int(n), seed * 1_000_003 + k * 7919 + int(n))
             for n in ns for k in range(sims)]
-    results = run_jobs(_p_values, jobs, workers, progress)
+    results = run_jobs(_p_values, jobs, workers, progress, "simulated studies")
     rows = []
     for (_, _, n, _), tests in zip(jobs, results, strict=True):
         for t in tests:
@@ -134,7 +133,7 @@ def figure_power(table: pd.DataFrame, tests: Sequence[str] = ("method",),
 def write_power(table: pd.DataFrame, out: str | Path) -> Path:
     """``out/power.csv`` and ``out/power.png|svg`` (the folder replaced whole)."""
     from analysis.figures import save_figure
-    from emostudy._io import atomic_directory
+    from emostudy.atomic import atomic_directory
 
     out = Path(out)
     with atomic_directory(out) as tmp:

@@ -16,7 +16,7 @@ from analysis.apa import apa_f, fmt_num, fmt_p
 from analysis.figures import figure_confusion, figure_means, save_figure
 from analysis.plan import AnovaResult, StudyResults
 from emostudy import __version__
-from emostudy._io import atomic_directory
+from emostudy.atomic import atomic_directory
 
 __all__ = ["write_report", "effects_json", "to_jsonable"]
 
@@ -145,86 +145,14 @@ def _glmm_section(results: StudyResults, tmp: Path) -> str:
 
 def write_report(results: StudyResults, out_dir: str | Path, source: dict) -> Path:
     """Write the report folder for ``results``; ``source`` describes the input (path, sha256)."""
-    protocol = results.protocol
-    plan = protocol.analysis
-    kind_by = protocol.stimulus_kind_by
     out_dir = Path(out_dir)
     with atomic_directory(out_dir) as tmp:
         (tmp / "tables").mkdir()
         (tmp / "figures").mkdir()
-        measure_labels = {k: m.label for k, m in plan.measures.items()}
-        limits = {k: (0.0, 1.0) if m.kind == "match" else
-                  (protocol.question(m.column).min, protocol.question(m.column).max)
-                  for k, m in plan.measures.items()}
-        method_labels = {lv: protocol.factors["method"].labels.get(lv, {}).get("en", lv)
-                         for lv in protocol.levels("method")} | {"human": "Human"}
-        fig4 = figure_means(results.figure_summary, measure_labels,
-                            panels=protocol.levels(kind_by),
-                            x_levels=protocol.levels(plan.figure_x),
-                            hue_levels=protocol.levels(plan.figure_hue),
-                            hue_labels=method_labels, limits=limits, panel_factor=kind_by,
-                            x=plan.figure_x, hue=plan.figure_hue)
-        save_figure(fig4, tmp / "figures" / "figure4_means")
-        conf_cols = ["human", *protocol.levels("method")]
-        fig5 = figure_confusion(results.confusion, rows=protocol.levels(kind_by),
-                                cols=conf_cols, col_labels=method_labels)
-        save_figure(fig5, tmp / "figures" / "figure5_confusion")
-
-        results.descriptives.to_csv(tmp / "tables" / "descriptives.csv", index=False)
-        results.figure_summary.to_csv(tmp / "tables" / "figure4_means.csv", index=False)
-        conf_rows = []
-        for key, m in results.confusion.items():
-            long = m.reset_index().melt(id_vars="intended", var_name="perceived",
-                                        value_name="percent")
-            for f, v in zip(plan.confusion_by, key, strict=True):
-                long[f] = v
-            conf_rows.append(long)
-        pd.concat(conf_rows).to_csv(tmp / "tables" / "confusion.csv", index=False)
-
-        analyses_json, sections = [], []
-        for i, res in enumerate(results.anovas):
-            stem = f"{i + 1:02d}_{res.spec_id}_{res.measure}" + "".join(
-                f"_{v}" for v in res.split.values())
-            res.table.to_csv(tmp / "tables" / f"{stem}_anova.csv", index=False)
-            if not res.posthoc.empty:
-                res.posthoc.to_csv(tmp / "tables" / f"{stem}_posthoc.csv", index=False)
-            res.shapiro.to_csv(tmp / "tables" / f"{stem}_shapiro.csv", index=False)
-            res.outliers.to_csv(tmp / "tables" / f"{stem}_outliers.csv", index=False)
-            analyses_json.append(to_jsonable({
-                "id": res.spec_id, "title": res.title, "measure": res.measure,
-                "split": res.split, "within": list(res.within), "between": list(res.between),
-                "n_subjects": res.n_subjects, "dropped": list(res.dropped),
-                "effects": effects_json(res.table),
-                "posthoc": res.posthoc.to_dict("records") if not res.posthoc.empty else [],
-                "shapiro_cells_below_alpha": int((res.shapiro["p"] < plan.alpha).sum()),
-                "cells": len(res.shapiro),
-                "outliers": int(len(res.outliers)),
-                "extreme_outliers": int(res.outliers["is_extreme"].sum())
-                if len(res.outliers) else 0}))
-            shown = res.table[["effect", "df1", "df2", "F", "p", "np2", "ges", "sphericity",
-                               "mauchly_W", "mauchly_p", "eps_gg", "eps_hf", "correction",
-                               "p_corrected"]].copy()
-            shown.insert(1, "APA", [apa_f(r) for r in res.table.to_dict("records")])
-            n_sw = int((res.shapiro["p"] < plan.alpha).sum())
-            split_txt = (" — " + html.escape(", ".join(map(str, res.split.values())))
-                         if res.split else "")
-            dropped_txt = (f"; dropped (incomplete): {html.escape(str(list(res.dropped)))}"
-                           if res.dropped else "")
-            sections.append(
-                f"<h3>{html.escape(res.title)} — {html.escape(measure_labels[res.measure])}"
-                f"{split_txt}"
-                f"</h3><p class='apa'>{_sentences(res, plan.alpha)}</p>"
-                f"{_table_html(shown)}"
-                + (_table_html(res.posthoc[["A", "B", "mean_diff", "SE", "t", "df", "p_unc",
-                                            "p_adj", "ci_low", "ci_high"]])
-                   if not res.posthoc.empty else "")
-                + f"<p class='note'>n = {res.n_subjects} participants"
-                f"{dropped_txt}."
-                f" Shapiro–Wilk p &lt; {fmt_num(plan.alpha)} in {n_sw} of {len(res.shapiro)} cells;"
-                f" {len(res.outliers)} boxplot outliers"
-                f" ({int(res.outliers['is_extreme'].sum()) if len(res.outliers) else 0} extreme)."
-                f" * = Greenhouse–Geisser corrected (Mauchly p &lt; .05 or not testable).</p>")
-
+        _figures(results, tmp)
+        _tables(results, tmp)
+        analyses_json, sections = _anova_sections(results, tmp)
+        protocol, plan = results.protocol, results.protocol.analysis
         report = {"schema": "emostudy.analysis/1", "emostudy_version": __version__,
                   "protocol": {"id": protocol.id, "version": protocol.version},
                   "input": source, "correction": plan.correction, "ss_type": plan.ss_type,
@@ -232,13 +160,117 @@ def write_report(results: StudyResults, out_dir: str | Path, source: dict) -> Pa
                   "descriptives": to_jsonable(results.descriptives.to_dict("records"))}
         (tmp / "anova.json").write_text(json.dumps(report, indent=1, ensure_ascii=False) + "\n",
                                         encoding="utf-8")
+        page = _page(results, source, sections, _paper_section(results, tmp),
+                     _glmm_section(results, tmp), tmp)
+        (tmp / "index.html").write_text(page, encoding="utf-8")
+    return out_dir / "index.html"
 
-        comparison = _paper_section(results, tmp)
-        glmm = _glmm_section(results, tmp)
-        desc = results.descriptives
-        wide = desc.pivot_table(index=[kind_by, "method"], columns="measure", values="mean",
-                                observed=True).reset_index()
-        page = f"""<!doctype html><html lang="en"><head><meta charset="utf-8">
+
+def _labels(protocol):
+    """(measure labels, each measure's axis limits, method labels) for the figures."""
+    plan = protocol.analysis
+    measure_labels = {k: m.label for k, m in plan.measures.items()}
+    limits = {k: (0.0, 1.0) if m.kind == "match" else
+              (protocol.question(m.column).min, protocol.question(m.column).max)
+              for k, m in plan.measures.items()}
+    method_labels = {lv: protocol.factors["method"].labels.get(lv, {}).get("en", lv)
+                     for lv in protocol.levels("method")} | {"human": "Human"}
+    return measure_labels, limits, method_labels
+
+
+def _figures(results: StudyResults, tmp: Path) -> None:
+    """Figures 4 (means ± SD) and 5 (confusion matrices), PNG and SVG."""
+    protocol = results.protocol
+    plan, kind_by = protocol.analysis, protocol.stimulus_kind_by
+    measure_labels, limits, method_labels = _labels(protocol)
+    fig4 = figure_means(results.figure_summary, measure_labels,
+                        panels=protocol.levels(kind_by),
+                        x_levels=protocol.levels(plan.figure_x),
+                        hue_levels=protocol.levels(plan.figure_hue),
+                        hue_labels=method_labels, limits=limits, panel_factor=kind_by,
+                        x=plan.figure_x, hue=plan.figure_hue)
+    save_figure(fig4, tmp / "figures" / "figure4_means")
+    conf_cols = ["human", *protocol.levels("method")]
+    fig5 = figure_confusion(results.confusion, rows=protocol.levels(kind_by),
+                            cols=conf_cols, col_labels=method_labels)
+    save_figure(fig5, tmp / "figures" / "figure5_confusion")
+
+
+def _tables(results: StudyResults, tmp: Path) -> None:
+    """The descriptives, Figure 4's means and the confusion matrices as CSV."""
+    results.descriptives.to_csv(tmp / "tables" / "descriptives.csv", index=False)
+    results.figure_summary.to_csv(tmp / "tables" / "figure4_means.csv", index=False)
+    conf_rows = []
+    for key, m in results.confusion.items():
+        long = m.reset_index().melt(id_vars="intended", var_name="perceived",
+                                    value_name="percent")
+        for f, v in zip(results.protocol.analysis.confusion_by, key, strict=True):
+            long[f] = v
+        conf_rows.append(long)
+    pd.concat(conf_rows).to_csv(tmp / "tables" / "confusion.csv", index=False)
+
+
+def _anova_sections(results: StudyResults, tmp: Path) -> tuple[list[dict], list[str]]:
+    """Each ANOVA's tables (CSV), its JSON record and its HTML section."""
+    plan = results.protocol.analysis
+    measure_labels = _labels(results.protocol)[0]
+    analyses_json, sections = [], []
+    for i, res in enumerate(results.anovas):
+        stem = f"{i + 1:02d}_{res.spec_id}_{res.measure}" + "".join(
+            f"_{v}" for v in res.split.values())
+        res.table.to_csv(tmp / "tables" / f"{stem}_anova.csv", index=False)
+        if not res.posthoc.empty:
+            res.posthoc.to_csv(tmp / "tables" / f"{stem}_posthoc.csv", index=False)
+        res.shapiro.to_csv(tmp / "tables" / f"{stem}_shapiro.csv", index=False)
+        res.outliers.to_csv(tmp / "tables" / f"{stem}_outliers.csv", index=False)
+        analyses_json.append(to_jsonable({
+            "id": res.spec_id, "title": res.title, "measure": res.measure,
+            "split": res.split, "within": list(res.within), "between": list(res.between),
+            "n_subjects": res.n_subjects, "dropped": list(res.dropped),
+            "effects": effects_json(res.table),
+            "posthoc": res.posthoc.to_dict("records") if not res.posthoc.empty else [],
+            "shapiro_cells_below_alpha": int((res.shapiro["p"] < plan.alpha).sum()),
+            "cells": len(res.shapiro),
+            "outliers": int(len(res.outliers)),
+            "extreme_outliers": int(res.outliers["is_extreme"].sum())
+            if len(res.outliers) else 0}))
+        sections.append(_anova_html(res, plan.alpha, measure_labels[res.measure]))
+    return analyses_json, sections
+
+
+def _anova_html(res, alpha: float, measure_label: str) -> str:
+    shown = res.table[["effect", "df1", "df2", "F", "p", "np2", "ges", "sphericity",
+                       "mauchly_W", "mauchly_p", "eps_gg", "eps_hf", "correction",
+                       "p_corrected"]].copy()
+    shown.insert(1, "APA", [apa_f(r) for r in res.table.to_dict("records")])
+    n_sw = int((res.shapiro["p"] < alpha).sum())
+    split_txt = (" — " + html.escape(", ".join(map(str, res.split.values())))
+                 if res.split else "")
+    dropped_txt = (f"; dropped (incomplete): {html.escape(str(list(res.dropped)))}"
+                   if res.dropped else "")
+    return (
+        f"<h3>{html.escape(res.title)} — {html.escape(measure_label)}"
+        f"{split_txt}"
+        f"</h3><p class='apa'>{_sentences(res, alpha)}</p>"
+        f"{_table_html(shown)}"
+        + (_table_html(res.posthoc[["A", "B", "mean_diff", "SE", "t", "df", "p_unc",
+                                    "p_adj", "ci_low", "ci_high"]])
+           if not res.posthoc.empty else "")
+        + f"<p class='note'>n = {res.n_subjects} participants"
+        f"{dropped_txt}."
+        f" Shapiro–Wilk p &lt; {fmt_num(alpha)} in {n_sw} of {len(res.shapiro)} cells;"
+        f" {len(res.outliers)} boxplot outliers"
+        f" ({int(res.outliers['is_extreme'].sum()) if len(res.outliers) else 0} extreme)."
+        f" * = Greenhouse–Geisser corrected (Mauchly p &lt; .05 or not testable).</p>")
+
+
+def _page(results: StudyResults, source: dict, sections: list[str], comparison: str,
+          glmm: str, tmp: Path) -> str:
+    protocol = results.protocol
+    wide = results.descriptives.pivot_table(index=[protocol.stimulus_kind_by, "method"],
+                                            columns="measure", values="mean",
+                                            observed=True).reset_index()
+    return f"""<!doctype html><html lang="en"><head><meta charset="utf-8">
 <title>emostudy report — {html.escape(protocol.id)}</title><style>{CSS}</style></head><body>
 <h1>{html.escape(protocol.title)}</h1>
 <p class="note">Protocol {html.escape(protocol.id)} v{html.escape(protocol.version)} ·
@@ -256,5 +288,3 @@ them unrounded.</p>
 {glmm}
 </body></html>
 """
-        (tmp / "index.html").write_text(page, encoding="utf-8")
-    return out_dir / "index.html"

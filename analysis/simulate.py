@@ -173,14 +173,15 @@ def simulate_raw(
             rt = float(np.round(rng.lognormal(np.log(3500), 0.35), 1))
             presented = clock
             clock = clock + dt.timedelta(milliseconds=rt + 1500)
-            rows.append(dict(
-                participant_id=pid, media=media, trial_index=index, practice=index == 0,
+            rows.append({
+                "participant_id": pid, protocol.stimulus_kind_by: media, **dict(
+                trial_index=index, practice=index == 0,
                 stimulus_id=t.stimulus_id, character=t.character, role=t.role,
                 method=t.method, emotion=t.emotion, response_expression=response,
                 intensity=ratings["intensity"], appeal=ratings["appeal"], rt_ms=rt,
                 presented_at=presented.isoformat(timespec="milliseconds"),
                 answered_at=clock.isoformat(timespec="milliseconds"),
                 protocol_id=protocol.id, protocol_version=protocol.version,
-                actor=t.actor, kind=t.kind))
+                actor=t.actor, kind=t.kind)})
             clock += dt.timedelta(milliseconds=500)
     return pd.DataFrame(rows)

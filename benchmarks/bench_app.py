@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from emostudy.protocol import load_protocol  # noqa: E402
-from stimuli_gen.cards import build_cards  # noqa: E402
+from stimuli_gen.render.cards import build_cards  # noqa: E402
 from study_app.bots import run_bots  # noqa: E402
 from study_app.server import ServerProcess  # noqa: E402
 

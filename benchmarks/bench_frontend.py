@@ -22,8 +22,8 @@ sys.path.insert(0, str(ROOT))
 
 from timing import best_of  # noqa: E402
 
-from stimuli_gen.live import LivePipeline, run_live  # noqa: E402
-from stimuli_gen.samples import real_face_clip  # noqa: E402
+from stimuli_gen.frontend.live import LivePipeline, run_live  # noqa: E402
+from stimuli_gen.frontend.samples import real_face_clip  # noqa: E402
 
 CHARACTER = "tess"
 N_FRAMES = 96
@@ -59,7 +59,7 @@ def main() -> None:
         print(f"solution, {method:13s} ({CHARACTER}): {1000 * t:6.2f} ms  ({paper})")
     controls = pipe.controls
     for size in (384, 512):
-        from stimuli_gen.render import Renderer
+        from stimuli_gen.render.renderer import Renderer
         r = Renderer(size, samples=0)
         t = best_of(lambda r=r: pipe.character.render(r, controls), 20, warmup=True)
         print(f"render {size}²:                          {1000 * t:6.2f} ms")

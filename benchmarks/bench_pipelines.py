@@ -24,13 +24,13 @@ sys.path.insert(0, str(ROOT))
 from timing import best_of  # noqa: E402
 
 from emostudy.protocol import load_protocol  # noqa: E402
-from stimuli_gen.arkit import BlendshapeTrack  # noqa: E402
-from stimuli_gen.build import build_stimuli  # noqa: E402
-from stimuli_gen.performance import generate  # noqa: E402
-from stimuli_gen.recordings import render_performance  # noqa: E402
-from stimuli_gen.render import Renderer  # noqa: E402
-from stimuli_gen.snapshots import classifier_input  # noqa: E402
-from stimuli_gen.solutions import Baseline, Blendshape, Interpolation, Models  # noqa: E402
+from stimuli_gen.build.builder import build_stimuli  # noqa: E402
+from stimuli_gen.humans.arkit import BlendshapeTrack  # noqa: E402
+from stimuli_gen.humans.performance import generate  # noqa: E402
+from stimuli_gen.humans.recordings import render_performance  # noqa: E402
+from stimuli_gen.methods import Frame, Models, Take, make_method  # noqa: E402
+from stimuli_gen.render.renderer import Renderer  # noqa: E402
+from stimuli_gen.render.snapshots import classifier_input  # noqa: E402
 
 
 def main() -> None:
@@ -41,15 +41,21 @@ def main() -> None:
     perf = generate("02", "happiness")
     w24 = BlendshapeTrack(perf.weights, perf.fps).resample(24).weights
     n = len(w24)
-    bs = Blendshape(models)
-    t_bs = best_of(lambda: models.adapt(bs.primary_controls(w24)), 7, warmup=True)
-    t_step = best_of(lambda: models.adapt(bs.primary_controls_stepwise(w24)), 3, warmup=True)
+    bs = make_method("blendshape", models)
+    take24 = Take(w24, np.zeros((n, 68, 2)), lambda i: None, 24.0)
+
+    def stepwise() -> None:
+        bs.start()
+        for w in w24:
+            bs.step(Frame(w))
+
+    t_bs = best_of(lambda: bs.run(take24), 7, warmup=True)
+    t_step = best_of(stepwise, 3, warmup=True)
     print(f"Blendshape, 4 characters: {1000 * t_bs / n:.4f} ms per frame (one Scan call per "
           f"clip of {n} frames; target <= 0.05 ms; paper 9 ms)")
-    print(f"  frame-by-frame calls instead: {1000 * t_step / n:.4f} ms per frame "
+    print(f"  step() per frame instead (as live): {1000 * t_step / n:.4f} ms per frame "
           f"(Scan is {t_step / t_bs:.1f}x faster)")
-    base = Baseline(chars)
-    from stimuli_gen.solutions import Take
+    base = make_method("baseline", models, chars)
     take = Take(perf.weights, np.zeros((len(perf.weights), 68, 2)), lambda i: None, perf.fps)
     t_base = best_of(lambda: base.run(take), 7, warmup=True)
     print(f"Baseline (correspondence map), 4 characters: {1000 * t_base / n:.4f} ms per frame "
@@ -58,11 +64,10 @@ def main() -> None:
     frames, points = render_performance(
         type(perf)(**{**perf.__dict__, "weights": perf.weights[:12], "head": perf.head[:12]}),
         Renderer(512, samples=0))
-    interp = Interpolation(models)
+    interp = make_method("interpolation", models, chars)
 
     def one_keyframe(k: int = 6) -> None:
-        grey = classifier_input(frames[k])[None]
-        models.adapt(interp.primary_controls(grey, points[k:k + 1]))
+        interp.step(Frame(w24[k], points[k], classifier_input(frames[k])))
 
     t_key = best_of(one_keyframe, 20, warmup=True)
     print(f"Interpolation, image -> 4 characters: {1000 * t_key:.2f} ms per keyframe = "

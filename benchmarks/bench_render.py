@@ -20,12 +20,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from stimuli_gen.assets_io import actor, character  # noqa: E402
-from stimuli_gen.mesh import vertex_normals  # noqa: E402
-from stimuli_gen.performance import generate  # noqa: E402
-from stimuli_gen.recordings import render_performance  # noqa: E402
-from stimuli_gen.render import Renderer  # noqa: E402
-from stimuli_gen.video import encode_mp4  # noqa: E402
+from stimuli_gen.characters.assets_io import actor, character  # noqa: E402
+from stimuli_gen.characters.mesh import vertex_normals  # noqa: E402
+from stimuli_gen.humans.performance import generate  # noqa: E402
+from stimuli_gen.humans.recordings import render_performance  # noqa: E402
+from stimuli_gen.render.renderer import Renderer  # noqa: E402
+from stimuli_gen.render.video import encode_mp4  # noqa: E402
 
 CLIP_FRAMES_24 = int(3.5 * 24)
 

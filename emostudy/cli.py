@@ -1,4 +1,8 @@
-"""The ``emostudy`` command. Each part adds its subcommands from its own ``cli`` module."""
+"""The ``emostudy`` command. Each part adds its subcommands from its own ``cli`` module.
+
+The parts' ``cli`` modules import only the standard library at import time; a command
+imports what it needs when it runs, so ``emostudy --help`` stays fast.
+"""
 
 from __future__ import annotations
 
@@ -6,27 +10,17 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from analysis import cli as analysis_cli
-from analysis._design import DesignError
-from emostudy import __version__, demo
-from emostudy.errors import UsageError
-from emostudy.manifest import ManifestError
-from emostudy.protocol import ProtocolError
-from emostudy.rawcsv import RawCsvError
-from stimuli_gen import cli as stimuli_cli
-from stimuli_gen.arkit import BlendshapeFileError
-from stimuli_gen.build import RecordingError
-from stimuli_gen.ravdess import RavdessNameError
-from study_app import cli as app_cli
-from study_app.db import DatabaseMismatch
-
-# Errors that mean "your input is wrong": exit 2 with the message, no traceback.
-INPUT_ERRORS = (ProtocolError, RawCsvError, ManifestError, DesignError, FileNotFoundError,
-                DatabaseMismatch, BlendshapeFileError, RecordingError, RavdessNameError)
+from emostudy import __version__
+from emostudy.errors import InputError
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="emostudy", description=__doc__)
+    from analysis import cli as analysis_cli
+    from emostudy import demo
+    from stimuli_gen import cli as stimuli_cli
+    from study_app import cli as app_cli
+
+    parser = argparse.ArgumentParser(prog="emostudy", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"emostudy {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     analysis_cli.register(sub)
@@ -41,7 +35,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (*INPUT_ERRORS, UsageError) as exc:
+    except (InputError, FileNotFoundError) as exc:
+        # "your input is wrong": one line, exit 2; anything else is a bug and keeps its trace
         print(f"emostudy {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

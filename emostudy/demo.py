@@ -20,27 +20,24 @@ import shutil
 import sys
 from pathlib import Path
 
-from emostudy._io import atomic_write_text
-from emostudy.manifest import ManifestError, load_manifest, missing_for_protocol
-from emostudy.protocol import load_protocol
-
 __all__ = ["register", "run_demo"]
 
 
 def _stimuli(protocol, folder: Path, kind: str, settings=None) -> Path:
+    from emostudy.manifest import ManifestError, load_manifest, missing_for_protocol
     if kind == "build":
-        from stimuli_gen.build import BuildSettings, build_stimuli
-        from stimuli_gen.cli import _tqdm_progress
+        from emostudy.progress import tqdm_progress
+        from stimuli_gen.build.builder import BuildSettings, build_stimuli
 
         print(f"[1/5] stimuli: building {folder} (or reusing it when its inputs are unchanged)")
         out, _ = build_stimuli(protocol, folder, settings=settings or BuildSettings(),
-                               progress=_tqdm_progress(), log=lambda m: print(f"      {m}"))
+                               progress=tqdm_progress(), log=lambda m: print(f"      {m}"))
         return out
-    from stimuli_gen.cards import build_cards
+    from stimuli_gen.render.cards import build_cards
 
     try:
         manifest = load_manifest(folder)
-        if manifest.generator.name == "emostudy.stimuli_gen.cards" and \
+        if manifest.generator.name == "emostudy.stimuli_gen.render.cards" and \
                 not missing_for_protocol(manifest, protocol):
             print(f"[1/5] stimuli: reusing the test cards in {folder}")
             return folder
@@ -54,6 +51,9 @@ def run_demo(protocol_path: Path, out: Path, participants: int = 24, seed: int =
              stimuli_kind: str = "build", build_settings=None) -> Path:
     from analysis.cli import analyze_file
     from analysis.simulate import simulate_raw
+    from emostudy.atomic import atomic_write_text
+    from emostudy.progress import tqdm_progress
+    from emostudy.protocol import load_protocol
     from emostudy.rawcsv import write_raw_csv
     from study_app import db
     from study_app.bots import run_bots
@@ -79,7 +79,8 @@ def run_demo(protocol_path: Path, out: Path, participants: int = 24, seed: int =
         if stimuli_kind == "build":
             from study_app.bots import load_policy
             policy = load_policy("perceiving", seed)
-        results = run_bots(srv.url, participants, seed=seed, policy=policy, progress=True,
+        results = run_bots(srv.url, participants, seed=seed, policy=policy,
+                           progress=tqdm_progress(leave=True),
                            concurrency=4)
     failed = [r for r in results if r.error]
     if failed:
@@ -95,7 +96,7 @@ def run_demo(protocol_path: Path, out: Path, participants: int = 24, seed: int =
     sim = out / "simulated"
     sim.mkdir(exist_ok=True)
     sim_raw = write_raw_csv(simulate_raw(protocol, n_participants=participants, seed=seed),
-                            sim / "raw.csv")
+                            sim / "raw.csv", protocol)
     sim_index = analyze_file(sim_raw, protocol_path, sim / "report")
     print(f"      report of a simulated study with the paper's effects: {sim_index.resolve()}")
     return index

@@ -13,7 +13,9 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from emostudy._io import atomic_write_text
+from emostudy.atomic import atomic_write_text
+from emostudy.errors import InputError
+from emostudy.vocabulary import EMOTIONS, MEDIA_KINDS, METHODS, ROLES
 
 __all__ = [
     "MANIFEST_SCHEMA", "ManifestError", "Manifest", "StimulusEntry", "Generator",
@@ -24,7 +26,7 @@ __all__ = [
 MANIFEST_SCHEMA = "emostudy.stimulus-manifest/1"
 
 
-class ManifestError(ValueError):
+class ManifestError(InputError):
     """A stimulus manifest that does not follow the contract."""
 
 
@@ -51,11 +53,11 @@ class Generator(BaseModel):
 class StimulusEntry(BaseModel):
     model_config = ConfigDict(frozen=True, extra="allow")
     id: str
-    kind: Literal["image", "video"]
-    role: Literal["human", "primary", "secondary"]
+    kind: Literal[MEDIA_KINDS]
+    role: Literal[ROLES]
     character: str
-    method: Literal["human", "baseline", "interpolation", "blendshape"]
-    emotion: Literal["neutral", "anger", "sadness", "fear", "disgust", "happiness", "surprise"]
+    method: Literal[METHODS]
+    emotion: Literal[EMOTIONS]
     actor: str = Field(pattern=r"^[0-9]{2}$")
     path: str
     sha256: str = Field(pattern=r"^[0-9a-f]{64}$")

@@ -10,13 +10,15 @@ scheduling.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
 from multiprocessing import get_context
 from typing import Any
 
-__all__ = ["default_workers", "run_jobs", "labelled", "worker_pool"]
+from emostudy.progress import Progress, track
+
+__all__ = ["default_workers", "run_jobs", "worker_pool"]
 
 
 def default_workers() -> int:
@@ -41,16 +43,14 @@ class _Pool:
         self._pool: ProcessPoolExecutor | None = None
 
     def run(self, fn: Callable[[Any], Any], jobs: Sequence[Any],
-            progress: Callable[[Iterable, int], Iterable] | None = None) -> list[Any]:
+            progress: Progress | None = None, desc: str = "jobs") -> list[Any]:
         if self.workers <= 1 or len(jobs) <= 1:
-            stream = (fn(job) for job in jobs)
-            return list(progress(stream, len(jobs)) if progress else stream)
+            return list(track((fn(job) for job in jobs), progress, desc, len(jobs)))
         if self._pool is None:
             self._pool = ProcessPoolExecutor(max_workers=self.workers,
                                              mp_context=get_context("spawn"),
                                              initializer=_init_worker)
-        stream = self._pool.map(fn, jobs)
-        return list(progress(stream, len(jobs)) if progress else stream)
+        return list(track(self._pool.map(fn, jobs), progress, desc, len(jobs)))
 
     def close(self) -> None:
         if self._pool is not None:
@@ -70,19 +70,12 @@ def worker_pool(workers: int | None = None) -> Iterator[_Pool]:
 
 
 def run_jobs(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int | None = None,
-             progress: Callable[[Iterable, int], Iterable] | None = None) -> list[Any]:
+             progress: Progress | None = None, desc: str = "jobs") -> list[Any]:
     """``[fn(job) for job in jobs]``, spread over ``workers`` processes (in order).
 
     ``fn`` must be a module-level function. With one worker, or one job, it runs here.
-    ``progress(stream, total)`` wraps the stream of finished jobs (e.g. a tqdm bar).
+    ``progress`` (:mod:`emostudy.progress`) shows the finished jobs as ``desc``.
     """
     workers = default_workers() if workers is None else workers
     with worker_pool(min(workers, max(1, len(jobs)))) as pool:
-        return pool.run(fn, jobs, progress)
-
-
-def labelled(progress: Callable | None, desc: str) -> Callable | None:
-    """A ``run_jobs`` progress callback from a ``progress(iterable, desc, total)`` one."""
-    if progress is None:
-        return None
-    return lambda stream, total: progress(stream, desc, total)
+        return pool.run(fn, jobs, progress, desc)

@@ -15,7 +15,9 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from emostudy.errors import InputError
 from emostudy.manifest import stimulus_id
+from emostudy.vocabulary import EMOTIONS, MEDIA_KINDS, METHODS, RESPONSES, ROLES
 
 __all__ = [
     "ProtocolError", "Protocol", "Factor", "Character", "TrialSet", "Question", "Trial",
@@ -23,18 +25,13 @@ __all__ = [
     "EMOTIONS", "RESPONSES", "METHODS", "ROLES",
 ]
 
-EMOTIONS = ("neutral", "anger", "sadness", "fear", "disgust", "happiness", "surprise")
-RESPONSES = (*EMOTIONS, "other")
-METHODS = ("human", "baseline", "interpolation", "blendshape")
-ROLES = ("human", "primary", "secondary")
-MEDIA_KINDS = ("image", "video")
 RAW_ANSWER_COLUMNS = ("response_expression", "intensity", "appeal")
 
 Name = Annotated[str, Field(pattern=r"^[a-z][a-z0-9_]*$", max_length=64)]
 LocalText = dict[str, str]
 
 
-class ProtocolError(ValueError):
+class ProtocolError(InputError):
     """A protocol file that cannot be used, with where and why."""
 
 

@@ -11,17 +11,20 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from emostudy._io import atomic_write_text
-from emostudy.protocol import EMOTIONS, METHODS, RESPONSES, ROLES, Protocol
+from emostudy.atomic import atomic_write_text
+from emostudy.errors import InputError
+from emostudy.protocol import Protocol
+from emostudy.vocabulary import EMOTIONS, METHODS, RESPONSES, ROLES
 
 __all__ = ["RAW_COLUMNS", "CODEBOOK", "RawCsvError", "read_raw_csv", "validate_raw",
-           "write_raw_csv", "raw_csv_text"]
+           "write_raw_csv", "raw_csv_text", "condition_column", "raw_columns"]
 
 # column → (required, description). Order is the file's column order.
 CODEBOOK: dict[str, tuple[bool, str]] = {
     "participant_id": (True, "random participant code (no personal data)"),
     "media": (True, "between-subject condition: the level of the protocol's stimulus-kind "
-                    "factor (mm23: video or image)"),
+                    "factor; the column takes that factor's name (`stimulus_kind_by`; "
+                    "mm23: media, video or image)"),
     "trial_index": (True, "0 for the practice trial, then 1..n in the order presented"),
     "practice": (True, "true for the practice trial (excluded from analysis), else false"),
     "stimulus_id": (True, "manifest id: {character}-{method}-{emotion}-a{actor}-{kind}"),
@@ -46,13 +49,28 @@ CODEBOOK: dict[str, tuple[bool, str]] = {
     "language": (False, "interface language of the session (en | zh)"),
 }
 RAW_COLUMNS = [c for c, (req, _) in CODEBOOK.items() if req]
+_CONDITION = "media"        # the codebook's name for the condition column (mm23's factor)
+
+
+def condition_column(protocol: Protocol | None) -> str:
+    """The name of the between-subject condition column: the protocol's stimulus-kind
+    factor (``media`` when no protocol is given)."""
+    return protocol.stimulus_kind_by if protocol is not None else _CONDITION
+
+
+def raw_columns(protocol: Protocol | None = None, required: bool = True) -> list[str]:
+    """The contract's columns in file order, the condition column named for ``protocol``
+    (only the required ones unless ``required=False``)."""
+    cond = condition_column(protocol)
+    return [cond if c == _CONDITION else c for c, (req, _) in CODEBOOK.items()
+            if req or not required]
 
 _TRUE = {"true", "1", "yes"}
 _FALSE = {"false", "0", "no"}
 _MAX_ERRORS = 20
 
 
-class RawCsvError(ValueError):
+class RawCsvError(InputError):
     """A raw trial CSV that does not follow the contract."""
 
 
@@ -63,10 +81,11 @@ def _row(i: int) -> int:
 def validate_raw(df: pd.DataFrame, protocol: Protocol | None = None,
                  source: str = "raw.csv") -> pd.DataFrame:
     """Check a raw trial table (strings as read) and return it with typed columns."""
-    missing = [c for c in RAW_COLUMNS if c not in df.columns]
+    columns, cond = raw_columns(protocol), condition_column(protocol)
+    missing = [c for c in columns if c not in df.columns]
     if missing:
         raise RawCsvError(f"{source}: missing column(s) {missing}; a raw trial CSV has "
-                          f"{RAW_COLUMNS} (see docs/contracts.md)")
+                          f"{columns} (see docs/contracts.md)")
     df = df.reset_index(drop=True).copy()
     errors: list[str] = []
 
@@ -74,7 +93,7 @@ def validate_raw(df: pd.DataFrame, protocol: Protocol | None = None,
         for i in np.flatnonzero(mask)[: _MAX_ERRORS - len(errors)]:
             errors.append(f"{source}:row {_row(i)}: field '{field}': {why(df.at[i, field])}")
 
-    for col in RAW_COLUMNS:
+    for col in columns:
         s = df[col].astype(str).str.strip()
         df[col] = s
         bad((s == "") | (s.str.lower() == "nan"), col, lambda v: "is empty")
@@ -82,7 +101,7 @@ def validate_raw(df: pd.DataFrame, protocol: Protocol | None = None,
     choices = {"role": ROLES, "method": METHODS, "emotion": EMOTIONS,
                "response_expression": RESPONSES}
     if protocol is not None:
-        choices["media"] = protocol.levels(protocol.stimulus_kind_by)
+        choices[cond] = protocol.levels(protocol.stimulus_kind_by)
         choices["character"] = (*protocol.levels("character"), "human")
     for col, allowed in choices.items():
         s = df[col]
@@ -128,10 +147,11 @@ def validate_raw(df: pd.DataFrame, protocol: Protocol | None = None,
         rows = [str(_row(i)) for i in np.flatnonzero(dup)[:10]]
         raise RawCsvError(f"{source}: rows {', '.join(rows)}: the same participant_id and "
                           "trial_index appear more than once (duplicate rows)")
-    media = df.groupby("participant_id")["media"].nunique()
-    if (media > 1).any():
-        raise RawCsvError(f"{source}: participant(s) {list(media.index[media > 1][:10])} have "
-                          "rows in more than one media condition")
+    conditions = df.groupby("participant_id")[cond].nunique()
+    if (conditions > 1).any():
+        raise RawCsvError(f"{source}: participant(s) "
+                          f"{list(conditions.index[conditions > 1][:10])} have rows in more "
+                          f"than one {cond} condition")
     return df
 
 
@@ -155,16 +175,19 @@ def _bool_text(v) -> str:
     return "" if pd.isna(v) else "true" if v else "false"
 
 
-def raw_csv_text(df: pd.DataFrame) -> str:
-    """The CSV text: contract columns first, in order, then any extra ones."""
-    extra = [c for c in df.columns if c not in RAW_COLUMNS]
-    out = df[RAW_COLUMNS + extra].copy()
+def raw_csv_text(df: pd.DataFrame, protocol: Protocol | None = None) -> str:
+    """The CSV text: contract columns first, in order, then any extra ones (the condition
+    column named for ``protocol``)."""
+    columns = raw_columns(protocol)
+    extra = [c for c in df.columns if c not in columns]
+    out = df[columns + extra].copy()
     for col in ("practice", "playback_error"):
         if col in out:
             out[col] = out[col].map(_bool_text)
     return out.to_csv(index=False, lineterminator="\n")
 
 
-def write_raw_csv(df: pd.DataFrame, path: str | Path) -> Path:
+def write_raw_csv(df: pd.DataFrame, path: str | Path, protocol: Protocol | None = None
+                  ) -> Path:
     """Write the contract columns first (then any extra ones), atomically."""
-    return atomic_write_text(path, raw_csv_text(df))
+    return atomic_write_text(path, raw_csv_text(df, protocol))

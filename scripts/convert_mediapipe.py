@@ -11,7 +11,7 @@ onnxruntime instead. This script is run by a maintainer, not at run time:
 It reads each TFLite graph with the ``tflite`` flatbuffer bindings, writes the same
 operators in ONNX (NCHW inside, the TFLite layout at the inputs and outputs), checks the
 ONNX outputs against LiteRT's on random inputs, and writes the files and a NOTICE to
-``stimuli_gen/tracker_models/``.
+``stimuli_gen/frontend/models/``.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-OUT = ROOT / "stimuli_gen" / "tracker_models"
+OUT = ROOT / "stimuli_gen" / "frontend" / "models"
 MODELS = {"face_detector": "mediapipe/modules/face_detection/face_detection_short_range.tflite",
           "face_landmarks": "mediapipe/modules/face_landmark/face_landmark.tflite"}
 NHWC_TO_NCHW, NCHW_TO_NHWC = [0, 3, 1, 2], [0, 2, 3, 1]

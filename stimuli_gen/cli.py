@@ -9,7 +9,7 @@ __all__ = ["register"]
 
 def cmd_cards(args: argparse.Namespace) -> int:
     from emostudy.protocol import load_protocol
-    from stimuli_gen.cards import build_cards
+    from stimuli_gen.render.cards import build_cards
 
     out = build_cards(load_protocol(args.protocol), args.out, size=args.size)
     print(f"wrote test cards (no faces: for dry runs of the app) and {out / 'manifest.json'}")
@@ -17,13 +17,10 @@ def cmd_cards(args: argparse.Namespace) -> int:
 
 
 def cmd_characters_build(args: argparse.Namespace) -> int:
-    import sys
+    from emostudy.progress import tqdm_progress
+    from stimuli_gen.characters.assets_io import build_assets
 
-    from tqdm import tqdm
-
-    from stimuli_gen.assets_io import build_assets
-
-    written = build_assets(progress=lambda ids: tqdm(ids, desc="characters", file=sys.stderr))
+    written = build_assets(progress=tqdm_progress(leave=True))
     for p in written:
         print(p)
     return 0
@@ -32,7 +29,7 @@ def cmd_characters_build(args: argparse.Namespace) -> int:
 def cmd_characters_sheet(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from stimuli_gen.sheet import actor_sheet, character_sheet
+    from stimuli_gen.render.sheet import actor_sheet, character_sheet
 
     out = Path(args.out)
     actors = Path(args.actors_out) if args.actors_out else out.with_name("actors.png")
@@ -42,41 +39,28 @@ def cmd_characters_sheet(args: argparse.Namespace) -> int:
 
 
 def cmd_performances(args: argparse.Namespace) -> int:
-    import sys
-
-    from tqdm import tqdm
-
-    from stimuli_gen.recordings import write_ravdess
+    from emostudy.progress import tqdm_progress
+    from stimuli_gen.humans.recordings import write_ravdess
 
     written = write_ravdess(args.out, actors=args.actors, emotions=args.emotions,
                             intensities=args.intensities, size=args.size, seed=args.seed,
-                            progress=lambda jobs, total: tqdm(jobs, desc="recordings",
-                                                              unit="clip", total=total,
-                                                              file=sys.stderr))
+                            progress=tqdm_progress(leave=True))
     print(f"wrote {len(written)} recordings (mp4 + Live Link Face CSV + 68-point landmarks) "
           f"to {args.out}")
     return 0
 
 
-def _tqdm_progress():
-    import sys
-
-    from tqdm import tqdm
-
-    return lambda it, desc, total: tqdm(it, desc=desc, total=total, file=sys.stderr,
-                                        leave=False)
-
-
 def cmd_build(args: argparse.Namespace) -> int:
+    from emostudy.progress import tqdm_progress
     from emostudy.protocol import load_protocol
-    from stimuli_gen.build import BuildSettings, build_stimuli
-    from stimuli_gen.solutions import MODELS_DIR
+    from stimuli_gen.build.builder import BuildSettings, build_stimuli
+    from stimuli_gen.methods.models import MODELS_DIR
 
     settings = BuildSettings(keyframe_fps=args.keyframe_fps, track=bool(args.input))
     out, reused = build_stimuli(load_protocol(args.protocol), args.out,
                                 args.input or args.performances,
                                 args.models or MODELS_DIR, settings, workers=args.workers,
-                                progress=_tqdm_progress())
+                                progress=tqdm_progress())
     print(f"{'reused' if reused else 'built'} {out / 'manifest.json'}")
     return 0
 
@@ -86,13 +70,13 @@ def cmd_metrics(args: argparse.Namespace) -> int:
     import platform
     from pathlib import Path
 
-    from stimuli_gen.metrics import stimulus_metrics, write_metrics_markdown
-    from stimuli_gen.solutions import MODELS_DIR
+    from stimuli_gen.build.metrics import stimulus_metrics, write_metrics_markdown
+    from stimuli_gen.methods.models import MODELS_DIR
 
     stimuli = Path(args.stimuli)
     performances = args.performances or stimuli.parent / f".{stimuli.name}-performances"
     from emostudy.protocol import load_protocol
-    from stimuli_gen.sheet import stimulus_sheet
+    from stimuli_gen.render.sheet import stimulus_sheet
 
     m = stimulus_metrics(stimuli, performances, args.models or MODELS_DIR,
                          load_protocol(args.protocol))
@@ -106,8 +90,9 @@ def cmd_metrics(args: argparse.Namespace) -> int:
 def cmd_train(args: argparse.Namespace) -> int:
     import json
 
-    from stimuli_gen.solutions import MODELS_DIR
-    from stimuli_gen.training import SMALL, TrainConfig, train
+    from emostudy.progress import tqdm_progress
+    from stimuli_gen.methods.models import MODELS_DIR
+    from stimuli_gen.training.train import SMALL, TrainConfig, train
 
     if args.frontend:
         return _train_frontend(args)
@@ -116,7 +101,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         from dataclasses import replace
         cfg = replace(cfg, seed=args.seed)
     out = args.out or MODELS_DIR
-    metrics = train(out, cfg, progress=_tqdm_progress())
+    metrics = train(out, cfg, progress=tqdm_progress())
     print(json.dumps({k: metrics[k] for k in ("classifier", "transfer", "adaptation",
                                                "blendshape", "observer")}, indent=1,
                      default=str)[:4000])
@@ -127,12 +112,13 @@ def cmd_train(args: argparse.Namespace) -> int:
 def _train_frontend(args: argparse.Namespace) -> int:
     import json
 
-    from stimuli_gen.frontend import train_regressor
-    from stimuli_gen.tracker import TRACKER_DIR
+    from emostudy.progress import tqdm_progress
+    from stimuli_gen.frontend.regressor import train_regressor
+    from stimuli_gen.frontend.tracker import TRACKER_DIR
 
     out = args.out or TRACKER_DIR
     kw = {"n_per_class": 30, "n_test": 10, "epochs": 5} if args.small else {}
-    metrics = train_regressor(out, seed=args.seed or 0, progress=_tqdm_progress(), **kw)
+    metrics = train_regressor(out, seed=args.seed or 0, progress=tqdm_progress(), **kw)
     print(json.dumps({k: metrics[k] for k in ("train", "test", "mae", "mae_guessing_the_mean",
                                                "mae_per_emotion")}, indent=1))
     print(f"wrote the blendshape regressor to {out}")
@@ -140,7 +126,7 @@ def _train_frontend(args: argparse.Namespace) -> int:
 
 
 def cmd_live(args: argparse.Namespace) -> int:
-    from stimuli_gen.live import LivePipeline, frame_source, run_live
+    from stimuli_gen.frontend.live import LivePipeline, frame_source, run_live
 
     frames, fps = frame_source(args.video, args.camera)
     pipeline = LivePipeline(args.character, args.method, size=args.size, fps=fps)
@@ -168,7 +154,15 @@ def _group(sub: argparse._SubParsersAction, name: str, help: str):
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from emostudy.protocol import EMOTIONS
+    _add_performances(sub)
+    _add_train(sub)
+    _add_live(sub)
+    _add_characters(sub)
+    _add_stimuli(sub)
+
+
+def _add_performances(sub: argparse._SubParsersAction) -> None:
+    from emostudy.vocabulary import EMOTIONS
 
     p = sub.add_parser("performances", help="the human actors' performances as a RAVDESS "
                                             "folder (video, Live Link Face CSV, landmarks)")
@@ -182,25 +176,32 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_performances)
 
+
+def _add_train(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="rebuild the databases and every network of the two "
-                                     "solutions from seeds (needs the train extra; ~15 min)")
+                                     "solutions from seeds (needs the train extra; ~20 min)")
     p.add_argument("--out", help="models folder (default: stimuli_gen/models, replaced whole)")
     p.add_argument("--seed", type=int)
     p.add_argument("--small", action="store_true",
                    help="tiny databases and few epochs: a smoke run, not usable models")
     p.add_argument("--frontend", action="store_true",
                    help="only the face tracker's blendshape regressor "
-                        "(stimuli_gen/tracker_models; ~3 min)")
+                        "(stimuli_gen/frontend/models; ~3 min)")
     p.set_defaults(func=cmd_train)
+
+
+def _add_live(sub: argparse._SubParsersAction) -> None:
+    from emostudy.vocabulary import HUMAN, METHODS
 
     p = sub.add_parser("live", help="a character follows a face from a video or a camera, "
                                     "with a preview at http://127.0.0.1:PORT/")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--video", help="a video file, read at its own pace")
     src.add_argument("--camera", type=int, help="camera number N (/dev/videoN)")
-    p.add_argument("--character", default="nova", choices=["nova", "tess", "bruno", "kip"])
+    p.add_argument("--character", default="nova",
+                   help="a character the models drive (default: nova, the primary)")
     p.add_argument("--method", default="blendshape",
-                   choices=["blendshape", "interpolation", "baseline"])
+                   choices=[m for m in METHODS if m != HUMAN])
     p.add_argument("--port", type=int, default=8765, help="preview port on 127.0.0.1")
     p.add_argument("--record", help="save the preview as this .mp4")
     p.add_argument("--seconds", type=float, help="stop after this long (default: at the "
@@ -208,9 +209,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--size", type=int, default=384, help="character render size (px)")
     p.set_defaults(func=cmd_live)
 
+
+def _add_characters(sub: argparse._SubParsersAction) -> None:
     csub = _group(sub, "characters", "the stylized characters and human actors")
     q = csub.add_parser("build", help="build meshes (.glb), rigs and solved poses from the "
-                                      "authored YAML in stimuli_gen/assets/")
+                                      "authored YAML in stimuli_gen/characters/assets/")
     q.set_defaults(func=cmd_characters_build)
     q = csub.add_parser("sheet", help="contact sheets: characters × key poses, actors × apex")
     q.add_argument("--out", default="docs/img/characters.png")
@@ -218,6 +221,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--size", type=int, default=256)
     q.set_defaults(func=cmd_characters_sheet)
 
+
+def _add_stimuli(sub: argparse._SubParsersAction) -> None:
     ssub = _group(sub, "stimuli", "stimulus folders with a manifest")
     q = ssub.add_parser("cards", help="abstract test cards for every stimulus a protocol "
                                       "needs (to dry-run the app; not faces)")

@@ -8,7 +8,7 @@ the stimulus bytes, never the manifest id, method or intended emotion.
 A policy is any object with ``answer(view, stimulus, rng) -> dict`` giving the three answers
 and ``rt_ms``; if it has ``participant(seed)``, each bot gets its own policy from it (traits
 per participant). ``--policy`` takes ``random``, ``perceiving`` (the observer-model bots of
-``stimuli_gen.perception``), ``module:function`` or a Python file that defines ``answer``
+``stimuli_gen.build.perception``), ``module:function`` or a Python file that defines ``answer``
 (or ``make_policy``).
 """
 
@@ -28,6 +28,8 @@ from dataclasses import dataclass, field
 from html.parser import HTMLParser
 from pathlib import Path
 from typing import Any, Protocol
+
+from emostudy.progress import Progress, track
 
 __all__ = ["Page", "TrialView", "RandomPolicy", "load_policy", "Bot", "BotResult", "run_bots",
            "BotError"]
@@ -73,7 +75,7 @@ class _FunctionPolicy:
 
 # Named policies: a name for a ``module:function`` that makes one (loaded only when asked for,
 # so the app itself needs nothing of the stimulus generator).
-NAMED_POLICIES = {"perceiving": "stimuli_gen.perception:make_policy"}
+NAMED_POLICIES = {"perceiving": "stimuli_gen.build.perception:make_policy"}
 
 
 def load_policy(spec: str, seed: int = 0) -> Policy:
@@ -300,22 +302,13 @@ def bot_seed(seed: int, number: int) -> int:
 
 def run_bots(url: str, n: int, seed: int, policy: Policy | None = None,
              concurrency: int | None = None, think_s: tuple[float, float] = (0.0, 0.0),
-             progress: bool = False, **bot_args: Any) -> list[BotResult]:
-    """Run ``n`` bots against ``url``, ``concurrency`` at a time (default: all at once)."""
+             progress: Progress | None = None, **bot_args: Any) -> list[BotResult]:
+    """Run ``n`` bots against ``url``, ``concurrency`` at a time (default: all at once);
+    ``progress`` shows the participants who finished."""
     policy = policy or RandomPolicy()
     workers = max(1, min(concurrency or n, n))
-    results: list[BotResult] = []
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=n, desc="bots", unit="participant")
     with ThreadPoolExecutor(max_workers=workers) as pool:
         futures = [pool.submit(Bot(url, policy, bot_seed(seed, i), i, think_s,
                                    **bot_args).run) for i in range(n)]
-        for fut in as_completed(futures):
-            results.append(fut.result())
-            if bar is not None:
-                bar.update(1)
-    if bar is not None:
-        bar.close()
+        results = [fut.result() for fut in track(as_completed(futures), progress, "bots", n)]
     return sorted(results, key=lambda r: r.number)

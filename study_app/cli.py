@@ -8,7 +8,7 @@ import os
 import sys
 from pathlib import Path
 
-from emostudy._io import atomic_write_text
+from emostudy.atomic import atomic_write_text
 from emostudy.errors import UsageError
 
 __all__ = ["register"]
@@ -93,6 +93,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_bots(args: argparse.Namespace) -> int:
+    from emostudy.progress import tqdm_progress
     from study_app.bots import load_policy, run_bots
 
     try:
@@ -100,7 +101,7 @@ def cmd_bots(args: argparse.Namespace) -> int:
     except ValueError as exc:   # a policy file without answer()/make_policy()
         raise UsageError(str(exc)) from None
     results = run_bots(args.url, args.n, args.seed, policy, concurrency=args.concurrency,
-                       think_s=(0.0, args.think), progress=True)
+                       think_s=(0.0, args.think), progress=tqdm_progress(leave=True))
     failed = [r for r in results if r.error]
     n_ack = sum(len(r.acknowledged) for r in results)
     print(f"{len(results) - len(failed)} of {len(results)} bots completed; "

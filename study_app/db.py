@@ -14,6 +14,8 @@ from pathlib import Path
 import sqlalchemy as sa
 from sqlalchemy.engine import Connection, Engine
 
+from emostudy.errors import InputError
+
 __all__ = ["metadata", "users", "participants", "responses", "audit", "make_engine",
            "study", "init_db", "default_url", "reading", "lock_for_assignment",
            "study_info", "DatabaseMismatch", "writing"]
@@ -176,7 +178,7 @@ def study_info(conn: Connection) -> dict[str, str]:
     return dict(conn.execute(sa.select(study.c.key, study.c.value)).all())
 
 
-class DatabaseMismatch(ValueError):
+class DatabaseMismatch(InputError):
     """The database was made for another protocol or version."""
 
 

@@ -6,16 +6,17 @@ import pandas as pd
 import sqlalchemy as sa
 from sqlalchemy.engine import Engine
 
-from emostudy.rawcsv import CODEBOOK, raw_csv_text, validate_raw
+from emostudy.rawcsv import CODEBOOK, condition_column, raw_csv_text, validate_raw
 from study_app import db
 
 __all__ = ["raw_frame", "raw_csv", "wide_csv"]
 
-EXPORT_COLUMNS = list(CODEBOOK)
+EXPORT_COLUMNS = list(CODEBOOK)      # the condition column is renamed for the protocol
 
 
-def raw_frame(engine: Engine) -> pd.DataFrame:
-    """Every stored response of participants not withdrawn, as contract columns (text).
+def raw_frame(engine: Engine, protocol=None) -> pd.DataFrame:
+    """Every stored response of participants not withdrawn, as contract columns (text), the
+    condition column named by the protocol's stimulus-kind factor.
 
     Practice rows are included and flagged (``practice = true``); analysis skips them.
     """
@@ -39,23 +40,23 @@ def raw_frame(engine: Engine) -> pd.DataFrame:
     df["rt_ms"] = df["rt_ms"].map(lambda v: f"{v:g}")
     df["video_started_ms"] = df["video_started_ms"].map(lambda v: "" if pd.isna(v) else f"{v:g}")
     df["playback_events"] = df["playback_events"].fillna("")
-    return df[EXPORT_COLUMNS]
+    return df[EXPORT_COLUMNS].rename(columns={"media": condition_column(protocol)})
 
 
 def raw_csv(engine: Engine, protocol=None) -> str:
     """The raw trial CSV text, checked against the contract before it leaves."""
-    df = raw_frame(engine)
+    df = raw_frame(engine, protocol)
     if not df.empty:
         validate_raw(df.astype(str), protocol, source="export")
-    return raw_csv_text(df)
+    return raw_csv_text(df, protocol)
 
 
 def wide_csv(engine: Engine, protocol) -> str:
     """One row per participant, one column per measure × cell (for SPSS/JASP)."""
     from analysis.measures import wide_table  # analysis reads the raw table, never the db
 
-    df = raw_frame(engine)
+    df = raw_frame(engine, protocol)
     if df.empty:
-        return "participant_id,media\n"
+        return f"participant_id,{condition_column(protocol)}\n"
     raw = validate_raw(df.astype(str), protocol, source="export")
     return wide_table(raw, protocol).to_csv(index=False, lineterminator="\n")

@@ -3,6 +3,7 @@ a small protocol for the end-to-end tests."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import yaml
@@ -50,9 +51,13 @@ def complete(client, n: int | None = None) -> tuple[Page, list[dict]]:
     return first, acks
 
 
-def write_small_protocol(folder: Path) -> Path:
-    """mm23 cut to two characters and two emotions (the same schema, rules and plan)."""
-    spec = yaml.safe_load((ROOT / "protocols" / "mm23.yaml").read_text())
+def write_small_protocol(folder: Path, condition: str = "media") -> Path:
+    """mm23 cut to two characters and two emotions (the same schema, rules and plan); its
+    between factor is called ``condition``."""
+    text = (ROOT / "protocols" / "mm23.yaml").read_text()
+    if condition != "media":
+        text = re.sub(r"\bmedia\b", condition, text)   # the factor, its uses and its texts
+    spec = yaml.safe_load(text)
     spec["id"] = "mm23_small"
     spec["factors"]["emotion"]["levels"] = ["neutral", "happiness"]
     spec["factors"]["character"]["levels"] = ["nova", "tess"]

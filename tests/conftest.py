@@ -110,7 +110,7 @@ def db_url(request, tmp_path):
 @pytest.fixture(scope="session")
 def cards(tmp_path_factory, mm23):
     """Manifest-complete test-card stimuli for mm23, one video deliberately corrupt."""
-    from stimuli_gen.cards import build_cards
+    from stimuli_gen.render.cards import build_cards
 
     return build_cards(mm23, tmp_path_factory.mktemp("stimuli") / "cards", size=48,
                        frames=12, corrupt=[CORRUPT_VIDEO])
@@ -128,3 +128,11 @@ def make_app(tmp_path, mm23, cards):
                           or f"sqlite:///{tmp_path / 'study.sqlite'}",
                           instance_path=tmp_path / "instance", **kw)
     return make
+
+
+def pytest_collection_modifyitems(items) -> None:
+    """Mark every test that needs a PostgreSQL server (``-m 'not postgres'`` skips them)."""
+    for item in items:
+        params = getattr(getattr(item, "callspec", None), "params", {})
+        if "postgres_server" in item.fixturenames or params.get("db_url") == "postgresql":
+            item.add_marker(pytest.mark.postgres)

@@ -1,0 +1,15 @@
+"""The stimulus set: what the build reads (``inputs``), ``stimuli build`` (``builder``), the
+set's objective metrics, and the perceiving bots' observer.
+
+The names below load their module on first use (``emostudy.lazy``).
+"""
+
+from emostudy.lazy import attach
+
+__getattr__, __dir__, __all__ = attach(__name__, {
+    "builder": ["BuildSettings", "build_stimuli", "apex_frame", "GENERATOR"],
+    "inputs": ["RecordingError", "INPUT_KINDS", "STILL_SECONDS", "find_recordings", "read_take",
+        "input_frames", "tracked_input"],
+    "metrics": ["stimulus_metrics", "write_metrics_markdown", "PAPER_ADAPTATION_L2"],
+    "perception": ["PerceivingPolicy", "make_policy", "Traits"],
+})

@@ -1,0 +1,280 @@
+"""``emostudy stimuli build``: every stimulus a protocol needs, and its manifest.
+
+For each (actor, emotion) take the protocol uses, the human recording (a RAVDESS-layout
+folder: video, Live Link Face CSV, 68-point landmarks; generated when none is given) goes
+through each method (:mod:`stimuli_gen.methods`). Each character × method × emotion becomes a
+24 fps H.264 clip and a still of the apex frame; the human stimuli are the recording itself,
+re-timed to 24 fps, and its apex frame. Rendering runs on every core.
+
+Apex rule: the output frame where the take's ARKit weights, summed over the shapes that are
+not speech or blinks and smoothed over 5 frames, peak; the middle frame for neutral. The
+same frame is used for the human still and every method's still (paper 5.2.2: "the same
+frame via Faceware, Interpolation, and Blendshape").
+
+The folder is built in a temporary sibling and renamed when complete. A folder whose
+manifest records the same inputs (protocol's stimuli, models, assets, recordings, settings:
+``inputs_sha256``) and whose files verify is reused as it is.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from emostudy.atomic import atomic_directory
+from emostudy.cache import per_process
+from emostudy.manifest import ManifestError, load_manifest, needed_stimuli, write_manifest
+from emostudy.progress import Progress
+from stimuli_gen.build.inputs import (
+    INPUT_KINDS,
+    find_recordings,
+    input_frames,
+    read_take,
+    tracked_input,
+)
+from stimuli_gen.characters.catalog import ASSETS
+from stimuli_gen.humans.arkit import ARKIT_52, BlendshapeTrack
+from stimuli_gen.methods.base import OUTPUT_FPS, make_method
+from stimuli_gen.methods.models import MODELS_DIR, Models
+
+__all__ = ["BuildSettings", "build_stimuli", "apex_frame", "GENERATOR"]
+
+GENERATOR = {"name": "emostudy.stimuli_gen.build", "version": "1", "seed": 0}
+# Shapes that move with speech or blinks, not with the emotion (left out of the apex rule).
+_NOT_EXPRESSION = {"eyeBlinkLeft", "eyeBlinkRight", "jawOpen", "mouthClose", "mouthFunnel",
+                   "mouthPucker"}
+_EXPRESSION = np.array([n not in _NOT_EXPRESSION for n in ARKIT_52])
+
+
+@dataclass(frozen=True)
+class BuildSettings:
+    size: int = 512
+    clip_samples: int = 0          # MSAA for clips (H.264 softens edges anyway)
+    still_samples: int = 4         # MSAA for stills
+    fps: float = OUTPUT_FPS
+    seed: int = 0                  # of the generated recordings
+    keyframe_fps: float | None = None   # Interpolation's keyframe rate (None: the models')
+    track: bool = False            # track the videos' faces instead of reading their CSVs
+
+
+def apex_frame(weights: np.ndarray, emotion: str) -> int:
+    """The apex frame of T × 52 weights (see the module docstring)."""
+    if emotion == "neutral":
+        return len(weights) // 2
+    energy = weights[:, _EXPRESSION].sum(1)
+    smooth = np.convolve(energy, np.ones(5) / 5, mode="same")
+    return int(np.argmax(smooth))
+
+
+def _hash_files(h, root: Path, paths: list[Path]) -> None:
+    for p in sorted(paths):
+        h.update(str(p.relative_to(root)).encode())
+        h.update(hashlib.sha256(p.read_bytes()).digest())
+
+
+def _render_stimulus(job: dict) -> tuple[int, int]:
+    """Worker: write one stimulus file; returns its (width, height)."""
+    from stimuli_gen.characters.assets_io import character
+    from stimuli_gen.render.renderer import shared_renderer
+    from stimuli_gen.render.video import encode_mp4, write_png
+
+    path = Path(job["out"])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if job["character"] == "human":
+        frames, fps = input_frames(Path(job["recording"]))
+        grid = np.minimum(np.round(np.arange(job["n_out"]) / job["fps"] * fps).astype(int),
+                          len(frames) - 1)
+        if job["kind"] == "video":
+            encode_mp4(frames[grid], path, fps=job["fps"])
+        else:
+            write_png(frames[grid[job["apex"]]], path)
+        return frames.shape[2], frames.shape[1]
+    cid = job["character"]
+    ch = per_process(("character", cid), lambda: character(cid))
+    controls = job["controls"]
+    if job["kind"] == "video":
+        r = shared_renderer(job["size"], job["clip_samples"])
+        frames = np.stack([ch.render(r, c) for c in controls])
+        encode_mp4(frames, path, fps=job["fps"])
+    else:
+        r = shared_renderer(job["size"], job["still_samples"])
+        write_png(ch.render(r, controls[job["apex"]]), path)
+    return job["size"], job["size"]
+
+
+def build_stimuli(protocol, out: str | Path, performances: str | Path | None = None,
+                  models: str | Path = MODELS_DIR, settings: BuildSettings = BuildSettings(),
+                  workers: int | None = None, progress: Progress | None = None,
+                  log: Callable[[str], None] = print) -> tuple[Path, bool]:
+    """Build (or reuse) the stimulus folder ``out`` for ``protocol``.
+
+    ``performances``: a RAVDESS-layout folder with the takes; ``None`` generates them into
+    a sibling folder ``.<out>-performances`` (kept, and reused while complete).
+    ``progress`` (:mod:`emostudy.progress`) shows the long loops. Returns ``(out, reused)``.
+    """
+    from emostudy.parallel import worker_pool
+
+    out = Path(out)
+    needed = needed_stimuli(protocol)
+    takes = {(t.actor, t.emotion) for t in needed}
+    performances, recordings = _take_recordings(out, performances, takes, settings, workers,
+                                                progress, log)
+    models_dir = Path(models)
+    inputs = _inputs_sha256(needed, models_dir, performances, recordings, settings)
+    old = _reusable(out, inputs)
+    if old is not None:
+        log(f"{out}: inputs unchanged, reusing {len(old.stimuli)} stimuli")
+        return out, True
+    take_jobs = _take_jobs(needed, recordings, models_dir, settings)
+    # One pool for both steps: the workers keep their models, characters and GL contexts.
+    with worker_pool(workers) as pool:
+        solved = dict(zip(sorted(takes), pool.run(_solve_take, take_jobs,
+                                                  progress, "solutions"),
+                          strict=True))
+        jobs, entries = _stimulus_jobs(needed, solved, recordings, settings)
+        with atomic_directory(out) as tmp:
+            for job, e in zip(jobs, entries, strict=True):
+                job["out"] = str(tmp / e["path"])
+            # Clips before stills, so that no worker is left with a long clip at the end.
+            order = sorted(range(len(jobs)), key=lambda i: jobs[i]["kind"] != "video")
+            done = pool.run(_render_stimulus, [jobs[i] for i in order],
+                            progress, "stimuli")
+            sizes = [size for _, size in sorted(zip(order, done, strict=True))]
+            for e, (w, hgt) in zip(entries, sizes, strict=True):
+                e.update(width=w, height=hgt)
+            if settings.track:
+                _write_tracking(tmp, solved, recordings)
+            write_manifest(tmp, entries, GENERATOR, inputs)
+    log(f"wrote {len(entries)} stimuli and {out / 'manifest.json'}")
+    return out, False
+
+
+def _take_recordings(out: Path, performances, takes: set, settings: BuildSettings,
+                     workers: int | None, progress: Progress | None, log
+                     ) -> tuple[Path, dict[tuple[str, str], Path]]:
+    """(the performances folder, each take's recording): the given folder's, or generated
+    into ``.<out>-performances`` (kept, and reused while complete)."""
+    from stimuli_gen.humans.recordings import write_ravdess
+
+    if performances is not None:
+        performances = Path(performances)
+        return performances, find_recordings(
+            performances, takes, tuple(INPUT_KINDS) if settings.track else (".mp4",))
+    performances = out.parent / f".{out.name}-performances"
+    try:
+        return performances, find_recordings(performances, takes)
+    except FileNotFoundError:
+        actors = sorted({a for a, _ in takes})
+        emotions = sorted({e for _, e in takes})
+        log(f"generating {len(actors) * len(emotions)} human recordings in {performances}")
+        write_ravdess(performances, actors, emotions, ("normal",), settings.size,
+                      settings.seed, progress, workers)
+        return performances, find_recordings(performances, takes)
+
+
+def _inputs_sha256(needed, models_dir: Path, performances: Path, recordings: dict,
+                   settings: BuildSettings) -> str:
+    """What the set is made from (the manifest's ``inputs_sha256``): the stimuli, settings,
+    models, character assets, tracker models (when tracking) and recordings."""
+    h = hashlib.sha256()
+    h.update(json.dumps({"generator": GENERATOR, "settings": asdict(settings),
+                         "stimuli": [t.stimulus_id for t in needed]}).encode())
+    _hash_files(h, models_dir, [p for p in models_dir.iterdir() if p.is_file()])
+    _hash_files(h, ASSETS, [p for p in ASSETS.rglob("*") if p.is_file()])
+    if settings.track:
+        from stimuli_gen.frontend.tracker import TRACKER_DIR
+
+        _hash_files(h, TRACKER_DIR, [p for p in TRACKER_DIR.iterdir() if p.is_file()])
+    rec_files = [p for mp4 in recordings.values()
+                 for p in ((mp4,) if settings.track else
+                           (mp4, mp4.with_suffix(".csv"),
+                            mp4.with_name(mp4.stem + ".landmarks.csv")))]
+    _hash_files(h, performances, rec_files)
+    return h.hexdigest()
+
+
+def _reusable(out: Path, inputs: str):
+    """The manifest of a complete folder made from the same inputs whose files verify, else
+    ``None``."""
+    if not (out / "manifest.json").is_file():
+        return None
+    try:
+        old = load_manifest(out, verify=True)
+    except ManifestError:
+        return None
+    return old if old.inputs_sha256 == inputs else None
+
+
+def _take_jobs(needed, recordings: dict, models_dir: Path, settings: BuildSettings
+               ) -> list[dict]:
+    """One job per take: its recording and the methods and characters it is needed for."""
+    methods_needed = sorted({t.method for t in needed} - {"human"})
+    characters = sorted({t.character for t in needed} - {"human"})
+    return [{"recording": str(recordings[key]), "models": str(models_dir),
+             "methods": [m for m in methods_needed
+                         if any(t.method == m and (t.actor, t.emotion) == key for t in needed)],
+             "characters": characters, "emotion": key[1],
+             "settings": asdict(settings)} for key in sorted(recordings)]
+
+
+def _solve_take(job: dict) -> tuple[int, int, dict[str, dict[str, np.ndarray]], np.ndarray | None]:
+    """Worker: one recording through each method it is needed for; returns the apex frame,
+    the number of output frames, {method: {character: frames × controllers}} and, for a
+    tracked recording, which source frames had a face (else ``None``)."""
+    settings = BuildSettings(**job["settings"])
+    models = per_process(("models", job["models"]), lambda: Models(Path(job["models"])))
+    solvers = {m: per_process(("method", m, job["models"], tuple(job["characters"]),
+                               settings.fps, settings.keyframe_fps),
+                              lambda m=m: make_method(m, models, job["characters"], settings))
+               for m in job["methods"]}
+    found = None
+    if settings.track:
+        take, found = tracked_input(Path(job["recording"]))
+    else:
+        take, _ = read_take(Path(job["recording"]))
+    w24 = BlendshapeTrack(take.weights, take.fps).resample(settings.fps).weights
+    return (apex_frame(w24, job["emotion"]), len(w24),
+            {m: solvers[m].run(take) for m in job["methods"]}, found)
+
+
+def _write_tracking(folder: Path, solved: dict, recordings: dict) -> None:
+    """tracking.json: for each tracked recording, the source frames that had no face."""
+    from emostudy.atomic import atomic_write_text
+
+    rows = {}
+    for key, (*_, found) in sorted(solved.items()):
+        missing = np.flatnonzero(~found).tolist()
+        rows[Path(recordings[key]).name] = {"frames": int(len(found)),
+                                             "frames_without_face": missing}
+    atomic_write_text(folder / "tracking.json", json.dumps(
+        {"schema": "emostudy.tracking/1", "recordings": rows}, indent=1) + "\n")
+
+
+def _stimulus_jobs(needed, solved: dict, recordings: dict, settings: BuildSettings
+                   ) -> tuple[list[dict], list[dict]]:
+    """One render job and one manifest entry per needed stimulus."""
+    jobs, entries = [], []
+    for t in needed:
+        key = (t.actor, t.emotion)
+        apex, n_out, controls, _ = solved[key]
+        ext, mime = ("mp4", "video/mp4") if t.kind == "video" else ("png", "image/png")
+        rel = f"{t.kind}/{t.stimulus_id}.{ext}"
+        job = {"kind": t.kind, "character": t.character, "apex": apex,
+               "n_out": n_out, "fps": settings.fps, "size": settings.size,
+               "clip_samples": settings.clip_samples, "still_samples": settings.still_samples,
+               "recording": str(recordings[key])}
+        if t.character != "human":
+            job["controls"] = controls[t.method][t.character]
+        jobs.append(job)
+        entry = {"id": t.stimulus_id, "kind": t.kind, "role": t.role,
+                 "character": t.character, "method": t.method, "emotion": t.emotion,
+                 "actor": t.actor, "path": rel, "mime": mime}
+        if t.kind == "video":
+            entry.update(fps=settings.fps, frames=n_out)
+        entries.append(entry)
+    return jobs, entries

@@ -1,0 +1,140 @@
+"""Perceiving bots: simulated participants who answer from what they are shown.
+
+A policy for ``study_app.bots`` (``emostudy bots --policy perceiving``). It decodes the
+served stimulus bytes (PNG or MP4) and lets the *observer* classifier
+(``models/observer.onnx``: another seed, other samples, characters only, not used to make
+any stimulus) judge them. It is blind to the stimulus' method, character and intended
+emotion: a bot sees what a participant's browser gets, never the manifest.
+
+- Expression: the observer's probabilities (for a clip, the mean over the quarter of its
+  frames that look least neutral, the way a viewer picks up the peak), sharpened or
+  flattened by the participant's temperature, pulled towards "neutral" by their bias, and
+  sampled; with the participant's lapse rate the answer is a random option (incl. "Other").
+- Intensity: 1 + 6 × (1 − p(neutral)), plus the participant's scale offset and trial noise.
+- Appeal: the observer cannot judge attractiveness. The stand-in is 4 + 2 × (how clearly the
+  face reads: the top probability minus the second), plus offset and noise. Take it as a
+  placeholder, not a model of appeal.
+- Response time: log-normal, longer when the observer is unsure (entropy).
+
+Each participant's traits (temperature, neutral bias, lapse rate, scale offsets) are drawn
+from their bot seed, so the same seeds give the same study. A human is the real judge:
+these bots show whether an intended emotion is visible to a classifier of character faces,
+and let the pipeline be exercised with answers that depend on the stimuli.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import random
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from emostudy.vocabulary import EMOTIONS
+
+__all__ = ["observe", "PerceivingPolicy", "make_policy", "Traits"]
+
+
+@dataclass(frozen=True)
+class Traits:
+    temperature: float      # > 1 flattens the observer's probabilities (less decisive)
+    neutral_bias: float     # probability mass moved to "neutral"
+    lapse: float            # chance of a random answer
+    intensity_offset: float
+    appeal_offset: float
+
+    @classmethod
+    def draw(cls, rng: random.Random) -> Traits:
+        return cls(rng.uniform(0.8, 1.6), rng.uniform(0.0, 0.25), rng.uniform(0.02, 0.08),
+                   rng.gauss(0.0, 0.6), rng.gauss(0.0, 0.8))
+
+
+def observe(observer, frames: np.ndarray) -> np.ndarray:
+    """An observer's 7 probabilities for a stimulus's frames (one for a still): a clip is
+    read by its most expressive quarter, the frames the observer finds least neutral (a
+    clip starts and ends at rest). The one rule for the bots and ``stimuli metrics``."""
+    from stimuli_gen.render.snapshots import classifier_input
+
+    probs, _ = observer(classifier_input(frames))
+    if len(probs) > 1:
+        k = max(1, len(probs) // 4)
+        probs = probs[np.argsort(probs[:, 0], kind="stable")[:k]]
+    return probs.mean(0)
+
+
+def _decode(stimulus: bytes, kind: str) -> np.ndarray:
+    """Frames (K × H × W × 3 uint8) of a served PNG or MP4."""
+    if kind == "image":
+        from PIL import Image
+
+        return np.asarray(Image.open(io.BytesIO(stimulus)).convert("RGB"))[None]
+    from stimuli_gen.render.video import read_frames
+
+    with tempfile.NamedTemporaryFile(suffix=".mp4") as f:
+        f.write(stimulus)
+        f.flush()
+        frames, _ = read_frames(Path(f.name))
+    return frames
+
+
+class PerceivingPolicy:
+    """Answers from the observer model's view of the stimulus (see the module docstring)."""
+
+    def __init__(self, models: str | Path | None = None, traits: Traits | None = None,
+                 observer=None):
+        if observer is None:
+            from stimuli_gen.methods.models import MODELS_DIR, Models
+            from stimuli_gen.methods.networks import ExpressionClassifier
+
+            m = Models(models or MODELS_DIR)
+            observer = ExpressionClassifier(m.folder / m.config["files"]["observer"])
+        self.observer = observer
+        self.traits = traits
+
+    def participant(self, seed: int) -> PerceivingPolicy:
+        """This policy for one participant, with traits drawn from their seed."""
+        return PerceivingPolicy(traits=Traits.draw(random.Random(seed)),
+                                observer=self.observer)
+
+    def perceive(self, stimulus: bytes, kind: str) -> np.ndarray:
+        """The observer's 7 probabilities for a stimulus."""
+        return observe(self.observer, _decode(stimulus, kind))
+
+    def answer(self, view, stimulus: bytes, rng: random.Random) -> dict[str, Any]:
+        t = self.traits or Traits(1.0, 0.0, 0.0, 0.0, 0.0)
+        p = np.clip(self.perceive(stimulus, view.kind).astype(np.float64), 1e-9, 1)
+        q = np.exp(np.log(p) / t.temperature)
+        q /= q.sum()
+        q = (1 - t.neutral_bias) * q
+        q[0] += t.neutral_bias
+        out: dict[str, Any] = {}
+        for qid, values in view.options.items():
+            if set(EMOTIONS) <= set(values):            # the expression question
+                if rng.random() < t.lapse:
+                    out[qid] = rng.choice(values)
+                else:
+                    out[qid] = rng.choices(EMOTIONS, weights=q.tolist())[0]
+        strength = 1.0 - p[0]
+        top = np.sort(p)[::-1]
+        clarity = float(top[0] - top[1])
+        scales = [(qid, vals) for qid, vals in view.options.items()
+                  if not set(EMOTIONS) <= set(vals)]
+        for qid, values in scales:
+            lo, hi = int(values[0]), int(values[-1])
+            if "appeal" in qid or "attract" in qid:
+                x = 4 + 2 * clarity + t.appeal_offset + rng.gauss(0, 0.8)
+            else:
+                x = lo + (hi - lo) * strength + t.intensity_offset + rng.gauss(0, 0.7)
+            out[qid] = str(min(hi, max(lo, int(round(x)))))
+        entropy = float(-(p * np.log(p)).sum() / math.log(len(p)))
+        out["rt_ms"] = round(rng.lognormvariate(7.2 + 0.5 * entropy, 0.3), 1)
+        return out
+
+
+def make_policy(seed: int = 0) -> PerceivingPolicy:
+    """The entry point ``emostudy bots --policy perceiving`` loads."""
+    return PerceivingPolicy()

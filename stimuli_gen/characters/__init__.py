@@ -1,0 +1,20 @@
+"""The stylized characters and the human actors' heads: meshes, rigs, faces, glTF, the
+triangles the study camera sees, the 68 landmarks, and the built assets (``assets/``).
+
+The names below load their module on first use (``emostudy.lazy``).
+"""
+
+from emostudy.lazy import attach
+
+__getattr__, __dir__, __all__ = attach(__name__, {
+    "assets_io": ["build_assets", "character", "actor", "BUILT"],
+    "catalog": ["ASSETS", "Character", "Actor", "character_specs", "expressions",
+        "load_character", "load_actor", "shape_pose", "solve_pose", "face_params",
+        "prototype_weights", "CHARACTER_IDS", "ACTOR_IDS"],
+    "face": ["FaceParams", "build_face", "SHAPES", "JOINTS"],
+    "gltf": ["save_glb", "load_glb", "GltfError"],
+    "landmarks": ["landmark_vertices", "SUBSET_49"],
+    "mesh": ["Joint", "Mesh", "ellipsoid", "merge", "vertex_normals", "rotation"],
+    "rig": ["Controller", "Driver", "Corrective", "Rig", "RigError"],
+    "visibility": ["Visibility", "find_visible", "load_visibility", "save_visibility"],
+})

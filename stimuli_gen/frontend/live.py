@@ -1,0 +1,339 @@
+"""``emostudy live``: a character follows a face from a video file or a camera, in real time.
+
+Frames are read as a stream at their own pace (a file is not read faster than it plays;
+when the pipeline falls behind, frames are dropped, and the rate reached is reported). Each
+frame goes: tracker (detect or follow, 468 points) → blendshape regressor (52 weights,
+against the first frames with a face as the person's neutral: start neutral) →
+the chosen method → the character rendered. A side-by-side preview (the input with its
+landmarks | the character) with each stage's latency is served as MJPEG at
+``http://127.0.0.1:PORT/`` (``/stats.json`` gives the numbers); ``record`` saves the
+preview as H.264.
+
+The methods, one frame at a time:
+- ``blendshape``: the autoregressive network, one step per frame (its history carried);
+- ``interpolation``: the classifier, features and transfer networks on every frame (each
+  frame a keyframe, so the rate shown is the keyframe rate it can reach);
+- ``baseline``: the correspondence map of the 52 weights.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+
+import numpy as np
+from PIL import Image, ImageDraw
+
+from stimuli_gen.methods.base import Frame
+
+__all__ = ["LivePipeline", "LiveStats", "frame_source", "serve", "run_live"]
+
+STAGES = ("track", "blendshapes", "solution", "render")
+
+
+def frame_source(video: str | None = None, camera: int | None = None
+                 ) -> tuple[Iterator[np.ndarray], float]:
+    """(frames as H × W × 3 uint8, frames per second) from a file or /dev/video<camera>."""
+    import imageio_ffmpeg
+
+    if (video is None) == (camera is None):
+        raise ValueError("give one of a video file or a camera number")
+    if video is not None:
+        if not Path(video).is_file():
+            raise FileNotFoundError(f"{video}: no such video file")
+        reader = imageio_ffmpeg.read_frames(str(video), pix_fmt="rgb24")
+    else:
+        device = f"/dev/video{camera}"
+        if not Path(device).exists():
+            raise FileNotFoundError(f"{device}: no such camera")
+        reader = imageio_ffmpeg.read_frames(device, pix_fmt="rgb24",
+                                            input_params=["-f", "v4l2"])
+    meta = next(reader)
+    w, h = meta["size"]
+    fps = float(meta.get("fps") or 30.0)
+    return (np.frombuffer(f, np.uint8).reshape(h, w, 3) for f in reader), fps
+
+
+class LivePipeline:
+    """One frame in, the character's picture out, with the time of each stage."""
+
+    def __init__(self, character: str, method: str, size: int = 384,
+                 models_dir: str | Path | None = None, fps: float = 24.0):
+        from stimuli_gen.characters.assets_io import character as load_character
+        from stimuli_gen.frontend.regressor import ArkitRegressor
+        from stimuli_gen.frontend.tracker import FaceTracker
+        from stimuli_gen.methods import MODELS_DIR, Models, make_method
+        from stimuli_gen.render.renderer import Renderer
+
+        self.models = Models(models_dir or MODELS_DIR)
+        if character not in (self.models.primary, *self.models.secondaries):
+            raise ValueError(f"unknown character {character!r}")
+        self.solver = make_method(method, self.models, [character])
+        self.solver.start()
+        self.character, self.method = load_character(character), method
+        self.tracker, self.regressor = FaceTracker(), ArkitRegressor()
+        self.renderer = Renderer(size, samples=0)
+        self.face = None
+        self.neutral = self.character.rig.vector({})
+        self.controls = self.last_seen = self.neutral
+        self.fps, self.frames_without_face = fps, 0
+        self.first_seen: list[np.ndarray] = []
+
+    def solve(self, frame: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        """The character's controllers for one frame whose face is ``self.face`` and whose
+        estimated ARKit weights are ``weights``, by this pipeline's method."""
+        face = Frame(weights)
+        if self.solver.reads & {"image", "landmarks"}:
+            # Registered to the study frame only for the methods that read the picture.
+            from stimuli_gen.frontend.registration import register
+            from stimuli_gen.frontend.tracker import to68
+            from stimuli_gen.render.snapshots import classifier_input
+
+            img, face.landmarks = register(frame, to68(self.face.points))
+            face.image = classifier_input(img)
+        return self.solver.step(face)[self.character.id]
+
+    def __call__(self, frame: np.ndarray) -> tuple[np.ndarray, dict[str, float], bool]:
+        """(character image, {stage: ms}, a face was found)."""
+        from stimuli_gen.frontend.regressor import NEUTRAL_FRAMES, face_features, neutral_reference
+        from stimuli_gen.frontend.takes import kept
+
+        ms = {}
+        t0 = time.perf_counter()
+        self.face = self.tracker.step(frame, self.face)
+        t1 = time.perf_counter()
+        ms["track"] = 1000 * (t1 - t0)
+        if self.face is not None:
+            # The first frames with a face are this person's neutral (start neutral).
+            feats = face_features(self.face.points)
+            if len(self.first_seen) < NEUTRAL_FRAMES:
+                self.first_seen.append(feats)
+            w = self.regressor.from_features(feats, neutral_reference(
+                np.stack(self.first_seen)))[0]
+            t2 = time.perf_counter()
+            self.controls = self.solve(frame, w)
+            t3 = time.perf_counter()
+            ms["blendshapes"], ms["solution"] = 1000 * (t2 - t1), 1000 * (t3 - t2)
+            self.last_seen, self.frames_without_face = self.controls, 0
+        else:
+            # The dropped-face policy of the build (frontend.kept): hold, then neutral.
+            self.frames_without_face += 1
+            k = kept(self.frames_without_face / self.fps)
+            self.controls = self.neutral + k * (self.last_seen - self.neutral)
+            ms["blendshapes"] = ms["solution"] = 0.0
+        t3 = time.perf_counter()
+        out = self.character.render(self.renderer, self.controls)
+        ms["render"] = 1000 * (time.perf_counter() - t3)
+        return out, ms, self.face is not None
+
+
+def preview(frame: np.ndarray, character: np.ndarray, points: np.ndarray | None,
+            ms: dict[str, float], fps: float, method: str) -> np.ndarray:
+    """The input (scaled to the character's height, its landmarks drawn) beside the
+    character, with the latencies written under them."""
+    size = character.shape[0]
+    h, w = frame.shape[:2]
+    scale = size / h
+    left = Image.fromarray(frame).resize((max(1, round(w * scale)), size), Image.BILINEAR)
+    draw = ImageDraw.Draw(left)
+    if points is not None:
+        for x, y in points * scale:
+            draw.ellipse([x - 1.5, y - 1.5, x + 1.5, y + 1.5], fill=(60, 230, 90))
+    canvas = Image.new("RGB", (left.width + size, size + 22), (20, 20, 24))
+    canvas.paste(left, (0, 0))
+    canvas.paste(Image.fromarray(character), (left.width, 0))
+    text = "  ".join(f"{k} {v:5.1f} ms" for k, v in ms.items())
+    ImageDraw.Draw(canvas).text((6, size + 5), f"{method}  {fps:4.1f} fps  {text}",
+                                fill=(230, 230, 230))
+    return np.asarray(canvas)
+
+
+@dataclass
+class LiveStats:
+    frames_read: int = 0
+    frames_shown: int = 0
+    frames_without_face: int = 0
+    started: float = field(default_factory=time.monotonic)
+    ms: dict = field(default_factory=dict)          # stage -> mean ms
+    source_fps: float = 0.0
+    done: bool = False
+
+    def rate(self) -> float:
+        return self.frames_shown / max(time.monotonic() - self.started, 1e-9)
+
+    def to_dict(self) -> dict:
+        return {"frames_read": self.frames_read, "frames_shown": self.frames_shown,
+                "frames_without_face": self.frames_without_face,
+                "fps": round(self.rate(), 2), "source_fps": self.source_fps,
+                "ms": {k: round(v, 2) for k, v in self.ms.items()}, "done": self.done}
+
+
+class _Latest:
+    """The newest preview as JPEG, handed from the pipeline thread to the HTTP threads."""
+
+    def __init__(self):
+        self.cond = threading.Condition()
+        self.jpeg, self.serial, self.closed = b"", 0, False
+
+    def put(self, image: np.ndarray) -> None:
+        buf = io.BytesIO()
+        Image.fromarray(image).save(buf, format="JPEG", quality=85)
+        with self.cond:
+            self.jpeg, self.serial = buf.getvalue(), self.serial + 1
+            self.cond.notify_all()
+
+    def wait(self, after: int, timeout: float = 2.0) -> tuple[bytes, int]:
+        with self.cond:
+            self.cond.wait_for(lambda: self.serial > after or self.closed, timeout)
+            return self.jpeg, self.serial
+
+    def close(self) -> None:
+        """No more frames: wake every waiting stream so that it ends."""
+        with self.cond:
+            self.closed = True
+            self.cond.notify_all()
+
+
+_PAGE = """<!doctype html><html><head><meta charset="utf-8"><title>emostudy live</title>
+<style>body{{background:#111;color:#ddd;font:14px sans-serif;margin:16px}}</style></head>
+<body><h1>emostudy live: {character}, {method}</h1><img src="/stream.mjpg" alt="preview">
+<p>Numbers: <a href="/stats.json">/stats.json</a></p></body></html>"""
+
+
+def serve(latest: _Latest, stats: LiveStats, port: int, character: str, method: str,
+          host: str = "127.0.0.1") -> ThreadingHTTPServer:
+    """Start the preview server in a thread; returns it (``shutdown()`` stops it)."""
+
+    class Handler(BaseHTTPRequestHandler):
+        def log_message(self, *args) -> None:       # quiet: the terminal shows progress
+            pass
+
+        def _send(self, body: bytes, kind: str, code: int = 200) -> None:
+            self.send_response(code)
+            self.send_header("Content-Type", kind)
+            self.send_header("Content-Length", str(len(body)))
+            self.send_header("Cache-Control", "no-store")
+            self.end_headers()
+            self.wfile.write(body)
+
+        def do_GET(self) -> None:
+            if self.path == "/":
+                self._send(_PAGE.format(character=character, method=method).encode(),
+                           "text/html; charset=utf-8")
+            elif self.path == "/stats.json":
+                self._send(json.dumps(stats.to_dict()).encode(), "application/json")
+            elif self.path == "/frame.jpg":
+                jpeg, _ = latest.wait(0)
+                if not jpeg:
+                    self._send(b"no frame yet\n", "text/plain", 503)
+                else:
+                    self._send(jpeg, "image/jpeg")
+            elif self.path == "/stream.mjpg":
+                self.send_response(200)
+                self.send_header("Content-Type", "multipart/x-mixed-replace; boundary=frame")
+                self.send_header("Cache-Control", "no-store")
+                self.end_headers()
+                serial = 0
+                try:
+                    while True:
+                        jpeg, new = latest.wait(serial)
+                        if new == serial:           # closed, or no frame for a while
+                            if latest.closed:
+                                break
+                            continue
+                        serial = new
+                        self.wfile.write(b"--frame\r\nContent-Type: image/jpeg\r\n"
+                                         + f"Content-Length: {len(jpeg)}\r\n\r\n".encode()
+                                         + jpeg + b"\r\n")
+                except (BrokenPipeError, ConnectionResetError):
+                    pass
+            else:
+                self._send(f"{self.path}: not found\n".encode(), "text/plain", 404)
+
+    server = ThreadingHTTPServer((host, port), Handler)
+    server.daemon_threads = True
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    return server
+
+
+def run_live(frames: Iterator[np.ndarray], fps: float, pipeline: LivePipeline,
+             port: int | None = None, record: str | Path | None = None,
+             seconds: float | None = None, paced: bool = True, log=print) -> LiveStats:
+    """Drive ``pipeline`` with ``frames`` at their real pace until they end (or
+    ``seconds``); serve the preview on ``port`` and record it to ``record``."""
+    from stimuli_gen.frontend.tracker import to68
+
+    stats, latest = LiveStats(source_fps=fps), _Latest()
+    server = serve(latest, stats, port, pipeline.character.id, pipeline.method) \
+        if port is not None else None
+    if server is not None:
+        log(f"preview at http://127.0.0.1:{server.server_address[1]}/")
+    writer, tmp, failed = None, None, False
+    sums = dict.fromkeys(STAGES, 0.0)
+    try:
+        start = time.monotonic()
+        shown_fps = 0.0
+        for k, frame in enumerate(frames):
+            stats.frames_read = k + 1
+            due = start + k / fps
+            now = time.monotonic()
+            if seconds is not None and now - start >= seconds:
+                break
+            if paced and now > due + 1.0 / fps:
+                continue                              # behind: drop this frame
+            if paced and now < due:
+                time.sleep(due - now)
+            image, ms, found = pipeline(frame)
+            stats.frames_without_face += not found
+            stats.frames_shown += 1
+            for s in STAGES:
+                sums[s] += ms[s]
+            stats.ms = {s: sums[s] / stats.frames_shown for s in STAGES}
+            shown_fps = stats.rate()
+            points = to68(pipeline.face.points) if pipeline.face is not None else None
+            view = preview(frame, image, points, ms, shown_fps, pipeline.method)
+            latest.put(view)
+            if record is not None:
+                writer, tmp = _record(writer, tmp, record, view, fps)
+    except KeyboardInterrupt:
+        pass                                          # Ctrl-C: how a camera session ends
+    except BaseException:
+        failed = True
+        raise
+    finally:
+        stats.done = True
+        latest.close()
+        if writer is not None:
+            writer.close()
+            if failed:                                # no half-written recording
+                Path(tmp).unlink(missing_ok=True)
+            else:
+                Path(tmp).replace(record)
+        if server is not None:
+            server.shutdown()
+            server.server_close()
+    return stats
+
+
+def _record(writer, tmp, record, view: np.ndarray, fps: float):
+    import imageio_ffmpeg
+
+    if writer is None:
+        record = Path(record)
+        tmp = record.with_name(f".{record.name}.tmp.mp4")
+        h, w = view.shape[:2]
+        writer = imageio_ffmpeg.write_frames(
+            str(tmp), (w - w % 2, h - h % 2), fps=fps, codec="libx264",
+            pix_fmt_out="yuv420p", macro_block_size=1,
+            output_params=["-movflags", "+faststart", "-preset", "veryfast"],
+            ffmpeg_log_level="error")
+        writer.send(None)
+    h, w = view.shape[:2]
+    writer.send(np.ascontiguousarray(view[:h - h % 2, :w - w % 2]))
+    return writer, tmp

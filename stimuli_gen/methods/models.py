@@ -1,0 +1,80 @@
+"""The trained networks and their configuration (``stimuli_gen/models``, by ``emostudy train``)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from stimuli_gen.methods.features import FeatureSpace
+from stimuli_gen.methods.networks import ExpressionClassifier, OnnxModel
+
+__all__ = ["Models", "MODELS_DIR"]
+
+MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
+
+
+class Models:
+    """The trained networks and their configuration, loaded lazily from ``folder``."""
+
+    def __init__(self, folder: str | Path = MODELS_DIR):
+        self.folder = Path(folder)
+        path = self.folder / "config.json"
+        if not path.is_file():
+            raise FileNotFoundError(f"{path}: no trained models; run `emostudy train`")
+        self.config = json.loads(path.read_text(encoding="utf-8"))
+        self._sessions: dict[str, OnnxModel] = {}
+        self._rigs: dict = {}
+
+    def rig(self, cid: str):
+        """The character's rig (loaded once: the per-frame paths must not reread assets)."""
+        if cid not in self._rigs:
+            from stimuli_gen.characters.assets_io import character
+
+            self._rigs[cid] = character(cid).rig
+        return self._rigs[cid]
+
+    def session(self, name: str) -> OnnxModel:
+        if name not in self._sessions:
+            path = self.folder / self.config["files"][name]
+            if not path.is_file():
+                raise FileNotFoundError(f"{path}: missing model {name!r}; run `emostudy train`")
+            self._sessions[name] = OnnxModel(path)
+        return self._sessions[name]
+
+    @property
+    def primary(self) -> str:
+        return self.config["primary"]
+
+    @property
+    def secondaries(self) -> list[str]:
+        return list(self.config["secondaries"])
+
+    def space(self, who: str) -> FeatureSpace:
+        return FeatureSpace.from_dict(self.config["features"][who])
+
+    @cached_property
+    def classifier(self) -> ExpressionClassifier:
+        return ExpressionClassifier(self.folder / self.config["files"]["classifier"])
+
+    def clamp(self, cid: str, controls: np.ndarray) -> np.ndarray:
+        rig = self.rig(cid)
+        return np.clip(np.asarray(controls, dtype=np.float64), rig.lower, rig.upper)
+
+    def adapt(self, primary_controls: np.ndarray, characters: Sequence[str] | None = None
+              ) -> dict[str, np.ndarray]:
+        """Each character's controllers for T × M primary controllers (clamped), through the
+        multi-character adaptation networks (default: the primary and every secondary)."""
+        out = {}
+        for cid in characters or [self.primary, *self.secondaries]:
+            if cid == self.primary:
+                out[cid] = primary_controls
+            elif cid in self.secondaries:
+                out[cid] = self.clamp(cid, self.session(f"adapt_{cid}")(primary_controls))
+            else:
+                raise ValueError(f"unknown character {cid!r} (the models drive "
+                                 f"{', '.join([self.primary, *self.secondaries])})")
+        return out

@@ -1,0 +1,207 @@
+"""Headless toon rendering on the CPU (OpenGL 3.3 through EGL on Mesa's llvmpipe).
+
+A fixed camera and light; banded (cel) diffuse shading, a soft rim light and ink outlines
+(the inverted-hull trick: the back faces of a slightly inflated copy, drawn black). Same
+inputs give the same bytes: the pose is computed with numpy, the rasteriser is llvmpipe.
+Needs Debian's libegl1, libgl1-mesa-dri and libegl-mesa0 (``make sysdeps``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from stimuli_gen.characters.mesh import vertex_normals
+
+__all__ = ["Camera", "Renderer", "look_at", "perspective", "shared_renderer"]
+
+_VERTEX = """
+#version 330
+uniform mat4 mvp;
+uniform mat4 model;
+uniform float inflate;
+in vec3 in_pos;
+in vec3 in_normal;
+in vec3 in_color;
+out vec3 v_normal;
+out vec3 v_color;
+out vec3 v_world;
+void main() {
+    vec3 p = in_pos + inflate * in_normal;
+    v_normal = mat3(model) * in_normal;
+    v_color = in_color;
+    v_world = (model * vec4(p, 1.0)).xyz;
+    gl_Position = mvp * vec4(p, 1.0);
+}
+"""
+
+_FRAGMENT = """
+#version 330
+uniform vec3 light_dir;
+uniform vec3 eye;
+uniform int ink;
+in vec3 v_normal;
+in vec3 v_color;
+in vec3 v_world;
+out vec4 color;
+void main() {
+    if (ink == 1) { color = vec4(0.08, 0.07, 0.09, 1.0); return; }
+    vec3 n = normalize(v_normal);
+    float d = max(dot(n, normalize(light_dir)), 0.0);
+    // Three bands: shadow, mid, lit (a cel look that reads at a glance).
+    float band = d > 0.65 ? 1.0 : (d > 0.25 ? 0.78 : 0.56);
+    vec3 view = normalize(eye - v_world);
+    float rim = pow(1.0 - max(dot(n, view), 0.0), 3.0);
+    vec3 c = v_color * band + 0.10 * smoothstep(0.55, 0.75, rim);
+    color = vec4(min(c, vec3(1.0)), 1.0);
+}
+"""
+
+
+def perspective(fov_y_deg: float, aspect: float, near: float, far: float) -> np.ndarray:
+    f = 1.0 / np.tan(np.radians(fov_y_deg) / 2)
+    return np.array([[f / aspect, 0, 0, 0], [0, f, 0, 0],
+                     [0, 0, (far + near) / (near - far), 2 * far * near / (near - far)],
+                     [0, 0, -1, 0]])
+
+
+def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
+    f = target - eye
+    f = f / np.linalg.norm(f)
+    s = np.cross(f, up)
+    s = s / np.linalg.norm(s)
+    u = np.cross(s, f)
+    m = np.eye(4)
+    m[0, :3], m[1, :3], m[2, :3] = s, u, -f
+    m[:3, 3] = -m[:3, :3] @ eye
+    return m
+
+
+class Camera:
+    """The fixed study camera: a pinhole looking at the head from the front.
+
+    Projection needs no GL context, so landmarks of many poses are cheap (CED-2D).
+    """
+
+    def __init__(self, size: int = 512, eye=(0.0, 0.15, 6.2), target=(0.0, 0.0, 0.0),
+                 fov: float = 30.0):
+        self.size, self.fov = size, float(fov)
+        self.eye = np.asarray(eye, dtype=np.float64)
+        self.target = np.asarray(target, dtype=np.float64)
+        self.view = look_at(self.eye, self.target,
+                            np.array([0.0, 1.0, 0.0]))
+        self.proj = perspective(fov, 1.0, 0.5, 50.0)
+        self.mvp = self.proj @ self.view
+
+    def project(self, points: np.ndarray) -> np.ndarray:
+        """Pixel coordinates (x right, y down) of world points (N × 3, or B × N × 3)."""
+        pts = np.asarray(points, dtype=np.float64)
+        p = pts @ self.mvp[:3, :3].T + self.mvp[:3, 3]
+        w = pts @ self.mvp[3, :3] + self.mvp[3, 3]
+        ndc = p[..., :2] / w[..., None]
+        return np.stack([(ndc[..., 0] + 1) / 2 * self.size, (1 - ndc[..., 1]) / 2 * self.size],
+                        axis=-1)
+
+
+class Renderer:
+    """One GL context and framebuffer; ``render`` returns H × W × 3 uint8 (top row first).
+
+    ``samples`` is the MSAA factor: 4 for stills; 0 halves the cost (for long clips, where
+    H.264 softens the edges anyway).
+
+    >>> from stimuli_gen.characters.mesh import ellipsoid
+    >>> img = Renderer(64).render_mesh(ellipsoid((0, 0, 0), (1, 1, 1)))  # doctest: +SKIP
+    """
+
+    def __init__(self, size: int = 512, samples: int = 4, eye=(0.0, 0.15, 6.2),
+                 target=(0.0, 0.0, 0.0), fov: float = 30.0, background=(0.93, 0.93, 0.90),
+                 outline: float = 0.018):
+        import moderngl
+
+        self.size, self.background, self.outline = size, tuple(background), outline
+        self.camera = Camera(size, eye, target, fov)
+        self.eye, self.mvp = self.camera.eye, self.camera.mvp
+        self.samples = samples
+        self.ctx = moderngl.create_standalone_context(backend="egl")
+        self.vertex_shader = _VERTEX
+        self.prog = self.ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
+        self.prog["mvp"].write(self.mvp.T.astype("f4").tobytes())
+        self.prog["model"].write(np.eye(4, dtype="f4").tobytes())
+        self.prog["light_dir"].value = (0.45, 0.6, 0.9)
+        self.prog["eye"].value = tuple(self.eye)
+        self.msaa = self.ctx.framebuffer(
+            color_attachments=[self.ctx.renderbuffer((size, size), 4, samples=samples)],
+            depth_attachment=self.ctx.depth_renderbuffer((size, size), samples=samples))
+        self.resolved = self.ctx.framebuffer(
+            color_attachments=[self.ctx.renderbuffer((size, size), 4)])
+        self._cached = None
+
+    def project(self, points: np.ndarray) -> np.ndarray:
+        """Pixel coordinates (x right, y down) of world points, as the camera sees them."""
+        return self.camera.project(points)
+
+    def _buffers(self, n_vertices: int, faces: np.ndarray, visible=None):
+        """GPU buffers for a mesh, kept while the same faces are drawn (one clip's frames):
+        one index buffer holding the surface pass's triangles, then the ink pass's."""
+        if visible is not None and not visible.matches(self.camera, len(faces)):
+            visible = None          # computed for another camera: draw everything
+        key = (n_vertices, faces.shape, hash(faces.tobytes()), id(visible))
+        if self._cached is None or self._cached[0] != key:
+            if self._cached is not None:
+                for obj in self._cached[1:4]:
+                    obj.release()
+            surface, ink = (faces, faces) if visible is None else \
+                (faces[visible.surface], faces[visible.ink])
+            vbo = self.ctx.buffer(reserve=n_vertices * 9 * 4, dynamic=True)
+            ibo = self.ctx.buffer(np.ascontiguousarray(np.concatenate([surface, ink]),
+                                                       dtype="u4").tobytes())
+            vao = self.ctx.vertex_array(self.prog, [(vbo, "3f 3f 3f", "in_pos", "in_normal",
+                                                     "in_color")], index_buffer=ibo)
+            self._cached = (key, vbo, ibo, vao, 3 * len(surface), 3 * len(ink), visible)
+        return self._cached[1], self._cached[3], self._cached[4], self._cached[5]
+
+    def render(self, positions: np.ndarray, colors: np.ndarray, faces: np.ndarray,
+               normals: np.ndarray | None = None, visible=None) -> np.ndarray:
+        """``visible`` (a :class:`stimuli_gen.characters.visibility.Visibility`) limits each pass to
+        the triangles this camera can see; normals still come from every face. A renderer
+        made later in the process does not disturb this one: each call makes this
+        renderer's GL context current."""
+        with self.ctx:
+            vbo, vao, n_surface, n_ink = self._buffers(len(positions), faces, visible)
+            visible = self._cached[6]           # None when computed for another camera
+            if normals is None:
+                normals = vertex_normals(positions, faces,
+                                         None if visible is None else visible.vertices(faces))
+            data = np.concatenate([positions, normals, colors], axis=1).astype("f4")
+            vbo.write(data.tobytes())
+            self.msaa.use()
+            self.ctx.clear(*self.background, 1.0)
+            self.ctx.enable(self.ctx.DEPTH_TEST | self.ctx.CULL_FACE)
+            # The surface first, then the inflated hull's back faces: where the surface is in
+            # front, the depth test rejects the ink early (without MSAA a third faster than
+            # ink first, and the same image).
+            self.ctx.front_face = "ccw"
+            self.prog["ink"].value = 0
+            self.prog["inflate"].value = 0.0
+            vao.render(vertices=n_surface)
+            self.ctx.front_face = "cw"
+            self.prog["ink"].value = 1
+            self.prog["inflate"].value = self.outline
+            vao.render(vertices=n_ink, first=n_surface)
+            target = self.msaa
+            if self.samples:
+                self.ctx.copy_framebuffer(self.resolved, self.msaa)
+                target = self.resolved
+            raw = target.read(components=3)
+        img = np.frombuffer(raw, dtype=np.uint8).reshape(self.size, self.size, 3)
+        return np.ascontiguousarray(img[::-1])
+
+    def render_mesh(self, mesh, target_weights=None, joint_angles=None) -> np.ndarray:
+        return self.render(mesh.pose(target_weights, joint_angles), mesh.colors, mesh.faces)
+
+
+def shared_renderer(size: int, samples: int = 4) -> Renderer:
+    """This process's renderer of that size and MSAA, made once (a worker keeps its GL
+    context between jobs instead of making one per clip)."""
+    from emostudy.cache import per_process
+
+    return per_process(("renderer", size, samples), lambda: Renderer(size, samples=samples))

@@ -1,0 +1,242 @@
+"""Small fully connected networks: trained with numpy, exported to ONNX, run in onnxruntime.
+
+The paper's multi-character adaptation network (section 3.4) is an MLP with two hidden ReLU
+layers trained with mini-batch SGD (batch 10, learning rate 0.01) on a square loss; the
+blendshape adaptation network (section 4) is the same kind of model on other inputs; the 3D
+expression transfer network (section 3.3) too, with the loss of the paper's eq. 2
+(``loss="eq2"``: −Σ a′ᵢ log softmax(aᵢ), the targets a′ scaled to 0..1 by the controllers'
+ranges). All are this class. Training needs nothing beyond numpy; inference at run time
+goes through onnxruntime only (:class:`stimuli_gen.methods.networks.OnnxModel`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from emostudy.atomic import atomic_write_bytes
+from emostudy.progress import Progress, track
+
+__all__ = ["MLP"]
+
+
+@dataclass
+class MLP:
+    """``sizes`` = (inputs, hidden…, outputs); ReLU between layers, linear output.
+
+    Inputs and outputs are standardised with the training data's mean and SD, and the
+    standardisation is part of the exported graph, so callers pass raw values.
+
+    With ``loss="eq2"`` the outputs are logits whose softmax is fitted to the targets'
+    proportions; eq. 2 says nothing of their sum, so the prediction is the softmax times
+    the training targets' mean sum (``mass``), mapped back to the controllers' ranges.
+    """
+
+    sizes: Sequence[int]
+    seed: int = 0
+    loss: str = "mse"
+    mass: float | None = None
+    weights: list[np.ndarray] = field(default_factory=list)
+    biases: list[np.ndarray] = field(default_factory=list)
+    x_mean: np.ndarray | None = None
+    x_sd: np.ndarray | None = None
+    y_mean: np.ndarray | None = None
+    y_sd: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        rng = np.random.default_rng(self.seed)
+        if not self.weights:
+            for a, b in zip(self.sizes[:-1], self.sizes[1:], strict=True):
+                self.weights.append(rng.normal(0, np.sqrt(2 / a), (a, b)))   # He init
+                self.biases.append(np.zeros(b))
+
+    def _forward(self, x: np.ndarray) -> list[np.ndarray]:
+        acts = [x]
+        for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            z = acts[-1] @ w + b
+            acts.append(np.maximum(z, 0) if k < len(self.weights) - 1 else z)
+        return acts
+
+    def fit(self, x: np.ndarray, y: np.ndarray, epochs: int = 50, batch: int = 10,
+            lr: float = 0.01, progress: Progress | None = None,
+            y_range: tuple[np.ndarray, np.ndarray] | None = None,
+            x_noise: np.ndarray | None = None) -> list[float]:
+        """Mini-batch SGD on the loss; returns the loss after each epoch.
+
+        ``y_range`` (lower, upper) is needed for eq. 2. ``x_noise`` (an SD per input,
+        raw units) is added to the inputs of every batch (the blendshape network's history,
+        so that it learns to recover from its own errors when run autoregressively).
+        """
+        x, y = np.asarray(x, float), np.asarray(y, float)
+        self.x_mean, self.x_sd = x.mean(0), _sd(x)
+        if self.loss == "eq2":
+            if y_range is None:
+                raise ValueError("eq. 2 needs the controllers' ranges (y_range)")
+            lo, hi = (np.asarray(v, float) for v in y_range)
+            self.y_mean, self.y_sd = lo, np.maximum(hi - lo, 1e-8)
+            ys = (y - self.y_mean) / self.y_sd
+            self.mass = float(ys.sum(1).mean())
+        elif self.loss == "mse":
+            self.y_mean, self.y_sd = y.mean(0), _sd(y)
+            ys = (y - self.y_mean) / self.y_sd
+        else:
+            raise ValueError(f"unknown loss {self.loss!r} (mse or eq2)")
+        xs = (x - self.x_mean) / self.x_sd
+        noise = None if x_noise is None else np.asarray(x_noise, float) / self.x_sd
+        rng = np.random.default_rng(self.seed + 1)
+        history = []
+        for _ in track(range(epochs), progress, "epochs"):
+            order = rng.permutation(len(xs))
+            for s in range(0, len(xs), batch):
+                idx = order[s:s + batch]
+                xb = xs[idx] if noise is None else xs[idx] + rng.normal(0, 1, (len(idx),
+                                                                             len(noise))) * noise
+                acts = self._forward(xb)
+                grad = self._grad(acts[-1], ys[idx]) / len(idx)
+                for k in range(len(self.weights) - 1, -1, -1):
+                    gw = acts[k].T @ grad
+                    gb = grad.sum(0)
+                    if k:
+                        grad = (grad @ self.weights[k].T) * (acts[k] > 0)
+                    self.weights[k] -= lr * gw
+                    self.biases[k] -= lr * gb
+            history.append(self._loss(self._forward(xs)[-1], ys))
+            if not np.isfinite(history[-1]):
+                raise FloatingPointError(f"training diverged after {len(history)} epoch(s) "
+                                         f"(loss {history[-1]}); lower the learning rate")
+        return history
+
+    def _grad(self, out: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """d loss / d output, per sample."""
+        if self.loss == "eq2":
+            return target.sum(1, keepdims=True) * _softmax(out) - target
+        return 2 * (out - target)
+
+    def _loss(self, out: np.ndarray, target: np.ndarray) -> float:
+        if self.loss == "eq2":
+            logp = out - out.max(1, keepdims=True)
+            logp -= np.log(np.exp(logp).sum(1, keepdims=True))
+            return float(np.mean(-(target * logp).sum(1)))
+        return float(np.mean((out - target) ** 2))
+
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        xs = (np.asarray(x, float) - self.x_mean) / self.x_sd
+        out = self._forward(xs)[-1]
+        if self.loss == "eq2":
+            out = _softmax(out) * self.mass
+        return out * self.y_sd + self.y_mean
+
+    def _onnx_nodes(self, x: str, y: str) -> tuple[list, list]:
+        """(nodes, initializers) computing ``y`` from ``x`` (standardisation included)."""
+        from onnx import helper, numpy_helper
+
+        def const(n: str, a: np.ndarray):
+            return numpy_helper.from_array(np.asarray(a, dtype=np.float32), n)
+
+        inits = [const("x_mean", self.x_mean), const("x_sd", self.x_sd),
+                 const("y_mean", self.y_mean), const("y_sd", self.y_sd)]
+        nodes = [helper.make_node("Sub", [x, "x_mean"], ["xc"]),
+                 helper.make_node("Div", ["xc", "x_sd"], ["h0"])]
+        for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            inits += [const(f"W{k}", w), const(f"b{k}", b)]
+            nodes += [helper.make_node("MatMul", [f"h{k}", f"W{k}"], [f"m{k}"]),
+                      helper.make_node("Add", [f"m{k}", f"b{k}"], [f"z{k}"])]
+            if k < len(self.weights) - 1:
+                nodes.append(helper.make_node("Relu", [f"z{k}"], [f"h{k + 1}"]))
+        last = len(self.weights) - 1
+        if self.loss == "eq2":
+            inits.append(const("mass", self.mass))
+            nodes += [helper.make_node("Softmax", [f"z{last}"], ["sm"], axis=-1),
+                      helper.make_node("Mul", ["sm", "mass"], [f"u{last}"])]
+            last_out = f"u{last}"
+        else:
+            last_out = f"z{last}"
+        nodes += [helper.make_node("Mul", [last_out, "y_sd"], ["ys"]),
+                  helper.make_node("Add", ["ys", "y_mean"], [y])]
+        return nodes, inits
+
+    def to_onnx(self, path: str | Path, name: str = "mlp") -> Path:
+        """The network (with its standardisation) as an ONNX graph: input ``x`` → ``y``."""
+        from onnx import TensorProto, helper
+
+        nodes, inits = self._onnx_nodes("x", "y")
+        graph = helper.make_graph(
+            nodes, name,
+            [helper.make_tensor_value_info("x", TensorProto.FLOAT, [None, self.sizes[0]])],
+            [helper.make_tensor_value_info("y", TensorProto.FLOAT, [None, self.sizes[-1]])],
+            inits)
+        return _save(graph, path)
+
+    def to_onnx_rollout(self, path: str | Path, history: int, lower: np.ndarray,
+                        upper: np.ndarray, start: np.ndarray, name: str = "rollout") -> Path:
+        """The network run autoregressively over a whole sequence, in one ONNX Scan.
+
+        The inputs of step t are ``[w_t, y_{t-1}, …, y_{t-history}]`` (newest first; ``start``
+        before the sequence); each output is clamped to [lower, upper] before it is fed
+        back. Input ``weights`` (T × W) → output ``y`` (T × N). One call per sequence keeps
+        the per-frame cost to the arithmetic.
+        """
+        from onnx import TensorProto, helper, numpy_helper
+
+        n_out = self.sizes[-1]
+        n_w = self.sizes[0] - history * n_out
+        if n_w <= 0:
+            raise ValueError(f"{self.sizes[0]} inputs cannot hold {history} × {n_out} history")
+
+        def const(n: str, a, dtype=np.float32):
+            return numpy_helper.from_array(np.asarray(a, dtype=dtype), n)
+
+        mlp_nodes, mlp_inits = self._onnx_nodes("x2", "yraw")
+        body_nodes = [
+            helper.make_node("Concat", ["w_t", "past_in"], ["x1"], axis=0),
+            helper.make_node("Unsqueeze", ["x1", "axis0"], ["x2"]),
+            *mlp_nodes,
+            helper.make_node("Max", ["yraw", "lower"], ["ylo"]),
+            helper.make_node("Min", ["ylo", "upper"], ["y2"]),
+            helper.make_node("Squeeze", ["y2", "axis0"], ["y_t"]),
+            helper.make_node("Slice", ["past_in", "zero", "keep", "axis0"], ["older"]),
+            helper.make_node("Concat", ["y_t", "older"], ["past_out"], axis=0),
+            helper.make_node("Identity", ["y_t"], ["y_out"])]
+        body_inits = [*mlp_inits, const("lower", lower), const("upper", upper),
+                      const("axis0", [0], np.int64), const("zero", [0], np.int64),
+                      const("keep", [(history - 1) * n_out], np.int64)]
+        body = helper.make_graph(
+            body_nodes, f"{name}_step",
+            [helper.make_tensor_value_info("past_in", TensorProto.FLOAT, [history * n_out]),
+             helper.make_tensor_value_info("w_t", TensorProto.FLOAT, [n_w])],
+            [helper.make_tensor_value_info("past_out", TensorProto.FLOAT, [history * n_out]),
+             helper.make_tensor_value_info("y_out", TensorProto.FLOAT, [n_out])],
+            body_inits)
+        scan = helper.make_node("Scan", ["past0", "weights"], ["past_end", "y"], body=body,
+                                num_scan_inputs=1)
+        graph = helper.make_graph(
+            [scan], name,
+            [helper.make_tensor_value_info("weights", TensorProto.FLOAT, [None, n_w])],
+            [helper.make_tensor_value_info("y", TensorProto.FLOAT, [None, n_out])],
+            [const("past0", np.tile(np.asarray(start, float), history))])
+        return _save(graph, path)
+
+
+def _sd(a: np.ndarray) -> np.ndarray:
+    """Column SDs for standardising; 1 for constant columns (centred, not blown up)."""
+    sd = a.std(0)
+    return np.where(sd < 1e-6, 1.0, sd)
+
+
+def _save(graph, path: str | Path) -> Path:
+    import onnx
+    from onnx import helper
+
+    model = helper.make_model(graph, producer_name="emostudy",
+                              opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 8
+    onnx.checker.check_model(model)
+    return atomic_write_bytes(path, model.SerializeToString())
+
+
+def _softmax(z: np.ndarray) -> np.ndarray:
+    e = np.exp(z - z.max(1, keepdims=True))
+    return e / e.sum(1, keepdims=True)

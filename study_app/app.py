@@ -1,0 +1,116 @@
+"""The application factory of the study app (see the package docstring)."""
+
+from __future__ import annotations
+
+import functools
+import os
+import secrets
+from dataclasses import dataclass
+from datetime import timedelta
+from pathlib import Path
+from typing import Any
+
+from flask import Flask, render_template
+from sqlalchemy.engine import Engine
+
+from emostudy.protocol import Protocol, Trial, load_protocol
+from study_app import db
+from study_app.stimuli import StimulusStore
+
+__all__ = ["create_app", "StudyState"]
+
+
+@dataclass
+class StudyState:
+    protocol: Protocol
+    engine: Engine
+    stimuli: StimulusStore
+    seed: int
+
+    @property
+    def condition_factor(self) -> str:
+        return self.protocol.stimulus_kind_by
+
+    @functools.cached_property
+    def trials_by_id(self) -> dict[str, Trial]:
+        """Every trial (and practice trial) of every condition, by stimulus id."""
+        out = {}
+        for cond in self.protocol.levels(self.condition_factor):
+            for t in [self.protocol.practice_trial(cond), *self.protocol.trials(cond)]:
+                out[t.stimulus_id] = t
+        return out
+
+
+def _secret_key(instance: Path) -> str:
+    """EMOSTUDY_SECRET_KEY, else one made once and kept in the instance folder, so cookies
+    (and resumable sessions) survive a restart. Several workers starting at once agree on
+    one key: it is written to a temporary file and linked into place, which fails if another
+    worker was first."""
+    if os.environ.get("EMOSTUDY_SECRET_KEY"):
+        return os.environ["EMOSTUDY_SECRET_KEY"]
+    path = instance / "secret_key"
+    if not path.exists():
+        tmp = instance / f".secret_key.{os.getpid()}"
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)   # never readable
+        with os.fdopen(fd, "w") as fh:
+            fh.write(secrets.token_hex(32))
+            fh.flush()
+            os.fsync(fh.fileno())
+        try:
+            os.link(tmp, path)
+        except FileExistsError:
+            pass
+        finally:
+            tmp.unlink()
+    return path.read_text().strip()
+
+
+def create_app(protocol: str | Path | Protocol, stimuli: str | Path | None = None,
+               database_url: str | None = None, instance_path: str | Path | None = None,
+               seed: int = 0, config: dict[str, Any] | None = None,
+               verify_stimuli: bool = True) -> Flask:
+    """Build the app for one protocol.
+
+    ``database_url`` defaults to ``EMOSTUDY_DATABASE_URL``, else SQLite in the instance folder.
+    ``seed`` is the study seed from which each participant's recorded seed is derived.
+    """
+    instance = Path(instance_path or os.environ.get("EMOSTUDY_INSTANCE", "instance")).resolve()
+    instance.mkdir(parents=True, exist_ok=True)
+    app = Flask(__name__, instance_path=str(instance))
+    app.config.update(SECRET_KEY=_secret_key(instance),
+                      PERMANENT_SESSION_LIFETIME=timedelta(days=7),
+                      SESSION_COOKIE_SECURE=os.environ.get("EMOSTUDY_SECURE_COOKIES") == "1",
+                      MAX_CONTENT_LENGTH=64 * 1024)
+    app.config.update(config or {})
+    proto = protocol if isinstance(protocol, Protocol) else load_protocol(protocol)
+    if proto.assignment.factor != proto.stimulus_kind_by or len(proto.between_factors) != 1:
+        raise ValueError("study_app runs protocols with one between factor, the stimulus kind "
+                         f"(got assignment.factor={proto.assignment.factor!r}, "
+                         f"stimulus_kind_by={proto.stimulus_kind_by!r})")
+    url = database_url or os.environ.get("EMOSTUDY_DATABASE_URL") or db.default_url(instance)
+    engine = db.make_engine(url)
+    db.init_db(engine, proto)
+    store = StimulusStore.open(stimuli, proto, app.config["SECRET_KEY"].encode(),
+                               verify=verify_stimuli)
+    app.extensions["emostudy"] = StudyState(proto, engine, store, seed)
+
+    from study_app import admin, participant, security
+    from study_app import stimuli as stimuli_bp
+
+    security.install(app)
+    app.register_blueprint(participant.bp)
+    app.register_blueprint(stimuli_bp.bp)
+    app.register_blueprint(admin.bp)
+
+    @app.errorhandler(400)
+    @app.errorhandler(401)
+    @app.errorhandler(404)
+    @app.errorhandler(409)
+    @app.errorhandler(413)
+    def _error(exc):
+        from flask import request
+        if request.accept_mimetypes.best == "application/json" or request.is_json:
+            return {"error": exc.description, "status": exc.code}, exc.code
+        return render_template("error.html", error=exc), exc.code
+
+    return app

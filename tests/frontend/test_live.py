@@ -1,0 +1,128 @@
+"""``emostudy live --video``: serves preview frames on 127.0.0.1 and stops by itself."""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("moderngl")
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory) -> Path:
+    from stimuli_gen.frontend.samples import real_face_clip
+    from stimuli_gen.render.video import encode_mp4
+
+    path = tmp_path_factory.mktemp("live") / "hopper.mp4"
+    encode_mp4(real_face_clip(96), path, fps=24.0)     # 4 s
+    return path
+
+
+def _get(url: str) -> tuple[int, bytes]:
+    try:
+        with urllib.request.urlopen(url, timeout=5) as r:
+            return r.status, r.read()
+    except urllib.error.HTTPError as exc:
+        return exc.code, exc.read()
+
+
+@pytest.mark.slow
+def test_live_serves_frames_and_stops_cleanly(clip, tmp_path):
+    port = _free_port()
+    base = f"http://127.0.0.1:{port}"
+    record = tmp_path / "live.mp4"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "emostudy", "live", "--video", str(clip), "--character",
+         "tess", "--method", "blendshape", "--port", str(port), "--record", str(record)],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline, jpeg = time.monotonic() + 60, None
+        while time.monotonic() < deadline and jpeg is None:
+            try:
+                status, body = _get(base + "/frame.jpg")
+                jpeg = body if status == 200 else None
+            except OSError:
+                pass
+            time.sleep(0.1)
+        assert jpeg is not None and jpeg[:2] == b"\xff\xd8"          # a JPEG
+        status, page = _get(base + "/")
+        assert status == 200 and b"/stream.mjpg" in page
+        stats = json.loads(_get(base + "/stats.json")[1])
+        assert stats["frames_shown"] >= 1 and set(stats["ms"]) >= {"track", "render"}
+        assert _get(base + "/nope")[0] == 404
+        with urllib.request.urlopen(base + "/stream.mjpg", timeout=5) as r:
+            assert r.headers["Content-Type"].startswith("multipart/x-mixed-replace")
+            head = r.read(200)
+        assert head.startswith(b"--frame\r\nContent-Type: image/jpeg") and b"\xff\xd8" in head
+    finally:
+        out, err = proc.communicate(timeout=60)                # ends with the video
+    assert proc.returncode == 0, err
+    assert "frames shown" in out and record.is_file()
+    from stimuli_gen.render.video import read_frames
+
+    frames, fps = read_frames(record)
+    assert fps == 24.0 and len(frames) >= 48
+    # The preview: the input on the left, the character (its background) on the right.
+    assert np.abs(frames[10][:, -50:].astype(int).mean() - 236) < 20
+
+
+def test_live_refuses_a_missing_video(tmp_path):
+    run = subprocess.run([sys.executable, "-m", "emostudy", "live", "--video",
+                          str(tmp_path / "absent.mp4")], cwd=ROOT, capture_output=True,
+                         text=True, timeout=60)
+    assert run.returncode == 2 and "absent.mp4: no such video file" in run.stderr
+
+
+def test_live_holds_a_lost_face_then_returns_to_neutral():
+    from stimuli_gen.frontend.live import LivePipeline
+    from stimuli_gen.frontend.samples import real_face_clip
+
+    pipe = LivePipeline("kip", "baseline", size=64, fps=10.0)
+    face = real_face_clip(2)
+    blank = np.full_like(face[0], 128)
+    for frame in face:
+        _, _, found = pipe(frame)
+        assert found
+    seen = pipe.controls.copy()
+    assert not np.allclose(seen, pipe.neutral)
+    shown = []
+    for _ in range(9):                       # 0.9 s without a face at 10 fps
+        _, ms, found = pipe(blank)
+        assert not found and ms["solution"] == 0.0
+        shown.append(pipe.controls.copy())
+    assert all(np.allclose(c, seen) for c in shown[:5])          # held for 0.5 s
+    assert not np.allclose(shown[6], seen) and not np.allclose(shown[6], pipe.neutral)
+    assert np.allclose(shown[-1], pipe.neutral)                   # neutral after 0.75 s
+    _, _, found = pipe(face[-1])                                   # found again
+    assert found and not np.allclose(pipe.controls, pipe.neutral)
+
+
+def test_a_failed_live_run_leaves_no_recording(tmp_path):
+    from stimuli_gen.frontend.live import LivePipeline, run_live
+    from stimuli_gen.frontend.samples import real_face_clip
+
+    def frames():
+        yield from real_face_clip(3)
+        raise OSError("the camera went away")
+
+    record = tmp_path / "out.mp4"
+    with pytest.raises(OSError, match="camera went away"):
+        run_live(frames(), 24.0, LivePipeline("nova", "baseline", size=64), record=record,
+                 paced=False, log=lambda _: None)
+    assert list(tmp_path.iterdir()) == []

@@ -1,0 +1,129 @@
+"""``stimuli build``: complete for the protocol, the same bytes twice, reused, clear errors."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from apphelpers import write_small_protocol
+
+from emostudy.manifest import load_manifest, missing_for_protocol
+from emostudy.protocol import load_protocol
+from stimuli_gen.build.builder import _EXPRESSION, BuildSettings, apex_frame, build_stimuli
+from stimuli_gen.humans.performance import generate
+
+ROOT = Path(__file__).resolve().parents[2]
+SETTINGS = BuildSettings(size=96)
+
+
+@pytest.fixture(scope="module")
+def small_protocol(tmp_path_factory):
+    return load_protocol(write_small_protocol(tmp_path_factory.mktemp("protocol")))
+
+
+@pytest.fixture(scope="module")
+def built(small_protocol, tmp_path_factory):
+    root = tmp_path_factory.mktemp("build")
+    out, reused = build_stimuli(small_protocol, root / "a", settings=SETTINGS,
+                                log=lambda _: None)
+    assert not reused
+    return root, out
+
+
+def test_build_is_complete_and_follows_the_contract(built, small_protocol):
+    _, out = built
+    manifest = load_manifest(out, verify=True)
+    assert missing_for_protocol(manifest, small_protocol) == []
+    by_kind = {k: [e for e in manifest.stimuli if e.kind == k] for k in ("image", "video")}
+    assert len(by_kind["image"]) == len(by_kind["video"]) == 15      # 14 trials + practice
+    for e in by_kind["video"]:
+        assert e.fps == 24.0 and e.frames == 84 and e.mime == "video/mp4"
+    assert {e.method for e in manifest.stimuli} == {"human", "baseline", "interpolation",
+                                                   "blendshape"}
+    assert manifest.inputs_sha256 and len(manifest.inputs_sha256) == 64
+
+
+def test_methods_give_different_faces_and_stills_are_pngs(built):
+    _, out = built
+    from PIL import Image
+
+    images = {m: np.asarray(Image.open(out / "image" / f"nova-{m}-happiness-a02-image.png"))
+              for m in ("baseline", "interpolation", "blendshape")}
+    assert all(img.shape == (96, 96, 3) for img in images.values())
+    assert not np.array_equal(images["baseline"], images["interpolation"])
+    assert not np.array_equal(images["baseline"], images["blendshape"])
+
+
+@pytest.mark.slow
+def test_same_inputs_same_bytes_and_reuse(built, small_protocol):
+    root, out = built
+    performances = root / ".a-performances"
+    again, reused = build_stimuli(small_protocol, root / "b", performances=performances,
+                                  settings=SETTINGS, log=lambda _: None)
+    assert not reused
+    files = sorted(p.relative_to(out) for p in out.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(again) for p in again.rglob("*") if p.is_file())
+    for f in files:
+        assert (out / f).read_bytes() == (again / f).read_bytes(), f
+    messages = []
+    _, reused = build_stimuli(small_protocol, again, performances=performances,
+                              settings=SETTINGS, log=messages.append)
+    assert reused and "reusing" in messages[0]
+    # Another input (a changed take) is not reused.
+    csv = performances / "Actor_02" / "02-01-03-01-02-01-02.csv"     # a take the trials use
+    original = csv.read_text()
+    try:
+        csv.write_text(original.replace("0.0000000000,", "0.0100000000,", 1))
+        _, reused = build_stimuli(small_protocol, again, performances=performances,
+                                  settings=SETTINGS, log=lambda _: None)
+        assert not reused
+    finally:
+        csv.write_text(original)
+
+
+def test_missing_recording_is_named(small_protocol, tmp_path):
+    empty = tmp_path / "ravdess"
+    (empty / "Actor_02").mkdir(parents=True)
+    with pytest.raises(FileNotFoundError, match=r"02-01-01-01-02-01-02\.mp4"):
+        build_stimuli(small_protocol, tmp_path / "out", performances=empty, settings=SETTINGS,
+                      log=lambda _: None)
+    assert not (tmp_path / "out").exists()
+
+
+def test_apex_rule_finds_the_expression_peak():
+    from stimuli_gen.humans.arkit import BlendshapeTrack
+
+    for emotion in ("happiness", "anger", "surprise"):
+        perf = generate("03", emotion)
+        w24 = BlendshapeTrack(perf.weights, perf.fps).resample(24).weights
+        apex = apex_frame(w24, emotion)
+        # The envelope is flat at its peak for a while; the apex lies on that plateau of
+        # the expression's shapes, not on a speech or blink peak.
+        env = w24[:, _EXPRESSION].sum(1)
+        assert env[apex] >= 0.9 * env.max()
+        assert abs(apex / 24 - perf.apex_frame / perf.fps) < 2.5
+    assert apex_frame(np.zeros((84, 52)), "neutral") == 42
+
+
+def test_a_bad_recording_is_named_and_nothing_is_written(built, tmp_path, capsys):
+    import shutil
+
+    from emostudy.cli import main
+
+    root, _ = built
+    protocol_file = write_small_protocol(tmp_path)
+    take = "02-01-03-01-02-01-02"
+    for suffix, mangle, expect in (
+            (".landmarks.csv", lambda t: t.replace("\n1,", "\n1,abc;", 1), "landmarks CSV"),
+            (".csv", lambda t: t.replace("0.0000000000,", "abc,", 1), "is not a number")):
+        perf = tmp_path / f"perf{suffix}"
+        shutil.copytree(root / ".a-performances", perf)
+        f = perf / "Actor_02" / f"{take}{suffix}"
+        f.write_text(mangle(f.read_text()))
+        out = tmp_path / f"out{suffix}"
+        assert main(["stimuli", "build", "--protocol", str(protocol_file), "--out", str(out),
+                     "--performances", str(perf)]) == 2
+        err = capsys.readouterr().err
+        assert str(f) in err and expect in err, err
+        assert not out.exists()

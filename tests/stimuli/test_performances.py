@@ -1,0 +1,65 @@
+"""Human performances: seeded dynamics, and the RAVDESS-layout folder they are written to."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from stimuli_gen.humans.arkit import ARKIT_52, read_livelinkface
+from stimuli_gen.humans.performance import generate
+from stimuli_gen.humans.ravdess import PAPER_SELECTION, parse_ravdess_name, scan_ravdess
+from stimuli_gen.humans.recordings import write_ravdess
+
+COL = {n: i for i, n in enumerate(ARKIT_52)}
+
+
+def test_same_seed_same_performance_and_actors_differ():
+    a = generate("02", "happiness", "normal", seed=3)
+    assert np.array_equal(a.weights, generate("02", "happiness", "normal", seed=3).weights)
+    assert not np.array_equal(a.weights, generate("02", "happiness", "normal", seed=4).weights)
+    assert not np.array_equal(a.weights, generate("04", "happiness", "normal", seed=3).weights)
+    assert a.weights.shape == (105, 52) and a.fps == 30          # 3.5 s at 30 fps
+    assert a.weights.min() >= 0 and a.weights.max() <= 1
+
+
+def test_onset_apex_offset_and_intensity():
+    p = generate("01", "happiness", "strong", seed=1)
+    smile = p.weights[:, COL["mouthSmileLeft"]]
+    assert smile[0] < 0.05 and smile[-1] < 0.2                   # starts and ends near rest
+    assert smile[p.apex_frame] > 0.8
+    normal = generate("01", "happiness", "normal", seed=1)
+    assert normal.weights[normal.apex_frame, COL["mouthSmileLeft"]] < smile[p.apex_frame]
+    sad = generate("01", "sadness", "normal", seed=1)
+    assert sad.weights[sad.apex_frame, COL["mouthFrownLeft"]] > 0.3
+    assert sad.weights[:, COL["mouthSmileLeft"]].max() == 0
+
+
+def test_speech_and_blinks():
+    p = generate("03", "neutral", "normal", seed=2)
+    jaw = p.weights[:, COL["jawOpen"]]
+    peaks = np.flatnonzero((jaw[1:-1] > jaw[:-2]) & (jaw[1:-1] > jaw[2:]) & (jaw[1:-1] > 0.1))
+    assert 5 <= len(peaks) <= 8                                   # ~7 syllables
+    assert p.weights[:, COL["eyeBlinkLeft"]].max() > 0.9             # at least one blink
+    assert np.abs(p.head).max() < 0.1 and np.abs(np.diff(p.head, axis=0)).max() > 0
+
+
+def test_ravdess_folder_layout_and_contents(tmp_path):
+    out = tmp_path / "ravdess"
+    written = write_ravdess(out, actors=["01", "04"], emotions=["neutral", "fear"], size=64)
+    # neutral has no strong take: 2 actors x (1 + 2) recordings.
+    assert len(written) == 6
+    for mp4 in written:
+        rec = parse_ravdess_name(mp4)
+        assert mp4.parent.name == f"Actor_{rec.actor}"
+        assert (rec.modality, rec.channel, rec.statement) == ("video", "speech", 2)
+        assert mp4.read_bytes()[4:8] == b"ftyp"
+        track = read_livelinkface(mp4.with_suffix(".csv"), fps=30)
+        perf = generate(rec.actor, rec.emotion, rec.intensity, rec.repetition)
+        assert np.allclose(track.weights, perf.weights, atol=1e-6)
+        lm = pd.read_csv(mp4.with_name(mp4.stem + ".landmarks.csv"))
+        assert lm.shape == (105, 1 + 68 * 2)
+        assert lm.iloc[:, 1:].to_numpy().min() >= 0 and lm.iloc[:, 1:].to_numpy().max() <= 64
+    assert parse_ravdess_name(written[0]).sex == "male"
+    picked = scan_ravdess(out, **PAPER_SELECTION, extensions=(".mp4",))
+    assert [(r.actor, r.emotion) for r in picked] == [("01", "neutral"), ("01", "fear"),
+                                                      ("04", "neutral"), ("04", "fear")]

@@ -1,0 +1,98 @@
+"""The headless toon renderer: deterministic bytes, outward faces, projection."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from stimuli_gen.characters.mesh import Joint, ellipsoid, merge, vertex_normals
+
+pytest.importorskip("moderngl")
+
+SCRIPT = """
+import hashlib, sys
+from stimuli_gen.characters.mesh import ellipsoid, merge
+from stimuli_gen.render.renderer import Renderer
+m = merge({"a": ellipsoid((0, 0, 0), (1, 1.2, 1)), "b": ellipsoid((0.4, 0, 0.9), (.2, .2, .2),
+          color=(0.1, 0.2, 0.7))})
+print(hashlib.sha256(Renderer(128).render_mesh(m).tobytes()).hexdigest())
+"""
+
+
+def test_same_inputs_same_bytes_across_processes():
+    runs = {subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True,
+                           check=True).stdout.strip() for _ in range(2)}
+    assert len(runs) == 1
+
+
+def test_render_shows_the_mesh_where_project_says():
+    from stimuli_gen.render.renderer import Renderer
+
+    r = Renderer(128)
+    m = ellipsoid((0, 0, 0), (1, 1, 1), color=(1.0, 0.0, 0.0))
+    img = r.render_mesh(m)
+    assert img.shape == (128, 128, 3) and img.dtype == np.uint8
+    (cx, cy), = r.project(np.array([[0.0, 0.0, 1.0]]))
+    assert img[int(cy), int(cx), 0] > 150 and img[int(cy), int(cx), 1] < 60   # red surface
+    assert tuple(img[2, 2]) == tuple(round(c * 255) for c in r.background)    # background
+
+
+def test_faces_point_outward_and_joints_rotate():
+    m = ellipsoid((0, 0, 0), (1, 1, 1), nu=16, nv=8)
+    n = vertex_normals(m.positions, m.faces)
+    assert np.all(np.sum(n * m.positions, axis=1) > 0)
+    w = (m.positions[:, 1] < 0).astype(float)
+    m.joints["jaw"] = Joint(np.zeros(3), np.array([1.0, 0, 0]), w)
+    posed = m.pose(joint_angles={"jaw": np.pi / 2})
+    moved = m.positions[:, 1] < 0
+    assert np.allclose(posed[~moved], m.positions[~moved])
+    assert np.allclose(np.linalg.norm(posed, axis=1), np.linalg.norm(m.positions, axis=1),
+                       atol=1e-5)
+    two = merge({"a": m, "b": m})
+    assert two.n_vertices == 2 * m.n_vertices and list(two.groups) == ["a", "b"]
+
+
+def test_character_landmarks_follow_the_face():
+    from stimuli_gen.characters.assets_io import character
+    from stimuli_gen.characters.landmarks import SUBSET_49, landmark_vertices
+    from stimuli_gen.render.renderer import Renderer
+
+    ch = character("bruno")
+    lm = landmark_vertices(ch.mesh)
+    assert len(lm) == 68 and len(set(lm.tolist())) == 68 and len(SUBSET_49) == 49
+    r = Renderer(256)
+    rest = r.project(ch.pose({})[lm])
+    assert rest.min() > 0 and rest.max() < 256
+    assert rest[8, 1] > rest[30, 1] > rest[19, 1]          # chin below nose tip below brow
+    assert rest[36, 0] < rest[45, 0]                         # right eye on the image's left
+    shut = r.project(ch.pose({"lids_closed": 10.0})[lm])
+    assert shut[37, 1] > rest[37, 1] + 2                     # the upper lid point came down
+    assert np.allclose(shut[:17], rest[:17])                 # the jaw line did not move
+
+
+def test_png_and_mp4_bytes_are_stable(tmp_path):
+    from stimuli_gen.render.video import encode_mp4, write_png
+
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 255, (6, 32, 32, 3), dtype=np.uint8)
+    a = write_png(frames[0], tmp_path / "a.png").read_bytes()
+    assert a == write_png(frames[0], tmp_path / "b.png").read_bytes() and a[:4] == b"\x89PNG"
+    encode_mp4(frames, tmp_path / "a.mp4")
+    encode_mp4(frames, tmp_path / "b.mp4")
+    assert (tmp_path / "a.mp4").read_bytes() == (tmp_path / "b.mp4").read_bytes()
+
+
+def test_a_second_renderer_does_not_disturb_the_first():
+    """A build worker holds one renderer for clips and one for stills."""
+    from stimuli_gen.render.renderer import Renderer
+
+    m = ellipsoid((0, 0, 0), (1, 1.2, 1), color=(0.2, 0.6, 0.3))
+    first = Renderer(96, samples=0)
+    before = first.render_mesh(m)
+    second = Renderer(96, samples=4)
+    assert np.array_equal(first.render_mesh(m), before)
+    second.render_mesh(m)
+    assert np.array_equal(first.render_mesh(m), before)
