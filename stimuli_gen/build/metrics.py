@@ -47,7 +47,7 @@ def stimulus_metrics(stimuli: str | Path, performances: str | Path, models: str 
     from stimuli_gen.build.perception import observe
     from stimuli_gen.characters.assets_io import character
     from stimuli_gen.characters.landmarks import landmark_vertices
-    from stimuli_gen.methods import Models, make_method
+    from stimuli_gen.methods import Models, available_methods, make_method
     from stimuli_gen.methods.networks import ExpressionClassifier
     from stimuli_gen.render.renderer import Camera
     from stimuli_gen.render.video import read_frames
@@ -65,7 +65,7 @@ def stimulus_metrics(stimuli: str | Path, performances: str | Path, models: str 
     takes = {(e.actor, e.emotion) for e in entries}
     recordings = find_recordings(Path(performances), takes)
     characters = sorted({e.character for e in entries} - {"human"})
-    methods = sorted({e.method for e in entries} - {"human"})
+    methods = [m for m in available_methods() if any(e.method == m for e in entries)]
     solvers = {m: make_method(m, loaded, characters) for m in methods}
     camera = Camera(512)
     cache = {c: character(c) for c in characters}
