@@ -1,4 +1,4 @@
-"""Subcommands of the analysis part: analyze, anova, simulate."""
+"""Subcommands of the analysis part: analyze, anova, glmm, power, simulate."""
 
 from __future__ import annotations
 
@@ -77,6 +77,33 @@ def cmd_anova(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_glmm(args: argparse.Namespace) -> int:
+    import pandas as pd
+
+    from analysis._design import DesignError
+    from analysis.glmm import glmm_binomial
+    from emostudy.atomic import atomic_write_text
+
+    path = Path(args.data)
+    try:
+        data = pd.read_csv(path, dtype=str, keep_default_na=False, na_values=[""])
+    except (pd.errors.ParserError, UnicodeDecodeError, pd.errors.EmptyDataError) as exc:
+        raise DesignError(f"{path}: not a readable CSV: {exc}") from None
+    try:
+        fit = glmm_binomial(data, args.dv, args.fixed, args.groups, se=args.se)
+    except DesignError as exc:
+        raise DesignError(f"{path}: {exc}") from None
+    with pd.option_context("display.width", 200):
+        print(f"binomial GLMM (logit), Laplace approximation; {fit.n} rows")
+        print(fit.fixed.to_string(index=False))
+        print(fit.random[["group", "variance", "sd", "levels"]].to_string(index=False))
+        print(f"log-likelihood {fit.loglik:.4f}, AIC {fit.aic:.4f}"
+              + ("" if fit.converged else "  (the optimiser did not report convergence)"))
+    if args.json:
+        atomic_write_text(args.json, json.dumps(fit.to_json(), indent=1) + "\n")
+    return 0
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     from analysis.simulate import PAPER_EFFECTS, load_effects, simulate_raw
     from emostudy.protocol import load_protocol
@@ -145,6 +172,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--drop-incomplete", action="store_true")
     p.add_argument("--json", help="write the effects as JSON here")
     p.set_defaults(func=cmd_anova)
+
+    p = sub.add_parser("glmm", help="binomial GLMM of any long-format CSV (one 0/1 row per "
+                                    "trial) by the Laplace approximation, as lme4's glmer")
+    p.add_argument("data")
+    p.add_argument("--dv", required=True, help="the 0/1 outcome column")
+    p.add_argument("--fixed", nargs="+", required=True,
+                   help="fixed factors (treatment contrasts, the first level the reference)")
+    p.add_argument("--groups", nargs="+", required=True,
+                   help="grouping columns, each with a random intercept (crossed or nested)")
+    p.add_argument("--se", choices=("hessian", "rx"), default="hessian",
+                   help="Wald SEs from the Hessian of the deviance (glmer's default) or RX")
+    p.add_argument("--json", help="write the fit as JSON here")
+    p.set_defaults(func=cmd_glmm)
 
     p = sub.add_parser("power", help="power of every test of the plan at given sample sizes, "
                                      "by simulating studies through the real analysis")

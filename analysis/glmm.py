@@ -1,83 +1,373 @@
-"""Recognition as a logistic mixed model, beside the ANOVA of recognition rates.
+"""Binomial generalized linear mixed models by the Laplace approximation, as lme4's glmer.
 
-Recognition is binary per trial; the paper's ANOVA runs on per-cell rates. This model keeps
-the trials: ``logit P(recognised) = method`` (treatment coding, the first method level as
-reference) with random intercepts for participants and for stimuli, fitted by statsmodels'
-``BinomialBayesMixedGLM`` (variational Bayes). A contrast is "credible" when its 95 %
-posterior interval (mean ± 1.96 SD) excludes 0. Mean-field variational Bayes tends to make
-posterior SDs too small; read borderline cases with care.
+``glmm_binomial`` fits ``logit P(y = 1) = X β + Σ_g Z_g b_g`` with independent random
+intercepts ``b_g ~ N(0, σ²_g)`` for one or more grouping factors, nested or crossed
+(participants × stimuli in the report). As glmer (``nAGQ = 1``, its default):
 
->>> fit = recognition_glmm(scores, "method", reference="baseline")   # doctest: +SKIP
->>> fit.contrasts                                                      # doctest: +SKIP
+- the random effects are ``b = Λ u`` with ``Λ = diag(θ_g)`` and ``u ~ N(0, I)``;
+- for given (θ, β), penalized iteratively reweighted least squares finds the conditional
+  mode ``u*`` of ``Σ log p(y | η) − ½‖u‖²``;
+- the Laplace deviance is ``−2 Σ log p(y | η*) + ‖u*‖² + log det(ΛᵀZᵀWZΛ + I)``;
+- θ is first optimised with β profiled in the same PIRLS (glmer's ``nAGQ = 0`` stage), then
+  θ and β together on the Laplace deviance;
+- the Wald standard errors of β are glmer's default (``use.hessian = TRUE``): the β block
+  of twice the inverse Hessian of the Laplace deviance over (θ, β), here by central
+  differences over a deviance whose PIRLS runs to convergence; ``se="rx"`` gives lme4's
+  ``RX`` route instead (θ treated as known). z = β / SE, two-sided normal p.
+
+On lme4's cbpp, glmer's printed SEs (0.2312, 0.3032, 0.3228, 0.4220) differ from the
+exact Hessian route (0.2325, 0.3066, 0.3266, 0.4274, as the ``glmm`` package also prints)
+by up to 0.0054: glmer takes its finite differences over a deviance whose PIRLS stops at
+``tolPwrss = 1e-7`` (lme4 issue #998). Estimates and variances agree to 1e-4.
+
+``loglik`` is ``−deviance / 2`` for the rows as given (one Bernoulli row per trial); glmer's
+log-likelihood of the same rows aggregated into binomial counts differs by the binomial
+coefficients. ``aic = −2 loglik + 2 (p + number of variance components)``.
+
+Fixed factors use treatment contrasts with the first level as the reference; terms are named
+as R names them (``period2``). Checked against lme4 on its ``cbpp`` data
+(``tests/analysis/test_glmm.py``).
+
+``recognition_glmm`` is the report's model of recognition: ``method`` fixed, random
+intercepts for participants and stimuli; ``method="vb"`` keeps the earlier variational-Bayes
+fit (statsmodels ``BinomialBayesMixedGLM``), whose intervals are too narrow (docs/analysis.md).
 """
 
 from __future__ import annotations
 
 import itertools
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
-__all__ = ["GlmmFit", "recognition_glmm", "compare_with_anova"]
+from analysis._design import DesignError
+
+__all__ = ["GlmmResult", "glmm_binomial", "GlmmFit", "recognition_glmm", "compare_with_anova"]
+
+_PIRLS_STEP = 1e-11         # PIRLS ends when no Newton step moves u or β more than this
+_PIRLS_MAX = 200
+_HESSIAN_STEP = 1e-3        # central differences of the deviance for the Wald SEs
 
 
 @dataclass
+class GlmmResult:
+    """A fitted binomial GLMM: the tables of glmer's ``summary()``, tidy."""
+
+    fixed: pd.DataFrame          # term, estimate, se, z, p
+    random: pd.DataFrame         # group, variance, sd, levels
+    vcov: np.ndarray             # of the fixed effects, in ``fixed``'s order
+    loglik: float
+    aic: float
+    n: int
+    deviance: float
+    converged: bool
+    method: str = "laplace"
+
+    def to_json(self) -> dict:
+        """The contract of ``emostudy glmm --json`` (docs/analysis.md)."""
+        return {"method": self.method,
+                "fixed": [{"term": r["term"], "estimate": float(r["estimate"]),
+                           "se": float(r["se"]), "z": float(r["z"]), "p": float(r["p"])}
+                          for r in self.fixed.to_dict("records")],
+                "random": [{"group": r["group"], "variance": float(r["variance"])}
+                           for r in self.random.to_dict("records")],
+                "loglik": float(self.loglik), "aic": float(self.aic), "n": int(self.n)}
+
+
+def _levels(col: pd.Series) -> list:
+    """A factor's levels in R's order: categorical order, else sorted (numbers as numbers)."""
+    if isinstance(col.dtype, pd.CategoricalDtype):
+        return [lv for lv in col.cat.categories if lv in set(col)]
+    values = col.unique().tolist()
+    try:
+        return sorted(values, key=float)
+    except (TypeError, ValueError):
+        return sorted(values, key=str)
+
+
+def _model_matrices(data: pd.DataFrame, dv: str, fixed: Sequence[str], groups: Sequence[str],
+                    levels: dict | None):
+    """y, X (intercept + treatment dummies), the term names, and per group its codes and
+    level count."""
+    missing = [c for c in (dv, *fixed, *groups) if c not in data.columns]
+    if missing:
+        raise DesignError(f"missing column(s) {missing}; the data have {list(data.columns)}")
+    if not groups:
+        raise DesignError("give at least one grouping factor (--groups)")
+    empty = [c for c in (dv, *fixed, *groups) if data[c].isna().any()]
+    if empty:
+        rows = np.flatnonzero(data[empty[0]].isna().to_numpy())[:5] + 2
+        raise DesignError(f"column '{empty[0]}' is empty in row(s) {rows.tolist()}")
+    y = pd.to_numeric(data[dv], errors="coerce").to_numpy(dtype=float)
+    bad = ~np.isin(y, (0.0, 1.0))
+    if bad.any():
+        rows = (np.flatnonzero(bad)[:5] + 2).tolist()
+        raise DesignError(f"column '{dv}' must be 0 or 1 (one Bernoulli trial per row); "
+                          f"row(s) {rows} are not")
+    columns, names = [np.ones(len(data))], ["(Intercept)"]
+    for f in fixed:
+        lv = list((levels or {}).get(f) or _levels(data[f]))
+        if len(lv) < 2:
+            raise DesignError(f"fixed factor '{f}' needs at least 2 levels, has {lv}")
+        values = data[f].to_numpy()
+        for level in lv[1:]:
+            columns.append((values == level).astype(float))
+            names.append(f"{f}{level}")
+    X = np.column_stack(columns)
+    if np.linalg.matrix_rank(X) < X.shape[1]:
+        raise DesignError(f"the fixed effects {list(fixed)} are not estimable from these "
+                          "rows (a level never occurs, or two factors coincide)")
+    coded = []
+    for g in groups:
+        codes, uniques = pd.factorize(data[g], sort=True)
+        coded.append((codes, len(uniques)))
+    return y, X, names, coded
+
+
+class _Laplace:
+    """The Laplace deviance of one data set as a function of (θ, β), with PIRLS inside."""
+
+    def __init__(self, y: np.ndarray, X: np.ndarray, coded: list[tuple[np.ndarray, int]]):
+        from scipy import sparse
+
+        self.y, self.X = y, X
+        self.sizes = [q for _, q in coded]
+        offsets = np.cumsum([0, *self.sizes])
+        n = len(y)
+        rows = np.concatenate([np.arange(n)] * len(coded))
+        cols = np.concatenate([codes + offsets[k] for k, (codes, _) in enumerate(coded)])
+        self.Z = sparse.csr_matrix((np.ones(len(rows)), (rows, cols)),
+                                   shape=(n, int(offsets[-1])))
+        self.u = np.zeros(self.Z.shape[1])
+
+    def lam(self, theta: np.ndarray) -> np.ndarray:
+        return np.repeat(theta, self.sizes)
+
+    def _pirls(self, theta: np.ndarray, beta: np.ndarray | None):
+        """The conditional mode u* (and β too when ``beta`` is None) and the pieces of the
+        deviance there: (u, β, η, the Cholesky factor of ΛᵀZᵀWZΛ + I)."""
+        lam = self.lam(theta)
+        ZL = self.Z.multiply(lam[None, :]).tocsr()
+        X, y = self.X, self.y
+        p = X.shape[1]
+        joint = beta is None
+        u = self.u.copy()
+        b = np.zeros(p) if joint else np.asarray(beta, dtype=float)
+        eta = X @ b + ZL @ u
+        obj = _loglik_terms(y, eta).sum() - 0.5 * u @ u
+        for _ in range(_PIRLS_MAX):
+            mu = _expit(eta)
+            w = mu * (1 - mu)
+            ZtW = ZL.T.multiply(w[None, :]).tocsr()
+            A = (ZtW @ ZL).toarray() + np.eye(len(u))
+            g_u = ZL.T @ (y - mu) - u
+            if joint:
+                B = np.asarray(ZtW @ X)
+                C = X.T @ (w[:, None] * X)
+                H = np.block([[A, B], [B.T, C]])
+                g = np.r_[g_u, X.T @ (y - mu)]
+            else:
+                H, g = A, g_u
+            step = np.linalg.solve(H, g)
+            done = np.abs(step).max() < _PIRLS_STEP
+            for _half in range(30):             # step halving keeps the objective rising
+                u_new = u + step[:len(u)]
+                b_new = b + step[len(u):] if joint else b
+                eta_new = X @ b_new + ZL @ u_new
+                obj_new = _loglik_terms(y, eta_new).sum() - 0.5 * u_new @ u_new
+                if obj_new >= obj - 1e-12 * abs(obj):
+                    break
+                step = step / 2
+            u, b, eta, obj = u_new, b_new, eta_new, obj_new
+            if done:
+                break
+        mu = _expit(eta)
+        w = mu * (1 - mu)
+        A = (ZL.T.multiply(w[None, :]).tocsr() @ ZL).toarray() + np.eye(len(u))
+        self.u = u
+        return u, b, eta, np.linalg.cholesky(A), ZL, w
+
+    def deviance(self, theta: np.ndarray, beta: np.ndarray | None = None) -> float:
+        u, _, eta, L, _, _ = self._pirls(np.abs(theta), beta)
+        return float(-2 * _loglik_terms(self.y, eta).sum() + u @ u
+                     + 2 * np.log(np.diag(L)).sum())
+
+    def beta_at(self, theta: np.ndarray) -> np.ndarray:
+        return self._pirls(np.abs(theta), None)[1]
+
+    def vcov_hessian(self, theta: np.ndarray, beta: np.ndarray) -> np.ndarray:
+        """The β block of 2 H⁻¹, H the Hessian of the Laplace deviance over (θ, β) by
+        central differences (glmer's default, ``use.hessian = TRUE``)."""
+        v0 = np.r_[theta, beta]
+        k, n = len(theta), len(v0)
+        f0 = self.deviance(theta, beta)
+        h = _HESSIAN_STEP * np.maximum(1.0, np.abs(v0))
+        f = {}
+
+        def at(*moves) -> float:
+            key = tuple(sorted(moves))
+            if key not in f:
+                v = v0.copy()
+                for i, s in moves:
+                    v[i] += s * h[i]
+                f[key] = self.deviance(v[:k], v[k:])
+            return f[key]
+
+        H = np.empty((n, n))
+        for i in range(n):
+            H[i, i] = (at((i, 1)) - 2 * f0 + at((i, -1))) / h[i] ** 2
+            for j in range(i):
+                H[i, j] = H[j, i] = (at((i, 1), (j, 1)) - at((i, 1), (j, -1))
+                                     - at((i, -1), (j, 1)) + at((i, -1), (j, -1))) / (
+                                        4 * h[i] * h[j])
+        self._pirls(theta, beta)                   # leave u at the optimum
+        return 2 * np.linalg.inv(H)[k:, k:]
+
+    def vcov_rx(self, theta: np.ndarray, beta: np.ndarray) -> np.ndarray:
+        """The β block of the inverse joint penalized Hessian of (u, β) at the mode (lme4's
+        ``RX``, ``use.hessian = FALSE``: it treats θ as known)."""
+        _, _, _, L, ZL, w = self._pirls(theta, beta)
+        X = self.X
+        B = np.asarray(ZL.T.multiply(w[None, :]).tocsr() @ X)
+        C = X.T @ (w[:, None] * X)
+        S = np.linalg.solve(L, B)                 # L⁻¹ B, so Bᵀ A⁻¹ B = Sᵀ S
+        return np.linalg.inv(C - S.T @ S)
+
+
+def _expit(eta: np.ndarray) -> np.ndarray:
+    return 0.5 * (1 + np.tanh(0.5 * eta))      # stable for large |η|
+
+
+def _loglik_terms(y: np.ndarray, eta: np.ndarray) -> np.ndarray:
+    """log p(y | η) per Bernoulli row: y η − log(1 + e^η)."""
+    return y * eta - np.logaddexp(0.0, eta)
+
+
+def glmm_binomial(data: pd.DataFrame, dv: str, fixed: Sequence[str], groups: Sequence[str],
+                  levels: dict | None = None, se: str = "hessian") -> GlmmResult:
+    """Fit the binomial GLMM (see the module docstring) to one 0/1 row per trial.
+
+    ``fixed``: factor columns (treatment contrasts, first level the reference; ``levels``
+    may give a factor's level order); ``groups``: the grouping columns, each with a random
+    intercept; ``se``: ``hessian`` (glmer's default) or ``rx``. Raises
+    :class:`analysis.DesignError` on unusable data.
+    """
+    if se not in ("hessian", "rx"):
+        raise ValueError(f"se must be 'hessian' or 'rx', got {se!r}")
+    from scipy import optimize, stats
+
+    fixed, groups = list(fixed), list(groups)
+    y, X, names, coded = _model_matrices(data, dv, fixed, groups, levels)
+    model = _Laplace(y, X, coded)
+    k = len(groups)
+    # Stage 1 (glmer's nAGQ = 0): θ alone, β found with u in PIRLS.
+    stage1 = optimize.minimize(lambda th: model.deviance(th, None), np.ones(k),
+                               method="L-BFGS-B", bounds=[(0, None)] * k)
+    theta0 = np.abs(stage1.x)
+    beta0 = model.beta_at(theta0)
+    # Stage 2: θ and β together on the Laplace deviance.
+    bounds = [(0, None)] * k + [(None, None)] * len(beta0)
+    stage2 = optimize.minimize(lambda v: model.deviance(v[:k], v[k:]), np.r_[theta0, beta0],
+                               method="L-BFGS-B", bounds=bounds,
+                               options={"ftol": 1e-15, "gtol": 1e-9, "maxiter": 500})
+    theta, beta = np.abs(stage2.x[:k]), stage2.x[k:]
+    dev = model.deviance(theta, beta)
+    vcov = model.vcov_hessian(theta, beta) if se == "hessian" else model.vcov_rx(theta, beta)
+    sd = np.sqrt(np.diag(vcov))
+    z = beta / sd
+    fixed_tab = pd.DataFrame({"term": names, "estimate": beta, "se": sd, "z": z,
+                              "p": 2 * stats.norm.sf(np.abs(z))})
+    random_tab = pd.DataFrame({"group": groups, "variance": theta ** 2, "sd": theta,
+                               "levels": [q for _, q in coded]})
+    loglik = -dev / 2
+    return GlmmResult(fixed_tab, random_tab, vcov, loglik, -2 * loglik + 2 * (len(beta) + k),
+                      len(y), dev, bool(stage2.success))
+
+
+# -- the report's model of recognition ------------------------------------------------------
+@dataclass
 class GlmmFit:
-    terms: pd.DataFrame          # term, estimate (log-odds), sd, odds_ratio, ci_low, ci_high
-    contrasts: pd.DataFrame      # A, B, difference (log-odds B − A), sd, ci, credible
-    variance: pd.DataFrame       # component, sd (of the random intercepts), interval
+    terms: pd.DataFrame          # term, estimate (log-odds), se, z, p, odds_ratio, ci_low, ci_high
+    contrasts: pd.DataFrame      # A, B, difference (log-odds B − A), se, ci, p, excludes_zero
+    variance: pd.DataFrame       # component, variance, sd
     n_trials: int
     n_participants: int
     n_stimuli: int
+    method: str = "laplace"
 
 
 def recognition_glmm(trials: pd.DataFrame, factor: str = "method", reference: str | None = None,
                      outcome: str = "recognition", subject: str = "participant_id",
-                     item: str = "stimulus_id", levels: list[str] | None = None) -> GlmmFit:
-    """Fit the model to trial rows (one per response) with a 0/1 ``outcome``; ``levels``
-    orders the factor's levels (default: sorted), the reference first."""
-    from statsmodels.genmod.bayes_mixed_glm import BinomialBayesMixedGLM
-
+                     item: str = "stimulus_id", levels: list[str] | None = None,
+                     method: str = "laplace") -> GlmmFit:
+    """Fit ``logit P(outcome) ~ factor`` with random intercepts for ``subject`` and ``item``
+    to trial rows (one per response, a 0/1 ``outcome``). ``levels`` orders the factor's
+    levels (default: sorted), the reference first. ``method``: ``laplace`` (as glmer) or
+    ``vb`` (variational Bayes, statsmodels)."""
     d = trials[[outcome, factor, subject, item]].copy()
     d[outcome] = d[outcome].astype(float)
     present = set(d[factor].astype(str))
     levels = [lv for lv in (levels or sorted(present)) if lv in present]
     reference = reference if reference in levels else levels[0]
-    d["_level"] = pd.Categorical(d[factor].astype(str),
-                                 categories=[reference, *[lv for lv in levels if lv != reference]])
+    order = [reference, *[lv for lv in levels if lv != reference]]
+    d["_level"] = pd.Categorical(d[factor].astype(str), categories=order)
     d["_subject"], d["_item"] = d[subject].astype(str), d[item].astype(str)
+    if method == "vb":
+        mean, cov, variance = _fit_vb(d, outcome)
+    elif method == "laplace":
+        res = glmm_binomial(d, outcome, ["_level"], ["_subject", "_item"],
+                            levels={"_level": order})
+        mean, cov = res.fixed["estimate"].to_numpy(), res.vcov
+        variance = pd.DataFrame({"component": ["participant", "stimulus"],
+                                 "variance": res.random["variance"].to_numpy(),
+                                 "sd": res.random["sd"].to_numpy()})
+    else:
+        raise ValueError(f"method must be 'laplace' or 'vb', got {method!r}")
+    from scipy import stats
+
+    sd = np.sqrt(np.diag(cov))
+    names = ["intercept"] + [f"{lv} vs {reference}" for lv in order[1:]]
+    terms = pd.DataFrame({"term": names, "estimate": mean, "se": sd, "z": mean / sd,
+                          "p": 2 * stats.norm.sf(np.abs(mean / sd)),
+                          "odds_ratio": np.exp(mean), "ci_low": mean - 1.96 * sd,
+                          "ci_high": mean + 1.96 * sd})
+    # Every pair of levels, B − A on the log-odds scale, with the coefficients' covariance.
+    idx = {lv: k for k, lv in enumerate(order)}          # 0: the reference (intercept only)
+    rows = []
+    for a, b in itertools.combinations(order, 2):
+        c = np.zeros(len(mean))
+        if idx[b]:
+            c[idx[b]] += 1
+        if idx[a]:
+            c[idx[a]] -= 1
+        diff, s = float(c @ mean), float(np.sqrt(c @ cov @ c))
+        rows.append({"A": a, "B": b, "difference": diff, "se": s, "ci_low": diff - 1.96 * s,
+                     "ci_high": diff + 1.96 * s, "p": float(2 * stats.norm.sf(abs(diff) / s)),
+                     "excludes_zero": bool(diff - 1.96 * s > 0 or diff + 1.96 * s < 0)})
+    return GlmmFit(terms, pd.DataFrame(rows), variance, len(d), d["_subject"].nunique(),
+                   d["_item"].nunique(), method)
+
+
+def _fit_vb(d: pd.DataFrame, outcome: str):
+    """Variational Bayes (statsmodels): posterior means, a diagonal covariance (mean-field
+    treats the coefficients as independent) and the random-intercept SDs."""
+    from statsmodels.genmod.bayes_mixed_glm import BinomialBayesMixedGLM
+
     model = BinomialBayesMixedGLM.from_formula(
         f"{outcome} ~ C(_level)", {"participant": "0 + C(_subject)", "stimulus": "0 + C(_item)"},
         d)
     res = model.fit_vb(rng=0)     # its starting SDs are random: seeded, same bytes
-    names = ["intercept"] + [f"{lv} vs {reference}" for lv in d["_level"].cat.categories[1:]]
-    mean, sd = np.asarray(res.fe_mean), np.asarray(res.fe_sd)
-    terms = pd.DataFrame({"term": names, "estimate": mean, "sd": sd,
-                          "odds_ratio": np.exp(mean), "ci_low": mean - 1.96 * sd,
-                          "ci_high": mean + 1.96 * sd})
-    # Contrasts between every pair of levels (B − A on the log-odds scale). Mean-field VB
-    # treats the coefficients as independent, so the variances add.
-    coef = {reference: (0.0, 0.0)}
-    for lv, m, s in zip(d["_level"].cat.categories[1:], mean[1:], sd[1:], strict=True):
-        coef[lv] = (float(m), float(s))
-    rows = []
-    for a, b in itertools.combinations(d["_level"].cat.categories, 2):
-        diff = coef[b][0] - coef[a][0]
-        s = float(np.hypot(coef[a][1], coef[b][1]))
-        rows.append({"A": a, "B": b, "difference": diff, "sd": s, "ci_low": diff - 1.96 * s,
-                     "ci_high": diff + 1.96 * s,
-                     "credible": bool(diff - 1.96 * s > 0 or diff + 1.96 * s < 0)})
-    vc_mean, vc_sd = np.asarray(res.vcp_mean), np.asarray(res.vcp_sd)
-    variance = pd.DataFrame({"component": ["participant", "stimulus"],
-                             "sd": np.exp(vc_mean), "sd_low": np.exp(vc_mean - 1.96 * vc_sd),
-                             "sd_high": np.exp(vc_mean + 1.96 * vc_sd)})
-    return GlmmFit(terms, pd.DataFrame(rows), variance, len(d), d["_subject"].nunique(),
-                   d["_item"].nunique())
+    sd = np.exp(np.asarray(res.vcp_mean))
+    variance = pd.DataFrame({"component": ["participant", "stimulus"], "variance": sd ** 2,
+                             "sd": sd})
+    return np.asarray(res.fe_mean), np.diag(np.asarray(res.fe_sd) ** 2), variance
 
 
 def compare_with_anova(fit: GlmmFit, posthoc: pd.DataFrame, alpha: float) -> pd.DataFrame:
-    """Per pair of levels: the ANOVA's Bonferroni post hoc against the model's contrast."""
+    """Per pair of levels: the ANOVA's Bonferroni post hoc against the model's contrast
+    (its 95 % Wald interval excludes 0, or not)."""
     rows = []
     for c in fit.contrasts.to_dict("records"):
         match = posthoc[((posthoc["A"] == c["A"]) & (posthoc["B"] == c["B"]))
@@ -88,6 +378,7 @@ def compare_with_anova(fit: GlmmFit, posthoc: pd.DataFrame, alpha: float) -> pd.
                      "anova_significant": anova_sig,
                      "glmm_log_odds_difference": c["difference"],
                      "glmm_ci": f"[{c['ci_low']:.2f}, {c['ci_high']:.2f}]",
-                     "glmm_credible": c["credible"],
-                     "agree": None if anova_sig is None else anova_sig == c["credible"]})
+                     "glmm_p": c["p"],
+                     "glmm_excludes_zero": c["excludes_zero"],
+                     "agree": None if anova_sig is None else anova_sig == c["excludes_zero"]})
     return pd.DataFrame(rows)

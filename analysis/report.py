@@ -121,10 +121,11 @@ def _glmm_section(results: StudyResults, tmp: Path) -> str:
     if not results.glmm:
         return ""
     parts = ["<h2>Recognition as a logistic mixed model</h2><p class='note'>Trial-level "
-             "model: logit P(recognised) ~ method, random intercepts for participants and "
-             "stimuli (statsmodels BinomialBayesMixedGLM, variational Bayes). Estimates are "
-             "log-odds against the first method; a contrast is credible when its 95 % "
-             "interval excludes 0 (variational posteriors are often too narrow).</p>"]
+             "model: logit P(recognised) ~ method, crossed random intercepts for participants "
+             "and stimuli, fitted by the Laplace approximation as lme4's glmer "
+             "(<code>emostudy glmm</code>; Wald SEs from the Hessian, glmer's default). "
+             "Estimates are log-odds against the first method; a contrast's 95 % Wald "
+             "interval either excludes 0 or not.</p>"]
     for (spec_id, split), (fit, cmp) in results.glmm.items():
         stem = f"glmm_{spec_id}" + (f"_{split.split('=')[-1]}" if split else "")
         fit.terms.to_csv(tmp / "tables" / f"{stem}_terms.csv", index=False)

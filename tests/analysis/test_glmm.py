@@ -1,13 +1,17 @@
-"""The logistic mixed model of recognition and its comparison with the ANOVA."""
+"""The binomial GLMM (Laplace, as lme4's glmer) against lme4 on cbpp; the report's model of
+recognition and its comparison with the ANOVA."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pytest
+from conftest import REFS, _need
 
-from analysis.glmm import compare_with_anova, recognition_glmm
+from analysis.glmm import compare_with_anova, glmm_binomial, recognition_glmm
 from analysis.plan import run_plan
 from analysis.simulate import simulate_raw
 from emostudy.protocol import load_protocol
@@ -34,12 +38,12 @@ def _trials(effect: float, n_subjects: int = 20, seed: int = 0) -> pd.DataFrame:
 def test_recovers_a_known_effect_and_finds_none_where_none_is():
     fit = recognition_glmm(_trials(1.5), reference="a")
     c = fit.contrasts.iloc[0]
-    assert (c["A"], c["B"]) == ("a", "b") and c["credible"]
+    assert (c["A"], c["B"]) == ("a", "b") and c["excludes_zero"] and c["p"] < 0.05
     assert abs(c["difference"] - 1.5) < 0.5
     assert fit.n_participants == 20 and fit.n_stimuli == 30
     null = recognition_glmm(_trials(0.0, seed=3), reference="a")
-    assert not null.contrasts.iloc[0]["credible"]
-    # Seeded: the same data give the same numbers.
+    assert not null.contrasts.iloc[0]["excludes_zero"]
+    # The same data give the same numbers.
     again = recognition_glmm(_trials(1.5), reference="a")
     pd.testing.assert_frame_equal(fit.terms, again.terms)
 
@@ -56,7 +60,123 @@ def test_plan_reports_the_model_beside_the_anova():
     # The paper's effects: both solutions above the baseline, in both analyses.
     for b in ("interpolation", "blendshape"):
         row = cmp[(cmp["A"] == "baseline") & (cmp["B"] == b)].iloc[0]
-        assert row["glmm_log_odds_difference"] > 0 and row["glmm_credible"]
+        assert row["glmm_log_odds_difference"] > 0 and row["glmm_excludes_zero"]
     posthoc = pd.DataFrame({"A": ["a"], "B": ["b"], "p_adj": [0.01]})
     small = compare_with_anova(recognition_glmm(_trials(1.5), reference="a"), posthoc, 0.05)
     assert bool(small.iloc[0]["agree"])
+
+
+def _cbpp():
+    data = pd.read_csv(_need(REFS / "glmm_cbpp_binomial.csv"))
+    ref = json.loads(_need(REFS / "glmm_cbpp_binomial.json").read_text())["expected"]
+    return data, ref[0], ref[1]
+
+
+def test_cbpp_equals_glmer():
+    """lme4 tests/testthat/test-glmer.R (gm1, Laplace): fixed effects to 5e-4 relative, the
+    herd variance to 6e-4 (the case's stated tolerances)."""
+    data, lme4, _ = _cbpp()
+    fit = glmm_binomial(data, "y", ["period"], ["herd"])
+    est = fit.fixed.set_index("term")["estimate"]
+    assert list(est.index) == ["(Intercept)", "period2", "period3", "period4"]
+    for term, value in lme4["fixed"].items():
+        assert est[term] == pytest.approx(value, rel=lme4["fixed_tolerance_relative"]), term
+    assert fit.random["variance"].iloc[0] == pytest.approx(
+        lme4["herd_variance"], rel=lme4["herd_variance_tolerance_relative"])
+    assert fit.random["sd"].iloc[0] == pytest.approx(lme4["theta"], rel=6e-4)
+    assert fit.n == 842 and fit.converged
+
+
+def test_cbpp_log_likelihood_as_glmer_defines_it():
+    """The rows are Bernoulli; glmer's AIC of the same animals aggregated into herd × period
+    counts (194.0527, 5 parameters) is ours once the binomial coefficients are added."""
+    from scipy.special import gammaln
+
+    data, lme4, _ = _cbpp()
+    fit = glmm_binomial(data, "y", ["period"], ["herd"])
+    assert fit.aic == pytest.approx(-2 * fit.loglik + 2 * 5)
+    g = data.groupby(["herd", "period"])["y"].agg(["sum", "count"])
+    log_choose = (gammaln(g["count"] + 1) - gammaln(g["sum"] + 1)
+                  - gammaln(g["count"] - g["sum"] + 1)).sum()
+    aic_aggregated = -2 * (fit.loglik + log_choose) + 2 * lme4["aggregated_fit_only"]["aic_df"]
+    assert aic_aggregated == pytest.approx(lme4["aggregated_fit_only"]["aic"], abs=5e-4)
+
+
+def test_cbpp_standard_errors():
+    """glmer's default route (use.hessian = TRUE) done exactly: the glmm package (0.6.2, its
+    printed summary of the same model) gives 0.2325, 0.3066, 0.3266, 0.4274. glmer's own
+    printed SEs (the secondary source) differ by up to 0.0054 (its Hessian is taken over a
+    deviance whose PIRLS stops at tolPwrss = 1e-7, lme4 issue #998): we check them only
+    loosely, and the RX route (θ treated as known) against both."""
+    data, _, printed = _cbpp()
+    fit = glmm_binomial(data, "y", ["period"], ["herd"])
+    se = fit.fixed.set_index("term")["se"]
+    exact = {"(Intercept)": 0.2325, "period2": 0.3066, "period3": 0.3266, "period4": 0.4274}
+    for term, value in exact.items():
+        assert se[term] == pytest.approx(value, abs=6e-5), term
+        assert se[term] == pytest.approx(printed["fixed_se"][term], abs=6e-3), term
+    z = fit.fixed.set_index("term")["z"]
+    assert np.allclose(z, fit.fixed.set_index("term")["estimate"] / se)
+    rx = glmm_binomial(data, "y", ["period"], ["herd"], se="rx").fixed.set_index("term")["se"]
+    assert (rx["period2":] < se["period2":] + 0.003).all() and rx["(Intercept)"] < se["(Intercept)"]
+
+
+def test_crossed_groups_recover_both_variances():
+    """Participants × items, crossed: both random-intercept variances and the effect come
+    back near their true values (SD 0.8 and 0.5; effect 1.0), and the CLI writes the JSON
+    contract."""
+    rng = np.random.default_rng(5)
+    subj, items = rng.normal(0, 0.8, 40), rng.normal(0, 0.5, 40)
+    rows = []
+    for s in range(40):
+        for i in range(40):
+            lv = "b" if i % 2 else "a"
+            eta = -0.3 + (1.0 if lv == "b" else 0.0) + subj[s] + items[i]
+            rows.append({"y": int(rng.random() < 1 / (1 + np.exp(-eta))), "cond": lv,
+                         "subject": f"s{s}", "item": f"i{i}"})
+    data = pd.DataFrame(rows)
+    fit = glmm_binomial(data, "y", ["cond"], ["subject", "item"])
+    sd = dict(zip(fit.random["group"], fit.random["sd"], strict=True))
+    assert sd["subject"] == pytest.approx(0.8, abs=0.25) and sd["item"] == pytest.approx(0.5, abs=0.25)
+    assert fit.fixed.set_index("term").loc["condb", "estimate"] == pytest.approx(1.0, abs=0.4)
+    out = fit.to_json()
+    assert set(out) == {"method", "fixed", "random", "loglik", "aic", "n"}
+    assert out["method"] == "laplace" and [r["term"] for r in out["fixed"]] == ["(Intercept)", "condb"]
+    assert [r["group"] for r in out["random"]] == ["subject", "item"]
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda d: d.assign(y=d["y"] * 2), "must be 0 or 1"),
+    (lambda d: d.drop(columns="herd"), "missing column"),
+    (lambda d: d.assign(period="1"), "needs at least 2 levels"),
+    (lambda d: d.assign(herd=None), "is empty"),
+])
+def test_bad_data_is_named(change, message):
+    from analysis._design import DesignError
+
+    data, _, _ = _cbpp()
+    with pytest.raises(DesignError, match=message):
+        glmm_binomial(change(data), "y", ["period"], ["herd"])
+
+
+def test_cli_glmm_json_and_errors(tmp_path, capsys):
+    from emostudy.cli import main
+
+    path = _need(REFS / "glmm_cbpp_binomial.csv")
+    out = tmp_path / "fit.json"
+    assert main(["glmm", str(path), "--dv", "y", "--fixed", "period", "--groups", "herd",
+                 "--json", str(out)]) == 0
+    fit = json.loads(out.read_text())
+    assert fit["n"] == 842 and fit["fixed"][1]["term"] == "period2"
+    assert fit["random"] == [{"group": "herd", "variance": pytest.approx(0.41246, rel=6e-4)}]
+    assert main(["glmm", str(path), "--dv", "period", "--fixed", "y", "--groups", "herd",
+                 "--json", str(tmp_path / "no.json")]) == 2
+    assert "glmm_cbpp_binomial.csv: column 'period' must be 0 or 1" in capsys.readouterr().err
+    assert not (tmp_path / "no.json").exists()
+
+
+def test_variational_bayes_stays_an_option():
+    fit = recognition_glmm(_trials(1.5), reference="a", method="vb")
+    assert fit.method == "vb" and fit.contrasts.iloc[0]["difference"] > 0.5
+    with pytest.raises(ValueError, match="laplace"):
+        recognition_glmm(_trials(1.5), reference="a", method="pql")
