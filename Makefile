@@ -37,6 +37,7 @@ test: install sysdeps tools
 bench: install
 	$(PY) -m pip install --quiet --disable-pip-version-check -e '.[bench]'
 	$(PY) benchmarks/bench_anova.py
+	$(PY) benchmarks/bench_power.py
 	$(PY) benchmarks/bench_app.py
 	$(PY) benchmarks/bench_render.py
 	$(PY) benchmarks/bench_pipelines.py

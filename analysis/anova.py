@@ -17,7 +17,8 @@ from scipy import special
 
 from analysis._design import Design, DesignError, as_factor_list, build_design
 
-__all__ = ["rm_anova", "anova_from_design", "subject_error", "ANOVA_COLUMNS", "CORRECTIONS"]
+__all__ = ["rm_anova", "anova_from_design", "anova_batch", "subject_error", "ANOVA_COLUMNS",
+           "CORRECTIONS"]
 
 CORRECTIONS = ("auto", "gg", "hf", "none")
 
@@ -86,19 +87,21 @@ def _cell_coding(levels: Sequence[int], terms: list[tuple[int, ...]]) -> tuple[n
 
 
 def _hypothesis_ssp(A: np.ndarray, means: np.ndarray, sizes: np.ndarray) -> np.ndarray:
-    """SSP of the hypothesis A·(cell means) = 0 in the cell-means model (K × K)."""
+    """SSP of the hypothesis A·(cell means) = 0 in the cell-means model: S × K × K for the
+    S × groups × K cell means of S data sets."""
     am = A @ means
     middle = (A / sizes) @ A.T
-    return am.T @ np.linalg.solve(middle, am)
+    return np.swapaxes(am, -1, -2) @ np.linalg.solve(middle, am)
 
 
-def _mauchly(cov: np.ndarray, df_e: int, n_cells: int) -> tuple[float, float, int, float]:
-    """Mauchly's W, χ², df and p as R's mauchly.test (w2 with the total cell count)."""
-    d = cov.shape[0]
+def _mauchly(cov: np.ndarray, df_e: int, n_cells: int):
+    """Mauchly's W, χ², df and p as R's mauchly.test (w2 with the total cell count), for
+    S × d × d covariances: arrays of S, NaN where the covariance is singular."""
+    d = cov.shape[-1]
     eig = np.linalg.eigvalsh(cov)
-    if eig.min() <= eig.max() * 1e-12:
-        return (np.nan,) * 4  # singular: W would be 0 and p meaningless
-    log_w = np.sum(np.log(eig)) - d * np.log(eig.sum() / d)
+    singular = eig.min(-1) <= eig.max(-1) * 1e-12  # W would be 0 and p meaningless
+    with np.errstate(divide="ignore", invalid="ignore"):
+        log_w = np.sum(np.log(eig), -1) - d * np.log(eig.sum(-1) / d)
     rho = 1 - (2 * d**2 + d + 2) / (6 * d * df_e)
     # R uses the number of within cells (not d) in one place of w2; matched on purpose.
     w2 = ((d + 2) * (d - 1) * (d - 2) * (2 * d**3 + 6 * d**2 + 3 * n_cells + 2)
@@ -107,16 +110,20 @@ def _mauchly(cov: np.ndarray, df_e: int, n_cells: int) -> tuple[float, float, in
     f = d * (d + 1) // 2 - 1
     p1 = special.chdtrc(f, z)
     p2 = special.chdtrc(f + 4, z)
-    return float(np.exp(log_w)), float(z), int(f), float(min(max(p1 + w2 * (p2 - p1), 0.0), 1.0))
+    p = np.clip(p1 + w2 * (p2 - p1), 0.0, 1.0)
+    nan = np.where(singular, np.nan, 1.0)
+    return np.exp(log_w) * nan, z * nan, f * nan, p * nan
 
 
-def _epsilons(cov: np.ndarray, df_e: int) -> tuple[float, float]:
-    d = cov.shape[0]
-    gg = np.trace(cov) ** 2 / (d * np.trace(cov @ cov))
+def _epsilons(cov: np.ndarray, df_e: int) -> tuple[np.ndarray, np.ndarray]:
+    """Greenhouse–Geisser and Huynh–Feldt ε of S × d × d covariances."""
+    d = cov.shape[-1]
+    gg = np.trace(cov, axis1=-2, axis2=-1) ** 2 / (d * np.einsum("...ij,...ji->...", cov, cov))
     denom = d * (df_e - d * gg)
     # car/afex/ez (Lecoutre-corrected) Huynh-Feldt; undefined where the denominator is ≤ 0.
-    hf = ((df_e + 1) * d * gg - 2) / denom if denom > 0 else np.nan
-    return float(gg), float(hf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        hf = np.where(denom > 0, ((df_e + 1) * d * gg - 2) / denom, np.nan)
+    return gg, hf
 
 
 def anova_from_design(
@@ -140,26 +147,51 @@ def anova_from_design(
     unknown = [f for f in observed if f not in design.within + design.between]
     if unknown:
         raise ValueError(f"observed factor(s) {unknown} are not in the design")
-    rows, error_ss_total = _effect_rows(design, ss_type, include_intercept)
+    rows, error_ss_total = _effect_rows(design, design.Y[None], ss_type, include_intercept)
     return _anova_table(rows, error_ss_total, observed, correction, alpha_sphericity)
 
 
-def _between_hypotheses(design: Design, ss_type: int):
-    """The error SSP matrix E (k × k, within the between-subject groups), one hypothesis
-    SSP matrix per between-subject term (type II or III), the terms, the between factors'
-    level counts and the error df."""
-    Y, group, sizes = design.Y, design.group, design.group_sizes
-    n, k = Y.shape
+def anova_batch(design: Design, Y: np.ndarray, correction: str = "auto", ss_type: int = 3,
+                alpha_sphericity: float = 0.05) -> dict[str, np.ndarray]:
+    """The corrected p of every effect for S data sets of one design at once.
+
+    ``Y`` is S × subjects × within cells, each data set laid out as ``design.Y`` (the same
+    subjects' groups and the same cells). The numbers are those of
+    :func:`anova_from_design` on each data set (tested), at the cost of a few batched
+    matrix products: what ``emostudy power`` runs on hundreds of simulated studies.
+    Returns ``{effect: p_corrected (S)}``.
+    """
+    if correction not in CORRECTIONS:
+        raise ValueError(f"correction must be one of {CORRECTIONS}, got {correction!r}")
+    Y = np.asarray(Y, dtype=float)
+    if Y.ndim != 3 or Y.shape[1:] != design.Y.shape:
+        raise ValueError(f"Y must be S × {design.Y.shape[0]} × {design.Y.shape[1]}, "
+                         f"got {Y.shape}")
+    rows, _ = _effect_rows(design, Y, ss_type, include_intercept=False)
+    tests = _tests(_columns(rows), correction, alpha_sphericity)
+    return {r["effect"]: tests["p_corrected"][i] for i, r in enumerate(rows)}
+
+
+def _group_means(Y: np.ndarray, group: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+    """S × groups × K cell means of S × n × K data."""
+    onehot = (group[None, :] == np.arange(len(sizes))[:, None]).astype(float)
+    return np.einsum("gn,snk->sgk", onehot, Y) / sizes[:, None]
+
+
+def _between_hypotheses(design: Design, Y: np.ndarray, ss_type: int):
+    """For S data sets (S × n × k) of the design: the error SSP matrices E (S × k × k,
+    within the between-subject groups), one hypothesis SSP per between-subject term (type II
+    or III), the terms, the between factors' level counts and the error df."""
+    group, sizes = design.group, design.group_sizes
+    _, n, k = Y.shape
     n_groups = design.n_groups
     df_e = n - n_groups
     if df_e < 1:
         raise DesignError(f"no error degrees of freedom: {n} subjects in {n_groups} groups")
 
-    means = np.zeros((n_groups, k))
-    np.add.at(means, group, Y)
-    means /= sizes[:, None]
-    resid = Y - means[group]
-    E = resid.T @ resid
+    means = _group_means(Y, group, sizes)
+    resid = Y - means[:, group]
+    E = np.einsum("snk,snl->skl", resid, resid)
 
     b_levels = [len(lv) for lv in design.between_levels]
     terms = _between_terms(len(design.between))
@@ -168,7 +200,7 @@ def _between_hypotheses(design: Design, ss_type: int):
 
     def hyp(term_ids: list[int]) -> np.ndarray:
         if not term_ids:
-            return np.zeros((k, k))
+            return np.zeros((len(Y), k, k))
         rows = np.concatenate([np.arange(C.shape[1])[slices[t]] for t in term_ids])
         return _hypothesis_ssp(Cinv[rows], means, sizes)
 
@@ -183,23 +215,25 @@ def _between_hypotheses(design: Design, ss_type: int):
     return E, H, terms, b_levels, df_e
 
 
-def _effect_rows(design: Design, ss_type: int, include_intercept: bool
-                 ) -> tuple[list[dict], float]:
+def _effect_rows(design: Design, Y: np.ndarray, ss_type: int, include_intercept: bool
+                 ) -> tuple[list[dict], np.ndarray]:
     """One row per effect (between term × within stratum): SS, df, the stratum's error SS
-    and its sphericity statistics; and the total error SS."""
-    E, H, terms, b_levels, df_e = _between_hypotheses(design, ss_type)
-    k = E.shape[0]
+    and its sphericity statistics, each an array over the S data sets in ``Y``; and the
+    total error SS."""
+    E, H, terms, b_levels, df_e = _between_hypotheses(design, Y, ss_type)
+    k = E.shape[-1]
     w_levels = tuple(len(lv) for lv in design.within_levels)
     strata = [()] + [s for r in range(1, len(w_levels) + 1)
                      for s in itertools.combinations(range(len(w_levels)), r)]
     rows = []
-    error_ss_total = 0.0
+    error_ss_total = np.zeros(len(Y))
+    nan = np.full(len(Y), np.nan)
     for stratum in strata:
         M = _within_transform(w_levels, stratum) if w_levels else np.ones((1, 1))
         d = M.shape[1]
         e_s = M.T @ E @ M
-        ss_err = float(np.trace(e_s))
-        error_ss_total += ss_err
+        ss_err = np.trace(e_s, axis1=-2, axis2=-1)
+        error_ss_total = error_ss_total + ss_err
         sph = {}
         if d > 1:
             cov = e_s / df_e
@@ -207,48 +241,42 @@ def _effect_rows(design: Design, ss_type: int, include_intercept: bool
             if d <= df_e:
                 w, chi2, mdf, mp = _mauchly(cov, df_e, k)
             else:
-                w = chi2 = mp = np.nan
+                w = chi2 = mp = nan
                 mdf = d * (d + 1) // 2 - 1
-            sph = dict(gg=gg, hf=hf, lb=1 / d, W=w, chi2=chi2, mdf=mdf, mp=mp)
+            sph = dict(gg=gg, hf=hf, lb=np.full(len(Y), 1 / d), W=w, chi2=chi2, mdf=mdf,
+                       mp=mp)
         for t, term in enumerate(terms):
             if not stratum and not term and not include_intercept:
                 continue  # the grand mean is not an effect of interest
             names = [design.between[f] for f in term] + [design.within[f] for f in stratum]
             names = names or ["(Intercept)"]
             df_t = int(np.prod([b_levels[f] - 1 for f in term])) if term else 1
-            ss = float(np.trace(M.T @ H[t] @ M))
+            ss = np.trace(M.T @ H[t] @ M, axis1=-2, axis2=-1)
             rows.append(dict(effect=":".join(names), between_idx=term, within_idx=stratum,
                              SS=ss, df1=df_t * d, df2=df_e * d, SS_error=ss_err, d=d, **sph))
     return rows, error_ss_total
 
 
-def _anova_table(rows: list[dict], error_ss_total: float, observed: list[str],
-                 correction: str, alpha_sphericity: float) -> pd.DataFrame:
-    """F, p, effect sizes, Mauchly's verdict and the corrections, in ANOVA_COLUMNS order."""
-    # Assemble columns as arrays (one DataFrame at the end: pandas per-column work dominated).
-    col = {key: np.array([r.get(key, np.nan) for r in rows], dtype=float)
-           for key in ("SS", "df1", "df2", "SS_error", "d", "gg", "hf", "lb", "W", "chi2",
-                       "mdf", "mp")}
-    effect = np.array([r["effect"] for r in rows], dtype=object)
-    is_icpt = effect == "(Intercept)"
-    kind = np.where(is_icpt, "intercept",
-                    np.where([len(r["within_idx"]) > 0 for r in rows], "within", "between"))
+def _columns(rows: list[dict]) -> dict[str, np.ndarray]:
+    """The rows' statistics as effects × S arrays (NaN where a row has none)."""
+    S = len(rows[0]["SS"])
+    col = {}
+    for key in ("SS", "df1", "df2", "SS_error", "d", "gg", "hf", "lb", "W", "chi2", "mdf",
+                "mp"):
+        col[key] = np.array([np.broadcast_to(np.asarray(r.get(key, np.nan), dtype=float), S)
+                             for r in rows])
+    return col
+
+
+def _tests(col: dict[str, np.ndarray], correction: str, alpha_sphericity: float) -> dict:
+    """F, p, Mauchly's verdict, the GG/HF corrections and the applied one, for the effects
+    × S arrays of :func:`_columns`."""
     ss, df1, df2, ss_err, d = col["SS"], col["df1"], col["df2"], col["SS_error"], col["d"]
     ms, ms_err = ss / df1, ss_err / df2
     with np.errstate(divide="ignore", invalid="ignore"):
         F = ms / ms_err
         np2 = ss / (ss + ss_err)
     p = _f_sf(F, df1, df2)
-
-    # Generalized eta squared (Olejnik & Algina 2003, as ez/afex): all error SS in the
-    # denominator, plus the SS of effects that involve an observed (measured) factor.
-    involves_obs = np.array([any(f in e.split(":") for f in observed) for e in effect])
-    obs_ss = float(ss[involves_obs].sum())
-    ges = ss / (ss + error_ss_total + obs_ss - np.where(involves_obs, ss, 0.0))
-    # Eta squared: share of the total (corrected) sum of squares, as pingouin/JAMOVI.
-    n2 = ss / (ss[~is_icpt].sum() + error_ss_total)
-    ges[is_icpt] = n2[is_icpt] = np.nan
-
     multi = d > 1
     testable = multi & ~np.isnan(col["mp"])
     sphericity = np.select([~multi, ~testable, col["mp"] < alpha_sphericity],
@@ -269,15 +297,44 @@ def _anova_table(rows: list[dict], error_ss_total: float, observed: list[str],
         df1_c[sel] = corr[f"df1_{tag}"][sel]
         df2_c[sel] = corr[f"df2_{tag}"][sel]
         p_c[sel] = corr[f"p_{tag}"][sel]
+    return {"MS": ms, "MS_error": ms_err, "F": F, "p": p, "np2": np2, "sphericity": sphericity,
+            **corr, "correction": applied, "df1_corrected": df1_c, "df2_corrected": df2_c,
+            "p_corrected": p_c}
+
+
+def _anova_table(rows: list[dict], error_ss_total: np.ndarray, observed: list[str],
+                 correction: str, alpha_sphericity: float) -> pd.DataFrame:
+    """F, p, effect sizes, Mauchly's verdict and the corrections, in ANOVA_COLUMNS order,
+    for the one data set of ``rows``."""
+    # Assemble columns as arrays (one DataFrame at the end: pandas per-column work dominated).
+    col = {k: v[:, 0] for k, v in _columns(rows).items()}
+    tests = {k: v[:, 0] for k, v in _tests(_columns(rows), correction,
+                                           alpha_sphericity).items()}
+    error_ss_total = float(error_ss_total[0])
+    effect = np.array([r["effect"] for r in rows], dtype=object)
+    is_icpt = effect == "(Intercept)"
+    kind = np.where(is_icpt, "intercept",
+                    np.where([len(r["within_idx"]) > 0 for r in rows], "within", "between"))
+    ss, df1, df2, ss_err = col["SS"], col["df1"], col["df2"], col["SS_error"]
+    # Generalized eta squared (Olejnik & Algina 2003, as ez/afex): all error SS in the
+    # denominator, plus the SS of effects that involve an observed (measured) factor.
+    involves_obs = np.array([any(f in e.split(":") for f in observed) for e in effect])
+    obs_ss = float(ss[involves_obs].sum())
+    ges = ss / (ss + error_ss_total + obs_ss - np.where(involves_obs, ss, 0.0))
+    # Eta squared: share of the total (corrected) sum of squares, as pingouin/JAMOVI.
+    n2 = ss / (ss[~is_icpt].sum() + error_ss_total)
+    ges[is_icpt] = n2[is_icpt] = np.nan
+    corr = {k: tests[k] for k in ("df1_gg", "df2_gg", "p_gg", "df1_hf", "df2_hf", "p_hf")}
     out = pd.DataFrame({
         "effect": effect, "kind": kind, "SS": ss, "df1": df1.astype(int), "df2": df2.astype(int),
-        "MS": ms, "F": F, "p": p, "np2": np2, "ges": ges, "n2": n2, "SS_error": ss_err,
-        "MS_error": ms_err, "sphericity": sphericity, "mauchly_W": col["W"],
+        "MS": tests["MS"], "F": tests["F"], "p": tests["p"], "np2": tests["np2"], "ges": ges,
+        "n2": n2, "SS_error": ss_err, "MS_error": tests["MS_error"],
+        "sphericity": tests["sphericity"], "mauchly_W": col["W"],
         "mauchly_chi2": col["chi2"], "mauchly_df": pd.array(
             [None if np.isnan(v) else int(v) for v in col["mdf"]], dtype="Int64"),
         "mauchly_p": col["mp"], "eps_gg": col["gg"], "eps_hf": col["hf"], "eps_lb": col["lb"],
-        **corr, "correction": applied, "df1_corrected": df1_c, "df2_corrected": df2_c,
-        "p_corrected": p_c,
+        **corr, "correction": tests["correction"], "df1_corrected": tests["df1_corrected"],
+        "df2_corrected": tests["df2_corrected"], "p_corrected": tests["p_corrected"],
     })
     return out  # built in ANOVA_COLUMNS order (tests check it)
 

@@ -53,7 +53,8 @@ class StudyResults:
     glmm: dict[tuple[str, str], tuple] = field(default_factory=dict)
 
 
-def _jobs(protocol: Protocol):
+def plan_analyses(protocol: Protocol):
+    """Every (ANOVA spec, measure, split) the plan runs, in the report's order."""
     for spec in protocol.analysis.anovas:
         splits = [dict(zip(spec.split_by, combo, strict=True)) for combo in
                   itertools.product(*[protocol.levels(f) for f in spec.split_by])] or [{}]
@@ -73,7 +74,7 @@ def run_plan(raw: pd.DataFrame, protocol: Protocol, drop_incomplete: bool = Fals
     scores = trial_scores(raw, protocol)
     results = StudyResults(protocol=protocol, scores=scores)
     kind_by = protocol.stimulus_kind_by
-    jobs = list(_jobs(protocol))
+    jobs = list(plan_analyses(protocol))
     for spec, measure, split in track(jobs, progress, "analysing"):
         part = scores
         for f, level in split.items():

@@ -17,7 +17,8 @@ from scipy import special
 
 from analysis._design import Design, as_factor_list, build_design
 
-__all__ = ["pairwise_tests", "pairwise_from_design", "adjust_pvalues", "POSTHOC_COLUMNS"]
+__all__ = ["pairwise_tests", "pairwise_from_design", "pairwise_batch", "adjust_pvalues",
+           "POSTHOC_COLUMNS"]
 
 ADJUSTMENTS = ("bonferroni", "holm", "none")
 
@@ -88,38 +89,11 @@ def pairwise_from_design(
     if set(effect) & set(by):
         raise ValueError("a factor cannot be both compared and conditioned on")
 
-    Y, group, sizes = design.Y, design.group, design.group_sizes
-    means = np.zeros((design.n_groups, Y.shape[1]))
-    np.add.at(means, group, Y)
-    means /= sizes[:, None]
-    resid = Y - means[group]
     df = design.n_subjects - design.n_groups
-    sigma = resid.T @ resid / df
-    sd_cells = np.sqrt(np.mean(np.diag(sigma)))  # JASP's Cohen's d denominator
-    codes = {"within": _cell_codes(design.within_levels), "within_n": Y.shape[1],
-             "between": _cell_codes(design.between_levels)}
-
     cols: dict[str, list] = {c: [] for c in POSTHOC_COLUMNS}
-    inv_n = 1 / sizes
-    for by_levels in itertools.product(*[levels[f] for f in by]):
-        fixed_by = dict(zip(by, by_levels, strict=True))
-        pairs = list(itertools.combinations(
-            itertools.product(*[levels[f] for f in effect]), 2))
-        lam_a = np.array([_weights(design, codes, {**fixed_by, **dict(zip(effect, a,
-                                                                          strict=True))})
-                          for a, _ in pairs])
-        lam_b = np.array([_weights(design, codes, {**fixed_by, **dict(zip(effect, b,
-                                                                          strict=True))})
-                          for _, b in pairs])
-        lam = lam_a - lam_b
-        mean_a = np.einsum("pgk,gk->p", lam_a, means)
-        mean_b = np.einsum("pgk,gk->p", lam_b, means)
-        est = mean_a - mean_b
-        # A variance is ≥ 0; rounding can give -1e-17 when sigma is rank-deficient (small n).
-        se = np.sqrt(np.maximum(np.einsum("pgk,kl,pgl,g->p", lam, sigma, lam, inv_n), 0.0))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = est / se
-        p_unc = 2 * special.stdtr(df, -np.abs(t))
+    for by_levels, pairs, res in _comparisons(design, design.Y[None], effect, by, levels):
+        est, se, t, p_unc = (res[k][0] for k in ("est", "se", "t", "p_unc"))
+        mean_a, mean_b = res["mean_a"][0], res["mean_b"][0]
         # Simultaneous Bonferroni intervals (SPSS); Holm has no interval of its own.
         m = len(pairs) if padjust != "none" else 1
         crit = special.stdtrit(df, 1 - alpha / (2 * m))
@@ -133,11 +107,66 @@ def pairwise_from_design(
                              ("p_holm", adjust_pvalues(p_unc, "holm")),
                              ("p_adj", adjust_pvalues(p_unc, padjust)),
                              ("ci_low", est - crit * se), ("ci_high", est + crit * se),
-                             ("cohen_d", est / sd_cells)):
+                             ("cohen_d", est / res["sd_cells"][0])):
             cols[name] += values.tolist()
         cols["df"] += [float(df)] * len(pairs)
         cols["adjust"] += [padjust] * len(pairs)
     return pd.DataFrame(cols)  # cols is keyed in POSTHOC_COLUMNS order
+
+
+def _comparisons(design: Design, Y: np.ndarray, effect: tuple, by: tuple, levels: dict):
+    """For S data sets (S × n × k) of the design, per ``by`` level: (the level, the pairs of
+    ``effect`` levels, {"mean_a", "mean_b", "est", "se", "t", "p_unc", "sd_cells"}: arrays
+    of S × pairs, and S for ``sd_cells``)."""
+    group, sizes = design.group, design.group_sizes
+    onehot = (group[None, :] == np.arange(design.n_groups)[:, None]).astype(float)
+    means = np.einsum("gn,snk->sgk", onehot, Y) / sizes[:, None]
+    resid = Y - means[:, group]
+    df = design.n_subjects - design.n_groups
+    sigma = np.einsum("snk,snl->skl", resid, resid) / df
+    sd_cells = np.sqrt(np.mean(np.diagonal(sigma, axis1=1, axis2=2), axis=1))  # JASP's d
+    codes = {"within": _cell_codes(design.within_levels), "within_n": Y.shape[2],
+             "between": _cell_codes(design.between_levels)}
+    inv_n = 1 / sizes
+    for by_levels in itertools.product(*[levels[f] for f in by]):
+        fixed_by = dict(zip(by, by_levels, strict=True))
+        pairs = list(itertools.combinations(
+            itertools.product(*[levels[f] for f in effect]), 2))
+        lam_a = np.array([_weights(design, codes, {**fixed_by, **dict(zip(effect, a,
+                                                                          strict=True))})
+                          for a, _ in pairs])
+        lam_b = np.array([_weights(design, codes, {**fixed_by, **dict(zip(effect, b,
+                                                                          strict=True))})
+                          for _, b in pairs])
+        lam = lam_a - lam_b
+        mean_a = np.einsum("pgk,sgk->sp", lam_a, means)
+        mean_b = np.einsum("pgk,sgk->sp", lam_b, means)
+        est = mean_a - mean_b
+        # A variance is ≥ 0; rounding can give -1e-17 when sigma is rank-deficient (small n).
+        se = np.sqrt(np.maximum(np.einsum("pgk,skl,pgl,g->sp", lam, sigma, lam, inv_n), 0.0))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = est / se
+        p_unc = 2 * special.stdtr(df, -np.abs(t))
+        yield by_levels, pairs, {"mean_a": mean_a, "mean_b": mean_b, "est": est, "se": se,
+                                 "t": t, "p_unc": p_unc, "sd_cells": sd_cells}
+
+
+def pairwise_batch(design: Design, Y: np.ndarray, effect: str | Sequence[str],
+                   padjust: str = "bonferroni") -> dict[str, np.ndarray]:
+    """The adjusted p of every pair of ``effect`` levels for S data sets of one design
+    (S × subjects × cells, laid out as ``design.Y``), as :func:`pairwise_from_design`
+    gives them one data set at a time. Returns ``{"A vs B": p_adj (S)}``."""
+    effect = as_factor_list(effect)
+    if padjust not in ADJUSTMENTS:
+        raise ValueError(f"padjust must be one of {ADJUSTMENTS}, got {padjust!r}")
+    levels = dict(zip(design.within, design.within_levels, strict=True))
+    levels.update(zip(design.between, design.between_levels, strict=True))
+    out = {}
+    for _, pairs, res in _comparisons(design, np.asarray(Y, dtype=float), effect, (), levels):
+        p_adj = np.stack([adjust_pvalues(row, padjust) for row in res["p_unc"]])
+        for j, (a, b) in enumerate(pairs):
+            out[f"{_label(a)} vs {_label(b)}"] = p_adj[:, j]
+    return out
 
 
 def pairwise_tests(

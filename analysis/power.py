@@ -1,10 +1,16 @@
 """Power analysis by simulation: how many participants a study needs for its tests.
 
 For each sample size, ``sims`` datasets are simulated with given true effects
-(``analysis.simulate``) and put through the protocol's own analysis plan (``run_plan``,
-the same code as ``emostudy analyze``). A test's power is the share of datasets in which
-it is significant at the plan's alpha (the corrected p the report prints; Bonferroni-
-adjusted p for post hocs).
+(``analysis.simulate``) and put through the protocol's analysis plan. A test's power is the
+share of datasets in which it is significant at the plan's alpha (the corrected p the report
+prints; Bonferroni-adjusted p for post hocs).
+
+Every simulated dataset of one sample size has the same design, so the plan runs on all of
+them at once: their cell means form one array per analysis (simulations × participants ×
+cells), and the sums of squares, ε, Mauchly's tests and post hocs are batched array
+operations (``anova_batch``, ``pairwise_batch``). The p values are those of ``run_plan`` on
+each dataset's raw table, the code of ``emostudy analyze`` (``batch=False`` runs that path;
+the tests check the two agree).
 
 The effects come from a file (``--effects``, as for ``emostudy simulate``) or from an
 observed raw CSV (``--effect-from``: its means per media × method × measure become the
@@ -16,6 +22,7 @@ targets; the variance components keep their defaults, which the docs state).
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -23,7 +30,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.simulate import SimulationEffects, simulate_raw
+from analysis.simulate import SimulationEffects, simulate_raw, simulate_study
 from emostudy.progress import Progress
 from emostudy.protocol import Protocol
 
@@ -74,20 +81,141 @@ def _p_values(job: tuple) -> list[dict]:
     return out
 
 
+def _trial_values(trials: dict, study, measure) -> list[np.ndarray]:
+    """Each participant's values of a plan measure over the condition's measured trials
+    (``trials[condition]``), in the protocol's trial order (the simulator keeps the
+    presented order)."""
+    from emostudy.protocol import RESPONSES
+
+    out = []
+    for p, cond in enumerate(study.conditions):
+        shown = slice(1, None)                        # the practice trial is not analysed
+        if measure.kind == "match":
+            if (measure.column, measure.target) != ("response_expression", "emotion"):
+                raise ValueError(f"power simulates response_expression against emotion; "
+                                 f"measure {measure.column} vs {measure.target} is not")
+            target = np.array([RESPONSES.index(t.emotion) for t in trials[cond]])
+            values = (study.responses[p][shown] == target[study.order[p]]).astype(float)
+        elif measure.column in ("intensity", "appeal"):
+            values = getattr(study, measure.column)[p][shown].astype(float)
+        else:
+            raise ValueError(f"power simulates intensity and appeal; not {measure.column}")
+        in_order = np.empty_like(values)
+        in_order[study.order[p]] = values
+        out.append(in_order)
+    return out
+
+
+def _design_template(protocol: Protocol, trials: dict, spec, split: dict,
+                     conditions: list[str]):
+    """The design of one analysis for participants in ``conditions`` (their trial values →
+    cells by an averaging matrix per condition): (Design with Y unset, subject rows, the
+    averaging matrices)."""
+    from analysis._design import Design
+
+    within = tuple(spec.within)
+    within_levels = tuple(tuple(protocol.levels(f)) for f in within)
+    between = tuple(spec.between)
+    between_levels = tuple(tuple(protocol.levels(f)) for f in between)
+    kind_by = protocol.stimulus_kind_by
+    if any(f != kind_by for f in between):
+        raise ValueError(f"power simulates one between factor, {kind_by}; the analysis "
+                         f"{spec.id} has {list(between)}")
+    rows = [i for i, c in enumerate(conditions) if split.get(kind_by, c) == c]
+    k = int(np.prod([len(lv) for lv in within_levels])) if within else 1
+    average = {}
+    for c in sorted(set(conditions)):
+        A = np.zeros((len(trials[c]), k))
+        for j, t in enumerate(trials[c]):
+            if t.role not in spec.roles or any(getattr(t, f) != v for f, v in split.items()
+                                               if f != kind_by):
+                continue
+            cell = np.ravel_multi_index([lv.index(getattr(t, f)) for f, lv in
+                                         zip(within, within_levels, strict=True)],
+                                        [len(lv) for lv in within_levels]) if within else 0
+            A[j, cell] = 1.0
+        A /= np.maximum(A.sum(0), 1)
+        average[c] = A
+    between_cells = tuple(itertools.product(*between_levels)) if between else ((),)
+    group = np.array([between_cells.index((conditions[i],)) if between else 0 for i in rows],
+                     dtype=np.int64)
+    design = Design(dv="value", subject="participant_id", within=within, between=between,
+                    within_levels=within_levels, between_levels=between_levels,
+                    subjects=tuple(rows), Y=np.zeros((len(rows), k)), group=group,
+                    between_cells=between_cells)
+    return design, rows, average
+
+
+def _p_values_batch(job: tuple) -> list[list[dict]]:
+    """Worker: simulated studies of one sample size through the plan at once → per study
+    its tests' p values (as :func:`_p_values` gives them one study at a time)."""
+    from analysis.anova import anova_batch
+    from analysis.plan import plan_analyses
+    from analysis.posthoc import pairwise_batch
+    from analysis.simulate import _calibrate
+
+    protocol, effects, n, seeds = job
+    plan = protocol.analysis
+    cal = _calibrate(protocol, effects)
+    levels = protocol.levels(protocol.stimulus_kind_by)
+    trials = {c: protocol.trials(c) for c in levels}
+    studies = [simulate_study(protocol, n, s, effects, cal) for s in seeds]
+    # The tests do not depend on the participants' order: each study's participants are
+    # taken condition by condition, so that studies with the same numbers per condition
+    # (all of one n, when the assignment balances) share one design and one batch.
+    out: list[list[dict]] = [[] for _ in seeds]
+    by_assignment: dict[tuple, list[int]] = {}
+    order = []
+    for i, st in enumerate(studies):
+        order.append(sorted(range(n), key=lambda p, st=st: levels.index(st.conditions[p])))
+        by_assignment.setdefault(tuple(st.conditions[p] for p in order[i]), []).append(i)
+    values = {}
+    for i, st in enumerate(studies):
+        for m in plan.measures:
+            per = _trial_values(trials, st, plan.measures[m])
+            values[i, m] = [per[p] for p in order[i]]
+    for spec, measure, split in plan_analyses(protocol):
+        for conditions, members in by_assignment.items():
+            design, rows, average = _design_template(protocol, trials, spec, split,
+                                                     list(conditions))
+            Y = np.stack([np.stack([values[i, measure][r] @ average[conditions[r]]
+                                    for r in rows]) for i in members])
+            label = ", ".join(f"{k}={v}" for k, v in split.items())
+            tests = anova_batch(design, Y, plan.correction, plan.ss_type)
+            for e in plan.posthoc.effects:
+                if e in design.within + design.between:
+                    tests.update(pairwise_batch(design, Y, e, plan.posthoc.adjust))
+            for j, i in enumerate(members):
+                out[i].extend({"analysis": spec.id, "measure": measure, "split": label,
+                               "test": name, "p": float(p[j])} for name, p in tests.items())
+    return out
+
+
 def power_analysis(protocol: Protocol, effects: SimulationEffects, ns: Sequence[int],
                    sims: int = 500, seed: int = 0, workers: int | None = None,
-                   progress: Progress | None = None) -> pd.DataFrame:
+                   progress: Progress | None = None, batch: bool = True) -> pd.DataFrame:
     """Power of every test of the plan at each n: one row per n × analysis × measure ×
-    split × test, with ``power`` and its Monte Carlo SE."""
+    split × test, with ``power`` and its Monte Carlo SE. ``batch=False`` puts each study
+    through ``run_plan`` on its raw table instead (the same p values, slower)."""
     from emostudy.parallel import run_jobs
 
     if sims < 1 or not ns or min(ns) < 2:
         raise ValueError("need sims >= 1 and sample sizes >= 2")
-    jobs = [(protocol, effects, int(n), seed * 1_000_003 + k * 7919 + int(n))
-            for n in ns for k in range(sims)]
-    results = run_jobs(_p_values, jobs, workers, progress, "simulated studies")
+    ns = list(dict.fromkeys(int(n) for n in ns))
+    seeds = [(n, seed * 1_000_003 + k * 7919 + n) for n in ns for k in range(sims)]
+    if batch:
+        chunk = 50                 # studies per job: batched, yet spread over the workers
+        per_n = [[s for m, s in seeds if m == n] for n in ns]
+        jobs = [(protocol, effects, n, ss[i:i + chunk]) for n, ss in zip(ns, per_n, strict=True)
+                for i in range(0, len(ss), chunk)]
+        results = [tests for part in run_jobs(_p_values_batch, jobs, workers, progress,
+                                              "batches of 50 simulated studies")
+                   for tests in part]
+    else:
+        jobs = [(protocol, effects, n, s) for n, s in seeds]
+        results = run_jobs(_p_values, jobs, workers, progress, "simulated studies")
     rows = []
-    for (_, _, n, _), tests in zip(jobs, results, strict=True):
+    for (n, _), tests in zip(seeds, results, strict=True):
         for t in tests:
             rows.append({"n": n, **t})
     df = pd.DataFrame(rows)

@@ -22,7 +22,8 @@ from scipy import optimize, special, stats
 from analysis.paper import PAPER_MEANS
 from emostudy.protocol import RESPONSES, Protocol
 
-__all__ = ["SimulationEffects", "PAPER_EFFECTS", "load_effects", "simulate_raw"]
+__all__ = ["SimulationEffects", "PAPER_EFFECTS", "load_effects", "simulate_raw", "simulate_study",
+           "SimulatedStudy"]
 
 # Paper 5.5: means over all characters per method, for video and image. The human stimuli's
 # means are not reported; those here are our assumptions.
@@ -107,17 +108,36 @@ def _calibrate_rating(target: float, sd: float, lo: int, hi: int) -> float:
     return optimize.brentq(lambda mu: mean_r(mu) - target, lo - 10, hi + 10)
 
 
-def simulate_raw(
-    protocol: Protocol, n_participants: int = 24, seed: int = 7,
-    effects: SimulationEffects = PAPER_EFFECTS,
-) -> pd.DataFrame:
-    """A raw trial table (contract columns + actor, kind) for ``n_participants``.
+@dataclass
+class SimulatedStudy:
+    """One simulated study as arrays: what :func:`simulate_raw` writes and ``emostudy power``
+    analyses without building a table.
 
-    Conditions of the assignment factor are balanced (alternating over a seeded order).
-    Same arguments → identical table.
+    Per participant ``p``: ``conditions[p]`` (a level of the stimulus-kind factor),
+    ``order[p]`` (the presented order of the condition's measured trials, indices into
+    ``protocol.trials(condition)``), and per presented trial, the practice first:
+    ``responses[p]`` (indices into ``RESPONSES``), ``intensity[p]``, ``appeal[p]``,
+    ``rt_ms[p]``.
     """
-    if n_participants < 1:
-        raise ValueError("n_participants must be ≥ 1")
+
+    conditions: list[str]
+    order: list[np.ndarray]
+    responses: list[np.ndarray]
+    intensity: list[np.ndarray]
+    appeal: list[np.ndarray]
+    rt_ms: list[np.ndarray]
+
+
+@dataclass(frozen=True)
+class _Calibration:
+    intercept: dict          # (condition, method) → logit intercept
+    latent: dict             # (condition, method, question) → latent rating mean
+    offsets: dict            # emotion → logit offset
+    scales: dict             # question → (min, max)
+
+
+def _calibrate(protocol: Protocol, effects: SimulationEffects) -> _Calibration:
+    """The intercepts and latent means that give the effects' expected cell means."""
     cond_levels = protocol.levels(protocol.stimulus_kind_by)
     emotions = protocol.levels("emotion")
     offsets = np.array([effects.emotion_logit.get(e, 0.0) for e in emotions])
@@ -137,49 +157,94 @@ def simulate_raw(
                     latent[media, method, q] = _calibrate_rating(m[q][method], total_sd, lo, hi)
             except KeyError as exc:
                 raise ValueError(f"effects lack a mean for {media}/{exc.args[0]}") from None
+    return _Calibration(intercept, latent, dict(zip(emotions, offsets, strict=True)), scales)
 
+
+def simulate_study(protocol: Protocol, n_participants: int = 24, seed: int = 7,
+                   effects: SimulationEffects = PAPER_EFFECTS,
+                   calibration: _Calibration | None = None) -> SimulatedStudy:
+    """Draw one study (see :class:`SimulatedStudy`); ``calibration`` may be reused between
+    studies of the same protocol and effects."""
+    if n_participants < 1:
+        raise ValueError("n_participants must be ≥ 1")
+    cal = calibration or _calibrate(protocol, effects)
+    cond_levels = protocol.levels(protocol.stimulus_kind_by)
     children = np.random.SeedSequence(seed).spawn(n_participants + 1)
-    order_rng = np.random.default_rng(children[0])
     assign = [cond_levels[i % len(cond_levels)] for i in range(n_participants)]
-    order_rng.shuffle(assign)
-    streams = children[1:]
-    start = dt.datetime(2026, 1, 5, 9, 0, tzinfo=dt.UTC)
-    emo_index = {e: i for i, e in enumerate(emotions)}
-    rows = []
+    np.random.default_rng(children[0]).shuffle(assign)
+    per_condition = {}
+    for c in cond_levels:
+        trials = [protocol.practice_trial(c), *protocol.trials(c)]
+        emotion = np.array([RESPONSES.index(t.emotion) for t in trials])
+        wrong_w = []
+        for t in trials:
+            bias = effects.neutral_bias.get(t.method, 0.3) if t.emotion != "neutral" else 0
+            w = np.array([bias if r == "neutral" else (1 - bias) / (len(RESPONSES) - 2)
+                          for r in RESPONSES if r != t.emotion]) if bias else \
+                np.full(len(RESPONSES) - 1, 1 / (len(RESPONSES) - 1))
+            wrong_w.append(np.cumsum(w / w.sum()))
+        per_condition[c] = {
+            "base": np.array([cal.intercept[c, t.method] + cal.offsets[t.emotion]
+                              for t in trials]),
+            "latent": {q: np.array([cal.latent[c, t.method, q] for t in trials])
+                       for q in cal.scales},
+            "emotion": emotion, "wrong_cdf": np.array(wrong_w)}
+    out = SimulatedStudy([], [], [], [], [], [])
     for p in range(n_participants):
-        rng = np.random.default_rng(streams[p])
-        media = assign[p]
-        pid = f"P{p + 1:03d}"
+        rng = np.random.default_rng(children[p + 1])
+        c = assign[p]
+        cond = per_condition[c]
         u = rng.normal(0, effects.participant_sd)
-        v = {q: rng.normal(0, effects.rating_participant_sd) for q in scales}
-        trials = [protocol.practice_trial(media)]
+        v = {q: rng.normal(0, effects.rating_participant_sd) for q in cal.scales}
+        order = rng.permutation(len(cond["base"]) - 1)
+        shown = np.r_[0, order + 1]                  # the practice first, then the order
+        n = len(shown)
+        right = rng.random(n) < special.expit(cond["base"][shown] + u)
+        pick = (cond["wrong_cdf"][shown] < rng.random(n)[:, None]).sum(1)
+        pick = np.minimum(pick, len(RESPONSES) - 2)
+        wrong = pick + (pick >= cond["emotion"][shown])     # skip the intended emotion
+        ratings = {}
+        for q, (lo, hi) in cal.scales.items():
+            x = cond["latent"][q][shown] + v[q] + rng.normal(0, effects.trial_sd, n)
+            ratings[q] = np.clip(np.round(x), lo, hi).astype(int)
+        out.conditions.append(c)
+        out.order.append(order)
+        out.responses.append(np.where(right, cond["emotion"][shown], wrong))
+        out.intensity.append(ratings["intensity"])
+        out.appeal.append(ratings["appeal"])
+        out.rt_ms.append(np.round(rng.lognormal(np.log(3500), 0.35, n), 1))
+    return out
+
+
+def simulate_raw(
+    protocol: Protocol, n_participants: int = 24, seed: int = 7,
+    effects: SimulationEffects = PAPER_EFFECTS,
+) -> pd.DataFrame:
+    """A raw trial table (contract columns + actor, kind) for ``n_participants``.
+
+    Conditions of the assignment factor are balanced (alternating over a seeded order).
+    Same arguments → identical table.
+    """
+    study = simulate_study(protocol, n_participants, seed, effects)
+    start = dt.datetime(2026, 1, 5, 9, 0, tzinfo=dt.UTC)
+    rows = []
+    for p, media in enumerate(study.conditions):
+        pid = f"P{p + 1:03d}"
         measured = protocol.trials(media)
-        trials += [measured[i] for i in rng.permutation(len(measured))]
+        trials = [protocol.practice_trial(media), *(measured[i] for i in study.order[p])]
         clock = start + dt.timedelta(hours=p)
         for index, t in enumerate(trials):
-            prob = special.expit(intercept[media, t.method] + offsets[emo_index[t.emotion]] + u)
-            if rng.random() < prob:
-                response = t.emotion
-            else:
-                wrong = [r for r in RESPONSES if r != t.emotion]
-                bias = effects.neutral_bias.get(t.method, 0.3) if t.emotion != "neutral" else 0
-                w = np.array([bias if r == "neutral" else (1 - bias) / (len(wrong) - 1)
-                              for r in wrong]) if bias else np.full(len(wrong), 1 / len(wrong))
-                response = wrong[rng.choice(len(wrong), p=w / w.sum())]
-            ratings = {}
-            for q, (lo, hi) in scales.items():
-                x = latent[media, t.method, q] + v[q] + rng.normal(0, effects.trial_sd)
-                ratings[q] = int(np.clip(np.round(x), lo, hi))
-            rt = float(np.round(rng.lognormal(np.log(3500), 0.35), 1))
+            rt = float(study.rt_ms[p][index])
             presented = clock
             clock = clock + dt.timedelta(milliseconds=rt + 1500)
             rows.append({
                 "participant_id": pid, protocol.stimulus_kind_by: media, **dict(
                 trial_index=index, practice=index == 0,
                 stimulus_id=t.stimulus_id, character=t.character, role=t.role,
-                method=t.method, emotion=t.emotion, response_expression=response,
-                intensity=ratings["intensity"], appeal=ratings["appeal"], rt_ms=rt,
-                presented_at=presented.isoformat(timespec="milliseconds"),
+                method=t.method, emotion=t.emotion,
+                response_expression=RESPONSES[study.responses[p][index]],
+                intensity=int(study.intensity[p][index]), appeal=int(study.appeal[p][index]),
+                rt_ms=rt, presented_at=presented.isoformat(timespec="milliseconds"),
                 answered_at=clock.isoformat(timespec="milliseconds"),
                 protocol_id=protocol.id, protocol_version=protocol.version,
                 actor=t.actor, kind=t.kind)})

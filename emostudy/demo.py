@@ -56,7 +56,7 @@ def run_demo(protocol_path: Path, out: Path, participants: int = 24, seed: int =
     from emostudy.protocol import load_protocol
     from emostudy.rawcsv import write_raw_csv
     from study_app import db
-    from study_app.bots import run_bots
+    from study_app.bots import run_bots, timing_summary
     from study_app.export import raw_csv
     from study_app.server import ServerProcess
 
@@ -82,6 +82,7 @@ def run_demo(protocol_path: Path, out: Path, participants: int = 24, seed: int =
         results = run_bots(srv.url, participants, seed=seed, policy=policy,
                            progress=tqdm_progress(leave=True),
                            concurrency=4)
+    print(f"      {timing_summary(results, policy)}")
     failed = [r for r in results if r.error]
     if failed:
         raise RuntimeError(f"{len(failed)} bots failed, e.g. {failed[0].error}; "

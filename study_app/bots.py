@@ -29,6 +29,8 @@ from html.parser import HTMLParser
 from pathlib import Path
 from typing import Any, Protocol
 
+import numpy as np
+
 from emostudy.progress import Progress, track
 
 __all__ = ["Page", "TrialView", "RandomPolicy", "load_policy", "Bot", "BotResult", "run_bots",
@@ -294,6 +296,19 @@ class Bot:
             if ack["done"]:
                 done = c.page(urllib.parse.urlsplit(ack["done_url"]).path)
                 res.completion_code = done.ids.get("completion-code")
+
+
+def timing_summary(results: list[BotResult], policy: Policy | None = None) -> str:
+    """Where a run's time went: the answers' submits over HTTP, and the policy's own work
+    when it reports it (a ``summary()``, e.g. the perceiving bots' observer)."""
+    ms = np.array([m for r in results for m in r.submit_ms])
+    parts = []
+    if len(ms):
+        parts.append(f"{len(ms)} submits: median {np.median(ms):.1f} ms, p99 "
+                     f"{np.percentile(ms, 99):.1f} ms")
+    if hasattr(policy, "summary"):
+        parts.append(policy.summary())
+    return "; ".join(parts)
 
 
 def bot_seed(seed: int, number: int) -> int:

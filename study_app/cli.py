@@ -94,7 +94,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 def cmd_bots(args: argparse.Namespace) -> int:
     from emostudy.progress import tqdm_progress
-    from study_app.bots import load_policy, run_bots
+    from study_app.bots import load_policy, run_bots, timing_summary
 
     try:
         policy = load_policy(args.policy, args.seed)
@@ -105,7 +105,7 @@ def cmd_bots(args: argparse.Namespace) -> int:
     failed = [r for r in results if r.error]
     n_ack = sum(len(r.acknowledged) for r in results)
     print(f"{len(results) - len(failed)} of {len(results)} bots completed; "
-          f"{n_ack} answers acknowledged")
+          f"{n_ack} answers acknowledged; {timing_summary(results, policy)}")
     for r in failed:
         print(f"bot {r.number}: {r.error}", file=sys.stderr)
     return 1 if failed else 0

@@ -17,17 +17,23 @@ emotion: a bot sees what a participant's browser gets, never the manifest.
 - Response time: log-normal, longer when the observer is unsure (entropy).
 
 Each participant's traits (temperature, neutral bias, lapse rate, scale offsets) are drawn
-from their bot seed, so the same seeds give the same study. A human is the real judge:
+from their bot seed, so the same seeds give the same study. The observer's reading of a
+stimulus depends only on its bytes, so the bots of one run share it (:class:`Readings`, by
+sha256): each stimulus is decoded and judged once, and every bot draws its own answer from
+that reading with its own traits. A human is the real judge:
 these bots show whether an intended emotion is visible to a classifier of character faces,
 and let the pipeline be exercised with answers that depend on the stimuli.
 """
 
 from __future__ import annotations
 
+import hashlib
 import io
 import math
 import random
 import tempfile
+import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,7 +42,7 @@ import numpy as np
 
 from emostudy.vocabulary import EMOTIONS
 
-__all__ = ["observe", "PerceivingPolicy", "make_policy", "Traits"]
+__all__ = ["observe", "Readings", "PerceivingPolicy", "make_policy", "Traits"]
 
 
 @dataclass(frozen=True)
@@ -81,28 +87,84 @@ def _decode(stimulus: bytes, kind: str) -> np.ndarray:
     return frames
 
 
+class Readings:
+    """The observer's 7 probabilities per stimulus, by the sha256 of its bytes, shared by
+    the bots of one run (threads): each stimulus is decoded and judged once. It counts
+    where the time goes (``summary``)."""
+
+    def __init__(self, observer):
+        self.observer = observer
+        self._lock = threading.Lock()
+        self._done: dict[str, np.ndarray] = {}
+        self._pending: dict[str, threading.Event] = {}
+        self.judged = self.reused = 0
+        self.decode_s = self.judge_s = 0.0
+
+    def __call__(self, stimulus: bytes, kind: str) -> np.ndarray:
+        key = hashlib.sha256(stimulus).hexdigest()
+        while True:
+            with self._lock:
+                if key in self._done:
+                    self.reused += 1
+                    return self._done[key]
+                event = self._pending.get(key)
+                if event is None:                   # this thread judges it
+                    event = self._pending[key] = threading.Event()
+                    break
+            event.wait()                            # another bot is judging it
+        try:
+            t0 = time.perf_counter()
+            frames = _decode(stimulus, kind)
+            t1 = time.perf_counter()
+            probs = observe(self.observer, frames)
+            t2 = time.perf_counter()
+            with self._lock:
+                self._done[key] = probs
+                self.judged += 1
+                self.decode_s += t1 - t0
+                self.judge_s += t2 - t1
+            return probs
+        finally:
+            with self._lock:
+                self._pending.pop(key, None)
+            event.set()
+
+    def summary(self) -> str:
+        return (f"the observer judged {self.judged} distinct stimuli (decoding "
+                f"{self.decode_s:.1f} s, classifier {self.judge_s:.1f} s); "
+                f"{self.reused} answers reused those readings")
+
+
 class PerceivingPolicy:
-    """Answers from the observer model's view of the stimulus (see the module docstring)."""
+    """Answers from the observer model's view of the stimulus (see the module docstring).
+
+    The participants made by :meth:`participant` share this policy's :class:`Readings`.
+    """
 
     def __init__(self, models: str | Path | None = None, traits: Traits | None = None,
-                 observer=None):
-        if observer is None:
+                 observer=None, readings: Readings | None = None):
+        if observer is None and readings is None:
             from stimuli_gen.methods.models import MODELS_DIR, Models
             from stimuli_gen.methods.networks import ExpressionClassifier
 
             m = Models(models or MODELS_DIR)
             observer = ExpressionClassifier(m.folder / m.config["files"]["observer"])
-        self.observer = observer
+        self.readings = readings or Readings(observer)
+        self.observer = self.readings.observer
         self.traits = traits
 
     def participant(self, seed: int) -> PerceivingPolicy:
         """This policy for one participant, with traits drawn from their seed."""
         return PerceivingPolicy(traits=Traits.draw(random.Random(seed)),
-                                observer=self.observer)
+                                readings=self.readings)
 
     def perceive(self, stimulus: bytes, kind: str) -> np.ndarray:
-        """The observer's 7 probabilities for a stimulus."""
-        return observe(self.observer, _decode(stimulus, kind))
+        """The observer's 7 probabilities for a stimulus (judged once per run)."""
+        return self.readings(stimulus, kind)
+
+    def summary(self) -> str:
+        """Where the policy's time went (printed after a run)."""
+        return self.readings.summary()
 
     def answer(self, view, stimulus: bytes, rng: random.Random) -> dict[str, Any]:
         t = self.traits or Traits(1.0, 0.0, 0.0, 0.0, 0.0)

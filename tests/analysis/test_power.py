@@ -67,3 +67,24 @@ def test_cli_power_and_bad_input(tmp_path, capsys):
                  "--out", str(tmp_path / "p")]) == 0
     assert (tmp_path / "p" / "power.csv").is_file()
     assert not np.isnan(float(capsys.readouterr().out.splitlines()[3].split()[-1]))
+
+
+@pytest.mark.parametrize("n", [9, 12])
+def test_batched_power_equals_the_one_at_a_time_path(mm23, n):
+    """The batched plan gives each simulated study the p values run_plan gives its raw
+    table (an odd n too: unequal conditions)."""
+    from analysis.power import _p_values, _p_values_batch
+
+    seeds = [3, 4, 5]
+    batch = _p_values_batch((mm23, PAPER_EFFECTS, n, seeds))
+    for tests, s in zip(batch, seeds, strict=True):
+        one = {(r["analysis"], r["measure"], r["split"], r["test"]): r["p"]
+               for r in _p_values((mm23, PAPER_EFFECTS, n, s))}
+        got = {(r["analysis"], r["measure"], r["split"], r["test"]): r["p"] for r in tests}
+        assert set(got) == set(one) and len(one) > 100
+        for key, p in one.items():
+            assert got[key] == pytest.approx(p, rel=1e-9, abs=1e-15), key
+    table_b = power_analysis(mm23, PAPER_EFFECTS, ns=[n], sims=3, seed=1, workers=1)
+    table_o = power_analysis(mm23, PAPER_EFFECTS, ns=[n], sims=3, seed=1, workers=1,
+                             batch=False)
+    assert table_b.equals(table_o)

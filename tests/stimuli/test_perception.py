@@ -91,3 +91,38 @@ def test_video_is_decoded_and_judged(tmp_path):
     policy = PerceivingPolicy(traits=Traits(1.0, 0.0, 0.0, 0.0, 0.0))
     probs = policy.perceive((tmp_path / "clip.mp4").read_bytes(), "video")
     assert probs.shape == (7,) and EMOTIONS[int(np.argmax(probs))] == "happiness"
+
+
+def test_the_bots_of_a_run_share_the_observers_readings(stills):
+    """Each stimulus is judged once per run, whatever the number of bots and threads; the
+    shared reading is the observer's own; each bot still answers from its own traits."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from stimuli_gen.build.perception import observe
+
+    policy = PerceivingPolicy()
+    calls = []
+    real = policy.observer
+
+    def counting(images):
+        calls.append(len(images))
+        return real(images)
+
+    policy.readings.observer = counting
+    bots = [policy.participant(seed) for seed in range(6)]
+    data = list(stills["nova"].values())
+    view = TrialView(1, 1, False, "image", 256, 256, OPTIONS)
+
+    def take(k: int) -> list[dict]:
+        rng = random.Random(k)
+        return [bots[k].answer(view, d, rng) for d in data]
+
+    with ThreadPoolExecutor(max_workers=6) as pool:
+        answers = list(pool.map(take, range(6)))
+    assert len(calls) == len(data) == policy.readings.judged
+    assert policy.readings.reused == 5 * len(data)
+    fresh = observe(real, np.asarray(Image.open(io.BytesIO(data[3])).convert("RGB"))[None])
+    np.testing.assert_array_equal(bots[2].perceive(data[3], "image"), fresh)
+    # The same readings, other traits and draws: not every participant answers alike.
+    assert len({tuple(a["intensity"] for a in per_bot) for per_bot in answers}) > 1
+    assert "judged 7 distinct stimuli" in policy.summary()
