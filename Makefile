@@ -4,15 +4,24 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.emostudy-installed
+RUNTIME := $(VENV)/.emostudy-runtime
 DEMO_OUT ?= demo-output
 
-.PHONY: install sysdeps tools demo test bench lint clean
+.PHONY: install sysdeps demo-sysdeps tools demo test bench lint clean
+
+# The demo needs the run-time dependencies only; the tests add the test extras (PyTorch,
+# Playwright, the reference implementations).
+$(RUNTIME): pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --disable-pip-version-check --upgrade pip
+	$(PY) -m pip install --quiet --disable-pip-version-check -e .
+	@touch $(RUNTIME)
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --disable-pip-version-check --upgrade pip
 	$(PY) -m pip install --quiet --disable-pip-version-check -e '.[test]'
-	@touch $(STAMP)
+	@touch $(STAMP) $(RUNTIME)
 
 install: $(STAMP)
 
@@ -20,7 +29,11 @@ install: $(STAMP)
 sysdeps:
 	@scripts/system-deps.sh
 
-demo: install
+# The demo renders, so it needs Mesa's EGL (and nothing else of the test run's packages).
+demo-sysdeps:
+	@scripts/system-deps.sh demo
+
+demo: $(RUNTIME) demo-sysdeps
 	$(VENV)/bin/emostudy demo --protocol protocols/mm23.yaml --out $(DEMO_OUT)
 
 # The Khronos glTF validator (npm) for the tests of the characters' .glb files.

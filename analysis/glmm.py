@@ -353,7 +353,11 @@ def recognition_glmm(trials: pd.DataFrame, factor: str = "method", reference: st
 def _fit_vb(d: pd.DataFrame, outcome: str):
     """Variational Bayes (statsmodels): posterior means, a diagonal covariance (mean-field
     treats the coefficients as independent) and the random-intercept SDs."""
-    from statsmodels.genmod.bayes_mixed_glm import BinomialBayesMixedGLM
+    try:
+        from statsmodels.genmod.bayes_mixed_glm import BinomialBayesMixedGLM
+    except ImportError:
+        raise ImportError("method='vb' needs statsmodels: pip install 'emostudy[compare]'"
+                          ) from None
 
     model = BinomialBayesMixedGLM.from_formula(
         f"{outcome} ~ C(_level)", {"participant": "0 + C(_subject)", "stimulus": "0 + C(_item)"},

@@ -1,15 +1,20 @@
 #!/usr/bin/env bash
-# Debian packages the project needs: Node.js (glTF validator), Mesa's EGL and llvmpipe (the headless renderer),
-# Chromium (browser tests) and PostgreSQL (the same test suite runs on SQLite and PostgreSQL).
-# Installs only what is missing; needs root or sudo.
+# Debian packages the project needs, installed only when missing (needs root or sudo):
+#   scripts/system-deps.sh demo   Mesa's EGL and llvmpipe (the headless renderer): what
+#                                 `make demo` needs;
+#   scripts/system-deps.sh        that, plus Chromium (browser tests), PostgreSQL (the test
+#                                 suite runs on SQLite and PostgreSQL) and Node.js (the glTF
+#                                 validator): what `make test` needs.
 set -euo pipefail
 need=()
-[ -x /usr/bin/chromium ] || need+=(chromium)
 for pkg in libegl1 libgl1-mesa-dri libegl-mesa0; do
   dpkg -s "$pkg" >/dev/null 2>&1 || need+=("$pkg")
 done
-ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || need+=(postgresql)
-command -v npm >/dev/null 2>&1 || need+=(nodejs npm)   # the glTF validator (npm)
+if [ "${1:-all}" != demo ]; then
+  [ -x /usr/bin/chromium ] || need+=(chromium)
+  ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || need+=(postgresql)
+  command -v npm >/dev/null 2>&1 || need+=(nodejs npm)   # the glTF validator (npm)
+fi
 [ ${#need[@]} -eq 0 ] && exit 0
 SUDO=""
 [ "$(id -u)" -eq 0 ] || SUDO="sudo"
