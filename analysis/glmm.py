@@ -112,6 +112,14 @@ def _model_matrices(data: pd.DataFrame, dv: str, fixed: Sequence[str], groups: S
         if len(lv) < 2:
             raise DesignError(f"fixed factor '{f}' needs at least 2 levels, has {lv}")
         values = data[f].to_numpy()
+        for level in lv:
+            seen = y[values == level]
+            if len(seen) and (seen == seen[0]).all():
+                # Complete separation: that level's log-odds run off to ±∞ (glmer would warn
+                # and print an estimate of the optimiser's choosing).
+                raise DesignError(f"'{dv}' is {seen[0]:g} in all {len(seen)} rows of {f} = "
+                                  f"{level}: its effect is not estimable (complete "
+                                  "separation)")
         for level in lv[1:]:
             columns.append((values == level).astype(float))
             names.append(f"{f}{level}")
@@ -245,6 +253,24 @@ def _loglik_terms(y: np.ndarray, eta: np.ndarray) -> np.ndarray:
     return y * eta - np.logaddexp(0.0, eta)
 
 
+def _optimise(model: _Laplace, k: int, se: str):
+    """glmer's two stages (see the module docstring); returns the stage-2 result and the
+    covariance function of the chosen SE route."""
+    from scipy import optimize
+
+    # Stage 1 (glmer's nAGQ = 0): θ alone, β found with u in PIRLS.
+    stage1 = optimize.minimize(lambda th: model.deviance(th, None), np.ones(k),
+                               method="L-BFGS-B", bounds=[(0, None)] * k)
+    theta0 = np.abs(stage1.x)
+    beta0 = model.beta_at(theta0)
+    # Stage 2: θ and β together on the Laplace deviance.
+    bounds = [(0, None)] * k + [(None, None)] * len(beta0)
+    stage2 = optimize.minimize(lambda v: model.deviance(v[:k], v[k:]), np.r_[theta0, beta0],
+                               method="L-BFGS-B", bounds=bounds,
+                               options={"ftol": 1e-15, "gtol": 1e-9, "maxiter": 500})
+    return stage2, (model.vcov_hessian if se == "hessian" else model.vcov_rx)
+
+
 def glmm_binomial(data: pd.DataFrame, dv: str, fixed: Sequence[str], groups: Sequence[str],
                   levels: dict | None = None, se: str = "hessian") -> GlmmResult:
     """Fit the binomial GLMM (see the module docstring) to one 0/1 row per trial.
@@ -256,25 +282,24 @@ def glmm_binomial(data: pd.DataFrame, dv: str, fixed: Sequence[str], groups: Seq
     """
     if se not in ("hessian", "rx"):
         raise ValueError(f"se must be 'hessian' or 'rx', got {se!r}")
-    from scipy import optimize, stats
+    from scipy import stats
 
     fixed, groups = list(fixed), list(groups)
     y, X, names, coded = _model_matrices(data, dv, fixed, groups, levels)
     model = _Laplace(y, X, coded)
     k = len(groups)
-    # Stage 1 (glmer's nAGQ = 0): θ alone, β found with u in PIRLS.
-    stage1 = optimize.minimize(lambda th: model.deviance(th, None), np.ones(k),
-                               method="L-BFGS-B", bounds=[(0, None)] * k)
-    theta0 = np.abs(stage1.x)
-    beta0 = model.beta_at(theta0)
-    # Stage 2: θ and β together on the Laplace deviance.
-    bounds = [(0, None)] * k + [(None, None)] * len(beta0)
-    stage2 = optimize.minimize(lambda v: model.deviance(v[:k], v[k:]), np.r_[theta0, beta0],
-                               method="L-BFGS-B", bounds=bounds,
-                               options={"ftol": 1e-15, "gtol": 1e-9, "maxiter": 500})
-    theta, beta = np.abs(stage2.x[:k]), stage2.x[k:]
-    dev = model.deviance(theta, beta)
-    vcov = model.vcov_hessian(theta, beta) if se == "hessian" else model.vcov_rx(theta, beta)
+    try:
+        stage2, vcov_of = _optimise(model, k, se)
+        theta, beta = np.abs(stage2.x[:k]), stage2.x[k:]
+        dev = model.deviance(theta, beta)
+        vcov = vcov_of(theta, beta)
+    except np.linalg.LinAlgError as exc:
+        raise DesignError(f"the model could not be fitted ({exc}): the outcome is (nearly) "
+                          "separated by the fixed effects, or the design is degenerate"
+                          ) from None
+    if not np.all(np.isfinite(vcov)) or np.any(np.diag(vcov) <= 0):
+        raise DesignError("the model's standard errors are not defined at its optimum (the "
+                          "deviance is flat or not convex there: too few trials per level?)")
     sd = np.sqrt(np.diag(vcov))
     z = beta / sd
     fixed_tab = pd.DataFrame({"term": names, "estimate": beta, "se": sd, "z": z,
@@ -317,8 +342,9 @@ def recognition_glmm(trials: pd.DataFrame, factor: str = "method", reference: st
     if method == "vb":
         mean, cov, variance = _fit_vb(d, outcome)
     elif method == "laplace":
-        res = glmm_binomial(d, outcome, ["_level"], ["_subject", "_item"],
-                            levels={"_level": order})
+        named = d.assign(**{factor: d["_level"].astype(str), subject: d["_subject"],
+                            item: d["_item"]})
+        res = glmm_binomial(named, outcome, [factor], [subject, item], levels={factor: order})
         mean, cov = res.fixed["estimate"].to_numpy(), res.vcov
         variance = pd.DataFrame({"component": ["participant", "stimulus"],
                                  "variance": res.random["variance"].to_numpy(),

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import pandas as pd
 
-from analysis._design import build_design
+from analysis._design import DesignError, build_design
 from analysis.anova import anova_from_design
 from analysis.assumptions import outliers_by_cell, shapiro_by_cell
 from analysis.confusion import confusion_matrix
@@ -148,9 +148,15 @@ def _recognition_models(results: StudyResults) -> None:
         part = scores[scores["role"].isin(spec.roles)]
         for f, level in res.split.items():
             part = part[part[f] == level]
-        fit = recognition_glmm(part, "method", reference=protocol.levels("method")[0],
-                               outcome=match[0], levels=list(protocol.levels("method")))
+        split = ", ".join(f"{k}={v}" for k, v in res.split.items())
+        try:
+            fit = recognition_glmm(part, "method", reference=protocol.levels("method")[0],
+                                   outcome=match[0], levels=list(protocol.levels("method")))
+        except DesignError as exc:
+            # A small or degenerate study (e.g. a method never recognised): the report says
+            # why there is no model, the ANOVAs stand.
+            results.glmm[(res.spec_id, split)] = (None, str(exc))
+            continue
         post = res.posthoc[res.posthoc["effect"] == "method"] if (
             not res.posthoc.empty and "effect" in res.posthoc) else res.posthoc
-        split = ", ".join(f"{k}={v}" for k, v in res.split.items())
         results.glmm[(res.spec_id, split)] = (fit, compare_with_anova(fit, post, plan.alpha))

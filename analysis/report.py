@@ -127,6 +127,10 @@ def _glmm_section(results: StudyResults, tmp: Path) -> str:
              "Estimates are log-odds against the first method; a contrast's 95 % Wald "
              "interval either excludes 0 or not.</p>"]
     for (spec_id, split), (fit, cmp) in results.glmm.items():
+        title = f"<h3>{html.escape(spec_id)}{' — ' + html.escape(split) if split else ''}</h3>"
+        if fit is None:                     # cmp is the reason the model was not fitted
+            parts.append(f"{title}<p class='note'>Not fitted: {html.escape(cmp)}</p>")
+            continue
         stem = f"glmm_{spec_id}" + (f"_{split.split('=')[-1]}" if split else "")
         fit.terms.to_csv(tmp / "tables" / f"{stem}_terms.csv", index=False)
         cmp.to_csv(tmp / "tables" / f"{stem}_vs_anova.csv", index=False)
@@ -136,8 +140,7 @@ def _glmm_section(results: StudyResults, tmp: Path) -> str:
         verdict = (f"The model agrees with the ANOVA's Bonferroni post hocs on {agree} of "
                    f"{len(known)} pairs" + (f"; it disagrees on {', '.join(differ)}." if differ
                                             else "."))
-        parts.append(f"<h3>{html.escape(spec_id)}{' — ' + html.escape(split) if split else ''}"
-                     f"</h3><p class='apa'>{html.escape(verdict)}</p>"
+        parts.append(f"{title}<p class='apa'>{html.escape(verdict)}</p>"
                      f"<p class='note'>{fit.n_trials} trials, {fit.n_participants} participants,"
                      f" {fit.n_stimuli} stimuli.</p>"
                      + _table_html(fit.terms) + _table_html(cmp) + _table_html(fit.variance))

@@ -180,3 +180,26 @@ def test_variational_bayes_stays_an_option():
     assert fit.method == "vb" and fit.contrasts.iloc[0]["difference"] > 0.5
     with pytest.raises(ValueError, match="laplace"):
         recognition_glmm(_trials(1.5), reference="a", method="pql")
+
+
+def test_complete_separation_is_named_and_the_report_still_stands(tmp_path):
+    """A level never (or always) recognised has no finite log-odds: the fit says so, and
+    the plan keeps its ANOVAs with the model's section saying why there is none."""
+    from analysis._design import DesignError
+
+    trials = _trials(1.5)
+    trials.loc[trials["method"] == "a", "recognition"] = 0.0
+    with pytest.raises(DesignError, match="method = a: its effect is not estimable"):
+        glmm_binomial(trials, "recognition", ["method"], ["participant_id", "stimulus_id"])
+    protocol = load_protocol(PROTOCOL)
+    raw = simulate_raw(protocol, n_participants=12, seed=4)
+    raw.loc[(raw["method"] == "baseline") & (raw["media"] == "video"),
+            "response_expression"] = "other"
+    res = run_plan(raw, protocol)
+    fit, why = res.glmm[("per_media", "media=video")]
+    assert fit is None and "method = baseline" in why
+    assert res.glmm[("per_media", "media=image")][0] is not None
+    from analysis.report import write_report
+
+    html = write_report(res, tmp_path / "report", {"path": "raw.csv"}).read_text()
+    assert "Not fitted: " in html and "complete separation" in html
