@@ -87,6 +87,19 @@ def cmd_metrics(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_check(args: argparse.Namespace) -> int:
+    from emostudy.progress import tqdm_progress
+    from stimuli_gen.build.check import check_stimuli, report_text, write_check_json
+
+    result = check_stimuli(args.stimuli, args.models, workers=args.workers,
+                           progress=tqdm_progress())
+    print(report_text(result))
+    if args.json:
+        write_check_json(result, args.json)
+        print(f"wrote {args.json}")
+    return 0
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     import json
 
@@ -248,6 +261,14 @@ def _add_stimuli(sub: argparse._SubParsersAction) -> None:
                    help="Interpolation's keyframe rate (default: the models' config, 4; the "
                         "paper: 3-4)")
     q.set_defaults(func=cmd_build)
+    q = ssub.add_parser("check", help="read every stimulus with a classifier that did not make "
+                                      "it: recognition per method and media, and the "
+                                      "stimuli that do not show their emotion")
+    q.add_argument("--stimuli", required=True, help="a folder made by `stimuli build`")
+    q.add_argument("--models", help="models folder (default: stimuli_gen/models)")
+    q.add_argument("--workers", type=int, help="processes (default: one per core)")
+    q.add_argument("--json", help="write every reading as JSON here (docs/contracts.md)")
+    q.set_defaults(func=cmd_check)
     q = ssub.add_parser("metrics", help="retarget error, jitter and observer-model recognition "
                                         "of a built stimulus set, as Markdown")
     q.add_argument("--stimuli", required=True, help="a folder made by `stimuli build`")

@@ -127,3 +127,46 @@ def test_a_bad_recording_is_named_and_nothing_is_written(built, tmp_path, capsys
         err = capsys.readouterr().err
         assert str(f) in err and expect in err, err
         assert not out.exists()
+
+
+def test_stimuli_check_reads_every_stimulus(built, tmp_path, capsys):
+    """`stimuli check`: one reading per stimulus (the contract of docs/contracts.md), a
+    summary that counts them, and a clear error for a folder that is not a stimulus set."""
+    import json
+    import shutil
+
+    from emostudy.cli import main
+    from emostudy.vocabulary import EMOTIONS
+
+    _, out = built
+    assert main(["stimuli", "check", "--stimuli", str(out), "--workers", "1",
+                 "--json", str(tmp_path / "check.json")]) == 0
+    printed = capsys.readouterr().out
+    assert "as intended" in printed and "do not read as intended" in printed
+    result = json.loads((tmp_path / "check.json").read_text())
+    manifest = load_manifest(out)
+    assert [r["stimulus_id"] for r in result["stimuli"]] == [e.id for e in manifest.stimuli]
+    for r in result["stimuli"]:
+        assert set(r) == {"stimulus_id", "method", "character", "kind", "emotion", "answer",
+                          "probabilities"}
+        assert list(r["probabilities"]) == list(EMOTIONS)
+        assert sum(r["probabilities"].values()) == pytest.approx(1, abs=1e-4)
+        assert r["answer"] == max(r["probabilities"], key=r["probabilities"].get)
+        assert (r["method"] == "human") == (r["character"] == "human")
+    for s in result["summary"]:
+        rows = [r for r in result["stimuli"]
+                if (r["method"], r["kind"]) == (s["method"], s["kind"])]
+        assert s["n"] == len(rows)
+        assert s["correct"] == sum(r["answer"] == r["emotion"] for r in rows)
+        assert s["neutral"] == sum(r["answer"] == "neutral" for r in rows)
+    assert sum(s["n"] for s in result["summary"]) == len(manifest.stimuli)
+    # A changed file, or a folder without a manifest: exit 2, the file named, no JSON.
+    bad = tmp_path / "bad"
+    shutil.copytree(out, bad)
+    still = next((bad / "image").iterdir())
+    still.write_bytes(still.read_bytes()[:-10])
+    assert main(["stimuli", "check", "--stimuli", str(bad), "--json",
+                 str(tmp_path / "no.json")]) == 2
+    assert still.name in capsys.readouterr().err and not (tmp_path / "no.json").exists()
+    assert main(["stimuli", "check", "--stimuli", str(tmp_path)]) == 2
+    assert "manifest" in capsys.readouterr().err
