@@ -163,8 +163,11 @@ def _take_recordings(out: Path, performances, takes: set, settings: BuildSetting
 
     if performances is not None:
         performances = Path(performances)
-        return performances, find_recordings(
-            performances, takes, tuple(INPUT_KINDS) if settings.track else (".mp4",))
+        recordings = find_recordings(performances, takes,
+                                     tuple(INPUT_KINDS) if settings.track else (".mp4",))
+        if settings.track:
+            _check_blendshape_inputs(recordings.values(), log)
+        return performances, recordings
     performances = out.parent / f".{out.name}-performances"
     try:
         return performances, find_recordings(performances, takes)
@@ -175,6 +178,19 @@ def _take_recordings(out: Path, performances, takes: set, settings: BuildSetting
         write_ravdess(performances, actors, emotions, ("normal",), settings.size,
                       settings.seed, progress, workers)
         return performances, find_recordings(performances, takes)
+
+
+def _check_blendshape_inputs(paths, log) -> None:
+    """Read each blendshape file of ``--input`` once here, before the workers: a malformed
+    one stops the build with its name, and shapes a file lacks (MediaPipe has no
+    ``tongueOut``) are reported."""
+    from stimuli_gen.humans.arkit import read_blendshapes
+
+    for path in paths:
+        if INPUT_KINDS.get(Path(path).suffix.lower()) == "blendshapes":
+            track = read_blendshapes(path, fps=30.0)
+            if track.filled:
+                log(f"{Path(path).name}: no {', '.join(track.filled)}; filled with 0")
 
 
 def _inputs_sha256(needed, models_dir: Path, performances: Path, recordings: dict,
@@ -191,11 +207,19 @@ def _inputs_sha256(needed, models_dir: Path, performances: Path, recordings: dic
 
         _hash_files(h, TRACKER_DIR, [p for p in TRACKER_DIR.iterdir() if p.is_file()])
     rec_files = [p for mp4 in recordings.values()
-                 for p in ((mp4,) if settings.track else
+                 for p in (_with_names_file(mp4) if settings.track else
                            (mp4, mp4.with_suffix(".csv"),
                             mp4.with_name(mp4.stem + ".landmarks.csv")))]
     _hash_files(h, performances, rec_files)
     return h.hexdigest()
+
+
+def _with_names_file(path: Path) -> tuple[Path, ...]:
+    """A recording and, for a ``.npy`` of weights, the names file that says its columns."""
+    if path.suffix.lower() != ".npy":
+        return (path,)
+    return (path, *(p for p in (path.with_suffix(".names.json"), path.with_suffix(".names.txt"))
+                     if p.is_file()))
 
 
 def _reusable(out: Path, inputs: str):

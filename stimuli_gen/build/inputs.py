@@ -18,7 +18,7 @@ import numpy as np
 
 from emostudy.cache import per_process
 from emostudy.errors import InputError
-from stimuli_gen.humans.arkit import read_livelinkface
+from stimuli_gen.humans.arkit import read_blendshapes, read_livelinkface
 from stimuli_gen.humans.ravdess import ravdess_name, scan_ravdess
 from stimuli_gen.methods.base import Take
 
@@ -34,7 +34,7 @@ class RecordingError(InputError):
 # is tracked once and held, a Live Link Face CSV alone is rendered on the take's actor.
 INPUT_KINDS = {".mp4": "video", ".mov": "video", ".mkv": "video", ".webm": "video",
                ".avi": "video", ".png": "photo", ".jpg": "photo", ".jpeg": "photo",
-               ".csv": "blendshapes"}
+               ".csv": "blendshapes", ".npy": "blendshapes", ".json": "blendshapes"}
 STILL_SECONDS = 3.5                 # how long a photo or a CSV-less still is held
 
 
@@ -124,7 +124,7 @@ def rendered_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
     def render() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         name = parse_ravdess_name(path)
-        track = read_livelinkface(path, fps=30.0)
+        track = read_blendshapes(path, fps=30.0)
         perf = Performance(name.actor, name.emotion, "normal", 1, track.weights,
                            np.zeros((track.n_frames, 3)), 0, 30.0)
         frames, marks = render_performance(perf, shared_renderer(512, 4))

@@ -9,7 +9,14 @@ a frame rate. Readers accept:
 - MediaPipe FaceLandmarker output (``ClassificationList`` text proto, camelCase names,
   ``_neutral`` extra, no ``tongueOut`` → 0);
 - a plain CSV with one column per ARKit name (camelCase or PascalCase) and optionally
-  ``time`` (s) or ``frame``.
+  ``time`` (s), ``timestamp_ms`` or ``frame`` — MediaPipe blendshape CSVs as users export
+  them included (``_neutral`` dropped, a missing ``tongueOut`` filled with 0);
+- per-frame arrays: a ``.npy`` (T × K) with its names beside it (``X.names.json``, a JSON
+  list, or ``X.names.txt``, one per line), or a ``.json`` ``{"names": [...], "weights":
+  [[...], ...], "fps": 30}``.
+
+A shape the file lacks that the reader may fill (``tongueOut``, which MediaPipe does not
+estimate) becomes 0 and is listed in ``BlendshapeTrack.filled``, for the caller to report.
 
 Every reader raises :class:`BlendshapeFileError` naming the file, row and column.
 """
@@ -27,7 +34,12 @@ import numpy as np
 from emostudy.errors import InputError
 
 __all__ = ["ARKIT_52", "BlendshapeTrack", "BlendshapeFileError", "read_livelinkface",
-           "read_mediapipe_pbtxt", "read_blendshape_csv", "read_blendshapes", "canonical_name"]
+           "read_mediapipe_pbtxt", "read_blendshape_csv", "read_blendshape_array",
+           "read_blendshapes", "canonical_name", "BLENDSHAPE_SUFFIXES"]
+
+BLENDSHAPE_SUFFIXES = (".csv", ".pbtxt", ".npy", ".json")
+_FILLABLE = ("tongueOut",)        # shapes MediaPipe does not estimate: 0 when absent
+_IGNORED = {"_neutral"}           # MediaPipe's extra category
 
 # Apple's ARFaceAnchor.BlendShapeLocation names, in the order of its documentation.
 ARKIT_52: tuple[str, ...] = (
@@ -68,6 +80,7 @@ class BlendshapeTrack:
     weights: np.ndarray
     fps: float
     source: str = ""
+    filled: tuple[str, ...] = ()    # shapes the file lacked, set to 0
 
     def __post_init__(self) -> None:
         w = np.asarray(self.weights, dtype=np.float64)
@@ -89,7 +102,8 @@ class BlendshapeTrack:
     def resample(self, fps: float) -> BlendshapeTrack:
         """Linear interpolation onto a regular grid at ``fps`` over the same duration."""
         times = np.arange(self.n_frames) / self.fps
-        return _on_grid(times, self.weights, fps, self.source)
+        track = _on_grid(times, self.weights, fps, self.source)
+        return BlendshapeTrack(track.weights, fps, self.source, self.filled)
 
 
 def _on_grid(times: np.ndarray, weights: np.ndarray, fps: float, source: str) -> BlendshapeTrack:
@@ -150,10 +164,12 @@ def _matrix(path: Path, header: list[str], rows: list[list[str]], columns: dict[
 
 
 def _shape_columns(path: Path, header: list[str], skip: set[str]) -> dict[str, int]:
+    """ARKit name → column; ``_neutral`` and the ``skip`` columns are passed over, a
+    missing fillable shape is allowed (the caller fills it)."""
     columns: dict[str, int] = {}
     unknown = []
     for c, h in enumerate(header):
-        if h.lower() in skip:
+        if h.lower() in skip or h in _IGNORED:
             continue
         name = canonical_name(h)
         if name is None:
@@ -165,12 +181,16 @@ def _shape_columns(path: Path, header: list[str], skip: set[str]) -> dict[str, i
     if unknown:
         raise BlendshapeFileError(f"{path}: unknown column(s) {unknown[:5]}; expected the 52 "
                                   "ARKit blendshape names (e.g. mouthSmileLeft)")
-    missing = [n for n in ARKIT_52 if n not in columns]
+    missing = [n for n in ARKIT_52 if n not in columns and n not in _FILLABLE]
     if missing:
         raise BlendshapeFileError(f"{path}: missing column(s) {missing[:5]}"
                                   f"{' …' if len(missing) > 5 else ''} "
                                   f"({len(missing)} of the 52 ARKit names)")
     return columns
+
+
+def _filled(columns) -> tuple[str, ...]:
+    return tuple(n for n in _FILLABLE if n not in columns)
 
 
 def _timecode_seconds(path: Path, values: list[str], rate: float | None) -> np.ndarray:
@@ -226,18 +246,24 @@ def read_blendshape_csv(path: str | Path, fps: float = 30.0) -> BlendshapeTrack:
     path = Path(path)
     header, rows = _read_rows(path)
     lower = [h.lower() for h in header]
-    columns = _shape_columns(path, header, {"time", "frame"})
+    columns = _shape_columns(path, header, {"time", "timestamp_ms", "frame"})
     weights = _matrix(path, header, rows, columns)
-    if "time" in lower:
-        c = lower.index("time")
+    filled = _filled(columns)
+    for name, scale in (("time", 1.0), ("timestamp_ms", 1e-3)):
+        if name not in lower:
+            continue
+        c = lower.index(name)
         try:
-            secs = np.array([float(r[c]) for r in rows])
+            secs = np.array([float(r[c]) for r in rows]) * scale
         except ValueError:
-            raise BlendshapeFileError(f"{path}: column 'time' must be seconds") from None
+            raise BlendshapeFileError(f"{path}: column '{header[c]}' must be "
+                                      f"{'seconds' if scale == 1 else 'milliseconds'}") from None
         if len(rows) > 1 and np.any(np.diff(secs) <= 0):
-            raise BlendshapeFileError(f"{path}: column 'time' does not increase")
-        return _on_grid(secs, weights, fps, str(path)) if len(rows) > 1 else \
+            r = int(np.flatnonzero(np.diff(secs) <= 0)[0]) + 3
+            raise BlendshapeFileError(f"{path}:row {r}: column '{header[c]}' does not increase")
+        track = _on_grid(secs, weights, fps, str(path)) if len(rows) > 1 else \
             BlendshapeTrack(weights, fps, str(path))
+        return BlendshapeTrack(track.weights, fps, str(path), filled)
     if "frame" in lower:
         c = lower.index("frame")
         frames = [r[c].strip() for r in rows]
@@ -245,7 +271,7 @@ def read_blendshape_csv(path: str | Path, fps: float = 30.0) -> BlendshapeTrack:
             if frames[0].isdigit() else []
         if frames != expected:
             raise BlendshapeFileError(f"{path}: column 'frame' must count up by one")
-    return BlendshapeTrack(weights, fps, str(path))
+    return BlendshapeTrack(weights, fps, str(path), filled)
 
 
 _PB_ENTRY = re.compile(r"classification\s*\{(.*?)\}", re.S)
@@ -283,7 +309,76 @@ def read_mediapipe_pbtxt(path: str | Path, fps: float = 30.0) -> BlendshapeTrack
     if missing:
         raise BlendshapeFileError(f"{path}: missing label(s) {missing[:5]}")
     _check_values(weights, list(ARKIT_52), str(path), first_row=1)
-    return BlendshapeTrack(weights, fps, str(path))
+    return BlendshapeTrack(weights, fps, str(path), tuple(n for n in _FILLABLE if n not in seen))
+
+
+def _array_names(path: Path) -> tuple[list[str], Path]:
+    """The names file of a ``.npy``: ``X.names.json`` (a list) or ``X.names.txt``."""
+    import json
+
+    for names_path in (path.with_suffix(".names.json"), path.with_suffix(".names.txt")):
+        if not names_path.is_file():
+            continue
+        text = names_path.read_text(encoding="utf-8")
+        if names_path.suffix == ".json":
+            try:
+                names = json.loads(text)
+            except ValueError as exc:
+                raise BlendshapeFileError(f"{names_path}: not JSON: {exc}") from None
+            if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+                raise BlendshapeFileError(f"{names_path}: must be a JSON list of names")
+        else:
+            names = [line.strip() for line in text.splitlines() if line.strip()]
+        return names, names_path
+    raise BlendshapeFileError(f"{path}: no names file beside it ({path.stem}.names.json or "
+                              f"{path.stem}.names.txt, the shape of each column)")
+
+
+def read_blendshape_array(path: str | Path, fps: float = 30.0) -> BlendshapeTrack:
+    """Per-frame weights as an array: a ``.npy`` (T × K) with its names file, or a ``.json``
+    ``{"names": [...], "weights": [[...], ...], "fps": 30}`` (``fps`` optional)."""
+    import json
+
+    path = Path(path)
+    if not path.is_file():
+        raise BlendshapeFileError(f"{path}: no such file")
+    if path.suffix.lower() == ".npy":
+        names, names_path = _array_names(path)
+        try:
+            values = np.load(path, allow_pickle=False)
+        except (ValueError, OSError) as exc:
+            raise BlendshapeFileError(f"{path}: not a .npy array: {exc}") from None
+        where = f"{path} (names: {names_path.name})"
+    else:
+        try:
+            doc = json.loads(path.read_text(encoding="utf-8"))
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise BlendshapeFileError(f"{path}: not JSON: {exc}") from None
+        if not isinstance(doc, dict) or "names" not in doc or "weights" not in doc:
+            raise BlendshapeFileError(f"{path}: expected {{\"names\": [...], \"weights\": "
+                                      "[[...], ...]}")
+        names, rows = doc["names"], doc["weights"]
+        if not isinstance(names, list) or not isinstance(rows, list):
+            raise BlendshapeFileError(f"{path}: 'names' and 'weights' must be lists")
+        for r, row in enumerate(rows):
+            if not isinstance(row, list) or len(row) != len(names):
+                raise BlendshapeFileError(f"{path}: weights row {r}: needs {len(names)} "
+                                          "numbers, one per name")
+        try:
+            values = np.array(rows, dtype=float)
+        except (TypeError, ValueError):
+            raise BlendshapeFileError(f"{path}: weights must be numbers") from None
+        fps = float(doc.get("fps", fps))
+        where = str(path)
+    if values.ndim != 2 or values.shape[1] != len(names) or not len(values):
+        raise BlendshapeFileError(f"{where}: expected frames × {len(names)} values (one "
+                                  f"column per name), got shape {values.shape}")
+    columns = _shape_columns(path, [str(n) for n in names], set())
+    weights = np.zeros((len(values), len(ARKIT_52)))
+    for name, c in columns.items():
+        weights[:, ARKIT_52.index(name)] = values[:, c]
+    weights = _check_values(weights, list(ARKIT_52), where, first_row=0)
+    return BlendshapeTrack(weights, fps, str(path), _filled(columns))
 
 
 def read_blendshapes(path: str | Path, fps: float = 30.0) -> BlendshapeTrack:
@@ -291,6 +386,8 @@ def read_blendshapes(path: str | Path, fps: float = 30.0) -> BlendshapeTrack:
     path = Path(path)
     if path.suffix.lower() in (".pbtxt", ".txt"):
         return read_mediapipe_pbtxt(path, fps)
+    if path.suffix.lower() in (".npy", ".json"):
+        return read_blendshape_array(path, fps)
     header, _ = _read_rows(path)
     if "timecode" in [h.lower() for h in header]:
         return read_livelinkface(path, fps)

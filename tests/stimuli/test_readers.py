@@ -84,7 +84,7 @@ def test_plain_csv_any_case_and_time_column(tmp_path):
 
 
 @pytest.mark.parametrize("edit, message", [
-    (lambda h, r: (h[:-1], [x[:-1] for x in r]), "missing column(s) ['tongueOut']"),
+    (lambda h, r: (h[:-2], [x[:-2] for x in r]), "missing column(s) ['noseSneerRight']"),
     (lambda h, r: (h + ["smirk"], [x + [0] for x in r]), "unknown column(s) ['smirk']"),
     (lambda h, r: (h, [r[0], ["nan"] * 52]), "row 3: column 'eyeBlinkLeft': is not a number"),
     (lambda h, r: (h, [r[0], [0.2] * 51 + [1.5]]), "row 3: column 'tongueOut': 1.5 is outside [0, 1]"),
@@ -170,3 +170,98 @@ def test_scanner_selects_as_the_paper(tmp_path):
     (tmp_path / "Actor_01" / "02-01-05-01-02-01-02.mp4").write_bytes(b"")
     with pytest.raises(RavdessNameError, match="inside Actor_01"):
         scan_ravdess(tmp_path)
+
+
+def _mediapipe_csv(tmp_path, frames: int = 3):
+    """A MediaPipe blendshape CSV as users export it from FaceLandmarker's output: a
+    timestamp, `_neutral` first, the 51 names in MediaPipe's (alphabetical) order, no
+    tongueOut; the scores are the fixture portrait's."""
+    import re
+
+    text = _need(MP).read_text()
+    pairs = re.findall(r'score:\s*([-+0-9.eE]+)\s*label:\s*"([^"]+)"', text)
+    names = [label for _, label in pairs]
+    scores = [float(s) for s, _ in pairs]
+    rows = [[f"{1000 * k / 30:.3f}"] + [f"{min(1.0, s * (1 + 0.1 * k)):.6f}" for s in scores]
+            for k in range(frames)]
+    path = tmp_path / "mediapipe.csv"
+    path.write_text(",".join(["timestamp_ms", *names]) + "\n"
+                    + "\n".join(",".join(r) for r in rows) + "\n")
+    return path, names, scores
+
+
+def test_a_mediapipe_csv_as_users_export_it(tmp_path):
+    path, names, scores = _mediapipe_csv(tmp_path)
+    assert names[0] == "_neutral" and "tongueOut" not in names and len(names) == 52
+    track = read_blendshapes(path, fps=30.0)
+    assert track.filled == ("tongueOut",) and (track.column("tongueOut") == 0).all()
+    first = dict(zip(names, scores, strict=True))
+    assert track.weights[0, ARKIT_52.index("mouthSmileLeft")] == pytest.approx(
+        first["mouthSmileLeft"], abs=1e-6)
+    assert track.n_frames == 3                      # 0, 33.3, 66.7 ms at 30 fps
+    # The same frame as the pbtxt gives.
+    np.testing.assert_allclose(track.weights[0], read_mediapipe_pbtxt(MP).weights[0],
+                               atol=1e-6)
+    bad = tmp_path / "bad.csv"
+    bad.write_text(path.read_text().replace("\n33.333,", "\n0.000,", 1))
+    with pytest.raises(BlendshapeFileError, match=r"bad.csv:row 3: column 'timestamp_ms' "
+                                                  "does not increase"):
+        read_blendshapes(bad)
+
+
+def test_per_frame_arrays_with_a_names_file(tmp_path):
+    import json
+
+    names = ["_neutral", *[n for n in ARKIT_52 if n != "tongueOut"]]
+    values = np.random.default_rng(0).random((5, len(names)))
+    np.save(tmp_path / "take.npy", values)
+    (tmp_path / "take.names.json").write_text(json.dumps(names))
+    track = read_blendshapes(tmp_path / "take.npy", fps=24.0)
+    assert track.weights.shape == (5, 52) and track.fps == 24.0
+    assert track.filled == ("tongueOut",)
+    np.testing.assert_array_equal(track.column("jawOpen"), values[:, names.index("jawOpen")])
+    (tmp_path / "take.names.json").unlink()
+    (tmp_path / "take.names.txt").write_text("\n".join(names) + "\n")
+    assert np.array_equal(read_blendshapes(tmp_path / "take.npy").weights, track.weights)
+    doc = {"names": list(ARKIT_52), "weights": [[0.5] * 52, [0.25] * 52], "fps": 60}
+    (tmp_path / "take.json").write_text(json.dumps(doc))
+    as_json = read_blendshapes(tmp_path / "take.json")
+    assert as_json.fps == 60 and as_json.filled == () and as_json.weights[1, 0] == 0.25
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda d: np.save(d / "x.npy", np.zeros((3, 52))), "no names file beside it"),
+    (lambda d: (np.save(d / "x.npy", np.zeros((3, 51))),
+                (d / "x.names.txt").write_text("\n".join(ARKIT_52))),
+     r"expected frames × 52 values .* got shape \(3, 51\)"),
+    (lambda d: (np.save(d / "x.npy", np.full((2, 52), 1.5)),
+                (d / "x.names.txt").write_text("\n".join(ARKIT_52))),
+     "row 0: column 'eyeBlinkLeft': 1.5 is outside"),
+    (lambda d: (np.save(d / "x.npy", np.zeros((2, 52))),
+                (d / "x.names.txt").write_text("\n".join(["smile", *ARKIT_52[1:]]))),
+     r"unknown column\(s\) \['smile'\]"),
+    (lambda d: (d / "x.json").write_text('{"names": ["jawOpen"], "weights": [[0.1, 0.2]]}'),
+     "weights row 0: needs 1 numbers"),
+    (lambda d: (d / "x.json").write_text("[1, 2"), "not JSON"),
+    (lambda d: (d / "x.npy").write_bytes(b"not numpy"), "no names file|not a .npy"),
+])
+def test_malformed_arrays_are_named(tmp_path, make, message):
+    make(tmp_path)
+    path = tmp_path / ("x.json" if (tmp_path / "x.json").exists() else "x.npy")
+    with pytest.raises(BlendshapeFileError, match=message) as err:
+        read_blendshapes(path)
+    assert path.name in str(err.value)
+
+
+def test_build_input_reports_a_filled_shape(tmp_path):
+    """`stimuli build --input` reads a MediaPipe CSV before its workers start: the missing
+    tongueOut is reported, a malformed file stops the build with its name."""
+    from stimuli_gen.build.builder import _check_blendshape_inputs
+
+    path, _, _ = _mediapipe_csv(tmp_path)
+    said = []
+    _check_blendshape_inputs([path], said.append)
+    assert said == ["mediapipe.csv: no tongueOut; filled with 0"]
+    path.write_text("_neutral,jawOpen\n0.1,0.2\n")
+    with pytest.raises(BlendshapeFileError, match="mediapipe.csv: missing column"):
+        _check_blendshape_inputs([path], said.append)
