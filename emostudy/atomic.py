@@ -9,14 +9,33 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_directory"]
+from emostudy.errors import InputError
+
+__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_directory", "TargetError"]
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 
 
+class TargetError(InputError):
+    """A path that must not be written over (a folder, a symbolic link, a device)."""
+
+
+def _check_target(path: Path) -> None:
+    # The rename below would replace a symbolic link (or, as root, a device) with a file.
+    if path.is_symlink():
+        raise TargetError(f"{path}: is a symbolic link; give the path of a regular file")
+    if path.exists() and not path.is_file():
+        kind = "a folder" if path.is_dir() else "not a regular file (a device or a pipe?)"
+        raise TargetError(f"{path}: is {kind}; give the path of a regular file")
+
+
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` whole or not at all. ``path`` must be a regular file or
+    not exist (:class:`TargetError` otherwise); a folder it needs is made; an ``OSError``
+    (no permission, disk full) leaves nothing behind."""
     path = Path(path)
+    _check_target(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:

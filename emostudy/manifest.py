@@ -109,7 +109,7 @@ def load_manifest(folder: str | Path, verify: bool = True) -> Manifest:
         raw = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ManifestError(f"{path}: no stimulus manifest; build one with "
-                            "`emostudy stimuli build --protocol ... --out {folder}`") from None
+                            f"`emostudy stimuli build --protocol ... --out {folder}`") from None
     except (OSError, json.JSONDecodeError) as exc:
         raise ManifestError(f"{path}: cannot read manifest: {exc}") from None
     try:

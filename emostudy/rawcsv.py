@@ -6,6 +6,7 @@ checks every row and raises :class:`RawCsvError` naming the file, row and field.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +18,8 @@ from emostudy.protocol import Protocol
 from emostudy.vocabulary import EMOTIONS, METHODS, RESPONSES, ROLES
 
 __all__ = ["RAW_COLUMNS", "CODEBOOK", "RawCsvError", "read_raw_csv", "validate_raw",
-           "write_raw_csv", "raw_csv_text", "condition_column", "raw_columns"]
+           "write_raw_csv", "raw_csv_text", "condition_column", "raw_columns", "csv_text",
+           "csv_cell"]
 
 # column → (required, description). Order is the file's column order.
 CODEBOOK: dict[str, tuple[bool, str]] = {
@@ -175,6 +177,32 @@ def _bool_text(v) -> str:
     return "" if pd.isna(v) else "true" if v else "false"
 
 
+_FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
+_NUMBER = re.compile(r"[-+]?[0-9]+(\.[0-9]*)?([eE][-+]?[0-9]+)?")
+
+
+def csv_cell(value):
+    """A cell that a spreadsheet will not run: text starting with ``= + - @``, a tab or a
+    carriage return gets a leading ``'`` (OWASP's CSV-injection rule); numbers are left. A
+    carriage return inside text becomes a newline, which the writer quotes (it would leave a
+    bare CR unquoted, and readers split the row there)."""
+    if not isinstance(value, str):
+        return value
+    if value.startswith(_FORMULA_START) and not _NUMBER.fullmatch(value):
+        value = "'" + value
+    return value.replace("\r\n", "\n").replace("\r", "\n")
+
+
+def csv_text(df: pd.DataFrame) -> str:
+    """``df`` as CSV text with every text cell made safe for spreadsheets (:func:`csv_cell`):
+    what every CSV export of the project writes."""
+    out = df.copy()
+    for col in out.columns:
+        if out[col].dtype == object or pd.api.types.is_string_dtype(out[col]):
+            out[col] = out[col].map(csv_cell)
+    return out.to_csv(index=False, lineterminator="\n")
+
+
 def raw_csv_text(df: pd.DataFrame, protocol: Protocol | None = None) -> str:
     """The CSV text: contract columns first, in order, then any extra ones (the condition
     column named for ``protocol``)."""
@@ -184,7 +212,7 @@ def raw_csv_text(df: pd.DataFrame, protocol: Protocol | None = None) -> str:
     for col in ("practice", "playback_error"):
         if col in out:
             out[col] = out[col].map(_bool_text)
-    return out.to_csv(index=False, lineterminator="\n")
+    return csv_text(out)
 
 
 def write_raw_csv(df: pd.DataFrame, path: str | Path, protocol: Protocol | None = None

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from datetime import UTC, datetime, timedelta
 
 import sqlalchemy as sa
@@ -44,7 +45,9 @@ def add_user(engine: sa.Engine, name: str, password: str) -> None:
     with db.writing(engine) as conn:
         u = db.users.c
         if conn.execute(sa.select(u.id).where(u.name == name)).first():
-            conn.execute(db.users.update().where(u.name == name).values(password_hash=pw_hash))
+            # A reset ends every session of the account, wherever it was opened.
+            conn.execute(db.users.update().where(u.name == name).values(
+                password_hash=pw_hash, session_version=u.session_version + 1))
             action = "reset-password"
         else:
             conn.execute(db.users.insert().values(name=name, password_hash=pw_hash,
@@ -61,25 +64,76 @@ def _audit(conn, actor: str, action: str, detail: dict) -> None:
 @bp.before_app_request
 def _load_user() -> None:
     g.user = None
-    uid = session.get("user_id")
-    if isinstance(uid, int):
+    uid, version = session.get("user_id"), session.get("user_version")
+    if isinstance(uid, int) and isinstance(version, int):
         with db.reading(_state().engine) as conn:
-            g.user = conn.execute(sa.select(db.users).where(db.users.c.id == uid)).first()
+            user = conn.execute(sa.select(db.users).where(db.users.c.id == uid)).first()
+        # A cookie made before a logout or a password reset no longer opens anything.
+        if user is not None and user.session_version == version:
+            g.user = user
+
+
+# Login throttling: after FREE_FAILURES failures of one account or one address within
+# FAILURE_WINDOW_S, each further attempt is refused (429) for a delay that doubles, up to
+# MAX_LOCK_S; a success clears the account's and the address's count.
+FREE_FAILURES, FAILURE_WINDOW_S, FIRST_LOCK_S, MAX_LOCK_S = 5, 900.0, 30.0, 900.0
+
+
+def _throttle_keys(name: str) -> list[str]:
+    return [f"user:{name[:64]}", f"addr:{request.remote_addr or '-'}"]
+
+
+def _locked_for(conn, keys: list[str], now: float) -> float:
+    """Seconds until every key may try again (0: now)."""
+    f = db.login_failures.c
+    rows = conn.execute(sa.select(f.locked_until).where(f.key.in_(keys))).all()
+    return max([0.0, *(r.locked_until - now for r in rows)])
+
+
+def _record_failure(conn, keys: list[str], now: float) -> None:
+    f = db.login_failures.c
+    for key in keys:
+        row = conn.execute(sa.select(db.login_failures).where(f.key == key)).first()
+        if row is None or now - row.first_at > FAILURE_WINDOW_S:
+            conn.execute(db.login_failures.delete().where(f.key == key))
+            conn.execute(db.login_failures.insert().values(key=key, failures=1, first_at=now,
+                                                           locked_until=0.0))
+            continue
+        failures = row.failures + 1
+        lock = 0.0 if failures <= FREE_FAILURES else min(
+            MAX_LOCK_S, FIRST_LOCK_S * 2 ** (failures - FREE_FAILURES - 1))
+        conn.execute(db.login_failures.update().where(f.key == key).values(
+            failures=failures, locked_until=now + lock if lock else 0.0))
 
 
 @bp.route("/login", methods=["GET", "POST"])
 def login():
+    import time
+
     error = None
     if request.method == "POST":
         name = request.form.get("name", "")
-        with db.reading(_state().engine) as conn:
+        keys, now = _throttle_keys(name), time.time()
+        with db.writing(_state().engine) as conn:
+            wait = _locked_for(conn, keys, now)
             user = conn.execute(sa.select(db.users).where(db.users.c.name == name)).first()
+        if wait > 0:          # refused before the (costly, 130 ms) password hash is checked
+            seconds = math.ceil(wait)
+            resp = Response(f"too many failed logins; try again in {seconds} s\n",
+                            status=429, mimetype="text/plain")
+            resp.headers["Retry-After"] = str(seconds)
+            return resp
         if user is None or not check_password_hash(user.password_hash,
                                                    request.form.get("password", "")):
             error = "Unknown user name or wrong password."
+            with db.writing(_state().engine) as conn:
+                _record_failure(conn, keys, now)
         else:
+            with db.writing(_state().engine) as conn:
+                conn.execute(db.login_failures.delete().where(db.login_failures.c.key.in_(keys)))
             session.clear()
             session["user_id"] = user.id
+            session["user_version"] = user.session_version
             target = request.args.get("next", "")
             # Only our own admin pages, never another host.
             if not target.startswith("/admin/") or target.startswith("//"):
@@ -93,7 +147,15 @@ def login():
 
 @bp.post("/logout")
 def logout():
+    """End this account's sessions everywhere (a saved copy of the cookie stops working)."""
+    if g.get("user") is not None:
+        with db.writing(_state().engine) as conn:
+            u = db.users.c
+            conn.execute(db.users.update().where(u.id == g.user.id).values(
+                session_version=u.session_version + 1))
+            _audit(conn, g.user.name, "logout", {})
     session.pop("user_id", None)
+    session.pop("user_version", None)
     return redirect(url_for(".login"))
 
 
@@ -124,7 +186,7 @@ def overview() -> dict:
     return {"participants": people, "balance": balance, "responses": n_responses,
             "declined": sum(r["state"] == "declined" for r in rows),
             "stale_after_minutes": st.protocol.assignment.stale_after_minutes,
-            "stimuli_problem": st.stimuli.problem}
+            "stimuli_problem": st.stimuli.status}
 
 
 @bp.get("/")

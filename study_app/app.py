@@ -98,6 +98,7 @@ def create_app(protocol: str | Path | Protocol, stimuli: str | Path | None = Non
     from study_app import stimuli as stimuli_bp
 
     security.install(app)
+    app.wsgi_app = security.BodyDeadline(app.wsgi_app)
     app.register_blueprint(participant.bp)
     app.register_blueprint(stimuli_bp.bp)
     app.register_blueprint(admin.bp)

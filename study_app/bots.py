@@ -20,6 +20,7 @@ import importlib
 import importlib.util
 import json
 import random
+import ssl
 import time
 import urllib.parse
 from collections.abc import Callable
@@ -159,14 +160,41 @@ class BotResult:
     error: str | None = None
 
 
+def _link(page: Page, name: str, where: str) -> str:
+    if name not in page.links:
+        raise BotError(f"{where}: no '{name}' link (is this the study's address?)")
+    return page.links[name]
+
+
+def _hidden(page: Page, name: str) -> str:
+    if name not in page.hidden:
+        raise BotError(f"the page has no '{name}' field (is this the study's address?)")
+    return page.hidden[name]
+
+
+def check_url(url: str) -> urllib.parse.SplitResult:
+    """The study's address: ``http://`` or ``https://`` and a host, else a ValueError."""
+    u = urllib.parse.urlsplit(url)
+    try:
+        _ = u.port                               # a non-numeric port raises here
+    except ValueError:
+        raise ValueError(f"--url {url}: the port must be a number") from None
+    if u.scheme not in ("http", "https") or not u.hostname:
+        raise ValueError(f"--url {url}: give http://HOST:PORT or https://HOST[:PORT]")
+    return u
+
+
 class _Client:
     """One browser's HTTP: a keep-alive connection, cookies, redirects, patient retries."""
 
-    def __init__(self, base: str, timeout: float, patience: float):
-        u = urllib.parse.urlsplit(base)
-        if u.scheme != "http" or not u.hostname:
-            raise ValueError(f"--url {base}: give http://HOST:PORT")
-        self.host, self.port = u.hostname, u.port or 80
+    def __init__(self, base: str, timeout: float, patience: float, cafile: str | None = None):
+        u = check_url(base)
+        self.tls = u.scheme == "https"
+        self.host, self.port = u.hostname, u.port or (443 if self.tls else 80)
+        # https: the system's trusted certificates, and ``cafile`` (a study's own CA).
+        self.context = ssl.create_default_context() if self.tls else None
+        if self.context is not None and cafile:
+            self.context.load_verify_locations(cafile)
         self.timeout, self.patience = timeout, patience
         self.cookies: dict[str, str] = {}
         self.conn: http.client.HTTPConnection | None = None
@@ -174,7 +202,9 @@ class _Client:
 
     def _once(self, method: str, path: str, body: bytes | None, headers: dict) -> tuple:
         if self.conn is None:
-            self.conn = http.client.HTTPConnection(self.host, self.port, timeout=self.timeout)
+            self.conn = (http.client.HTTPSConnection(self.host, self.port, timeout=self.timeout,
+                                                     context=self.context) if self.tls else
+                         http.client.HTTPConnection(self.host, self.port, timeout=self.timeout))
         h = {"User-Agent": "emostudy-bot", **headers}
         if self.cookies:
             h["Cookie"] = "; ".join(f"{k}={v}" for k, v in self.cookies.items())
@@ -197,15 +227,24 @@ class _Client:
             hdrs["Content-Type"] = "application/x-www-form-urlencoded"
         deadline = time.monotonic() + self.patience
         delay = 0.1
+        last = ""
         while True:
             try:
                 status, resp_headers, data = self._once(method, path, body, hdrs)
                 if status < 500:
                     break
-            except (OSError, http.client.HTTPException):
+                last = f"HTTP {status}"
+            except ssl.SSLCertVerificationError as exc:
+                # Not a server that is down: waiting will not make its certificate trusted.
                 self.close()
+                raise BotError(f"{method} {path}: the server's certificate is not trusted "
+                               f"({exc.verify_message}); give --cafile") from None
+            except (OSError, http.client.HTTPException) as exc:
+                self.close()
+                last = type(exc).__name__
             if time.monotonic() > deadline:
-                raise BotError(f"{method} {path}: no answer for {self.patience:.0f} s")
+                raise BotError(f"{method} {path}: no answer for {self.patience:.0f} s "
+                               f"(last: {last})")
             self.retries += 1
             time.sleep(delay)
             delay = min(delay * 2, 1.0)
@@ -232,8 +271,9 @@ class Bot:
 
     def __init__(self, url: str, policy: Policy, seed: int, number: int = 0,
                  think_s: tuple[float, float] = (0.0, 0.0), timeout: float = 10.0,
-                 patience: float = 60.0, stop_after: int | None = None):
-        self.client = _Client(url, timeout, patience)
+                 patience: float = 60.0, stop_after: int | None = None,
+                 cafile: str | None = None):
+        self.client = _Client(url, timeout, patience, cafile)
         if hasattr(policy, "participant"):
             policy = policy.participant(seed)
         self.policy, self.number, self.think_s = policy, number, think_s
@@ -258,16 +298,16 @@ class Bot:
         if "continue" in welcome.links:
             page = c.page(welcome.links["continue"])
         else:
-            info = c.page(welcome.links["start"])
-            consent = c.page(info.links["next"])
+            info = c.page(_link(welcome, "start", "/"))
+            consent = c.page(_link(info, "next", "the information page"))
             status, _, data = c.request("POST", "/consent", {
-                "csrf_token": consent.hidden["csrf_token"], "decision": "agree"})
+                "csrf_token": _hidden(consent, "csrf_token"), "decision": "agree"})
             if status != 200:
                 raise BotError(f"POST /consent: HTTP {status}: {data[:200]!r}")
-            page = c.page(Page(data.decode()).links["begin"])
+            page = c.page(_link(Page(data.decode()), "begin", "the instructions"))
         if page.trial is None:
             raise BotError("the trial page carries no trial")
-        token, trial = page.hidden["csrf_token"], page.trial
+        token, trial = _hidden(page, "csrf_token"), page.trial
         options = {q: tuple(v) for q, v in page.options.items()}
         answered = 0
         while trial is not None:

@@ -35,9 +35,10 @@ def _engine(url: str):
 
     try:
         engine = db.make_engine(url)
-        with engine.connect():
-            pass
-    except (sa.exc.ArgumentError, sa.exc.OperationalError, ImportError) as exc:
+        with engine.connect() as conn:
+            conn.exec_driver_sql("SELECT count(*) FROM sqlite_master" if url.startswith(
+                "sqlite") else "SELECT 1")      # a file that is not a database fails here
+    except (sa.exc.ArgumentError, sa.exc.DatabaseError, ImportError) as exc:
         shown = url.split("@")[-1]  # never print a password
         raise UsageError(f"cannot open database {shown}: {str(exc).splitlines()[0]}") from None
     return engine
@@ -69,7 +70,7 @@ def cmd_add_user(args: argparse.Namespace) -> int:
         if getpass.getpass("again: ") != password:
             raise UsageError("the two passwords differ")
     engine = _engine(_database_url(args))
-    db.metadata.create_all(engine)
+    db.create_tables(engine)
     try:
         add_user(engine, args.name, password)
     except ValueError as exc:
@@ -79,6 +80,8 @@ def cmd_add_user(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
+    import sqlalchemy as sa
+
     from emostudy.protocol import load_protocol
     from study_app.export import raw_csv, wide_csv
 
@@ -86,22 +89,36 @@ def cmd_export(args: argparse.Namespace) -> int:
     engine = _engine(_database_url(args, must_exist=True))
     if args.wide and protocol is None:
         raise UsageError("--wide needs --protocol (its measures define the columns)")
-    text = wide_csv(engine, protocol) if args.wide else raw_csv(engine, protocol)
-    atomic_write_text(args.out, text)
+    try:
+        text = wide_csv(engine, protocol) if args.wide else raw_csv(engine, protocol)
+    except sa.exc.DatabaseError as exc:
+        raise UsageError(f"cannot read the study database: {str(exc).splitlines()[0]}"
+                         ) from None
+    try:
+        atomic_write_text(args.out, text)
+    except OSError as exc:
+        raise UsageError(f"cannot write {args.out}: {exc.strerror or exc}") from None
     print(f"wrote {text.count(chr(10)) - 1} rows to {args.out}")
     return 0
 
 
 def cmd_bots(args: argparse.Namespace) -> int:
     from emostudy.progress import tqdm_progress
-    from study_app.bots import load_policy, run_bots, timing_summary
+    from study_app.bots import check_url, load_policy, run_bots, timing_summary
 
+    try:
+        check_url(args.url)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    if args.cafile and not Path(args.cafile).is_file():
+        raise UsageError(f"--cafile {args.cafile}: no such file")
     try:
         policy = load_policy(args.policy, args.seed)
     except ValueError as exc:   # a policy file without answer()/make_policy()
         raise UsageError(str(exc)) from None
     results = run_bots(args.url, args.n, args.seed, policy, concurrency=args.concurrency,
-                       think_s=(0.0, args.think), progress=tqdm_progress(leave=True))
+                       think_s=(0.0, args.think), progress=tqdm_progress(leave=True),
+                       cafile=args.cafile)
     failed = [r for r in results if r.error]
     n_ack = sum(len(r.acknowledged) for r in results)
     print(f"{len(results) - len(failed)} of {len(results)} bots completed; "
@@ -125,7 +142,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--port", type=int, default=5000)
     p.add_argument("--workers", type=int, default=1,
                    help="processes (keep 1 with SQLite; more with PostgreSQL)")
-    p.add_argument("--threads", type=int, default=8, help="threads per worker")
+    p.add_argument("--threads", type=int, default=16,
+                   help="threads per worker (a slow client holds one for at most 5 s)")
     p.add_argument("--seed", type=int, default=0, help="study seed for trial orders")
     instance(p)
     p.set_defaults(func=cmd_serve)
@@ -147,7 +165,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("bots", help="simulated participants that take the study over HTTP")
-    p.add_argument("--url", default="http://127.0.0.1:5000")
+    p.add_argument("--url", default="http://127.0.0.1:5000",
+                   help="the study's address, http:// or https://")
+    p.add_argument("--cafile", help="for https: trust this CA certificate (PEM) beside the "
+                                    "system's")
     p.add_argument("--n", type=int, default=24)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--policy", default="random",

@@ -16,7 +16,8 @@ from sqlalchemy.engine import Connection, Engine
 
 from emostudy.errors import InputError
 
-__all__ = ["metadata", "users", "participants", "responses", "audit", "make_engine",
+__all__ = ["metadata", "users", "login_failures", "participants", "responses", "audit",
+           "create_tables", "make_engine",
            "study", "init_db", "default_url", "reading", "lock_for_assignment",
            "study_info", "DatabaseMismatch", "writing"]
 
@@ -28,6 +29,18 @@ users = sa.Table(
     sa.Column("name", sa.String(64), nullable=False, unique=True),
     sa.Column("password_hash", sa.String(256), nullable=False),
     sa.Column("created_at", sa.String(32), nullable=False),
+    # A login cookie carries the version it was made under; logout and a password reset
+    # raise it, which ends every session of the account (a saved cookie stops working).
+    sa.Column("session_version", sa.Integer, nullable=False, server_default="0"),
+)
+
+# Failed logins per key ("user:NAME", "addr:IP") and until when the key is refused.
+login_failures = sa.Table(
+    "login_failures", metadata,
+    sa.Column("key", sa.String(128), primary_key=True),
+    sa.Column("failures", sa.Integer, nullable=False),
+    sa.Column("first_at", sa.Float, nullable=False),
+    sa.Column("locked_until", sa.Float, nullable=False),
 )
 
 participants = sa.Table(
@@ -157,9 +170,19 @@ def reading(engine: Engine) -> Iterator[Connection]:
         yield conn.execution_options(emostudy_readonly=True)
 
 
+def create_tables(engine: Engine) -> None:
+    """Create what is missing, including the columns later versions added to old tables."""
+    metadata.create_all(engine)
+    columns = {c["name"] for c in sa.inspect(engine).get_columns("users")}
+    if "session_version" not in columns:
+        with engine.begin() as conn:
+            conn.execute(sa.text("ALTER TABLE users ADD COLUMN session_version INTEGER "
+                                 "NOT NULL DEFAULT 0"))
+
+
 def init_db(engine: Engine, protocol) -> None:
     """Create the tables; a database belongs to one protocol id and version."""
-    metadata.create_all(engine)
+    create_tables(engine)
     want = {"protocol_id": protocol.id, "protocol_version": protocol.version,
             "condition_factor": protocol.stimulus_kind_by}
     with engine.begin() as conn:

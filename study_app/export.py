@@ -6,7 +6,7 @@ import pandas as pd
 import sqlalchemy as sa
 from sqlalchemy.engine import Engine
 
-from emostudy.rawcsv import CODEBOOK, condition_column, raw_csv_text, validate_raw
+from emostudy.rawcsv import CODEBOOK, condition_column, csv_text, raw_csv_text, validate_raw
 from study_app import db
 
 __all__ = ["raw_frame", "raw_csv", "wide_csv"]
@@ -59,4 +59,4 @@ def wide_csv(engine: Engine, protocol) -> str:
     if df.empty:
         return f"participant_id,{condition_column(protocol)}\n"
     raw = validate_raw(df.astype(str), protocol, source="export")
-    return wide_table(raw, protocol).to_csv(index=False, lineterminator="\n")
+    return csv_text(wide_table(raw, protocol))

@@ -5,6 +5,7 @@ practice → trials → completion code. Each answer is committed before the nex
 from __future__ import annotations
 
 import json
+import re
 import secrets
 from datetime import UTC, datetime, timedelta
 from typing import Any
@@ -227,6 +228,18 @@ class AnswerError(ValueError):
         self.field = field
 
 
+_WHOLE = re.compile(r"[0-9]{1,9}")                 # ASCII digits only: no '²', no '٣'
+_DECIMAL = re.compile(r"-?[0-9]{1,9}(\.[0-9]{1,6})?")   # a sign, to say "outside"
+
+
+def ascii_whole(raw: str, field: str, lo: int, hi: int) -> int:
+    """``raw`` as a whole number in ``lo..hi``, written in ASCII digits (str.isdigit and
+    int() accept other scripts' digits and superscripts), else an :class:`AnswerError`."""
+    if not _WHOLE.fullmatch(raw) or not lo <= int(raw) <= hi:
+        raise AnswerError(field, f"{raw[:20]!r} is not a whole number in {lo}..{hi}")
+    return int(raw)
+
+
 def parse_answer(form, protocol) -> dict[str, Any]:
     """The submitted answer, typed and checked against the protocol's questions."""
     out: dict[str, Any] = {}
@@ -239,9 +252,7 @@ def parse_answer(form, protocol) -> dict[str, Any]:
                 raise AnswerError(q.id, f"{raw!r} is not one of the options")
             out[q.id] = raw
         else:
-            if not raw.isdigit() or not q.min <= int(raw) <= q.max:
-                raise AnswerError(q.id, f"{raw!r} is not a whole number in {q.min}..{q.max}")
-            out[q.id] = int(raw)
+            out[q.id] = ascii_whole(raw, q.id, q.min, q.max)
     for name, required in (("rt_ms", True), ("video_started_ms", False)):
         raw = (form.get(name) or "").strip()
         if not raw:
@@ -249,10 +260,9 @@ def parse_answer(form, protocol) -> dict[str, Any]:
                 raise AnswerError(name, "is missing (this study needs JavaScript)")
             out[name] = None
             continue
-        try:
-            value = float(raw)
-        except ValueError:
-            raise AnswerError(name, f"{raw!r} is not a number of milliseconds") from None
+        if not _DECIMAL.fullmatch(raw):
+            raise AnswerError(name, f"{raw[:20]!r} is not a number of milliseconds")
+        value = float(raw)
         if not 0 <= value < 86_400_000:
             raise AnswerError(name, f"{raw!r} is outside 0..86400000 ms")
         out[name] = round(value, 1)
@@ -278,10 +288,10 @@ def submit():
         if wants_json:
             abort(409, description="this session is not open for answers")
         return gate
-    raw_index = request.form.get("trial_index", "")
-    if not raw_index.isdigit():
-        abort(400, description="field 'trial_index' must be a whole number")
-    index = int(raw_index)
+    try:
+        index = ascii_whole(request.form.get("trial_index", ""), "trial_index", 0, 999_999)
+    except AnswerError as exc:
+        abort(400, description=str(exc))
     try:
         answer = parse_answer(request.form, st.protocol)
     except AnswerError as exc:
@@ -334,4 +344,6 @@ def done():
 def healthz():
     """For process supervisors and the tests: up, and whether sessions can start."""
     store = _state().stimuli
-    return {"ok": True, "sessions_open": store.ready, "problem": store.problem}
+    body = {"ok": not store.changed, "sessions_open": store.ready, "problem": store.status}
+    # Files changed under a running server: take it out of rotation (they are not served).
+    return (body, 503) if store.changed else body

@@ -9,7 +9,7 @@ from collections.abc import Callable
 
 from flask import Flask, abort, g, redirect, request, session, url_for
 
-__all__ = ["csrf_token", "install", "login_required", "CSP"]
+__all__ = ["csrf_token", "install", "login_required", "CSP", "BodyDeadline", "BODY_SECONDS"]
 
 CSP = ("default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self'; "
        "media-src 'self'; connect-src 'self'; object-src 'none'; base-uri 'none'; "
@@ -61,3 +61,55 @@ def login_required(view: Callable) -> Callable:
         return view(*args, **kwargs)
 
     return wrapped
+
+
+BODY_SECONDS = 5.0      # a request body must arrive within this long
+
+
+class BodyDeadline:
+    """WSGI middleware: read a request's body whole, within ``seconds``, before the app sees
+    it; a client that sends half a body and waits gets 408 and its connection is closed,
+    instead of holding a server thread for as long as it likes (slowloris).
+
+    It needs the connection's socket, which gunicorn gives as ``gunicorn.socket``; under
+    another server (the test client, waitress, which buffers bodies itself) it only reads.
+    """
+
+    def __init__(self, app, seconds: float = BODY_SECONDS, max_bytes: int = 64 * 1024):
+        self.app, self.seconds, self.max_bytes = app, seconds, max_bytes
+
+    def __call__(self, environ, start_response):
+        import io
+        import time
+
+        try:
+            length = int(environ.get("CONTENT_LENGTH") or 0)
+        except ValueError:
+            length = 0
+        if length <= 0 or length > self.max_bytes:   # too large: the app answers 413
+            return self.app(environ, start_response)
+        sock = environ.get("gunicorn.socket")
+        deadline = time.monotonic() + self.seconds
+        stream, chunks, got = environ["wsgi.input"], [], 0
+        try:
+            while got < length:
+                if sock is not None:
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        raise TimeoutError
+                    sock.settimeout(left)
+                chunk = stream.read(min(65536, length - got))
+                if not chunk:
+                    break
+                chunks.append(chunk)
+                got += len(chunk)
+        except (TimeoutError, OSError):
+            start_response("408 Request Timeout", [("Content-Type", "text/plain"),
+                                                    ("Connection", "close")])
+            return [b"the request body did not arrive in time\n"]
+        finally:
+            if sock is not None:
+                sock.settimeout(None)
+        environ["wsgi.input"] = io.BytesIO(b"".join(chunks))
+        environ["CONTENT_LENGTH"] = str(got)
+        return self.app(environ, start_response)

@@ -16,7 +16,7 @@ __all__ = ["serve", "ServerProcess", "free_port"]
 
 
 def serve(app, host: str = "127.0.0.1", port: int = 5000, workers: int = 1,
-          threads: int = 8) -> None:
+          threads: int = 16) -> None:
     """Block serving ``app`` with gunicorn's threaded workers.
 
     (waitress was tried first: with more than one thread its throughput fell to a third under

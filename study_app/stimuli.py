@@ -6,6 +6,7 @@ URL reaches the disk, and a participant cannot read the method or intended emoti
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import hmac
 from dataclasses import dataclass, field
@@ -19,6 +20,7 @@ from emostudy.manifest import (
     StimulusEntry,
     load_manifest,
     missing_for_protocol,
+    sha256_file,
 )
 from emostudy.protocol import Protocol
 
@@ -37,6 +39,8 @@ class StimulusStore:
     problem: str | None = None
     _by_key: dict[str, StimulusEntry] = field(default_factory=dict)
     _key_of: dict[str, str] = field(default_factory=dict)
+    _stat: dict[str, tuple[int, int]] = field(default_factory=dict)   # id → (size, mtime_ns)
+    changed: dict[str, str] = field(default_factory=dict)              # id → what is wrong
 
     @classmethod
     def open(cls, folder: str | Path | None, protocol: Protocol, secret: bytes,
@@ -50,7 +54,8 @@ class StimulusStore:
         try:
             store.manifest = load_manifest(folder, verify=verify)
         except ManifestError as exc:
-            store.problem = f"{exc}; {how}"
+            # The manifest's own message may already say how to build one.
+            store.problem = str(exc) if "stimuli build" in str(exc) else f"{exc}; {how}"
             return store
         missing = missing_for_protocol(store.manifest, protocol)
         if missing:
@@ -60,11 +65,46 @@ class StimulusStore:
             key = hmac.new(secret, e.id.encode(), hashlib.sha256).hexdigest()[:24]
             store._by_key[key] = e
             store._key_of[e.id] = key
+            with contextlib.suppress(OSError):
+                st = (store.folder / e.path).stat()
+                store._stat[e.id] = (st.st_size, st.st_mtime_ns)
         return store
+
+    def verified(self, entry: StimulusEntry) -> bool:
+        """Whether the file still is what the manifest says. It is hashed again only when
+        its size or modification time moved since it was verified; a changed file is
+        recorded (``changed``, shown by /healthz) and never served again by this process."""
+        if entry.id in self.changed:
+            return False
+        path = self.folder / entry.path
+        try:
+            st = path.stat()
+        except OSError:
+            self.changed[entry.id] = f"{path}: missing"
+            return False
+        now = (st.st_size, st.st_mtime_ns)
+        if self._stat.get(entry.id) == now:
+            return True
+        if st.st_size != entry.bytes or sha256_file(path) != entry.sha256:
+            self.changed[entry.id] = f"{path}: changed since the manifest was made"
+            return False
+        self._stat[entry.id] = now              # touched, same bytes: fine
+        return True
 
     @property
     def ready(self) -> bool:
-        return self.problem is None
+        return self.problem is None and not self.changed
+
+    @property
+    def status(self) -> str | None:
+        """What keeps sessions from starting, or None."""
+        if self.problem is not None:
+            return self.problem
+        if self.changed:
+            first = next(iter(self.changed.values()))
+            return (f"{len(self.changed)} stimulus file(s) changed while serving, e.g. {first}; "
+                    "rebuild the stimuli (emostudy stimuli build) and restart the server")
+        return None
 
     def key(self, stimulus_id: str) -> str:
         return self._key_of[stimulus_id]
@@ -85,6 +125,8 @@ def serve(key: str):
     entry = store.by_key(key) if len(key) == 24 else None
     if p is None or entry is None or entry.id not in g.participant_order:
         abort(404)
+    if not store.verified(entry):
+        abort(503, description="this stimulus changed on the server; the study is paused")
     resp = send_file(store.folder / entry.path, mimetype=entry.mime, conditional=True,
                      etag=entry.sha256, max_age=3600)
     resp.cache_control.private = True
