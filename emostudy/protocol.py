@@ -21,7 +21,8 @@ from emostudy.vocabulary import EMOTIONS, MEDIA_KINDS, METHODS, RESPONSES, ROLES
 
 __all__ = [
     "ProtocolError", "Protocol", "Factor", "Character", "TrialSet", "Question", "Trial",
-    "AnalysisPlan", "AnovaSpec", "Measure", "load_protocol", "parse_protocol",
+    "AnalysisPlan", "AnovaSpec", "Measure", "Recruitment", "PLATFORM_IDS", "load_protocol",
+    "parse_protocol",
     "EMOTIONS", "RESPONSES", "METHODS", "ROLES",
 ]
 
@@ -121,6 +122,37 @@ class Assignment(_Model):
     stale_after_minutes: int = Field(default=60, gt=0)
 
 
+# The ids each recruitment platform puts in the study's entry URL, in its own spelling; the
+# first one is the participant's id on that platform.
+PLATFORM_IDS: dict[str, tuple[str, ...]] = {
+    "prolific": ("PROLIFIC_PID", "STUDY_ID", "SESSION_ID"),
+    "mturk": ("workerId", "assignmentId", "hitId"),
+    "sona": ("id",),
+}
+
+
+class Recruitment(_Model):
+    """Where participants come from and where they go back to.
+
+    ``completion_url`` (may contain ``{code}``, the completion code) receives a participant
+    who finished; ``screenout_url`` one who declined consent.
+    """
+
+    platform: Literal["prolific", "mturk", "sona", "none"] = "none"
+    completion_url: str | None = Field(default=None, pattern=r"^https://[^\s]+$")
+    screenout_url: str | None = Field(default=None, pattern=r"^https://[^\s]+$")
+
+    @property
+    def id_names(self) -> tuple[str, ...]:
+        return PLATFORM_IDS.get(self.platform, ())
+
+    @model_validator(mode="after")
+    def _urls(self) -> Recruitment:
+        if self.platform != "none" and self.completion_url is None:
+            raise ValueError(f"recruitment on {self.platform} needs a completion_url")
+        return self
+
+
 class Measure(_Model):
     kind: Literal["match", "rating"]
     column: Literal["response_expression", "intensity", "appeal"]
@@ -195,6 +227,7 @@ class Protocol(_Model):
     assignment: Assignment
     analysis: AnalysisPlan
     expected_trials: int | None = None
+    recruitment: Recruitment = Recruitment()
 
     @model_validator(mode="after")
     def _cross_check(self) -> Protocol:

@@ -168,7 +168,7 @@ def overview() -> dict:
     with db.reading(st.engine) as conn:
         rows = conn.execute(sa.select(p.code, p.state, p.condition, p.language, p.next_index,
                                       p.n_trials, p.created_at, p.last_seen_at,
-                                      p.completed_at, p.completion_code)
+                                      p.completed_at, p.completion_code, p.platform_ids)
                             .order_by(p.id)).mappings().all()
         n_responses = conn.execute(sa.select(sa.func.count())
                                    .select_from(db.responses)).scalar()
@@ -181,8 +181,10 @@ def overview() -> dict:
             state = "stale"
         if r["condition"] in balance and state in balance[r["condition"]]:
             balance[r["condition"]][state] += 1
-        people.append({**r, "state": state,
-                       "answered": r["next_index"], "total": r["n_trials"]})
+        ids = json.loads(r["platform_ids"]) if r["platform_ids"] else {}
+        people.append({**{k: v for k, v in r.items() if k != "platform_ids"}, "state": state,
+                       "answered": r["next_index"], "total": r["n_trials"],
+                       "platform_ids": ids})
     return {"participants": people, "balance": balance, "responses": n_responses,
             "declined": sum(r["state"] == "declined" for r in rows),
             "stale_after_minutes": st.protocol.assignment.stale_after_minutes,

@@ -63,6 +63,10 @@ participants = sa.Table(
     sa.Column("last_seen_at", sa.String(32), nullable=False),
     sa.Column("completed_at", sa.String(32)),
     sa.Column("completion_code", sa.String(32)),
+    # Recruitment platform ids from the entry URL (JSON {name: value}) and the participant's
+    # id there, by which a returning participant resumes; never used to authenticate.
+    sa.Column("platform_ids", sa.Text),
+    sa.Column("platform_pid", sa.String(64), index=True),
     sa.Index("ix_participants_state_condition", "state", "condition"),
 )
 
@@ -173,11 +177,15 @@ def reading(engine: Engine) -> Iterator[Connection]:
 def create_tables(engine: Engine) -> None:
     """Create what is missing, including the columns later versions added to old tables."""
     metadata.create_all(engine)
-    columns = {c["name"] for c in sa.inspect(engine).get_columns("users")}
-    if "session_version" not in columns:
-        with engine.begin() as conn:
-            conn.execute(sa.text("ALTER TABLE users ADD COLUMN session_version INTEGER "
-                                 "NOT NULL DEFAULT 0"))
+    added = {"users": {"session_version": "INTEGER NOT NULL DEFAULT 0"},
+             "participants": {"platform_ids": "TEXT", "platform_pid": "VARCHAR(64)"}}
+    inspector = sa.inspect(engine)
+    for table, columns in added.items():
+        have = {c["name"] for c in inspector.get_columns(table)}
+        for name, kind in columns.items():
+            if name not in have:
+                with engine.begin() as conn:
+                    conn.execute(sa.text(f"ALTER TABLE {table} ADD COLUMN {name} {kind}"))
 
 
 def init_db(engine: Engine, protocol) -> None:

@@ -26,21 +26,35 @@ def raw_frame(engine: Engine, protocol=None) -> pd.DataFrame:
                        r.method, r.emotion, r.response_expression, r.intensity, r.appeal,
                        r.rt_ms, r.presented_at, r.answered_at, r.actor, r.kind,
                        r.video_started_ms, r.playback_events, r.playback_error,
-                       p.language)
+                       p.language, p.platform_ids)
              .select_from(db.responses.join(db.participants))
              .where(p.state != "withdrawn")
              .order_by(p.id, r.trial_index))
     with db.reading(engine) as conn:
         info = db.study_info(conn)
         rows = conn.execute(query).mappings().all()
-    df = pd.DataFrame(rows, columns=[c for c in EXPORT_COLUMNS
-                                     if c not in ("protocol_id", "protocol_version")])
+    df = pd.DataFrame(rows, columns=[*(c for c in EXPORT_COLUMNS
+                                       if c not in ("protocol_id", "protocol_version")),
+                                     "platform_ids"])
     df["protocol_id"] = info["protocol_id"]
     df["protocol_version"] = info["protocol_version"]
     df["rt_ms"] = df["rt_ms"].map(lambda v: f"{v:g}")
     df["video_started_ms"] = df["video_started_ms"].map(lambda v: "" if pd.isna(v) else f"{v:g}")
     df["playback_events"] = df["playback_events"].fillna("")
-    return df[EXPORT_COLUMNS].rename(columns={"media": condition_column(protocol)})
+    ids = _platform_columns(df.pop("platform_ids"), protocol)
+    out = df[EXPORT_COLUMNS].rename(columns={"media": condition_column(protocol)})
+    return pd.concat([out, ids], axis=1)
+
+
+def _platform_columns(stored: pd.Series, protocol) -> pd.DataFrame:
+    """The recruitment platform's ids as columns named as the platform names them
+    (PROLIFIC_PID, …), after the contract's; none for a study without a platform."""
+    import json
+
+    names = protocol.recruitment.id_names if protocol is not None else ()
+    parsed = [json.loads(v) if isinstance(v, str) else {} for v in stored]
+    return pd.DataFrame({n: [d.get(n, "") for d in parsed] for n in names},
+                        index=stored.index)
 
 
 def raw_csv(engine: Engine, protocol=None) -> str:
@@ -59,4 +73,10 @@ def wide_csv(engine: Engine, protocol) -> str:
     if df.empty:
         return f"participant_id,{condition_column(protocol)}\n"
     raw = validate_raw(df.astype(str), protocol, source="export")
-    return csv_text(wide_table(raw, protocol))
+    wide = wide_table(raw, protocol)
+    names = list(protocol.recruitment.id_names)
+    if names:                                   # the platform ids beside the participant
+        ids = df[["participant_id", *names]].drop_duplicates("participant_id")
+        wide = ids.merge(wide, on="participant_id", how="right")
+        wide = wide[["participant_id", *[c for c in wide.columns if c != "participant_id"]]]
+    return csv_text(wide)

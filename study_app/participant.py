@@ -86,8 +86,39 @@ def current_participant() -> Row | None:
     return g.participant
 
 
+_PLATFORM_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
+
+
+def _platform_entry() -> None:
+    """Take the recruitment platform's ids from the entry URL: each is validated (400 naming
+    it otherwise) and kept in the cookie until consent stores them. A participant whose
+    platform id has a session already resumes it (no second session)."""
+    names = _state().protocol.recruitment.id_names
+    given = {n: request.args[n] for n in names if n in request.args}
+    if not given:
+        return
+    for name, value in given.items():
+        if not _PLATFORM_ID.fullmatch(value):
+            abort(400, description=f"field '{name}': {value[:70]!r} is not a platform id "
+                                   "(1-64 letters, digits, '-' or '_')")
+    session["platform"] = given
+    pid = given.get(names[0])
+    if pid is None:
+        return
+    pt = db.participants.c
+    with db.reading(_state().engine) as conn:
+        row = conn.execute(sa.select(pt.token).where(
+            pt.platform_pid == pid, pt.state.in_(("active", "completed")))
+            .order_by(pt.id)).first()
+    if row is not None:
+        session.permanent = True
+        session["ptoken"] = row.token
+        g.pop("participant", None)
+
+
 @bp.get("/")
 def welcome():
+    _platform_entry()
     lang = request.args.get("lang")
     if lang is not None:
         if lang not in _state().protocol.languages:
@@ -135,14 +166,20 @@ def consent_post():
             _start_session(conn, token)
     session.permanent = True
     session["ptoken"] = token
+    screenout = st.protocol.recruitment.screenout_url
+    if decision == "decline" and screenout:
+        return redirect(screenout)              # back to the platform, not counted
     return redirect(url_for(".declined" if decision == "decline" else ".instructions"))
 
 
 def _insert_participant(conn: Connection, token: str, state: str, **values: Any) -> int:
     now = now_iso()
+    ids = session.get("platform") or {}
+    names = _state().protocol.recruitment.id_names
     res = conn.execute(db.participants.insert().values(
         code="P" + secrets.token_hex(5), token=token, state=state, language=_lang(),
-        created_at=now, last_seen_at=now, **values))
+        created_at=now, last_seen_at=now, platform_ids=json.dumps(ids) if ids else None,
+        platform_pid=ids.get(names[0]) if names else None, **values))
     return res.inserted_primary_key[0]
 
 
@@ -337,6 +374,9 @@ def done():
     p = current_participant()
     if p is None or p.state != "completed":
         return redirect(url_for(".welcome"))
+    completion = _state().protocol.recruitment.completion_url
+    if completion:                              # back to the platform, with the code
+        return redirect(completion.replace("{code}", p.completion_code))
     return render_template("done.html", code=p.completion_code)
 
 
