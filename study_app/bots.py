@@ -158,6 +158,7 @@ class BotResult:
     submit_ms: list[float] = field(default_factory=list)    # POST round trips
     retries: int = 0
     error: str | None = None
+    left_to: str | None = None      # where the study sent the bot at the end (a platform)
 
 
 def _link(page: Page, name: str, where: str) -> str:
@@ -250,6 +251,8 @@ class _Client:
             delay = min(delay * 2, 1.0)
         if status in (301, 302, 303, 307) and resp_headers.get("Location"):
             loc = urllib.parse.urlsplit(resp_headers["Location"])
+            if loc.netloc and loc.hostname != self.host:
+                return status, resp_headers, data     # off to another site (a platform)
             target = loc.path + (f"?{loc.query}" if loc.query else "")
             return self.request("GET", target)
         return status, resp_headers, data
@@ -272,8 +275,9 @@ class Bot:
     def __init__(self, url: str, policy: Policy, seed: int, number: int = 0,
                  think_s: tuple[float, float] = (0.0, 0.0), timeout: float = 10.0,
                  patience: float = 60.0, stop_after: int | None = None,
-                 cafile: str | None = None):
+                 cafile: str | None = None, entry: dict[str, str] | None = None):
         self.client = _Client(url, timeout, patience, cafile)
+        self.entry = entry          # query of the entry URL (a platform's ids), if any
         if hasattr(policy, "participant"):
             policy = policy.participant(seed)
         self.policy, self.number, self.think_s = policy, number, think_s
@@ -294,7 +298,7 @@ class Bot:
 
     def _run(self, res: BotResult) -> None:
         c = self.client
-        welcome = c.page("/")
+        welcome = c.page("/" + (f"?{urllib.parse.urlencode(self.entry)}" if self.entry else ""))
         if "continue" in welcome.links:
             page = c.page(welcome.links["continue"])
         else:
@@ -334,8 +338,16 @@ class Bot:
             answered += 1
             trial = None if ack["done"] else ack["next"]
             if ack["done"]:
-                done = c.page(urllib.parse.urlsplit(ack["done_url"]).path)
-                res.completion_code = done.ids.get("completion-code")
+                status, headers, data = c.request(
+                    "GET", urllib.parse.urlsplit(ack["done_url"]).path)
+                if status in (301, 302, 303, 307):    # back to the recruitment platform
+                    res.left_to = headers["Location"]
+                    query = urllib.parse.parse_qs(urllib.parse.urlsplit(res.left_to).query)
+                    res.completion_code = next(iter(query.get("cc", [])), None)
+                elif status == 200:
+                    res.completion_code = Page(data.decode()).ids.get("completion-code")
+                else:
+                    raise BotError(f"GET {ack['done_url']}: HTTP {status}")
 
 
 def timing_summary(results: list[BotResult], policy: Policy | None = None) -> str:
@@ -355,15 +367,30 @@ def bot_seed(seed: int, number: int) -> int:
     return int.from_bytes(hashlib.sha256(f"bot:{seed}:{number}".encode()).digest()[:6], "big")
 
 
+def platform_entry(platform: str, seed: int) -> dict[str, str]:
+    """A bot's entry-URL ids on a recruitment platform (made from its seed)."""
+    from emostudy.protocol import PLATFORM_IDS
+
+    if platform not in PLATFORM_IDS:
+        raise ValueError(f"unknown platform {platform!r} (one of {', '.join(PLATFORM_IDS)})")
+    digest = hashlib.sha256(f"{platform}:{seed}".encode()).hexdigest()
+    return {name: (digest[:24] if k == 0 else f"bots-{name.lower()}-{digest[24 + k:30 + k]}")
+            for k, name in enumerate(PLATFORM_IDS[platform])}
+
+
 def run_bots(url: str, n: int, seed: int, policy: Policy | None = None,
              concurrency: int | None = None, think_s: tuple[float, float] = (0.0, 0.0),
-             progress: Progress | None = None, **bot_args: Any) -> list[BotResult]:
+             progress: Progress | None = None, platform: str | None = None,
+             **bot_args: Any) -> list[BotResult]:
     """Run ``n`` bots against ``url``, ``concurrency`` at a time (default: all at once);
-    ``progress`` shows the participants who finished."""
+    ``progress`` shows the participants who finished. With a ``platform``, each bot enters
+    with that platform's ids in the URL, as a recruited participant does."""
     policy = policy or RandomPolicy()
     workers = max(1, min(concurrency or n, n))
     with ThreadPoolExecutor(max_workers=workers) as pool:
         futures = [pool.submit(Bot(url, policy, bot_seed(seed, i), i, think_s,
-                                   **bot_args).run) for i in range(n)]
+                                   entry=platform_entry(platform, bot_seed(seed, i))
+                                   if platform else None, **bot_args).run)
+                   for i in range(n)]
         results = [fut.result() for fut in track(as_completed(futures), progress, "bots", n)]
     return sorted(results, key=lambda r: r.number)

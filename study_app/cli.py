@@ -118,7 +118,7 @@ def cmd_bots(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     results = run_bots(args.url, args.n, args.seed, policy, concurrency=args.concurrency,
                        think_s=(0.0, args.think), progress=tqdm_progress(leave=True),
-                       cafile=args.cafile)
+                       cafile=args.cafile, platform=args.platform)
     failed = [r for r in results if r.error]
     n_ack = sum(len(r.acknowledged) for r in results)
     print(f"{len(results) - len(failed)} of {len(results)} bots completed; "
@@ -169,6 +169,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="the study's address, http:// or https://")
     p.add_argument("--cafile", help="for https: trust this CA certificate (PEM) beside the "
                                     "system's")
+    p.add_argument("--platform", choices=("prolific", "mturk", "sona"),
+                   help="enter as participants recruited there (the platform's ids in the "
+                        "URL)")
     p.add_argument("--n", type=int, default=24)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--policy", default="random",

@@ -116,3 +116,33 @@ def test_recruitment_needs_a_completion_url(tmp_path):
     path.write_text(yaml.safe_dump(spec, sort_keys=False))
     with pytest.raises(ProtocolError, match="recruitment on mturk needs a completion_url"):
         load_protocol(path)
+
+
+@pytest.mark.slow
+def test_bots_recruited_on_prolific_through_a_real_server(prolific, cards, tmp_path):
+    """Bots enter with Prolific ids, finish, and are sent back with their completion code;
+    the export carries each bot's ids, and the codes match the database's."""
+    import sqlalchemy as sa
+
+    from study_app import db
+    from study_app.bots import run_bots
+    from study_app.server import ServerProcess
+
+    protocol_file = tmp_path / "online.yaml"
+    spec = yaml.safe_load(PROTOCOL.read_text())
+    spec["recruitment"] = {"platform": "prolific", "completion_url": DONE,
+                           "screenout_url": OUT}
+    protocol_file.write_text(yaml.safe_dump(spec, allow_unicode=True, sort_keys=False))
+    instance = tmp_path / "instance"
+    with ServerProcess(["--protocol", str(protocol_file), "--stimuli", str(cards)],
+                       instance=instance, log=tmp_path / "server.log") as srv:
+        results = run_bots(srv.url, 4, seed=2, platform="prolific")
+    assert [r.error for r in results] == [None] * 4
+    assert all(r.left_to == DONE.replace("{code}", r.completion_code) for r in results)
+    engine = db.make_engine(db.default_url(instance))
+    with engine.connect() as conn:
+        codes = set(conn.execute(sa.select(db.participants.c.completion_code)).scalars())
+    assert {r.completion_code for r in results} == codes
+    rows = list(csv.DictReader(io.StringIO(raw_csv(engine, prolific))))
+    assert len({r["PROLIFIC_PID"] for r in rows}) == 4 and all(len(r["PROLIFIC_PID"]) == 24
+                                                                for r in rows)
