@@ -3,8 +3,9 @@
 #   scripts/system-deps.sh demo   Mesa's EGL and llvmpipe (the headless renderer): what
 #                                 `make demo` needs;
 #   scripts/system-deps.sh        that, plus Chromium (browser tests), PostgreSQL (the test
-#                                 suite runs on SQLite and PostgreSQL) and Node.js (the glTF
-#                                 validator): what `make test` needs.
+#                                 suite runs on SQLite and PostgreSQL), Node.js (the glTF
+#                                 validator) and nginx (the deploy test): what `make test`
+#                                 needs.
 set -euo pipefail
 need=()
 for pkg in libegl1 libgl1-mesa-dri libegl-mesa0; do
@@ -14,6 +15,7 @@ if [ "${1:-all}" != demo ]; then
   [ -x /usr/bin/chromium ] || need+=(chromium)
   ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || need+=(postgresql)
   command -v npm >/dev/null 2>&1 || need+=(nodejs npm)   # the glTF validator (npm)
+  command -v nginx >/dev/null 2>&1 || [ -x /usr/sbin/nginx ] || need+=(nginx-light)  # the deploy test
 fi
 [ ${#need[@]} -eq 0 ] && exit 0
 SUDO=""

@@ -99,6 +99,16 @@ def create_app(protocol: str | Path | Protocol, stimuli: str | Path | None = Non
 
     security.install(app)
     app.wsgi_app = security.BodyDeadline(app.wsgi_app)
+    hops = os.environ.get("EMOSTUDY_PROXY_HOPS", "0")
+    if not hops.isascii() or not hops.isdigit():
+        raise ValueError(f"EMOSTUDY_PROXY_HOPS={hops!r}: the number of proxies in front")
+    if int(hops):
+        # Behind nginx: the client's address (login throttling), scheme and host come from
+        # the proxy's X-Forwarded-* headers, trusted for that many hops only.
+        from werkzeug.middleware.proxy_fix import ProxyFix
+
+        app.wsgi_app = ProxyFix(app.wsgi_app, x_for=int(hops), x_proto=int(hops),
+                                x_host=int(hops))
     app.register_blueprint(participant.bp)
     app.register_blueprint(stimuli_bp.bp)
     app.register_blueprint(admin.bp)
