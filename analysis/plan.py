@@ -17,7 +17,7 @@ from analysis.posthoc import pairwise_from_design
 from emostudy.progress import Progress, track
 from emostudy.protocol import RESPONSES, Protocol
 
-__all__ = ["AnovaResult", "StudyResults", "run_plan"]
+__all__ = ["AnovaResult", "StudyResults", "run_plan", "exclusions", "plan_analyses"]
 
 
 @dataclass
@@ -51,6 +51,31 @@ class StudyResults:
     confusion: dict[tuple, pd.DataFrame] = field(default_factory=dict)
     # (analysis id, split text) → (GlmmFit, comparison with the ANOVA's post hocs)
     glmm: dict[tuple[str, str], tuple] = field(default_factory=dict)
+    # participant_id, reason: who the protocol's quality rule left out, before any analysis
+    exclusions: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(
+        columns=["participant_id", "reason"]))
+
+
+def exclusions(scores: pd.DataFrame, protocol: Protocol) -> pd.DataFrame:
+    """The participants the protocol's quality rule excludes (``quality``: the share of
+    measured trials answered faster than ``min_rt_ms`` or slower than ``max_rt_ms``), with
+    the reason in words."""
+    q = protocol.quality
+    if q.min_rt_ms is None and q.max_rt_ms is None:
+        return pd.DataFrame(columns=["participant_id", "reason"])
+    rt = scores["rt_ms"].astype(float)
+    out_of_time = pd.Series(False, index=scores.index)
+    if q.min_rt_ms is not None:
+        out_of_time |= rt < q.min_rt_ms
+    if q.max_rt_ms is not None:
+        out_of_time |= rt > q.max_rt_ms
+    share = out_of_time.groupby(scores["participant_id"], sort=False).mean()
+    bounds = " – ".join(f"{v:g} ms" if v is not None else "…"
+                        for v in (q.min_rt_ms, q.max_rt_ms))
+    rows = [{"participant_id": pid, "reason": f"{s:.0%} of measured trials outside {bounds} "
+                                              f"(more than {q.max_share_out_of_time:.0%})"}
+            for pid, s in share.items() if s > q.max_share_out_of_time]
+    return pd.DataFrame(rows, columns=["participant_id", "reason"])
 
 
 def plan_analyses(protocol: Protocol):
@@ -72,7 +97,9 @@ def run_plan(raw: pd.DataFrame, protocol: Protocol, drop_incomplete: bool = Fals
     """
     plan = protocol.analysis
     scores = trial_scores(raw, protocol)
-    results = StudyResults(protocol=protocol, scores=scores)
+    excluded = exclusions(scores, protocol)
+    scores = scores[~scores["participant_id"].isin(excluded["participant_id"])]
+    results = StudyResults(protocol=protocol, scores=scores, exclusions=excluded)
     kind_by = protocol.stimulus_kind_by
     jobs = list(plan_analyses(protocol))
     for spec, measure, split in track(jobs, progress, "analysing"):

@@ -161,6 +161,7 @@ def write_report(results: StudyResults, out_dir: str | Path, source: dict) -> Pa
                   "protocol": {"id": protocol.id, "version": protocol.version},
                   "input": source, "correction": plan.correction, "ss_type": plan.ss_type,
                   "analyses": analyses_json,
+                  "exclusions": to_jsonable(results.exclusions.to_dict("records")),
                   "descriptives": to_jsonable(results.descriptives.to_dict("records"))}
         (tmp / "anova.json").write_text(json.dumps(report, indent=1, ensure_ascii=False) + "\n",
                                         encoding="utf-8")
@@ -268,6 +269,22 @@ def _anova_html(res, alpha: float, measure_label: str) -> str:
         f" * = Greenhouse–Geisser corrected (Mauchly p &lt; .05 or not testable).</p>")
 
 
+def _exclusions_html(results: StudyResults) -> str:
+    """The exclusion step: the protocol's quality rule and who it left out, and why."""
+    q = results.protocol.quality
+    if q.min_rt_ms is None and q.max_rt_ms is None:
+        return ("<p class='note'>Exclusions: the protocol sets no quality rule; every "
+                "participant of the file is analysed.</p>")
+    ex = results.exclusions
+    rule = (f"a participant is excluded when more than {q.max_share_out_of_time:.0%} of their "
+            f"measured trials were answered in under {q.min_rt_ms or 0:g} ms or over "
+            f"{q.max_rt_ms if q.max_rt_ms is not None else float('inf'):g} ms")
+    if ex.empty:
+        return f"<h2>Exclusions</h2><p class='note'>Rule: {html.escape(rule)}. None.</p>"
+    return (f"<h2>Exclusions</h2><p class='note'>Rule: {html.escape(rule)}. "
+            f"{len(ex)} participant(s) excluded from every analysis:</p>{_table_html(ex)}")
+
+
 def _page(results: StudyResults, source: dict, sections: list[str], comparison: str,
           glmm: str, tmp: Path) -> str:
     protocol = results.protocol
@@ -282,6 +299,7 @@ input {html.escape(str(source.get('path')))} (sha256 {html.escape(str(source.get
 {source.get('participants')} participants, {source.get('rows')} rows) · emostudy {__version__}.
 Every number below is computed from that file by <code>emostudy analyze</code>; anova.json has
 them unrounded.</p>
+{_exclusions_html(results)}
 <h2>Means per method</h2>{_table_html(wide)}
 {comparison}
 <h2>Figure 4 — mean ± SD per method and character</h2>

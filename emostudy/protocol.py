@@ -21,7 +21,8 @@ from emostudy.vocabulary import EMOTIONS, MEDIA_KINDS, METHODS, RESPONSES, ROLES
 
 __all__ = [
     "ProtocolError", "Protocol", "Factor", "Character", "TrialSet", "Question", "Trial",
-    "AnalysisPlan", "AnovaSpec", "Measure", "Recruitment", "PLATFORM_IDS", "load_protocol",
+    "AnalysisPlan", "AnovaSpec", "Measure", "Recruitment", "Quality", "PLATFORM_IDS",
+    "load_protocol",
     "parse_protocol",
     "EMOTIONS", "RESPONSES", "METHODS", "ROLES",
 ]
@@ -153,6 +154,24 @@ class Recruitment(_Model):
         return self
 
 
+class Quality(_Model):
+    """Who the analysis keeps: a measured trial answered faster than ``min_rt_ms`` or slower
+    than ``max_rt_ms`` is out of time; a participant with more than ``max_share_out_of_time``
+    of their measured trials out of time is excluded from every analysis (the report says
+    who and why)."""
+
+    min_rt_ms: float | None = Field(default=None, ge=0)
+    max_rt_ms: float | None = Field(default=None, gt=0)
+    max_share_out_of_time: float = Field(default=0.25, ge=0, le=1)
+
+    @model_validator(mode="after")
+    def _bounds(self) -> Quality:
+        if self.min_rt_ms is not None and self.max_rt_ms is not None \
+                and self.min_rt_ms >= self.max_rt_ms:
+            raise ValueError("quality.min_rt_ms must be below quality.max_rt_ms")
+        return self
+
+
 class Measure(_Model):
     kind: Literal["match", "rating"]
     column: Literal["response_expression", "intensity", "appeal"]
@@ -228,6 +247,7 @@ class Protocol(_Model):
     analysis: AnalysisPlan
     expected_trials: int | None = None
     recruitment: Recruitment = Recruitment()
+    quality: Quality = Quality()
 
     @model_validator(mode="after")
     def _cross_check(self) -> Protocol:
