@@ -30,16 +30,6 @@ __all__ = ["check_stimuli", "summary_rows", "confusion", "write_check_json", "CH
 CHECK_SCHEMA = "emostudy.stimuli-check/1"
 
 
-def _frames(path: Path, kind: str) -> np.ndarray:
-    if kind == "image":
-        from PIL import Image
-
-        return np.asarray(Image.open(path).convert("RGB"))[None]
-    from stimuli_gen.render.video import read_frames
-
-    return read_frames(path)[0]
-
-
 def _registered(frames: np.ndarray) -> np.ndarray:
     """The frames' faces in the 512² study frame, tracked through the clip; the frames where
     the tracker finds no face are left out (all of them resized when none has a face)."""
@@ -63,7 +53,7 @@ def _registered(frames: np.ndarray) -> np.ndarray:
 def _read(job: tuple) -> list[float]:
     """Worker: one stimulus → its seven probabilities."""
     from emostudy.cache import per_process
-    from stimuli_gen.build.perception import observe
+    from stimuli_gen.build.perception import observe, stimulus_frames
     from stimuli_gen.methods.models import Models
     from stimuli_gen.methods.networks import ExpressionClassifier
 
@@ -72,7 +62,7 @@ def _read(job: tuple) -> list[float]:
     which = "classifier" if human else "observer"
     clf = per_process(("classifier", models_dir, which), lambda: ExpressionClassifier(
         models.folder / models.config["files"][which]))
-    frames = _frames(Path(path), kind)
+    frames = stimulus_frames(path, kind)
     if human:
         frames = _registered(frames)
     return [float(p) for p in observe(clf, frames)]

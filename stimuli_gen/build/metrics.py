@@ -44,13 +44,12 @@ def stimulus_metrics(stimuli: str | Path, performances: str | Path, models: str 
     """Every number of docs/stimuli-metrics.md, from a built folder and its inputs (the
     ``protocol``'s practice stimuli left out)."""
     from stimuli_gen.build.inputs import find_recordings
-    from stimuli_gen.build.perception import observe
+    from stimuli_gen.build.perception import observe, stimulus_frames
     from stimuli_gen.characters.assets_io import character
     from stimuli_gen.characters.landmarks import landmark_vertices
     from stimuli_gen.methods import Models, available_methods, make_method
     from stimuli_gen.methods.networks import ExpressionClassifier
     from stimuli_gen.render.renderer import Camera
-    from stimuli_gen.render.video import read_frames
 
     stimuli, models_dir = Path(stimuli), Path(models)
     manifest = load_manifest(stimuli, verify=True)
@@ -81,14 +80,7 @@ def stimulus_metrics(stimuli: str | Path, performances: str | Path, models: str 
                                                           axis=-1))))
     recog: dict[tuple[str, str], dict[str, list[str]]] = {}
     for e in entries:
-        path = stimuli / e.path
-        if e.kind == "image":
-            from PIL import Image
-
-            frames = np.asarray(Image.open(path).convert("RGB"))[None]
-        else:
-            frames, _ = read_frames(path)
-        probs = observe(observer, frames)
+        probs = observe(observer, stimulus_frames(stimuli / e.path, e.kind))
         slot = recog.setdefault((e.method, e.kind), {"true": [], "pred": []})
         slot["true"].append(e.emotion)
         slot["pred"].append(EMOTIONS[int(np.argmax(probs))])

@@ -42,7 +42,7 @@ import numpy as np
 
 from emostudy.vocabulary import EMOTIONS
 
-__all__ = ["observe", "Readings", "PerceivingPolicy", "make_policy", "Traits"]
+__all__ = ["observe", "stimulus_frames", "Readings", "PerceivingPolicy", "make_policy", "Traits"]
 
 
 @dataclass(frozen=True)
@@ -72,19 +72,26 @@ def observe(observer, frames: np.ndarray) -> np.ndarray:
     return probs.mean(0)
 
 
-def _decode(stimulus: bytes, kind: str) -> np.ndarray:
-    """Frames (K × H × W × 3 uint8) of a served PNG or MP4."""
+def stimulus_frames(path, kind: str) -> np.ndarray:
+    """Frames (K × H × W × 3 uint8; one for a still) of a stimulus file (a path; a still may
+    also be an open binary file)."""
     if kind == "image":
         from PIL import Image
 
-        return np.asarray(Image.open(io.BytesIO(stimulus)).convert("RGB"))[None]
+        return np.asarray(Image.open(path).convert("RGB"))[None]
     from stimuli_gen.render.video import read_frames
 
+    return read_frames(Path(path))[0]
+
+
+def _decode(stimulus: bytes, kind: str) -> np.ndarray:
+    """Frames of a served PNG or MP4 (its bytes, as a bot receives them)."""
+    if kind == "image":
+        return stimulus_frames(io.BytesIO(stimulus), kind)
     with tempfile.NamedTemporaryFile(suffix=".mp4") as f:
         f.write(stimulus)
         f.flush()
-        frames, _ = read_frames(Path(f.name))
-    return frames
+        return stimulus_frames(f.name, kind)
 
 
 class Readings:
