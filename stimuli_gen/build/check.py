@@ -6,7 +6,9 @@ Every stimulus of a built folder is read by a classifier that had no part in mak
 - human stimuli by the human-face expression classifier (``models/classifier.onnx``), on the
   face found by the tracker and registered to the study frame (a real person's video is not
   framed like our renders). Until a classifier trained on real faces is committed (issue 13),
-  this is the classifier the Interpolation method reads human faces with.
+  this is the classifier the Interpolation method reads human faces with, and it does not
+  read real people: Grace Hopper's neutral portrait, registered correctly, reads as disgust
+  (p = 1.00). Trust its human rows for our generated actors only.
 
 A clip is read by the rule of the bots (``perception.observe``: its most expressive quarter
 of frames). The result, per stimulus: the intended emotion, the seven probabilities and the
