@@ -8,22 +8,40 @@ import pandas as pd
 
 from emostudy.protocol import Protocol
 
-__all__ = ["trial_scores", "cell_means"]
+__all__ = ["trial_scores", "catch_results", "cell_means"]
 
 
 def trial_scores(raw: pd.DataFrame, protocol: Protocol) -> pd.DataFrame:
-    """Measured (non-practice) trials with one column per measure of the plan.
+    """Measured trials (not the practice, not catch trials) with one column per measure of
+    the plan.
 
     A ``match`` measure is 1 where the response equals the target (recognition:
     response_expression == emotion) and 0 otherwise; a ``rating`` measure is the rating.
     """
-    trials = raw.loc[~raw["practice"].astype(bool)].copy()
+    keep = ~raw["practice"].astype(bool)
+    if "catch_id" in raw.columns:
+        keep &= raw["catch_id"].fillna("").astype(str).eq("")
+    trials = raw.loc[keep].copy()
     for name, m in protocol.analysis.measures.items():
         if m.kind == "match":
             trials[name] = (trials[m.column] == trials[m.target]).astype(float)
         else:
             trials[name] = trials[m.column].astype(float)
     return trials
+
+
+def catch_results(raw: pd.DataFrame, protocol: Protocol) -> pd.DataFrame:
+    """One row per answered catch trial: participant_id, catch_id and whether the answer
+    followed the instruction (``passed``)."""
+    columns = ["participant_id", "catch_id", "passed"]
+    if "catch_id" not in raw.columns:
+        return pd.DataFrame(columns=columns)
+    rows = raw.loc[raw["catch_id"].fillna("").astype(str).ne("")]
+    passed = [protocol.quality.catch(r["catch_id"]).passed(r)
+              for r in rows.to_dict("records")]
+    return pd.DataFrame({"participant_id": rows["participant_id"].to_numpy(),
+                         "catch_id": rows["catch_id"].to_numpy(), "passed": passed},
+                        columns=columns)
 
 
 def cell_means(

@@ -12,7 +12,7 @@ from analysis._design import DesignError, build_design
 from analysis.anova import anova_from_design
 from analysis.assumptions import outliers_by_cell, shapiro_by_cell
 from analysis.confusion import confusion_matrix
-from analysis.measures import cell_means, trial_scores
+from analysis.measures import catch_results, cell_means, trial_scores
 from analysis.posthoc import pairwise_from_design
 from emostudy.progress import Progress, track
 from emostudy.protocol import RESPONSES, Protocol
@@ -56,26 +56,38 @@ class StudyResults:
         columns=["participant_id", "reason"]))
 
 
-def exclusions(scores: pd.DataFrame, protocol: Protocol) -> pd.DataFrame:
-    """The participants the protocol's quality rule excludes (``quality``: the share of
-    measured trials answered faster than ``min_rt_ms`` or slower than ``max_rt_ms``), with
-    the reason in words."""
+def exclusions(scores: pd.DataFrame, protocol: Protocol,
+               catch: pd.DataFrame | None = None) -> pd.DataFrame:
+    """The participants the protocol's quality rule excludes, with the reason in words:
+    the share of measured trials answered faster than ``min_rt_ms`` or slower than
+    ``max_rt_ms``, and more than ``max_catch_failures`` failed catch trials (``catch``, from
+    :func:`analysis.measures.catch_results`)."""
     q = protocol.quality
-    if q.min_rt_ms is None and q.max_rt_ms is None:
-        return pd.DataFrame(columns=["participant_id", "reason"])
-    rt = scores["rt_ms"].astype(float)
-    out_of_time = pd.Series(False, index=scores.index)
-    if q.min_rt_ms is not None:
-        out_of_time |= rt < q.min_rt_ms
-    if q.max_rt_ms is not None:
-        out_of_time |= rt > q.max_rt_ms
-    share = out_of_time.groupby(scores["participant_id"], sort=False).mean()
-    bounds = " – ".join(f"{v:g} ms" if v is not None else "…"
-                        for v in (q.min_rt_ms, q.max_rt_ms))
-    rows = [{"participant_id": pid, "reason": f"{s:.0%} of measured trials outside {bounds} "
-                                              f"(more than {q.max_share_out_of_time:.0%})"}
-            for pid, s in share.items() if s > q.max_share_out_of_time]
-    return pd.DataFrame(rows, columns=["participant_id", "reason"])
+    reasons: dict[str, list[str]] = {}
+    if q.min_rt_ms is not None or q.max_rt_ms is not None:
+        rt = scores["rt_ms"].astype(float)
+        out_of_time = pd.Series(False, index=scores.index)
+        if q.min_rt_ms is not None:
+            out_of_time |= rt < q.min_rt_ms
+        if q.max_rt_ms is not None:
+            out_of_time |= rt > q.max_rt_ms
+        share = out_of_time.groupby(scores["participant_id"], sort=False).mean()
+        bounds = " – ".join(f"{v:g} ms" if v is not None else "…"
+                            for v in (q.min_rt_ms, q.max_rt_ms))
+        for pid, sh in share.items():
+            if sh > q.max_share_out_of_time:
+                reasons.setdefault(pid, []).append(
+                    f"{sh:.0%} of measured trials outside {bounds} "
+                    f"(more than {q.max_share_out_of_time:.0%})")
+    if catch is not None and not catch.empty:
+        for pid, rows in catch.groupby("participant_id", sort=False):
+            failed = rows.loc[~rows["passed"].astype(bool), "catch_id"].tolist()
+            if len(failed) > q.max_catch_failures:
+                reasons.setdefault(pid, []).append(
+                    f"failed {len(failed)} of {len(rows)} catch trials ({', '.join(failed)}; "
+                    f"{q.max_catch_failures} allowed)")
+    return pd.DataFrame([{"participant_id": pid, "reason": "; ".join(r)}
+                         for pid, r in reasons.items()], columns=["participant_id", "reason"])
 
 
 def plan_analyses(protocol: Protocol):
@@ -97,7 +109,7 @@ def run_plan(raw: pd.DataFrame, protocol: Protocol, drop_incomplete: bool = Fals
     """
     plan = protocol.analysis
     scores = trial_scores(raw, protocol)
-    excluded = exclusions(scores, protocol)
+    excluded = exclusions(scores, protocol, catch_results(raw, protocol))
     scores = scores[~scores["participant_id"].isin(excluded["participant_id"])]
     results = StudyResults(protocol=protocol, scores=scores, exclusions=excluded)
     kind_by = protocol.stimulus_kind_by

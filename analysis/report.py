@@ -270,15 +270,22 @@ def _anova_html(res, alpha: float, measure_label: str) -> str:
 
 
 def _exclusions_html(results: StudyResults) -> str:
-    """The exclusion step: the protocol's quality rule and who it left out, and why."""
+    """The exclusion step: the protocol's quality rules and who they left out, and why."""
     q = results.protocol.quality
-    if q.min_rt_ms is None and q.max_rt_ms is None:
+    rules = []
+    if q.min_rt_ms is not None or q.max_rt_ms is not None:
+        rules.append(f"more than {q.max_share_out_of_time:.0%} of the measured trials "
+                     f"answered in under {q.min_rt_ms or 0:g} ms or over "
+                     f"{q.max_rt_ms if q.max_rt_ms is not None else float('inf'):g} ms")
+    if q.catch_trials:
+        rules.append(f"more than {q.max_catch_failures} of the {len(q.catch_trials)} catch "
+                     f"trials ({', '.join(c.id for c in q.catch_trials)}) not answered as "
+                     "instructed")
+    if not rules:
         return ("<p class='note'>Exclusions: the protocol sets no quality rule; every "
                 "participant of the file is analysed.</p>")
     ex = results.exclusions
-    rule = (f"a participant is excluded when more than {q.max_share_out_of_time:.0%} of their "
-            f"measured trials were answered in under {q.min_rt_ms or 0:g} ms or over "
-            f"{q.max_rt_ms if q.max_rt_ms is not None else float('inf'):g} ms")
+    rule = "a participant is excluded for " + "; or for ".join(rules)
     if ex.empty:
         return f"<h2>Exclusions</h2><p class='note'>Rule: {html.escape(rule)}. None.</p>"
     return (f"<h2>Exclusions</h2><p class='note'>Rule: {html.escape(rule)}. "

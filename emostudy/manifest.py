@@ -145,11 +145,12 @@ def write_manifest(folder: str | Path, entries: list[dict], generator: dict,
 
 
 def needed_stimuli(protocol) -> list:
-    """The protocol's trials (and practice trials) with distinct stimuli, in protocol order:
-    what a stimulus folder for it must hold."""
+    """The protocol's trials (practice and catch trials too) with distinct stimuli, in
+    protocol order: what a stimulus folder for it must hold."""
     out: dict = {}
     for cond in protocol.levels(protocol.stimulus_kind_by):
-        for t in [*protocol.trials(cond), protocol.practice_trial(cond)]:
+        catch = [protocol.catch_trial(cond, c) for c in protocol.quality.catch_trials]
+        for t in [*protocol.trials(cond), protocol.practice_trial(cond), *catch]:
             out.setdefault(t.stimulus_id, t)
     return list(out.values())
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import itertools
 from collections import Counter
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -21,7 +22,8 @@ from emostudy.vocabulary import EMOTIONS, MEDIA_KINDS, METHODS, RESPONSES, ROLES
 
 __all__ = [
     "ProtocolError", "Protocol", "Factor", "Character", "TrialSet", "Question", "Trial",
-    "AnalysisPlan", "AnovaSpec", "Measure", "Recruitment", "Quality", "PLATFORM_IDS",
+    "AnalysisPlan", "AnovaSpec", "Measure", "Recruitment", "Quality", "CatchTrial",
+    "DeviceCheck", "PLATFORM_IDS",
     "load_protocol",
     "parse_protocol",
     "EMOTIONS", "RESPONSES", "METHODS", "ROLES",
@@ -132,16 +134,20 @@ PLATFORM_IDS: dict[str, tuple[str, ...]] = {
 }
 
 
+_RETURN_URL = r"^https://[A-Za-z0-9.-]+(:[0-9]{1,5})?([/?#][^\s]*)?$"
+
+
 class Recruitment(_Model):
     """Where participants come from and where they go back to.
 
     ``completion_url`` (may contain ``{code}``, the completion code) receives a participant
-    who finished; ``screenout_url`` one who declined consent.
+    who finished; ``screenout_url`` one who declined consent or failed the checks.
     """
 
     platform: Literal["prolific", "mturk", "sona", "none"] = "none"
-    completion_url: str | None = Field(default=None, pattern=r"^https://[^\s]+$")
-    screenout_url: str | None = Field(default=None, pattern=r"^https://[^\s]+$")
+    # https, a plain host name (it also goes into the app's Content-Security-Policy).
+    completion_url: str | None = Field(default=None, pattern=_RETURN_URL)
+    screenout_url: str | None = Field(default=None, pattern=_RETURN_URL)
 
     @property
     def id_names(self) -> tuple[str, ...]:
@@ -154,22 +160,75 @@ class Recruitment(_Model):
         return self
 
 
+class CatchTrial(_Model):
+    """An attention check: a stimulus shown with an instruction that names the answer
+    (``answer``: the instructed value of one or more questions), whatever the face shows."""
+
+    id: Name
+    character: Name
+    method: Name
+    emotion: Name
+    actor: str | None = Field(default=None, pattern=r"^[0-9]{2}$")   # default: the character's
+    instruction: LocalText
+    answer: dict[Literal["response_expression", "intensity", "appeal"], str | int] = Field(
+        min_length=1)
+
+    def passed(self, given: Mapping[str, Any]) -> bool:
+        """Whether ``given`` (question id → the answer, as stored or as text) follows the
+        instruction."""
+        def same(got: Any, want: str | int) -> bool:
+            if isinstance(want, str):
+                return str(got) == want
+            try:
+                return float(got) == want        # 7, "7" and 7.0 alike
+            except (TypeError, ValueError):
+                return False
+        return all(same(given.get(q), v) for q, v in self.answer.items())
+
+
+class DeviceCheck(_Model):
+    """Checked in the browser before consent: the window's size in CSS pixels, and whether
+    one of the study's own clips plays."""
+
+    min_width: int = Field(default=0, ge=0, le=10_000)
+    min_height: int = Field(default=0, ge=0, le=10_000)
+    video: bool = False
+
+
 class Quality(_Model):
-    """Who the analysis keeps: a measured trial answered faster than ``min_rt_ms`` or slower
-    than ``max_rt_ms`` is out of time; a participant with more than ``max_share_out_of_time``
-    of their measured trials out of time is excluded from every analysis (the report says
-    who and why)."""
+    """Who the analysis keeps, and who the app screens out.
+
+    - A measured trial answered faster than ``min_rt_ms`` or slower than ``max_rt_ms`` is out
+      of time; a participant with more than ``max_share_out_of_time`` of their measured
+      trials out of time is excluded from every analysis (the report says who and why).
+    - ``catch_trials`` are spread through each participant's order. A participant who fails
+      more than ``max_catch_failures`` of them is excluded from the analysis; with
+      ``on_catch_failure: screen_out`` the app also ends the session there and sends them to
+      the screen-out URL.
+    - ``device``: a participant whose browser fails the device check is screened out before
+      consent.
+    """
 
     min_rt_ms: float | None = Field(default=None, ge=0)
     max_rt_ms: float | None = Field(default=None, gt=0)
     max_share_out_of_time: float = Field(default=0.25, ge=0, le=1)
+    catch_trials: tuple[CatchTrial, ...] = ()
+    max_catch_failures: int = Field(default=0, ge=0)
+    on_catch_failure: Literal["exclude", "screen_out"] = "exclude"
+    device: DeviceCheck | None = None
 
     @model_validator(mode="after")
     def _bounds(self) -> Quality:
         if self.min_rt_ms is not None and self.max_rt_ms is not None \
                 and self.min_rt_ms >= self.max_rt_ms:
             raise ValueError("quality.min_rt_ms must be below quality.max_rt_ms")
+        ids = [c.id for c in self.catch_trials]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"quality.catch_trials: ids must be unique, got {ids}")
         return self
+
+    def catch(self, catch_id: str) -> CatchTrial:
+        return next(c for c in self.catch_trials if c.id == catch_id)
 
 
 class Measure(_Model):
@@ -222,10 +281,18 @@ class Trial(BaseModel):
     emotion: str
     actor: str
     kind: str
+    catch_id: str | None = None        # an attention check (quality.catch_trials), else None
 
     @property
     def stimulus_id(self) -> str:
         return stimulus_id(self.character, self.method, self.emotion, self.kind, self.actor)
+
+    @property
+    def order_key(self) -> str:
+        """How a participant's recorded trial order names this trial: the stimulus id, and
+        for a catch trial (which may show a measured stimulus) the check's id before it."""
+        return self.stimulus_id if self.catch_id is None else \
+            f"catch:{self.catch_id}:{self.stimulus_id}"
 
 
 class Protocol(_Model):
@@ -319,6 +386,18 @@ class Protocol(_Model):
         for name in (*a.posthoc.effects, *a.confusion_by, a.figure_x, a.figure_hue):
             if name not in f:
                 raise ValueError(f"analysis: unknown factor '{name}'")
+        for c in self.quality.catch_trials:
+            where = f"quality.catch_trials '{c.id}'"
+            if c.character not in chars or c.method not in f["method"].levels \
+                    or c.emotion not in f["emotion"].levels:
+                raise ValueError(f"{where}: names an unknown character, method or emotion")
+            for qid, value in c.answer.items():
+                q = self.question(qid)
+                ok = value in {o.value for o in q.options} if q.type == "choice" else \
+                    isinstance(value, int) and q.min <= value <= q.max
+                if not ok:
+                    raise ValueError(f"{where}: answer {qid}={value!r} is not a possible "
+                                     "answer to that question")
         n = len(self.trials(kind_factor.levels[0]))
         if self.expected_trials is not None and n != self.expected_trials:
             raise ValueError(f"the trial sets give {n} trials, expected_trials says "
@@ -357,6 +436,13 @@ class Protocol(_Model):
                                                      if c.id == p.character),
                      character=p.character, method=p.method, emotion=p.emotion,
                      actor=p.actor, kind=condition)
+
+    def catch_trial(self, condition: str, catch: CatchTrial) -> Trial:
+        """The trial of one catch trial, for one level of the stimulus-kind factor."""
+        char = next(c for c in self.characters if c.id == catch.character)
+        return Trial(trial_set="catch", role=char.role, character=catch.character,
+                     method=catch.method, emotion=catch.emotion,
+                     actor=catch.actor or char.actor, kind=condition, catch_id=catch.id)
 
     def question(self, qid: str) -> Question:
         return next(q for q in self.questions if q.id == qid)

@@ -49,6 +49,9 @@ CODEBOOK: dict[str, tuple[bool, str]] = {
     "playback_events": (False, "video play/stall/error events, ';'-separated"),
     "playback_error": (False, "true when the video failed to play"),
     "language": (False, "interface language of the session (en | zh)"),
+    "catch_id": (False, "the protocol's catch trial (attention check, quality.catch_trials) "
+                        "this row answered, else empty; catch rows are not analysed, they "
+                        "decide the catch-trial exclusions"),
 }
 RAW_COLUMNS = [c for c, (req, _) in CODEBOOK.items() if req]
 _CONDITION = "media"        # the codebook's name for the condition column (mm23's factor)
@@ -134,6 +137,12 @@ def validate_raw(df: pd.DataFrame, protocol: Protocol | None = None,
         t = pd.to_datetime(df[col], errors="coerce", utc=True, format="ISO8601")
         bad(df[col].ne("") & t.isna(), col, lambda v: f"{v!r} is not an ISO 8601 time")
 
+    if "catch_id" in df.columns:
+        df["catch_id"] = df["catch_id"].astype(str).str.strip().replace("nan", "")
+        if protocol is not None:
+            known = [c.id for c in protocol.quality.catch_trials]
+            bad(df["catch_id"].ne("") & ~df["catch_id"].isin(known), "catch_id",
+                lambda v: f"{v!r} is not one of the protocol's catch trials {known}")
     if protocol is not None:
         bad(df["protocol_id"].ne(protocol.id) & df["protocol_id"].ne(""), "protocol_id",
             lambda v: f"{v!r} is not this protocol ({protocol.id!r})")

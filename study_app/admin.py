@@ -168,7 +168,8 @@ def overview() -> dict:
     with db.reading(st.engine) as conn:
         rows = conn.execute(sa.select(p.code, p.state, p.condition, p.language, p.next_index,
                                       p.n_trials, p.created_at, p.last_seen_at,
-                                      p.completed_at, p.completion_code, p.platform_ids)
+                                      p.completed_at, p.completion_code, p.platform_ids,
+                                      p.screen_out_reason)
                             .order_by(p.id)).mappings().all()
         n_responses = conn.execute(sa.select(sa.func.count())
                                    .select_from(db.responses)).scalar()
@@ -187,6 +188,7 @@ def overview() -> dict:
                        "platform_ids": ids})
     return {"participants": people, "balance": balance, "responses": n_responses,
             "declined": sum(r["state"] == "declined" for r in rows),
+            "screened_out": sum(r["state"] == "screened_out" for r in rows),
             "stale_after_minutes": st.protocol.assignment.stale_after_minutes,
             "stimuli_problem": st.stimuli.status}
 

@@ -32,12 +32,22 @@ class StudyState:
         return self.protocol.stimulus_kind_by
 
     @functools.cached_property
+    def check_video(self) -> str | None:
+        """The clip the device check plays (the video practice trial's), or None."""
+        device = self.protocol.quality.device
+        if device is None or not device.video:
+            return None
+        return self.protocol.practice_trial("video").stimulus_id
+
+    @functools.cached_property
     def trials_by_id(self) -> dict[str, Trial]:
-        """Every trial (and practice trial) of every condition, by stimulus id."""
-        out = {}
-        for cond in self.protocol.levels(self.condition_factor):
-            for t in [self.protocol.practice_trial(cond), *self.protocol.trials(cond)]:
-                out[t.stimulus_id] = t
+        """Every trial (practice and catch trials too) of every condition, by the key a
+        recorded trial order names it by (:attr:`Trial.order_key`)."""
+        proto, out = self.protocol, {}
+        for cond in proto.levels(self.condition_factor):
+            for t in [proto.practice_trial(cond), *proto.trials(cond),
+                      *(proto.catch_trial(cond, c) for c in proto.quality.catch_trials)]:
+                out[t.order_key] = t
         return out
 
 
@@ -63,6 +73,15 @@ def _secret_key(instance: Path) -> str:
         finally:
             tmp.unlink()
     return path.read_text().strip()
+
+
+def _platform_origins(protocol: Protocol) -> tuple[str, ...]:
+    """The origins of the recruitment platform's return URLs."""
+    from urllib.parse import urlsplit
+
+    r = protocol.recruitment
+    urls = [u for u in (r.completion_url, r.screenout_url) if u]
+    return tuple(dict.fromkeys(f"{urlsplit(u).scheme}://{urlsplit(u).netloc}" for u in urls))
 
 
 def create_app(protocol: str | Path | Protocol, stimuli: str | Path | None = None,
@@ -97,7 +116,7 @@ def create_app(protocol: str | Path | Protocol, stimuli: str | Path | None = Non
     from study_app import admin, participant, security
     from study_app import stimuli as stimuli_bp
 
-    security.install(app)
+    security.install(app, _platform_origins(proto))
     app.wsgi_app = security.BodyDeadline(app.wsgi_app)
     hops = os.environ.get("EMOSTUDY_PROXY_HOPS", "0")
     if not hops.isascii() or not hops.isdigit():

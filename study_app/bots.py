@@ -35,7 +35,7 @@ import numpy as np
 from emostudy.progress import Progress, track
 
 __all__ = ["Page", "TrialView", "RandomPolicy", "load_policy", "Bot", "BotResult", "run_bots",
-           "BotError"]
+           "BotError", "catch_answers"]
 
 
 class BotError(RuntimeError):
@@ -53,6 +53,7 @@ class TrialView:
     width: int
     height: int
     options: dict[str, tuple[str, ...]]   # question → allowed values, as on the page
+    instruction: str | None = None        # a catch trial's instruction, as shown
 
 
 class Policy(Protocol):
@@ -275,9 +276,15 @@ class Bot:
     def __init__(self, url: str, policy: Policy, seed: int, number: int = 0,
                  think_s: tuple[float, float] = (0.0, 0.0), timeout: float = 10.0,
                  patience: float = 60.0, stop_after: int | None = None,
-                 cafile: str | None = None, entry: dict[str, str] | None = None):
+                 cafile: str | None = None, entry: dict[str, str] | None = None,
+                 catch: dict[str, dict[str, Any]] | None = None, attentive: bool = True,
+                 device: tuple[int, int, str] = (1280, 800, "played")):
         self.client = _Client(url, timeout, patience, cafile)
         self.entry = entry          # query of the entry URL (a platform's ids), if any
+        # A catch trial's instruction as shown → the answers it instructs (catch_answers());
+        # an attentive bot follows it, as a participant who reads it does.
+        self.catch, self.attentive = catch or {}, attentive
+        self.device = device        # what the device check measures: width, height, video
         if hasattr(policy, "participant"):
             policy = policy.participant(seed)
         self.policy, self.number, self.think_s = policy, number, think_s
@@ -304,6 +311,20 @@ class Bot:
         else:
             info = c.page(_link(welcome, "start", "/"))
             consent = c.page(_link(info, "next", "the information page"))
+            if "video" in consent.hidden and "width" in consent.hidden:   # the device check
+                w, h, video = self.device
+                status, headers, data = c.request("POST", "/check", {
+                    "csrf_token": _hidden(consent, "csrf_token"), "width": w, "height": h,
+                    "video": video})
+                if status in (301, 302, 303, 307):        # screened out, to the platform
+                    res.left_to = headers["Location"]
+                    return
+                if status != 200:
+                    raise BotError(f"POST /check: HTTP {status}: {data[:200]!r}")
+                consent = Page(data.decode())
+                if "decision" not in data.decode():       # screened out, by a page
+                    res.left_to = "screened-out"
+                    return
             status, _, data = c.request("POST", "/consent", {
                 "csrf_token": _hidden(consent, "csrf_token"), "decision": "agree"})
             if status != 200:
@@ -321,8 +342,11 @@ class Bot:
             if status != 200:
                 raise BotError(f"GET stimulus of trial {trial['index']}: HTTP {status}")
             view = TrialView(trial["index"], trial["measured"], trial["practice"],
-                             trial["kind"], trial["width"], trial["height"], options)
+                             trial["kind"], trial["width"], trial["height"], options,
+                             trial.get("instruction"))
             ans = self.policy.answer(view, stimulus, self.rng)
+            if self.attentive and view.instruction in self.catch:
+                ans = {**ans, **self.catch[view.instruction]}
             if self.think_s[1] > 0:
                 time.sleep(self.rng.uniform(*self.think_s))
             form = {"csrf_token": token, "trial_index": trial["index"],
@@ -340,10 +364,14 @@ class Bot:
             if ack["done"]:
                 status, headers, data = c.request(
                     "GET", urllib.parse.urlsplit(ack["done_url"]).path)
+                screened = ack["done_url"].endswith("/screened-out")
                 if status in (301, 302, 303, 307):    # back to the recruitment platform
                     res.left_to = headers["Location"]
                     query = urllib.parse.parse_qs(urllib.parse.urlsplit(res.left_to).query)
-                    res.completion_code = next(iter(query.get("cc", [])), None)
+                    if not screened:
+                        res.completion_code = next(iter(query.get("cc", [])), None)
+                elif screened:
+                    res.left_to = "screened-out"
                 elif status == 200:
                     res.completion_code = Page(data.decode()).ids.get("completion-code")
                 else:
@@ -361,6 +389,13 @@ def timing_summary(results: list[BotResult], policy: Policy | None = None) -> st
     if hasattr(policy, "summary"):
         parts.append(policy.summary())
     return "; ".join(parts)
+
+
+def catch_answers(protocol) -> dict[str, dict[str, Any]]:
+    """Each catch trial's instruction, in every language of ``protocol``, as the trial page
+    shows it → the answers it instructs (for :class:`Bot`'s ``catch``)."""
+    return {text: dict(c.answer) for c in protocol.quality.catch_trials
+            for text in c.instruction.values()}
 
 
 def bot_seed(seed: int, number: int) -> int:
@@ -381,16 +416,19 @@ def platform_entry(platform: str, seed: int) -> dict[str, str]:
 def run_bots(url: str, n: int, seed: int, policy: Policy | None = None,
              concurrency: int | None = None, think_s: tuple[float, float] = (0.0, 0.0),
              progress: Progress | None = None, platform: str | None = None,
-             **bot_args: Any) -> list[BotResult]:
+             inattentive: float = 0.0, **bot_args: Any) -> list[BotResult]:
     """Run ``n`` bots against ``url``, ``concurrency`` at a time (default: all at once);
     ``progress`` shows the participants who finished. With a ``platform``, each bot enters
-    with that platform's ids in the URL, as a recruited participant does."""
+    with that platform's ids in the URL, as a recruited participant does. A share
+    ``inattentive`` of the bots (drawn from ``seed``) ignores catch trials' instructions."""
     policy = policy or RandomPolicy()
     workers = max(1, min(concurrency or n, n))
+    careless = random.Random(seed ^ 0xCA7C).sample(range(n), round(inattentive * n))
     with ThreadPoolExecutor(max_workers=workers) as pool:
         futures = [pool.submit(Bot(url, policy, bot_seed(seed, i), i, think_s,
                                    entry=platform_entry(platform, bot_seed(seed, i))
-                                   if platform else None, **bot_args).run)
+                                   if platform else None, attentive=i not in careless,
+                                   **bot_args).run)
                    for i in range(n)]
         results = [fut.result() for fut in track(as_completed(futures), progress, "bots", n)]
     return sorted(results, key=lambda r: r.number)

@@ -112,16 +112,27 @@ def cmd_bots(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     if args.cafile and not Path(args.cafile).is_file():
         raise UsageError(f"--cafile {args.cafile}: no such file")
+    if not 0 <= args.inattentive <= 1:
+        raise UsageError(f"--inattentive {args.inattentive}: a share between 0 and 1")
+    catch = None
+    if args.protocol:
+        from emostudy.protocol import load_protocol
+        from study_app.bots import catch_answers
+
+        catch = catch_answers(load_protocol(args.protocol))
     try:
         policy = load_policy(args.policy, args.seed)
     except ValueError as exc:   # a policy file without answer()/make_policy()
         raise UsageError(str(exc)) from None
     results = run_bots(args.url, args.n, args.seed, policy, concurrency=args.concurrency,
                        think_s=(0.0, args.think), progress=tqdm_progress(leave=True),
-                       cafile=args.cafile, platform=args.platform)
+                       cafile=args.cafile, platform=args.platform, catch=catch,
+                       inattentive=args.inattentive)
     failed = [r for r in results if r.error]
+    screened = [r for r in results if not r.error and not r.completion_code and r.left_to]
     n_ack = sum(len(r.acknowledged) for r in results)
-    print(f"{len(results) - len(failed)} of {len(results)} bots completed; "
+    print(f"{len(results) - len(failed) - len(screened)} of {len(results)} bots completed"
+          f"{f', {len(screened)} screened out' if screened else ''}; "
           f"{n_ack} answers acknowledged; {timing_summary(results, policy)}")
     for r in failed:
         print(f"bot {r.number}: {r.error}", file=sys.stderr)
@@ -179,4 +190,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "module:function, or a Python file (see study_app/bots.py)")
     p.add_argument("--concurrency", type=int, help="bots at a time (default: all)")
     p.add_argument("--think", type=float, default=0.0, help="max seconds of thought per trial")
+    p.add_argument("--protocol", help="the study's protocol: bots then follow its catch "
+                                      "trials' instructions")
+    p.add_argument("--inattentive", type=float, default=0.0,
+                   help="share of bots that ignore catch trials' instructions (default 0)")
     p.set_defaults(func=cmd_bots)

@@ -48,7 +48,8 @@ participants = sa.Table(
     sa.Column("id", sa.Integer, primary_key=True),
     sa.Column("code", sa.String(32), nullable=False, unique=True),    # participant_id in CSV
     sa.Column("token", sa.String(64), nullable=False, unique=True),   # secret, in the cookie
-    # consented → active → completed; or declined; or withdrawn (by the experimenter)
+    # consented → active → completed; or declined; or screened_out (failed the device
+    # check or the catch trials); or withdrawn (by the experimenter)
     sa.Column("state", sa.String(16), nullable=False),
     sa.Column("condition", sa.String(32)),
     sa.Column("language", sa.String(8), nullable=False),
@@ -67,6 +68,9 @@ participants = sa.Table(
     # id there, by which a returning participant resumes; never used to authenticate.
     sa.Column("platform_ids", sa.Text),
     sa.Column("platform_pid", sa.String(64), index=True),
+    # The device check's measurements (JSON) and why the app screened the participant out.
+    sa.Column("device", sa.Text),
+    sa.Column("screen_out_reason", sa.String(200)),
     sa.Index("ix_participants_state_condition", "state", "condition"),
 )
 
@@ -93,6 +97,7 @@ responses = sa.Table(
     sa.Column("video_started_ms", sa.Float),
     sa.Column("playback_events", sa.Text),
     sa.Column("playback_error", sa.Boolean, nullable=False, default=False),
+    sa.Column("catch_id", sa.String(64)),       # an attention check's id, else NULL
     # A double submit (double click, resend after a time-out) hits this and stores once.
     sa.UniqueConstraint("participant_id", "trial_index", name="uq_response_trial"),
 )
@@ -178,7 +183,9 @@ def create_tables(engine: Engine) -> None:
     """Create what is missing, including the columns later versions added to old tables."""
     metadata.create_all(engine)
     added = {"users": {"session_version": "INTEGER NOT NULL DEFAULT 0"},
-             "participants": {"platform_ids": "TEXT", "platform_pid": "VARCHAR(64)"}}
+             "participants": {"platform_ids": "TEXT", "platform_pid": "VARCHAR(64)",
+                              "device": "TEXT", "screen_out_reason": "VARCHAR(200)"},
+             "responses": {"catch_id": "VARCHAR(64)"}}
     inspector = sa.inspect(engine)
     for table, columns in added.items():
         have = {c["name"] for c in inspector.get_columns(table)}

@@ -8,7 +8,7 @@ from collections.abc import Mapping, Sequence
 
 from emostudy.protocol import Trial
 
-__all__ = ["participant_seed", "trial_order", "choose_condition"]
+__all__ = ["participant_seed", "trial_order", "with_catch_trials", "choose_condition"]
 
 
 def participant_seed(study_seed: int, participant_number: int) -> int:
@@ -60,6 +60,29 @@ def trial_order(trials: Sequence[Trial], seed: int,
             return out
     raise ValueError(f"cannot order the trials with no immediate repeat of "
                      f"{no_immediate_repeat!r}: one level has too many trials")
+
+
+def with_catch_trials(order: Sequence[Trial], catch: Sequence[Trial], seed: int
+                      ) -> list[Trial]:
+    """``order`` with the ``catch`` trials spread through it: the measured trials are cut
+    into ``len(catch) + 1`` nearly equal runs (each cut moved by up to a quarter run, from
+    ``seed``) and the catch trials, in a seeded order, go into the cuts; never first nor
+    last, so that no stretch of the session goes unchecked."""
+    if not catch:
+        return list(order)
+    rng = random.Random(seed ^ 0x5EED)
+    picks = list(catch)
+    rng.shuffle(picks)
+    k, n = len(picks), len(order)
+    cuts = [min(max(1, round((j + rng.uniform(-0.25, 0.25)) * n / (k + 1))), max(n - 1, 1))
+            for j in range(1, k + 1)]
+    out: list[Trial] = []
+    last = 0
+    for cut, c in zip(sorted(cuts), picks, strict=True):
+        out.extend(order[last:cut])
+        out.append(c)
+        last = cut
+    return out + list(order[last:])
 
 
 def choose_condition(levels: Sequence[str], counts: Mapping[str, int], seed: int) -> str:

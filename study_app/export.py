@@ -26,7 +26,7 @@ def raw_frame(engine: Engine, protocol=None) -> pd.DataFrame:
                        r.method, r.emotion, r.response_expression, r.intensity, r.appeal,
                        r.rt_ms, r.presented_at, r.answered_at, r.actor, r.kind,
                        r.video_started_ms, r.playback_events, r.playback_error,
-                       p.language, p.platform_ids)
+                       p.language, r.catch_id, p.platform_ids)
              .select_from(db.responses.join(db.participants))
              .where(p.state != "withdrawn")
              .order_by(p.id, r.trial_index))
@@ -41,6 +41,7 @@ def raw_frame(engine: Engine, protocol=None) -> pd.DataFrame:
     df["rt_ms"] = df["rt_ms"].map(lambda v: f"{v:g}")
     df["video_started_ms"] = df["video_started_ms"].map(lambda v: "" if pd.isna(v) else f"{v:g}")
     df["playback_events"] = df["playback_events"].fillna("")
+    df["catch_id"] = df["catch_id"].fillna("")
     ids = _platform_columns(df.pop("platform_ids"), protocol)
     out = df[EXPORT_COLUMNS].rename(columns={"media": condition_column(protocol)})
     return pd.concat([out, ids], axis=1)

@@ -1,5 +1,6 @@
-"""The participant's flow: welcome → information → consent → assignment → instructions →
-practice → trials → completion code. Each answer is committed before the next trial is shown.
+"""The participant's flow: welcome → information → (device check) → consent → assignment →
+instructions → practice → trials (catch trials among them) → completion code. Each answer is
+committed before the next trial is shown. Failing the protocol's checks screens out.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from flask import (
 from sqlalchemy.engine import Connection, Row
 
 from study_app import db
-from study_app.design import choose_condition, participant_seed, trial_order
+from study_app.design import choose_condition, participant_seed, trial_order, with_catch_trials
 from study_app.texts import ui
 
 __all__ = ["bp", "current_participant", "now_iso", "parse_answer", "AnswerError"]
@@ -81,7 +82,8 @@ def current_participant() -> Row | None:
             with db.reading(_state().engine) as conn:
                 row = conn.execute(_BY_TOKEN, {"token": token}).first()
         g.participant = row
-        g.participant_order = set(json.loads(row.trial_order)) \
+        trials = _state().trials_by_id
+        g.participant_order = {trials[k].stimulus_id for k in json.loads(row.trial_order)} \
             if row is not None and row.trial_order else set()
     return g.participant
 
@@ -108,7 +110,7 @@ def _platform_entry() -> None:
     pt = db.participants.c
     with db.reading(_state().engine) as conn:
         row = conn.execute(sa.select(pt.token).where(
-            pt.platform_pid == pid, pt.state.in_(("active", "completed")))
+            pt.platform_pid == pid, pt.state.in_(("active", "completed", "screened_out")))
             .order_by(pt.id)).first()
     if row is not None:
         session.permanent = True
@@ -144,6 +146,10 @@ def consent():
     p = current_participant()
     if p is not None and p.state in ("active", "completed"):
         return redirect(url_for(".trial"))
+    if p is not None and p.state == "screened_out":
+        return redirect(url_for(".screened_out"))
+    if _state().protocol.quality.device is not None and "device" not in session:
+        return redirect(url_for(".check"))
     return render_template("consent.html")
 
 
@@ -155,6 +161,10 @@ def consent_post():
     p = current_participant()
     if p is not None and p.state in ("active", "completed"):
         return redirect(url_for(".trial"))  # a second click on "I agree" assigns nothing new
+    if p is not None and p.state == "screened_out":
+        return redirect(url_for(".screened_out"))
+    if st.protocol.quality.device is not None and "device" not in session:
+        abort(409, description="the device check comes before consent")
     decision = request.form.get("decision")
     if decision not in ("agree", "decline"):
         abort(400, description="field 'decision' must be 'agree' or 'decline'")
@@ -179,7 +189,8 @@ def _insert_participant(conn: Connection, token: str, state: str, **values: Any)
     res = conn.execute(db.participants.insert().values(
         code="P" + secrets.token_hex(5), token=token, state=state, language=_lang(),
         created_at=now, last_seen_at=now, platform_ids=json.dumps(ids) if ids else None,
-        platform_pid=ids.get(names[0]) if names else None, **values))
+        platform_pid=ids.get(names[0]) if names else None,
+        device=json.dumps(session["device"]) if "device" in session else None, **values))
     return res.inserted_primary_key[0]
 
 
@@ -199,11 +210,87 @@ def _start_session(conn: Connection, token: str) -> None:
                               consent_version=str(proto.consent["version"]), consent_at=now_iso())
     seed = participant_seed(st.seed, pid)
     condition = choose_condition(levels, counts, seed)
-    order = [proto.practice_trial(condition)] + trial_order(
-        proto.trials(condition), seed, proto.randomization.no_immediate_repeat)
+    measured = trial_order(proto.trials(condition), seed, proto.randomization.no_immediate_repeat)
+    catch = [proto.catch_trial(condition, c) for c in proto.quality.catch_trials]
+    order = [proto.practice_trial(condition), *with_catch_trials(measured, catch, seed)]
     conn.execute(db.participants.update().where(pt.id == pid).values(
         condition=condition, seed=seed, n_trials=len(order),
-        trial_order=json.dumps([t.stimulus_id for t in order])))
+        trial_order=json.dumps([t.order_key for t in order])))
+
+
+@bp.get("/check")
+def check():
+    """The device check (protocol ``quality.device``): the page measures the window and
+    plays one of the study's clips, then posts what it found."""
+    st = _state()
+    device = st.protocol.quality.device
+    if device is None:
+        return redirect(url_for(".consent"))
+    if not st.stimuli.ready:
+        return render_template("closed.html"), 503
+    p = current_participant()
+    if p is not None:
+        return redirect(url_for(".consent"))
+    src = url_for("stimuli.serve", key=st.stimuli.key(st.check_video)) \
+        if st.check_video else None
+    return render_template("check.html", device=device, src=src)
+
+
+def _device_problems(measured: dict[str, Any]) -> list[str]:
+    device = _state().protocol.quality.device
+    out = []
+    if measured["width"] < device.min_width or measured["height"] < device.min_height:
+        out.append(f"window {measured['width']}x{measured['height']} is smaller than "
+                   f"{device.min_width}x{device.min_height}")
+    if device.video and measured["video"] != "played":
+        out.append(f"the study's video did not play ({measured['video']})")
+    return out
+
+
+@bp.post("/check")
+def check_post():
+    """Store what the device check measured in the cookie (consent stores it with the
+    participant); a device that fails it is screened out. The browser can lie: this keeps
+    honest participants with unsuitable devices out, it authenticates nothing."""
+    st = _state()
+    if st.protocol.quality.device is None:
+        abort(404)
+    if current_participant() is not None:
+        return redirect(url_for(".consent"))
+    try:
+        measured = {name: ascii_whole(request.form.get(name, ""), name, 0, 100_000)
+                    for name in ("width", "height")}
+    except AnswerError as exc:
+        abort(400, description=str(exc))
+    video = request.form.get("video", "")
+    if video not in ("played", "failed", "timeout", "unsupported", "skipped"):
+        abort(400, description=f"field 'video': {video[:20]!r} is not one of played, failed, "
+                               "timeout, unsupported, skipped")
+    measured["video"] = video
+    session["device"] = measured
+    problems = _device_problems(measured)
+    if not problems:
+        return redirect(url_for(".consent"))
+    token = secrets.token_urlsafe(32)
+    with db.writing(st.engine) as conn:
+        _insert_participant(conn, token, state="screened_out",
+                            screen_out_reason="device check: " + "; ".join(problems)[:180])
+    session.permanent = True
+    session["ptoken"] = token
+    return redirect(url_for(".screened_out"))
+
+
+@bp.get("/screened-out")
+def screened_out():
+    """A participant the protocol's checks screened out: back to the platform's screen-out
+    URL, or a page that says so."""
+    p = current_participant()
+    if p is None or p.state != "screened_out":
+        return redirect(url_for(".welcome"))
+    url = _state().protocol.recruitment.screenout_url
+    if url:
+        return redirect(url)
+    return render_template("screened_out.html", reason=p.screen_out_reason)
 
 
 @bp.get("/declined")
@@ -221,14 +308,20 @@ def instructions():
 
 def trial_payload(p: Row, index: int) -> dict[str, Any]:
     """What the page shows for trial ``index``: no id, method or emotion, only an opaque URL."""
-    store = _state().stimuli
+    st = _state()
+    store, trials = st.stimuli, st.trials_by_id
     order = json.loads(p.trial_order)
-    entry = store.entry(order[index])
-    nxt = store.key(order[index + 1]) if index + 1 < len(order) else None
+    t = trials[order[index]]
+    entry = store.entry(t.stimulus_id)
+    nxt = store.key(trials[order[index + 1]].stimulus_id) if index + 1 < len(order) else None
+    instruction = st.protocol.quality.catch(t.catch_id).instruction if t.catch_id else None
+    lang = _lang()
     return {"index": index, "measured": len(order) - 1, "practice": index == 0,
+            "instruction": instruction and (instruction.get(lang)
+                                            or next(iter(instruction.values()))),
             "kind": entry.kind, "mime": entry.mime, "width": entry.width,
             "height": entry.height,
-            "src": url_for("stimuli.serve", key=store.key(order[index])),
+            "src": url_for("stimuli.serve", key=store.key(t.stimulus_id)),
             "next_src": url_for("stimuli.serve", key=nxt) if nxt else None,
             "progress": round(index / len(order), 4)}
 
@@ -239,6 +332,8 @@ def _gate(p: Row | None):
         return redirect(url_for(".welcome"))
     if p.state == "completed":
         return redirect(url_for(".done"))
+    if p.state == "screened_out":
+        return redirect(url_for(".screened_out"))
     if p.state == "withdrawn":
         return render_template("error.html", error=None, message=ui(_lang())["withdrawn_body"])
     if p.state != "active":
@@ -335,10 +430,11 @@ def submit():
         if wants_json:
             return jsonify(error=str(exc), field=exc.field, status=400), 400
         abort(400, description=str(exc))
-    stored = False
+    stored = screened = False
     with db.writing(st.engine) as conn:
         row = conn.execute(_PARTICIPANT_FOR_UPDATE, {"pid": p.id}).first()
-        if row.state != "active" and not (row.state == "completed" and index < row.next_index):
+        if row.state != "active" and not (row.state in ("completed", "screened_out")
+                                          and index < row.next_index):
             abort(409, description="this session is not open for answers")
         if index > row.next_index or index >= row.n_trials:
             abort(409, description=f"trial {index} is not the current trial "
@@ -350,8 +446,15 @@ def submit():
                 "participant_id": row.id, "trial_index": index, "stimulus_id": t.stimulus_id,
                 "practice": index == 0, "role": t.role, "character": t.character,
                 "method": t.method, "emotion": t.emotion, "actor": t.actor, "kind": t.kind,
-                "presented_at": row.presented_at or now, "answered_at": now, **answer})
-            if index + 1 < row.n_trials:
+                "presented_at": row.presented_at or now, "answered_at": now,
+                "catch_id": t.catch_id, **answer})
+            reason = _catch_screen_out(conn, row.id) if t.catch_id else None
+            if reason is not None:
+                conn.execute(db.participants.update().where(db.participants.c.id == row.id)
+                             .values(next_index=index + 1, last_seen_at=now,
+                                     state="screened_out", screen_out_reason=reason))
+                screened = True
+            elif index + 1 < row.n_trials:
                 conn.execute(_ADVANCE, {"pid": row.id, "next_index": index + 1, "now": now})
             else:
                 conn.execute(db.participants.update().where(db.participants.c.id == row.id)
@@ -362,11 +465,32 @@ def submit():
             next_index = index + 1
         else:
             next_index = row.next_index
+            screened = row.state == "screened_out"
     if not wants_json:
         return redirect(url_for(".trial"))
+    if screened:
+        return jsonify(ok=True, stored=stored, done=True, done_url=url_for(".screened_out"),
+                       next=None)
     done = next_index >= row.n_trials
     return jsonify(ok=True, stored=stored, done=done, done_url=url_for(".done"),
                    next=None if done else trial_payload(row, next_index))
+
+
+def _catch_screen_out(conn: Connection, participant_id: int) -> str | None:
+    """Why the catch trials answered so far screen this participant out, or None (the
+    protocol's ``quality``: more than ``max_catch_failures`` failed, ``screen_out``)."""
+    q = _state().protocol.quality
+    if q.on_catch_failure != "screen_out":
+        return None
+    r = db.responses.c
+    rows = conn.execute(sa.select(r.catch_id, r.response_expression, r.intensity, r.appeal)
+                        .where(r.participant_id == participant_id, r.catch_id.is_not(None))
+                        ).mappings().all()
+    failed = [row["catch_id"] for row in rows if not q.catch(row["catch_id"]).passed(row)]
+    if len(failed) <= q.max_catch_failures:
+        return None
+    return (f"failed {len(failed)} of {len(rows)} catch trials ({', '.join(failed)}); "
+            f"{q.max_catch_failures} allowed")
 
 
 @bp.get("/done")

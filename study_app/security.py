@@ -9,7 +9,8 @@ from collections.abc import Callable
 
 from flask import Flask, abort, g, redirect, request, session, url_for
 
-__all__ = ["csrf_token", "install", "login_required", "CSP", "BodyDeadline", "BODY_SECONDS"]
+__all__ = ["csrf_token", "install", "login_required", "CSP", "csp", "BodyDeadline",
+           "BODY_SECONDS"]
 
 CSP = ("default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self'; "
        "media-src 'self'; connect-src 'self'; object-src 'none'; base-uri 'none'; "
@@ -32,8 +33,17 @@ def _check_csrf() -> None:
                                "the page and try again")
 
 
+def csp(form_targets: tuple[str, ...] = ()) -> str:
+    """The policy, with ``form_targets`` (origins) allowed as where a form may end up: a
+    form posted here may be redirected to the recruitment platform (declining consent, the
+    device check), and browsers apply ``form-action`` to the redirect's target too."""
+    return CSP + "".join(f" {origin}" for origin in form_targets)
+
+
 def _headers(resp):
-    resp.headers["Content-Security-Policy"] = CSP
+    from flask import current_app
+
+    resp.headers["Content-Security-Policy"] = current_app.config["EMOSTUDY_CSP"]
     resp.headers["X-Content-Type-Options"] = "nosniff"
     resp.headers["Referrer-Policy"] = "no-referrer"
     resp.headers["X-Frame-Options"] = "DENY"
@@ -42,8 +52,9 @@ def _headers(resp):
     return resp
 
 
-def install(app: Flask) -> None:
-    app.config.update(SESSION_COOKIE_HTTPONLY=True, SESSION_COOKIE_SAMESITE="Lax")
+def install(app: Flask, form_targets: tuple[str, ...] = ()) -> None:
+    app.config.update(SESSION_COOKIE_HTTPONLY=True, SESSION_COOKIE_SAMESITE="Lax",
+                      EMOSTUDY_CSP=csp(form_targets))
     app.before_request(_check_csrf)
     app.after_request(_headers)
     app.jinja_env.globals["csrf_token"] = csrf_token

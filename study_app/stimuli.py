@@ -121,9 +121,13 @@ def serve(key: str):
     from study_app.participant import current_participant  # the participant blueprint owns it
 
     p = current_participant()
-    store: StimulusStore = current_app.extensions["emostudy"].stimuli
+    state = current_app.extensions["emostudy"]
+    store: StimulusStore = state.stimuli
     entry = store.by_key(key) if len(key) == 24 else None
-    if p is None or entry is None or entry.id not in g.participant_order:
+    if entry is None:
+        abort(404)
+    # A participant's own stimuli; before consent only the device check's clip.
+    if entry.id != state.check_video and (p is None or entry.id not in g.participant_order):
         abort(404)
     if not store.verified(entry):
         abort(503, description="this stimulus changed on the server; the study is paused")

@@ -33,6 +33,14 @@ UI: dict[str, dict[str, str]] = {
         "closed_body": "Sessions cannot start yet. Please tell the experimenter.",
         "withdrawn_body": "This session was withdrawn by the experimenter.",
         "error_title": "Something went wrong",
+        "check_title": "Checking your browser",
+        "check_body": "One moment: we check that your window is large enough and that "
+                      "videos play here.",
+        "check_done": "Done, continuing…",
+        "screened_title": "Thank you",
+        "screened_body": "This study cannot continue on this device or session, as its "
+                         "checks require. You may close this window.",
+        "attention": "Attention check",
         "language": "中文",
     },
     "zh": {
@@ -63,6 +71,12 @@ UI: dict[str, dict[str, str]] = {
         "closed_body": "目前无法开始。请告知实验人员。",
         "withdrawn_body": "该会话已被实验人员撤回。",
         "error_title": "出错了",
+        "check_title": "正在检查您的浏览器",
+        "check_body": "请稍候：我们正在检查窗口是否足够大，以及视频能否播放。",
+        "check_done": "完成，正在继续…",
+        "screened_title": "谢谢",
+        "screened_body": "根据本研究的检查要求，本研究无法在此设备或会话中继续。您可以关闭此窗口。",
+        "attention": "注意力检查",
         "language": "English",
     },
 }

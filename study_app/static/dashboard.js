@@ -16,6 +16,7 @@
     }).then(function (data) {
       if (!data) { return; }
       document.getElementById("n-responses").textContent = data.responses;
+      document.getElementById("n-screened-out").textContent = data.screened_out;
       var sig = JSON.stringify([data.balance, data.participants.map(function (p) {
         return [p.code, p.state, p.answered];
       })]);

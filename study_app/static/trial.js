@@ -9,6 +9,7 @@
   var bar = document.getElementById("progress-bar");
   var figure = document.getElementById("stimulus");
   var videoError = document.getElementById("video-error");
+  var instruction = document.getElementById("instruction");
   var questions = Array.prototype.slice.call(form.querySelectorAll("fieldset.question"));
   var trial = JSON.parse(document.getElementById("trial-data").textContent);
   var shownAt, onset, events, failed, busy = false, active = 0, preloaded = null;
@@ -111,6 +112,10 @@
     counter.textContent = next.practice ? counter.dataset.practice :
       counter.dataset.trialOf.replace("{i}", next.index).replace("{n}", next.measured);
     bar.style.width = (100 * next.progress) + "%";
+    // A catch trial's instruction (textContent: the protocol's text is not markup).
+    instruction.hidden = !next.instruction;
+    instruction.textContent = next.instruction ?
+      instruction.dataset.label + ": " + next.instruction : "";
     active = 0; highlight();
     attach(el);
     preload(next.next_src);
