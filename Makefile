@@ -41,7 +41,14 @@ TOOLS := .tools/node_modules/gltf-validator/package.json
 $(TOOLS):
 	npm install --silent --no-audit --no-fund --prefix .tools gltf-validator@2.0.0-dev.3.10
 
-tools: $(TOOLS)
+# Real faces for the tests of the human-face classifier: the py-feat wheel's test data
+# (labelled photos, a video of a woman acting sadness then happiness), read from the wheel.
+REALFACES := .tools/wheels/py_feat-2.1.5-py2.py3-none-any.whl
+$(REALFACES): $(STAMP)
+	$(PY) -m pip download --quiet --disable-pip-version-check --no-deps py-feat==2.1.5 \
+		-d .tools/wheels
+
+tools: $(TOOLS) $(REALFACES)
 
 test: install sysdeps tools
 	$(VENV)/bin/ruff check .

@@ -30,7 +30,7 @@ from stimuli_gen.humans.performance import generate  # noqa: E402
 from stimuli_gen.humans.recordings import render_performance  # noqa: E402
 from stimuli_gen.methods import Frame, Models, Take, make_method  # noqa: E402
 from stimuli_gen.render.renderer import Renderer  # noqa: E402
-from stimuli_gen.render.snapshots import classifier_input  # noqa: E402
+from stimuli_gen.render.snapshots import face_input  # noqa: E402
 
 
 def main() -> None:
@@ -67,7 +67,7 @@ def main() -> None:
     interp = make_method("interpolation", models, chars)
 
     def one_keyframe(k: int = 6) -> None:
-        interp.step(Frame(w24[k], points[k], classifier_input(frames[k])))
+        interp.step(Frame(w24[k], points[k], face_input(frames[k], points[k])))
 
     t_key = best_of(one_keyframe, 20, warmup=True)
     print(f"Interpolation, image -> 4 characters: {1000 * t_key:.2f} ms per keyframe = "

@@ -218,8 +218,9 @@ def main(argv: list[str]) -> int:
         return 2
     wheel = Path(argv[0])
     OUT.mkdir(parents=True, exist_ok=True)
-    notice = {"source": wheel.name, "license": "Apache-2.0 (MediaPipe, Google LLC)",
-              "files": {}}
+    # SOURCE.json lists every converted file with its own source (convert_fer.py adds one).
+    source_path = OUT / "SOURCE.json"
+    notice = json.loads(source_path.read_text()) if source_path.is_file() else {"files": {}}
     with zipfile.ZipFile(wheel) as z:
         license_text = z.read("mediapipe-0.10.21.dist-info/LICENSE").decode()
         for out_name, member in MODELS.items():
@@ -234,10 +235,11 @@ def main(argv: list[str]) -> int:
                 return 1
             (OUT / f"{out_name}.onnx").write_bytes(data)
             notice["files"][f"{out_name}.onnx"] = {
+                "source": wheel.name, "license": "Apache-2.0 (MediaPipe, Google LLC)",
                 "from": member, "tflite_sha256": hashlib.sha256(tfl).hexdigest(),
                 "onnx_sha256": hashlib.sha256(data).hexdigest(),
                 "max_relative_error_vs_litert": float(f"{err:.3g}")}
-    (OUT / "SOURCE.json").write_text(json.dumps(notice, indent=1) + "\n")
+    source_path.write_text(json.dumps(notice, indent=1) + "\n")
     (OUT / "LICENSE-mediapipe.txt").write_text(license_text)
     return 0
 

@@ -12,6 +12,6 @@ __getattr__, __dir__, __all__ = attach(__name__, {
     "inputs": ["RecordingError", "INPUT_KINDS", "STILL_SECONDS", "find_recordings", "read_take",
         "input_frames", "tracked_input"],
     "metrics": ["stimulus_metrics", "write_metrics_markdown", "PAPER_ADAPTATION_L2"],
-    "perception": ["observe", "stimulus_frames", "Readings", "PerceivingPolicy", "make_policy",
-        "Traits"],
+    "perception": ["observe", "observe_inputs", "stimulus_frames", "Readings",
+        "PerceivingPolicy", "make_policy", "Traits"],
 })

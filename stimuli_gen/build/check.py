@@ -3,12 +3,9 @@
 Every stimulus of a built folder is read by a classifier that had no part in making it:
 
 - characters by the character observer (``models/observer.onnx``, as the perceiving bots);
-- human stimuli by the human-face expression classifier (``models/classifier.onnx``), on the
-  face found by the tracker and registered to the study frame (a real person's video is not
-  framed like our renders). Until a classifier trained on real faces is committed (issue 13),
-  this is the classifier the Interpolation method reads human faces with, and it does not
-  read real people: Grace Hopper's neutral portrait, registered correctly, reads as disgust
-  (p = 1.00). Trust its human rows for our generated actors only.
+- human stimuli by the human-face classifier (``models/human_classifier.onnx``: trained on
+  real faces, fine-tuned on our generated ones; the one Interpolation reads human faces
+  with), on the face the tracker finds, framed as real faces are (``snapshots.face_input``).
 
 A clip is read by the rule of the bots (``perception.observe``: its most expressive quarter
 of frames). The result, per stimulus: the intended emotion, the seven probabilities and the
@@ -23,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from emostudy.errors import InputError
 from emostudy.manifest import load_manifest
 from emostudy.progress import Progress
 from emostudy.vocabulary import EMOTIONS, HUMAN
@@ -32,41 +30,42 @@ __all__ = ["check_stimuli", "summary_rows", "confusion", "write_check_json", "CH
 CHECK_SCHEMA = "emostudy.stimuli-check/1"
 
 
-def _registered(frames: np.ndarray) -> np.ndarray:
-    """The frames' faces in the 512² study frame, tracked through the clip; the frames where
-    the tracker finds no face are left out (all of them resized when none has a face)."""
-    from PIL import Image
+class NoFaceError(InputError):
+    """A human stimulus in which the tracker finds no face."""
 
+
+def _faces(frames: np.ndarray, path: str) -> np.ndarray:
+    """The human-face classifier's inputs of the frames where the tracker finds a face."""
     from emostudy.cache import per_process
-    from stimuli_gen.frontend.registration import STUDY_SIZE, register
     from stimuli_gen.frontend.tracker import FaceTracker, to68
+    from stimuli_gen.render.snapshots import face_input
 
     tracker = per_process("face-tracker", FaceTracker)
     out, face = [], None
     for frame in frames:
         face = tracker.step(frame, face)
         if face is not None:
-            out.append(register(frame, to68(face.points))[0])
+            out.append(face_input(frame, to68(face.points)))
     if not out:
-        out = [np.asarray(Image.fromarray(f).resize((STUDY_SIZE, STUDY_SIZE))) for f in frames]
+        raise NoFaceError(f"{path}: the tracker finds no face in this human stimulus")
     return np.stack(out)
 
 
 def _read(job: tuple) -> list[float]:
     """Worker: one stimulus → its seven probabilities."""
     from emostudy.cache import per_process
-    from stimuli_gen.build.perception import observe, stimulus_frames
+    from stimuli_gen.build.perception import observe, observe_inputs, stimulus_frames
     from stimuli_gen.methods.models import Models
     from stimuli_gen.methods.networks import ExpressionClassifier
 
     path, kind, human, models_dir = job
     models = per_process(("models", models_dir), lambda: Models(models_dir))
-    which = "classifier" if human else "observer"
-    clf = per_process(("classifier", models_dir, which), lambda: ExpressionClassifier(
-        models.folder / models.config["files"][which]))
     frames = stimulus_frames(path, kind)
     if human:
-        frames = _registered(frames)
+        return [float(p) for p in observe_inputs(models.human_classifier,
+                                                 _faces(frames, path))]
+    clf = per_process(("observer", models_dir), lambda: ExpressionClassifier(
+        models.folder / models.config["files"]["observer"]))
     return [float(p) for p in observe(clf, frames)]
 
 

@@ -63,7 +63,7 @@ def read_take(mp4: Path, fps: float = 30.0) -> tuple[Take, np.ndarray]:
 
     Beside ``X.mp4`` it needs ``X.csv`` (Live Link Face) and ``X.landmarks.csv``.
     """
-    from stimuli_gen.render.snapshots import classifier_input
+    from stimuli_gen.render.snapshots import face_inputs
     from stimuli_gen.render.video import read_frames
 
     csv, lm_csv = mp4.with_suffix(".csv"), mp4.with_name(mp4.stem + ".landmarks.csv")
@@ -86,8 +86,8 @@ def read_take(mp4: Path, fps: float = 30.0) -> tuple[Take, np.ndarray]:
         raise RecordingError(f"{lm_csv}:row {bad}: a landmark is NaN or infinite")
     n = min(len(frames), track.n_frames, len(rows))
     landmarks = rows[:n, 1:].reshape(n, 68, 2)
-    take = Take(track.weights[:n], landmarks, lambda idx: classifier_input(frames[idx]),
-                video_fps, mp4.stem)
+    take = Take(track.weights[:n], landmarks,
+                lambda idx: face_inputs(frames, landmarks, idx), video_fps, mp4.stem)
     return take, frames[:n]
 
 
@@ -140,12 +140,13 @@ def tracked_input(path: Path):
     from stimuli_gen.frontend.regressor import ArkitRegressor
     from stimuli_gen.frontend.takes import tracked_take
     from stimuli_gen.frontend.tracker import FaceTracker
-    from stimuli_gen.render.snapshots import classifier_input
+    from stimuli_gen.render.snapshots import face_inputs
 
     kind = INPUT_KINDS.get(path.suffix.lower(), "video")
     if kind == "blendshapes":
         frames, marks, weights = rendered_csv(path)
-        take = Take(weights, marks, lambda idx: classifier_input(frames[idx]), 30.0, path.stem)
+        take = Take(weights, marks, lambda idx: face_inputs(frames, marks, idx), 30.0,
+                    path.stem)
         return take, np.ones(len(weights), dtype=bool)
     tracker = per_process("face-tracker", FaceTracker)
     regressor = per_process("arkit-regressor", ArkitRegressor)

@@ -42,7 +42,8 @@ import numpy as np
 
 from emostudy.vocabulary import EMOTIONS
 
-__all__ = ["observe", "stimulus_frames", "Readings", "PerceivingPolicy", "make_policy", "Traits"]
+__all__ = ["observe", "observe_inputs", "stimulus_frames", "Readings", "PerceivingPolicy",
+           "make_policy", "Traits"]
 
 
 @dataclass(frozen=True)
@@ -65,7 +66,12 @@ def observe(observer, frames: np.ndarray) -> np.ndarray:
     clip starts and ends at rest). The one rule for the bots and ``stimuli metrics``."""
     from stimuli_gen.render.snapshots import classifier_input
 
-    probs, _ = observer(classifier_input(frames))
+    return observe_inputs(observer, classifier_input(frames))
+
+
+def observe_inputs(classifier, inputs: np.ndarray) -> np.ndarray:
+    """:func:`observe`'s rule on a classifier's prepared 64² inputs (K of them)."""
+    probs, _ = classifier(inputs)
     if len(probs) > 1:
         k = max(1, len(probs) // 4)
         probs = probs[np.argsort(probs[:, 0], kind="stable")[:k]]

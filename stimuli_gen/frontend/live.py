@@ -90,13 +90,16 @@ class LivePipeline:
         estimated ARKit weights are ``weights``, by this pipeline's method."""
         face = Frame(weights)
         if self.solver.reads & {"image", "landmarks"}:
-            # Registered to the study frame only for the methods that read the picture.
-            from stimuli_gen.frontend.registration import register
+            # Only for the methods that read the picture: the landmarks registered to the
+            # study frame, the face cropped as the human-face classifier reads faces.
+            from stimuli_gen.frontend.registration import registration
             from stimuli_gen.frontend.tracker import to68
-            from stimuli_gen.render.snapshots import classifier_input
+            from stimuli_gen.render.snapshots import face_input
 
-            img, face.landmarks = register(frame, to68(self.face.points))
-            face.image = classifier_input(img)
+            points = to68(self.face.points)
+            m = registration(points)
+            face.landmarks = points @ m[:, :2].T + m[:, 2]
+            face.image = face_input(frame, points)
         return self.solver.step(face)[self.character.id]
 
     def __call__(self, frame: np.ndarray) -> tuple[np.ndarray, dict[str, float], bool]:

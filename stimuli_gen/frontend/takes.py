@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from emostudy.progress import Progress, track
-from stimuli_gen.frontend.registration import register, registration
+from stimuli_gen.frontend.registration import registration
 from stimuli_gen.frontend.regressor import ArkitRegressor, face_features, neutral_reference
 from stimuli_gen.frontend.tracker import FaceTracker, to68
 
@@ -94,10 +94,11 @@ def tracked_take(frames: np.ndarray, fps: float, name: str = "",
                  tracker: FaceTracker | None = None, regressor: ArkitRegressor | None = None,
                  progress: Progress | None = None, reference: str = "first"):
     """A :class:`stimuli_gen.methods.Take` from video frames of a real face: weights from
-    the regressor, landmarks and classifier inputs registered to the mean frontal face.
+    the regressor, landmarks registered to the mean frontal face, the face inputs of the
+    human-face classifier.
     Returns (take, found per frame)."""
     from stimuli_gen.methods.base import Take
-    from stimuli_gen.render.snapshots import classifier_input
+    from stimuli_gen.render.snapshots import face_inputs
 
     tracked = track_frames(frames, fps, tracker, regressor, progress=progress,
                            reference=reference)
@@ -106,8 +107,8 @@ def tracked_take(frames: np.ndarray, fps: float, name: str = "",
                                                                  strict=True)])
 
     def inputs(idx) -> np.ndarray:
-        # Only the frames asked for (Interpolation's keyframes) are warped.
-        return np.stack([classifier_input(register(frames[i], tracked.landmarks[i])[0])
-                         for i in np.asarray(idx)])
+        # Only the frames asked for (Interpolation's keyframes) are cropped, each framed by
+        # its own landmarks in the video's pixels.
+        return face_inputs(frames, tracked.landmarks, idx)
 
     return Take(tracked.weights, landmarks, inputs, fps, name), tracked.found

@@ -31,13 +31,14 @@ OUTPUT_FPS = 24.0
 class Take:
     """One human recording as the methods read it.
 
-    ``inputs(indices)`` gives the classifier's 64² grey inputs of those source frames (from a
-    decoded video, or rendered); ``landmarks`` are the 68 points per source frame.
+    ``inputs(indices)`` gives the human-face classifier's 64² grey face inputs of those
+    source frames (``snapshots.face_input``: from a decoded video, or rendered);
+    ``landmarks`` are the 68 points per source frame, in the 512² study frame.
     """
 
     weights: np.ndarray                          # T × 52 ARKit weights at ``fps``
     landmarks: np.ndarray                        # T × 68 × 2 pixels (512² frame)
-    inputs: Callable[[np.ndarray], np.ndarray]   # frame indices → K × 64 × 64 uint8
+    inputs: Callable[[np.ndarray], np.ndarray]   # frame indices → K × 64 × 64 uint8 faces
     fps: float
     name: str = ""
 
@@ -56,7 +57,7 @@ class Frame:
 
     weights: np.ndarray                 # 52 ARKit weights
     landmarks: np.ndarray | None = None  # 68 × 2 points in the 512² study frame
-    image: np.ndarray | None = None      # 64 × 64 grey classifier input
+    image: np.ndarray | None = None      # 64 × 64 grey face input (snapshots.face_input)
 
 
 def output_frames(n_source: int, source_fps: float, fps: float = OUTPUT_FPS) -> np.ndarray:

@@ -1,7 +1,8 @@
 """Solution 1, Interpolation (paper section 3).
 
-At keyframes (``keyframe_fps``, the paper 3–4 fps), the classifier's emotion probabilities
-and the nine normalised geometric features of the human frame go through the 3D expression
+At keyframes (``keyframe_fps``, the paper 3–4 fps), the human-face classifier's emotion
+probabilities (``Models.human_classifier``, on the face framed as real faces are) and the
+nine normalised geometric features of the human frame go through the 3D expression
 transfer network to the primary's controllers, and through the multi-character adaptation
 networks to the secondaries'; linear inbetweens fill the output rate (24 fps). A stream
 makes every frame a keyframe.
@@ -33,9 +34,10 @@ class Interpolation(Method):
     def from_settings(cls, models, characters, settings) -> Interpolation:
         return cls(models, characters, fps=settings.fps, keyframe_fps=settings.keyframe_fps)
 
-    def primary_controls(self, grey: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
-        """K keyframes (64² grey inputs, 68 landmarks) → K × M primary controllers."""
-        probs, _ = self.models.classifier(grey)
+    def primary_controls(self, faces: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
+        """K keyframes (64² face inputs, 68 landmarks in the study frame) → K × M primary
+        controllers."""
+        probs, _ = self.models.human_classifier(faces)
         x = np.c_[probs, self.human(landmarks)]
         return self.models.clamp(self.models.primary, self.transfer(x))
 

@@ -58,7 +58,18 @@ class Models:
 
     @cached_property
     def classifier(self) -> ExpressionClassifier:
+        """The character classifier (CED-2D): characters' renders → (probs, embedding)."""
         return ExpressionClassifier(self.folder / self.config["files"]["classifier"])
+
+    @cached_property
+    def human_classifier(self) -> ExpressionClassifier:
+        """The human-face classifier (real faces, fine-tuned on HED): face inputs
+        (``snapshots.face_input``) → (probs, embedding)."""
+        name = self.config["files"].get("human_classifier")
+        if name is None or not (self.folder / name).is_file():
+            raise FileNotFoundError(f"{self.folder}: no human-face classifier "
+                                    "(human_classifier.onnx); run `emostudy train`")
+        return ExpressionClassifier(self.folder / name)
 
     def clamp(self, cid: str, controls: np.ndarray) -> np.ndarray:
         rig = self.rig(cid)

@@ -56,7 +56,8 @@ class ExpressionClassifier:
             x = x[None]
         if x.shape[1:] != (INPUT_SIZE, INPUT_SIZE):
             raise ValueError(f"expected N × {INPUT_SIZE} × {INPUT_SIZE} grey images, got "
-                             f"{x.shape}; use snapshots.classifier_input first")
+                             f"{x.shape}; use snapshots.classifier_input (characters) or "
+                             "face_input (human faces) first")
         probs, emb = [], []
         for s in range(0, len(x), batch):
             out = self.model.run(x[s:s + batch])

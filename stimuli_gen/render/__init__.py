@@ -10,6 +10,8 @@ __getattr__, __dir__, __all__ = attach(__name__, {
     "cards": ["build_cards", "card_frames"],
     "renderer": ["Camera", "Renderer", "look_at", "perspective", "shared_renderer"],
     "sheet": ["character_sheet", "actor_sheet", "stimulus_sheet"],
-    "snapshots": ["INPUT_SIZE", "classifier_input", "human_snapshots", "character_snapshots"],
+    "snapshots": ["INPUT_SIZE", "classifier_input", "face_input", "face_inputs",
+                  "classifier_points",
+                  "human_snapshots", "character_snapshots"],
     "video": ["encode_mp4", "read_frames", "write_png"],
 })

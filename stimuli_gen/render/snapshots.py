@@ -19,7 +19,8 @@ from emostudy.progress import Progress
 from stimuli_gen.characters.landmarks import landmark_vertices
 from stimuli_gen.render.renderer import Camera, shared_renderer
 
-__all__ = ["INPUT_SIZE", "classifier_input", "human_snapshots", "character_snapshots"]
+__all__ = ["INPUT_SIZE", "classifier_input", "face_input", "face_inputs", "classifier_points",
+           "human_snapshots", "character_snapshots"]
 
 INPUT_SIZE = 64
 RENDER_SIZE = 128
@@ -39,6 +40,55 @@ def classifier_input(image: np.ndarray) -> np.ndarray:
     box = (CROP[0] * w, CROP[1] * h, CROP[2] * w, CROP[3] * h)
     return np.asarray(grey.resize((INPUT_SIZE, INPUT_SIZE), Image.BOX, box=box),
                       dtype=np.uint8)
+
+
+# The real-face classifier's framing (FER-2013's: a face detector's box and a margin), in
+# units of the face's scale s (the mean of the eye distance and the eye-to-mouth distance
+# / 1.03, which holds when the head turns or tilts): a square of side 2.9 s whose centre is
+# 0.29 s below the eyes' midpoint, along the face's own axes. Measured on real photos
+# against the Haar boxes (+10 px) that fer's pipeline crops (scripts/convert_fer.py).
+FACE_SIDE, FACE_DROP = 2.9, 0.29
+FACE_NATIVE = 48                   # FER-2013's resolution: crops pass through it
+
+
+def face_input(image: np.ndarray, points68: np.ndarray) -> np.ndarray:
+    """The real-face classifier's 64 × 64 grey input: the face of an H × W × 3 (or grey
+    H × W) uint8 image, framed by its 68 landmarks (in the image's pixels), rotated
+    upright, reduced to 48² and scaled up to 64², as FER-2013's faces were."""
+    img = np.asarray(image)
+    if img.dtype != np.uint8 or img.ndim not in (2, 3):
+        raise ValueError(f"expected an H × W (× 3) uint8 image, got {img.shape} {img.dtype}")
+    grey = Image.fromarray(img).convert("L") if img.ndim == 3 else Image.fromarray(img)
+    pts = np.asarray(points68, dtype=np.float64)
+    left, right = pts[36:42].mean(0), pts[42:48].mean(0)
+    mid = (left + right) / 2
+    iod = max(float(np.linalg.norm(right - left)), 1e-6)
+    scale = (iod + float(np.linalg.norm(pts[48:68].mean(0) - mid)) / 1.03) / 2
+    ex = (right - left) / iod
+    ey = np.array([-ex[1], ex[0]])
+    side = FACE_SIDE * scale
+    corner = mid + FACE_DROP * scale * ey - (ex + ey) * side / 2
+    step = side / FACE_NATIVE
+    # Output pixel (u, v) samples the image at corner + u·step·ex + v·step·ey.
+    small = grey.transform((FACE_NATIVE, FACE_NATIVE), Image.Transform.AFFINE,
+                           data=(ex[0] * step, ey[0] * step, corner[0],
+                                 ex[1] * step, ey[1] * step, corner[1]),
+                           resample=Image.Resampling.BILINEAR)
+    return np.asarray(small.resize((INPUT_SIZE, INPUT_SIZE), Image.Resampling.BILINEAR),
+                      dtype=np.uint8)
+
+
+def face_inputs(frames, landmarks: np.ndarray, idx) -> np.ndarray:
+    """:func:`face_input` of frames ``idx`` (K × 64 × 64): ``frames[i]`` framed by
+    ``landmarks[i]`` (each in the same image's pixels)."""
+    return np.stack([face_input(frames[i], landmarks[i]) for i in np.asarray(idx)])
+
+
+def classifier_points(points512: np.ndarray) -> np.ndarray:
+    """Landmarks of the 512² study frame in the 64² classifier input's pixels (the crop
+    ``classifier_input`` takes), so that :func:`face_input` can frame a training render."""
+    s = INPUT_SIZE / ((CROP[2] - CROP[0]) * 512)
+    return (np.asarray(points512, dtype=np.float64) - np.array([CROP[0], CROP[1]]) * 512) * s
 
 
 def _face(kind: str, key: str):

@@ -12,5 +12,6 @@ __getattr__, __dir__, __all__ = attach(__name__, {
     "databases": ["ExpressionDB", "ced3d", "ced2d", "pose_controllers"],
     "matching": ["js_divergence", "two_step_match", "combined_match"],
     "mlp": ["MLP"],
+    "realface": ["BASE_MODEL", "OnnxNet", "finetune", "export_onnx"],
     "train": ["TrainConfig", "train", "SMALL"],
 })

@@ -5,7 +5,9 @@ Steps (paper sections 3–4; our choices in docs/methods.md):
 1. HED: labelled human expressions of generated identities, rendered small.
 2. CED-3D and CED-2D per character: labelled controller vectors, their renders, landmarks
    and features.
-3. The expression classifier: trained on HED, fine-tuned on CED-2D.
+3. The expression classifier: trained on HED, fine-tuned on CED-2D (it reads the
+   characters); the human-face classifier: the real-face network of
+   ``frontend/models/face_expression.onnx`` fine-tuned on HED (it reads humans).
 4. Human → primary pairs by the two-step filter; the 3D expression transfer network
    (eq. 2, and MSE for comparison).
 5. Primary → secondary pairs by the two-step filter; one adaptation MLP per secondary,
@@ -43,7 +45,12 @@ from stimuli_gen.methods.features import FeatureSpace
 from stimuli_gen.methods.interpolation import Interpolation
 from stimuli_gen.methods.models import Models
 from stimuli_gen.render.renderer import Camera
-from stimuli_gen.render.snapshots import character_snapshots, human_snapshots
+from stimuli_gen.render.snapshots import (
+    character_snapshots,
+    classifier_points,
+    face_input,
+    human_snapshots,
+)
 from stimuli_gen.training.databases import ExpressionDB, ced3d
 from stimuli_gen.training.matching import combined_match, js_divergence, two_step_match
 from stimuli_gen.training.mlp import MLP
@@ -62,6 +69,10 @@ class TrainConfig:
     test_fraction: float = 0.2
     finetune_per_character: int = 1500
     classifier_epochs: tuple[int, int] = (8, 4)
+    human_epochs: int = 8
+    # The L2-SP pull toward the real-face weights: higher keeps more of what they read on
+    # real faces, lower learns our renders better (docs/methods.md has both numbers).
+    human_anchor: float = 0.1
     observer_per_character: int = 2500
     observer_epochs: int = 6
     top_k: int = 30
@@ -84,7 +95,8 @@ class TrainConfig:
 
 # A configuration small enough for the tests (a minute), same code path.
 SMALL = TrainConfig(hed_per_class=40, ced_size=420, finetune_per_character=200,
-                    classifier_epochs=(3, 2), observer_per_character=140, observer_epochs=2,
+                    classifier_epochs=(3, 2), human_epochs=1, observer_per_character=140,
+                    observer_epochs=2,
                     top_k=10, transfer_epochs=5, adapt_epochs=4, blend_epochs=4,
                     hevd_actors=HEVD_ACTORS[:2], hevd_repetitions=1)
 
@@ -180,7 +192,8 @@ def train(out: str | Path, cfg: TrainConfig = TrainConfig(),
     docstring's.
     """
     metrics: dict = {"config": {k: v for k, v in asdict(cfg).items() if k != "workers"}}
-    files = {"classifier": "classifier.onnx", "observer": "observer.onnx",
+    files = {"classifier": "classifier.onnx", "human_classifier": "human_classifier.onnx",
+             "observer": "observer.onnx",
              "transfer": f"transfer_{cfg.transfer_loss}.onnx", "transfer_eq2":
              "transfer_eq2.onnx", "transfer_mse": "transfer_mse.onnx",
              "blendshape": "blendshape.onnx", "blendshape_rollout": "blendshape_rollout.onnx",
@@ -193,7 +206,8 @@ def train(out: str | Path, cfg: TrainConfig = TrainConfig(),
                     "history": cfg.history, "files": files, "features": {}})
         hed, h_img, h_pts, h_test = _human_set(run)                               # 1
         ced, c_img, c_test = _character_sets(run)                                 # 2
-        h_probs, c_probs = _classifier(run, hed, h_img, h_test, ced, c_img, c_test)  # 3
+        c_probs = _classifier(run, hed, h_img, h_test, ced, c_img, c_test)         # 3
+        h_probs = _human_classifier(run, hed, h_img, h_pts, h_test)
         h_z, c_z = _feature_spaces(run, hed, h_pts, ced)
         _transfer(run, hed, h_probs, h_z, h_test, ced[PRIMARY], c_probs, c_z)       # 4
         _adaptation(run, ced, c_probs, c_z, c_test)                               # 5
@@ -239,8 +253,8 @@ def _character_sets(run: _Run):
 
 
 def _classifier(run: _Run, hed, h_img, h_test, ced, c_img, c_test):
-    """3. The expression classifier (HED, then fine-tuned on CED-2D); its probabilities of
-    every human and character image."""
+    """3a. The expression classifier (HED, then fine-tuned on CED-2D); its probabilities of
+    every character image."""
     from stimuli_gen.training.classifier import export_onnx, train_classifier
 
     cfg = run.cfg
@@ -254,7 +268,7 @@ def _classifier(run: _Run, hed, h_img, h_test, ced, c_img, c_test):
     export_onnx(net, run.tmp / run.files["classifier"])
     run.write_config()
     models = Models(run.tmp)
-    h_probs, _ = models.classifier(h_img)
+    h_probs, _ = models.classifier(h_img)        # for its metrics only
     c_probs = {c: models.classifier(c_img[c])[0] for c in ced}
     run.metrics["classifier"] = {
         "losses": hist,
@@ -266,7 +280,35 @@ def _classifier(run: _Run, hed, h_img, h_test, ced, c_img, c_test):
     run.log(f"classifier: human test accuracy "
             f"{run.metrics['classifier']['human_test_accuracy']:.3f}, characters "
             f"{run.metrics['classifier']['character_test_accuracy']}")
-    return h_probs, c_probs
+    return c_probs
+
+
+def _human_classifier(run: _Run, hed, h_img, h_pts, h_test) -> np.ndarray:
+    """3b. The human-face classifier: the real-face network fine-tuned on HED's training
+    identities, framed as real faces; its probabilities of every HED image."""
+    from stimuli_gen.methods.networks import ExpressionClassifier
+    from stimuli_gen.render.snapshots import classifier_points, face_input
+    from stimuli_gen.training.realface import BASE_MODEL, export_onnx, finetune
+
+    cfg = run.cfg
+    faces = np.stack([face_input(img, classifier_points(p)) for img, p in zip(h_img, h_pts,
+                                                                            strict=True)])
+    net, losses = finetune(faces[~h_test], hed.labels[~h_test], seed=cfg.seed,
+                           epochs=cfg.human_epochs, anchor=cfg.human_anchor,
+                           progress=run.progress)
+    export_onnx(net, run.tmp / run.files["human_classifier"])
+    run.write_config()
+    base_probs, _ = ExpressionClassifier(BASE_MODEL)(faces[h_test])
+    h_probs, _ = ExpressionClassifier(run.tmp / run.files["human_classifier"])(faces)
+    run.metrics["human_classifier"] = {
+        "losses": losses, "anchor": cfg.human_anchor,
+        "hed_test_accuracy": float(np.mean(h_probs[h_test].argmax(1) == hed.labels[h_test])),
+        "hed_test_accuracy_before_finetune": float(np.mean(base_probs.argmax(1)
+                                                           == hed.labels[h_test]))}
+    run.log(f"human-face classifier: HED test accuracy "
+            f"{run.metrics['human_classifier']['hed_test_accuracy']:.3f} (before fine-tuning "
+            f"{run.metrics['human_classifier']['hed_test_accuracy_before_finetune']:.3f})")
+    return h_probs
 
 
 def _feature_spaces(run: _Run, hed, h_pts, ced):
@@ -346,6 +388,8 @@ def _blendshape_databases(run: _Run):
     kh = np.concatenate([perf.head[idx] for perf, idx in key_jobs])
     k_img, k_pts = human_snapshots(ids, kw, kh, cfg.workers,
                                    run.progress, "render HEVD keyframes")
+    k_img = np.stack([face_input(img, classifier_points(p)) for img, p in zip(k_img, k_pts,
+                                                                            strict=True)])
     cbd, ccvd, actors = [], [], []
     start = 0
     for perf, idx in key_jobs:

@@ -68,7 +68,7 @@ def test_classifier_onnx_matches_torch(tmp_path):
     np.testing.assert_allclose(probs, t_probs, atol=1e-5)
     np.testing.assert_allclose(emb, t_emb, atol=1e-4, rtol=1e-4)
     np.testing.assert_allclose(probs.sum(1), 1.0, atol=1e-5)
-    with pytest.raises(ValueError, match="classifier_input"):
+    with pytest.raises(ValueError, match="N × 64 × 64"):
         ExpressionClassifier(tmp_path / "c.onnx")(np.zeros((2, 32, 32)))
 
 
@@ -141,14 +141,14 @@ def test_interpolation_keyframes_and_linear_inbetweens():
 
 
 def _take_of(perf, models) -> tuple[Take, np.ndarray]:
-    """A generated take with renders as classifier inputs (each frame its own keyframe)."""
+    """A generated take with its renders' face inputs (each frame its own keyframe)."""
     from stimuli_gen.humans.recordings import render_performance
     from stimuli_gen.render.renderer import Renderer
-    from stimuli_gen.render.snapshots import classifier_input
+    from stimuli_gen.render.snapshots import face_inputs
 
     frames, marks = render_performance(perf, Renderer(256, samples=0))
-    grey = classifier_input(frames)
-    return Take(perf.weights, marks * 2.0, lambda idx: grey[idx], perf.fps), grey
+    faces = face_inputs(frames, marks, np.arange(len(frames)))
+    return Take(perf.weights, marks * 2.0, lambda idx: faces[idx], perf.fps), faces
 
 
 def test_every_method_is_found_by_name_and_streams_what_it_runs():

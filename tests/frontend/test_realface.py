@@ -1,0 +1,127 @@
+"""The human-face classifier: converted from a network trained on real faces, run in
+onnxruntime, fine-tuned on our generated faces; it must still read real people."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import numpy as np
+import pytest
+from realfaces import labelled_photos, video_path
+
+from emostudy.vocabulary import EMOTIONS
+from stimuli_gen.frontend.tracker import FaceTracker, to68
+from stimuli_gen.methods.models import Models
+from stimuli_gen.methods.networks import ExpressionClassifier
+from stimuli_gen.render.snapshots import face_input
+from stimuli_gen.training.realface import BASE_MODEL, OnnxNet, export_onnx, finetune
+
+
+def test_the_converted_file_is_the_one_its_source_notes_name():
+    source = json.loads((BASE_MODEL.parent / "SOURCE.json").read_text())["files"]
+    entry = source["face_expression.onnx"]
+    assert hashlib.sha256(BASE_MODEL.read_bytes()).hexdigest() == entry["onnx_sha256"]
+    assert entry["classes"] == list(EMOTIONS)
+    assert entry["max_abs_error_vs_keras"] <= 1e-5
+    assert "MIT" in (BASE_MODEL.parent / "LICENSE-fer.txt").read_text()
+
+
+def test_the_torch_module_is_the_onnx_graph_and_exports_back_to_it(tmp_path):
+    import torch
+
+    x = np.random.default_rng(0).uniform(0, 255, (6, 64, 64)).astype(np.float32)
+    probs, emb = ExpressionClassifier(BASE_MODEL)(x)
+    assert probs.shape == (6, 7) and emb.shape == (6, 128)
+    np.testing.assert_allclose(probs.sum(1), 1.0, atol=1e-5)
+    net = OnnxNet().eval()
+    with torch.no_grad():
+        p, e, _ = net(torch.from_numpy(x))
+    np.testing.assert_allclose(p.numpy(), probs, atol=1e-5)
+    np.testing.assert_allclose(e.numpy(), emb, atol=1e-4)
+    export_onnx(net, tmp_path / "same.onnx")
+    np.testing.assert_allclose(ExpressionClassifier(tmp_path / "same.onnx")(x)[0], probs,
+                               atol=1e-6)
+
+
+def test_fine_tuning_is_seeded_and_the_anchor_holds_the_weights(tmp_path):
+    rng = np.random.default_rng(1)
+    images = rng.integers(0, 256, (96, 64, 64)).astype(np.uint8)
+    labels = rng.integers(0, 7, 96)
+    a, hist_a = finetune(images, labels, seed=4, epochs=1, anchor=0.3)
+    b, _ = finetune(images, labels, seed=4, epochs=1, anchor=0.3)
+    export_onnx(a, tmp_path / "a.onnx")
+    export_onnx(b, tmp_path / "b.onnx")
+    assert (tmp_path / "a.onnx").read_bytes() == (tmp_path / "b.onnx").read_bytes()
+    loose, _ = finetune(images, labels, seed=4, epochs=1, anchor=0.0)
+    assert float(a.drift().detach()) < float(loose.drift().detach())
+    assert len(hist_a) == 1 and np.isfinite(hist_a[0])
+
+
+@pytest.fixture(scope="module")
+def tracker():
+    return FaceTracker()
+
+
+@pytest.fixture(scope="module")
+def photos(tracker):
+    out = []
+    for name, img, emotion in labelled_photos():
+        face = tracker.find(img)
+        assert face is not None, name
+        out.append((name, face_input(img, to68(face.points)), emotion))
+    return out
+
+
+def test_the_face_crop_is_upright_whatever_the_roll(tracker):
+    """A tilted head is cropped upright: the crop of the portrait rolled by 12 degrees is
+    the crop of the portrait."""
+    from stimuli_gen.frontend.samples import real_face
+    from stimuli_gen.frontend.tracker import warp
+
+    img = real_face()
+    h, w = img.shape[:2]
+    a = np.radians(12)
+    rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    m = np.c_[rot, np.array([w / 2, h / 2]) - rot @ np.array([w / 2, h / 2])]
+    rolled = warp(img, m, max(h, w))[:h, :w]
+    crops = [face_input(i, to68(tracker.find(i).points)) for i in (img, rolled)]
+    diff = np.abs(crops[0].astype(float) - crops[1].astype(float))
+    assert np.median(diff) < 12, np.median(diff)
+
+
+@pytest.mark.parametrize("which", ["converted", "fine-tuned"])
+def test_real_photos_read_as_labelled(photos, which):
+    """The converted network and the committed fine-tuned one read at least 4 of the 5
+    labelled real photos (py-feat's four, Grace Hopper's neutral portrait) as labelled."""
+    clf = ExpressionClassifier(BASE_MODEL) if which == "converted" else \
+        Models().human_classifier
+    probs, _ = clf(np.stack([x for _, x, _ in photos]))
+    read = [EMOTIONS[k] for k in probs.argmax(1)]
+    right = [r == e for r, (_, _, e) in zip(read, photos, strict=True)]
+    assert sum(right) >= 4, list(zip([n for n, _, _ in photos], read, strict=True))
+
+
+@pytest.mark.slow
+def test_a_real_video_reads_sad_then_happy(tracker, tmp_path):
+    """py-feat's video of a woman crying, then laughing: the committed human-face
+    classifier reads most half-second samples of each part as the part's emotion (our own
+    classifier read 0 of them)."""
+    from stimuli_gen.render.video import read_frames
+
+    frames, fps = read_frames(video_path(tmp_path))
+    faces, parts = [], []
+    face = None
+    for i, frame in enumerate(frames):
+        face = tracker.step(frame, face)
+        t = i / fps
+        part = "sadness" if t < 6 else "happiness" if t >= 10 else None
+        if i % round(fps / 2) == 0 and face is not None and part:
+            faces.append(face_input(frame, to68(face.points)))
+            parts.append(part)
+    probs, _ = Models().human_classifier(np.stack(faces))
+    read = np.array([EMOTIONS[k] for k in probs.argmax(1)])
+    parts = np.array(parts)
+    for part in ("sadness", "happiness"):
+        share = float(np.mean(read[parts == part] == part))
+        assert share >= 0.7, (part, share, read[parts == part])
