@@ -139,9 +139,16 @@ def _train_frontend(args: argparse.Namespace) -> int:
 
 
 def cmd_live(args: argparse.Namespace) -> int:
-    from stimuli_gen.frontend.live import LivePipeline, frame_source, run_live
+    from stimuli_gen.frontend.live import BrowserFrames, LivePipeline, frame_source, run_live
 
-    frames, fps = frame_source(args.video, args.camera)
+    if args.browser:
+        # The page's webcam; the frames' rate is the camera's, 24 for the hold-and-fade.
+        frames, fps = BrowserFrames(), 24.0
+        print(f"open http://127.0.0.1:{args.port}/ in a browser on this machine (from "
+              f"another one: ssh -L {args.port}:127.0.0.1:{args.port}, since browsers give "
+              "the camera to https and localhost pages only)")
+    else:
+        frames, fps = frame_source(args.video, args.camera)
     pipeline = LivePipeline(args.character, args.method, size=args.size, fps=fps)
     stats = run_live(frames, fps, pipeline, port=args.port, record=args.record,
                      seconds=args.seconds)
@@ -211,6 +218,9 @@ def _add_live(sub: argparse._SubParsersAction) -> None:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--video", help="a video file, read at its own pace")
     src.add_argument("--camera", type=int, help="camera number N (/dev/videoN)")
+    src.add_argument("--browser", action="store_true",
+                     help="the webcam of the browser that opens the preview page "
+                          "(getUserMedia); runs until Ctrl-C or 10 s without frames")
     p.add_argument("--character", default="nova",
                    help="a character the models drive (default: nova, the primary)")
     p.add_argument("--method", default="blendshape",

@@ -8,7 +8,8 @@ from emostudy.lazy import attach
 
 __getattr__, __dir__, __all__ = attach(__name__, {
     "live": ["LivePipeline", "LiveStats", "frame_source", "serve", "run_live"],
-    "registration": ["STUDY_SIZE", "mean_frontal_face", "registration", "register"],
+    "registration": ["STUDY_SIZE", "mean_frontal_face", "definition_offset", "registration",
+        "register", "study_points"],
     "regressor": ["ArkitRegressor", "face_features", "neutral_reference", "train_regressor",
         "REGRESSOR_FILE", "NEUTRAL_FRAMES"],
     "samples": ["real_face", "real_face_clip"],

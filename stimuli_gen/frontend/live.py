@@ -1,5 +1,9 @@
 """``emostudy live``: a character follows a face from a video file or a camera, in real time.
 
+The camera is a local device (``--camera N``) or the browser's (``--browser``): the page
+captures the webcam with ``getUserMedia`` and posts its frames as JPEG to ``/frame``, one
+at a time (the next when the last was taken), so that any machine with a browser works.
+
 Frames are read as a stream at their own pace (a file is not read faster than it plays;
 when the pipeline falls behind, frames are dropped, and the rate reached is reported). Each
 frame goes: tracker (detect or follow, 468 points) → blendshape regressor (52 weights,
@@ -32,7 +36,7 @@ from PIL import Image, ImageDraw
 
 from stimuli_gen.methods.base import Frame
 
-__all__ = ["LivePipeline", "LiveStats", "frame_source", "serve", "run_live"]
+__all__ = ["LivePipeline", "LiveStats", "BrowserFrames", "frame_source", "serve", "run_live"]
 
 STAGES = ("track", "blendshapes", "solution", "render")
 
@@ -58,6 +62,65 @@ def frame_source(video: str | None = None, camera: int | None = None
     w, h = meta["size"]
     fps = float(meta.get("fps") or 30.0)
     return (np.frombuffer(f, np.uint8).reshape(h, w, 3) for f in reader), fps
+
+
+class FrameError(ValueError):
+    """A posted frame that is not a JPEG picture of a sensible size."""
+
+
+class BrowserFrames:
+    """Frames posted by the page's camera: a mailbox of the newest one (a frame that
+    arrives while the pipeline is busy replaces the waiting one). Iterating yields frames
+    until :meth:`close`, or until none arrived for ``idle_s`` seconds after the first."""
+
+    MAX_BYTES = 4 * 1024 * 1024
+    MAX_SIDE = 2048
+
+    def __init__(self, idle_s: float = 10.0):
+        import secrets
+
+        self.token = secrets.token_urlsafe(24)   # in the page; a frame must carry it
+        self.idle_s = idle_s
+        self.cond = threading.Condition()
+        self.frame: np.ndarray | None = None
+        self.received = 0
+        self.closed = False
+
+    @classmethod
+    def decode(cls, body: bytes) -> np.ndarray:
+        """A posted body as an H × W × 3 picture, or a :class:`FrameError`."""
+        if not body.startswith(b"\xff\xd8"):
+            raise FrameError("the body is not a JPEG picture")
+        try:
+            img = Image.open(io.BytesIO(body))
+            if max(img.size) > cls.MAX_SIDE or min(img.size) < 16:
+                raise FrameError(f"a frame of {img.size[0]}x{img.size[1]} is outside "
+                                 f"16..{cls.MAX_SIDE} pixels a side")
+            return np.asarray(img.convert("RGB"))
+        except FrameError:
+            raise
+        except Exception as exc:            # PIL raises many kinds for a broken file
+            raise FrameError(f"the JPEG cannot be decoded: {exc}") from None
+
+    def put(self, frame: np.ndarray) -> None:
+        with self.cond:
+            self.frame, self.received = frame, self.received + 1
+            self.cond.notify_all()
+
+    def close(self) -> None:
+        with self.cond:
+            self.closed = True
+            self.cond.notify_all()
+
+    def __iter__(self) -> Iterator[np.ndarray]:
+        while True:
+            with self.cond:
+                got = self.cond.wait_for(lambda: self.frame is not None or self.closed,
+                                         self.idle_s if self.received else None)
+                if self.closed or not got:
+                    return
+                frame, self.frame = self.frame, None
+            yield frame
 
 
 class LivePipeline:
@@ -92,13 +155,12 @@ class LivePipeline:
         if self.solver.reads & {"image", "landmarks"}:
             # Only for the methods that read the picture: the landmarks registered to the
             # study frame, the face cropped as the human-face classifier reads faces.
-            from stimuli_gen.frontend.registration import registration
+            from stimuli_gen.frontend.registration import study_points
             from stimuli_gen.frontend.tracker import to68
             from stimuli_gen.render.snapshots import face_input
 
             points = to68(self.face.points)
-            m = registration(points)
-            face.landmarks = points @ m[:, :2].T + m[:, 2]
+            face.landmarks = study_points(points)
             face.image = face_input(frame, points)
         return self.solver.step(face)[self.character.id]
 
@@ -204,18 +266,92 @@ class _Latest:
 
 
 _PAGE = """<!doctype html><html><head><meta charset="utf-8"><title>emostudy live</title>
-<style>body{{background:#111;color:#ddd;font:14px sans-serif;margin:16px}}</style></head>
-<body><h1>emostudy live: {character}, {method}</h1><img src="/stream.mjpg" alt="preview">
+<style>body{{background:#111;color:#ddd;font:14px sans-serif;margin:16px}}
+video{{display:none}}</style></head>
+<body><h1>emostudy live: {character}, {method}</h1>{camera}<img src="/stream.mjpg" alt="preview">
 <p>Numbers: <a href="/stats.json">/stats.json</a></p></body></html>"""
+
+# The browser's camera: frames drawn to a canvas and posted as JPEG, the next one when the
+# server has taken the last (so a slow pipeline is never flooded).
+_CAMERA = """<p id="camera-status">Starting the camera…</p><video id="camera" muted
+playsinline></video><script src="/camera.js" data-token="{token}"></script>"""
+_CAMERA_JS = """(function () {
+  "use strict";
+  var token = document.currentScript.dataset.token;
+  var status = document.getElementById("camera-status");
+  var video = document.getElementById("camera");
+  var canvas = document.createElement("canvas");
+  var sent = 0;
+  function next() {
+    if (video.videoWidth === 0) { setTimeout(next, 50); return; }
+    var scale = Math.min(1, 640 / video.videoWidth);
+    canvas.width = Math.round(video.videoWidth * scale);
+    canvas.height = Math.round(video.videoHeight * scale);
+    canvas.getContext("2d").drawImage(video, 0, 0, canvas.width, canvas.height);
+    canvas.toBlob(function (blob) {
+      fetch("/frame", {method: "POST", body: blob,
+                       headers: {"Content-Type": "image/jpeg", "X-Live-Token": token}})
+        .then(function (r) { sent += 1; status.textContent = "camera: " + sent +
+                             " frames sent" + (r.ok ? "" : " (" + r.status + ")");
+                             if (r.status !== 410) { next(); } })
+        .catch(function () { setTimeout(next, 500); });
+    }, "image/jpeg", 0.85);
+  }
+  navigator.mediaDevices.getUserMedia({video: {width: 640, height: 480}, audio: false})
+    .then(function (stream) { video.srcObject = stream; return video.play(); })
+    .then(next)
+    .catch(function (e) { status.textContent = "no camera: " + e.name; });
+}());
+"""
 
 
 def serve(latest: _Latest, stats: LiveStats, port: int, character: str, method: str,
-          host: str = "127.0.0.1") -> ThreadingHTTPServer:
-    """Start the preview server in a thread; returns it (``shutdown()`` stops it)."""
+          host: str = "127.0.0.1", camera: BrowserFrames | None = None
+          ) -> ThreadingHTTPServer:
+    """Start the preview server in a thread; returns it (``shutdown()`` stops it). With a
+    ``camera``, the page also captures the browser's webcam and posts its frames there."""
 
     class Handler(BaseHTTPRequestHandler):
+        timeout = 5.0                               # a stalled client cannot hold a thread
+
         def log_message(self, *args) -> None:       # quiet: the terminal shows progress
             pass
+
+        def do_POST(self) -> None:
+            """A camera frame: this page's token, a JPEG body of a bounded size."""
+            import hmac
+
+            if self.path != "/frame" or camera is None:
+                self._send(b"not found\n", "text/plain", 404)
+                return
+            if not hmac.compare_digest(self.headers.get("X-Live-Token", ""), camera.token):
+                self._send(b"frames come from this server's page (X-Live-Token)\n",
+                           "text/plain", 403)
+                return
+            length = self.headers.get("Content-Length", "")
+            if not length.isascii() or not length.isdigit():
+                self._send(b"a frame needs a Content-Length\n", "text/plain", 411)
+                return
+            if int(length) > camera.MAX_BYTES:
+                self.close_connection = True
+                self._send(b"a frame is at most 4 MiB\n", "text/plain", 413)
+                return
+            if camera.closed:
+                self._send(b"the session has ended\n", "text/plain", 410)
+                return
+            try:
+                body = self.rfile.read(int(length))
+            except TimeoutError:                    # promised a body, did not send it
+                self.close_connection = True
+                self._send(b"the frame did not arrive in time\n", "text/plain", 408)
+                return
+            try:
+                frame = camera.decode(body)
+            except FrameError as exc:
+                self._send(f"{exc}\n".encode(), "text/plain", 400)
+                return
+            camera.put(frame)
+            self._send(b"ok\n", "text/plain")
 
         def _send(self, body: bytes, kind: str, code: int = 200) -> None:
             self.send_response(code)
@@ -227,8 +363,11 @@ def serve(latest: _Latest, stats: LiveStats, port: int, character: str, method: 
 
         def do_GET(self) -> None:
             if self.path == "/":
-                self._send(_PAGE.format(character=character, method=method).encode(),
-                           "text/html; charset=utf-8")
+                cam = _CAMERA.format(token=camera.token) if camera is not None else ""
+                self._send(_PAGE.format(character=character, method=method,
+                                        camera=cam).encode(), "text/html; charset=utf-8")
+            elif self.path == "/camera.js" and camera is not None:
+                self._send(_CAMERA_JS.encode(), "text/javascript; charset=utf-8")
             elif self.path == "/stats.json":
                 self._send(json.dumps(stats.to_dict()).encode(), "application/json")
             elif self.path == "/frame.jpg":
@@ -273,8 +412,10 @@ def run_live(frames: Iterator[np.ndarray], fps: float, pipeline: LivePipeline,
     from stimuli_gen.frontend.tracker import to68
 
     stats, latest = LiveStats(source_fps=fps), _Latest()
-    server = serve(latest, stats, port, pipeline.character.id, pipeline.method) \
-        if port is not None else None
+    camera = frames if isinstance(frames, BrowserFrames) else None
+    paced = paced and camera is None          # the browser's frames come in real time
+    server = serve(latest, stats, port, pipeline.character.id, pipeline.method,
+                   camera=camera) if port is not None else None
     if server is not None:
         log(f"preview at http://127.0.0.1:{server.server_address[1]}/")
     writer, tmp, failed = None, None, False
@@ -312,6 +453,8 @@ def run_live(frames: Iterator[np.ndarray], fps: float, pipeline: LivePipeline,
     finally:
         stats.done = True
         latest.close()
+        if camera is not None:
+            camera.close()
         if writer is not None:
             writer.close()
             if failed:                                # no half-written recording

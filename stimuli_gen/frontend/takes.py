@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from emostudy.progress import Progress, track
-from stimuli_gen.frontend.registration import registration
+from stimuli_gen.frontend.registration import study_points
 from stimuli_gen.frontend.regressor import ArkitRegressor, face_features, neutral_reference
 from stimuli_gen.frontend.tracker import FaceTracker, to68
 
@@ -102,9 +102,7 @@ def tracked_take(frames: np.ndarray, fps: float, name: str = "",
 
     tracked = track_frames(frames, fps, tracker, regressor, progress=progress,
                            reference=reference)
-    mats = [registration(p) for p in tracked.landmarks]
-    landmarks = np.stack([p @ m[:, :2].T + m[:, 2] for p, m in zip(tracked.landmarks, mats,
-                                                                 strict=True)])
+    landmarks = np.stack([study_points(p) for p in tracked.landmarks])
 
     def inputs(idx) -> np.ndarray:
         # Only the frames asked for (Interpolation's keyframes) are cropped, each framed by

@@ -125,3 +125,17 @@ def test_a_real_video_reads_sad_then_happy(tracker, tmp_path):
     for part in ("sadness", "happiness"):
         share = float(np.mean(read[parts == part] == part))
         assert share >= 0.7, (part, share, read[parts == part])
+
+
+def test_tracked_points_are_measured_as_rendered_ones():
+    """The tracker's points sit elsewhere than our landmark vertices (its nose base on the
+    nostril wings: 5 SD of nose width on a neutral face); study_points moves them, so a
+    tracked face's features are in the trained range."""
+    from stimuli_gen.frontend.registration import _actor_points, study_points
+
+    tracked, rendered = _actor_points()
+    space = Models().space("human")
+    before = np.abs(space(tracked) - space(rendered)).max(axis=0)
+    after = np.abs(space(np.stack([study_points(t) for t in tracked]))
+                   - space(rendered)).max(axis=0)
+    assert before.max() > 3 and after.max() < 1.5, (before.round(2), after.round(2))
