@@ -23,7 +23,7 @@ import torch
 from emostudy.atomic import atomic_write_bytes
 from emostudy.progress import Progress, track
 
-__all__ = ["BASE_MODEL", "OnnxNet", "finetune", "export_onnx"]
+__all__ = ["BASE_MODEL", "OnnxNet", "finetune", "export_onnx", "sharpness_temperature"]
 
 BASE_MODEL = Path(__file__).resolve().parents[1] / "frontend" / "models" / "face_expression.onnx"
 _OPS = {"Unsqueeze", "Mul", "Sub", "Conv", "BatchNormalization", "Relu", "MaxPool", "Add",
@@ -153,13 +153,39 @@ def finetune(images: np.ndarray, labels: np.ndarray, seed: int = 0, epochs: int 
     return net, history
 
 
-def export_onnx(net: OnnxNet, path: str | Path) -> Path:
-    """The network's graph with its trained weights (and batch-norm statistics)."""
+def sharpness_temperature(probs: np.ndarray, target: float) -> float:
+    """The softmax temperature T at which ``probs`` (N × 7), as logits / T, have a mean
+    top probability of ``target`` (bisection; T < 1 sharpens)."""
+    logits = np.log(np.clip(probs, 1e-12, 1.0))
+
+    def confidence(t: float) -> float:
+        z = logits / t
+        z = np.exp(z - z.max(1, keepdims=True))
+        return float((z.max(1) / z.sum(1)).mean())
+
+    lo, hi = 0.02, 5.0
+    for _ in range(60):
+        mid = (lo + hi) / 2
+        lo, hi = (lo, mid) if confidence(mid) < target else (mid, hi)
+    return (lo + hi) / 2
+
+
+def export_onnx(net: OnnxNet, path: str | Path, temperature: float = 1.0) -> Path:
+    """The network's graph with its trained weights (and batch-norm statistics), its
+    logits divided by ``temperature`` before the softmax."""
     import onnx
-    from onnx import numpy_helper
+    from onnx import helper, numpy_helper
 
     model = onnx.ModelProto()
     model.CopyFrom(net.model)
+    if temperature != 1.0:
+        g = model.graph
+        soft = next(n for n in g.node if n.op_type == "Softmax")
+        g.initializer.append(numpy_helper.from_array(
+            np.array(temperature, dtype=np.float32), "temperature"))
+        g.node.insert(list(g.node).index(soft), helper.make_node(
+            "Div", [soft.input[0], "temperature"], ["tempered_logits"]))
+        soft.input[0] = "tempered_logits"
     for init in model.graph.initializer:
         key = init.name.replace(".", "_")
         if key in net.params:

@@ -207,7 +207,7 @@ def train(out: str | Path, cfg: TrainConfig = TrainConfig(),
         hed, h_img, h_pts, h_test = _human_set(run)                               # 1
         ced, c_img, c_test = _character_sets(run)                                 # 2
         c_probs = _classifier(run, hed, h_img, h_test, ced, c_img, c_test)         # 3
-        h_probs = _human_classifier(run, hed, h_img, h_pts, h_test)
+        h_probs = _human_classifier(run, hed, h_img, h_pts, h_test, c_probs, c_test)
         h_z, c_z = _feature_spaces(run, hed, h_pts, ced)
         _transfer(run, hed, h_probs, h_z, h_test, ced[PRIMARY], c_probs, c_z)       # 4
         _adaptation(run, ced, c_probs, c_z, c_test)                               # 5
@@ -283,12 +283,23 @@ def _classifier(run: _Run, hed, h_img, h_test, ced, c_img, c_test):
     return c_probs
 
 
-def _human_classifier(run: _Run, hed, h_img, h_pts, h_test) -> np.ndarray:
+def _human_classifier(run: _Run, hed, h_img, h_pts, h_test, c_probs, c_test) -> np.ndarray:
     """3b. The human-face classifier: the real-face network fine-tuned on HED's training
-    identities, framed as real faces; its probabilities of every HED image."""
+    identities, framed as real faces; its probabilities of every HED image.
+
+    The two-step filter compares its probabilities with the character classifier's by
+    Jensen–Shannon divergence, so both must be as sharp: a softer human reading matches
+    ambiguous, weak character expressions (sadness came out neutral). Its softmax gets the
+    temperature at which its mean top probability on HED's training images equals the
+    character classifier's on CED-2D's."""
     from stimuli_gen.methods.networks import ExpressionClassifier
     from stimuli_gen.render.snapshots import classifier_points, face_input
-    from stimuli_gen.training.realface import BASE_MODEL, export_onnx, finetune
+    from stimuli_gen.training.realface import (
+        BASE_MODEL,
+        export_onnx,
+        finetune,
+        sharpness_temperature,
+    )
 
     cfg = run.cfg
     faces = np.stack([face_input(img, classifier_points(p)) for img, p in zip(h_img, h_pts,
@@ -296,12 +307,19 @@ def _human_classifier(run: _Run, hed, h_img, h_pts, h_test) -> np.ndarray:
     net, losses = finetune(faces[~h_test], hed.labels[~h_test], seed=cfg.seed,
                            epochs=cfg.human_epochs, anchor=cfg.human_anchor,
                            progress=run.progress)
-    export_onnx(net, run.tmp / run.files["human_classifier"])
+    path = run.tmp / run.files["human_classifier"]
+    export_onnx(net, path)
+    target = float(np.mean([c_probs[c][~c_test].max(1).mean() for c in c_probs]))
+    temperature = sharpness_temperature(ExpressionClassifier(path)(faces[~h_test])[0],
+                                        target)
+    export_onnx(net, path, temperature)
     run.write_config()
     base_probs, _ = ExpressionClassifier(BASE_MODEL)(faces[h_test])
-    h_probs, _ = ExpressionClassifier(run.tmp / run.files["human_classifier"])(faces)
+    h_probs, _ = ExpressionClassifier(path)(faces)
     run.metrics["human_classifier"] = {
-        "losses": losses, "anchor": cfg.human_anchor,
+        "losses": losses, "anchor": cfg.human_anchor, "temperature": temperature,
+        "mean_top_probability": float(h_probs[~h_test].max(1).mean()),
+        "character_mean_top_probability": target,
         "hed_test_accuracy": float(np.mean(h_probs[h_test].argmax(1) == hed.labels[h_test])),
         "hed_test_accuracy_before_finetune": float(np.mean(base_probs.argmax(1)
                                                            == hed.labels[h_test]))}

@@ -139,3 +139,17 @@ def test_tracked_points_are_measured_as_rendered_ones():
     after = np.abs(space(np.stack([study_points(t) for t in tracked]))
                    - space(rendered)).max(axis=0)
     assert before.max() > 3 and after.max() < 1.5, (before.round(2), after.round(2))
+
+
+def test_the_temperature_makes_readings_as_sharp_as_the_characters(tmp_path):
+    """The human-face classifier's softmax temperature gives its readings the target mean
+    top probability, and the exported graph applies it (argmax unchanged)."""
+    from stimuli_gen.training.realface import sharpness_temperature
+
+    x = np.random.default_rng(2).uniform(0, 255, (40, 64, 64)).astype(np.float32)
+    probs, _ = ExpressionClassifier(BASE_MODEL)(x)
+    t = sharpness_temperature(probs, 0.95)
+    export_onnx(OnnxNet(), tmp_path / "sharp.onnx", t)
+    sharp, _ = ExpressionClassifier(tmp_path / "sharp.onnx")(x)
+    assert sharp.max(1).mean() == pytest.approx(0.95, abs=2e-3)
+    assert (sharp.argmax(1) == probs.argmax(1)).all() and t < 1
