@@ -8,7 +8,7 @@ from emostudy.lazy import attach
 
 __getattr__, __dir__, __all__ = attach(__name__, {
     "classifier": ["build_network", "train_classifier", "train_observer", "export_onnx",
-        "torch_outputs", "EMBEDDING"],
+        "torch_outputs", "fit", "EMBEDDING"],
     "databases": ["ExpressionDB", "ced3d", "ced2d", "pose_controllers"],
     "matching": ["js_divergence", "two_step_match", "combined_match"],
     "mlp": ["MLP"],

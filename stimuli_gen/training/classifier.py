@@ -26,7 +26,7 @@ from emostudy.vocabulary import EMOTIONS
 from stimuli_gen.render.snapshots import INPUT_SIZE
 
 __all__ = ["build_network", "train_classifier", "train_observer", "export_onnx",
-           "torch_outputs", "EMBEDDING"]
+           "torch_outputs", "fit", "EMBEDDING"]
 
 EMBEDDING = 512
 _MEAN, _SD = 0.5, 0.25          # pixel standardisation (after /255), inside the graph
@@ -53,34 +53,49 @@ def _tensor(images: np.ndarray):
     return ((x - _MEAN) / _SD).unsqueeze(1)
 
 
-def _fit(net, images: np.ndarray, labels: np.ndarray, epochs: int, lr: float, seed: int,
-         progress: Progress | None, desc: str) -> list[float]:
+def fit(net, parameters, logits, x, labels: np.ndarray, epochs: int, lr: float, seed: int,
+        progress: Progress | None, desc: str, penalty=None, flip: bool = False
+        ) -> list[float]:
+    """Adam on cross-entropy (+ ``penalty()``), mini-batches of 64 in a seeded order, each
+    batch shifted by up to 2 px (and mirrored half the time with ``flip``): the one
+    training loop of the expression networks. ``logits(batch)`` is the network's output
+    before the softmax; ``x`` a tensor whose last two axes are the image. Returns the mean
+    loss per epoch."""
     import torch
 
     gen = torch.Generator().manual_seed(seed)
-    x, y = _tensor(images), torch.from_numpy(np.asarray(labels, dtype=np.int64))
-    opt = torch.optim.Adam(net.parameters(), lr=lr)
+    y = torch.from_numpy(np.asarray(labels, dtype=np.int64))
+    opt = torch.optim.Adam(parameters, lr=lr)
     loss_fn = torch.nn.CrossEntropyLoss()
     history = []
-    epochs_iter = range(epochs)
-    for _ in track(epochs_iter, progress, desc, epochs):
+    for _ in track(range(epochs), progress, desc, epochs):
         net.train()
         order = torch.randperm(len(x), generator=gen)
         total = 0.0
         for s in range(0, len(x), 64):
             idx = order[s:s + 64]
             xb = x[idx]
+            if flip and bool(torch.rand(1, generator=gen) < 0.5):   # faces mirror well
+                xb = torch.flip(xb, dims=(-1,))
             # Shifts of up to 2 px: the faces are framed alike, but not to the pixel.
             dx, dy = (int(v) for v in torch.randint(-2, 3, (2,), generator=gen))
-            xb = torch.roll(xb, shifts=(dy, dx), dims=(2, 3))
+            xb = torch.roll(xb, shifts=(dy, dx), dims=(-2, -1))
             opt.zero_grad()
-            loss = loss_fn(net(xb), y[idx])
+            loss = loss_fn(logits(xb), y[idx])
+            if penalty is not None:
+                loss = loss + penalty()
             loss.backward()
             opt.step()
             total += float(loss.detach()) * len(idx)
         history.append(total / len(x))
     net.eval()
     return history
+
+
+def _fit(net, images: np.ndarray, labels: np.ndarray, epochs: int, lr: float, seed: int,
+         progress: Progress | None, desc: str) -> list[float]:
+    return fit(net, net.parameters(), net, _tensor(images), labels, epochs, lr, seed,
+               progress, desc)
 
 
 def train_classifier(human_images: np.ndarray, human_labels: np.ndarray,

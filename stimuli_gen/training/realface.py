@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from emostudy.atomic import atomic_write_bytes
-from emostudy.progress import Progress, track
+from emostudy.progress import Progress
 
 __all__ = ["BASE_MODEL", "OnnxNet", "finetune", "export_onnx", "sharpness_temperature"]
 
@@ -123,33 +123,15 @@ def finetune(images: np.ndarray, labels: np.ndarray, seed: int = 0, epochs: int 
     network and the mean loss per epoch."""
     import torch
 
+    from stimuli_gen.training.classifier import fit
+
     torch.manual_seed(seed)
     torch.use_deterministic_algorithms(True)
     net = OnnxNet(base)
-    gen = torch.Generator().manual_seed(seed)
     x = torch.from_numpy(np.ascontiguousarray(images, dtype=np.float32))
-    y = torch.from_numpy(np.asarray(labels, dtype=np.int64))
-    opt = torch.optim.Adam(net.params.parameters(), lr=lr)
-    loss_fn = torch.nn.CrossEntropyLoss()
-    history = []
-    for _ in track(range(epochs), progress, "human classifier: fine-tune on HED", epochs):
-        net.train()
-        order = torch.randperm(len(x), generator=gen)
-        total = 0.0
-        for s in range(0, len(x), 64):
-            idx = order[s:s + 64]
-            xb = x[idx]
-            if bool(torch.rand(1, generator=gen) < 0.5):     # faces are left-right alike
-                xb = torch.flip(xb, dims=(2,))
-            dx, dy = (int(v) for v in torch.randint(-2, 3, (2,), generator=gen))
-            xb = torch.roll(xb, shifts=(dy, dx), dims=(1, 2))
-            opt.zero_grad()
-            loss = loss_fn(net(xb)[2], y[idx]) + anchor * net.drift()
-            loss.backward()
-            opt.step()
-            total += float(loss.detach()) * len(idx)
-        history.append(total / len(x))
-    net.eval()
+    history = fit(net, net.params.parameters(), lambda xb: net(xb)[2], x, labels, epochs, lr,
+                  seed, progress, "human classifier: fine-tune on HED",
+                  penalty=lambda: anchor * net.drift(), flip=True)
     return net, history
 
 
