@@ -93,9 +93,10 @@ def cmd_check(args: argparse.Namespace) -> int:
 
     result = check_stimuli(args.stimuli, args.models, workers=args.workers,
                            progress=tqdm_progress())
+    if args.json:                 # first: `… | head` must not lose the file
+        write_check_json(result, args.json)
     print(report_text(result))
     if args.json:
-        write_check_json(result, args.json)
         print(f"wrote {args.json}")
     return 0
 

@@ -158,7 +158,8 @@ def tracked_input(path: Path):
                                       reference="mean")
             n = len(frames)
             take = Take(np.repeat(one.weights, n, 0), np.repeat(one.landmarks, n, 0),
-                        lambda idx: one.inputs(np.zeros(len(idx), dtype=int)), fps, path.stem)
+                        lambda idx: one.inputs(np.zeros(len(idx), dtype=int)), fps, path.stem,
+                        tracked=True)
             return take, np.repeat(found, n)
         return tracked_take(frames, fps, path.stem, tracker, regressor)
     except ValueError as exc:

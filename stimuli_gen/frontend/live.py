@@ -151,7 +151,7 @@ class LivePipeline:
     def solve(self, frame: np.ndarray, weights: np.ndarray) -> np.ndarray:
         """The character's controllers for one frame whose face is ``self.face`` and whose
         estimated ARKit weights are ``weights``, by this pipeline's method."""
-        face = Frame(weights)
+        face = Frame(weights, tracked=True)
         if self.solver.reads & {"image", "landmarks"}:
             # Only for the methods that read the picture: the landmarks registered to the
             # study frame, the face cropped as the human-face classifier reads faces.

@@ -109,4 +109,4 @@ def tracked_take(frames: np.ndarray, fps: float, name: str = "",
         # its own landmarks in the video's pixels.
         return face_inputs(frames, tracked.landmarks, idx)
 
-    return Take(tracked.weights, landmarks, inputs, fps, name), tracked.found
+    return Take(tracked.weights, landmarks, inputs, fps, name, tracked=True), tracked.found

@@ -41,6 +41,7 @@ class Take:
     inputs: Callable[[np.ndarray], np.ndarray]   # frame indices → K × 64 × 64 uint8 faces
     fps: float
     name: str = ""
+    tracked: bool = False    # landmarks from the face tracker, not from a render
 
     @property
     def duration(self) -> float:
@@ -58,6 +59,7 @@ class Frame:
     weights: np.ndarray                 # 52 ARKit weights
     landmarks: np.ndarray | None = None  # 68 × 2 points in the 512² study frame
     image: np.ndarray | None = None      # 64 × 64 grey face input (snapshots.face_input)
+    tracked: bool = False                # landmarks from the face tracker
 
 
 def output_frames(n_source: int, source_fps: float, fps: float = OUTPUT_FPS) -> np.ndarray:

@@ -28,7 +28,8 @@ import numpy as np
 
 from stimuli_gen.characters.landmarks import SUBSET_49
 
-__all__ = ["FEATURE_NAMES", "register_affine", "geometric_features", "FeatureSpace"]
+__all__ = ["FEATURE_NAMES", "register_affine", "geometric_features", "FeatureSpace",
+           "TrackedFeatures", "fit_tracked_map"]
 
 FEATURE_NAMES = ("mouth_width", "closed_mouth_height", "nose_width", "right_brow_height",
                  "left_brow_height", "right_lid_height", "left_lid_height",
@@ -113,3 +114,30 @@ class FeatureSpace:
     def from_dict(cls, d: dict) -> FeatureSpace:
         return cls(np.asarray(d["reference"], float), np.asarray(d["centre"], float),
                    np.asarray(d["scale"], float))
+
+
+def fit_tracked_map(tracked: np.ndarray, rendered: np.ndarray, ridge: float = 1e-2
+                    ) -> np.ndarray:
+    """The linear map (10 × 9: nine weights and a bias per feature) that takes the
+    normalised features of the tracker's points (N × 9) to those of the same faces'
+    landmark vertices (N × 9), by ridge regression."""
+    x = np.c_[tracked, np.ones(len(tracked))]
+    penalty = ridge * np.eye(x.shape[1])
+    penalty[-1, -1] = 0.0                     # the bias is not shrunk
+    return np.linalg.solve(x.T @ x + penalty, x.T @ rendered)
+
+
+@dataclass(frozen=True)
+class TrackedFeatures:
+    """The human features of a *tracked* face, as the landmark vertices of our renders
+    would give them. The tracker's points move otherwise than our vertices under an
+    expression (in a smile its lip corners rise a third as far), so a space fitted on
+    renders misreads them; ``map`` (from :func:`fit_tracked_map`, fitted on tracked
+    renders of the human set) corrects that."""
+
+    space: FeatureSpace
+    map: np.ndarray            # 10 × 9
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        z = self.space(points)
+        return z @ self.map[:-1] + self.map[-1]

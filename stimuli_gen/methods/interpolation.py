@@ -29,16 +29,26 @@ class Interpolation(Method):
         self.keyframe_fps = float(keyframe_fps or models.config["keyframe_fps"])
         self.human = models.space("human")
         self.transfer = models.session("transfer")
+        self._tracked = None
 
     @classmethod
     def from_settings(cls, models, characters, settings) -> Interpolation:
         return cls(models, characters, fps=settings.fps, keyframe_fps=settings.keyframe_fps)
 
-    def primary_controls(self, faces: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
-        """K keyframes (64² face inputs, 68 landmarks in the study frame) → K × M primary
-        controllers."""
+    def features(self, landmarks: np.ndarray, tracked: bool) -> np.ndarray:
+        """The human features of K × 68 landmarks (the tracker's, or a render's)."""
+        if not tracked:
+            return self.human(landmarks)
+        if self._tracked is None:
+            self._tracked = self.models.tracked_space()
+        return self._tracked(landmarks)
+
+    def primary_controls(self, faces: np.ndarray, landmarks: np.ndarray,
+                         tracked: bool = False) -> np.ndarray:
+        """K keyframes (64² face inputs, 68 landmarks in the study frame, by the tracker
+        or not) → K × M primary controllers."""
         probs, _ = self.models.human_classifier(faces)
-        x = np.c_[probs, self.human(landmarks)]
+        x = np.c_[probs, self.features(landmarks, tracked)]
         return self.models.clamp(self.models.primary, self.transfer(x))
 
     def keyframes(self, take: Take) -> np.ndarray:
@@ -49,13 +59,15 @@ class Interpolation(Method):
         return np.unique(np.r_[idx, n - 1])
 
     def step(self, frame: Frame) -> dict[str, np.ndarray]:
-        primary = self.primary_controls(frame.image[None], frame.landmarks[None])
+        primary = self.primary_controls(frame.image[None], frame.landmarks[None],
+                                        frame.tracked)
         return {cid: c[0] for cid, c in self.models.adapt(primary, self.characters).items()}
 
     def run(self, take: Take) -> dict[str, np.ndarray]:
         idx = self.keyframes(take)
         key_controls = self.models.adapt(
-            self.primary_controls(take.inputs(idx), take.landmarks[idx]), self.characters)
+            self.primary_controls(take.inputs(idx), take.landmarks[idx], take.tracked),
+            self.characters)
         t_key, t_out = idx / take.fps, output_frames(len(take.weights), take.fps, self.fps)
         return {cid: np.stack([np.interp(t_out, t_key, c[:, j]) for j in range(c.shape[1])],
                               axis=1) for cid, c in key_controls.items()}

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stimuli_gen.methods.features import FeatureSpace
+from stimuli_gen.methods.features import FeatureSpace, TrackedFeatures
 from stimuli_gen.methods.networks import ExpressionClassifier, OnnxModel
 
 __all__ = ["Models", "MODELS_DIR"]
@@ -55,6 +55,14 @@ class Models:
 
     def space(self, who: str) -> FeatureSpace:
         return FeatureSpace.from_dict(self.config["features"][who])
+
+    def tracked_space(self) -> TrackedFeatures:
+        """The human features of tracked faces (real video, photos, the live camera)."""
+        m = self.config["features"].get("human_tracked_map")
+        if m is None:
+            raise FileNotFoundError(f"{self.folder}: the models have no map for tracked "
+                                    "faces' features; run `emostudy train`")
+        return TrackedFeatures(self.space("human"), np.asarray(m, dtype=np.float64))
 
     @cached_property
     def classifier(self) -> ExpressionClassifier:

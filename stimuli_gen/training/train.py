@@ -73,6 +73,7 @@ class TrainConfig:
     # The L2-SP pull toward the real-face weights: higher keeps more of what they read on
     # real faces, lower learns our renders better (docs/methods.md has both numbers).
     human_anchor: float = 0.1
+    tracked_map_samples: int = 1500
     observer_per_character: int = 2500
     observer_epochs: int = 6
     top_k: int = 30
@@ -95,7 +96,8 @@ class TrainConfig:
 
 # A configuration small enough for the tests (a minute), same code path.
 SMALL = TrainConfig(hed_per_class=40, ced_size=420, finetune_per_character=200,
-                    classifier_epochs=(3, 2), human_epochs=1, observer_per_character=140,
+                    classifier_epochs=(3, 2), human_epochs=1, tracked_map_samples=60,
+                    observer_per_character=140,
                     observer_epochs=2,
                     top_k=10, transfer_epochs=5, adapt_epochs=4, blend_epochs=4,
                     hevd_actors=HEVD_ACTORS[:2], hevd_repetitions=1)
@@ -336,8 +338,40 @@ def _feature_spaces(run: _Run, hed, h_pts, ced):
     for c in ced:
         spaces[c] = FeatureSpace.fit(ced[c].landmarks, _neutral_landmarks(c)[None])
     run.config["features"] = {k: v.to_dict() for k, v in spaces.items()}
+    run.config["features"]["human_tracked_map"] = _tracked_map(run, hed, h_pts,
+                                                               spaces["human"]).tolist()
     run.write_config()
     return spaces["human"](h_pts), {c: spaces[c](ced[c].landmarks) for c in ced}
+
+
+def _tracked_map(run: _Run, hed, h_pts, space: FeatureSpace) -> np.ndarray:
+    """The map from tracked faces' features to our renders' (``TrackedFeatures``): HED
+    images rendered again at 384², tracked, and their features compared with their
+    landmark vertices'. Fitted on training identities, measured on the held-out ones."""
+    from stimuli_gen.frontend.registration import study_points
+    from stimuli_gen.frontend.regressor import tracked_set
+    from stimuli_gen.methods.features import fit_tracked_map
+
+    cfg = run.cfg
+    test = np.isin(hed.identity, HED_IDENTITIES[-2:])
+    rows = np.r_[np.flatnonzero(~test)[:cfg.tracked_map_samples],
+                 np.flatnonzero(test)[:cfg.tracked_map_samples // 5]]
+    _, marks = tracked_set(hed.identity[rows], hed.weights[rows], hed.head[rows],
+                           workers=cfg.workers, progress=run.progress,
+                           desc="track human set")
+    ok = ~np.isnan(marks).any(axis=(1, 2))
+    rows, marks = rows[ok], marks[ok]
+    tracked = space(np.stack([study_points(m) for m in marks]))
+    rendered = space(h_pts[rows])
+    held = test[rows]
+    m = fit_tracked_map(tracked[~held], rendered[~held])
+    mapped = tracked @ m[:-1] + m[-1]
+    run.metrics["tracked_features"] = {
+        "images": int(len(rows)), "held_out": int(held.sum()),
+        "rms_error_before_map": float(np.sqrt(np.mean((tracked[held] - rendered[held]) ** 2))),
+        "rms_error_after_map": float(np.sqrt(np.mean((mapped[held] - rendered[held]) ** 2)))}
+    run.log(f"tracked features: {run.metrics['tracked_features']}")
+    return m
 
 
 def _transfer(run: _Run, hed, h_probs, h_z, h_test, p: ExpressionDB, c_probs, c_z) -> None:

@@ -153,3 +153,32 @@ def test_the_temperature_makes_readings_as_sharp_as_the_characters(tmp_path):
     sharp, _ = ExpressionClassifier(tmp_path / "sharp.onnx")(x)
     assert sharp.max(1).mean() == pytest.approx(0.95, abs=2e-3)
     assert (sharp.argmax(1) == probs.argmax(1)).all() and t < 1
+
+
+def test_tracked_features_are_mapped_onto_the_renders():
+    """The stimulus actors (in no training set), smiling and sad, rendered and tracked: the
+    map of the models brings the tracked points' features nearer to the landmark
+    vertices' (in a smile the tracker's lip corners rise a third as far)."""
+    from stimuli_gen.characters.landmarks import landmark_vertices
+    from stimuli_gen.frontend.registration import study_points
+    from stimuli_gen.humans.identities import identity
+    from stimuli_gen.humans.performance import generate
+    from stimuli_gen.render.renderer import Camera, Renderer
+
+    models = Models()
+    space, mapped = models.space("human"), models.tracked_space()
+    r, cam, tracker = Renderer(512, samples=0), Camera(512), FaceTracker()
+    before, after = [], []
+    for aid in ("01", "02", "03", "04"):
+        face = identity(aid)
+        for emotion in ("happiness", "sadness", "surprise"):
+            perf = generate(aid, emotion)
+            targets, joints = face.shapes(perf.weights[len(perf.weights) // 2])
+            pos = face.mesh.pose(targets, joints)
+            points = study_points(to68(tracker.find(
+                r.render(pos, face.mesh.colors, face.mesh.faces)).points))
+            truth = space(cam.project(pos[landmark_vertices(face.mesh)]))
+            before.append(space(points) - truth)
+            after.append(mapped(points) - truth)
+    rms = [float(np.sqrt(np.mean(np.square(e)))) for e in (before, after)]
+    assert rms[1] < 0.75 * rms[0], rms

@@ -27,7 +27,9 @@ def test_every_model_and_its_metrics_are_written(small_models):
     config = json.loads((out / "config.json").read_text())
     for name, file in config["files"].items():
         assert (out / file).is_file(), name
-    assert set(config["features"]) == {"human", "nova", "tess", "bruno", "kip"}
+    assert set(config["features"]) == {"human", "nova", "tess", "bruno", "kip",
+                                       "human_tracked_map"}
+    assert np.asarray(config["features"]["human_tracked_map"]).shape == (10, 9)
     assert json.loads((out / "metrics.json").read_text()) == json.loads(json.dumps(metrics))
     assert set(metrics["adaptation"]) == {"tess", "bruno", "kip"}
     assert set(metrics["transfer"]) == {"eq2", "mse"}
