@@ -174,34 +174,35 @@ def test_stimuli_build_input_on_real_faces(tmp_path):
 
 def test_front_end_and_classifier_recognise_the_actors_emotions(tracker):
     """Renders of the stimulus actors (other poses than training's) through the tracker,
-    registered to the mean frontal face, into the expression classifier; beside the
-    classifier on the unregistered render. Measured: 83 % against 80 % (41 faces)."""
+    framed by its points, into the human-face classifier; beside the same renders framed by
+    their landmark vertices. Measured 2026-12-15: 76 % against 80 % (41 faces)."""
     from stimuli_gen.characters.catalog import ACTOR_IDS
-    from stimuli_gen.frontend.registration import register
+    from stimuli_gen.characters.landmarks import landmark_vertices
     from stimuli_gen.humans.identities import hed_samples, identity
     from stimuli_gen.methods.models import Models
-    from stimuli_gen.render.renderer import Renderer
-    from stimuli_gen.render.snapshots import classifier_input
+    from stimuli_gen.render.renderer import Camera, Renderer
+    from stimuli_gen.render.snapshots import face_input
 
-    r = Renderer(512)
+    r, cam = Renderer(512), Camera(512)
     s = hed_samples(6, ACTOR_IDS, seed=4242)
-    direct, registered, labels = [], [], []
+    tracked, rendered, labels = [], [], []
     for aid, w, head, label in zip(s.identity, s.weights, s.head, s.labels, strict=True):
         a = identity(aid)
         targets, joints = a.shapes(w)
         joints.update(headYaw=head[0], headPitch=head[1], headRoll=head[2])
-        img = r.render(a.mesh.pose(targets, joints), a.mesh.colors, a.mesh.faces)
+        pos = a.mesh.pose(targets, joints)
+        img = r.render(pos, a.mesh.colors, a.mesh.faces)
         face = tracker.find(img)
         if face is None:
             continue
-        direct.append(classifier_input(img))
-        registered.append(classifier_input(register(img, to68(face.points))[0]))
+        tracked.append(face_input(img, to68(face.points)))
+        rendered.append(face_input(img, cam.project(pos[landmark_vertices(a.mesh)])))
         labels.append(label)
     assert len(labels) >= 0.9 * len(s)
-    clf = Models().classifier
+    clf = Models().human_classifier
     acc = {k: float((clf(np.stack(x))[0].argmax(1) == np.array(labels)).mean())
-           for k, x in (("direct", direct), ("registered", registered))}
-    assert acc["registered"] > 0.6 and acc["registered"] > acc["direct"] - 0.15, acc
+           for k, x in (("tracked", tracked), ("rendered", rendered))}
+    assert acc["tracked"] > 0.6 and acc["tracked"] > acc["rendered"] - 0.15, acc
 
 
 def test_build_input_names_a_missing_video(tmp_path):
