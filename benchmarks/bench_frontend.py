@@ -1,8 +1,8 @@
 """The face-tracking front end and ``emostudy live``, per stage and end to end, one process.
 
 Per-stage latency on a real face (Grace Hopper's portrait under a moving camera,
-600 × 512): detection, landmarks (the mesh following the previous frame), blendshapes (the
-regressor), each method's solution for one character, the render; then frames per second
+600 × 512): detection, landmarks (the mesh following the previous frame), blendshapes
+(MediaPipe's blendshape network), each method's solution for one character, the render; then frames per second
 of the whole live pipeline (preview and JPEG included) run as fast as it goes, for each
 method. Beside the paper's numbers (section 6): Blendshape 9 ms per frame, Faceware 24 ms,
 Interpolation 3–4 fps. The target: the Blendshape path keeps up with 24 fps on 2 cores.
@@ -35,17 +35,17 @@ def main() -> None:
           "session; renders on llvmpipe")
     frames = real_face_clip(N_FRAMES)
     pipe = LivePipeline(CHARACTER, "blendshape", size=384)
-    tracker, regressor = pipe.tracker, pipe.regressor
+    tracker, blendshapes = pipe.tracker, pipe.blendshapes
     frame = frames[10]
     (det,) = tracker.detect(frame)
     face = tracker.landmarks(frame, det)
     t_detect = best_of(lambda: tracker.detect(frame), 20, warmup=True)
     t_mesh = best_of(lambda: tracker.step(frame, face), 20, warmup=True)
-    t_weights = best_of(lambda: regressor(face.points), 20, warmup=True)
+    t_weights = best_of(lambda: blendshapes(face.points), 20, warmup=True)
     print(f"detect (BlazeFace, 128² letterbox):  {1000 * t_detect:6.2f} ms")
-    print(f"landmarks (face mesh, 192² crop):     {1000 * t_mesh:6.2f} ms")
-    print(f"blendshapes (regressor, 52 weights):  {1000 * t_weights:6.2f} ms")
-    w = regressor(face.points)
+    print(f"landmarks (face mesh, 256² crop):     {1000 * t_mesh:6.2f} ms")
+    print(f"blendshapes (MediaPipe's, 52 weights): {1000 * t_weights:5.2f} ms")
+    w = blendshapes(face.points)
     for method in ("blendshape", "baseline", "interpolation"):
         p = pipe if method == "blendshape" else LivePipeline(CHARACTER, method, size=384)
         p.face = face

@@ -106,36 +106,23 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     from emostudy.progress import tqdm_progress
     from stimuli_gen.methods.models import MODELS_DIR
-    from stimuli_gen.training.train import SMALL, TrainConfig, train
+    from stimuli_gen.training.train import SMALL, TrainConfig, retrain_blendshape, train
 
-    if args.frontend:
-        return _train_frontend(args)
     cfg = SMALL if args.small else TrainConfig()
     if args.seed is not None:
         from dataclasses import replace
         cfg = replace(cfg, seed=args.seed)
     out = args.out or MODELS_DIR
+    if args.only == "blendshape":
+        metrics = retrain_blendshape(out, cfg, progress=tqdm_progress())
+        print(json.dumps({k: metrics[k] for k in ("databases", "blendshape")}, indent=1))
+        print(f"replaced the blendshape networks in {out}")
+        return 0
     metrics = train(out, cfg, progress=tqdm_progress())
     print(json.dumps({k: metrics[k] for k in ("classifier", "transfer", "adaptation",
                                                "blendshape", "observer")}, indent=1,
                      default=str)[:4000])
     print(f"wrote the models to {out}")
-    return 0
-
-
-def _train_frontend(args: argparse.Namespace) -> int:
-    import json
-
-    from emostudy.progress import tqdm_progress
-    from stimuli_gen.frontend.regressor import train_regressor
-    from stimuli_gen.frontend.tracker import TRACKER_DIR
-
-    out = args.out or TRACKER_DIR
-    kw = {"n_per_class": 30, "n_test": 10, "epochs": 5} if args.small else {}
-    metrics = train_regressor(out, seed=args.seed or 0, progress=tqdm_progress(), **kw)
-    print(json.dumps({k: metrics[k] for k in ("train", "test", "mae", "mae_guessing_the_mean",
-                                               "mae_per_emotion")}, indent=1))
-    print(f"wrote the blendshape regressor to {out}")
     return 0
 
 
@@ -205,9 +192,10 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int)
     p.add_argument("--small", action="store_true",
                    help="tiny databases and few epochs: a smoke run, not usable models")
-    p.add_argument("--frontend", action="store_true",
-                   help="only the face tracker's blendshape regressor "
-                        "(stimuli_gen/frontend/models; ~3 min)")
+    p.add_argument("--only", choices=["blendshape"],
+                   help="only step 6 on the existing models folder: CBD, CCVD (Interpolation "
+                        "as the folder has it) and the blendshape networks (~3 min); run it "
+                        "again whenever Interpolation changes")
     p.set_defaults(func=cmd_train)
 
 

@@ -137,7 +137,7 @@ def rendered_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def tracked_input(path: Path):
     """A ``--input`` recording as a take: a video through the face tracker, a photo tracked
     once and held, a CSV rendered on its actor (docs/frontend.md). Returns (take, found)."""
-    from stimuli_gen.frontend.regressor import ArkitRegressor
+    from stimuli_gen.frontend.blendshapes import FaceBlendshapes
     from stimuli_gen.frontend.takes import tracked_take
     from stimuli_gen.frontend.tracker import FaceTracker
     from stimuli_gen.render.snapshots import face_inputs
@@ -149,18 +149,16 @@ def tracked_input(path: Path):
                     path.stem)
         return take, np.ones(len(weights), dtype=bool)
     tracker = per_process("face-tracker", FaceTracker)
-    regressor = per_process("arkit-regressor", ArkitRegressor)
+    blendshapes = per_process("face-blendshapes", FaceBlendshapes)
     frames, fps = input_frames(path)
     try:
         if kind == "photo":
-            # One picture has no neutral frame of its own: the training faces' mean.
-            one, found = tracked_take(frames[:1], fps, path.stem, tracker, regressor,
-                                      reference="mean")
+            one, found = tracked_take(frames[:1], fps, path.stem, tracker, blendshapes)
             n = len(frames)
             take = Take(np.repeat(one.weights, n, 0), np.repeat(one.landmarks, n, 0),
                         lambda idx: one.inputs(np.zeros(len(idx), dtype=int)), fps, path.stem,
                         tracked=True)
             return take, np.repeat(found, n)
-        return tracked_take(frames, fps, path.stem, tracker, regressor)
+        return tracked_take(frames, fps, path.stem, tracker, blendshapes)
     except ValueError as exc:
         raise RecordingError(f"{path}: {exc}") from None

@@ -100,6 +100,18 @@ def stimulus_metrics(stimuli: str | Path, performances: str | Path, models: str 
             "recognition": recognition, "stimuli": len(entries)}
 
 
+def _stability_rows(bs: dict) -> list[list[str]]:
+    """One row per input (the held-out actor's true weights, a capture-like version, the
+    front end's reading) and variant (CCVD itself, autoregressive, frame by frame)."""
+    rows = []
+    for kind, label in (("clean", "true weights"), ("capture_like", "capture-like"),
+                        ("front_end", "front end's reading")):
+        for variant, jitter in bs[kind]["jitter_mean_abs_second_difference"].items():
+            rms = bs[kind]["rmse_vs_ccvd"].get(variant)
+            rows.append([label, variant, f"{jitter:.5f}", "—" if rms is None else f"{rms:.4f}"])
+    return rows
+
+
 def _table(header: list[str], rows: list[list]) -> str:
     out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
@@ -143,10 +155,8 @@ def write_metrics_markdown(m: dict, path: str | Path, machine: str = "",
              "Blendshape network (held-out actor "
              f"{m['blendshape']['test_actor']}), mean absolute second difference of the "
              "primary's controllers per frame (range units):", "",
-             _table(["variant", "jitter", "RMS error against CCVD"],
-                    [[k, f"{v:.5f}", f"{m['blendshape']['rmse_vs_ccvd'].get(k, float('nan')):.4f}"
-                      if k in m["blendshape"]["rmse_vs_ccvd"] else "—"]
-                     for k, v in m["blendshape"]["jitter_mean_abs_second_difference"].items()]),
+             _table(["input", "variant", "jitter", "RMS error against CCVD"],
+                    _stability_rows(m["blendshape"])),
              "", "Per method over the built clips: mean absolute second difference of the 68 "
              "landmarks (pixels per frame at 512²):", "",
              _table(["method", "landmark jitter (px)"],

@@ -1,5 +1,5 @@
-"""Real faces in: MediaPipe's detector and face mesh (ONNX, ``models/``), the blendshape
-regressor, registration to the study frame, tracked takes, and ``emostudy live``.
+"""Real faces in: MediaPipe's detector, face mesh and blendshape network (ONNX,
+``models/``), registration to the study frame, tracked takes, and ``emostudy live``.
 
 The names below load their module on first use (``emostudy.lazy``).
 """
@@ -10,9 +10,10 @@ __getattr__, __dir__, __all__ = attach(__name__, {
     "live": ["LivePipeline", "LiveStats", "frame_source", "serve", "run_live"],
     "registration": ["STUDY_SIZE", "mean_frontal_face", "definition_offset", "registration",
         "register", "study_points"],
-    "regressor": ["ArkitRegressor", "face_features", "neutral_reference", "train_regressor",
-        "REGRESSOR_FILE", "NEUTRAL_FRAMES"],
+    "blendshapes": ["FaceBlendshapes", "BLENDSHAPES_FILE", "MESH_SUBSET", "NETWORK_NAMES"],
     "samples": ["real_face", "real_face_clip"],
     "takes": ["Tracked", "track_frames", "tracked_take", "kept", "HOLD_S", "FADE_S"],
-    "tracker": ["Detection", "Face", "FaceTracker", "MESH_TO_68", "TRACKER_DIR", "to68", "warp"],
+    "tracked_renders": ["tracked_set"],
+    "tracker": ["Detection", "Face", "FaceTracker", "MESH_POINTS", "MESH_TO_68", "TRACKER_DIR",
+        "to68", "warp"],
 })

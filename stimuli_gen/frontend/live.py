@@ -6,9 +6,8 @@ at a time (the next when the last was taken), so that any machine with a browser
 
 Frames are read as a stream at their own pace (a file is not read faster than it plays;
 when the pipeline falls behind, frames are dropped, and the rate reached is reported). Each
-frame goes: tracker (detect or follow, 468 points) → blendshape regressor (52 weights,
-against the first frames with a face as the person's neutral: start neutral) →
-the chosen method → the character rendered. A side-by-side preview (the input with its
+frame goes: tracker (detect or follow, 478 points) → MediaPipe's blendshape network (52
+weights) → the chosen method → the character rendered. A side-by-side preview (the input with its
 landmarks | the character) with each stage's latency is served as MJPEG at
 ``http://127.0.0.1:PORT/`` (``/stats.json`` gives the numbers); ``record`` saves the
 preview as H.264.
@@ -129,7 +128,7 @@ class LivePipeline:
     def __init__(self, character: str, method: str, size: int = 384,
                  models_dir: str | Path | None = None, fps: float = 24.0):
         from stimuli_gen.characters.assets_io import character as load_character
-        from stimuli_gen.frontend.regressor import ArkitRegressor
+        from stimuli_gen.frontend.blendshapes import FaceBlendshapes
         from stimuli_gen.frontend.tracker import FaceTracker
         from stimuli_gen.methods import MODELS_DIR, Models, make_method
         from stimuli_gen.render.renderer import Renderer
@@ -140,13 +139,12 @@ class LivePipeline:
         self.solver = make_method(method, self.models, [character])
         self.solver.start()
         self.character, self.method = load_character(character), method
-        self.tracker, self.regressor = FaceTracker(), ArkitRegressor()
+        self.tracker, self.blendshapes = FaceTracker(), FaceBlendshapes()
         self.renderer = Renderer(size, samples=0)
         self.face = None
         self.neutral = self.character.rig.vector({})
         self.controls = self.last_seen = self.neutral
         self.fps, self.frames_without_face = fps, 0
-        self.first_seen: list[np.ndarray] = []
 
     def solve(self, frame: np.ndarray, weights: np.ndarray) -> np.ndarray:
         """The character's controllers for one frame whose face is ``self.face`` and whose
@@ -166,7 +164,6 @@ class LivePipeline:
 
     def __call__(self, frame: np.ndarray) -> tuple[np.ndarray, dict[str, float], bool]:
         """(character image, {stage: ms}, a face was found)."""
-        from stimuli_gen.frontend.regressor import NEUTRAL_FRAMES, face_features, neutral_reference
         from stimuli_gen.frontend.takes import kept
 
         ms = {}
@@ -175,12 +172,7 @@ class LivePipeline:
         t1 = time.perf_counter()
         ms["track"] = 1000 * (t1 - t0)
         if self.face is not None:
-            # The first frames with a face are this person's neutral (start neutral).
-            feats = face_features(self.face.points)
-            if len(self.first_seen) < NEUTRAL_FRAMES:
-                self.first_seen.append(feats)
-            w = self.regressor.from_features(feats, neutral_reference(
-                np.stack(self.first_seen)))[0]
+            w = self.blendshapes(self.face.points)
             t2 = time.perf_counter()
             self.controls = self.solve(frame, w)
             t3 = time.perf_counter()

@@ -1,5 +1,5 @@
-"""From real video to a take: the tracker over every frame, the regressor's weights, and
-the dropped-face policy.
+"""From real video to a take: the tracker over every frame, the blendshape network's
+weights, and the dropped-face policy.
 
 :func:`track_frames` runs the tracker over a video with the dropped-face policy: a frame
 without a face holds the last weights for ``hold_s`` seconds, then they fall linearly to
@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from emostudy.progress import Progress, track
+from stimuli_gen.frontend.blendshapes import FaceBlendshapes
 from stimuli_gen.frontend.registration import study_points
-from stimuli_gen.frontend.regressor import ArkitRegressor, face_features, neutral_reference
 from stimuli_gen.frontend.tracker import FaceTracker, to68
 
 __all__ = ["Tracked", "track_frames", "tracked_take", "kept", "HOLD_S", "FADE_S"]
@@ -37,14 +37,11 @@ class Tracked:
 
 
 def track_frames(frames, fps: float, tracker: FaceTracker | None = None,
-                 regressor: ArkitRegressor | None = None, hold_s: float = HOLD_S,
-                 fade_s: float = FADE_S, progress: Progress | None = None,
-                 reference: str = "first") -> Tracked:
-    """Track each frame (an iterable of H × W × 3 uint8) and estimate its weights, against
-    the take's first frames as its neutral (``reference="first"``) or the training faces'
-    mean neutral (``"mean"``, for a single photo)."""
+                 blendshapes: FaceBlendshapes | None = None, hold_s: float = HOLD_S,
+                 fade_s: float = FADE_S, progress: Progress | None = None) -> Tracked:
+    """Track each frame (an iterable of H × W × 3 uint8) and estimate its weights."""
     tracker = tracker or FaceTracker()
-    regressor = regressor or ArkitRegressor()
+    blendshapes = blendshapes or FaceBlendshapes()
     faces = []
     face = None
     for frame in track(frames, progress, "tracking"):
@@ -53,9 +50,7 @@ def track_frames(frames, fps: float, tracker: FaceTracker | None = None,
     found = np.array([f is not None for f in faces])
     if not found.any():
         raise ValueError("no face found in any frame")
-    feats = np.stack([face_features(f.points) for f in faces if f is not None])
-    ref = neutral_reference(feats) if reference == "first" else None
-    est = iter(regressor.from_features(feats, ref))
+    est = iter(blendshapes(np.stack([f.points for f in faces if f is not None])))
     weights = [next(est) if f is not None else None for f in faces]
     marks = [to68(f.points) if f is not None else None for f in faces]
     return Tracked(*_fill_gaps(weights, marks, fps, hold_s, fade_s), found, fps)
@@ -91,17 +86,17 @@ def kept(seconds_without_face: float, hold_s: float = HOLD_S, fade_s: float = FA
 
 
 def tracked_take(frames: np.ndarray, fps: float, name: str = "",
-                 tracker: FaceTracker | None = None, regressor: ArkitRegressor | None = None,
-                 progress: Progress | None = None, reference: str = "first"):
+                 tracker: FaceTracker | None = None,
+                 blendshapes: FaceBlendshapes | None = None,
+                 progress: Progress | None = None):
     """A :class:`stimuli_gen.methods.Take` from video frames of a real face: weights from
-    the regressor, landmarks registered to the mean frontal face, the face inputs of the
+    the blendshape network, landmarks registered to the mean frontal face, the face inputs of the
     human-face classifier.
     Returns (take, found per frame)."""
     from stimuli_gen.methods.base import Take
     from stimuli_gen.render.snapshots import face_inputs
 
-    tracked = track_frames(frames, fps, tracker, regressor, progress=progress,
-                           reference=reference)
+    tracked = track_frames(frames, fps, tracker, blendshapes, progress=progress)
     landmarks = np.stack([study_points(p) for p in tracked.landmarks])
 
     def inputs(idx) -> np.ndarray:

@@ -1,18 +1,19 @@
-"""Real faces in: MediaPipe's face detector and 468-point face mesh, run in onnxruntime.
+"""Real faces in: MediaPipe's face detector and 478-point face mesh, run in onnxruntime.
 
-The two networks come from the ``mediapipe==0.10.21`` wheel (Apache-2.0), converted once to
-ONNX by ``scripts/convert_mediapipe.py`` and committed in ``stimuli_gen/frontend/models/``
+The detector comes from the ``mediapipe==0.10.21`` wheel, the mesh (with irises) from the
+Face Landmarker's ``face_landmarker.task`` (both Apache-2.0), converted once to ONNX by
+``scripts/convert_mediapipe.py`` and committed in ``stimuli_gen/frontend/models/``
 (``SOURCE.json`` gives their hashes and the check against LiteRT). Nothing is downloaded.
 
 - :meth:`FaceTracker.detect`: BlazeFace short range on a 128² letterboxed copy (faces
   within about 2 m of the camera): boxes, six keypoints, scores; weighted non-maximum
   suppression as MediaPipe does.
-- :meth:`FaceTracker.landmarks`: the face mesh on a 192² crop, rotated so that the eyes are
-  level, 1.5 times the box; 468 points (x, y in image pixels, z relative) and a
-  face-presence probability.
+- :meth:`FaceTracker.landmarks`: the face mesh on a 256² crop, rotated so that the eyes are
+  level, 1.5 times the box; 478 points (x, y in image pixels, z relative: the 468 of the
+  face mesh, then 5 per iris) and a face-presence probability.
 - :meth:`FaceTracker.track`: frames of a video; each frame's crop comes from the previous
   frame's points, and the detector runs again only when the face is lost.
-- :func:`to68`: the 468 points as the 68-point convention of
+- :func:`to68`: the mesh's points as the 68-point convention of
   :mod:`stimuli_gen.characters.landmarks`.
 
 >>> tracker = FaceTracker()                       # doctest: +SKIP
@@ -28,9 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["Detection", "Face", "FaceTracker", "MESH_TO_68", "TRACKER_DIR", "to68", "warp"]
+__all__ = ["Detection", "Face", "FaceTracker", "MESH_POINTS", "MESH_TO_68", "TRACKER_DIR", "to68",
+           "warp"]
 
 TRACKER_DIR = Path(__file__).resolve().parent / "models"
+MESH_POINTS, CROP = 478, 256       # the Face Landmarker's mesh: its points and input side
 
 # The 68-point convention (iBUG order, subject's right first) as face-mesh vertices. Each
 # vertex was chosen as the mesh's point on the same facial feature; tests measure the
@@ -52,7 +55,7 @@ assert len(MESH_TO_68) == 68
 
 
 def to68(points: np.ndarray) -> np.ndarray:
-    """(468, ≥2) face-mesh points → (68, 2) in the 68-point order."""
+    """(478 or 468, ≥2) face-mesh points → (68, 2) in the 68-point order."""
     return np.asarray(points)[MESH_TO_68, :2]
 
 
@@ -65,7 +68,7 @@ class Detection:
 
 @dataclass(frozen=True)
 class Face:
-    points: np.ndarray       # 468 × 3: x, y in image pixels; z in the crop's pixel scale
+    points: np.ndarray       # 478 × 3: x, y in image pixels; z in the crop's pixel scale
     presence: float          # the mesh network's face probability
     detected: bool           # True when this frame ran the detector
 
@@ -180,14 +183,14 @@ class FaceTracker:
     def _mesh_at(self, image: np.ndarray, centre: np.ndarray, side: float,
                  angle: float) -> tuple[np.ndarray, float]:
         c, s = np.cos(angle), np.sin(angle)
-        scale = side / 192
-        # crop pixel (u, v) -> image: centre + R · (scale · ((u, v) − 96))
+        scale = side / CROP
+        # crop pixel (u, v) -> image: centre + R · (scale · ((u, v) − CROP / 2))
         rot = np.array([[c, -s], [s, c]]) * scale
-        m = np.c_[rot, centre - rot @ np.array([96.0, 96.0])]
-        crop = warp(image, m, 192) / 255.0
-        pts, presence = self._mesh.run(None, {self._mesh.get_inputs()[0].name:
-                                              crop[None].astype(np.float32)})
-        p = pts.reshape(468, 3)
+        m = np.c_[rot, centre - rot @ np.array([CROP / 2, CROP / 2])]
+        crop = warp(image, m, CROP) / 255.0
+        pts, presence, _ = self._mesh.run(None, {self._mesh.get_inputs()[0].name:
+                                                 crop[None].astype(np.float32)})
+        p = pts.reshape(MESH_POINTS, 3)
         xy = p[:, :2] @ rot.T + m[:, 2]
         return np.c_[xy, p[:, 2] * scale], float(_sigmoid(presence.reshape(-1))[0])
 

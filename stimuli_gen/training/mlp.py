@@ -63,14 +63,22 @@ class MLP:
     def fit(self, x: np.ndarray, y: np.ndarray, epochs: int = 50, batch: int = 10,
             lr: float = 0.01, progress: Progress | None = None,
             y_range: tuple[np.ndarray, np.ndarray] | None = None,
-            x_noise: np.ndarray | None = None) -> list[float]:
+            x_noise: np.ndarray | None = None, resume: int = 0) -> list[float]:
         """Mini-batch SGD on the loss; returns the loss after each epoch.
 
         ``y_range`` (lower, upper) is needed for eq. 2. ``x_noise`` (an SD per input,
         raw units) is added to the inputs of every batch (the blendshape network's history,
         so that it learns to recover from its own errors when run autoregressively).
+        ``resume=k`` (k ≥ 1) goes on training this network on new data with its
+        standardisation unchanged, with the k-th round's own shuffling (the rollout rounds of
+        the blendshape network).
         """
         x, y = np.asarray(x, float), np.asarray(y, float)
+        if resume:
+            if self.x_mean is None or self.loss != "mse":
+                raise ValueError("resume needs a network already trained on the mse loss")
+            return self._sgd(x, (y - self.y_mean) / self.y_sd, epochs, batch, lr, progress,
+                             x_noise, resume)
         self.x_mean, self.x_sd = x.mean(0), _sd(x)
         if self.loss == "eq2":
             if y_range is None:
@@ -84,9 +92,13 @@ class MLP:
             ys = (y - self.y_mean) / self.y_sd
         else:
             raise ValueError(f"unknown loss {self.loss!r} (mse or eq2)")
+        return self._sgd(x, ys, epochs, batch, lr, progress, x_noise)
+
+    def _sgd(self, x, ys, epochs, batch, lr, progress, x_noise, round_: int = 0
+             ) -> list[float]:
         xs = (x - self.x_mean) / self.x_sd
         noise = None if x_noise is None else np.asarray(x_noise, float) / self.x_sd
-        rng = np.random.default_rng(self.seed + 1)
+        rng = np.random.default_rng(self.seed + 1 + 1000 * round_)
         history = []
         for _ in track(range(epochs), progress, "epochs"):
             order = rng.permutation(len(xs))

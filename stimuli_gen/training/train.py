@@ -12,9 +12,10 @@ Steps (paper sections 3–4; our choices in docs/methods.md):
    (eq. 2, and MSE for comparison).
 5. Primary → secondary pairs by the two-step filter; one adaptation MLP per secondary,
    trained in parallel.
-6. HEVD performances of other actors: CBD (their ARKit weights) and CCVD (what solution 1
-   gives for the same frames); the blendshape adaptation network and its frame-by-frame
-   variant.
+6. HEVD performances of other actors: CBD (their ARKit weights, clean and made to look
+   like real captures) and CCVD (what solution 1 gives for the same frames); the blendshape
+   adaptation network (trained on its own rollouts too) and its frame-by-frame variant.
+   ``retrain_blendshape`` runs this step alone on an existing models folder.
 7. An observer classifier for ``stimuli metrics``: another seed, other samples, characters
    only, never used to make stimuli.
 
@@ -25,6 +26,7 @@ which replaces the old one only when all steps succeeded.
 from __future__ import annotations
 
 import json
+import shutil
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -34,6 +36,7 @@ import numpy as np
 from emostudy.atomic import atomic_directory, atomic_write_text
 from emostudy.parallel import run_jobs
 from emostudy.progress import Progress
+from emostudy.seeds import rng_for
 from emostudy.vocabulary import EMOTIONS
 from stimuli_gen.characters.assets_io import character
 from stimuli_gen.characters.landmarks import landmark_vertices
@@ -55,7 +58,7 @@ from stimuli_gen.training.databases import ExpressionDB, ced3d
 from stimuli_gen.training.matching import combined_match, js_divergence, two_step_match
 from stimuli_gen.training.mlp import MLP
 
-__all__ = ["TrainConfig", "train", "SMALL"]
+__all__ = ["TrainConfig", "train", "retrain_blendshape", "SMALL"]
 
 PRIMARY = "nova"
 SECONDARIES = ("tess", "bruno", "kip")
@@ -85,8 +88,13 @@ class TrainConfig:
     adapt_epochs: int = 30
     blend_hidden: tuple[int, int] = (128, 128)
     blend_epochs: int = 30
+    blend_lr: float = 0.005
     history: int = 3
-    history_noise: float = 0.03          # SD of the noise on the fed-back controllers (× range)
+    history_noise: float = 0.01          # SD of the noise on the fed-back controllers (× range)
+    weights_noise: float = 0.5           # SD of the noise on its ARKit inputs (× their SD)
+    capture_copies: int = 3              # capture-like versions of each CBD take
+    rollout_rounds: int = 5              # rounds of training on the network's own rollouts
+    rollout_epochs: int = 14
     keyframe_fps: float = 4.0
     hevd_actors: tuple[str, ...] = HEVD_ACTORS
     hevd_repetitions: int = 2
@@ -100,6 +108,7 @@ SMALL = TrainConfig(hed_per_class=40, ced_size=420, finetune_per_character=200,
                     observer_per_character=140,
                     observer_epochs=2,
                     top_k=10, transfer_epochs=5, adapt_epochs=4, blend_epochs=4,
+                    capture_copies=1, rollout_rounds=1, rollout_epochs=1,
                     hevd_actors=HEVD_ACTORS[:2], hevd_repetitions=1)
 
 
@@ -213,13 +222,10 @@ def train(out: str | Path, cfg: TrainConfig = TrainConfig(),
         h_z, c_z = _feature_spaces(run, hed, h_pts, ced)
         _transfer(run, hed, h_probs, h_z, h_test, ced[PRIMARY], c_probs, c_z)       # 4
         _adaptation(run, ced, c_probs, c_z, c_test)                               # 5
-        cbd, ccvd, actors = _blendshape_databases(run)                            # 6
         metrics["databases"] = {
             "HED": {"images": len(hed), "identities": len(set(hed.identity))},
-            "CED-3D": {c: len(ced[c]) for c in ced},
-            "CBD": {"takes": len(cbd), "frames": int(sum(len(w) for w in cbd))},
-            "CCVD": {"takes": len(ccvd), "frames": int(sum(len(c) for c in ccvd))}}
-        _blendshape_networks(run, cbd, ccvd, actors)
+            "CED-3D": {c: len(ced[c]) for c in ced}}
+        _blendshape_step(run)                                                     # 6
         _observer(run)                                                            # 7
         atomic_write_text(tmp / "config.json", json.dumps(
             {**run.config, "train": metrics["config"]}, indent=1, sort_keys=True) + "\n")
@@ -349,16 +355,17 @@ def _tracked_map(run: _Run, hed, h_pts, space: FeatureSpace) -> np.ndarray:
     images rendered again at 384², tracked, and their features compared with their
     landmark vertices'. Fitted on training identities, measured on the held-out ones."""
     from stimuli_gen.frontend.registration import study_points
-    from stimuli_gen.frontend.regressor import tracked_set
+    from stimuli_gen.frontend.tracked_renders import tracked_set
+    from stimuli_gen.frontend.tracker import to68
     from stimuli_gen.methods.features import fit_tracked_map
 
     cfg = run.cfg
     test = np.isin(hed.identity, HED_IDENTITIES[-2:])
     rows = np.r_[np.flatnonzero(~test)[:cfg.tracked_map_samples],
                  np.flatnonzero(test)[:cfg.tracked_map_samples // 5]]
-    _, marks = tracked_set(hed.identity[rows], hed.weights[rows], hed.head[rows],
-                           workers=cfg.workers, progress=run.progress,
-                           desc="track human set")
+    points = tracked_set(hed.identity[rows], hed.weights[rows], hed.head[rows],
+                         workers=cfg.workers, progress=run.progress, desc="track human set")
+    marks = np.stack([to68(p) for p in points])
     ok = ~np.isnan(marks).any(axis=(1, 2))
     rows, marks = rows[ok], marks[ok]
     tracked = space(np.stack([study_points(m) for m in marks]))
@@ -427,8 +434,9 @@ def _adaptation(run: _Run, ced, c_probs, c_z, c_test) -> None:
 
 
 def _blendshape_databases(run: _Run):
-    """6a. HEVD performances of other actors: CBD (their ARKit weights at the output rate)
-    and CCVD (Interpolation's primary controllers for the same takes)."""
+    """6a. HEVD performances of other actors: CBD (their ARKit weights at the output rate,
+    and what the front end reads from their renders) and CCVD (Interpolation's primary
+    controllers for the same takes)."""
     cfg = run.cfg
     models = Models(run.tmp)          # now with the transfer and adaptation networks
     interp = Interpolation(models, keyframe_fps=cfg.keyframe_fps)
@@ -442,7 +450,7 @@ def _blendshape_databases(run: _Run):
                                    run.progress, "render HEVD keyframes")
     k_img = np.stack([face_input(img, classifier_points(p)) for img, p in zip(k_img, k_pts,
                                                                             strict=True)])
-    cbd, ccvd, actors = [], [], []
+    cbd, ccvd, actors, names = [], [], [], []
     start = 0
     for perf, idx in key_jobs:
         sl = slice(start, start + len(idx))
@@ -454,53 +462,178 @@ def _blendshape_databases(run: _Run):
         ccvd.append(interp.run(take)[PRIMARY])
         cbd.append(BlendshapeTrack(perf.weights, perf.fps).resample(OUTPUT_FPS).weights)
         actors.append(perf.actor)
-    return cbd, ccvd, actors
+        names.append(take.name)
+    return cbd, ccvd, actors, names, _front_end_readings(run, takes, cbd)
 
 
-def _blendshape_networks(run: _Run, cbd, ccvd, actors) -> None:
+def _front_end_readings(run: _Run, takes, cbd: list[np.ndarray]) -> list[np.ndarray]:
+    """What the front end (MediaPipe's mesh and blendshape network) reads from each take
+    rendered at the output rate: the paper's CBD is a tracker's reading of the HEVD
+    videos, not the performers' true weights, and a user's video reaches the network
+    through this reader. A frame where no face is found keeps the last reading."""
+    from stimuli_gen.frontend.blendshapes import FaceBlendshapes
+    from stimuli_gen.frontend.tracked_renders import tracked_set
+
+    heads = []
+    for perf, w in zip(takes, cbd, strict=True):
+        t_in = np.arange(len(perf.head)) / perf.fps
+        t_out = np.arange(len(w)) / OUTPUT_FPS
+        heads.append(np.stack([np.interp(t_out, t_in, perf.head[:, j]) for j in range(3)], 1))
+    ids = np.concatenate([[perf.actor] * len(w) for perf, w in zip(takes, cbd, strict=True)])
+    points = tracked_set(ids, np.vstack(cbd), np.vstack(heads), workers=run.cfg.workers,
+                         progress=run.progress, desc="track HEVD takes")
+    net = FaceBlendshapes()
+    read = np.zeros((len(points), 52))
+    found = ~np.isnan(points).any(axis=(1, 2))
+    read[found] = net(points[found])
+    out, start = [], 0
+    for w in cbd:
+        r, ok = read[start:start + len(w)], found[start:start + len(w)]
+        start += len(w)
+        for i in range(len(r)):          # hold the last reading where no face was found
+            if not ok[i]:
+                r[i] = r[i - 1] if i else 0.0
+        out.append(r)
+    run.metrics["front_end_readings"] = {"frames": int(len(points)),
+                                         "without_a_face": int((~found).sum())}
+    return out
+
+
+def _capture_like(cbd: list[np.ndarray], names: list[str], copies: int, seed: int
+                  ) -> list[list[np.ndarray]]:
+    """For each take, ``copies`` capture-like versions of its clean weights
+    (:func:`stimuli_gen.humans.capture.realistic`, the measured statistics), seeded by the
+    take's name."""
+    from stimuli_gen.humans.capture import load_stats, realistic
+
+    stats = load_stats()
+    return [[realistic(w, OUTPUT_FPS, rng_for("cbd", seed, name, c), stats)
+             for c in range(copies)] for w, name in zip(cbd, names, strict=True)]
+
+
+def _rollout(net: MLP, weights: np.ndarray, history: int, neutral: np.ndarray,
+             lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """The network run on its own outputs, as ``blendshape_rollout.onnx`` runs it, for K
+    takes of one length at once: K × T × 52 weights → K × T × M controllers."""
+    k, t = weights.shape[:2]
+    past = [np.tile(neutral, (k, 1))] * history
+    out = np.empty((k, t, len(neutral)))
+    for i in range(t):
+        y = np.clip(net.predict(np.hstack([weights[:, i], *past])), lower, upper)
+        out[:, i] = y
+        past = [y, *past[:-1]]
+    return out
+
+
+def _blendshape_networks(run: _Run, cbd, ccvd, actors, names, read) -> None:
     """6b. The blendshape adaptation network (with its rollout graph) and the
-    frame-by-frame variant, trained on every HEVD actor but the last, tested on it."""
+    frame-by-frame variant, trained on every HEVD actor but the last, tested on it.
+
+    Both learn from each take's true weights and the front end's reading of its render,
+    each also in ``capture_copies`` capture-like versions (the same CCVD targets: the same
+    performance, another person and device). The
+    autoregressive network is first trained with teacher forcing (noise on the fed-back
+    history), then for ``rollout_rounds`` rounds on its own rollouts: each round runs it on
+    every training take, adds the inputs it really sees ([w_t, its own last outputs]) with
+    CCVD_t as their target, and goes on training (DAgger), so that it learns to come back
+    from its own errors instead of drifting from CCVD.
+    """
     from stimuli_gen.methods.blendshape import Blendshape
 
     cfg, tmp, files = run.cfg, run.tmp, run.files
     rig_p = character(PRIMARY).rig
     test_actor = cfg.hevd_actors[-1]
     neutral = rig_p.vector({})
-    span = rig_p.upper - rig_p.lower
+    lo, hi = rig_p.lower, rig_p.upper
+    versions = _capture_like(cbd, names, cfg.capture_copies, cfg.seed)
+    read_versions = _capture_like(read, [f"{n}-read" for n in names], cfg.capture_copies,
+                                  cfg.seed)
     train_rows = [k for k, a in enumerate(actors) if a != test_actor]
-    x_ar = np.vstack([_history_rows(cbd[k], ccvd[k], neutral, cfg.history)
-                      for k in train_rows])
-    x_fr = np.vstack([cbd[k] for k in train_rows])
-    y_bs = np.vstack([ccvd[k] for k in train_rows])
-    noise = np.r_[np.zeros(52), np.tile(span * cfg.history_noise, cfg.history)]
+    inputs = [w for k in train_rows
+              for w in (cbd[k], *versions[k], read[k], *read_versions[k])]
+    targets = [ccvd[k] for k in train_rows for _ in range(2 * (1 + cfg.capture_copies))]
+    x_ar = np.vstack([_history_rows(w, c, neutral, cfg.history)
+                      for w, c in zip(inputs, targets, strict=True)])
+    x_fr, y_bs = np.vstack(inputs), np.vstack(targets)
+    # Noise on the ARKit inputs is relative to each weight's spread (some barely move).
+    noise = np.r_[x_fr.std(0) * cfg.weights_noise,
+                  np.tile((hi - lo) * cfg.history_noise, cfg.history)]
     jobs = [((x_ar.shape[1], *cfg.blend_hidden, y_bs.shape[1]), cfg.seed, "mse", x_ar, y_bs,
-             cfg.blend_epochs, 10, 0.01, None, noise),
+             cfg.blend_epochs, 10, cfg.blend_lr, None, noise),
             ((52, *cfg.blend_hidden, y_bs.shape[1]), cfg.seed, "mse", x_fr, y_bs,
-             cfg.blend_epochs, 10, 0.01, None, None)]
+             cfg.blend_epochs, 10, cfg.blend_lr, None, None)]
     ar, fr = run.fit(jobs)
+    x_seen, y_seen = [x_ar], [y_bs]
+    w_all = np.stack(inputs)                                 # every take has one length
+    for r in range(1, cfg.rollout_rounds + 1):
+        own = _rollout(ar, w_all, cfg.history, neutral, lo, hi)
+        x_seen.append(np.vstack([_history_rows(w, o, neutral, cfg.history)
+                                 for w, o in zip(w_all, own, strict=True)]))
+        y_seen.append(y_bs)
+        run.log(f"blendshape rollout round {r}: RMS against CCVD "
+                f"{_controls_error(own.reshape(-1, own.shape[2]), y_bs, lo, hi)['rmse']:.4f}")
+        ar.fit(np.vstack(x_seen), np.vstack(y_seen), epochs=cfg.rollout_epochs, lr=cfg.blend_lr,
+               x_noise=noise, resume=r)
     ar.to_onnx(tmp / files["blendshape"], "blendshape")
-    ar.to_onnx_rollout(tmp / files["blendshape_rollout"], cfg.history, rig_p.lower,
-                       rig_p.upper, neutral, "blendshape_rollout")
+    ar.to_onnx_rollout(tmp / files["blendshape_rollout"], cfg.history, lo, hi, neutral,
+                       "blendshape_rollout")
     fr.to_onnx(tmp / files["blendshape_frame"], "blendshape_frame")
     models = Models(tmp)
-    bs_ar, bs_fr = Blendshape(models, history=True), Blendshape(models, history=False)
-    res = {"autoregressive": [], "frame_by_frame": [], "ccvd": []}
-    err = {"autoregressive": [], "frame_by_frame": []}
-    for k in (k for k, a in enumerate(actors) if a == test_actor):
-        roll = bs_ar.primary_controls(cbd[k])
-        frame = bs_fr.primary_controls(cbd[k])
-        res["autoregressive"].append(_jitter(roll, rig_p.lower, rig_p.upper))
-        res["frame_by_frame"].append(_jitter(frame, rig_p.lower, rig_p.upper))
-        res["ccvd"].append(_jitter(ccvd[k], rig_p.lower, rig_p.upper))
-        err["autoregressive"].append(_controls_error(roll, ccvd[k], rig_p.lower,
-                                                     rig_p.upper)["rmse"])
-        err["frame_by_frame"].append(_controls_error(frame, ccvd[k], rig_p.lower,
-                                                     rig_p.upper)["rmse"])
-    run.metrics["blendshape"] = {
-        "test_actor": test_actor,
-        "jitter_mean_abs_second_difference": {k: float(np.mean(v)) for k, v in res.items()},
-        "rmse_vs_ccvd": {k: float(np.mean(v)) for k, v in err.items()}}
-    run.log(f"blendshape: {run.metrics['blendshape']}")
+    variants = {"autoregressive": Blendshape(models, history=True),
+                "frame_by_frame": Blendshape(models, history=False)}
+    test = [k for k, a in enumerate(actors) if a == test_actor]
+    result = {"test_actor": test_actor, "capture_copies": cfg.capture_copies,
+              "rollout_rounds": cfg.rollout_rounds}
+    for kind, takes in (("clean", [(cbd[k], ccvd[k]) for k in test]),
+                        ("capture_like", [(versions[k][0], ccvd[k]) for k in test]),
+                        ("front_end", [(read[k], ccvd[k]) for k in test])):
+        jit = {"ccvd": float(np.mean([_jitter(c, lo, hi) for _, c in takes]))}
+        err = {}
+        for name, method in variants.items():
+            out = [(method.primary_controls(w), c) for w, c in takes]
+            jit[name] = float(np.mean([_jitter(o, lo, hi) for o, _ in out]))
+            err[name] = float(np.mean([_controls_error(o, c, lo, hi)["rmse"] for o, c in out]))
+        result[kind] = {"jitter_mean_abs_second_difference": jit, "rmse_vs_ccvd": err}
+    run.metrics["blendshape"] = result
+    run.log(f"blendshape: {result}")
+
+
+def retrain_blendshape(out: str | Path, cfg: TrainConfig = TrainConfig(),
+                       progress: Progress | None = None,
+                       log: Callable[[str], None] = print) -> dict:
+    """Step 6 alone, on an existing models folder ``out``: CBD and CCVD again (CCVD from the
+    folder's own Interpolation), then the blendshape networks; the folder's other files
+    are kept as they are. Returns the folder's updated metrics."""
+    out = Path(out)
+    for f in ("config.json", "metrics.json"):
+        if not (out / f).is_file():
+            raise FileNotFoundError(f"{out / f}: not a models folder (run emostudy train)")
+    metrics = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
+    config = json.loads((out / "config.json").read_text(encoding="utf-8"))
+    with atomic_directory(out) as tmp:
+        for f in out.iterdir():
+            if f.is_file():
+                shutil.copy2(f, tmp / f.name)
+        run = _Run(tmp, cfg, progress, log, config["files"], metrics, config)
+        _blendshape_step(run)
+        config["train"] = {**config.get("train", {}),
+                           **{k: v for k, v in asdict(cfg).items() if k != "workers"}}
+        metrics["config"] = config["train"]
+        atomic_write_text(tmp / "config.json", json.dumps(config, indent=1, sort_keys=True)
+                          + "\n")
+        atomic_write_text(tmp / "metrics.json", json.dumps(metrics, indent=1, sort_keys=True)
+                          + "\n")
+    return metrics
+
+
+def _blendshape_step(run: _Run) -> None:
+    """6. CBD and CCVD, then the blendshape networks."""
+    cbd, ccvd, actors, names, read = _blendshape_databases(run)
+    run.metrics.setdefault("databases", {}).update({
+        "CBD": {"takes": len(cbd), "frames": int(sum(len(w) for w in cbd)),
+                "versions_per_take": 2 * (1 + run.cfg.capture_copies)},
+        "CCVD": {"takes": len(ccvd), "frames": int(sum(len(c) for c in ccvd))}})
+    _blendshape_networks(run, cbd, ccvd, actors, names, read)
 
 
 def _observer(run: _Run) -> None:

@@ -20,10 +20,10 @@ from PIL import Image
 from emostudy.manifest import load_manifest, missing_for_protocol, needed_stimuli
 from emostudy.protocol import load_protocol
 from stimuli_gen.frontend.registration import mean_frontal_face, register
-from stimuli_gen.frontend.regressor import ArkitRegressor
 from stimuli_gen.frontend.samples import real_face, real_face_clip
 from stimuli_gen.frontend.takes import _fill_gaps, track_frames
 from stimuli_gen.frontend.tracker import FaceTracker, to68
+from stimuli_gen.humans.arkit import ARKIT_52 as ARKIT
 
 pytest.importorskip("moderngl")
 
@@ -55,33 +55,65 @@ def test_a_real_face_is_found_and_its_points_are_in_place(tracker):
         < 0.35 * iod
 
 
-def test_the_regressor_recovers_weights_on_actors_it_never_saw(tracker):
-    """Fresh renders of the four stimulus actors (training used other identities), read
-    against each actor's neutral face."""
-    from stimuli_gen.characters.catalog import ACTOR_IDS
-    from stimuli_gen.frontend.regressor import tracked_set
-    from stimuli_gen.humans.identities import hed_samples
+def _weights(names, row):
+    return {n: float(row[ARKIT.index(n)]) for n in names}
 
-    test = hed_samples(2, ACTOR_IDS, seed=999)
-    feats, _ = tracked_set(test.identity, test.weights, test.head, workers=1)
-    neutral, _ = tracked_set(np.array(ACTOR_IDS), np.zeros((4, 52)), np.zeros((4, 3)),
-                             workers=1)
-    ok = ~np.isnan(feats).any(1)
-    assert ok.mean() > 0.9
-    ref = neutral[[ACTOR_IDS.index(a) for a in test.identity[ok]]]
-    reg = ArkitRegressor()
-    pred = np.stack([reg.from_features(f, r)[0] for f, r in zip(feats[ok], ref, strict=True)])
-    mae = np.abs(pred - test.weights[ok]).mean()
-    guess = np.abs(test.weights[ok].mean(0) - test.weights[ok]).mean()
-    assert mae < 0.6 * guess, (mae, guess)
-    # Each actor's own neutral face reads as neutral.
-    for n in neutral:
-        assert reg.from_features(n, n).max() < 0.3
+
+def test_the_blendshape_network_reads_real_faces():
+    """MediaPipe's network on py-feat's labelled real photos and Grace Hopper's portrait:
+    the smile where the person smiles, the open jaw and raised brows where she is surprised,
+    neither on a neutral face."""
+    from realfaces import labelled_photos
+
+    from stimuli_gen.frontend.blendshapes import FaceBlendshapes
+
+    tracker, net = FaceTracker(), FaceBlendshapes()
+    read = {e: net(tracker.find(img).points) for _, img, e in labelled_photos()}
+    smile = ("mouthSmileLeft", "mouthSmileRight")
+    assert min(_weights(smile, read["happiness"]).values()) > 0.5
+    assert max(_weights(smile, read["neutral"]).values()) < 0.2
+    surprise = _weights(("jawOpen", "browInnerUp"), read["surprise"])
+    assert min(surprise.values()) > 0.3, surprise
+    assert max(_weights(("jawOpen", "browInnerUp"), read["neutral"]).values()) < 0.2
+    assert min(_weights(("browDownLeft", "browDownRight"), read["anger"]).values()) > \
+        max(_weights(("browDownLeft", "browDownRight"), read["happiness"]).values())
+    for w in read.values():
+        assert w.shape == (52,) and w[ARKIT.index("tongueOut")] == 0.0
+
+
+def test_the_blendshape_network_ignores_where_the_face_is_and_its_size(tracker):
+    from stimuli_gen.frontend.blendshapes import FaceBlendshapes
+
+    net = FaceBlendshapes()
+    pts = tracker.find(real_face()).points
+    moved = pts.copy()
+    moved[:, :2] = moved[:, :2] * 0.5 + np.array([40.0, -25.0])
+    np.testing.assert_allclose(net(moved), net(pts), atol=1e-4)
+    both = net(np.stack([pts, moved]))
+    assert both.shape == (2, 52)
+    with pytest.raises(ValueError, match="478"):
+        net(pts[:468])
+
+
+def test_the_blendshape_network_reads_our_actors_smile(tracker):
+    """Renders of two stimulus actors, neutral and with the happiness prototype's smile:
+    the network reads the smile on our faces too (the tracked-features map needs them)."""
+    from stimuli_gen.frontend.blendshapes import FaceBlendshapes
+    from stimuli_gen.frontend.tracked_renders import tracked_set
+
+    smile = np.zeros((2, 52))
+    smile[:, [ARKIT.index("mouthSmileLeft"), ARKIT.index("mouthSmileRight")]] = 0.8
+    ids = np.array(["01", "02", "01", "02"])
+    points = tracked_set(ids, np.r_[np.zeros((2, 52)), smile], np.zeros((4, 3)), workers=1)
+    assert not np.isnan(points).any()
+    w = FaceBlendshapes()(points)
+    s = w[:, [ARKIT.index("mouthSmileLeft"), ARKIT.index("mouthSmileRight")]].mean(1)
+    assert (s[2:] > s[:2] + 0.3).all(), s
 
 
 def test_a_real_face_with_open_eyes_does_not_blink(tracker):
-    """Grace Hopper's eyes are open in every frame of the clip: read against the clip's
-    first frames, no blink; the camera's zoom, pan and roll make no expression."""
+    """Grace Hopper's eyes are open in every frame of the clip: no blink; the camera's
+    zoom, pan and roll make no expression."""
     from stimuli_gen.humans.arkit import ARKIT_52
 
     tracked = track_frames(real_face_clip(20), 30.0, tracker=tracker)

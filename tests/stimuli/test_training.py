@@ -12,7 +12,7 @@ from stimuli_gen.methods.base import Take
 from stimuli_gen.methods.blendshape import Blendshape
 from stimuli_gen.methods.interpolation import Interpolation
 from stimuli_gen.methods.models import Models
-from stimuli_gen.training.train import SMALL, train
+from stimuli_gen.training.train import SMALL, retrain_blendshape, train
 
 pytestmark = pytest.mark.slow     # trains the small models once (about 30 s)
 @pytest.fixture(scope="module")
@@ -37,9 +37,12 @@ def test_every_model_and_its_metrics_are_written(small_models):
     assert table[0]["method"].startswith("two-step") and len(table) == 3 + len(
         SMALL.combined_weights)
     assert metrics["databases"]["CCVD"]["frames"] == metrics["databases"]["CBD"]["frames"] > 0
+    assert metrics["databases"]["CBD"]["versions_per_take"] == 2 * (1 + SMALL.capture_copies)
     bs = metrics["blendshape"]
-    assert set(bs["jitter_mean_abs_second_difference"]) == {"autoregressive", "frame_by_frame",
-                                                           "ccvd"}
+    for kind in ("clean", "capture_like", "front_end"):
+        assert set(bs[kind]["jitter_mean_abs_second_difference"]) == {
+            "autoregressive", "frame_by_frame", "ccvd"}
+        assert set(bs[kind]["rmse_vs_ccvd"]) == {"autoregressive", "frame_by_frame"}
     # Even the smoke run's observer reads characters well above chance (1/7; seeded: 0.35).
     assert metrics["observer"]["test_accuracy"] > 0.2
 
@@ -76,3 +79,23 @@ def test_a_failed_training_leaves_the_old_models(tmp_path, monkeypatch):
         train(out, SMALL, log=lambda _: None)
     assert (out / "config.json").read_text() == "{}"
     assert [p.name for p in tmp_path.iterdir()] == ["models"]
+
+
+def test_the_blendshape_step_alone_replaces_only_its_networks(small_models, tmp_path):
+    """``emostudy train --only blendshape``: the same step on the folder as it is gives the
+    same bytes as the full training, and touches no other file."""
+    import shutil
+
+    out, _ = small_models
+    copy = tmp_path / "models"
+    shutil.copytree(out, copy)
+    before = {f.name: f.read_bytes() for f in copy.iterdir()}
+    metrics = retrain_blendshape(copy, SMALL, log=lambda _: None)
+    after = {f.name: f.read_bytes() for f in copy.iterdir()}
+    assert set(after) == set(before)
+    for name in after:
+        if name not in ("metrics.json", "config.json"):
+            assert after[name] == before[name], name
+    assert metrics["blendshape"] == json.loads(before["metrics.json"])["blendshape"]
+    with pytest.raises(FileNotFoundError, match="not a models folder"):
+        retrain_blendshape(tmp_path / "nothing", SMALL, log=lambda _: None)

@@ -1,0 +1,99 @@
+"""Real-capture statistics (what a person's ARKit track looks like) and the capture-like
+CBD drawn from them (issue 14)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stimuli_gen.humans.arkit import ARKIT_52
+from stimuli_gen.humans.capture import PAIRS, load_stats, measure, realistic
+from stimuli_gen.training.mlp import MLP
+from stimuli_gen.training.train import _rollout
+
+I = {n: k for k, n in enumerate(ARKIT_52)}
+
+
+def _track(t: int, seed: int, rest: float = 0.0, noise: float = 0.0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    w = np.full((t, 52), rest)
+    w[:, I["mouthSmileLeft"]] += 0.5 * (1 - np.cos(np.linspace(0, 2 * np.pi, t))) / 2
+    w[:, I["mouthSmileRight"]] = w[:, I["mouthSmileLeft"]]
+    return np.clip(w + rng.normal(0, noise, w.shape), 0, 1)
+
+
+def test_measure_finds_what_was_put_in():
+    fps = 24.0
+    tracks = {"a": _track(240, 0, rest=0.2, noise=0.02), "b": _track(240, 1, rest=0.2,
+                                                                      noise=0.02)}
+    for w in tracks.values():                 # two blinks in each 10 s track
+        for at in (50, 170):
+            w[at:at + 3, [I["eyeBlinkLeft"], I["eyeBlinkRight"]]] = 0.9
+    s = measure(tracks, fps)
+    assert s.sources == ["a", "b"]
+    assert abs(s.rest_mean[I["browInnerUp"]] - 0.2) < 0.03
+    assert 0.012 < s.noise_sd[I["browInnerUp"]] < 0.03
+    assert s.blinks_per_s == pytest.approx(4 / 20, abs=1e-9)
+    assert s.asymmetry_sd < 0.1                      # the smile is symmetric
+    assert s.speech_jaw_sd == 0.0                    # no track was named as speech
+    with pytest.raises(ValueError, match="bad: need T × 52"):
+        measure({"bad": np.zeros((10, 51))}, fps)
+    with pytest.raises(ValueError, match="no capture tracks"):
+        measure({}, fps)
+
+
+def test_the_committed_statistics_come_from_real_captures():
+    s = load_stats()
+    assert "MySlate_3_Jason_Millers_iPhone.csv" in s.sources
+    assert "WolfgangLanger_Pexels.mp4" in s.sources
+    assert len(s.rest_mean) == len(s.rest_sd) == len(s.noise_sd) == 52
+    # Real faces at rest squint a little (MediaPipe and ARKit alike): not zero.
+    assert s.rest_mean[I["eyeSquintLeft"]] > 0.05
+    assert 0 < s.log_gain_sd < 1 and 0 < s.asymmetry_sd < 1 and s.blinks_per_s > 0
+
+
+def test_capture_like_versions_keep_the_expression_and_are_seeded():
+    s = load_stats()
+    clean = _track(84, 0)
+    a = realistic(clean, 24.0, np.random.default_rng(5), s)
+    b = realistic(clean, 24.0, np.random.default_rng(5), s)
+    c = realistic(clean, 24.0, np.random.default_rng(6), s)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+    assert a.shape == clean.shape and a.min() >= 0 and a.max() <= 1
+    # A resting level shows where the clean track is 0; the smile still rises and falls.
+    assert a[:, I["eyeSquintLeft"]].mean() > 0.02
+    smile = a[:, I["mouthSmileLeft"]]
+    assert smile[40:44].mean() > smile[:4].mean() + 0.2
+    # Each pair gets its own gain per side.
+    draws = np.stack([realistic(clean, 24.0, np.random.default_rng(k), s) for k in range(20)])
+    a_, b_ = PAIRS[[p[0] for p in PAIRS].index(I["mouthSmileLeft"])]
+    assert np.abs(draws[:, 40, a_] - draws[:, 40, b_]).max() > 0.02
+
+
+def test_the_numpy_rollout_is_the_onnx_rollout(tmp_path):
+    """What the training rolls out is what ``blendshape_rollout.onnx`` computes."""
+    from stimuli_gen.methods.networks import OnnxModel
+
+    rng = np.random.default_rng(0)
+    net = MLP((52 + 3 * 4, 16, 4), seed=1)
+    net.fit(rng.random((200, 64)), rng.random((200, 4)), epochs=2)
+    lo, hi, start = np.zeros(4), np.full(4, 0.7), np.full(4, 0.1)
+    net.to_onnx_rollout(tmp_path / "r.onnx", 3, lo, hi, start)
+    w = rng.random((2, 30, 52))
+    ours = _rollout(net, w, 3, start, lo, hi)
+    onnx = OnnxModel(tmp_path / "r.onnx")
+    for k in range(2):
+        np.testing.assert_allclose(ours[k], onnx.run(w[k])["y"], atol=1e-5)
+
+
+def test_resumed_training_keeps_the_scaling_and_needs_a_trained_network():
+    rng = np.random.default_rng(0)
+    x, y = rng.random((100, 3)), rng.random((100, 2))
+    net = MLP((3, 8, 2), seed=0)
+    with pytest.raises(ValueError, match="already trained"):
+        net.fit(x, y, epochs=1, resume=1)
+    net.fit(x, y, epochs=2)
+    mean = net.x_mean.copy()
+    net.fit(x * 10, y, epochs=1, resume=1)
+    np.testing.assert_array_equal(net.x_mean, mean)
