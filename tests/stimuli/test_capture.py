@@ -11,14 +11,14 @@ from stimuli_gen.humans.capture import PAIRS, load_stats, measure, realistic
 from stimuli_gen.training.mlp import MLP
 from stimuli_gen.training.train import _rollout
 
-I = {n: k for k, n in enumerate(ARKIT_52)}
+IDX = {n: k for k, n in enumerate(ARKIT_52)}
 
 
 def _track(t: int, seed: int, rest: float = 0.0, noise: float = 0.0) -> np.ndarray:
     rng = np.random.default_rng(seed)
     w = np.full((t, 52), rest)
-    w[:, I["mouthSmileLeft"]] += 0.5 * (1 - np.cos(np.linspace(0, 2 * np.pi, t))) / 2
-    w[:, I["mouthSmileRight"]] = w[:, I["mouthSmileLeft"]]
+    w[:, IDX["mouthSmileLeft"]] += 0.5 * (1 - np.cos(np.linspace(0, 2 * np.pi, t))) / 2
+    w[:, IDX["mouthSmileRight"]] = w[:, IDX["mouthSmileLeft"]]
     return np.clip(w + rng.normal(0, noise, w.shape), 0, 1)
 
 
@@ -28,11 +28,11 @@ def test_measure_finds_what_was_put_in():
                                                                       noise=0.02)}
     for w in tracks.values():                 # two blinks in each 10 s track
         for at in (50, 170):
-            w[at:at + 3, [I["eyeBlinkLeft"], I["eyeBlinkRight"]]] = 0.9
+            w[at:at + 3, [IDX["eyeBlinkLeft"], IDX["eyeBlinkRight"]]] = 0.9
     s = measure(tracks, fps)
     assert s.sources == ["a", "b"]
-    assert abs(s.rest_mean[I["browInnerUp"]] - 0.2) < 0.03
-    assert 0.012 < s.noise_sd[I["browInnerUp"]] < 0.03
+    assert abs(s.rest_mean[IDX["browInnerUp"]] - 0.2) < 0.03
+    assert 0.012 < s.noise_sd[IDX["browInnerUp"]] < 0.03
     assert s.blinks_per_s == pytest.approx(4 / 20, abs=1e-9)
     assert s.asymmetry_sd < 0.1                      # the smile is symmetric
     assert s.speech_jaw_sd == 0.0                    # no track was named as speech
@@ -48,7 +48,7 @@ def test_the_committed_statistics_come_from_real_captures():
     assert "WolfgangLanger_Pexels.mp4" in s.sources
     assert len(s.rest_mean) == len(s.rest_sd) == len(s.noise_sd) == 52
     # Real faces at rest squint a little (MediaPipe and ARKit alike): not zero.
-    assert s.rest_mean[I["eyeSquintLeft"]] > 0.05
+    assert s.rest_mean[IDX["eyeSquintLeft"]] > 0.05
     assert 0 < s.log_gain_sd < 1 and 0 < s.asymmetry_sd < 1 and s.blinks_per_s > 0
 
 
@@ -62,12 +62,12 @@ def test_capture_like_versions_keep_the_expression_and_are_seeded():
     assert not np.array_equal(a, c)
     assert a.shape == clean.shape and a.min() >= 0 and a.max() <= 1
     # A resting level shows where the clean track is 0; the smile still rises and falls.
-    assert a[:, I["eyeSquintLeft"]].mean() > 0.02
-    smile = a[:, I["mouthSmileLeft"]]
+    assert a[:, IDX["eyeSquintLeft"]].mean() > 0.02
+    smile = a[:, IDX["mouthSmileLeft"]]
     assert smile[40:44].mean() > smile[:4].mean() + 0.2
     # Each pair gets its own gain per side.
     draws = np.stack([realistic(clean, 24.0, np.random.default_rng(k), s) for k in range(20)])
-    a_, b_ = PAIRS[[p[0] for p in PAIRS].index(I["mouthSmileLeft"])]
+    a_, b_ = PAIRS[[p[0] for p in PAIRS].index(IDX["mouthSmileLeft"])]
     assert np.abs(draws[:, 40, a_] - draws[:, 40, b_]).max() > 0.02
 
 
