@@ -3,8 +3,8 @@
 Per-stage latency on a real face (Grace Hopper's portrait under a moving camera,
 600 × 512): detection, landmarks (the mesh following the previous frame), blendshapes
 (MediaPipe's blendshape network), each method's solution for one character, the render;
-then frames per second of the whole live pipeline (preview and JPEG included) run as fast as it goes, for each
-method. Beside the paper's numbers (section 6): Blendshape 9 ms per frame, Faceware 24 ms,
+then frames per second of the whole live pipeline (preview and JPEG included) run as fast
+as it goes, for each method. Beside the paper's numbers (section 6): Blendshape 9 ms per frame, Faceware 24 ms,
 Interpolation 3–4 fps. The target: the Blendshape path keeps up with 24 fps on 2 cores.
 Usage: python benchmarks/bench_frontend.py
 """
