@@ -4,8 +4,9 @@ Per-stage latency on a real face (Grace Hopper's portrait under a moving camera,
 600 × 512): detection, landmarks (the mesh following the previous frame), blendshapes
 (MediaPipe's blendshape network), each method's solution for one character, the render;
 then frames per second of the whole live pipeline (preview and JPEG included) run as fast
-as it goes, for each method. Beside the paper's numbers (section 6): Blendshape 9 ms per frame, Faceware 24 ms,
-Interpolation 3–4 fps. The target: the Blendshape path keeps up with 24 fps on 2 cores.
+as it goes, for each method. Beside the paper's numbers (section 6): Blendshape 9 ms per
+frame, Faceware 24 ms, Interpolation 3–4 fps. The target: the Blendshape path keeps up
+with 24 fps on 2 cores.
 Usage: python benchmarks/bench_frontend.py
 """
 
@@ -32,7 +33,7 @@ N_FRAMES = 96
 def main() -> None:
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"Python {platform.python_version()}; onnxruntime on the CPU, one thread per "
-          "session; renders on llvmpipe")
+          "session (two for the face mesh); renders on llvmpipe")
     frames = real_face_clip(N_FRAMES)
     pipe = LivePipeline(CHARACTER, "blendshape", size=384)
     tracker, blendshapes = pipe.tracker, pipe.blendshapes

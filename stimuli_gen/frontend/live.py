@@ -139,7 +139,9 @@ class LivePipeline:
         self.solver = make_method(method, self.models, [character])
         self.solver.start()
         self.character, self.method = load_character(character), method
-        self.tracker, self.blendshapes = FaceTracker(), FaceBlendshapes()
+        # Two threads for the face mesh: the one stage that needs them to keep up with
+        # 24 fps on 2 cores (22 ms in one thread, 14 ms in two).
+        self.tracker, self.blendshapes = FaceTracker(threads=2), FaceBlendshapes()
         self.renderer = Renderer(size, samples=0)
         self.face = None
         self.neutral = self.character.rig.vector({})
