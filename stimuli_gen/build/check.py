@@ -37,7 +37,7 @@ class NoFaceError(InputError):
 def _faces(frames: np.ndarray, path: str) -> np.ndarray:
     """The human-face classifier's inputs of the frames where the tracker finds a face."""
     from emostudy.cache import per_process
-    from stimuli_gen.frontend.tracker import FaceTracker, to68
+    from stimuli_gen.frontend.tracker import FaceTracker, eye_centres, to68
     from stimuli_gen.render.snapshots import face_input
 
     tracker = per_process("face-tracker", FaceTracker)
@@ -45,7 +45,7 @@ def _faces(frames: np.ndarray, path: str) -> np.ndarray:
     for frame in frames:
         face = tracker.step(frame, face)
         if face is not None:
-            out.append(face_input(frame, to68(face.points)))
+            out.append(face_input(frame, to68(face.points), eye_centres(face.points)))
     if not out:
         raise NoFaceError(f"{path}: the tracker finds no face in this human stimulus")
     return np.stack(out)

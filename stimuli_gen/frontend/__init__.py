@@ -14,6 +14,6 @@ __getattr__, __dir__, __all__ = attach(__name__, {
     "samples": ["real_face", "real_face_clip"],
     "takes": ["Tracked", "track_frames", "tracked_take", "kept", "HOLD_S", "FADE_S"],
     "tracked_renders": ["tracked_set"],
-    "tracker": ["Detection", "Face", "FaceTracker", "MESH_POINTS", "MESH_TO_68", "TRACKER_DIR",
-        "to68", "warp"],
+    "tracker": ["Detection", "Face", "FaceTracker", "IRIS_CENTRES", "MESH_POINTS", "MESH_TO_68",
+        "TRACKER_DIR", "eye_centres", "to68", "warp"],
 })

@@ -156,12 +156,12 @@ class LivePipeline:
             # Only for the methods that read the picture: the landmarks registered to the
             # study frame, the face cropped as the human-face classifier reads faces.
             from stimuli_gen.frontend.registration import study_points
-            from stimuli_gen.frontend.tracker import to68
+            from stimuli_gen.frontend.tracker import eye_centres, to68
             from stimuli_gen.render.snapshots import face_input
 
             points = to68(self.face.points)
             face.landmarks = study_points(points)
-            face.image = face_input(frame, points)
+            face.image = face_input(frame, points, eye_centres(self.face.points))
         return self.solver.step(face)[self.character.id]
 
     def __call__(self, frame: np.ndarray) -> tuple[np.ndarray, dict[str, float], bool]:

@@ -21,7 +21,7 @@ import numpy as np
 from emostudy.progress import Progress, track
 from stimuli_gen.frontend.blendshapes import FaceBlendshapes
 from stimuli_gen.frontend.registration import study_points
-from stimuli_gen.frontend.tracker import FaceTracker, to68
+from stimuli_gen.frontend.tracker import FaceTracker, eye_centres, to68
 
 __all__ = ["Tracked", "track_frames", "tracked_take", "kept", "HOLD_S", "FADE_S"]
 
@@ -34,6 +34,7 @@ class Tracked:
     landmarks: np.ndarray    # T × 68 × 2 (held like the weights where no face was found)
     found: np.ndarray        # T, bool: a face was tracked in this frame
     fps: float
+    eyes: np.ndarray         # T × 2 × 2: the iris centres (tracker.eye_centres), held likewise
 
 
 def track_frames(frames, fps: float, tracker: FaceTracker | None = None,
@@ -52,8 +53,11 @@ def track_frames(frames, fps: float, tracker: FaceTracker | None = None,
         raise ValueError("no face found in any frame")
     est = iter(blendshapes(np.stack([f.points for f in faces if f is not None])))
     weights = [next(est) if f is not None else None for f in faces]
-    marks = [to68(f.points) if f is not None else None for f in faces]
-    return Tracked(*_fill_gaps(weights, marks, fps, hold_s, fade_s), found, fps)
+    # The 68 points and the two iris centres are held together where a face is lost.
+    marks = [np.vstack([to68(f.points), eye_centres(f.points)]) if f is not None else None
+             for f in faces]
+    w, m = _fill_gaps(weights, marks, fps, hold_s, fade_s)
+    return Tracked(w, m[:, :68], found, fps, m[:, 68:])
 
 
 def _fill_gaps(weights: list, marks: list, fps: float, hold_s: float, fade_s: float):
@@ -102,6 +106,6 @@ def tracked_take(frames: np.ndarray, fps: float, name: str = "",
     def inputs(idx) -> np.ndarray:
         # Only the frames asked for (Interpolation's keyframes) are cropped, each framed by
         # its own landmarks in the video's pixels.
-        return face_inputs(frames, tracked.landmarks, idx)
+        return face_inputs(frames, tracked.landmarks, idx, tracked.eyes)
 
     return Take(tracked.weights, landmarks, inputs, fps, name, tracked=True), tracked.found

@@ -29,8 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["Detection", "Face", "FaceTracker", "MESH_POINTS", "MESH_TO_68", "TRACKER_DIR", "to68",
-           "warp"]
+__all__ = ["Detection", "Face", "FaceTracker", "IRIS_CENTRES", "MESH_POINTS", "MESH_TO_68",
+           "TRACKER_DIR", "eye_centres", "to68", "warp"]
 
 TRACKER_DIR = Path(__file__).resolve().parent / "models"
 MESH_POINTS, CROP = 478, 256       # the Face Landmarker's mesh: its points and input side
@@ -52,6 +52,18 @@ MESH_TO_68 = np.array([
     317, 14, 87,                                 # lower inner lip, left -> right
 ])
 assert len(MESH_TO_68) == 68
+
+
+IRIS_CENTRES = (468, 473)          # the subject's right, then left iris centre
+
+
+def eye_centres(points: np.ndarray) -> np.ndarray:
+    """(478, ≥2) mesh points → (2, 2): the iris centres, the subject's right eye first.
+    They frame a face for the human-face classifier: the mesh's eye contours sit a little
+    inside the eye (3.5 % of the eye distance narrower than the 468-point mesh's), and the
+    classifier, trained on crops framed by true eye centres, reads a real video's faces
+    framed by the contours worse (sadness 8 of 12 samples against 9 with the irises)."""
+    return np.asarray(points)[list(IRIS_CENTRES), :2]
 
 
 def to68(points: np.ndarray) -> np.ndarray:

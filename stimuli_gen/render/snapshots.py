@@ -51,16 +51,22 @@ FACE_SIDE, FACE_DROP = 2.9, 0.29
 FACE_NATIVE = 48                   # FER-2013's resolution: crops pass through it
 
 
-def face_input(image: np.ndarray, points68: np.ndarray) -> np.ndarray:
+def face_input(image: np.ndarray, points68: np.ndarray, eyes: np.ndarray | None = None
+               ) -> np.ndarray:
     """The real-face classifier's 64 × 64 grey input: the face of an H × W × 3 (or grey
     H × W) uint8 image, framed by its 68 landmarks (in the image's pixels), rotated
-    upright, reduced to 48² and scaled up to 64², as FER-2013's faces were."""
+    upright, reduced to 48² and scaled up to 64², as FER-2013's faces were.
+
+    ``eyes`` (2 × 2: the subject's right, then left) are the eye centres when they are
+    measured better than by the mean of each eye's contour: the tracker's iris centres
+    (:func:`stimuli_gen.frontend.tracker.eye_centres`)."""
     img = np.asarray(image)
     if img.dtype != np.uint8 or img.ndim not in (2, 3):
         raise ValueError(f"expected an H × W (× 3) uint8 image, got {img.shape} {img.dtype}")
     grey = Image.fromarray(img).convert("L") if img.ndim == 3 else Image.fromarray(img)
     pts = np.asarray(points68, dtype=np.float64)
-    left, right = pts[36:42].mean(0), pts[42:48].mean(0)
+    left, right = (pts[36:42].mean(0), pts[42:48].mean(0)) if eyes is None else \
+        np.asarray(eyes, dtype=np.float64)
     mid = (left + right) / 2
     iod = max(float(np.linalg.norm(right - left)), 1e-6)
     scale = (iod + float(np.linalg.norm(pts[48:68].mean(0) - mid)) / 1.03) / 2
@@ -78,10 +84,12 @@ def face_input(image: np.ndarray, points68: np.ndarray) -> np.ndarray:
                       dtype=np.uint8)
 
 
-def face_inputs(frames, landmarks: np.ndarray, idx) -> np.ndarray:
+def face_inputs(frames, landmarks: np.ndarray, idx, eyes: np.ndarray | None = None
+                ) -> np.ndarray:
     """:func:`face_input` of frames ``idx`` (K × 64 × 64): ``frames[i]`` framed by
-    ``landmarks[i]`` (each in the same image's pixels)."""
-    return np.stack([face_input(frames[i], landmarks[i]) for i in np.asarray(idx)])
+    ``landmarks[i]`` (and ``eyes[i]``, when given; each in the same image's pixels)."""
+    return np.stack([face_input(frames[i], landmarks[i], None if eyes is None else eyes[i])
+                     for i in np.asarray(idx)])
 
 
 def classifier_points(points512: np.ndarray) -> np.ndarray:

@@ -146,6 +146,11 @@ def test_a_real_face_video_is_followed_and_gaps_are_recorded(tracker):
     # The two lost frames (within the 0.5 s hold) keep the last face seen, then it is back.
     np.testing.assert_array_equal(tracked.weights[5:7], tracked.weights[[4, 4]])
     np.testing.assert_array_equal(tracked.landmarks[5:7], tracked.landmarks[[4, 4]])
+    np.testing.assert_array_equal(tracked.eyes[5:7], tracked.eyes[[4, 4]])
+    # The iris centres lie inside each eye's contour, the subject's right eye first.
+    for k, eye in ((0, slice(36, 42)), (1, slice(42, 48))):
+        lo, hi = tracked.landmarks[0, eye].min(0), tracked.landmarks[0, eye].max(0)
+        assert (tracked.eyes[0, k] > lo).all() and (tracked.eyes[0, k] < hi).all()
     assert not np.array_equal(tracked.landmarks[7], tracked.landmarks[4]) or \
         np.abs(frames[7].astype(int) - frames[4]).max() == 0
     with pytest.raises(ValueError, match="no face"):

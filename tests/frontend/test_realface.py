@@ -11,7 +11,7 @@ import pytest
 from realfaces import labelled_photos, video_path
 
 from emostudy.vocabulary import EMOTIONS
-from stimuli_gen.frontend.tracker import FaceTracker, to68
+from stimuli_gen.frontend.tracker import FaceTracker, eye_centres, to68
 from stimuli_gen.methods.models import Models
 from stimuli_gen.methods.networks import ExpressionClassifier
 from stimuli_gen.render.snapshots import face_input
@@ -106,8 +106,8 @@ def test_real_photos_read_as_labelled(photos, which):
 def test_a_real_video_reads_sad_then_happy(tracker, tmp_path):
     """py-feat's video of a woman crying, then laughing: the committed human-face
     classifier reads most half-second samples of each part as the part's emotion (our own
-    classifier read 0 of them). Measured: sadness 8 of 12, happiness 11 of 20, framed by
-    the 478-point mesh (26 of 32 with the older 468-point mesh)."""
+    classifier read 0 of them). Measured: sadness 9 of 12, happiness 16 of 20, framed by
+    the 478-point mesh's iris centres (8 and 11 framed by its eye contours)."""
     from stimuli_gen.render.video import read_frames
 
     frames, fps = read_frames(video_path(tmp_path))
@@ -118,14 +118,14 @@ def test_a_real_video_reads_sad_then_happy(tracker, tmp_path):
         t = i / fps
         part = "sadness" if t < 6 else "happiness" if t >= 10 else None
         if i % round(fps / 2) == 0 and face is not None and part:
-            faces.append(face_input(frame, to68(face.points)))
+            faces.append(face_input(frame, to68(face.points), eye_centres(face.points)))
             parts.append(part)
     probs, _ = Models().human_classifier(np.stack(faces))
     read = np.array([EMOTIONS[k] for k in probs.argmax(1)])
     parts = np.array(parts)
     for part in ("sadness", "happiness"):
         share = float(np.mean(read[parts == part] == part))
-        assert share > 0.5, (part, share, read[parts == part])
+        assert share >= 0.7, (part, share, read[parts == part])
 
 
 def test_tracked_points_are_measured_as_rendered_ones():
