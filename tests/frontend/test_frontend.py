@@ -22,7 +22,7 @@ from emostudy.protocol import load_protocol
 from stimuli_gen.frontend.registration import mean_frontal_face, register
 from stimuli_gen.frontend.samples import real_face, real_face_clip
 from stimuli_gen.frontend.takes import _fill_gaps, track_frames
-from stimuli_gen.frontend.tracker import FaceTracker, to68
+from stimuli_gen.frontend.tracker import FaceTracker, eye_centres, to68
 from stimuli_gen.humans.arkit import ARKIT_52 as ARKIT
 
 pytest.importorskip("moderngl")
@@ -211,8 +211,9 @@ def test_stimuli_build_input_on_real_faces(tmp_path):
 
 def test_front_end_and_classifier_recognise_the_actors_emotions(tracker):
     """Renders of the stimulus actors (other poses than training's) through the tracker,
-    framed by its points, into the human-face classifier; beside the same renders framed by
-    their landmark vertices. Measured 2026-12-15: 76 % against 80 % (41 faces)."""
+    framed by its points and iris centres, into the human-face classifier; beside the same
+    renders framed by their landmark vertices. Measured 2026-12-15 with the 478-point mesh:
+    67 % against 81 % (42 faces; 74 % framed by the mesh's eye contours)."""
     from stimuli_gen.characters.catalog import ACTOR_IDS
     from stimuli_gen.characters.landmarks import landmark_vertices
     from stimuli_gen.humans.identities import hed_samples, identity
@@ -232,7 +233,7 @@ def test_front_end_and_classifier_recognise_the_actors_emotions(tracker):
         face = tracker.find(img)
         if face is None:
             continue
-        tracked.append(face_input(img, to68(face.points)))
+        tracked.append(face_input(img, to68(face.points), eye_centres(face.points)))
         rendered.append(face_input(img, cam.project(pos[landmark_vertices(a.mesh)])))
         labels.append(label)
     assert len(labels) >= 0.9 * len(s)

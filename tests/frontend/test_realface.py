@@ -69,7 +69,8 @@ def photos(tracker):
     for name, img, emotion in labelled_photos():
         face = tracker.find(img)
         assert face is not None, name
-        out.append((name, face_input(img, to68(face.points)), emotion))
+        out.append((name, face_input(img, to68(face.points), eye_centres(face.points)),
+                    emotion))
     return out
 
 
@@ -85,7 +86,8 @@ def test_the_face_crop_is_upright_whatever_the_roll(tracker):
     rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
     m = np.c_[rot, np.array([w / 2, h / 2]) - rot @ np.array([w / 2, h / 2])]
     rolled = warp(img, m, max(h, w))[:h, :w]
-    crops = [face_input(i, to68(tracker.find(i).points)) for i in (img, rolled)]
+    crops = [face_input(i, to68(f.points), eye_centres(f.points))
+             for f, i in ((tracker.find(i), i) for i in (img, rolled))]
     diff = np.abs(crops[0].astype(float) - crops[1].astype(float))
     assert np.median(diff) < 12, np.median(diff)
 
