@@ -315,6 +315,9 @@ class Protocol(_Model):
     expected_trials: int | None = None
     recruitment: Recruitment = Recruitment()
     quality: Quality = Quality()
+    # A folder of imported characters (`emostudy characters import --library`), relative to
+    # the protocol file; its characters may be listed in `characters` like ours.
+    character_library: str | None = Field(default=None, min_length=1)
 
     @model_validator(mode="after")
     def _cross_check(self) -> Protocol:
@@ -496,4 +499,10 @@ def load_protocol(path: str | Path) -> Protocol:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ProtocolError(f"{path}: cannot read protocol: {exc.strerror}") from None
-    return parse_protocol(text, source=str(path))
+    protocol = parse_protocol(text, source=str(path))
+    if protocol.character_library is not None:
+        library = (path.parent / protocol.character_library).resolve()
+        if not library.is_dir():
+            raise ProtocolError(f"{path}: character_library: {library} is not a folder")
+        protocol = protocol.model_copy(update={"character_library": str(library)})
+    return protocol

@@ -26,6 +26,17 @@ def cmd_characters_build(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_characters_import(args: argparse.Namespace) -> int:
+    from stimuli_gen.characters.importer import import_character
+
+    report = import_character(args.file, args.id, args.library, sex=args.sex,
+                              map_path=args.map, facing=args.facing)
+    print(report.text())
+    print(f"wrote {args.library}/{args.id}/ (edit its poses.yaml to change the key poses); "
+          f"next: emostudy train --character {args.id} --library {args.library}")
+    return 0
+
+
 def cmd_characters_sheet(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -87,9 +98,25 @@ def cmd_metrics(args: argparse.Namespace) -> int:
     return 0
 
 
+def _use_library(args: argparse.Namespace) -> None:
+    """The character library of ``--library``, or of ``--protocol``'s character_library."""
+    from stimuli_gen.characters.library import use_library
+
+    if getattr(args, "library", None):
+        use_library(args.library)
+    elif getattr(args, "protocol", None):
+        from emostudy.protocol import load_protocol
+
+        library = load_protocol(args.protocol).character_library
+        if library:
+            use_library(library)
+
+
 def cmd_check(args: argparse.Namespace) -> int:
     from emostudy.progress import tqdm_progress
     from stimuli_gen.build.check import check_stimuli, report_text, write_check_json
+
+    _use_library(args)
 
     result = check_stimuli(args.stimuli, args.models, workers=args.workers,
                            progress=tqdm_progress())
@@ -108,6 +135,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     from stimuli_gen.methods.models import MODELS_DIR
     from stimuli_gen.training.train import SMALL, TrainConfig, retrain_blendshape, train
 
+    if args.character:
+        return _train_character(args)
     cfg = SMALL if args.small else TrainConfig()
     if args.seed is not None:
         from dataclasses import replace
@@ -123,6 +152,37 @@ def cmd_train(args: argparse.Namespace) -> int:
                                                "blendshape", "observer")}, indent=1,
                      default=str)[:4000])
     print(f"wrote the models to {out}")
+    return 0
+
+
+def _train_character(args: argparse.Namespace) -> int:
+    import json
+    from dataclasses import replace
+
+    from emostudy.progress import tqdm_progress
+    from stimuli_gen.characters.library import use_library
+    from stimuli_gen.methods.models import MODELS_DIR
+    from stimuli_gen.training.character import (
+        SMALL_CHARACTER,
+        CharacterTrainConfig,
+        train_character,
+    )
+
+    if not args.library:
+        raise SystemExit("emostudy train --character: give --library DIR (where "
+                         "`characters import` put it)")
+    if args.only or args.out:
+        raise SystemExit("emostudy train --character: --only and --out are for the full "
+                         "training; its models go to LIBRARY/ID/models/")
+    use_library(args.library)
+    cfg = SMALL_CHARACTER if args.small else CharacterTrainConfig()
+    if args.seed is not None:
+        cfg = replace(cfg, seed=args.seed)
+    metrics = train_character(args.character, args.models or MODELS_DIR, cfg,
+                              progress=tqdm_progress())
+    print(json.dumps({k: metrics[k] for k in ("classifier", "matching_primary_character",
+                                               "adaptation", "observer")}, indent=1))
+    print(f"wrote {args.library}/{args.character}/models/")
     return 0
 
 
@@ -192,6 +252,12 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int)
     p.add_argument("--small", action="store_true",
                    help="tiny databases and few epochs: a smoke run, not usable models")
+    p.add_argument("--character", help="only what an imported character needs (its "
+                                       "CED-3D/2D, adaptation network and observer; minutes): "
+                                       "with --library")
+    p.add_argument("--library", help="the character library of --character")
+    p.add_argument("--models", help="with --character: the models it adapts from (default: "
+                                    "stimuli_gen/models)")
     p.add_argument("--only", choices=["blendshape"],
                    help="only step 6 on the existing models folder: CBD, CCVD (Interpolation "
                         "as the folder has it) and the blendshape networks (~3 min); run it "
@@ -227,6 +293,18 @@ def _add_characters(sub: argparse._SubParsersAction) -> None:
     q = csub.add_parser("build", help="build meshes (.glb), rigs and solved poses from the "
                                       "authored YAML in stimuli_gen/characters/assets/")
     q.set_defaults(func=cmd_characters_build)
+    q = csub.add_parser("import", help="a glTF or VRM character with blend shapes → your "
+                                       "character library (rig, ARKit setup poses, key poses, "
+                                       "framing)")
+    q.add_argument("file", help="a .glb, .gltf or .vrm (VRM 0.x or 1.0)")
+    q.add_argument("--id", required=True, help="its id in protocols (lower case, a-z0-9_)")
+    q.add_argument("--library", required=True, help="your character library folder")
+    q.add_argument("--sex", choices=["female", "male"], default="female")
+    q.add_argument("--map", help="YAML: names (target → ARKit), arkit and emotions poses for "
+                                 "what the names do not say")
+    q.add_argument("--facing", choices=["+z", "-z"],
+                   help="which way the face looks (default: found from its morph targets)")
+    q.set_defaults(func=cmd_characters_import)
     q = csub.add_parser("sheet", help="contact sheets: characters × key poses, actors × apex")
     q.add_argument("--out", default="docs/img/characters.png")
     q.add_argument("--actors-out", help="default: actors.png beside --out")
@@ -267,6 +345,9 @@ def _add_stimuli(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--models", help="models folder (default: stimuli_gen/models)")
     q.add_argument("--workers", type=int, help="processes (default: one per core)")
     q.add_argument("--json", help="write every reading as JSON here (docs/contracts.md)")
+    lib = q.add_mutually_exclusive_group()
+    lib.add_argument("--protocol", help="its protocol, for its character_library")
+    lib.add_argument("--library", help="the character library of its imported characters")
     q.set_defaults(func=cmd_check)
     q = ssub.add_parser("metrics", help="retarget error, jitter and observer-model recognition "
                                         "of a built stimulus set, as Markdown")

@@ -38,6 +38,7 @@ from stimuli_gen.build.inputs import (
     tracked_input,
 )
 from stimuli_gen.characters.catalog import ASSETS
+from stimuli_gen.characters.library import find_character
 from stimuli_gen.humans.arkit import ARKIT_52, BlendshapeTrack
 from stimuli_gen.methods.base import OUTPUT_FPS, make_method
 from stimuli_gen.methods.models import MODELS_DIR, Models
@@ -118,8 +119,11 @@ def build_stimuli(protocol, out: str | Path, performances: str | Path | None = N
     ``progress`` (:mod:`emostudy.progress`) shows the long loops. Returns ``(out, reused)``.
     """
     from emostudy.parallel import worker_pool
+    from stimuli_gen.characters.library import use_library
 
     out = Path(out)
+    if protocol.character_library is not None:
+        use_library(protocol.character_library)
     needed = needed_stimuli(protocol)
     takes = {(t.actor, t.emotion) for t in needed}
     performances, recordings = _take_recordings(out, performances, takes, settings, workers,
@@ -202,6 +206,10 @@ def _inputs_sha256(needed, models_dir: Path, performances: Path, recordings: dic
                          "stimuli": [t.stimulus_id for t in needed]}).encode())
     _hash_files(h, models_dir, [p for p in models_dir.iterdir() if p.is_file()])
     _hash_files(h, ASSETS, [p for p in ASSETS.rglob("*") if p.is_file()])
+    for cid in sorted({t.character for t in needed}):
+        folder = find_character(cid)         # an imported character: its files and models
+        if folder is not None:
+            _hash_files(h, folder.parent, [p for p in folder.rglob("*") if p.is_file()])
     if settings.track:
         from stimuli_gen.frontend.tracker import TRACKER_DIR
 

@@ -2,7 +2,8 @@
 
 Every stimulus of a built folder is read by a classifier that had no part in making it:
 
-- characters by the character observer (``models/observer.onnx``, as the perceiving bots);
+- characters by the character observer (``models/observer.onnx``, as the perceiving bots;
+  an imported character by its own, ``LIBRARY/<id>/models/observer.onnx``);
 - human stimuli by the human-face classifier (``models/human_classifier.onnx``: trained on
   real faces, fine-tuned on our generated ones; the one Interpolation reads human faces
   with), on the face the tracker finds, framed as real faces are (``snapshots.face_input``).
@@ -58,15 +59,27 @@ def _read(job: tuple) -> list[float]:
     from stimuli_gen.methods.models import Models
     from stimuli_gen.methods.networks import ExpressionClassifier
 
-    path, kind, human, models_dir = job
+    path, kind, character, models_dir = job
     models = per_process(("models", models_dir), lambda: Models(models_dir))
     frames = stimulus_frames(path, kind)
-    if human:
+    if character == HUMAN:
         return [float(p) for p in observe_inputs(models.human_classifier,
                                                  _faces(frames, path))]
-    clf = per_process(("observer", models_dir), lambda: ExpressionClassifier(
-        models.folder / models.config["files"]["observer"]))
+    observer = _observer_file(models, character)
+    clf = per_process(("observer", str(observer)), lambda: ExpressionClassifier(observer))
     return [float(p) for p in observe(clf, frames)]
+
+
+def _observer_file(models, character: str) -> Path:
+    """The observer of a character: an imported one's own (``train --character`` fine-tunes
+    it on the character), else the models'."""
+    from stimuli_gen.characters.library import character_models
+
+    own = character_models(character)
+    if own is not None:
+        config = json.loads((own / "config.json").read_text(encoding="utf-8"))
+        return own / config["files"]["observer"]
+    return models.folder / models.config["files"]["observer"]
 
 
 def check_stimuli(stimuli: str | Path, models: str | Path | None = None,
@@ -79,7 +92,7 @@ def check_stimuli(stimuli: str | Path, models: str | Path | None = None,
     stimuli = Path(stimuli)
     manifest = load_manifest(stimuli, verify=True)
     models_dir = str(Path(models or MODELS_DIR))
-    jobs = [(str(stimuli / e.path), e.kind, e.character == HUMAN, models_dir)
+    jobs = [(str(stimuli / e.path), e.kind, e.character, models_dir)
             for e in manifest.stimuli]
     probs = run_jobs(_read, jobs, workers, progress, "stimuli read")
     rows = []

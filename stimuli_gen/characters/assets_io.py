@@ -58,7 +58,24 @@ def build_assets(root: Path = BUILT, progress: Progress | None = None) -> list[P
 
 
 def character(cid: str, root: Path = BUILT) -> Character:
-    """A built character: mesh from its .glb, rig and poses from their JSON."""
+    """A built character: mesh from its .glb, rig and poses from their JSON; or an imported
+    one, from the character library in use (:mod:`stimuli_gen.characters.library`)."""
+    if cid not in character_specs()["characters"]:
+        from stimuli_gen.characters.library import (
+            LibraryError,
+            find_character,
+            library_dirs,
+            load_library_character,
+        )
+
+        folder = find_character(cid)
+        if folder is None:
+            where = (f"not in the character library {', '.join(map(str, library_dirs()))}"
+                     if library_dirs() else "and no character library is in use (the "
+                     "protocol's character_library, or --library)")
+            raise LibraryError(f"unknown character {cid!r}: not one of ours "
+                               f"({', '.join(CHARACTER_IDS)}), {where}")
+        return load_library_character(folder)
     d = _char_dir(cid, root)
     if not (d / f"{cid}.glb").exists():
         raise FileNotFoundError(f"{d / (cid + '.glb')}: not built; run `emostudy characters "

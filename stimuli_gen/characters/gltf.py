@@ -6,9 +6,9 @@ per-vertex weights an application-specific attribute ``_W_<JOINT>`` with its piv
 in ``mesh.extras.joints``; vertex groups in ``mesh.extras.groups``. Saving then loading gives
 the same arrays, bit for bit.
 
-Foreign files (e.g. three.js' RobotExpressive): every mesh node, placed by its world
-transform, base colours from the materials, morph targets by name (``extras.targetNames`` of
-the mesh); skins are not evaluated (the bind pose is what is drawn).
+Foreign files (e.g. three.js' RobotExpressive, a VRM avatar) are read by
+:class:`GltfDocument` (checked: a truncated chunk or an accessor past its buffer is an
+error, not garbage) and gathered into one mesh by :mod:`stimuli_gen.characters.scene`.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from emostudy.atomic import atomic_write_bytes
 from emostudy.errors import InputError
 from stimuli_gen.characters.mesh import Joint, Mesh, vertex_normals
 
-__all__ = ["save_glb", "load_glb", "GltfError"]
+__all__ = ["save_glb", "load_glb", "GltfError", "GltfDocument"]
 
 _COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32,
               5126: np.float32}
@@ -123,58 +123,6 @@ def save_glb(mesh: Mesh, path: str | Path, name: str) -> Path:
     return atomic_write_bytes(path, out)
 
 
-def _read_glb(path: Path) -> tuple[dict, bytes]:
-    data = path.read_bytes()
-    if len(data) < 20 or data[:4] != b"glTF":
-        raise GltfError(f"{path}: not a binary glTF (.glb)")
-    _, version, _ = struct.unpack_from("<III", data, 0)
-    if version != 2:
-        raise GltfError(f"{path}: glTF version {version}, need 2")
-    off, gltf, blob = 12, None, b""
-    while off + 8 <= len(data):
-        length, kind = struct.unpack_from("<II", data, off)
-        chunk = data[off + 8: off + 8 + length]
-        if kind == 0x4E4F534A:
-            gltf = json.loads(chunk)
-        elif kind == 0x004E4942:
-            blob = chunk
-        off += 8 + length
-    if gltf is None:
-        raise GltfError(f"{path}: no JSON chunk")
-    return gltf, blob
-
-
-def _accessor(gltf: dict, blob: bytes, index: int) -> np.ndarray:
-    acc = gltf["accessors"][index]
-    dtype = np.dtype(_COMPONENT[acc["componentType"]])
-    width = _WIDTH[acc["type"]]
-    count = acc["count"]
-    if "bufferView" in acc:
-        view = gltf["bufferViews"][acc["bufferView"]]
-        start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
-        stride = view.get("byteStride", dtype.itemsize * width)
-        raw = np.frombuffer(blob, dtype=np.uint8, count=stride * (count - 1)
-                            + dtype.itemsize * width, offset=start)
-        rows = np.lib.stride_tricks.as_strided(raw, (count, dtype.itemsize * width),
-                                               (stride, 1))
-        out = np.ascontiguousarray(rows).view(dtype).reshape(count, width).copy()
-    else:
-        out = np.zeros((count, width), dtype=dtype)
-    if "sparse" in acc:
-        sp = acc["sparse"]
-        iv = gltf["bufferViews"][sp["indices"]["bufferView"]]
-        idx = np.frombuffer(blob, dtype=_COMPONENT[sp["indices"]["componentType"]],
-                            count=sp["count"], offset=iv.get("byteOffset", 0)
-                            + sp["indices"].get("byteOffset", 0))
-        vv = gltf["bufferViews"][sp["values"]["bufferView"]]
-        vals = np.frombuffer(blob, dtype=dtype, count=sp["count"] * width,
-                             offset=vv.get("byteOffset", 0) + sp["values"].get("byteOffset", 0))
-        out[idx.astype(np.int64)] = vals.reshape(-1, width)
-    if acc.get("normalized") and dtype.kind in "ui":
-        out = out.astype(np.float32) / np.iinfo(dtype).max
-    return out
-
-
 def _node_matrix(node: dict) -> np.ndarray:
     if "matrix" in node:
         return np.array(node["matrix"], dtype=np.float64).reshape(4, 4).T
@@ -189,95 +137,195 @@ def _node_matrix(node: dict) -> np.ndarray:
     return t @ r @ s
 
 
+class GltfDocument:
+    """A glTF 2.0 file read and checked: its JSON, its buffers, accessors as arrays and the
+    nodes' world matrices. ``.glb`` and ``.vrm`` are binary glTF; ``.gltf`` is JSON whose
+    buffers are ``data:`` URIs or files beside it."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        try:
+            data = self.path.read_bytes()
+        except FileNotFoundError:
+            raise GltfError(f"{self.path}: no such file") from None
+        except OSError as exc:
+            raise GltfError(f"{self.path}: cannot read: {exc.strerror}") from None
+        if data[:4] == b"glTF":
+            self.json, blob = self._binary(data)
+        elif data.lstrip()[:1] == b"{":
+            self.json, blob = self._parse_json(data), None
+        else:
+            raise GltfError(f"{self.path}: not a glTF file (neither binary glTF nor glTF JSON)")
+        version = str(self.json.get("asset", {}).get("version", ""))
+        if not version.startswith("2."):
+            raise GltfError(f"{self.path}: glTF version {version or '(none)'}, need 2.0")
+        self.buffers = [self._buffer(k, b, blob) for k, b in
+                        enumerate(self.json.get("buffers", []))]
+
+    def _binary(self, data: bytes) -> tuple[dict, bytes | None]:
+        if len(data) < 20:
+            raise GltfError(f"{self.path}: truncated: {len(data)} bytes, no glTF header")
+        _, version, total = struct.unpack_from("<III", data, 0)
+        if version != 2:
+            raise GltfError(f"{self.path}: binary glTF version {version}, need 2")
+        if total > len(data):
+            raise GltfError(f"{self.path}: truncated: the header declares {total} bytes, "
+                            f"the file has {len(data)}")
+        off, gltf, blob = 12, None, None
+        while off + 8 <= total:
+            length, kind = struct.unpack_from("<II", data, off)
+            if off + 8 + length > total:
+                name = {0x4E4F534A: "JSON", 0x004E4942: "BIN"}.get(kind, hex(kind))
+                raise GltfError(f"{self.path}: truncated {name} chunk: it declares {length} "
+                                f"bytes, {total - off - 8} remain")
+            chunk = data[off + 8: off + 8 + length]
+            if kind == 0x4E4F534A:
+                gltf = self._parse_json(chunk)
+            elif kind == 0x004E4942 and blob is None:
+                blob = chunk
+            off += 8 + length
+        if gltf is None:
+            raise GltfError(f"{self.path}: no JSON chunk")
+        return gltf, blob
+
+    def _parse_json(self, text: bytes) -> dict:
+        try:
+            gltf = json.loads(text)
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise GltfError(f"{self.path}: the glTF JSON does not parse: {exc}") from None
+        if not isinstance(gltf, dict):
+            raise GltfError(f"{self.path}: the glTF JSON is not an object")
+        return gltf
+
+    def _buffer(self, k: int, spec: dict, blob: bytes | None) -> bytes:
+        uri = spec.get("uri")
+        if uri is None:
+            data = blob or b""
+        elif uri.startswith("data:"):
+            import base64
+            import binascii
+
+            try:
+                data = base64.b64decode(uri.split(",", 1)[1], validate=True)
+            except (IndexError, binascii.Error):
+                raise GltfError(f"{self.path}: buffers[{k}]: a data URI that is not "
+                                "base64") from None
+        else:
+            from urllib.parse import unquote
+
+            name = Path(unquote(uri))
+            if name.is_absolute() or ".." in name.parts or ":" in uri.split("/")[0]:
+                raise GltfError(f"{self.path}: buffers[{k}]: uri {uri!r} must be a file "
+                                "beside the .gltf")
+            try:
+                data = (self.path.parent / name).read_bytes()
+            except OSError:
+                raise GltfError(f"{self.path}: buffers[{k}]: cannot read {uri!r} beside "
+                                "it") from None
+        need = int(spec.get("byteLength", 0))
+        if len(data) < need:
+            raise GltfError(f"{self.path}: truncated: buffers[{k}] declares {need} bytes, "
+                            f"the file has {len(data)}")
+        return data
+
+    def _view(self, index: int, offset: int, nbytes: int, where: str) -> tuple[bytes, int]:
+        try:
+            view = self.json["bufferViews"][index]
+            buf = self.buffers[view["buffer"]]
+        except (KeyError, IndexError, TypeError):
+            raise GltfError(f"{self.path}: {where}: bufferView {index} does not exist") from None
+        start = view.get("byteOffset", 0) + offset
+        if start + nbytes > view.get("byteOffset", 0) + view["byteLength"] or \
+                start + nbytes > len(buf):
+            raise GltfError(f"{self.path}: {where} reads past the end of its buffer "
+                            "(truncated file?)")
+        return buf, start
+
+    def accessor(self, index: int) -> np.ndarray:
+        """Accessor ``index`` as a (count, width) array (normalised integers as floats)."""
+        where = f"accessors[{index}]"
+        try:
+            acc = self.json["accessors"][index]
+            dtype = np.dtype(_COMPONENT[acc["componentType"]])
+            width = _WIDTH[acc["type"]]
+            count = int(acc["count"])
+        except (KeyError, IndexError, TypeError):
+            raise GltfError(f"{self.path}: {where} is missing or malformed") from None
+        if "bufferView" in acc:
+            stride = self.json["bufferViews"][acc["bufferView"]].get(
+                "byteStride", dtype.itemsize * width)
+            nbytes = stride * max(count - 1, 0) + dtype.itemsize * width if count else 0
+            buf, start = self._view(acc["bufferView"], acc.get("byteOffset", 0), nbytes, where)
+            raw = np.frombuffer(buf, dtype=np.uint8, count=nbytes, offset=start)
+            rows = np.lib.stride_tricks.as_strided(raw, (count, dtype.itemsize * width),
+                                                   (stride, 1))
+            out = np.ascontiguousarray(rows).view(dtype).reshape(count, width).copy()
+        else:
+            out = np.zeros((count, width), dtype=dtype)
+        if "sparse" in acc:
+            sp = acc["sparse"]
+            n = int(sp["count"])
+            itype = np.dtype(_COMPONENT[sp["indices"]["componentType"]])
+            buf, start = self._view(sp["indices"]["bufferView"],
+                                    sp["indices"].get("byteOffset", 0), n * itype.itemsize,
+                                    where + ".sparse.indices")
+            idx = np.frombuffer(buf, dtype=itype, count=n, offset=start).astype(np.int64)
+            buf, start = self._view(sp["values"]["bufferView"],
+                                    sp["values"].get("byteOffset", 0),
+                                    n * width * dtype.itemsize, where + ".sparse.values")
+            if n and (idx.min() < 0 or idx.max() >= count):
+                raise GltfError(f"{self.path}: {where}: sparse indices out of range")
+            out[idx] = np.frombuffer(buf, dtype=dtype, count=n * width,
+                                     offset=start).reshape(-1, width)
+        if acc.get("normalized") and dtype.kind in "ui":
+            out = out.astype(np.float32) / np.iinfo(dtype).max
+        return out
+
+    def world_matrices(self) -> dict[int, np.ndarray]:
+        """Each node of the default scene → its 4 × 4 world matrix (rest transforms)."""
+        nodes = self.json.get("nodes", [])
+        world: dict[int, np.ndarray] = {}
+
+        def visit(i: int, parent: np.ndarray, depth: int) -> None:
+            if i in world or depth > 256:
+                raise GltfError(f"{self.path}: the node hierarchy has a cycle at node {i}")
+            world[i] = parent @ _node_matrix(nodes[i])
+            for c in nodes[i].get("children", []):
+                visit(c, world[i], depth + 1)
+
+        scenes = self.json.get("scenes") or [{"nodes": list(range(len(nodes)))}]
+        scene = scenes[self.json.get("scene", 0)]
+        children = {c for n in nodes for c in n.get("children", [])}
+        for root in scene.get("nodes", [i for i in range(len(nodes)) if i not in children]):
+            visit(root, np.eye(4), 0)
+        return world
+
+
 def load_glb(path: str | Path) -> Mesh:
-    """A .glb as one :class:`Mesh` (ours exactly; foreign files as described above)."""
-    path = Path(path)
-    try:
-        gltf, blob = _read_glb(path)
-    except FileNotFoundError:
-        raise GltfError(f"{path}: no such file") from None
-    if gltf.get("asset", {}).get("generator") == "emostudy.stimuli_gen":
-        return _load_ours(gltf, blob)
-    return _load_foreign(gltf, blob, path)
+    """A glTF file as one :class:`Mesh` (ours exactly; foreign files as described above)."""
+    doc = GltfDocument(path)
+    if doc.json.get("asset", {}).get("generator") == "emostudy.stimuli_gen":
+        return _load_ours(doc)
+    return _load_foreign(doc)
 
 
-def _load_ours(gltf: dict, blob: bytes) -> Mesh:
-    m = gltf["meshes"][0]
+def _load_ours(doc: GltfDocument) -> Mesh:
+    m = doc.json["meshes"][0]
     prim = m["primitives"][0]
     a = prim["attributes"]
     extras = m.get("extras", {})
-    mesh = Mesh(_accessor(gltf, blob, a["POSITION"]), _accessor(gltf, blob, a["COLOR_0"]),
-                _accessor(gltf, blob, prim["indices"]).reshape(-1, 3).astype(np.uint32))
+    mesh = Mesh(doc.accessor(a["POSITION"]), doc.accessor(a["COLOR_0"]),
+                doc.accessor(prim["indices"]).reshape(-1, 3).astype(np.uint32))
     for name, t in zip(extras.get("targetNames", []), prim.get("targets", []), strict=True):
-        mesh.targets[name] = _accessor(gltf, blob, t["POSITION"])
+        mesh.targets[name] = doc.accessor(t["POSITION"])
     for jname, meta in extras.get("joints", {}).items():
-        w = _accessor(gltf, blob, a[f"_W_{jname.upper()}"])[:, 0]
+        w = doc.accessor(a[f"_W_{jname.upper()}"])[:, 0]
         mesh.joints[jname] = Joint(np.array(meta["origin"]), np.array(meta["axis"]), w)
     mesh.groups = {k: np.arange(s, s + n) for k, (s, n) in extras.get("groups", {}).items()}
     return mesh
 
 
-def _load_foreign(gltf: dict, blob: bytes, path: Path) -> Mesh:
-    if "buffers" in gltf and any("uri" in b for b in gltf["buffers"]):
-        raise GltfError(f"{path}: external buffers are not supported; use a .glb")
-    nodes = gltf.get("nodes", [])
-    world: dict[int, np.ndarray] = {}
+def _load_foreign(doc: GltfDocument) -> Mesh:
+    from stimuli_gen.characters.scene import read_scene
 
-    def visit(i: int, parent: np.ndarray) -> None:
-        world[i] = parent @ _node_matrix(nodes[i])
-        for c in nodes[i].get("children", []):
-            visit(c, world[i])
-
-    scene = gltf.get("scenes", [{}])[gltf.get("scene", 0)]
-    for root in scene.get("nodes", range(len(nodes))):
-        visit(root, np.eye(4))
-    materials = gltf.get("materials", [])
-    pos, col, faces, target_parts = [], [], [], []
-    names: list[str] = []
-    start = 0
-    for i, node in enumerate(nodes):
-        if "mesh" not in node or i not in world:
-            continue
-        gm = gltf["meshes"][node["mesh"]]
-        tnames = gm.get("extras", {}).get("targetNames", [])
-        mat = world[i]
-        for prim in gm["primitives"]:
-            if prim.get("mode", 4) != 4:
-                continue
-            p = _accessor(gltf, blob, prim["attributes"]["POSITION"]).astype(np.float64)
-            p = p @ mat[:3, :3].T + mat[:3, 3]
-            n = len(p)
-            idx = (_accessor(gltf, blob, prim["indices"]).reshape(-1, 3)
-                   if "indices" in prim else np.arange(n).reshape(-1, 3))
-            color = [0.8, 0.8, 0.8]
-            if "material" in prim:
-                color = materials[prim["material"]].get("pbrMetallicRoughness", {}).get(
-                    "baseColorFactor", [0.8, 0.8, 0.8, 1])[:3]
-            if "COLOR_0" in prim["attributes"]:
-                c = _accessor(gltf, blob, prim["attributes"]["COLOR_0"])[:, :3]
-                col.append(c.astype(np.float64) * np.asarray(color))
-            else:
-                col.append(np.tile(color, (n, 1)))
-            pos.append(p)
-            faces.append(idx.astype(np.int64) + start)
-            part = {}
-            for k, t in enumerate(prim.get("targets", [])):
-                name = tnames[k] if k < len(tnames) else f"target_{k}"
-                if "POSITION" in t:
-                    part[name] = _accessor(gltf, blob, t["POSITION"]).astype(np.float64) \
-                        @ mat[:3, :3].T
-                    if name not in names:
-                        names.append(name)
-            target_parts.append((start, n, part))
-            start += n
-    if not pos:
-        raise GltfError(f"{path}: no triangle meshes")
-    mesh = Mesh(np.concatenate(pos).astype(np.float32), np.concatenate(col).astype(np.float32),
-                np.concatenate(faces).astype(np.uint32))
-    for name in names:
-        t = np.zeros((start, 3))
-        for s, n, part in target_parts:
-            if name in part:
-                t[s:s + n] = part[name]
-        mesh.targets[name] = t.astype(np.float32)
-    return mesh
+    return read_scene(doc).mesh()

@@ -40,7 +40,10 @@ def _along(pos, idx, xs, edge: str) -> list[int]:
 
 
 def landmark_vertices(mesh: Mesh) -> np.ndarray:
-    """68 vertex indices of a face built by ``face.build_face``."""
+    """68 vertex indices of a face built by ``face.build_face`` (or those an imported
+    character carries, found when it was imported: :mod:`stimuli_gen.characters.importer`)."""
+    if mesh.landmarks is not None:
+        return mesh.landmarks
     pos = mesh.positions.astype(np.float64)
     g = mesh.groups
     skin = g["skin"]

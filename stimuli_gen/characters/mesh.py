@@ -33,6 +33,8 @@ class Mesh:
     targets: dict[str, np.ndarray] = field(default_factory=dict)   # name → (V, 3) offsets
     joints: dict[str, Joint] = field(default_factory=dict)
     groups: dict[str, np.ndarray] = field(default_factory=dict)    # name → vertex indices
+    # The 68 landmark vertices of an imported face (ours are found from the groups).
+    landmarks: np.ndarray | None = None
 
     # name -> (array, its nonzero rows): posing touches only the vertices a shape moves
     # (a tenth of the mesh for most), the same sums as a dense pass.

@@ -16,7 +16,9 @@ True
 
 from __future__ import annotations
 
+import contextlib
 import json
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,7 +26,7 @@ import numpy as np
 
 from emostudy.atomic import atomic_write_text
 
-__all__ = ["Visibility", "find_visible", "load_visibility", "save_visibility"]
+__all__ = ["Visibility", "find_visible", "load_visibility", "save_visibility", "id_pass"]
 
 SCHEMA = "emostudy.visible/1"
 
@@ -104,45 +106,58 @@ def probe_poses(rig, n_random: int = 200, n_corners: int = 50, seed: int = 0) ->
     return np.concatenate([np.zeros((1, len(lo))).clip(lo, hi), uniform, corners])
 
 
+@contextlib.contextmanager
+def id_pass(r, faces: np.ndarray, n_vertices: int) -> Iterator[Callable[[np.ndarray], np.ndarray]]:
+    """``draw(positions)`` → the H × W triangle ids ``r``'s camera sees (0: background;
+    ``n + 1 …`` for the outline ink of triangle ``id - n - 1``), in ``r``'s GL context."""
+    from stimuli_gen.characters.mesh import vertex_normals
+
+    n = len(faces)
+    ctx = r.ctx
+    with ctx:     # this renderer's GL context, whichever was made last
+        prog = ctx.program(vertex_shader=r.vertex_shader, fragment_shader=_ID_FRAGMENT)
+        prog["mvp"].write(r.mvp.T.astype("f4").tobytes())
+        ibo = ctx.buffer(np.ascontiguousarray(faces, dtype="u4").tobytes())
+        vbo = ctx.buffer(reserve=n_vertices * 6 * 4, dynamic=True)
+        vao = ctx.vertex_array(prog, [(vbo, "3f 3f", "in_pos", "in_normal")], index_buffer=ibo)
+
+        def draw(pos: np.ndarray) -> np.ndarray:
+            vbo.write(np.concatenate([pos, vertex_normals(pos, faces)], 1)
+                      .astype("f4").tobytes())
+            r.msaa.use()
+            ctx.clear(0.0, 0.0, 0.0, 0.0)
+            ctx.enable(ctx.DEPTH_TEST | ctx.CULL_FACE)
+            for base, front, inflate in ((0, "ccw", 0.0), (n, "cw", r.outline)):
+                ctx.front_face = front
+                prog["base"].value, prog["inflate"].value = base, inflate
+                vao.render()
+            px = np.frombuffer(r.msaa.read(components=4), np.uint8).reshape(r.size, r.size, 4)
+            return (px[..., 0].astype(np.int64) | (px[..., 1].astype(np.int64) << 8)
+                    | (px[..., 2].astype(np.int64) << 16))[::-1]
+
+        try:
+            yield draw
+        finally:
+            for obj in (vao, vbo, ibo, prog):
+                obj.release()
+
+
 def find_visible(character, size: int = 1024, rings: int = 1, n_random: int = 400,
                  n_corners: int = 100, seed: int = 0, renderer=None) -> Visibility:
     """Render triangle ids over the key poses, the ARKit setup poses and
     :func:`probe_poses`; keep what shows, plus ``rings`` of neighbours."""
-    from stimuli_gen.characters.mesh import vertex_normals
     from stimuli_gen.render.renderer import Renderer
 
     r = renderer or Renderer(size, samples=0)
     mesh = character.mesh
     n = len(mesh.faces)
-    ctx = r.ctx
     seen = np.zeros(2 * n, dtype=bool)
-    with ctx:     # this renderer's GL context, whichever was made last
-        prog = ctx.program(vertex_shader=r.vertex_shader, fragment_shader=_ID_FRAGMENT)
-        prog["mvp"].write(r.mvp.T.astype("f4").tobytes())
-        ibo = ctx.buffer(np.ascontiguousarray(mesh.faces, dtype="u4").tobytes())
-        vbo = ctx.buffer(reserve=mesh.n_vertices * 6 * 4, dynamic=True)
-        vao = ctx.vertex_array(prog, [(vbo, "3f 3f", "in_pos", "in_normal")], index_buffer=ibo)
-        poses = [*character.key_poses.values(), *character.arkit_poses.values(),
-                 *probe_poses(character.rig, n_random, n_corners, seed)]
-        try:
-            for controls in poses:
-                pos = character.pose(controls)
-                vbo.write(np.concatenate([pos, vertex_normals(pos, mesh.faces)], 1)
-                          .astype("f4").tobytes())
-                r.msaa.use()
-                ctx.clear(0.0, 0.0, 0.0, 0.0)
-                ctx.enable(ctx.DEPTH_TEST | ctx.CULL_FACE)
-                for base, front, inflate in ((0, "ccw", 0.0), (n, "cw", r.outline)):
-                    ctx.front_face = front
-                    prog["base"].value, prog["inflate"].value = base, inflate
-                    vao.render()
-                px = np.frombuffer(r.msaa.read(components=4), np.uint8).reshape(-1, 4)
-                ids = px[:, 0].astype(np.int64) | (px[:, 1].astype(np.int64) << 8) | \
-                    (px[:, 2].astype(np.int64) << 16)
-                seen[ids[ids > 0] - 1] = True
-        finally:
-            for obj in (vao, vbo, ibo, prog):
-                obj.release()
+    poses = [*character.key_poses.values(), *character.arkit_poses.values(),
+             *probe_poses(character.rig, n_random, n_corners, seed)]
+    with id_pass(r, mesh.faces, mesh.n_vertices) as draw:
+        for controls in poses:
+            ids = draw(character.pose(controls)).reshape(-1)
+            seen[ids[ids > 0] - 1] = True
     surface = _dilate(seen[:n], mesh.faces, mesh.n_vertices, rings)
     ink = _dilate(seen[n:], mesh.faces, mesh.n_vertices, rings)
     return Visibility(_camera_dict(r.camera), np.flatnonzero(surface), np.flatnonzero(ink), n)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from emostudy.errors import InputError
 from stimuli_gen.methods.features import FeatureSpace, TrackedFeatures
 from stimuli_gen.methods.networks import ExpressionClassifier, OnnxModel
 
@@ -94,6 +95,27 @@ class Models:
             elif cid in self.secondaries:
                 out[cid] = self.clamp(cid, self.session(f"adapt_{cid}")(primary_controls))
             else:
-                raise ValueError(f"unknown character {cid!r} (the models drive "
-                                 f"{', '.join([self.primary, *self.secondaries])})")
+                out[cid] = self.clamp(cid, self.imported_adapt(cid)(primary_controls))
         return out
+
+    def imported_adapt(self, cid: str) -> OnnxModel:
+        """The adaptation network of an imported character (its library's ``models/``,
+        from ``emostudy train --character``)."""
+        key = f"imported:{cid}"
+        if key not in self._sessions:
+            from stimuli_gen.characters.library import character_models, find_character
+
+            folder = character_models(cid)
+            if folder is None:
+                known = ", ".join([self.primary, *self.secondaries])
+                raise InputError(
+                    f"unknown character {cid!r} (the models drive {known})" if
+                    find_character(cid) is None else
+                    f"{cid}: imported but not trained; run `emostudy train --character {cid} "
+                    "--library <its library>` (the baseline needs no training)")
+            config = json.loads((folder / "config.json").read_text(encoding="utf-8"))
+            if config.get("primary") != self.primary:
+                raise InputError(f"{folder}: trained from primary {config.get('primary')!r}, "
+                                 f"these models' primary is {self.primary!r}; train again")
+            self._sessions[key] = OnnxModel(folder / config["files"]["adapt"])
+        return self._sessions[key]

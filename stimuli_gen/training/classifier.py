@@ -26,7 +26,7 @@ from emostudy.vocabulary import EMOTIONS
 from stimuli_gen.render.snapshots import INPUT_SIZE
 
 __all__ = ["build_network", "train_classifier", "train_observer", "export_onnx",
-           "torch_outputs", "fit", "EMBEDDING"]
+           "torch_outputs", "fit", "EMBEDDING", "load_onnx", "finetune"]
 
 EMBEDDING = 512
 _MEAN, _SD = 0.5, 0.25          # pixel standardisation (after /255), inside the graph
@@ -128,6 +128,36 @@ def train_observer(images: np.ndarray, labels: np.ndarray, seed: int = 1, epochs
     net = build_network(seed)
     _fit(net, images, labels, epochs, 1e-3, seed, progress, "observer classifier")
     return net
+
+
+def load_onnx(path: str | Path):
+    """The network of an ONNX file written by :func:`export_onnx`, back in PyTorch (to
+    fine-tune it: ``emostudy train --character``)."""
+    import onnx
+    import torch
+    from onnx import numpy_helper
+
+    weights = {t.name: numpy_helper.to_array(t) for t in onnx.load(str(path)).graph.initializer}
+    net = build_network(0)
+    layers = [m for m in net if m.__class__.__name__ in ("Conv2d", "Linear")]
+    names = [("cw0", "cb0"), ("cw1", "cb1"), ("cw2", "cb2"), ("fw1", "fb1"), ("fw2", "fb2")]
+    with torch.no_grad():
+        for layer, (w, b) in zip(layers, names, strict=True):
+            layer.weight.copy_(torch.from_numpy(weights[w].copy()))
+            layer.bias.copy_(torch.from_numpy(weights[b].copy()))
+    net.eval()
+    return net
+
+
+def finetune(net, images: np.ndarray, labels: np.ndarray, seed: int, epochs: int,
+             lr: float = 3e-4, progress: Progress | None = None, desc: str = "fine-tune"
+             ) -> list[float]:
+    """More epochs of ``net`` on ``images`` (the fine-tuning step's rate)."""
+    import torch
+
+    torch.manual_seed(seed)
+    torch.use_deterministic_algorithms(True)
+    return _fit(net, images, labels, epochs, lr, seed, progress, desc)
 
 
 def torch_outputs(net, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

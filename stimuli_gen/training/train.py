@@ -140,21 +140,26 @@ def _fit_mlp(job: tuple) -> MLP:
     return net
 
 
+def match_quality(q_probs, q_feats, q_labels, c_probs, c_feats, c_labels, idx: np.ndarray,
+                  name: str) -> dict:
+    """How well queries paired with candidates ``idx`` agree: the emotion label, the
+    Jensen–Shannon divergence of their probabilities, the geometric distance."""
+    js = np.array([js_divergence(p, c_probs[i]) for p, i in zip(q_probs, idx, strict=True)])
+    geo = np.linalg.norm(q_feats - c_feats[idx], axis=1)
+    return {"method": name, "emotion_agreement": float(np.mean(q_labels == c_labels[idx])),
+            "mean_js": float(js.mean()), "mean_geometric_distance": float(geo.mean())}
+
+
 def _match_table(q_probs, q_feats, q_labels, c_probs, c_feats, c_labels, cfg) -> list[dict]:
     """Two-step against one-step (combined distance) on held-out queries."""
-    rows = []
-
     def row(name: str, idx: np.ndarray) -> dict:
-        js = np.array([js_divergence(p, c_probs[i]) for p, i in zip(q_probs, idx, strict=True)])
-        geo = np.linalg.norm(q_feats - c_feats[idx], axis=1)
-        return {"method": name, "emotion_agreement": float(np.mean(q_labels == c_labels[idx])),
-                "mean_js": float(js.mean()), "mean_geometric_distance": float(geo.mean())}
+        return match_quality(q_probs, q_feats, q_labels, c_probs, c_feats, c_labels, idx, name)
 
-    rows.append(row(f"two-step (top {cfg.top_k} by JS, then L2)",
-                    two_step_match(q_probs, q_feats, c_probs, c_feats, cfg.top_k)))
-    rows.append(row("emotion only (JS)", two_step_match(q_probs, q_feats, c_probs, c_feats, 1)))
-    rows.append(row("geometry only (L2)",
-                    combined_match(q_probs, q_feats, c_probs, c_feats, weight=1e6)))
+    rows = [row(f"two-step (top {cfg.top_k} by JS, then L2)",
+                two_step_match(q_probs, q_feats, c_probs, c_feats, cfg.top_k)),
+            row("emotion only (JS)", two_step_match(q_probs, q_feats, c_probs, c_feats, 1)),
+            row("geometry only (L2)",
+                combined_match(q_probs, q_feats, c_probs, c_feats, weight=1e6))]
     for w in cfg.combined_weights:
         rows.append(row(f"one-step JS + {w:g}·L2",
                         combined_match(q_probs, q_feats, c_probs, c_feats, weight=w)))

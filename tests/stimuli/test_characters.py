@@ -110,7 +110,7 @@ def test_glb_is_valid_for_the_khronos_validator(tmp_path):
 
 def test_bad_glb_files(tmp_path):
     (tmp_path / "x.glb").write_bytes(b"not a glb at all")
-    with pytest.raises(GltfError, match="not a binary glTF"):
+    with pytest.raises(GltfError, match="not a glTF file"):
         load_glb(tmp_path / "x.glb")
     with pytest.raises(GltfError, match="no such file"):
         load_glb(tmp_path / "none.glb")

@@ -1,0 +1,469 @@
+"""``emostudy characters import``: a user's glTF or VRM character → an entry of their library.
+
+What it reads (:mod:`stimuli_gen.characters.scene` gathers the meshes at the bind pose):
+
+- morph targets by name, matched to ARKit's 52 in every spelling (:mod:`names`), and VRM's
+  expressions (0.x ``blendShapeGroups``, 1.0 ``expressions``);
+- jaw and eye bones (VRM's humanoid bones, or nodes named so) as joints of our rig: the
+  vertices that follow a bone turn about its position;
+- the head (VRM's head bone, a node named ``head``, or the meshes that carry the targets),
+  scaled and turned so that the face fills the study camera as our characters do, whatever
+  the file's units and whichever way it faces.
+
+What it writes, in ``LIBRARY/<id>/`` (whole or not at all; never in the installed package):
+``<id>.glb`` (the framed mesh, our layout), ``rig.json`` (a controller per morph target,
+0–1, and per bone rotation, with ranges), ``poses.yaml`` (the seven emotion key poses and the
+ARKit setup poses the baseline needs, editable), ``landmarks.json`` (68 vertices: where the
+face tracker finds the landmarks on a render, or our characters' layout when it finds no
+face), ``visible.json`` and ``character.yaml`` (what was matched, from which file).
+
+Emotion key poses come from ``--map``'s ``emotions``, else, for a rig with enough ARKit
+shapes, from the FACS prototypes through its setup poses, else from VRM emotion presets or
+targets named for an emotion (RobotExpressive's ``Angry``). A map file (YAML)::
+
+    names: {Blink: eyeBlinkLeft}          # a target's name → the ARKit shape it is
+    arkit: {jawOpen: {Surprised: 0.4}}    # setup poses, in the character's controllers
+    emotions: {happiness: {Surprised: 0.3}, fear: {Surprised: 0.6, Sad: 0.5}}
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from emostudy.atomic import atomic_directory, atomic_write_text
+from emostudy.errors import InputError
+from emostudy.progress import Progress
+from emostudy.vocabulary import EMOTIONS
+from stimuli_gen.characters.gltf import GltfDocument, save_glb
+from stimuli_gen.characters.mesh import Joint, Mesh, rotation, vertex_normals
+from stimuli_gen.characters.names import VRM_PRESETS, arkit_name, emotion_name
+from stimuli_gen.characters.rig import Controller, Driver, Rig
+from stimuli_gen.characters.scene import Scene, read_scene
+from stimuli_gen.humans.arkit import ARKIT_52
+
+__all__ = ["import_character", "ImportReport", "ImportError_", "ID_PATTERN"]
+
+ID_PATTERN = r"^[a-z][a-z0-9_]{0,31}$"
+# Where our characters' heads sit in the study camera (nova's skin box): imported heads are
+# fitted into it.
+HEAD_CENTRE = np.array([0.0, 0.07, 0.19])
+HEAD_SIZE = np.array([2.14, 2.37])          # width, height
+ARKIT_RIG = 30                              # ARKit shapes matched: an ARKit-named rig
+JAW_OPEN, EYE_YAW, EYE_PITCH = 0.3, 0.35, 0.25   # bone ranges (radians)
+
+
+class ImportError_(InputError):
+    """A character file or map this importer cannot use (named, with what is wrong)."""
+
+
+@dataclass
+class ImportReport:
+    id: str
+    source: str
+    targets: list[str]
+    arkit: dict[str, list[str]]                 # ARKit shape → the controllers of its pose
+    unmatched: list[str]                        # targets that match no ARKit shape
+    bones: dict[str, str]                       # jaw/eye/head → node name
+    emotions: dict[str, str]                    # emotion → where its key pose came from
+    framing: dict
+    landmarks: str = ""
+    skipped: list[str] = field(default_factory=list)
+    vrm: str = ""
+
+    def text(self) -> str:
+        missing = [a for a in ARKIT_52 if a not in self.arkit]
+        lines = [f"{self.id}: from {self.source}" + (f" (VRM {self.vrm})" if self.vrm else ""),
+                 f"  morph targets: {len(self.targets)}; ARKit setup poses: "
+                 f"{len(self.arkit)} of 52",
+                 f"  ARKit shapes with no setup pose ({len(missing)}): "
+                 f"{', '.join(missing) if missing else 'none'}",
+                 f"  targets that match no ARKit shape ({len(self.unmatched)}): "
+                 f"{', '.join(self.unmatched) if self.unmatched else 'none'}",
+                 f"  bones: {', '.join(f'{k}={v}' for k, v in self.bones.items()) or 'none'}",
+                 "  emotion key poses: " + ", ".join(f"{e} from {s}"
+                                                     for e, s in self.emotions.items()),
+                 f"  framing: scale {self.framing['scale']:.4g}, facing "
+                 f"{self.framing['facing']}, head from {self.framing['head']}",
+                 f"  landmarks: {self.landmarks}"]
+        lines += [f"  left out: {s}" for s in self.skipped]
+        return "\n".join(lines)
+
+
+# -- reading the map file ---------------------------------------------------------------------
+def _read_map(path: Path | None) -> dict:
+    if path is None:
+        return {"names": {}, "arkit": {}, "emotions": {}}
+    try:
+        data = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
+    except OSError as exc:
+        raise ImportError_(f"{path}: cannot read the map file: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise ImportError_(f"{path}: the map file is not YAML: {exc}") from None
+    if not isinstance(data, dict) or set(data) - {"names", "arkit", "emotions"}:
+        raise ImportError_(f"{path}: a map file has the keys names, arkit and emotions "
+                           f"(got {sorted(data) if isinstance(data, dict) else type(data)})")
+    out = {k: data.get(k) or {} for k in ("names", "arkit", "emotions")}
+    for k, v in out["names"].items():
+        if v not in ARKIT_52:
+            raise ImportError_(f"{path}: names.{k}: {v!r} is not an ARKit shape name")
+    for section, known in (("arkit", ARKIT_52), ("emotions", EMOTIONS)):
+        for k, pose in out[section].items():
+            if k not in known:
+                raise ImportError_(f"{path}: {section}.{k}: not "
+                                   f"{'an ARKit shape' if section == 'arkit' else 'an emotion'}"
+                                   f" (one of {', '.join(known[:7])}, …)")
+            if not isinstance(pose, dict) or not all(
+                    isinstance(v, (int, float)) for v in pose.values()):
+                raise ImportError_(f"{path}: {section}.{k}: give controller: value pairs")
+    return out
+
+
+# -- VRM -----------------------------------------------------------------------------------------
+def _vrm(doc: GltfDocument, scene: Scene) -> tuple[str, dict[str, int], dict[str, dict]]:
+    """(version, humanoid bone → node, expression name → {target: weight})."""
+    ext = doc.json.get("extensions", {})
+    bones, expressions = {}, {}
+    if "VRMC_vrm" in ext:
+        v = ext["VRMC_vrm"]
+        for name, b in v.get("humanoid", {}).get("humanBones", {}).items():
+            if isinstance(b, dict) and "node" in b:
+                bones[name] = int(b["node"])
+        ex = v.get("expressions", {})
+        for group in ("preset", "custom"):
+            for name, e in (ex.get(group) or {}).items():
+                binds = {}
+                for bnd in e.get("morphTargetBinds", []):
+                    t = scene.slots.get(("node", bnd.get("node"), bnd.get("index")))
+                    if t is not None:
+                        binds[t] = binds.get(t, 0.0) + float(bnd.get("weight", 1.0))
+                expressions[name] = binds
+        return "1.0", bones, expressions
+    if "VRM" in ext:
+        v = ext["VRM"]
+        for b in v.get("humanoid", {}).get("humanBones", []):
+            if "bone" in b and "node" in b:
+                bones[b["bone"]] = int(b["node"])
+        for g in v.get("blendShapeMaster", {}).get("blendShapeGroups", []):
+            name = g.get("presetName") if g.get("presetName") not in (None, "unknown") \
+                else g.get("name", "")
+            binds = {}
+            for bnd in g.get("binds", []):
+                t = scene.slots.get(("mesh", bnd.get("mesh"), bnd.get("index")))
+                if t is not None:
+                    binds[t] = binds.get(t, 0.0) + float(bnd.get("weight", 100)) / 100.0
+            expressions[name] = binds
+        return "0.x", bones, expressions
+    return "", {}, {}
+
+
+def _named_bones(doc: GltfDocument) -> dict[str, int]:
+    """Head, jaw and eye nodes found by name (for files without VRM's humanoid)."""
+    out: dict[str, int] = {}
+    rules = {"head": r"(^|[^a-z])head$", "jaw": r"jaw",
+             "leftEye": r"(left[ _.]?eye|eye[ _.]?(left|l)$|^l[ _.]eye)",
+             "rightEye": r"(right[ _.]?eye|eye[ _.]?(right|r)$|^r[ _.]eye)"}
+    for i, node in enumerate(doc.json.get("nodes", [])):
+        name = str(node.get("name", "")).lower().split(":")[-1]
+        if "end" in name or "mesh" in node:
+            continue
+        for bone, pat in rules.items():
+            if bone not in out and re.search(pat, name):
+                out[bone] = i
+    return out
+
+
+# -- framing -------------------------------------------------------------------------------------
+def _frame(scene: Scene, head: int | None, facing: str | None, vrm: str) -> tuple[np.ndarray,
+                                                                                  dict]:
+    """The 4 × 4 map from the file's world space into the study camera's head frame."""
+    moved = np.zeros(len(scene.positions), dtype=bool)
+    for t in scene.targets.values():
+        moved |= np.abs(t).sum(1) > 0
+    if head is not None and (scene.bone_weights(head) > 0.5).sum() >= 4:
+        inside, source = scene.bone_weights(head) > 0.5, "its head bone"
+    else:
+        inside = np.isin(scene.owner, np.unique(scene.owner[moved]))
+        source = "the meshes with morph targets"
+        span = np.ptp(scene.positions[inside], axis=0)
+        if span[1] > 3 * np.ptp(scene.positions[moved], axis=0)[1]:
+            # One mesh for the whole body: the morph targets' region is the face.
+            inside, source = moved, "the region its morph targets move"
+    if facing is None:
+        if vrm == "0.x":
+            facing = "-z"        # VRM 0.x avatars face -Z (1.0 and glTF: +Z)
+        else:
+            n = vertex_normals(scene.positions, scene.faces)[moved]
+            facing = "-z" if n[:, 2].sum() < 0 else "+z"
+    turn = np.eye(4)
+    if facing == "-z":
+        turn[:3, :3] = rotation(np.array([0.0, 1.0, 0.0]), np.pi)
+    p = scene.positions[inside] @ turn[:3, :3].T
+    lo, hi = p.min(0), p.max(0)
+    size = hi - lo
+    if size[0] <= 0 or size[1] <= 0:
+        raise ImportError_(f"{scene.doc.path}: the head has no extent (all its vertices at "
+                           "one point?)")
+    scale = float(min(HEAD_SIZE[0] / size[0], HEAD_SIZE[1] / size[1]))
+    m = np.eye(4)
+    m[:3, :3] = scale * np.eye(3)
+    m[:3, 3] = HEAD_CENTRE - scale * (lo + hi) / 2
+    return m @ turn, {"scale": scale, "facing": facing, "head": source}
+
+
+# -- the rig --------------------------------------------------------------------------------------
+def _joints(scene: Scene, bones: dict[str, int], frame: np.ndarray, targets: list[str]
+            ) -> tuple[dict[str, Joint], list[Controller]]:
+    """Jaw and eye bones → joints (rotations in the head frame) and their controllers."""
+    joints: dict[str, Joint] = {}
+    ctrls: list[Controller] = []
+
+    def at(node: int) -> np.ndarray:
+        return frame[:3, :3] @ scene.position(node) + frame[:3, 3]
+
+    def add(name: str, node: int, axis, lo: float, hi: float) -> None:
+        w = scene.bone_weights(node)
+        if (w > 0).sum() < 3 or name in targets:
+            return
+        joints[name] = Joint(at(node), np.asarray(axis, dtype=float), w)
+        ctrls.append(Controller(name, lo, hi, 0.0))
+
+    if "jaw" in bones:
+        add("jaw", bones["jaw"], (1.0, 0.0, 0.0), 0.0, JAW_OPEN)
+    for side, bone in (("L", "leftEye"), ("R", "rightEye")):
+        if bone in bones:
+            add(f"eyeYaw_{side}", bones[bone], (0.0, 1.0, 0.0), -EYE_YAW, EYE_YAW)
+            add(f"eyePitch_{side}", bones[bone], (1.0, 0.0, 0.0), -EYE_PITCH, EYE_PITCH)
+    return joints, ctrls
+
+
+def _bone_poses(joints: dict[str, Joint]) -> dict[str, dict[str, float]]:
+    """ARKit setup poses that bones make: the jaw opens, the eyes look (pitch + is down)."""
+    out: dict[str, dict[str, float]] = {}
+    if "jaw" in joints:
+        out["jawOpen"] = {"jaw": JAW_OPEN}
+    for side, name in (("L", "Left"), ("R", "Right")):
+        if f"eyeYaw_{side}" in joints:
+            out_sign = 1.0 if side == "L" else -1.0     # the subject's left is +x
+            out[f"eyeLookOut{name}"] = {f"eyeYaw_{side}": out_sign * EYE_YAW}
+            out[f"eyeLookIn{name}"] = {f"eyeYaw_{side}": -out_sign * EYE_YAW}
+        if f"eyePitch_{side}" in joints:
+            out[f"eyeLookUp{name}"] = {f"eyePitch_{side}": -EYE_PITCH}
+            out[f"eyeLookDown{name}"] = {f"eyePitch_{side}": EYE_PITCH}
+    return out
+
+
+def _check_pose(pose: dict, rig: Rig, where: str) -> dict[str, float]:
+    unknown = sorted(set(pose) - set(rig.names))
+    if unknown:
+        raise ImportError_(f"{where}: unknown controller(s) {unknown} (this character's: "
+                           f"{', '.join(rig.names[:12])}{', …' if len(rig.names) > 12 else ''})")
+    return {k: float(v) for k, v in pose.items()}
+
+
+def _emotion_poses(rig: Rig, arkit: dict[str, dict[str, float]], vrm_ex: dict[str, dict],
+                   targets: list[str], mapped: dict, map_path) -> tuple[dict, dict]:
+    """The seven key poses and where each came from (see the module docstring)."""
+    from stimuli_gen.characters.catalog import prototype_weights
+
+    poses, source = {"neutral": {}}, {"neutral": "the rest pose"}
+    lo, hi = rig.lower, rig.upper
+    if len(arkit) >= ARKIT_RIG:
+        for e in EMOTIONS[1:]:
+            w = prototype_weights(e)
+            x = np.zeros(len(rig.names))
+            for a, v in zip(ARKIT_52, w, strict=True):
+                if v and a in arkit:
+                    x += v * rig.vector(arkit[a])
+            x = np.clip(x, lo, hi)
+            poses[e] = {n: round(float(v), 4) for n, v in zip(rig.names, x, strict=True)
+                        if abs(v) > 1e-4}
+            source[e] = "FACS prototypes"
+    for name, binds in vrm_ex.items():
+        preset = VRM_PRESETS.get(name.lower(), ("", ()))[0] or emotion_name(name)
+        if preset and preset not in source and binds:
+            poses[preset], source[preset] = dict(binds), f"VRM expression {name!r}"
+    for t in targets:
+        e = emotion_name(t)
+        if e and e not in source:
+            poses[e], source[e] = {t: 1.0}, f"target {t!r}"
+    for e, pose in mapped.items():
+        poses[e] = _check_pose(pose, rig, f"{map_path}: emotions.{e}")
+        source[e] = "the map file"
+    missing = [e for e in EMOTIONS if e not in poses]
+    if missing:
+        raise ImportError_(
+            f"no key pose for {', '.join(missing)}: the rig has {len(arkit)} of the 52 ARKit "
+            f"shapes (FACS prototypes need {ARKIT_RIG}) and no expression named for "
+            f"{'them' if len(missing) > 1 else 'it'}; give them in a map file (--map) as "
+            f"emotions: {{{missing[0]}: {{<controller>: <value>, …}}}}")
+    return {e: poses[e] for e in EMOTIONS}, {e: source[e] for e in EMOTIONS}
+
+
+# -- landmarks -----------------------------------------------------------------------------------
+def _landmarks(ch) -> tuple[np.ndarray, str]:
+    """68 vertices: the tracker's landmarks on a neutral render, else our characters' layout
+    (nova's landmarks where they fall in the same frame). Each is a vertex the camera sees
+    within a few pixels of its point; for the inner face (brows, eyes, nose, lips) the one
+    that moves most with the ARKit setup poses, since a landmark must follow its part (a lip
+    corner on the lip, not on the cheek beside it)."""
+    from stimuli_gen.characters.assets_io import character
+    from stimuli_gen.characters.landmarks import landmark_vertices
+    from stimuli_gen.characters.visibility import id_pass
+    from stimuli_gen.frontend.registration import definition_offset
+    from stimuli_gen.frontend.tracker import FaceTracker, to68
+    from stimuli_gen.render.renderer import Camera, Renderer
+
+    mesh = ch.mesh
+    pos = mesh.positions
+    image = Renderer(512, samples=4).render(pos, mesh.colors, mesh.faces)
+    face = FaceTracker().find(image)
+    points, source = None, ""
+    if face is not None:
+        # The render is the study frame; the offset is where our landmark vertices sit
+        # against the tracker's points (the contours are defined differently).
+        p68 = to68(face.points) + definition_offset()
+        if not np.isnan(p68).any():
+            points, source = p68, "the face tracker on a neutral render"
+    if points is None:
+        nova = character("nova")
+        points = Camera(512).project(nova.mesh.positions[landmark_vertices(nova.mesh)])
+        source = "our characters' layout (the face tracker found no face on its render)"
+    with id_pass(Renderer(512, samples=0), mesh.faces, mesh.n_vertices) as draw:
+        ids = draw(pos)
+    cam = Camera(512)
+    proj = cam.project(pos)
+    motion = np.zeros(len(pos))
+    for pose in ch.arkit_poses.values():
+        motion = np.maximum(motion, np.linalg.norm(cam.project(ch.pose(pose)) - proj, axis=1))
+    seen = np.zeros(len(pos), dtype=bool)
+    shown = np.unique(ids[(ids > 0) & (ids <= len(mesh.faces))]) - 1
+    seen[mesh.faces[shown].reshape(-1)] = True
+    out = []
+    for k, (x, y) in enumerate(points):
+        d = np.linalg.norm(proj - (x, y), axis=1)
+        near = np.flatnonzero(seen & (d <= 6.0))
+        if not len(near):
+            near = np.flatnonzero(seen) if seen.any() else np.arange(len(pos))
+            out.append(int(near[np.argmin(d[near])]))
+            continue
+        score = d[near] - (0.5 * np.minimum(motion[near], 8.0) if k >= 17 else 0.0)
+        out.append(int(near[np.argmin(score)]))
+    return np.array(out, dtype=np.int64), source
+
+
+# -- the command ----------------------------------------------------------------------------------
+def import_character(path: str | Path, cid: str, library: str | Path, sex: str = "female",
+                     map_path: str | Path | None = None, facing: str | None = None,
+                     progress: Progress | None = None) -> ImportReport:
+    """Import ``path`` as character ``cid`` into ``library`` (see the module docstring)."""
+    from stimuli_gen.characters.catalog import CHARACTER_IDS, Character
+    from stimuli_gen.characters.visibility import find_visible, save_visibility
+
+    path = Path(path)
+    if not re.match(ID_PATTERN, cid) or cid in CHARACTER_IDS or cid == "human":
+        raise ImportError_(f"--id {cid!r}: an id is lower-case letters, digits and _ "
+                           f"(starting with a letter), and not one of ours "
+                           f"({', '.join(CHARACTER_IDS)}) or 'human'")
+    if sex not in ("female", "male"):
+        raise ImportError_(f"--sex {sex!r}: female or male")
+    if facing not in (None, "+z", "-z"):
+        raise ImportError_(f"--facing {facing!r}: +z or -z")
+    mapping = _read_map(Path(map_path) if map_path else None)
+    doc = GltfDocument(path)
+    scene = read_scene(doc)
+    if not scene.targets:
+        raise ImportError_(f"{path}: no morph targets: a character is driven through its "
+                           "blend shapes (add them in Blender: Shape Keys)")
+    targets = list(scene.targets)
+    unknown = sorted(set(mapping["names"]) - set(targets))
+    if unknown:
+        more = ", …" if len(targets) > 10 else ""
+        raise ImportError_(f"{map_path}: names: {unknown} are not morph targets of {path} "
+                           f"(it has {', '.join(targets[:10])}{more})")
+    vrm, bones, vrm_ex = _vrm(doc, scene)
+    for k, v in _named_bones(doc).items():
+        bones.setdefault(k, v)
+    frame, framing = _frame(scene, bones.get("head"), facing, vrm)
+
+    # The mesh in the head frame.
+    lin, off = frame[:3, :3], frame[:3, 3]
+    mesh = Mesh((scene.positions @ lin.T + off).astype(np.float32),
+                scene.colors.astype(np.float32), scene.faces.astype(np.uint32))
+    mesh.targets = {k: (v @ lin.T).astype(np.float32) for k, v in scene.targets.items()}
+    joints, bone_ctrls = _joints(scene, bones, frame, targets)
+    mesh.joints = joints
+
+    controllers = [Controller(t, 0.0, 1.0, 0.0) for t in targets] + bone_ctrls
+    drivers = [Driver(t, t, ((0.0, 0.0), (1.0, 1.0))) for t in targets]
+    drivers += [Driver(c.name, c.name, ((c.min, c.min), (c.max, c.max))) for c in bone_ctrls]
+    rig = Rig(cid, controllers, drivers, [], tuple(joints))
+
+    # ARKit setup poses: name matches, then VRM presets, then bones, then the map.
+    arkit_of: dict[str, list[str]] = {}
+    for t in targets:
+        a = mapping["names"].get(t) or arkit_name(t)
+        if a:
+            arkit_of.setdefault(a, []).append(t)
+    arkit: dict[str, dict[str, float]] = {a: {t: 1.0 for t in ts} for a, ts in
+                                          arkit_of.items()}
+    for name, binds in vrm_ex.items():
+        for a in VRM_PRESETS.get(name.lower(), ("", ()))[1]:
+            if a not in arkit and binds:
+                arkit[a] = dict(binds)
+    for a, pose in _bone_poses(joints).items():
+        arkit.setdefault(a, pose)
+    for a, pose in mapping["arkit"].items():
+        arkit[a] = _check_pose(pose, rig, f"{map_path}: arkit.{a}")
+    if not arkit_of and not mapping["emotions"] and not mapping["arkit"] \
+            and not any(map(emotion_name, [*targets, *vrm_ex])):
+        raise ImportError_(f"{path}: none of its {len(targets)} morph targets "
+                           f"({', '.join(targets[:8])}{', …' if len(targets) > 8 else ''}) "
+                           "matches an ARKit shape or an emotion; name them in a map file "
+                           "(--map) under names: and emotions:")
+    emotions, sources = _emotion_poses(rig, arkit, vrm_ex, targets, mapping["emotions"],
+                                       map_path)
+    arkit = {a: arkit[a] for a in ARKIT_52 if a in arkit}
+
+    ch = Character(cid, "secondary", sex, None, mesh, rig, emotions, arkit)
+    mesh.landmarks, lm_source = _landmarks(ch)
+    setup = {a: arkit_of.get(a) or sorted(arkit[a]) for a in arkit}
+    report = ImportReport(cid, str(path), targets, setup,
+                          [t for t in targets if not (mapping["names"].get(t) or arkit_name(t))],
+                          {k: doc.json["nodes"][v].get("name", str(v)) for k, v in bones.items()
+                           if k in ("head", "jaw", "leftEye", "rightEye")},
+                          sources, framing, lm_source, scene.skipped, vrm)
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    target_dir = Path(library) / cid
+    with atomic_directory(target_dir) as tmp:
+        save_glb(mesh, tmp / f"{cid}.glb", cid)
+        rig.save(tmp / "rig.json")
+        atomic_write_text(tmp / "poses.yaml", _poses_yaml(cid, emotions, arkit, sources))
+        atomic_write_text(tmp / "landmarks.json", json.dumps(
+            {"schema": "emostudy.landmarks/1", "vertices": mesh.landmarks.tolist(),
+             "source": lm_source}) + "\n")
+        save_visibility(find_visible(ch), tmp / "visible.json")
+        atomic_write_text(tmp / "character.yaml", yaml.safe_dump({
+            "schema": "emostudy.character/1", "id": cid, "sex": sex,
+            "source": {"file": path.name, "sha256": digest, "vrm": vrm or None},
+            "framing": {k: (round(v, 6) if isinstance(v, float) else v)
+                        for k, v in framing.items()},
+            "matched": {"arkit": {a: ts for a, ts in sorted(arkit_of.items())},
+                        "unmatched": report.unmatched, "bones": report.bones,
+                        "emotions": sources}}, sort_keys=False, allow_unicode=True))
+    return report
+
+
+def _poses_yaml(cid: str, emotions: dict, arkit: dict, sources: dict) -> str:
+    head = (f"# {cid}: its seven emotion key poses and its ARKit setup poses, in its own\n"
+            "# controllers (rig.json). Edit them; `emostudy train --character` reads them.\n"
+            "# Where each key pose came from: "
+            + "; ".join(f"{e} {s}" for e, s in sources.items()) + "\n")
+    return head + yaml.safe_dump({"schema": "emostudy.poses/1", "character": cid,
+                                  "emotions": emotions, "arkit": arkit}, sort_keys=False)

@@ -1,0 +1,252 @@
+"""A foreign glTF scene gathered into one mesh, at its rest pose, with what a rig needs.
+
+Every triangle primitive of every mesh node of the default scene, in world space: a rigid
+node by its world matrix, a skinned one by its joints' world matrices times their inverse
+bind matrices (the bind pose, as a viewer shows the file before any animation). Colours are
+the material's base colour times its base-colour texture sampled at each vertex (we draw
+vertex colours; a texture's detail between vertices is lost). Primitives whose material is
+cut out or blended (``alphaMode`` MASK/BLEND: lashes, highlights, hair cards) are left out,
+because drawn opaque they would cover the face.
+
+Morph targets are named from ``mesh.extras.targetNames`` (three.js, Blender) or the
+primitive's ``extras.targetNames``; targets of the same name on several meshes are one
+shape. :meth:`Scene.bone_weights` tells how much each vertex follows a node (its skin
+weights over the node's subtree, or 1 for meshes parented under it), which is how a jaw or
+eye bone becomes a joint of our rig.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from stimuli_gen.characters.gltf import GltfDocument, GltfError
+from stimuli_gen.characters.mesh import Mesh
+
+__all__ = ["Scene", "read_scene"]
+
+
+@dataclass
+class Scene:
+    doc: GltfDocument
+    positions: np.ndarray                       # V × 3, world
+    colors: np.ndarray                          # V × 3 in [0, 1]
+    faces: np.ndarray                           # F × 3
+    targets: dict[str, np.ndarray]              # name → V × 3 offsets, world
+    owner: np.ndarray                           # V: the mesh node each vertex comes from
+    skin: dict[int, np.ndarray]                 # joint node → V skin weights
+    world: dict[int, np.ndarray]                # node → 4 × 4 world matrix
+    # (mesh index, target index) and (node index, target index) → target name
+    slots: dict[tuple[str, int, int], str] = field(default_factory=dict)
+    skipped: list[str] = field(default_factory=list)   # primitives left out, and why
+
+    def mesh(self) -> Mesh:
+        m = Mesh(self.positions.astype(np.float32), self.colors.astype(np.float32),
+                 self.faces.astype(np.uint32))
+        m.targets = {k: v.astype(np.float32) for k, v in self.targets.items()}
+        return m
+
+    def subtree(self, node: int) -> set[int]:
+        nodes = self.doc.json.get("nodes", [])
+        out, todo = set(), [node]
+        while todo:
+            n = todo.pop()
+            if n not in out:
+                out.add(n)
+                todo += nodes[n].get("children", [])
+        return out
+
+    def bone_weights(self, node: int) -> np.ndarray:
+        """How much each vertex follows ``node`` (0–1): skin weights summed over its
+        subtree, and 1 for vertices of mesh nodes inside the subtree."""
+        sub = self.subtree(node)
+        w = np.isin(self.owner, list(sub)).astype(np.float64)
+        for j, sw in self.skin.items():
+            if j in sub:
+                w += sw
+        return np.clip(w, 0.0, 1.0)
+
+    def position(self, node: int) -> np.ndarray:
+        return self.world[node][:3, 3].copy()
+
+
+def _names(gm: dict, prim: dict) -> list[str]:
+    return list(gm.get("extras", {}).get("targetNames") or
+                prim.get("extras", {}).get("targetNames") or [])
+
+
+def _texture_colors(doc: GltfDocument, material: dict, prim: dict, n: int) -> np.ndarray | None:
+    """The base-colour texture sampled at the vertices' UVs (nearest texel, repeat)."""
+    info = material.get("pbrMetallicRoughness", {}).get("baseColorTexture")
+    if info is None:
+        return None
+    uv_name = f"TEXCOORD_{info.get('texCoord', 0)}"
+    if uv_name not in prim["attributes"]:
+        return None
+    image = _image(doc, info["index"])
+    if image is None:
+        return None
+    uv = doc.accessor(prim["attributes"][uv_name]).astype(np.float64)
+    h, w = image.shape[:2]
+    x = np.floor(np.mod(uv[:, 0], 1.0) * w).astype(int).clip(0, w - 1)
+    y = np.floor(np.mod(uv[:, 1], 1.0) * h).astype(int).clip(0, h - 1)
+    return image[y, x, :3] / 255.0
+
+
+def _image(doc: GltfDocument, texture: int) -> np.ndarray | None:
+    import io
+
+    from PIL import Image, UnidentifiedImageError
+
+    cache = doc.__dict__.setdefault("_images", {})
+    if texture in cache:
+        return cache[texture]
+    try:
+        source = doc.json["textures"][texture]["source"]
+        spec = doc.json["images"][source]
+    except (KeyError, IndexError, TypeError):
+        raise GltfError(f"{doc.path}: textures[{texture}] names no image") from None
+    if "bufferView" in spec:
+        view = doc.json["bufferViews"][spec["bufferView"]]
+        buf, start = doc._view(spec["bufferView"], 0, view["byteLength"],
+                               f"images[{source}]")
+        data = buf[start:start + view["byteLength"]]
+    else:
+        cache[texture] = None      # an image file beside a .gltf: not read (colour only)
+        return None
+    try:
+        img = np.asarray(Image.open(io.BytesIO(data)).convert("RGB"))
+    except (UnidentifiedImageError, OSError):
+        raise GltfError(f"{doc.path}: images[{source}] is not an image PIL can read") from None
+    cache[texture] = img
+    return img
+
+
+def read_scene(doc: GltfDocument) -> Scene:
+    """Gather ``doc``'s default scene (see the module docstring)."""
+    js = doc.json
+    nodes, meshes = js.get("nodes", []), js.get("meshes", [])
+    materials = js.get("materials", [])
+    world = doc.world_matrices()
+    pos, col, faces, owner, parts = [], [], [], [], []
+    slots: dict[tuple[str, int, int], str] = {}
+    skin_parts: list[tuple[int, int, dict[int, np.ndarray]]] = []
+    skipped: list[str] = []
+    start = 0
+    for i, node in enumerate(nodes):
+        if "mesh" not in node or i not in world:
+            continue
+        try:
+            gm = meshes[node["mesh"]]
+        except (IndexError, TypeError):
+            raise GltfError(f"{doc.path}: nodes[{i}] names mesh {node['mesh']}, which does "
+                            "not exist") from None
+        skin = js["skins"][node["skin"]] if "skin" in node else None
+        for pk, prim in enumerate(gm.get("primitives", [])):
+            where = f"meshes[{node['mesh']}] ({gm.get('name', '')}) primitive {pk}"
+            if prim.get("mode", 4) != 4:
+                skipped.append(f"{where}: not triangles")
+                continue
+            mat = materials[prim["material"]] if "material" in prim else {}
+            if mat.get("alphaMode", "OPAQUE") != "OPAQUE":
+                skipped.append(f"{where}: material {mat.get('name', '')!r} is "
+                               f"{mat['alphaMode']}")
+                continue
+            a = prim.get("attributes", {})
+            if "POSITION" not in a:
+                raise GltfError(f"{doc.path}: {where} has no POSITION")
+            p = doc.accessor(a["POSITION"]).astype(np.float64)
+            n = len(p)
+            if skin is not None:
+                linear, weights = _skin_matrices(doc, skin, prim, world, n)
+            else:
+                linear, weights = np.broadcast_to(world[i], (n, 4, 4)), {}
+            p = np.einsum("vij,vj->vi", linear[:, :3, :3], p) + linear[:, :3, 3]
+            idx = (doc.accessor(prim["indices"]).reshape(-1) if "indices" in prim
+                   else np.arange(n))
+            if len(idx) % 3 or (len(idx) and (idx.max() >= n)):
+                raise GltfError(f"{doc.path}: {where}: indices do not make triangles of its "
+                                f"{n} vertices")
+            base = np.asarray(mat.get("pbrMetallicRoughness", {}).get(
+                "baseColorFactor", [0.8, 0.8, 0.8, 1.0])[:3], dtype=np.float64)
+            c = np.tile(base, (n, 1))
+            tex = _texture_colors(doc, mat, prim, n)
+            if tex is not None:
+                c = c * tex
+            if "COLOR_0" in a:
+                c = c * doc.accessor(a["COLOR_0"])[:, :3].astype(np.float64)
+            names = _names(gm, prim)
+            part = {}
+            for k, t in enumerate(prim.get("targets", [])):
+                name = names[k] if k < len(names) else f"target_{k}"
+                slots[("mesh", node["mesh"], k)] = slots[("node", i, k)] = name
+                if "POSITION" in t:
+                    d = doc.accessor(t["POSITION"]).astype(np.float64)
+                    if len(d) != n:
+                        raise GltfError(f"{doc.path}: {where}: morph target {name!r} has "
+                                        f"{len(d)} offsets for {n} vertices")
+                    part[name] = np.einsum("vij,vj->vi", linear[:, :3, :3], d)
+            pos.append(p)
+            col.append(np.clip(c, 0.0, 1.0))
+            faces.append(idx.reshape(-1, 3).astype(np.int64) + start)
+            owner.append(np.full(n, i))
+            parts.append((start, n, part))
+            skin_parts.append((start, n, weights))
+            start += n
+    if not pos:
+        raise GltfError(f"{doc.path}: no triangle meshes to draw")
+    targets: dict[str, np.ndarray] = {}
+    for s, n, part in parts:
+        for name, d in part.items():
+            targets.setdefault(name, np.zeros((start, 3)))[s:s + n] = d
+    skin_w: dict[int, np.ndarray] = {}
+    for s, n, weights in skin_parts:
+        for j, w in weights.items():
+            skin_w.setdefault(j, np.zeros(start))[s:s + n] += w
+    return Scene(doc, np.concatenate(pos), np.concatenate(col), np.concatenate(faces),
+                 targets, np.concatenate(owner), skin_w, world, slots, skipped)
+
+
+def _skin_matrices(doc: GltfDocument, skin: dict, prim: dict, world: dict, n: int
+                   ) -> tuple[np.ndarray, dict[int, np.ndarray]]:
+    """Per-vertex blended skinning matrices at the bind pose, and each joint node's
+    per-vertex weight."""
+    joints = skin.get("joints", [])
+    if "inverseBindMatrices" in skin:
+        ibm = doc.accessor(skin["inverseBindMatrices"]).astype(np.float64).reshape(-1, 4, 4)
+        ibm = np.transpose(ibm, (0, 2, 1))           # glTF matrices are column-major
+    else:
+        ibm = np.tile(np.eye(4), (len(joints), 1, 1))
+    if len(ibm) < len(joints):
+        raise GltfError(f"{doc.path}: a skin has {len(joints)} joints and {len(ibm)} "
+                        "inverse bind matrices")
+    mats = np.stack([world.get(j, np.eye(4)) @ ibm[k] for k, j in enumerate(joints)])
+    a = prim["attributes"]
+    blend = np.zeros((n, 4, 4))
+    weights: dict[int, np.ndarray] = {}
+    sets = [k for k in range(8) if f"JOINTS_{k}" in a and f"WEIGHTS_{k}" in a]
+    if not sets:
+        return np.broadcast_to(np.eye(4), (n, 4, 4)).copy(), {}
+    total = np.zeros(n)
+    for k in sets:
+        jj = doc.accessor(a[f"JOINTS_{k}"]).astype(np.int64)
+        ww = doc.accessor(a[f"WEIGHTS_{k}"]).astype(np.float64)
+        if jj.size and jj.max() >= len(joints):
+            raise GltfError(f"{doc.path}: JOINTS_{k} names joint {int(jj.max())} of a skin "
+                            f"with {len(joints)}")
+        for c in range(jj.shape[1]):
+            w = ww[:, c]
+            blend += w[:, None, None] * mats[jj[:, c]]
+            total += w
+            for j in np.unique(jj[w > 0, c]):
+                node = joints[int(j)]
+                weights.setdefault(node, np.zeros(n))
+                weights[node] += np.where(jj[:, c] == j, w, 0.0)
+    bad = total <= 1e-8
+    blend[bad] = np.eye(4)
+    scale = np.where(bad, 1.0, total)
+    blend[~bad] /= scale[~bad, None, None]
+    for node in weights:
+        weights[node] = weights[node] / scale
+    return blend, weights

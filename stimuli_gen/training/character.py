@@ -1,0 +1,159 @@
+"""``emostudy train --character ID``: what the two solutions need for an imported character.
+
+The full training (``train.py``) makes the networks every character shares; an imported
+character needs only its own part, in minutes:
+
+1. CED-3D and CED-2D of the character and of the models' primary (``databases.ced3d``,
+   rendered).
+2. The models' expression classifier fine-tuned on both CED-2D sets (the paper fine-tunes
+   on CED-2D so that the classifier reads the characters): its probabilities and the
+   geometric features pair each primary sample with the character's by the two-step
+   filter.
+3. The adaptation network primary → character on those pairs (as step 5 of the full
+   training).
+4. An observer for ``stimuli check``: the models' observer fine-tuned on other renders of
+   the character (another seed), so that the reader of its stimuli had no part in making
+   them.
+
+Everything goes to ``<library>/<id>/models/`` (``config.json``, ``metrics.json``,
+``adapt.onnx``, ``classifier.onnx``, ``observer.onnx``), whole or not at all.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from emostudy.atomic import atomic_directory, atomic_write_text
+from emostudy.errors import InputError
+from emostudy.progress import Progress
+from stimuli_gen.methods.models import MODELS_DIR, Models
+
+__all__ = ["CharacterTrainConfig", "train_character", "SMALL_CHARACTER"]
+
+
+@dataclass(frozen=True)
+class CharacterTrainConfig:
+    seed: int = 0
+    ced_size: int = 3000
+    test_fraction: float = 0.2
+    classifier_epochs: int = 3
+    observer_size: int = 1500
+    observer_epochs: int = 3
+    top_k: int = 30
+    adapt_hidden: tuple[int, int] = (64, 64)
+    adapt_epochs: int = 30
+    workers: int | None = field(default=None, compare=False)
+
+
+# For the tests: the same steps, small.
+SMALL_CHARACTER = CharacterTrainConfig(ced_size=350, classifier_epochs=1, observer_size=210,
+                                       observer_epochs=1, top_k=10, adapt_epochs=4)
+
+
+def train_character(cid: str, models: str | Path = MODELS_DIR,
+                    cfg: CharacterTrainConfig = CharacterTrainConfig(),
+                    progress: Progress | None = None,
+                    log: Callable[[str], None] = print) -> dict:
+    """Train ``cid``'s networks (see the module docstring); returns its metrics."""
+    from stimuli_gen.characters.assets_io import character
+    from stimuli_gen.characters.landmarks import landmark_vertices
+    from stimuli_gen.characters.library import find_character
+    from stimuli_gen.methods.features import FeatureSpace
+    from stimuli_gen.methods.networks import ExpressionClassifier
+    from stimuli_gen.render.renderer import Camera
+    from stimuli_gen.render.snapshots import character_snapshots
+    from stimuli_gen.training.classifier import export_onnx, finetune, load_onnx
+    from stimuli_gen.training.databases import ced3d
+    from stimuli_gen.training.matching import two_step_match
+    from stimuli_gen.training.mlp import MLP
+    from stimuli_gen.training.train import _controls_error, _split, match_quality
+
+    folder = find_character(cid)
+    if folder is None:
+        raise InputError(f"{cid!r} is not an imported character of the library in use "
+                         "(emostudy characters import … --library DIR, then --library DIR)")
+    base = Models(models)
+    primary = base.primary
+    ch, pch = character(cid), character(primary)
+    test = _split(cfg.ced_size, cfg.test_fraction)
+    metrics: dict = {"config": {k: v for k, v in asdict(cfg).items() if k != "workers"},
+                     "character": cid, "primary": primary}
+    with atomic_directory(folder / "models") as tmp:
+        # 1. The databases.
+        dbs, imgs, pts = {}, {}, {}
+        for who, c in ((primary, pch), (cid, ch)):
+            dbs[who] = ced3d(c, cfg.ced_size, seed=cfg.seed)
+            imgs[who], pts[who] = character_snapshots(who, dbs[who].controls, cfg.workers,
+                                                      progress, f"render CED-2D {who}")
+        # 2. The classifier, fine-tuned on both; its readings of both.
+        net = load_onnx(base.folder / base.config["files"]["classifier"])
+        x = np.concatenate([imgs[primary][~test], imgs[cid][~test]])
+        y = np.concatenate([dbs[primary].labels[~test], dbs[cid].labels[~test]])
+        before = ExpressionClassifier(base.folder / base.config["files"]["classifier"])(
+            imgs[cid][test])[0]
+        losses = finetune(net, x, y, cfg.seed, cfg.classifier_epochs, progress=progress,
+                          desc=f"classifier: fine-tune on CED-2D {cid}")
+        export_onnx(net, tmp / "classifier.onnx")
+        clf = ExpressionClassifier(tmp / "classifier.onnx")
+        probs = {w: clf(imgs[w])[0] for w in (primary, cid)}
+        metrics["classifier"] = {
+            "losses": losses,
+            "test_accuracy": float(np.mean(probs[cid][test].argmax(1)
+                                           == dbs[cid].labels[test])),
+            "test_accuracy_before_finetune": float(np.mean(before.argmax(1)
+                                                           == dbs[cid].labels[test])),
+            "primary_test_accuracy": float(np.mean(probs[primary][test].argmax(1)
+                                                   == dbs[primary].labels[test]))}
+        log(f"{cid}: classifier test accuracy {metrics['classifier']['test_accuracy']:.3f} "
+            f"(before fine-tuning {metrics['classifier']['test_accuracy_before_finetune']:.3f})")
+        # 3. Pairs and the adaptation network.
+        camera = Camera(512)
+        neutral = camera.project(ch.pose({})[landmark_vertices(ch.mesh)])[None]
+        space = FeatureSpace.fit(pts[cid], neutral)
+        z = {primary: base.space(primary)(pts[primary]), cid: space(pts[cid])}
+        pairs = two_step_match(probs[primary], z[primary], probs[cid], z[cid], cfg.top_k)
+        metrics["matching_primary_character"] = match_quality(
+            probs[primary][test], z[primary][test], dbs[primary].labels[test], probs[cid],
+            z[cid], dbs[cid].labels, pairs[test], f"two-step (top {cfg.top_k} by JS, then L2)")
+        rig = ch.rig
+        target = dbs[cid].controls[pairs]
+        mlp = MLP((dbs[primary].controls.shape[1], *cfg.adapt_hidden, len(rig.names)),
+                  seed=cfg.seed, loss="mse")
+        mlp.fit(dbs[primary].controls[~test], target[~test], epochs=cfg.adapt_epochs,
+                batch=10, lr=0.01)
+        mlp.to_onnx(tmp / "adapt.onnx", f"adapt_{cid}")
+        pred = np.clip(mlp.predict(dbs[primary].controls[test]), rig.lower, rig.upper)
+        metrics["adaptation"] = _controls_error(pred, target[test], rig.lower, rig.upper)
+        log(f"{cid}: pairs agree on the emotion "
+            f"{metrics['matching_primary_character']['emotion_agreement']:.3f}; adaptation "
+            f"test error {metrics['adaptation']}")
+        # 4. The observer.
+        odb = ced3d(ch, cfg.observer_size, seed=cfg.seed + 1000)
+        o_img, _ = character_snapshots(cid, odb.controls, cfg.workers, progress,
+                                       f"render observer set {cid}")
+        o_test = np.random.default_rng(cfg.seed).random(len(odb.labels)) < cfg.test_fraction
+        obs = load_onnx(base.folder / base.config["files"]["observer"])
+        finetune(obs, o_img[~o_test], odb.labels[~o_test], cfg.seed + 1, cfg.observer_epochs,
+                 lr=1e-3, progress=progress, desc=f"observer: {cid}")
+        export_onnx(obs, tmp / "observer.onnx")
+        o_probs = ExpressionClassifier(tmp / "observer.onnx")(o_img[o_test])[0]
+        metrics["observer"] = {"test_accuracy": float(np.mean(o_probs.argmax(1)
+                                                               == odb.labels[o_test])),
+                               "images": int(len(odb.labels))}
+        log(f"{cid}: observer test accuracy {metrics['observer']['test_accuracy']:.3f}")
+        digest = hashlib.sha256((base.folder / "config.json").read_bytes()).hexdigest()
+        atomic_write_text(tmp / "config.json", json.dumps(
+            {"schema": "emostudy.character-models/1", "character": cid, "primary": primary,
+             "models_config_sha256": digest, "features": space.to_dict(),
+             "files": {"adapt": "adapt.onnx", "classifier": "classifier.onnx",
+                       "observer": "observer.onnx"}, "train": metrics["config"]},
+            indent=1, sort_keys=True) + "\n")
+        atomic_write_text(tmp / "metrics.json", json.dumps(metrics, indent=1, sort_keys=True)
+                          + "\n")
+    return metrics

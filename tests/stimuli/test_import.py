@@ -1,0 +1,311 @@
+"""Bring your own character: ``characters import`` of glTF and VRM files, the library, the
+methods driving an imported character, and the errors for files that cannot be used."""
+
+from __future__ import annotations
+
+import json
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from emostudy.cli import main
+from stimuli_gen.characters.gltf import GltfError
+from stimuli_gen.characters.importer import ImportError_, import_character
+from stimuli_gen.characters.library import ENV, use_library
+from stimuli_gen.characters.names import arkit_name, emotion_name
+from stimuli_gen.characters.standard_gltf import arkit_head, save_standard_glb
+
+SHARED = Path(__file__).resolve().parents[3] / "shared"
+ROBOT = SHARED / "fixtures" / "gltf" / "RobotExpressive.glb"
+ROBOT_MAP = {"emotions": {"happiness": {"Surprised": 0.35},
+                          "fear": {"Surprised": 0.7, "Sad": 0.6},
+                          "disgust": {"Angry": 0.6, "Sad": 0.4}},
+             "arkit": {"browDownLeft": {"Angry": 0.5}, "browInnerUp": {"Sad": 0.8}}}
+
+
+def _robot() -> Path:
+    if not ROBOT.is_file():
+        pytest.skip(f"{ROBOT} is absent (the shared fixtures sit beside the project)")
+    return ROBOT
+
+
+@pytest.fixture(autouse=True)
+def _no_library_left(monkeypatch):
+    # use_library sets an environment variable; each test starts and ends without one.
+    monkeypatch.delenv(ENV, raising=False)
+
+
+@pytest.fixture(scope="module")
+def heads(tmp_path_factory):
+    """Our ARKit-named head as glTF (PascalCase names), VRM 1.0 (``_L``/``_R``) and VRM 0.x
+    (facing -Z), imported into one library."""
+    root = tmp_path_factory.mktemp("byo")
+    files = {}
+    for cid, spelling, vrm, ext in (("head41", "pascal", None, "glb"),
+                                    ("head42", "suffix", "1.0", "vrm"),
+                                    ("head43", "camel", "0.x", "vrm")):
+        h = arkit_head(cid[-2:], spelling)
+        files[cid] = save_standard_glb(h.mesh, root / f"{cid}.{ext}", cid, h.bones,
+                                       expressions=h.expressions, vrm=vrm)
+    library = root / "library"
+    reports = {cid: import_character(f, cid, library, sex="male" if cid == "head41"
+                                     else "female") for cid, f in files.items()}
+    return root, library, files, reports
+
+
+@pytest.mark.parametrize("name, arkit", [
+    ("eyeBlinkLeft", "eyeBlinkLeft"), ("EyeBlinkLeft", "eyeBlinkLeft"),
+    ("eyeBlink_L", "eyeBlinkLeft"), ("EyeBlink_R", "eyeBlinkRight"),
+    ("blendShape1.mouthSmile_L", "mouthSmileLeft"), ("Head|JawOpen", "jawOpen"),
+    ("mouth_smile_left", "mouthSmileLeft"), ("MouthSmile.L", "mouthSmileLeft"),
+    ("A01_Brow_Inner_Up", "browInnerUp"), ("mouthLeft", "mouthLeft"),
+    ("eyeBlinkL", "eyeBlinkLeft"), ("Angry", None), ("Fcl_ALL_Joy", None), ("foo", None)])
+def test_morph_target_names_in_the_spellings_users_have(name, arkit):
+    assert arkit_name(name) == arkit
+
+
+def test_emotion_names():
+    assert [emotion_name(n) for n in ("Angry", "Sad", "Surprised", "Fcl_ALL_Joy", "blink")] \
+        == ["anger", "sadness", "surprise", "happiness", None]
+
+
+def test_arkit_heads_import_with_every_shape_and_bone(heads):
+    _, library, _, reports = heads
+    for cid, r in reports.items():
+        assert len(r.arkit) == 52 and not r.unmatched, r.text()
+        assert r.bones == {"head": "Head", "jaw": "Jaw", "leftEye": "LeftEye",
+                           "rightEye": "RightEye"}
+        assert set(r.emotions.values()) == {"the rest pose", "FACS prototypes"}
+        assert r.landmarks.startswith("the face tracker")
+        assert sorted(p.name for p in (library / cid).iterdir()) == sorted(
+            ["character.yaml", f"{cid}.glb", "rig.json", "poses.yaml", "landmarks.json",
+             "visible.json"])
+    assert reports["head41"].vrm == "" and reports["head42"].vrm == "1.0"
+    assert reports["head43"].vrm == "0.x"
+    assert reports["head43"].framing["facing"] == "-z"          # VRM 0.x faces -Z
+    assert reports["head41"].framing["facing"] == "+z"
+
+
+def test_an_imported_head_is_framed_and_driven_like_ours(heads):
+    from stimuli_gen.characters.assets_io import character
+    from stimuli_gen.characters.landmarks import landmark_vertices
+    from stimuli_gen.methods.baseline import Baseline
+    from stimuli_gen.render.renderer import Camera
+
+    _, library, _, _ = heads
+    use_library(library)
+    nova = character("nova")
+    cam = Camera(512)
+    ref = cam.project(nova.mesh.positions[landmark_vertices(nova.mesh)])
+    for cid in ("head41", "head42", "head43"):
+        ch = character(cid)
+        pts = cam.project(ch.mesh.positions[landmark_vertices(ch.mesh)])
+        # The face sits where ours does: eyes level and apart, mouth below, in frame.
+        eyes_r, eyes_l = pts[36:42].mean(0), pts[42:48].mean(0)
+        assert eyes_l[0] - eyes_r[0] > 60 and abs(eyes_l[1] - eyes_r[1]) < 5, cid
+        assert pts[48:60, 1].mean() > eyes_r[1] + 60
+        assert np.abs(pts.mean(0) - ref.mean(0)).max() < 60
+        # The baseline drives it: a smile moves the mouth corners up and out.
+        w = np.zeros(52)
+        from stimuli_gen.humans.arkit import ARKIT_52
+        w[ARKIT_52.index("mouthSmileLeft")] = w[ARKIT_52.index("mouthSmileRight")] = 1.0
+        controls = Baseline(characters=[cid]).maps[cid].transform(w)
+        moved = cam.project(ch.pose(controls)[landmark_vertices(ch.mesh)])
+        assert moved[54, 0] - moved[48, 0] > pts[54, 0] - pts[48, 0] + 2     # wider
+        assert moved[[48, 54], 1].mean() < pts[[48, 54], 1].mean() - 1       # corners up
+
+
+def test_vrm_expressions_and_the_jaw_bone(heads):
+    from stimuli_gen.characters.gltf import GltfDocument
+    from stimuli_gen.characters.importer import _vrm
+    from stimuli_gen.characters.scene import read_scene
+
+    _, library, files, _ = heads
+    for cid in ("head42", "head43"):
+        doc = GltfDocument(files[cid])
+        version, bones, expressions = _vrm(doc, read_scene(doc))
+        assert {"head", "jaw", "leftEye", "rightEye"} <= set(bones)
+        happy = expressions["happy" if version == "1.0" else "joy"]
+        assert max(happy, key=happy.get).lower().startswith("mouthsmile"), happy
+    rig = json.loads((library / "head42" / "rig.json").read_text())
+    jaw = next(c for c in rig["controllers"] if c["name"] == "jaw")
+    assert jaw["min"] == 0.0 and jaw["max"] > 0.2
+    use_library(library)
+    from stimuli_gen.characters.assets_io import character
+
+    ch = character("head42")
+    chin = ch.mesh.landmarks[8]
+    assert ch.pose({"jaw": jaw["max"]})[chin, 1] < ch.pose({})[chin, 1] - 0.05  # opens
+
+
+def test_robot_needs_a_map_and_then_imports(tmp_path):
+    library = tmp_path / "lib"
+    with pytest.raises(ImportError_, match="no key pose for fear, disgust, happiness.*--map"):
+        import_character(_robot(), "robot", library)
+    assert not (library / "robot").exists()
+    mp = tmp_path / "robot.yaml"
+    mp.write_text(yaml.safe_dump(ROBOT_MAP))
+    r = import_character(_robot(), "robot", library, map_path=mp)
+    assert r.emotions["anger"] == "target 'Angry'" and r.emotions["fear"] == "the map file"
+    assert r.framing["facing"] == "-z" and r.framing["head"] == "its head bone"
+    assert set(r.arkit) == {"browDownLeft", "browInnerUp"}
+    poses = yaml.safe_load((library / "robot" / "poses.yaml").read_text())
+    assert poses["emotions"]["disgust"] == {"Angry": 0.6, "Sad": 0.4}
+
+
+@pytest.mark.parametrize("content, match", [
+    ({"emotions": {"joy": {"Angry": 1}}}, "emotions.joy: not an emotion"),
+    ({"emotions": {"fear": {"Smile": 1}}}, r"emotions.fear: unknown controller\(s\) \['Smile'\]"),
+    ({"names": {"Angry": "mouthGrin"}}, "names.Angry: 'mouthGrin' is not an ARKit"),
+    ({"names": {"Nope": "jawOpen"}}, r"names: \['Nope'\] are not morph targets"),
+    ({"targets": {}}, "a map file has the keys names, arkit and emotions"),
+    ({"arkit": {"jawOpen": [1, 2]}}, "arkit.jawOpen: give controller: value pairs")])
+def test_bad_map_files_are_named(tmp_path, content, match):
+    mp = tmp_path / "map.yaml"
+    mp.write_text(yaml.safe_dump({**ROBOT_MAP, **content}))
+    with pytest.raises(ImportError_, match=match):
+        import_character(_robot(), "robot", tmp_path / "lib", map_path=mp)
+    assert not (tmp_path / "lib" / "robot").exists()
+
+
+def _glb(tmp_path: Path, names: list[str] | None) -> Path:
+    h = arkit_head("44")
+    mesh = h.mesh
+    if names is not None:
+        mesh.targets = dict(zip(names, list(mesh.targets.values())[:len(names)], strict=True))
+    return save_standard_glb(mesh, tmp_path / "in.glb", "in", h.bones)
+
+
+def test_bad_character_files_are_named_and_nothing_is_written(tmp_path, heads):
+    library = tmp_path / "lib"
+    cases = []
+    (tmp_path / "notes.glb").write_text("these are my notes, not a model")
+    cases.append((tmp_path / "notes.glb", GltfError, "not a glTF file"))
+    cases.append((_glb(tmp_path, []).rename(tmp_path / "none.glb"), ImportError_,
+                  "no morph targets"))
+    cases.append((_glb(tmp_path, ["foo", "bar", "baz"]).rename(tmp_path / "odd.glb"),
+                  ImportError_, r"none of its 3 morph targets \(foo, bar, baz\) matches"))
+    whole = heads[2]["head41"].read_bytes()
+    (tmp_path / "cut.glb").write_bytes(whole[:len(whole) // 2])
+    cases.append((tmp_path / "cut.glb", GltfError, "truncated"))
+    # A header that claims the right length over a BIN chunk that was cut short.
+    js_len = struct.unpack_from("<I", whole, 12)[0]
+    bin_at = 20 + js_len
+    cut = bytearray(whole[:bin_at + 8 + 1000])
+    struct.pack_into("<I", cut, 8, len(cut))
+    (tmp_path / "bin.glb").write_bytes(bytes(cut))
+    cases.append((tmp_path / "bin.glb", GltfError, "truncated BIN chunk"))
+    for path, kind, match in cases:
+        with pytest.raises(kind, match=match) as err:
+            import_character(path, "mine", library)
+        assert str(path) in str(err.value), err.value
+        assert not (library / "mine").exists()
+    for bad_id in ("Nova", "nova", "human", "9lives", "a b"):
+        with pytest.raises(ImportError_, match="--id"):
+            import_character(heads[2]["head41"], bad_id, library)
+
+
+def test_cli_import_prints_what_matched_and_errors_exit_2(tmp_path, capsys):
+    library = tmp_path / "lib"
+    assert main(["characters", "import", str(_robot()), "--id", "robot", "--library",
+                 str(library)]) == 2
+    assert "no key pose for fear" in capsys.readouterr().err
+    mp = tmp_path / "m.yaml"
+    mp.write_text(yaml.safe_dump(ROBOT_MAP))
+    assert main(["characters", "import", str(_robot()), "--id", "robot", "--library",
+                 str(library), "--map", str(mp), "--sex", "male"]) == 0
+    out = capsys.readouterr().out
+    assert "ARKit setup poses: 2 of 52" in out and "anger from target 'Angry'" in out
+    assert yaml.safe_load((library / "robot" / "character.yaml").read_text())["sex"] == "male"
+
+
+def test_unknown_and_untrained_characters_are_clear(heads, tmp_path):
+    from emostudy.errors import InputError
+    from stimuli_gen.characters.assets_io import character
+    from stimuli_gen.methods.models import Models
+
+    with pytest.raises(InputError, match="no character library is in use"):
+        character("head41")
+    use_library(heads[1])
+    with pytest.raises(InputError, match="not in the character library"):
+        character("zed")
+    with pytest.raises(InputError, match="imported but not trained; run `emostudy train "
+                                         "--character head43"):
+        Models().adapt(np.zeros((1, len(character("nova").rig.names))), ["head43"])
+    with pytest.raises(InputError, match="no such character library"):
+        use_library(tmp_path / "absent")
+
+
+def _byo_protocol(folder: Path, library: Path, secondary: str) -> Path:
+    """mm23 cut to nova and one imported secondary, two emotions, with its library."""
+    root = Path(__file__).resolve().parents[2]
+    spec = yaml.safe_load((root / "protocols" / "mm23.yaml").read_text())
+    spec["id"] = "byo_small"
+    spec["factors"]["emotion"]["levels"] = ["neutral", "happiness"]
+    spec["factors"]["character"]["levels"] = ["nova", secondary]
+    spec["characters"] = [spec["characters"][0],
+                          {"id": secondary, "role": "secondary", "sex": "male", "actor": "01"}]
+    spec["trial_sets"][2]["characters"] = [secondary]
+    spec["expected_trials"] = 2 + 6 + 6
+    spec["character_library"] = "lib"
+    (folder / "lib").symlink_to(library, target_is_directory=True)
+    path = folder / "byo.yaml"
+    path.write_text(yaml.safe_dump(spec, allow_unicode=True, sort_keys=False))
+    return path
+
+
+@pytest.mark.slow
+def test_train_build_check_and_a_session_with_an_imported_secondary(heads, tmp_path, capsys):
+    from apphelpers import complete
+
+    from emostudy.manifest import load_manifest
+    from emostudy.protocol import load_protocol
+    from stimuli_gen.build.builder import BuildSettings, build_stimuli
+    from stimuli_gen.build.check import check_stimuli
+    from study_app.app import create_app
+
+    _, library, _, _ = heads
+    assert main(["train", "--character", "head41", "--library", str(library), "--small"]) == 0
+    cfg = json.loads((library / "head41" / "models" / "config.json").read_text())
+    assert cfg["primary"] == "nova" and cfg["files"]["adapt"] == "adapt.onnx"
+    metrics = json.loads((library / "head41" / "models" / "metrics.json").read_text())
+    assert metrics["matching_primary_character"]["emotion_agreement"] > 0.5
+    capsys.readouterr()
+
+    protocol = load_protocol(_byo_protocol(tmp_path, library, "head41"))
+    assert protocol.character_library == str((tmp_path / "lib").resolve())
+    out, _ = build_stimuli(protocol, tmp_path / "stimuli", settings=BuildSettings(size=96),
+                           log=lambda _: None)
+    manifest = load_manifest(out, verify=True)
+    mine = [e for e in manifest.stimuli if e.character == "head41"]
+    assert {e.method for e in mine} == {"baseline", "interpolation", "blendshape"}
+    assert len(mine) == 12
+    result = check_stimuli(out, workers=1)
+    read = {r["stimulus_id"]: r for r in result["stimuli"]}
+    assert all(e.id in read for e in mine)
+    # The same folder through the CLI, its library from the protocol.
+    assert main(["stimuli", "check", "--stimuli", str(out), "--protocol",
+                 str(tmp_path / "byo.yaml"), "--workers", "1", "--json",
+                 str(tmp_path / "check.json")]) == 0
+    rows = json.loads((tmp_path / "check.json").read_text())["stimuli"]
+    assert rows == result["stimuli"]
+    # The app runs the protocol's sessions and serves the imported character's stimuli.
+    app = create_app(protocol, out, instance_path=tmp_path / "instance")
+    client = app.test_client()
+    first, acks = complete(client)
+    trials = [first.trial] + [a["next"] for a in acks if a["next"] is not None]
+    assert len(trials) == 15
+    for t in trials:          # every stimulus the session shows is served
+        resp = client.get(t["src"])
+        assert resp.status_code == 200 and len(resp.data) > 100, t["src"]
+    import io
+
+    import pandas as pd
+
+    from study_app.export import raw_csv
+
+    raw = pd.read_csv(io.StringIO(raw_csv(app.extensions["emostudy"].engine, protocol)))
+    assert (raw["character"] == "head41").sum() == 6
