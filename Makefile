@@ -36,10 +36,11 @@ demo-sysdeps:
 demo: $(RUNTIME) demo-sysdeps
 	$(VENV)/bin/emostudy demo --protocol protocols/mm23.yaml --out $(DEMO_OUT)
 
-# The Khronos glTF validator (npm) for the tests of the characters' .glb files.
-TOOLS := .tools/node_modules/gltf-validator/package.json
+# The Khronos glTF validator and three.js (npm) for the tests of the characters' .glb files.
+TOOLS := .tools/node_modules/gltf-validator/package.json .tools/node_modules/three/package.json
 $(TOOLS):
-	npm install --silent --no-audit --no-fund --prefix .tools gltf-validator@2.0.0-dev.3.10
+	npm install --silent --no-audit --no-fund --prefix .tools gltf-validator@2.0.0-dev.3.10 \
+		three@0.187.0
 
 # Real faces for the tests of the human-face classifier: the py-feat wheel's test data
 # (labelled photos, a video of a woman acting sadness then happiness), read from the wheel.

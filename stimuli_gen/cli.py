@@ -128,6 +128,17 @@ def cmd_check(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_export_animation(args: argparse.Namespace) -> int:
+    from emostudy.progress import tqdm_progress
+    from stimuli_gen.build.export import export_animation
+
+    _use_library(args)
+    written = export_animation(args.stimuli, args.out, args.format, progress=tqdm_progress())
+    print(f"wrote {len(written)} {'clip files' if args.format == 'gltf' else 'curves'} to "
+          f"{args.out}")
+    return 0
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     import json
 
@@ -162,11 +173,7 @@ def _train_character(args: argparse.Namespace) -> int:
     from emostudy.progress import tqdm_progress
     from stimuli_gen.characters.library import use_library
     from stimuli_gen.methods.models import MODELS_DIR
-    from stimuli_gen.training.character import (
-        SMALL_CHARACTER,
-        CharacterTrainConfig,
-        train_character,
-    )
+    from stimuli_gen.training.character import CHARACTER, SMALL_CHARACTER, train_character
 
     if not args.library:
         raise SystemExit("emostudy train --character: give --library DIR (where "
@@ -175,7 +182,7 @@ def _train_character(args: argparse.Namespace) -> int:
         raise SystemExit("emostudy train --character: --only and --out are for the full "
                          "training; its models go to LIBRARY/ID/models/")
     use_library(args.library)
-    cfg = SMALL_CHARACTER if args.small else CharacterTrainConfig()
+    cfg = SMALL_CHARACTER if args.small else CHARACTER
     if args.seed is not None:
         cfg = replace(cfg, seed=args.seed)
     metrics = train_character(args.character, args.models or MODELS_DIR, cfg,
@@ -349,6 +356,16 @@ def _add_stimuli(sub: argparse._SubParsersAction) -> None:
     lib.add_argument("--protocol", help="its protocol, for its character_library")
     lib.add_argument("--library", help="the character library of its imported characters")
     q.set_defaults(func=cmd_check)
+    q = ssub.add_parser("export-animation", help="the animation of every character stimulus: "
+                                                 "its ARKit weights and controller curves "
+                                                 "(CSV), or glTF clips for three.js/Blender")
+    q.add_argument("--stimuli", required=True, help="a folder made by `stimuli build`")
+    q.add_argument("--out", required=True, help="a new folder (replaced whole)")
+    q.add_argument("--format", choices=["gltf", "csv"], default="gltf")
+    lib = q.add_mutually_exclusive_group()
+    lib.add_argument("--protocol", help="its protocol, for its character_library")
+    lib.add_argument("--library", help="the character library of its imported characters")
+    q.set_defaults(func=cmd_export_animation)
     q = ssub.add_parser("metrics", help="retarget error, jitter and observer-model recognition "
                                         "of a built stimulus set, as Markdown")
     q.add_argument("--stimuli", required=True, help="a folder made by `stimuli build`")

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pandas as pd
@@ -10,6 +11,40 @@ ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
 REFS = SHARED / "stats-refs"
 PROTOCOL = ROOT / "protocols" / "mm23.yaml"
+
+
+CHROMIUM = "/usr/bin/chromium"
+BROWSER_FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync", "--no-first-run"]
+
+
+def need_chromium() -> None:
+    """Skip (fail on CI) when Debian's Chromium is missing."""
+    if not os.path.exists(CHROMIUM):
+        msg = f"{CHROMIUM} is missing (make sysdeps installs Debian's chromium)"
+        if os.environ.get("CI"):
+            pytest.fail(msg)
+        pytest.skip(msg)
+
+
+def launch_chromium(pw, profile: Path, extra_args: tuple[str, ...] = (), **kw):
+    """Debian's Chromium, headless, with a fresh profile folder (the flags the tests use)."""
+    return pw.chromium.launch_persistent_context(str(profile), executable_path=CHROMIUM,
+                                                 headless=True,
+                                                 args=[*BROWSER_FLAGS, *extra_args], **kw)
+
+
+@pytest.fixture
+def browser_context(tmp_path):
+    """``new_context()`` → a fresh headless Chromium context (1280 × 900)."""
+    need_chromium()
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as pw:
+        def new_context():
+            profile = tmp_path / f"profile-{len(list(tmp_path.glob('profile-*')))}"
+            return launch_chromium(pw, profile, viewport={"width": 1280, "height": 900})
+        yield new_context
 
 
 def _need(path: Path) -> Path:

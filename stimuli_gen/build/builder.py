@@ -153,6 +153,7 @@ def build_stimuli(protocol, out: str | Path, performances: str | Path | None = N
                 e.update(width=w, height=hgt)
             if settings.track:
                 _write_tracking(tmp, solved, recordings)
+            _write_curves(tmp, needed, solved, settings.fps)
             write_manifest(tmp, entries, GENERATOR, inputs)
     log(f"wrote {len(entries)} stimuli and {out / 'manifest.json'}")
     return out, False
@@ -271,7 +272,7 @@ def _solve_take(job: dict) -> tuple[int, int, dict[str, dict[str, np.ndarray]], 
         take, _ = read_take(Path(job["recording"]))
     w24 = BlendshapeTrack(take.weights, take.fps).resample(settings.fps).weights
     return (apex_frame(w24, job["emotion"]), len(w24),
-            {m: solvers[m].run(take) for m in job["methods"]}, found)
+            {m: solvers[m].run(take) for m in job["methods"]}, found, w24)
 
 
 def _write_tracking(folder: Path, solved: dict, recordings: dict) -> None:
@@ -279,12 +280,27 @@ def _write_tracking(folder: Path, solved: dict, recordings: dict) -> None:
     from emostudy.atomic import atomic_write_text
 
     rows = {}
-    for key, (*_, found) in sorted(solved.items()):
+    for key, (_, _, _, found, _) in sorted(solved.items()):
         missing = np.flatnonzero(~found).tolist()
         rows[Path(recordings[key]).name] = {"frames": int(len(found)),
                                              "frames_without_face": missing}
     atomic_write_text(folder / "tracking.json", json.dumps(
         {"schema": "emostudy.tracking/1", "recordings": rows}, indent=1) + "\n")
+
+
+def _write_curves(folder: Path, needed, solved: dict, fps: float) -> None:
+    """``curves/<stimulus id>.csv`` for every character stimulus: per output frame (a clip's
+    every frame, a still's apex), the take's 52 ARKit weights and the character's controller
+    values that drew it (``stimuli export-animation`` reads them)."""
+    from stimuli_gen.build.curves import write_curves
+
+    for t in needed:
+        if t.character == "human":
+            continue
+        apex, _, controls, _, w24 = solved[(t.actor, t.emotion)]
+        frames = np.arange(len(w24)) if t.kind == "video" else np.array([apex])
+        write_curves(folder / "curves" / f"{t.stimulus_id}.csv", frames, fps, w24[frames],
+                     t.character, controls[t.method][t.character][frames])
 
 
 def _stimulus_jobs(needed, solved: dict, recordings: dict, settings: BuildSettings
@@ -293,7 +309,7 @@ def _stimulus_jobs(needed, solved: dict, recordings: dict, settings: BuildSettin
     jobs, entries = [], []
     for t in needed:
         key = (t.actor, t.emotion)
-        apex, n_out, controls, _ = solved[key]
+        apex, n_out, controls, *_ = solved[key]
         ext, mime = ("mp4", "video/mp4") if t.kind == "video" else ("png", "image/png")
         rel = f"{t.kind}/{t.stimulus_id}.{ext}"
         job = {"kind": t.kind, "character": t.character, "apex": apex,

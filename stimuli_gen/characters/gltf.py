@@ -1,10 +1,14 @@
 """glTF 2.0 binary (.glb) for our meshes, and a reader for foreign characters.
 
-Ours: one mesh, one primitive with POSITION, NORMAL, COLOR_0 and uint32 indices; each morph
-target a sparse POSITION accessor, named in ``mesh.extras.targetNames``; each joint's
-per-vertex weights an application-specific attribute ``_W_<JOINT>`` with its pivot and axis
-in ``mesh.extras.joints``; vertex groups in ``mesh.extras.groups``. Saving then loading gives
-the same arrays, bit for bit.
+Ours are standard glTF that Blender and three.js animate: one mesh, one primitive with
+POSITION, NORMAL, COLOR_0 and uint32 indices; each morph target a sparse POSITION accessor,
+named in ``mesh.extras.targetNames``; the joints a skin (``JOINTS_0``/``WEIGHTS_0``): a root
+bone (the head, which every vertex follows) and a child bone per jaw, lid and eyeball, each
+at its pivot, so that turning a bone turns what it carries. Our rotation joints blend
+exactly as linear blend skinning does (``p + w·(R p − p)`` is the bone's ``w`` and the
+root's ``1 − w``); ``mesh.extras.joints`` keeps each joint's bone and axis (the two eye
+turns share the eyeball's bone), and ``mesh.extras.groups`` the vertex groups. Saving then
+loading gives the same arrays, bit for bit.
 
 Foreign files (e.g. three.js' RobotExpressive, a VRM avatar) are read by
 :class:`GltfDocument` (checked: a truncated chunk or an accessor past its buffer is an
@@ -15,6 +19,7 @@ from __future__ import annotations
 
 import json
 import struct
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +28,7 @@ from emostudy.atomic import atomic_write_bytes
 from emostudy.errors import InputError
 from stimuli_gen.characters.mesh import Joint, Mesh, vertex_normals
 
-__all__ = ["save_glb", "load_glb", "GltfError", "GltfDocument"]
+__all__ = ["save_glb", "load_glb", "GltfError", "GltfDocument", "Bone", "skin_of"]
 
 _COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32,
               5126: np.float32}
@@ -52,7 +57,8 @@ class _Builder:
 
     def accessor(self, array: np.ndarray, kind: str, target: int | None = 34962,
                  minmax: bool = False) -> int:
-        comp = {np.dtype(np.float32): 5126, np.dtype(np.uint32): 5125}[array.dtype]
+        comp = {np.dtype(np.float32): 5126, np.dtype(np.uint32): 5125,
+                np.dtype(np.uint16): 5123}[array.dtype]
         acc = {"bufferView": self.view(np.ascontiguousarray(array).tobytes(), target),
                "componentType": comp, "count": int(array.shape[0]), "type": kind}
         if minmax:
@@ -77,19 +83,71 @@ class _Builder:
         return len(self.accessors) - 1
 
 
-def save_glb(mesh: Mesh, path: str | Path, name: str) -> Path:
-    """Write ``mesh`` as a .glb (atomically)."""
+@dataclass
+class Bone:
+    """A skin joint as written: its rest position, the vertices' weights on it (``None``:
+    what the other bones leave, the root), its parent and, for VRM, its humanoid name."""
+
+    name: str
+    origin: np.ndarray
+    weights: np.ndarray | None = None
+    parent: str | None = None
+    vrm: str | None = None
+
+
+# Our joints → the bone that carries them (two eye rotations turn one eyeball; the three
+# head rotations, one head); a joint not named here is its own bone.
+_BONE_OF = {"eyeYaw_L": "eye_L", "eyePitch_L": "eye_L", "eyeYaw_R": "eye_R",
+            "eyePitch_R": "eye_R", "headPitch": "head", "headYaw": "head", "headRoll": "head"}
+
+
+def skin_of(mesh: Mesh) -> tuple[list[Bone], dict]:
+    """Our joints as bones (a root that every vertex follows, the others its children) and
+    what ``extras.joints`` keeps to read them back exactly: each joint's bone, pivot, axis
+    and whether the whole mesh follows it."""
+    if not mesh.joints:
+        return [], {}
+    meta, bones = {}, {}
+    for jname, j in mesh.joints.items():
+        everywhere = bool(np.all(j.weights == 1.0))
+        bname = _BONE_OF.get(jname, jname)
+        meta[jname] = {"bone": bname, "origin": [float(v) for v in j.origin],
+                       "axis": [float(v) for v in j.axis], "all": everywhere}
+        if bname in bones:
+            other = bones[bname]
+            same = (other.weights is None) == everywhere and (
+                everywhere or np.array_equal(other.weights, j.weights))
+            if not same or not np.array_equal(other.origin, j.origin):
+                raise GltfError(f"joints of bone {bname!r} differ in pivot or weights")
+            continue
+        bones[bname] = Bone(bname, np.asarray(j.origin, dtype=np.float64),
+                            None if everywhere else np.asarray(j.weights, dtype=np.float32))
+    roots = [b for b in bones.values() if b.weights is None]
+    if len(roots) > 1:
+        raise GltfError(f"more than one bone moves every vertex: {[b.name for b in roots]}")
+    root = roots[0] if roots else Bone("root", np.zeros(3))
+    children = [b for b in bones.values() if b is not root]
+    for b in children:
+        b.parent = root.name
+    return [root, *children], meta
+
+
+def save_glb(mesh: Mesh, path: str | Path, name: str, bones: list[Bone] | None = None,
+             extend=None, generator: str = "emostudy.stimuli_gen") -> Path:
+    """Write ``mesh`` as a .glb (atomically), its joints as a skin (:func:`skin_of`), or the
+    skin of ``bones``; ``extend(gltf, node_of_bone, add)`` may add to the JSON (VRM, an
+    animation), ``add(array, type)`` storing a float array as an accessor."""
     b = _Builder()
     pos = np.ascontiguousarray(mesh.positions, dtype=np.float32)
+    n = len(pos)
     attributes = {"POSITION": b.accessor(pos, "VEC3", minmax=True),
-                  "NORMAL": b.accessor(vertex_normals(pos, mesh.faces), "VEC3"),
+                  "NORMAL": b.accessor(_unit_normals(pos, mesh.faces), "VEC3"),
                   "COLOR_0": b.accessor(np.ascontiguousarray(mesh.colors, np.float32), "VEC3")}
-    joints_meta = {}
-    for jname, j in mesh.joints.items():
-        attributes[f"_W_{jname.upper()}"] = b.accessor(
-            np.ascontiguousarray(j.weights, dtype=np.float32), "SCALAR")
-        joints_meta[jname] = {"origin": [float(v) for v in j.origin],
-                              "axis": [float(v) for v in j.axis]}
+    meta: dict = {}
+    if bones is None:
+        bones, meta = skin_of(mesh)
+    if bones:
+        attributes["JOINTS_0"], attributes["WEIGHTS_0"] = _skin_attributes(b, bones, n)
     indices = b.accessor(np.ascontiguousarray(mesh.faces, np.uint32).reshape(-1), "SCALAR",
                          target=34963)
     targets = [{"POSITION": b.sparse(np.asarray(t, dtype=np.float32))}
@@ -101,19 +159,52 @@ def save_glb(mesh: Mesh, path: str | Path, name: str) -> Path:
     primitive = {"attributes": attributes, "indices": indices, "mode": 4, "material": 0}
     if targets:
         primitive["targets"] = targets
+    extras = {"targetNames": list(mesh.targets)}
+    if meta:
+        extras["joints"] = meta
+    if groups:
+        extras["groups"] = groups
+    # Nodes: 0 the mesh, then the bones; both the mesh and the root bone are scene roots
+    # (a skinned mesh ignores its parents' transforms, so it has none).
+    nodes = [{"name": name, "mesh": 0}]
+    node_of = {bone.name: 1 + k for k, bone in enumerate(bones)}
+    roots = [0]
+    by_name = {bone.name: bone for bone in bones}
+    for bone in bones:
+        parent = by_name[bone.parent] if bone.parent else None
+        local = np.asarray(bone.origin, dtype=np.float64) - (
+            parent.origin if parent is not None else 0.0)
+        node = {"name": bone.name}
+        if np.any(local):
+            node["translation"] = [float(v) for v in local]
+        nodes.append(node)
+        if parent is None:
+            roots.append(node_of[bone.name])
+        else:
+            nodes[node_of[parent.name]].setdefault("children", []).append(node_of[bone.name])
     gltf = {
-        "asset": {"version": "2.0", "generator": "emostudy.stimuli_gen"},
-        "scene": 0, "scenes": [{"nodes": [0]}], "nodes": [{"mesh": 0, "name": name}],
+        "asset": {"version": "2.0", "generator": generator},
+        "scene": 0, "scenes": [{"nodes": roots}], "nodes": nodes,
         "materials": [{"name": "toon", "pbrMetallicRoughness": {
             "baseColorFactor": [1, 1, 1, 1], "metallicFactor": 0.0, "roughnessFactor": 1.0}}],
-        "meshes": [{"name": name, "primitives": [primitive],
-                    "weights": [0.0] * len(targets),
-                    "extras": {"targetNames": list(mesh.targets), "joints": joints_meta,
-                               "groups": groups}}],
-        "buffers": [{"byteLength": len(b.blob)}], "bufferViews": b.views,
-        "accessors": b.accessors}
-    if not targets:
-        del gltf["meshes"][0]["weights"]
+        "meshes": [{"name": name, "primitives": [primitive], "extras": extras}],
+        "buffers": [{"byteLength": 0}], "bufferViews": b.views, "accessors": b.accessors}
+    if targets:
+        gltf["meshes"][0]["weights"] = [0.0] * len(targets)
+    if bones:
+        ibm = np.tile(np.eye(4, dtype=np.float32), (len(bones), 1, 1))
+        for k, bone in enumerate(bones):
+            ibm[k, :3, 3] = -np.asarray(bone.origin, dtype=np.float32)
+        nodes[0]["skin"] = 0
+        gltf["skins"] = [{"joints": [node_of[bone.name] for bone in bones],
+                          "skeleton": node_of[bones[0].name],
+                          "inverseBindMatrices": b.accessor(np.ascontiguousarray(
+                              np.transpose(ibm, (0, 2, 1)).reshape(len(bones), 16)), "MAT4",
+                              target=None)}]
+    if extend is not None:
+        extend(gltf, node_of, lambda a, kind: b.accessor(
+            np.ascontiguousarray(a, dtype=np.float32), kind, target=None, minmax=True))
+    gltf["buffers"][0]["byteLength"] = len(b.blob)
     js = json.dumps(gltf, separators=(",", ":")).encode()
     js += b" " * (-len(js) % 4)
     bin_ = bytes(b.blob) + b"\0" * (-len(b.blob) % 4)
@@ -121,6 +212,44 @@ def save_glb(mesh: Mesh, path: str | Path, name: str) -> Path:
     out += struct.pack("<II", len(js), 0x4E4F534A) + js
     out += struct.pack("<II", len(bin_), 0x004E4942) + bin_
     return atomic_write_bytes(path, out)
+
+
+def _unit_normals(pos: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Vertex normals, +z for a vertex no triangle gives one (glTF wants unit length;
+    foreign meshes have such vertices)."""
+    n = vertex_normals(pos, faces)
+    n[~np.any(n != 0, axis=1)] = (0.0, 0.0, 1.0)
+    return n
+
+
+def _skin_attributes(b: _Builder, bones: list[Bone], n: int) -> tuple[int, int]:
+    """JOINTS_0 and WEIGHTS_0: each vertex's own bones' weights (exact, first), the root
+    bone the rest."""
+    root = next(k for k, bone in enumerate(bones) if bone.weights is None)
+    w = np.zeros((n, len(bones)), dtype=np.float32)
+    for k, bone in enumerate(bones):
+        if bone.weights is not None:
+            w[:, k] = bone.weights
+    own = w.sum(1, dtype=np.float64)
+    if own.max() > 1.0 + 1e-6:
+        raise GltfError(f"vertex {int(own.argmax())} has bone weights summing to "
+                        f"{own.max():.3f} (at most 1)")
+    if (w > 0).sum(1).max() > 3:
+        raise GltfError("a vertex follows more than three bones besides the root")
+    w[:, root] = np.float32(1.0) - w.sum(1)
+    joints = np.zeros((n, 4), dtype=np.uint16)
+    weights = np.zeros((n, 4), dtype=np.float32)
+    # Own bones (weight > 0) first, then the root; unused slots are joint 0 with weight 0.
+    key = np.where(w > 0, 0, 2)
+    key[:, root] = np.where(w[:, root] > 0, 1, 2)
+    order = np.argsort(key, axis=1, kind="stable")[:, :4]
+    rows = np.arange(n)
+    for c in range(4):
+        k = order[:, c]
+        used = key[rows, k] < 2
+        joints[used, c] = k[used]
+        weights[used, c] = w[rows, k][used]
+    return b.accessor(joints, "VEC4"), b.accessor(weights, "VEC4")
 
 
 def _node_matrix(node: dict) -> np.ndarray:
@@ -318,9 +447,20 @@ def _load_ours(doc: GltfDocument) -> Mesh:
                 doc.accessor(prim["indices"]).reshape(-1, 3).astype(np.uint32))
     for name, t in zip(extras.get("targetNames", []), prim.get("targets", []), strict=True):
         mesh.targets[name] = doc.accessor(t["POSITION"])
-    for jname, meta in extras.get("joints", {}).items():
-        w = doc.accessor(a[f"_W_{jname.upper()}"])[:, 0]
-        mesh.joints[jname] = Joint(np.array(meta["origin"]), np.array(meta["axis"]), w)
+    if extras.get("joints"):
+        if "skins" not in doc.json:
+            raise GltfError(f"{doc.path}: written by an older emostudy (joints as _W_ "
+                            "attributes); build it again (`emostudy characters build`, or "
+                            "`characters import` for your own)")
+        skin = doc.json["skins"][doc.json["nodes"][0]["skin"]]
+        bone_index = {doc.json["nodes"][j]["name"]: k for k, j in enumerate(skin["joints"])}
+        jj, ww = doc.accessor(a["JOINTS_0"]), doc.accessor(a["WEIGHTS_0"])
+        for jname, meta in extras["joints"].items():
+            if meta["all"]:
+                w = np.ones(mesh.n_vertices, dtype=np.float32)
+            else:
+                w = np.where(jj == bone_index[meta["bone"]], ww, 0).sum(1, dtype=np.float32)
+            mesh.joints[jname] = Joint(np.array(meta["origin"]), np.array(meta["axis"]), w)
     mesh.groups = {k: np.arange(s, s + n) for k, (s, n) in extras.get("groups", {}).items()}
     return mesh
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -33,31 +33,21 @@ from emostudy.atomic import atomic_directory, atomic_write_text
 from emostudy.errors import InputError
 from emostudy.progress import Progress
 from stimuli_gen.methods.models import MODELS_DIR, Models
+from stimuli_gen.training.train import TrainConfig, _controls_error, _split, match_quality
 
-__all__ = ["CharacterTrainConfig", "train_character", "SMALL_CHARACTER"]
-
-
-@dataclass(frozen=True)
-class CharacterTrainConfig:
-    seed: int = 0
-    ced_size: int = 3000
-    test_fraction: float = 0.2
-    classifier_epochs: int = 3
-    observer_size: int = 1500
-    observer_epochs: int = 3
-    top_k: int = 30
-    adapt_hidden: tuple[int, int] = (64, 64)
-    adapt_epochs: int = 30
-    workers: int | None = field(default=None, compare=False)
+__all__ = ["train_character", "CHARACTER", "SMALL_CHARACTER"]
 
 
+# The full training's settings where they mean the same; smaller databases (one character,
+# not four) and only the fine-tuning epochs of the classifier (``classifier_epochs[1]``).
+CHARACTER = TrainConfig(ced_size=3000, classifier_epochs=(0, 3), observer_per_character=1500,
+                        observer_epochs=3)
 # For the tests: the same steps, small.
-SMALL_CHARACTER = CharacterTrainConfig(ced_size=350, classifier_epochs=1, observer_size=210,
-                                       observer_epochs=1, top_k=10, adapt_epochs=4)
+SMALL_CHARACTER = TrainConfig(ced_size=350, classifier_epochs=(0, 1), observer_per_character=210,
+                              observer_epochs=1, top_k=10, adapt_epochs=4)
 
 
-def train_character(cid: str, models: str | Path = MODELS_DIR,
-                    cfg: CharacterTrainConfig = CharacterTrainConfig(),
+def train_character(cid: str, models: str | Path = MODELS_DIR, cfg: TrainConfig = CHARACTER,
                     progress: Progress | None = None,
                     log: Callable[[str], None] = print) -> dict:
     """Train ``cid``'s networks (see the module docstring); returns its metrics."""
@@ -72,7 +62,6 @@ def train_character(cid: str, models: str | Path = MODELS_DIR,
     from stimuli_gen.training.databases import ced3d
     from stimuli_gen.training.matching import two_step_match
     from stimuli_gen.training.mlp import MLP
-    from stimuli_gen.training.train import _controls_error, _split, match_quality
 
     folder = find_character(cid)
     if folder is None:
@@ -82,7 +71,9 @@ def train_character(cid: str, models: str | Path = MODELS_DIR,
     primary = base.primary
     ch, pch = character(cid), character(primary)
     test = _split(cfg.ced_size, cfg.test_fraction)
-    metrics: dict = {"config": {k: v for k, v in asdict(cfg).items() if k != "workers"},
+    used = ("seed", "ced_size", "test_fraction", "classifier_epochs", "observer_per_character",
+            "observer_epochs", "top_k", "adapt_hidden", "adapt_epochs")
+    metrics: dict = {"config": {k: v for k, v in asdict(cfg).items() if k in used},
                      "character": cid, "primary": primary}
     with atomic_directory(folder / "models") as tmp:
         # 1. The databases.
@@ -97,7 +88,7 @@ def train_character(cid: str, models: str | Path = MODELS_DIR,
         y = np.concatenate([dbs[primary].labels[~test], dbs[cid].labels[~test]])
         before = ExpressionClassifier(base.folder / base.config["files"]["classifier"])(
             imgs[cid][test])[0]
-        losses = finetune(net, x, y, cfg.seed, cfg.classifier_epochs, progress=progress,
+        losses = finetune(net, x, y, cfg.seed, cfg.classifier_epochs[1], progress=progress,
                           desc=f"classifier: fine-tune on CED-2D {cid}")
         export_onnx(net, tmp / "classifier.onnx")
         clf = ExpressionClassifier(tmp / "classifier.onnx")
@@ -134,7 +125,7 @@ def train_character(cid: str, models: str | Path = MODELS_DIR,
             f"{metrics['matching_primary_character']['emotion_agreement']:.3f}; adaptation "
             f"test error {metrics['adaptation']}")
         # 4. The observer.
-        odb = ced3d(ch, cfg.observer_size, seed=cfg.seed + 1000)
+        odb = ced3d(ch, cfg.observer_per_character, seed=cfg.seed + 1000)
         o_img, _ = character_snapshots(cid, odb.controls, cfg.workers, progress,
                                        f"render observer set {cid}")
         o_test = np.random.default_rng(cfg.seed).random(len(odb.labels)) < cfg.test_fraction

@@ -4,7 +4,6 @@ a reload that resumes, and a corrupt video that is recorded and does not block."
 from __future__ import annotations
 
 import json
-import os
 import time
 from pathlib import Path
 
@@ -17,29 +16,6 @@ from study_app.server import ServerProcess
 
 pytestmark = pytest.mark.browser
 ROOT = Path(__file__).resolve().parents[2]
-CHROMIUM = "/usr/bin/chromium"
-FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-         "--disable-component-update", "--disable-sync", "--no-first-run"]
-
-
-@pytest.fixture
-def browser_context(tmp_path):
-    if not os.path.exists(CHROMIUM):
-        msg = f"{CHROMIUM} is missing (make sysdeps installs Debian's chromium)"
-        if os.environ.get("CI"):
-            pytest.fail(msg)
-        pytest.skip(msg)
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as pw:
-        def new_context():
-            profile = tmp_path / f"profile-{len(list(tmp_path.glob('profile-*')))}"
-            return pw.chromium.launch_persistent_context(
-                str(profile), executable_path=CHROMIUM, headless=True, args=FLAGS,
-                viewport={"width": 1280, "height": 900})
-        yield new_context
-
-
 @pytest.fixture
 def server(tmp_path, cards):
     instance = tmp_path / "instance"

@@ -7,7 +7,6 @@ from __future__ import annotations
 import http.client
 import io
 import json
-import os
 import subprocess
 import sys
 import time
@@ -15,12 +14,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import launch_chromium, need_chromium
 from PIL import Image
 
 from stimuli_gen.frontend.live import BrowserFrames, FrameError, LiveStats, _Latest, serve
 
 ROOT = Path(__file__).resolve().parents[2]
-CHROMIUM = "/usr/bin/chromium"
 
 
 def _jpeg(w: int, h: int) -> bytes:
@@ -136,11 +135,7 @@ def fake_camera_file(tmp_path_factory) -> Path:
 @pytest.mark.browser
 @pytest.mark.slow
 def test_the_browser_camera_drives_the_character(fake_camera_file, tmp_path):
-    if not os.path.exists(CHROMIUM):
-        msg = f"{CHROMIUM} is missing (make sysdeps installs Debian's chromium)"
-        if os.environ.get("CI"):
-            pytest.fail(msg)
-        pytest.skip(msg)
+    need_chromium()
     import socket
 
     from playwright.sync_api import sync_playwright
@@ -152,16 +147,12 @@ def test_the_browser_camera_drives_the_character(fake_camera_file, tmp_path):
         [sys.executable, "-m", "emostudy", "live", "--browser", "--character", "tess",
          "--method", "blendshape", "--port", str(port), "--seconds", "25", "--size", "256"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    flags = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-             "--disable-component-update", "--disable-sync", "--no-first-run",
-             "--use-fake-device-for-media-stream", "--use-fake-ui-for-media-stream",
-             f"--use-file-for-fake-video-capture={fake_camera_file}"]
+    camera = ("--use-fake-device-for-media-stream", "--use-fake-ui-for-media-stream",
+              f"--use-file-for-fake-video-capture={fake_camera_file}")
     stats = {}
     try:
         with sync_playwright() as pw:
-            ctx = pw.chromium.launch_persistent_context(
-                str(tmp_path / "profile"), executable_path=CHROMIUM, headless=True,
-                args=flags)
+            ctx = launch_chromium(pw, tmp_path / "profile", camera)
             page = ctx.new_page()
             deadline = time.monotonic() + 30
             while time.monotonic() < deadline:

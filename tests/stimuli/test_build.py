@@ -170,3 +170,59 @@ def test_stimuli_check_reads_every_stimulus(built, tmp_path, capsys):
     assert still.name in capsys.readouterr().err and not (tmp_path / "no.json").exists()
     assert main(["stimuli", "check", "--stimuli", str(tmp_path)]) == 2
     assert "manifest" in capsys.readouterr().err
+
+
+def test_export_animation_as_csv_and_gltf(built, tmp_path, capsys):
+    """Every character stimulus has its curves; the CSV export is them, checked; the glTF
+    export is each character once with a clip per stimulus whose jaw follows the curves."""
+    import shutil
+
+    from emostudy.cli import main
+    from stimuli_gen.build.curves import read_curves
+    from stimuli_gen.build.export import animation_channels
+    from stimuli_gen.characters.assets_io import character
+    from stimuli_gen.characters.gltf import GltfDocument
+
+    _, out = built
+    manifest = load_manifest(out)
+    mine = [e for e in manifest.stimuli if e.character != "human"]
+    assert main(["stimuli", "export-animation", "--stimuli", str(out), "--out",
+                 str(tmp_path / "csv"), "--format", "csv"]) == 0
+    assert sorted(p.stem for p in (tmp_path / "csv").iterdir()) == sorted(e.id for e in mine)
+    for e in mine:
+        c = read_curves(tmp_path / "csv" / f"{e.id}.csv", e.character)
+        assert len(c.frames) == (84 if e.kind == "video" else 1)
+        assert c.weights.shape[1] == 52 and c.controls.shape[1] == len(c.controllers)
+    assert main(["stimuli", "export-animation", "--stimuli", str(out), "--out",
+                 str(tmp_path / "gltf")]) == 0
+    assert sorted(p.name for p in (tmp_path / "gltf").iterdir()) == ["nova.glb", "tess.glb"]
+    doc = GltfDocument(tmp_path / "gltf" / "tess.glb")
+    clips = {a["name"]: a for a in doc.json["animations"]}
+    assert set(clips) == {e.id for e in mine if e.character == "tess"}
+    clip = clips["tess-interpolation-happiness-a04-video"]
+    nodes = doc.json["nodes"]
+    jaw = next(ch for ch in clip["channels"] if nodes[ch["target"]["node"]]["name"] == "jaw")
+    times = doc.accessor(clip["samplers"][jaw["sampler"]]["input"])[:, 0]
+    quats = doc.accessor(clip["samplers"][jaw["sampler"]]["output"])
+    assert len(times) == 84 and times[-1] == pytest.approx(83 / 24)
+    c = read_curves(out / "curves" / "tess-interpolation-happiness-a04-video.csv", "tess")
+    ch = character("tess")
+    want = animation_channels(ch, c.controls)[1]["jaw"]
+    assert np.abs(quats - want).max() < 1e-6
+    angle = 2 * np.arctan2(np.linalg.norm(quats[:, :3], axis=1), quats[:, 3])
+    assert angle.max() > 0.02                           # the jaw moves in a happy take
+    # A curves file that was changed by hand is named with its row and field.
+    bad = tmp_path / "bad"
+    shutil.copytree(out, bad)
+    f = bad / "curves" / "tess-interpolation-happiness-a04-video.csv"
+    lines = f.read_text().splitlines()
+    fields = lines[3].split(",")
+    fields[60] = "lots"
+    lines[3] = ",".join(fields)
+    f.write_text("\n".join(lines) + "\n")
+    capsys.readouterr()
+    assert main(["stimuli", "export-animation", "--stimuli", str(bad), "--out",
+                 str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert str(f) in err and "row 4" in err and "'lots' is not a number" in err
+    assert not (tmp_path / "x").exists()

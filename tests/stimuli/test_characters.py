@@ -99,13 +99,26 @@ def test_glb_is_valid_for_the_khronos_validator(tmp_path):
         if os.environ.get("CI"):
             pytest.fail("the glTF validator is not installed (make tools)")
         pytest.skip("make tools installs the glTF validator")
-    for cid in CHARACTER_IDS:
-        proc = subprocess.run(["node", str(ROOT / "scripts" / "validate_gltf.mjs"),
-                               str(BUILT / "characters" / cid / f"{cid}.glb")],
+    from stimuli_gen.build.export import _clips
+    from stimuli_gen.characters.assets_io import character
+    from stimuli_gen.characters.standard_gltf import arkit_head, save_standard_glb
+
+    files = [BUILT / "characters" / cid / f"{cid}.glb" for cid in CHARACTER_IDS]
+    ch = character("kip")            # an exported animation clip
+    controls = np.linspace(ch.rig.lower, ch.rig.upper, 12)
+    files.append(save_glb(ch.mesh, tmp_path / "clip.glb", "kip",
+                          extend=_clips(ch, [("clip", np.arange(12) / 24.0, controls)])))
+    head = arkit_head("41")          # the ARKit head of the importer's proof, glTF and VRM
+    files.append(save_standard_glb(head.mesh, tmp_path / "head.glb", "head", head.bones))
+    files.append(save_standard_glb(head.mesh, tmp_path / "head.vrm", "head", head.bones,
+                                   head.expressions, vrm="1.0"))
+    for f in files:
+        proc = subprocess.run(["node", str(ROOT / "scripts" / "validate_gltf.mjs"), str(f)],
                               capture_output=True, text=True, check=True, timeout=120)
         issues = json.loads(proc.stdout)["issues"]
-        assert issues["numErrors"] == 0, issues["messages"][:5]
-        assert issues["numWarnings"] == 0, issues["messages"][:5]
+        assert issues["numErrors"] == 0, (f, issues["messages"][:5])
+        # The validator does not know VRM's extension (an info, not a warning).
+        assert issues["numWarnings"] == 0, (f, issues["messages"][:5])
 
 
 def test_bad_glb_files(tmp_path):
@@ -151,3 +164,24 @@ def test_prototypes_are_arkit_vectors():
 def test_every_prototype_uses_known_action_units():
     for emotion in EMOTIONS:
         assert prototype_weights(emotion).shape == (52,)
+
+
+def test_the_skin_turns_the_jaw_and_eyes_as_our_joints_do():
+    """A glTF viewer's skinning of our .glb (the bones turned) gives our own poses."""
+    from stimuli_gen.characters.assets_io import character
+    from stimuli_gen.characters.gltf import GltfDocument
+    from stimuli_gen.characters.scene import read_scene
+
+    ch = character("nova")
+    doc = GltfDocument(BUILT / "characters" / "nova" / "nova.glb")
+    nodes = {n["name"]: n for n in doc.json["nodes"]}
+    for bone, joints in (("jaw", {"jaw": 0.3}), ("eye_L", {"eyeYaw_L": 0.25}),
+                         ("head", {"headYaw": -0.2})):
+        axis = ch.mesh.joints[next(iter(joints))].axis
+        angle = next(iter(joints.values()))
+        nodes[bone]["rotation"] = [*(np.sin(angle / 2) * axis), float(np.cos(angle / 2))]
+        skinned = read_scene(doc).positions
+        del nodes[bone]["rotation"]
+        ours = ch.mesh.pose({}, joints)
+        assert np.abs(skinned - ours).max() < 1e-5, bone
+        assert np.abs(ours - ch.mesh.positions).max() > 0.05

@@ -273,6 +273,9 @@ def test_train_build_check_and_a_session_with_an_imported_secondary(heads, tmp_p
     assert cfg["primary"] == "nova" and cfg["files"]["adapt"] == "adapt.onnx"
     metrics = json.loads((library / "head41" / "models" / "metrics.json").read_text())
     assert metrics["matching_primary_character"]["emotion_agreement"] > 0.5
+    first = {p.name: p.read_bytes() for p in (library / "head41" / "models").iterdir()}
+    assert main(["train", "--character", "head41", "--library", str(library), "--small"]) == 0
+    assert first == {p.name: p.read_bytes() for p in (library / "head41" / "models").iterdir()}
     capsys.readouterr()
 
     protocol = load_protocol(_byo_protocol(tmp_path, library, "head41"))
