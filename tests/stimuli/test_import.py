@@ -312,3 +312,75 @@ def test_train_build_check_and_a_session_with_an_imported_secondary(heads, tmp_p
 
     raw = pd.read_csv(io.StringIO(raw_csv(app.extensions["emostudy"].engine, protocol)))
     assert (raw["character"] == "head41").sum() == 6
+
+
+def _as_gltf(glb: Path, out: Path, embed: bool, uri: str = "head.bin") -> Path:
+    """The same file as glTF JSON: its buffer a data: URI, or a file beside it."""
+    import base64
+
+    data = glb.read_bytes()
+    n = struct.unpack_from("<I", data, 12)[0]
+    js = json.loads(data[20:20 + n])
+    blob = data[20 + n + 8:]
+    if embed:
+        js["buffers"][0]["uri"] = "data:application/octet-stream;base64," + \
+            base64.b64encode(blob).decode()
+    else:
+        js["buffers"][0]["uri"] = uri
+        (out.parent / "head.bin").write_bytes(blob)
+    out.write_text(json.dumps(js))
+    return out
+
+
+def test_gltf_json_in_other_units_frames_the_same(heads, tmp_path):
+    """A .gltf (embedded or beside a .bin) in centimetres imports framed as the .glb in
+    metres; a buffer URI that leaves the folder is refused."""
+    from stimuli_gen.characters.assets_io import character
+
+    _, library, files, _ = heads
+    h = arkit_head("41", "pascal")
+    h.mesh.positions = h.mesh.positions * 100
+    h.mesh.targets = {k: v * 100 for k, v in h.mesh.targets.items()}
+    for b in h.bones:
+        b.origin = b.origin * 100
+    cm = save_standard_glb(h.mesh, tmp_path / "cm.glb", "cm", h.bones)
+    lib = tmp_path / "lib"
+    for cid, f in (("embedded", _as_gltf(cm, tmp_path / "a.gltf", True)),
+                   ("beside", _as_gltf(cm, tmp_path / "b.gltf", False))):
+        r = import_character(f, cid, lib, sex="male")
+        assert r.framing["scale"] == pytest.approx(heads[3]["head41"].framing["scale"] / 100)
+    use_library(lib)
+    a = character("beside").mesh.positions
+    use_library(library)
+    b = character("head41").mesh.positions
+    assert np.abs(a - b).max() < 1e-4
+    with pytest.raises(GltfError, match="must be a file beside the .gltf"):
+        import_character(_as_gltf(cm, tmp_path / "c.gltf", False, uri="../etc/passwd"),
+                         "evil", lib)
+    assert not (lib / "evil").exists()
+
+
+def test_methods_drive_an_imported_character_whatever_its_role(heads, tmp_path):
+    """Interpolation and Blendshape drive an imported character (trained) through the
+    models' primary, in one call with ours."""
+    from stimuli_gen.humans.performance import generate
+    from stimuli_gen.methods.base import make_method
+    from stimuli_gen.methods.models import Models
+    from stimuli_gen.training.character import SMALL_CHARACTER, train_character
+
+    _, library, _, _ = heads
+    use_library(library)
+    train_character("head43", cfg=SMALL_CHARACTER, log=lambda _: None)
+    perf = generate("02", "happiness", "normal", 1, 0)
+    from stimuli_gen.methods.base import Take
+
+    take = Take(perf.weights, np.zeros((len(perf.weights), 68, 2)),
+                lambda idx: np.zeros((len(idx), 64, 64), np.uint8), perf.fps)
+    out = make_method("blendshape", Models(), ["head43", "tess"]).run(take)
+    assert set(out) == {"head43", "tess"}
+    from stimuli_gen.characters.assets_io import character
+
+    rig = character("head43").rig
+    assert out["head43"].shape[1] == len(rig.names)
+    assert np.all(out["head43"] >= rig.lower) and np.all(out["head43"] <= rig.upper)
+    assert out["head43"].std(0).max() > 0.01          # it moves with the take
