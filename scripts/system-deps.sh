@@ -4,8 +4,9 @@
 #                                 `make demo` needs;
 #   scripts/system-deps.sh        that, plus Chromium (browser tests), PostgreSQL (the test
 #                                 suite runs on SQLite and PostgreSQL), Node.js (the glTF
-#                                 validator) and nginx (the deploy test): what `make test`
-#                                 needs.
+#                                 validator, three.js), Blender (its glTF importer plays
+#                                 the exported clips) and nginx (the deploy test): what
+#                                 `make test` needs.
 set -euo pipefail
 need=()
 for pkg in libegl1 libgl1-mesa-dri libegl-mesa0; do
@@ -16,6 +17,8 @@ if [ "${1:-all}" != demo ]; then
   ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || need+=(postgresql)
   command -v npm >/dev/null 2>&1 || need+=(nodejs npm)   # the glTF validator (npm)
   command -v nginx >/dev/null 2>&1 || [ -x /usr/sbin/nginx ] || need+=(nginx-light)  # the deploy test
+  command -v blender >/dev/null 2>&1 || need+=(blender)            # the exported clips' test
+  dpkg -s python3-numpy >/dev/null 2>&1 || need+=(python3-numpy)   # Blender's glTF importer
 fi
 [ ${#need[@]} -eq 0 ] && exit 0
 SUDO=""

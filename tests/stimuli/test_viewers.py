@@ -1,5 +1,6 @@
-"""Our characters are standard glTF: three.js (npm, in headless Chromium) loads each .glb as a
-skinned mesh, and a morph target and the jaw bone change the pixels where they should."""
+"""Our characters and exported clips are standard glTF: three.js (npm, in headless Chromium)
+loads each .glb as a skinned mesh whose morph targets and jaw change the pixels where they
+should, and plays the clips; Blender's importer plays them to our own poses."""
 
 from __future__ import annotations
 
@@ -15,7 +16,6 @@ from conftest import launch_chromium, need_chromium
 from stimuli_gen.characters.assets_io import BUILT
 from stimuli_gen.characters.catalog import CHARACTER_IDS
 
-pytestmark = pytest.mark.browser
 ROOT = Path(__file__).resolve().parents[2]
 THREE = ROOT / ".tools" / "node_modules" / "three"
 PAGE = Path(__file__).parent / "web" / "three_check.html"
@@ -56,6 +56,7 @@ def site(tmp_path):
         server.server_close()
 
 
+@pytest.mark.browser
 def test_three_js_loads_our_characters_and_animates_a_target_and_the_jaw(site, tmp_path):
     need_chromium()
     from playwright.sync_api import sync_playwright
@@ -86,6 +87,7 @@ def test_three_js_loads_our_characters_and_animates_a_target_and_the_jaw(site, t
         assert r["back_to_rest"]["pixels"] == 0, r
 
 
+@pytest.mark.browser
 def test_exported_clips_play_in_three_js(site, tmp_path):
     """A clip of ``stimuli export-animation`` (smile and jaw opening over 2 s) plays in an
     AnimationMixer: the face moves, and a clip that holds still does not."""
@@ -124,3 +126,48 @@ def test_exported_clips_play_in_three_js(site, tmp_path):
     assert result["moving"]["change"]["pixels"] > 500
     assert result["moving"]["change"]["mean_row"] > 150
     assert result["still"]["change"]["pixels"] == 0
+
+
+def test_exported_clips_play_in_blender(tmp_path):
+    """Blender's own glTF importer (Debian's Blender 3.4, headless) reads an exported clip
+    file: the armature has our bones, each clip is an action, and the last frame of a clip
+    that smiles and opens the jaw is our own pose of it."""
+    import json
+    import shutil
+    import subprocess
+
+    import numpy as np
+
+    from stimuli_gen.build.export import _clips
+    from stimuli_gen.characters.assets_io import character
+    from stimuli_gen.characters.gltf import save_glb
+
+    if shutil.which("blender") is None:
+        msg = "Blender is missing (make sysdeps installs Debian's blender)"
+        if os.environ.get("CI"):
+            pytest.fail(msg)
+        pytest.skip(msg)
+    ch = character("kip")
+    times = np.arange(25) / 24.0
+    moving = np.zeros((25, len(ch.rig.names)))
+    for name in ("smile", "jaw"):
+        moving[:, ch.rig.names.index(name)] = np.linspace(0, 0.8, 25)
+    glb = save_glb(ch.mesh, tmp_path / "kip.glb", "kip",
+                   extend=_clips(ch, [("moving", times, moving),
+                                      ("still", times, np.zeros_like(moving))]))
+    proc = subprocess.run(["blender", "-b", "--factory-startup", "--python",
+                           str(Path(__file__).parent / "blender_check.py"), "--", str(glb),
+                           str(tmp_path / "dump")], capture_output=True, text=True,
+                          timeout=300)
+    line = next((x for x in proc.stdout.splitlines() if x.startswith("RESULT ")), None)
+    assert line is not None, proc.stdout[-2000:] + proc.stderr[-2000:]
+    result = json.loads(line.removeprefix("RESULT "))
+    assert {"head", "jaw", "eye_L", "eye_R"} <= set(result["bones"])
+    assert result["shape_keys"] == len(ch.mesh.targets) + 1           # + Blender's Basis
+    assert set(result["clips"]) == {"moving", "still"}
+    assert result["clips"]["moving"]["frames"] == [0, 24]
+    assert result["clips"]["moving"]["moved"] > 0.1
+    assert result["clips"]["still"]["moved"] == 0.0
+    last = np.load(tmp_path / "dump-moving.npy")
+    assert np.abs(last - ch.pose(moving[-1])).max() < 1e-5
+    assert np.abs(np.load(tmp_path / "dump-still.npy") - ch.pose({})).max() < 1e-5
