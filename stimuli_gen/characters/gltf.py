@@ -35,6 +35,12 @@ _COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 51
 _WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 
 
+# Required extensions whose data this reader reads as they are: quantised accessors are
+# plain accessors; a texture transform or material extension only changes the look.
+_READABLE = {"KHR_mesh_quantization", "KHR_texture_transform", "KHR_materials_unlit",
+             "KHR_materials_emissive_strength"}
+
+
 class GltfError(InputError):
     """A glTF file this reader cannot use."""
 
@@ -288,6 +294,10 @@ class GltfDocument:
         version = str(self.json.get("asset", {}).get("version", ""))
         if not version.startswith("2."):
             raise GltfError(f"{self.path}: glTF version {version or '(none)'}, need 2.0")
+        unknown = sorted(set(self.json.get("extensionsRequired", [])) - _READABLE)
+        if unknown:
+            raise GltfError(f"{self.path}: needs {', '.join(unknown)}, which this reader does "
+                            "not decode; export it again without compression")
         self.buffers = [self._buffer(k, b, blob) for k, b in
                         enumerate(self.json.get("buffers", []))]
 
@@ -328,34 +338,35 @@ class GltfDocument:
 
     def _buffer(self, k: int, spec: dict, blob: bytes | None) -> bytes:
         uri = spec.get("uri")
-        if uri is None:
-            data = blob or b""
-        elif uri.startswith("data:"):
-            import base64
-            import binascii
-
-            try:
-                data = base64.b64decode(uri.split(",", 1)[1], validate=True)
-            except (IndexError, binascii.Error):
-                raise GltfError(f"{self.path}: buffers[{k}]: a data URI that is not "
-                                "base64") from None
-        else:
-            from urllib.parse import unquote
-
-            name = Path(unquote(uri))
-            if name.is_absolute() or ".." in name.parts or ":" in uri.split("/")[0]:
-                raise GltfError(f"{self.path}: buffers[{k}]: uri {uri!r} must be a file "
-                                "beside the .gltf")
-            try:
-                data = (self.path.parent / name).read_bytes()
-            except OSError:
-                raise GltfError(f"{self.path}: buffers[{k}]: cannot read {uri!r} beside "
-                                "it") from None
+        data = (blob or b"") if uri is None else self.resource(uri, f"buffers[{k}]")
         need = int(spec.get("byteLength", 0))
         if len(data) < need:
             raise GltfError(f"{self.path}: truncated: buffers[{k}] declares {need} bytes, "
                             f"the file has {len(data)}")
         return data
+
+    def resource(self, uri: str, where: str) -> bytes:
+        """The bytes of a ``data:`` URI, or of a file beside a .gltf (never outside its
+        folder)."""
+        if uri.startswith("data:"):
+            import base64
+            import binascii
+
+            try:
+                return base64.b64decode(uri.split(",", 1)[1], validate=True)
+            except (IndexError, binascii.Error):
+                raise GltfError(f"{self.path}: {where}: a data URI that is not "
+                                "base64") from None
+        from urllib.parse import unquote
+
+        name = Path(unquote(uri))
+        if name.is_absolute() or ".." in name.parts or ":" in uri.split("/")[0]:
+            raise GltfError(f"{self.path}: {where}: uri {uri!r} must be a file beside the "
+                            ".gltf")
+        try:
+            return (self.path.parent / name).read_bytes()
+        except OSError:
+            raise GltfError(f"{self.path}: {where}: cannot read {uri!r} beside it") from None
 
     def _view(self, index: int, offset: int, nbytes: int, where: str) -> tuple[bytes, int]:
         try:

@@ -57,6 +57,8 @@ HEAD_CENTRE = np.array([0.0, 0.07, 0.19])
 HEAD_SIZE = np.array([2.14, 2.37])          # width, height
 ARKIT_RIG = 30                              # ARKit shapes matched: an ARKit-named rig
 JAW_OPEN, EYE_YAW, EYE_PITCH = 0.3, 0.35, 0.25   # bone ranges (radians)
+# The study camera sees |y| < 1.7 at the head; a head turn or nod stays well inside these.
+CROP_BELOW, CROP_SIDE = -2.6, 3.0
 
 
 class ImportError_(InputError):
@@ -215,6 +217,24 @@ def _frame(scene: Scene, head: int | None, facing: str | None, vrm: str) -> tupl
     m[:3, :3] = scale * np.eye(3)
     m[:3, 3] = HEAD_CENTRE - scale * (lo + hi) / 2
     return m @ turn, {"scale": scale, "facing": facing, "head": source}
+
+
+def _crop(mesh: Mesh) -> tuple[Mesh, int]:
+    """The mesh without the triangles far outside the frame (a full-body avatar's body):
+    drawing them would cost every frame and show nothing."""
+    p = mesh.positions
+    inside = (p[:, 1] > CROP_BELOW) & (np.abs(p[:, 0]) < CROP_SIDE)
+    keep = inside[mesh.faces].any(axis=1)
+    if keep.all():
+        return mesh, 0
+    faces = mesh.faces[keep]
+    used = np.unique(faces)
+    new = np.full(len(p), -1, dtype=np.int64)
+    new[used] = np.arange(len(used))
+    out = Mesh(p[used], mesh.colors[used], new[faces].astype(np.uint32),
+               {k: v[used] for k, v in mesh.targets.items()})
+    out.joints = {k: Joint(j.origin, j.axis, j.weights[used]) for k, j in mesh.joints.items()}
+    return out, int((~keep).sum())
 
 
 # -- the rig --------------------------------------------------------------------------------------
@@ -399,6 +419,10 @@ def import_character(path: str | Path, cid: str, library: str | Path, sex: str =
     mesh.targets = {k: (v @ lin.T).astype(np.float32) for k, v in scene.targets.items()}
     joints, bone_ctrls = _joints(scene, bones, frame, targets)
     mesh.joints = joints
+    mesh, cropped = _crop(mesh)
+    if cropped:
+        scene.skipped.append(f"{cropped} triangles out of the study camera's frame (the "
+                             "body below the head)")
 
     controllers = [Controller(t, 0.0, 1.0, 0.0) for t in targets] + bone_ctrls
     drivers = [Driver(t, t, ((0.0, 0.0), (1.0, 1.0))) for t in targets]

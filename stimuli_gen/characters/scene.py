@@ -4,9 +4,10 @@ Every triangle primitive of every mesh node of the default scene, in world space
 node by its world matrix, a skinned one by its joints' world matrices times their inverse
 bind matrices (the bind pose, as a viewer shows the file before any animation). Colours are
 the material's base colour times its base-colour texture sampled at each vertex (we draw
-vertex colours; a texture's detail between vertices is lost). Primitives whose material is
-cut out or blended (``alphaMode`` MASK/BLEND: lashes, highlights, hair cards) are left out,
-because drawn opaque they would cover the face.
+vertex colours; a texture's detail between vertices is lost). A blended material
+(``alphaMode`` BLEND: highlights, tears) is left out, because drawn opaque it would cover
+the face; of a cut-out one (MASK: lashes, eye lines) the triangles whose texels are mostly
+kept are drawn.
 
 Morph targets are named from ``mesh.extras.targetNames`` (three.js, Blender) or the
 primitive's ``extras.targetNames``; targets of the same name on several meshes are one
@@ -77,7 +78,8 @@ def _names(gm: dict, prim: dict) -> list[str]:
 
 
 def _texture_colors(doc: GltfDocument, material: dict, prim: dict, n: int) -> np.ndarray | None:
-    """The base-colour texture sampled at the vertices' UVs (nearest texel, repeat)."""
+    """The base-colour texture (RGBA, 0–1) sampled at the vertices' UVs (nearest texel,
+    repeat)."""
     info = material.get("pbrMetallicRoughness", {}).get("baseColorTexture")
     if info is None:
         return None
@@ -91,7 +93,7 @@ def _texture_colors(doc: GltfDocument, material: dict, prim: dict, n: int) -> np
     h, w = image.shape[:2]
     x = np.floor(np.mod(uv[:, 0], 1.0) * w).astype(int).clip(0, w - 1)
     y = np.floor(np.mod(uv[:, 1], 1.0) * h).astype(int).clip(0, h - 1)
-    return image[y, x, :3] / 255.0
+    return image[y, x] / 255.0
 
 
 def _image(doc: GltfDocument, texture: int) -> np.ndarray | None:
@@ -112,11 +114,12 @@ def _image(doc: GltfDocument, texture: int) -> np.ndarray | None:
         buf, start = doc._view(spec["bufferView"], 0, view["byteLength"],
                                f"images[{source}]")
         data = buf[start:start + view["byteLength"]]
+    elif "uri" in spec:
+        data = doc.resource(spec["uri"], f"images[{source}]")
     else:
-        cache[texture] = None      # an image file beside a .gltf: not read (colour only)
-        return None
+        raise GltfError(f"{doc.path}: images[{source}] has neither a bufferView nor a uri")
     try:
-        img = np.asarray(Image.open(io.BytesIO(data)).convert("RGB"))
+        img = np.asarray(Image.open(io.BytesIO(data)).convert("RGBA"))
     except (UnidentifiedImageError, OSError):
         raise GltfError(f"{doc.path}: images[{source}] is not an image PIL can read") from None
     cache[texture] = img
@@ -149,9 +152,9 @@ def read_scene(doc: GltfDocument) -> Scene:
                 skipped.append(f"{where}: not triangles")
                 continue
             mat = materials[prim["material"]] if "material" in prim else {}
-            if mat.get("alphaMode", "OPAQUE") != "OPAQUE":
-                skipped.append(f"{where}: material {mat.get('name', '')!r} is "
-                               f"{mat['alphaMode']}")
+            alpha_mode = mat.get("alphaMode", "OPAQUE")
+            if alpha_mode == "BLEND":
+                skipped.append(f"{where}: material {mat.get('name', '')!r} is blended")
                 continue
             a = prim.get("attributes", {})
             if "POSITION" not in a:
@@ -169,13 +172,23 @@ def read_scene(doc: GltfDocument) -> Scene:
                 raise GltfError(f"{doc.path}: {where}: indices do not make triangles of its "
                                 f"{n} vertices")
             base = np.asarray(mat.get("pbrMetallicRoughness", {}).get(
-                "baseColorFactor", [0.8, 0.8, 0.8, 1.0])[:3], dtype=np.float64)
-            c = np.tile(base, (n, 1))
+                "baseColorFactor", [0.8, 0.8, 0.8, 1.0]), dtype=np.float64)
+            c = np.tile(np.r_[base[:3], base[3] if len(base) > 3 else 1.0], (n, 1))
             tex = _texture_colors(doc, mat, prim, n)
             if tex is not None:
                 c = c * tex
             if "COLOR_0" in a:
-                c = c * doc.accessor(a["COLOR_0"])[:, :3].astype(np.float64)
+                vc = doc.accessor(a["COLOR_0"]).astype(np.float64)
+                c[:, :vc.shape[1]] *= vc
+            tri = idx.reshape(-1, 3)
+            if alpha_mode == "MASK":
+                # Cut-out parts (lashes, lines): the triangles whose texels are mostly kept.
+                keep = c[tri, 3].mean(1) >= float(mat.get("alphaCutoff", 0.5))
+                if not keep.any():
+                    skipped.append(f"{where}: every triangle is cut out (MASK)")
+                    continue
+                tri = tri[keep]
+            c = c[:, :3]
             names = _names(gm, prim)
             part = {}
             for k, t in enumerate(prim.get("targets", [])):
@@ -189,7 +202,7 @@ def read_scene(doc: GltfDocument) -> Scene:
                     part[name] = np.einsum("vij,vj->vi", linear[:, :3, :3], d)
             pos.append(p)
             col.append(np.clip(c, 0.0, 1.0))
-            faces.append(idx.reshape(-1, 3).astype(np.int64) + start)
+            faces.append(tri.astype(np.int64) + start)
             owner.append(np.full(n, i))
             parts.append((start, n, part))
             skin_parts.append((start, n, weights))

@@ -384,3 +384,81 @@ def test_methods_drive_an_imported_character_whatever_its_role(heads, tmp_path):
     assert out["head43"].shape[1] == len(rig.names)
     assert np.all(out["head43"] >= rig.lower) and np.all(out["head43"] <= rig.upper)
     assert out["head43"].std(0).max() > 0.01          # it moves with the take
+
+
+def test_compressed_files_are_refused_and_cut_out_parts_are_kept(heads, tmp_path):
+    """A file that needs Draco is refused by name; a MASK material keeps the triangles its
+    texture keeps; a full-body avatar's body below the frame is left out, and said."""
+    import base64
+    import io
+
+    from PIL import Image
+
+    from stimuli_gen.characters.gltf import GltfDocument
+    from stimuli_gen.characters.scene import read_scene
+
+    glb = heads[2]["head41"]
+    data = glb.read_bytes()
+    n = struct.unpack_from("<I", data, 12)[0]
+    js = json.loads(data[20:20 + n])
+    blob = data[20 + n + 8:]
+
+    def write(name: str, doc: dict) -> Path:
+        doc = json.loads(json.dumps(doc))
+        doc["buffers"][0]["uri"] = "data:application/octet-stream;base64," + \
+            base64.b64encode(blob).decode()
+        (tmp_path / name).write_text(json.dumps(doc))
+        return tmp_path / name
+
+    draco = dict(js, extensionsRequired=["KHR_draco_mesh_compression"],
+                 extensionsUsed=["KHR_draco_mesh_compression"])
+    with pytest.raises(GltfError, match="needs KHR_draco_mesh_compression"):
+        import_character(write("draco.gltf", draco), "draco", tmp_path / "lib")
+    # A MASK material whose texture is transparent on its left half (u < 0.5).
+    rgba = np.zeros((4, 4, 4), np.uint8)
+    rgba[:, :, :3] = 200
+    rgba[:, 2:, 3] = 255
+    png = io.BytesIO()
+    Image.fromarray(rgba).save(png, format="PNG")
+    doc = json.loads(json.dumps(js))
+    prim = doc["meshes"][0]["primitives"][0]
+    pos = GltfDocument(glb).accessor(prim["attributes"]["POSITION"])
+    u = (pos[:, 0] > 0).astype(np.float32) * 0.5 + 0.25        # left of the face: u < 0.5
+    uv = np.c_[u, np.full(len(u), 0.5, np.float32)].astype(np.float32)
+    extra = uv.tobytes()
+    doc["buffers"].append({"byteLength": len(extra), "uri": "data:application/octet-stream;"
+                           "base64," + base64.b64encode(extra).decode()})
+    doc["bufferViews"].append({"buffer": 1, "byteOffset": 0, "byteLength": len(extra)})
+    doc["accessors"].append({"bufferView": len(doc["bufferViews"]) - 1, "componentType": 5126,
+                             "count": len(u), "type": "VEC2"})
+    prim["attributes"]["TEXCOORD_0"] = len(doc["accessors"]) - 1
+    doc["images"] = [{"uri": "data:image/png;base64," + base64.b64encode(png.getvalue())
+                      .decode()}]
+    doc["textures"] = [{"source": 0}]
+    doc["materials"][0].update(alphaMode="MASK", pbrMetallicRoughness={
+        "baseColorTexture": {"index": 0}, "baseColorFactor": [1, 1, 1, 1]})
+    scene = read_scene(GltfDocument(write("mask.gltf", doc)))
+    kept = scene.positions[scene.faces].mean(1)
+    full = read_scene(GltfDocument(glb))
+    assert 0.3 < len(scene.faces) / len(full.faces) < 0.7
+    assert (kept[:, 0] > -0.05).all()                         # only the right half is drawn
+    # The texture (200 of 255) darkens the vertex colours: texel × COLOR_0.
+    drawn = np.unique(scene.faces)
+    assert np.allclose(scene.colors[drawn], full.colors[drawn] * 200 / 255, atol=1e-6)
+
+
+def test_a_body_below_the_frame_is_left_out(tmp_path):
+    r = import_character(_robot(), "robot", tmp_path / "lib",
+                         map_path=_robot_map(tmp_path))
+    cut = [s for s in r.skipped if "out of the study camera's frame" in s]
+    assert cut, r.skipped
+    from stimuli_gen.characters.gltf import load_glb
+
+    mesh = load_glb(tmp_path / "lib" / "robot" / "robot.glb")
+    assert mesh.positions[:, 1].min() > -2.6 - 2.0          # only what touches the frame
+
+
+def _robot_map(tmp_path: Path) -> Path:
+    mp = tmp_path / "robot.yaml"
+    mp.write_text(yaml.safe_dump(ROBOT_MAP))
+    return mp
