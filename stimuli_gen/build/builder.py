@@ -293,14 +293,18 @@ def _write_curves(folder: Path, needed, solved: dict, fps: float) -> None:
     every frame, a still's apex), the take's 52 ARKit weights and the character's controller
     values that drew it (``stimuli export-animation`` reads them)."""
     from stimuli_gen.build.curves import write_curves
+    from stimuli_gen.characters.assets_io import character
 
+    names = {}
     for t in needed:
         if t.character == "human":
             continue
+        if t.character not in names:
+            names[t.character] = character(t.character).rig.names
         apex, _, controls, _, w24 = solved[(t.actor, t.emotion)]
         frames = np.arange(len(w24)) if t.kind == "video" else np.array([apex])
         write_curves(folder / "curves" / f"{t.stimulus_id}.csv", frames, fps, w24[frames],
-                     t.character, controls[t.method][t.character][frames])
+                     names[t.character], controls[t.method][t.character][frames])
 
 
 def _stimulus_jobs(needed, solved: dict, recordings: dict, settings: BuildSettings

@@ -38,10 +38,9 @@ class Curves:
 
 
 def write_curves(path: str | Path, frames: np.ndarray, fps: float, weights: np.ndarray,
-                 character: str, controls: np.ndarray) -> Path:
-    from stimuli_gen.characters.assets_io import character as load
-
-    names = load(character).rig.names
+                 controllers: list[str], controls: np.ndarray) -> Path:
+    """Write the curves of one stimulus (``controllers``: its character's, rig order)."""
+    names = controllers
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["frame", "time_s", *(f"arkit.{a}" for a in ARKIT_52),
