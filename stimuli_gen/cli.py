@@ -204,6 +204,7 @@ def cmd_live(args: argparse.Namespace) -> int:
               "the camera to https and localhost pages only)")
     else:
         frames, fps = frame_source(args.video, args.camera)
+    _use_library(args)
     pipeline = LivePipeline(args.character, args.method, size=args.size, fps=fps)
     stats = run_live(frames, fps, pipeline, port=args.port, record=args.record,
                      seconds=args.seconds)
@@ -284,7 +285,9 @@ def _add_live(sub: argparse._SubParsersAction) -> None:
                      help="the webcam of the browser that opens the preview page "
                           "(getUserMedia); runs until Ctrl-C or 10 s without frames")
     p.add_argument("--character", default="nova",
-                   help="a character the models drive (default: nova, the primary)")
+                   help="a character the models drive (default: nova, the primary), or an "
+                        "imported one with --library")
+    p.add_argument("--library", help="the character library of an imported --character")
     p.add_argument("--method", default="blendshape",
                    choices=[m for m in METHODS if m != HUMAN])
     p.add_argument("--port", type=int, default=8765, help="preview port on 127.0.0.1")

@@ -134,11 +134,10 @@ class LivePipeline:
         from stimuli_gen.render.renderer import Renderer
 
         self.models = Models(models_dir or MODELS_DIR)
-        if character not in (self.models.primary, *self.models.secondaries):
-            raise ValueError(f"unknown character {character!r}")
+        # Ours, or an imported one of the library in use (an unknown id is a clear error).
+        self.character, self.method = load_character(character), method
         self.solver = make_method(method, self.models, [character])
         self.solver.start()
-        self.character, self.method = load_character(character), method
         # Two threads for the face mesh: the one stage that needs them to keep up with
         # 24 fps on 2 cores (22 ms in one thread, 14 ms in two).
         self.tracker, self.blendshapes = FaceTracker(threads=2), FaceBlendshapes()

@@ -462,3 +462,20 @@ def _robot_map(tmp_path: Path) -> Path:
     mp = tmp_path / "robot.yaml"
     mp.write_text(yaml.safe_dump(ROBOT_MAP))
     return mp
+
+
+def test_live_drives_an_imported_character(heads):
+    """`emostudy live --character ID --library DIR`: the live pipeline loads an imported
+    character and its baseline drives it from one frame's weights."""
+    from emostudy.errors import InputError
+    from stimuli_gen.frontend.live import LivePipeline
+    from stimuli_gen.humans.arkit import ARKIT_52
+
+    with pytest.raises(InputError, match="unknown character 'head41'"):
+        LivePipeline("head41", "baseline", size=64)
+    use_library(heads[1])
+    live = LivePipeline("head41", "baseline", size=64)
+    w = np.zeros(52)
+    w[ARKIT_52.index("jawOpen")] = 1.0
+    controls = live.solve(np.zeros((64, 64, 3), np.uint8), w)
+    assert controls[live.character.rig.names.index("JawOpen")] == pytest.approx(1.0)
