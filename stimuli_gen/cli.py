@@ -32,8 +32,9 @@ def cmd_characters_import(args: argparse.Namespace) -> int:
     report = import_character(args.file, args.id, args.library, sex=args.sex,
                               map_path=args.map, facing=args.facing)
     print(report.text())
-    print(f"wrote {args.library}/{args.id}/ (edit its poses.yaml to change the key poses); "
-          f"next: emostudy train --character {args.id} --library {args.library}")
+    print(f"wrote {args.library}/{args.id}/: look at preview.png (its seven key poses) and "
+          f"edit poses.yaml to change them; next: emostudy train --character {args.id} "
+          f"--library {args.library}")
     return 0
 
 

@@ -133,12 +133,21 @@ def write_check_json(result: dict, path: str | Path) -> Path:
 
 
 def report_text(result: dict) -> str:
-    """What the command prints: recognition per method × media, the confusion matrices and
-    the stimuli that do not read as intended."""
+    """What the command prints: recognition per method × media and per character × method,
+    the confusion matrices and the stimuli that do not read as intended."""
     lines = ["method          kind   n   as intended   as neutral"]
     for s in result["summary"]:
         lines.append(f"{s['method']:15} {s['kind']:5} {s['n']:3}   "
                      f"{s['correct']:3} ({s['correct'] / s['n']:4.0%})     {s['neutral']:3}")
+    by = {}
+    for r in result["stimuli"]:
+        if r["character"] != HUMAN:
+            n = by.setdefault((r["character"], r["method"]), [0, 0])
+            n[0] += 1
+            n[1] += r["answer"] == r["emotion"]
+    lines += ["", "character       method          n   as intended"]
+    lines += [f"{c:15} {m:15} {n:3}   {k:3} ({k / n:4.0%})"
+              for (c, m), (n, k) in sorted(by.items())]
     short = [e[:4] for e in EMOTIONS]
     for s in result["summary"]:
         m = confusion(result["stimuli"], s["method"], s["kind"])

@@ -15,7 +15,8 @@ What it writes, in ``LIBRARY/<id>/`` (whole or not at all; never in the installe
 0–1, and per bone rotation, with ranges), ``poses.yaml`` (the seven emotion key poses and the
 ARKit setup poses the baseline needs, editable), ``landmarks.json`` (68 vertices: where the
 face tracker finds the landmarks on a render, or our characters' layout when it finds no
-face), ``visible.json`` and ``character.yaml`` (what was matched, from which file).
+face), ``visible.json``, ``character.yaml`` (what was matched, from which file) and
+``preview.png`` (its seven key poses, to look at before training).
 
 Emotion key poses come from ``--map``'s ``emotions``, else, for a rig with enough ARKit
 shapes, from the FACS prototypes through its setup poses, else from VRM emotion presets or
@@ -385,6 +386,7 @@ def import_character(path: str | Path, cid: str, library: str | Path, sex: str =
     """Import ``path`` as character ``cid`` into ``library`` (see the module docstring)."""
     from stimuli_gen.characters.catalog import CHARACTER_IDS, Character
     from stimuli_gen.characters.visibility import find_visible, save_visibility
+    from stimuli_gen.render.sheet import character_sheet
 
     path = Path(path)
     if not re.match(ID_PATTERN, cid) or cid in CHARACTER_IDS or cid == "human":
@@ -472,7 +474,9 @@ def import_character(path: str | Path, cid: str, library: str | Path, sex: str =
         atomic_write_text(tmp / "landmarks.json", json.dumps(
             {"schema": "emostudy.landmarks/1", "vertices": mesh.landmarks.tolist(),
              "source": lm_source}) + "\n")
-        save_visibility(find_visible(ch), tmp / "visible.json")
+        ch.visible = find_visible(ch)
+        save_visibility(ch.visible, tmp / "visible.json")
+        character_sheet(tmp / "preview.png", 192, [ch])     # to look at before training
         atomic_write_text(tmp / "character.yaml", yaml.safe_dump({
             "schema": "emostudy.character/1", "id": cid, "sex": sex,
             "source": {"file": path.name, "sha256": digest, "vrm": vrm or None},

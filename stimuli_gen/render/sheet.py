@@ -37,14 +37,13 @@ def _grid(rows: list[tuple[str, list[np.ndarray]]], size: int) -> bytes:
     return buf.getvalue()
 
 
-def character_sheet(out: str | Path, size: int = 256) -> Path:
-    """The four characters (rows) × the seven key poses (columns), as PNG."""
+def character_sheet(out: str | Path, size: int = 256, characters=None) -> Path:
+    """Characters (rows: ours, or the given ``Character`` objects) × the seven key poses
+    (columns), as PNG."""
     r = Renderer(size)
     rows = []
-    for cid in CHARACTER_IDS:
-        ch = character(cid)
-        rows.append((cid, [ch.render(r, ch.key_poses[e])
-                           for e in EMOTIONS]))
+    for ch in characters or [character(cid) for cid in CHARACTER_IDS]:
+        rows.append((ch.id, [ch.render(r, ch.key_poses[e]) for e in EMOTIONS]))
     return atomic_write_bytes(out, _grid(rows, size))
 
 

@@ -82,7 +82,7 @@ def test_arkit_heads_import_with_every_shape_and_bone(heads):
         assert r.landmarks.startswith("the face tracker")
         assert sorted(p.name for p in (library / cid).iterdir()) == sorted(
             ["character.yaml", f"{cid}.glb", "rig.json", "poses.yaml", "landmarks.json",
-             "visible.json"])
+             "visible.json", "preview.png"])
     assert reports["head41"].vrm == "" and reports["head42"].vrm == "1.0"
     assert reports["head43"].vrm == "0.x"
     assert reports["head43"].framing["facing"] == "-z"          # VRM 0.x faces -Z
@@ -295,6 +295,10 @@ def test_train_build_check_and_a_session_with_an_imported_secondary(heads, tmp_p
                  str(tmp_path / "check.json")]) == 0
     rows = json.loads((tmp_path / "check.json").read_text())["stimuli"]
     assert rows == result["stimuli"]
+    printed = capsys.readouterr().out
+    mine_read = [r for r in rows if r["character"] == "head41" and r["method"] == "blendshape"]
+    hits = sum(r["answer"] == r["emotion"] for r in mine_read)
+    assert f"head41          blendshape        4   {hits:3}" in printed
     # The app runs the protocol's sessions and serves the imported character's stimuli.
     app = create_app(protocol, out, instance_path=tmp_path / "instance")
     client = app.test_client()
