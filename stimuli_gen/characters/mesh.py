@@ -40,11 +40,16 @@ class Mesh:
     # (a tenth of the mesh for most), the same sums as a dense pass.
     _supports: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
-    def _support(self, name: str, values: np.ndarray) -> np.ndarray:
+    def _support(self, name: str, values: np.ndarray) -> np.ndarray | slice:
         cached = self._supports.get(name)
         if cached is None or cached[0] is not values:
             nonzero = values != 0 if values.ndim == 1 else np.any(values != 0, axis=1)
-            cached = self._supports[name] = (values, np.flatnonzero(nonzero))
+            rows = np.flatnonzero(nonzero)
+            # A run of rows (a head turn moves every vertex) as a slice: the same elements
+            # in the same order, without the gather and scatter of an index array.
+            if len(rows) and rows[-1] - rows[0] + 1 == len(rows):
+                rows = slice(int(rows[0]), int(rows[-1]) + 1)
+            cached = self._supports[name] = (values, rows)
         return cached[1]
 
     @property

@@ -185,3 +185,30 @@ def test_the_skin_turns_the_jaw_and_eyes_as_our_joints_do():
         ours = ch.mesh.pose({}, joints)
         assert np.abs(skinned - ours).max() < 1e-5, bone
         assert np.abs(ours - ch.mesh.positions).max() > 0.05
+
+
+def test_posing_by_slices_gives_the_same_bits_as_by_rows():
+    """Supports that are a run of rows are used as slices (faster); the poses are the same
+    bits as gathering the rows one by one (what the committed models were trained on)."""
+    from stimuli_gen.characters.assets_io import character
+    from stimuli_gen.characters.mesh import rotation
+
+    ch = character("nova")
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        c = rng.uniform(ch.rig.lower, ch.rig.upper)
+        targets, joints = ch.rig.evaluate(c)
+        m = ch.mesh
+        p = m.positions.astype(np.float64)
+        for name, t in m.targets.items():
+            if targets.get(name):
+                rows = np.flatnonzero(np.any(t != 0, axis=1))
+                p[rows] += targets[name] * t[rows]
+        for name, j in m.joints.items():
+            if joints.get(name):
+                rows = np.flatnonzero(j.weights != 0)
+                q = p[rows]
+                moved = (q - j.origin) @ rotation(j.axis, joints[name]).T + j.origin
+                p[rows] = q + j.weights[rows, None] * (moved - q)
+        assert np.array_equal(ch.pose(c), p.astype(np.float32))
+    assert isinstance(m._support("headYaw", m.joints["headYaw"].weights), slice)
