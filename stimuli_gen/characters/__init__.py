@@ -1,5 +1,6 @@
 """The stylized characters and the human actors' heads: meshes, rigs, faces, glTF, the
-triangles the study camera sees, the 68 landmarks, and the built assets (``assets/``).
+triangles the study camera sees, the 68 landmarks, the built assets (``assets/``), and the
+characters users import into a library of theirs.
 
 The names below load their module on first use (``emostudy.lazy``).
 """
@@ -12,7 +13,12 @@ __getattr__, __dir__, __all__ = attach(__name__, {
         "load_character", "load_actor", "shape_pose", "solve_pose", "face_params",
         "prototype_weights", "CHARACTER_IDS", "ACTOR_IDS"],
     "face": ["FaceParams", "build_face", "SHAPES", "JOINTS"],
-    "gltf": ["save_glb", "load_glb", "GltfError"],
+    "gltf": ["save_glb", "load_glb", "GltfError", "GltfDocument", "Bone", "skin_of"],
+    "importer": ["import_character", "ImportReport"],
+    "library": ["use_library", "find_character", "load_library_character"],
+    "names": ["arkit_name", "emotion_name"],
+    "scene": ["Scene", "read_scene"],
+    "standard_gltf": ["arkit_head", "save_standard_glb"],
     "landmarks": ["landmark_vertices", "SUBSET_49"],
     "mesh": ["Joint", "Mesh", "ellipsoid", "merge", "vertex_normals", "rotation"],
     "rig": ["Controller", "Driver", "Corrective", "Rig", "RigError"],

@@ -108,7 +108,7 @@ class Character:
     id: str
     role: str
     sex: str
-    params: FaceParams
+    params: FaceParams | None        # None for an imported character (no parametric face)
     mesh: Mesh
     rig: Rig
     key_poses: dict[str, dict[str, float]] = field(default_factory=dict)

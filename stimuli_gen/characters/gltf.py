@@ -17,8 +17,10 @@ error, not garbage) and gathered into one mesh by :mod:`stimuli_gen.characters.s
 
 from __future__ import annotations
 
+import contextlib
 import json
 import struct
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -367,6 +369,24 @@ class GltfDocument:
             return (self.path.parent / name).read_bytes()
         except OSError:
             raise GltfError(f"{self.path}: {where}: cannot read {uri!r} beside it") from None
+
+    @contextlib.contextmanager
+    def checked(self) -> Iterator[None]:
+        """Reading that meets a missing key or an index out of range in the JSON (a file
+        another tool wrote badly) says so, naming the file, instead of failing inside."""
+        try:
+            yield
+        except GltfError:
+            raise
+        except (KeyError, IndexError, TypeError, AttributeError, ValueError) as exc:
+            raise GltfError(f"{self.path}: malformed glTF ({type(exc).__name__}: {exc})") \
+                from None
+
+    def view_bytes(self, index: int, where: str) -> bytes:
+        """The bytes of buffer view ``index`` (an embedded image, say)."""
+        length = self.json["bufferViews"][index]["byteLength"]
+        buf, start = self._view(index, 0, length, where)
+        return buf[start:start + length]
 
     def _view(self, index: int, offset: int, nbytes: int, where: str) -> tuple[bytes, int]:
         try:

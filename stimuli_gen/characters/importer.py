@@ -49,7 +49,7 @@ from stimuli_gen.characters.rig import Controller, Driver, Rig
 from stimuli_gen.characters.scene import Scene, read_scene
 from stimuli_gen.humans.arkit import ARKIT_52
 
-__all__ = ["import_character", "ImportReport", "ImportError_", "ID_PATTERN"]
+__all__ = ["import_character", "ImportReport", "CharacterImportError", "ID_PATTERN"]
 
 ID_PATTERN = r"^[a-z][a-z0-9_]{0,31}$"
 # Where our characters' heads sit in the study camera (nova's skin box): imported heads are
@@ -62,7 +62,7 @@ JAW_OPEN, EYE_YAW, EYE_PITCH = 0.3, 0.35, 0.25   # bone ranges (radians)
 CROP_BELOW, CROP_SIDE = -2.6, 3.0
 
 
-class ImportError_(InputError):
+class CharacterImportError(InputError):
     """A character file or map this importer cannot use (named, with what is wrong)."""
 
 
@@ -106,25 +106,25 @@ def _read_map(path: Path | None) -> dict:
     try:
         data = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
     except OSError as exc:
-        raise ImportError_(f"{path}: cannot read the map file: {exc.strerror}") from None
+        raise CharacterImportError(f"{path}: cannot read the map file: {exc.strerror}") from None
     except yaml.YAMLError as exc:
-        raise ImportError_(f"{path}: the map file is not YAML: {exc}") from None
+        raise CharacterImportError(f"{path}: the map file is not YAML: {exc}") from None
     if not isinstance(data, dict) or set(data) - {"names", "arkit", "emotions"}:
-        raise ImportError_(f"{path}: a map file has the keys names, arkit and emotions "
+        raise CharacterImportError(f"{path}: a map file has the keys names, arkit and emotions "
                            f"(got {sorted(data) if isinstance(data, dict) else type(data)})")
     out = {k: data.get(k) or {} for k in ("names", "arkit", "emotions")}
     for k, v in out["names"].items():
         if v not in ARKIT_52:
-            raise ImportError_(f"{path}: names.{k}: {v!r} is not an ARKit shape name")
+            raise CharacterImportError(f"{path}: names.{k}: {v!r} is not an ARKit shape name")
     for section, known in (("arkit", ARKIT_52), ("emotions", EMOTIONS)):
         for k, pose in out[section].items():
             if k not in known:
-                raise ImportError_(f"{path}: {section}.{k}: not "
+                raise CharacterImportError(f"{path}: {section}.{k}: not "
                                    f"{'an ARKit shape' if section == 'arkit' else 'an emotion'}"
                                    f" (one of {', '.join(known[:7])}, …)")
             if not isinstance(pose, dict) or not all(
                     isinstance(v, (int, float)) for v in pose.values()):
-                raise ImportError_(f"{path}: {section}.{k}: give controller: value pairs")
+                raise CharacterImportError(f"{path}: {section}.{k}: give controller: value pairs")
     return out
 
 
@@ -211,7 +211,7 @@ def _frame(scene: Scene, head: int | None, facing: str | None, vrm: str) -> tupl
     lo, hi = p.min(0), p.max(0)
     size = hi - lo
     if size[0] <= 0 or size[1] <= 0:
-        raise ImportError_(f"{scene.doc.path}: the head has no extent (all its vertices at "
+        raise CharacterImportError(f"{scene.doc.path}: the head has no extent (all its vertices at "
                            "one point?)")
     scale = float(min(HEAD_SIZE[0] / size[0], HEAD_SIZE[1] / size[1]))
     m = np.eye(4)
@@ -283,7 +283,7 @@ def _bone_poses(joints: dict[str, Joint]) -> dict[str, dict[str, float]]:
 def _check_pose(pose: dict, rig: Rig, where: str) -> dict[str, float]:
     unknown = sorted(set(pose) - set(rig.names))
     if unknown:
-        raise ImportError_(f"{where}: unknown controller(s) {unknown} (this character's: "
+        raise CharacterImportError(f"{where}: unknown controller(s) {unknown} (this character's: "
                            f"{', '.join(rig.names[:12])}{', …' if len(rig.names) > 12 else ''})")
     return {k: float(v) for k, v in pose.items()}
 
@@ -319,7 +319,7 @@ def _emotion_poses(rig: Rig, arkit: dict[str, dict[str, float]], vrm_ex: dict[st
         source[e] = "the map file"
     missing = [e for e in EMOTIONS if e not in poses]
     if missing:
-        raise ImportError_(
+        raise CharacterImportError(
             f"no key pose for {', '.join(missing)}: the rig has {len(arkit)} of the 52 ARKit "
             f"shapes (FACS prototypes need {ARKIT_RIG}) and no expression named for "
             f"{'them' if len(missing) > 1 else 'it'}; give them in a map file (--map) as "
@@ -390,28 +390,29 @@ def import_character(path: str | Path, cid: str, library: str | Path, sex: str =
 
     path = Path(path)
     if not re.match(ID_PATTERN, cid) or cid in CHARACTER_IDS or cid == "human":
-        raise ImportError_(f"--id {cid!r}: an id is lower-case letters, digits and _ "
+        raise CharacterImportError(f"--id {cid!r}: an id is lower-case letters, digits and _ "
                            f"(starting with a letter), and not one of ours "
                            f"({', '.join(CHARACTER_IDS)}) or 'human'")
     if sex not in ("female", "male"):
-        raise ImportError_(f"--sex {sex!r}: female or male")
+        raise CharacterImportError(f"--sex {sex!r}: female or male")
     if facing not in (None, "+z", "-z"):
-        raise ImportError_(f"--facing {facing!r}: +z or -z")
+        raise CharacterImportError(f"--facing {facing!r}: +z or -z")
     mapping = _read_map(Path(map_path) if map_path else None)
     doc = GltfDocument(path)
     scene = read_scene(doc)
     if not scene.targets:
-        raise ImportError_(f"{path}: no morph targets: a character is driven through its "
+        raise CharacterImportError(f"{path}: no morph targets: a character is driven through its "
                            "blend shapes (add them in Blender: Shape Keys)")
     targets = list(scene.targets)
     unknown = sorted(set(mapping["names"]) - set(targets))
     if unknown:
         more = ", …" if len(targets) > 10 else ""
-        raise ImportError_(f"{map_path}: names: {unknown} are not morph targets of {path} "
+        raise CharacterImportError(f"{map_path}: names: {unknown} are not morph targets of {path} "
                            f"(it has {', '.join(targets[:10])}{more})")
-    vrm, bones, vrm_ex = _vrm(doc, scene)
-    for k, v in _named_bones(doc).items():
-        bones.setdefault(k, v)
+    with doc.checked():
+        vrm, bones, vrm_ex = _vrm(doc, scene)
+        for k, v in _named_bones(doc).items():
+            bones.setdefault(k, v)
     frame, framing = _frame(scene, bones.get("head"), facing, vrm)
 
     # The mesh in the head frame.
@@ -449,7 +450,7 @@ def import_character(path: str | Path, cid: str, library: str | Path, sex: str =
         arkit[a] = _check_pose(pose, rig, f"{map_path}: arkit.{a}")
     if not arkit_of and not mapping["emotions"] and not mapping["arkit"] \
             and not any(map(emotion_name, [*targets, *vrm_ex])):
-        raise ImportError_(f"{path}: none of its {len(targets)} morph targets "
+        raise CharacterImportError(f"{path}: none of its {len(targets)} morph targets "
                            f"({', '.join(targets[:8])}{', …' if len(targets) > 8 else ''}) "
                            "matches an ARKit shape or an emotion; name them in a map file "
                            "(--map) under names: and emotions:")

@@ -77,7 +77,8 @@ def _names(gm: dict, prim: dict) -> list[str]:
                 prim.get("extras", {}).get("targetNames") or [])
 
 
-def _texture_colors(doc: GltfDocument, material: dict, prim: dict, n: int) -> np.ndarray | None:
+def _texture_colors(doc: GltfDocument, material: dict, prim: dict, images: dict
+                    ) -> np.ndarray | None:
     """The base-colour texture (RGBA, 0–1) sampled at the vertices' UVs (nearest texel,
     repeat)."""
     info = material.get("pbrMetallicRoughness", {}).get("baseColorTexture")
@@ -86,7 +87,7 @@ def _texture_colors(doc: GltfDocument, material: dict, prim: dict, n: int) -> np
     uv_name = f"TEXCOORD_{info.get('texCoord', 0)}"
     if uv_name not in prim["attributes"]:
         return None
-    image = _image(doc, info["index"])
+    image = _image(doc, info["index"], images)
     if image is None:
         return None
     uv = doc.accessor(prim["attributes"][uv_name]).astype(np.float64)
@@ -96,12 +97,12 @@ def _texture_colors(doc: GltfDocument, material: dict, prim: dict, n: int) -> np
     return image[y, x] / 255.0
 
 
-def _image(doc: GltfDocument, texture: int) -> np.ndarray | None:
+def _image(doc: GltfDocument, texture: int, cache: dict) -> np.ndarray | None:
+    """Texture ``texture`` decoded (RGBA), once per scene (``cache``)."""
     import io
 
     from PIL import Image, UnidentifiedImageError
 
-    cache = doc.__dict__.setdefault("_images", {})
     if texture in cache:
         return cache[texture]
     try:
@@ -110,10 +111,7 @@ def _image(doc: GltfDocument, texture: int) -> np.ndarray | None:
     except (KeyError, IndexError, TypeError):
         raise GltfError(f"{doc.path}: textures[{texture}] names no image") from None
     if "bufferView" in spec:
-        view = doc.json["bufferViews"][spec["bufferView"]]
-        buf, start = doc._view(spec["bufferView"], 0, view["byteLength"],
-                               f"images[{source}]")
-        data = buf[start:start + view["byteLength"]]
+        data = doc.view_bytes(spec["bufferView"], f"images[{source}]")
     elif "uri" in spec:
         data = doc.resource(spec["uri"], f"images[{source}]")
     else:
@@ -128,7 +126,13 @@ def _image(doc: GltfDocument, texture: int) -> np.ndarray | None:
 
 def read_scene(doc: GltfDocument) -> Scene:
     """Gather ``doc``'s default scene (see the module docstring)."""
+    with doc.checked():
+        return _gather(doc)
+
+
+def _gather(doc: GltfDocument) -> Scene:
     js = doc.json
+    images: dict = {}
     nodes, meshes = js.get("nodes", []), js.get("meshes", [])
     materials = js.get("materials", [])
     world = doc.world_matrices()
@@ -174,7 +178,7 @@ def read_scene(doc: GltfDocument) -> Scene:
             base = np.asarray(mat.get("pbrMetallicRoughness", {}).get(
                 "baseColorFactor", [0.8, 0.8, 0.8, 1.0]), dtype=np.float64)
             c = np.tile(np.r_[base[:3], base[3] if len(base) > 3 else 1.0], (n, 1))
-            tex = _texture_colors(doc, mat, prim, n)
+            tex = _texture_colors(doc, mat, prim, images)
             if tex is not None:
                 c = c * tex
             if "COLOR_0" in a:

@@ -7,6 +7,7 @@ The names below load their module on first use (``emostudy.lazy``).
 from emostudy.lazy import attach
 
 __getattr__, __dir__, __all__ = attach(__name__, {
+    "character": ["train_character", "CHARACTER", "SMALL_CHARACTER"],
     "classifier": ["build_network", "train_classifier", "train_observer", "export_onnx",
         "torch_outputs", "fit", "EMBEDDING"],
     "databases": ["ExpressionDB", "ced3d", "ced2d", "pose_controllers"],

@@ -13,7 +13,7 @@ import yaml
 
 from emostudy.cli import main
 from stimuli_gen.characters.gltf import GltfError
-from stimuli_gen.characters.importer import ImportError_, import_character
+from stimuli_gen.characters.importer import CharacterImportError, import_character
 from stimuli_gen.characters.library import ENV, use_library
 from stimuli_gen.characters.names import arkit_name, emotion_name
 from stimuli_gen.characters.standard_gltf import arkit_head, save_standard_glb
@@ -33,9 +33,14 @@ def _robot() -> Path:
 
 
 @pytest.fixture(autouse=True)
-def _no_library_left(monkeypatch):
-    # use_library sets an environment variable; each test starts and ends without one.
-    monkeypatch.delenv(ENV, raising=False)
+def _no_library_left():
+    # use_library sets an environment variable; each test starts and ends without one, so
+    # that no library leaks into the tests of other modules (or their worker processes).
+    import os
+
+    os.environ.pop(ENV, None)
+    yield
+    os.environ.pop(ENV, None)
 
 
 @pytest.fixture(scope="module")
@@ -143,7 +148,7 @@ def test_vrm_expressions_and_the_jaw_bone(heads):
 
 def test_robot_needs_a_map_and_then_imports(tmp_path):
     library = tmp_path / "lib"
-    with pytest.raises(ImportError_, match="no key pose for fear, disgust, happiness.*--map"):
+    with pytest.raises(CharacterImportError, match="no key pose for fear, disgust, happiness.*--map"):
         import_character(_robot(), "robot", library)
     assert not (library / "robot").exists()
     mp = tmp_path / "robot.yaml"
@@ -166,7 +171,7 @@ def test_robot_needs_a_map_and_then_imports(tmp_path):
 def test_bad_map_files_are_named(tmp_path, content, match):
     mp = tmp_path / "map.yaml"
     mp.write_text(yaml.safe_dump({**ROBOT_MAP, **content}))
-    with pytest.raises(ImportError_, match=match):
+    with pytest.raises(CharacterImportError, match=match):
         import_character(_robot(), "robot", tmp_path / "lib", map_path=mp)
     assert not (tmp_path / "lib" / "robot").exists()
 
@@ -184,10 +189,10 @@ def test_bad_character_files_are_named_and_nothing_is_written(tmp_path, heads):
     cases = []
     (tmp_path / "notes.glb").write_text("these are my notes, not a model")
     cases.append((tmp_path / "notes.glb", GltfError, "not a glTF file"))
-    cases.append((_glb(tmp_path, []).rename(tmp_path / "none.glb"), ImportError_,
+    cases.append((_glb(tmp_path, []).rename(tmp_path / "none.glb"), CharacterImportError,
                   "no morph targets"))
     cases.append((_glb(tmp_path, ["foo", "bar", "baz"]).rename(tmp_path / "odd.glb"),
-                  ImportError_, r"none of its 3 morph targets \(foo, bar, baz\) matches"))
+                  CharacterImportError, r"none of its 3 morph targets \(foo, bar, baz\) matches"))
     whole = heads[2]["head41"].read_bytes()
     (tmp_path / "cut.glb").write_bytes(whole[:len(whole) // 2])
     cases.append((tmp_path / "cut.glb", GltfError, "truncated"))
@@ -198,13 +203,25 @@ def test_bad_character_files_are_named_and_nothing_is_written(tmp_path, heads):
     struct.pack_into("<I", cut, 8, len(cut))
     (tmp_path / "bin.glb").write_bytes(bytes(cut))
     cases.append((tmp_path / "bin.glb", GltfError, "truncated BIN chunk"))
+    # JSON that names a skin the file does not have.
+    n = struct.unpack_from("<I", whole, 12)[0]
+    js = json.loads(whole[20:20 + n])
+    js["nodes"][0]["skin"] = 7
+    body = json.dumps(js).encode()
+    body += b" " * (-len(body) % 4)
+    rest = whole[20 + n:]
+    (tmp_path / "skin.glb").write_bytes(struct.pack("<III", 0x46546C67, 2, 20 + len(body)
+                                                    + len(rest))
+                                        + struct.pack("<II", len(body), 0x4E4F534A) + body
+                                        + rest)
+    cases.append((tmp_path / "skin.glb", GltfError, r"malformed glTF \(IndexError"))
     for path, kind, match in cases:
         with pytest.raises(kind, match=match) as err:
             import_character(path, "mine", library)
         assert str(path) in str(err.value), err.value
         assert not (library / "mine").exists()
     for bad_id in ("Nova", "nova", "human", "9lives", "a b"):
-        with pytest.raises(ImportError_, match="--id"):
+        with pytest.raises(CharacterImportError, match="--id"):
             import_character(heads[2]["head41"], bad_id, library)
 
 
