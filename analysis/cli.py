@@ -94,7 +94,8 @@ def cmd_glmm(args: argparse.Namespace) -> int:
     except DesignError as exc:
         raise DesignError(f"{path}: {exc}") from None
     with pd.option_context("display.width", 200):
-        print(f"binomial GLMM (logit), Laplace approximation; {fit.n} rows")
+        print(f"binomial GLMM (logit), Laplace approximation; {fit.n} rows; "
+              f"Wald SEs by the {fit.se_route} route")
         print(fit.fixed.to_string(index=False))
         print(fit.random[["group", "variance", "sd", "levels"]].to_string(index=False))
         print(f"log-likelihood {fit.loglik:.4f}, AIC {fit.aic:.4f}"
@@ -181,8 +182,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="fixed factors (treatment contrasts, the first level the reference)")
     p.add_argument("--groups", nargs="+", required=True,
                    help="grouping columns, each with a random intercept (crossed or nested)")
-    p.add_argument("--se", choices=("hessian", "rx"), default="hessian",
-                   help="Wald SEs from the Hessian of the deviance (glmer's default) or RX")
+    p.add_argument("--se", choices=("glmer", "exact", "rx"), default="glmer",
+                   help="Wald SEs: glmer's Hessian as glmer computes it (default), the same "
+                        "Hessian with PIRLS converged, or RX (θ treated as known)")
     p.add_argument("--json", help="write the fit as JSON here")
     p.set_defaults(func=cmd_glmm)
 

@@ -11,14 +11,18 @@ intercepts ``b_g ~ N(0, σ²_g)`` for one or more grouping factors, nested or cr
 - θ is first optimised with β profiled in the same PIRLS (glmer's ``nAGQ = 0`` stage), then
   θ and β together on the Laplace deviance;
 - the Wald standard errors of β are glmer's default (``use.hessian = TRUE``): the β block
-  of twice the inverse Hessian of the Laplace deviance over (θ, β), here by central
-  differences over a deviance whose PIRLS runs to convergence; ``se="rx"`` gives lme4's
-  ``RX`` route instead (θ treated as known). z = β / SE, two-sided normal p.
+  of twice the inverse Hessian of the deviance over (θ, β), by lme4's central differences
+  (steps of 1e-4) over the deviance *as glmer's stage-2 function evaluates it*
+  (``se="glmer"``): PIRLS over u from the stage-1 linear predictor, stopped at
+  ``tolPwrss = 1e-7``, the log-determinant taken at the weights of the step before the
+  last. That function is smooth but a little off the exact Laplace deviance, and its
+  curvature is what glmer prints. z = β / SE, two-sided normal p.
 
-On lme4's cbpp, glmer's printed SEs (0.2312, 0.3032, 0.3228, 0.4220) differ from the
-exact Hessian route (0.2325, 0.3066, 0.3266, 0.4274, as the ``glmm`` package also prints)
-by up to 0.0054: glmer takes its finite differences over a deviance whose PIRLS stops at
-``tolPwrss = 1e-7`` (lme4 issue #998). Estimates and variances agree to 1e-4.
+  On lme4's cbpp this gives 0.2313, 0.3032, 0.3229, 0.4221 against glmer's printed 0.2312,
+  0.3032, 0.3228, 0.4220. The same Hessian with PIRLS converged at every point
+  (``se="exact"``) gives 0.2325, 0.3066, 0.3266, 0.4274, as the ``glmm`` package prints;
+  ``se="rx"`` is lme4's ``RX`` route (θ treated as known), which glmer also falls back to
+  when its Hessian is not usable.
 
 ``loglik`` is ``−deviance / 2`` for the rows as given (one Bernoulli row per trial); glmer's
 log-likelihood of the same rows aggregated into binomial counts differs by the binomial
@@ -48,7 +52,9 @@ __all__ = ["GlmmResult", "glmm_binomial", "GlmmFit", "recognition_glmm", "compar
 
 _PIRLS_STEP = 1e-11         # PIRLS ends when no Newton step moves u or β more than this
 _PIRLS_MAX = 200
-_HESSIAN_STEP = 1e-3        # central differences of the deviance for the Wald SEs
+_HESSIAN_STEP = 1e-3        # central differences of the converged deviance (se="exact")
+_GLMER_STEP = 1e-4          # lme4's deriv12
+_GLMER_TOL_PWRSS = 1e-7     # glmerControl(tolPwrss)
 
 
 @dataclass
@@ -64,6 +70,7 @@ class GlmmResult:
     deviance: float
     converged: bool
     method: str = "laplace"
+    se_route: str = "glmer"      # which route gave the SEs (``glmm_binomial``'s ``se``)
 
     def to_json(self) -> dict:
         """The contract of ``emostudy glmm --json`` (docs/analysis.md)."""
@@ -202,34 +209,51 @@ class _Laplace:
         return float(-2 * _loglik_terms(self.y, eta).sum() + u @ u
                      + 2 * np.log(np.diag(L)).sum())
 
-    def beta_at(self, theta: np.ndarray) -> np.ndarray:
-        return self._pirls(np.abs(theta), None)[1]
+    def glmer_deviance(self, theta: np.ndarray, beta: np.ndarray, eta0: np.ndarray,
+                       tol: float = _GLMER_TOL_PWRSS) -> float:
+        """The Laplace deviance as glmer's stage-2 deviance function evaluates it (lme4's
+        ``pwrssUpdate``): PIRLS over u alone, from the stage-1 linear predictor ``eta0``
+        each time, until the penalized deviance changes by less than ``tol`` (relative);
+        the log-determinant is that of the weights the last step started from. Near the
+        optimum that is two steps, so the value is a smooth function a little off the
+        exact one, and its Hessian is the one glmer's SEs come from."""
+        lam = self.lam(theta)
+        ZL = self.Z.multiply(lam[None, :]).tocsr()
+        y, offset = self.y, self.X @ beta
+        eta, old, old_u = eta0.copy(), np.inf, None
+        for _ in range(_PIRLS_MAX):
+            mu = _expit(eta)
+            w = mu * (1 - mu)
+            A = (ZL.T.multiply(w[None, :]).tocsr() @ ZL).toarray() + np.eye(ZL.shape[1])
+            L = np.linalg.cholesky(A)
+            u = np.linalg.solve(A, ZL.T @ (w * (eta - offset) + (y - mu)))
+            pdev = -2 * _loglik_terms(y, offset + ZL @ u).sum() + u @ u
+            for _half in range(10):            # lme4's step halving toward the last u
+                if old_u is None or pdev <= old:
+                    break
+                u = (u + old_u) / 2
+                pdev = -2 * _loglik_terms(y, offset + ZL @ u).sum() + u @ u
+            eta = offset + ZL @ u
+            if abs((old - pdev) / pdev) < tol:
+                break
+            old, old_u = pdev, u
+        return float(pdev + 2 * np.log(np.diag(L)).sum())
 
-    def vcov_hessian(self, theta: np.ndarray, beta: np.ndarray) -> np.ndarray:
-        """The β block of 2 H⁻¹, H the Hessian of the Laplace deviance over (θ, β) by
-        central differences (glmer's default, ``use.hessian = TRUE``)."""
+    def vcov_glmer(self, theta: np.ndarray, beta: np.ndarray, eta0: np.ndarray) -> np.ndarray:
+        """glmer's SEs (``use.hessian = TRUE``): the β block of 2 H⁻¹, H the Hessian of
+        :meth:`glmer_deviance` over (θ, β) by lme4's ``deriv12`` (steps of 1e-4)."""
+        k = len(theta)
+        H = _central_hessian(lambda v: self.glmer_deviance(v[:k], v[k:], eta0),
+                             np.r_[theta, beta], _GLMER_STEP)
+        return 2 * np.linalg.inv(H)[k:, k:]
+
+    def vcov_exact(self, theta: np.ndarray, beta: np.ndarray) -> np.ndarray:
+        """The β block of 2 H⁻¹, H the Hessian of the Laplace deviance over (θ, β), with
+        PIRLS run to convergence at every point."""
+        k = len(theta)
         v0 = np.r_[theta, beta]
-        k, n = len(theta), len(v0)
-        f0 = self.deviance(theta, beta)
-        h = _HESSIAN_STEP * np.maximum(1.0, np.abs(v0))
-        f = {}
-
-        def at(*moves) -> float:
-            key = tuple(sorted(moves))
-            if key not in f:
-                v = v0.copy()
-                for i, s in moves:
-                    v[i] += s * h[i]
-                f[key] = self.deviance(v[:k], v[k:])
-            return f[key]
-
-        H = np.empty((n, n))
-        for i in range(n):
-            H[i, i] = (at((i, 1)) - 2 * f0 + at((i, -1))) / h[i] ** 2
-            for j in range(i):
-                H[i, j] = H[j, i] = (at((i, 1), (j, 1)) - at((i, 1), (j, -1))
-                                     - at((i, -1), (j, 1)) + at((i, -1), (j, -1))) / (
-                                        4 * h[i] * h[j])
+        H = _central_hessian(lambda v: self.deviance(v[:k], v[k:]), v0,
+                             _HESSIAN_STEP * np.maximum(1.0, np.abs(v0)))
         self._pirls(theta, beta)                   # leave u at the optimum
         return 2 * np.linalg.inv(H)[k:, k:]
 
@@ -253,35 +277,81 @@ def _loglik_terms(y: np.ndarray, eta: np.ndarray) -> np.ndarray:
     return y * eta - np.logaddexp(0.0, eta)
 
 
-def _optimise(model: _Laplace, k: int, se: str):
+def _central_hessian(f, x: np.ndarray, step) -> np.ndarray:
+    """The Hessian of ``f`` at ``x`` by central differences (lme4's ``deriv12`` scheme)."""
+    n = len(x)
+    h = np.broadcast_to(np.asarray(step, dtype=float), (n,))
+    cache: dict = {}
+
+    def at(*moves) -> float:
+        key = tuple(sorted(moves))
+        if key not in cache:
+            v = x.copy()
+            for i, s in moves:
+                v[i] += s * h[i]
+            cache[key] = f(v)
+        return cache[key]
+
+    H = np.empty((n, n))
+    for i in range(n):
+        H[i, i] = (at((i, 1)) - 2 * at() + at((i, -1))) / h[i] ** 2
+        for j in range(i):
+            H[i, j] = H[j, i] = (at((i, 1), (j, 1)) - at((i, 1), (j, -1))
+                                 - at((i, -1), (j, 1)) + at((i, -1), (j, -1))) / (
+                                    4 * h[i] * h[j])
+    return H
+
+
+def _optimise(model: _Laplace, k: int):
     """glmer's two stages (see the module docstring); returns the stage-2 result and the
-    covariance function of the chosen SE route."""
+    stage-1 linear predictor (where glmer's stage-2 PIRLS starts)."""
     from scipy import optimize
 
     # Stage 1 (glmer's nAGQ = 0): θ alone, β found with u in PIRLS.
     stage1 = optimize.minimize(lambda th: model.deviance(th, None), np.ones(k),
                                method="L-BFGS-B", bounds=[(0, None)] * k)
     theta0 = np.abs(stage1.x)
-    beta0 = model.beta_at(theta0)
+    _, beta0, eta0, *_ = model._pirls(theta0, None)
     # Stage 2: θ and β together on the Laplace deviance.
     bounds = [(0, None)] * k + [(None, None)] * len(beta0)
     stage2 = optimize.minimize(lambda v: model.deviance(v[:k], v[k:]), np.r_[theta0, beta0],
                                method="L-BFGS-B", bounds=bounds,
                                options={"ftol": 1e-15, "gtol": 1e-9, "maxiter": 500})
-    return stage2, (model.vcov_hessian if se == "hessian" else model.vcov_rx)
+    return stage2, eta0
+
+
+SE_ROUTES = ("glmer", "exact", "rx")
+
+
+def _covariance(model: _Laplace, se: str, theta: np.ndarray, beta: np.ndarray,
+                eta0: np.ndarray) -> tuple[np.ndarray, str]:
+    """The fixed effects' covariance by the chosen route, and the route taken. Like
+    glmer's ``vcov``, the glmer route falls back to RX where its Hessian is not usable: a
+    variance within a step of 0 (glmer's steps are cut at the bound there), or a
+    covariance that is not positive definite."""
+    if se == "rx":
+        return model.vcov_rx(theta, beta), "rx"
+    if se == "exact":
+        return model.vcov_exact(theta, beta), "exact"
+    if np.all(theta >= _GLMER_STEP):
+        vcov = model.vcov_glmer(theta, beta, eta0)
+        if np.all(np.isfinite(vcov)) and np.linalg.eigvalsh(vcov).min() > 0:
+            return vcov, "glmer"
+    return model.vcov_rx(theta, beta), "rx (glmer's fallback: its Hessian is not usable here)"
 
 
 def glmm_binomial(data: pd.DataFrame, dv: str, fixed: Sequence[str], groups: Sequence[str],
-                  levels: dict | None = None, se: str = "hessian") -> GlmmResult:
+                  levels: dict | None = None, se: str = "glmer") -> GlmmResult:
     """Fit the binomial GLMM (see the module docstring) to one 0/1 row per trial.
 
     ``fixed``: factor columns (treatment contrasts, first level the reference; ``levels``
     may give a factor's level order); ``groups``: the grouping columns, each with a random
-    intercept; ``se``: ``hessian`` (glmer's default) or ``rx``. Raises
-    :class:`analysis.DesignError` on unusable data.
+    intercept; ``se``: the Wald SEs' route, ``glmer`` (its default, as glmer computes
+    it), ``exact`` (the same Hessian with PIRLS converged) or ``rx`` (θ treated as known).
+    Raises :class:`analysis.DesignError` on unusable data.
     """
-    if se not in ("hessian", "rx"):
-        raise ValueError(f"se must be 'hessian' or 'rx', got {se!r}")
+    if se not in SE_ROUTES:
+        raise ValueError(f"se must be one of {SE_ROUTES}, got {se!r}")
     from scipy import stats
 
     fixed, groups = list(fixed), list(groups)
@@ -289,10 +359,10 @@ def glmm_binomial(data: pd.DataFrame, dv: str, fixed: Sequence[str], groups: Seq
     model = _Laplace(y, X, coded)
     k = len(groups)
     try:
-        stage2, vcov_of = _optimise(model, k, se)
+        stage2, eta0 = _optimise(model, k)
         theta, beta = np.abs(stage2.x[:k]), stage2.x[k:]
         dev = model.deviance(theta, beta)
-        vcov = vcov_of(theta, beta)
+        vcov, route = _covariance(model, se, theta, beta, eta0)
     except np.linalg.LinAlgError as exc:
         raise DesignError(f"the model could not be fitted ({exc}): the outcome is (nearly) "
                           "separated by the fixed effects, or the design is degenerate"
@@ -308,7 +378,7 @@ def glmm_binomial(data: pd.DataFrame, dv: str, fixed: Sequence[str], groups: Seq
                                "levels": [q for _, q in coded]})
     loglik = -dev / 2
     return GlmmResult(fixed_tab, random_tab, vcov, loglik, -2 * loglik + 2 * (len(beta) + k),
-                      len(y), dev, bool(stage2.success))
+                      len(y), dev, bool(stage2.success), se_route=route)
 
 
 # -- the report's model of recognition ------------------------------------------------------

@@ -1,4 +1,5 @@
-"""Benchmark: the mm23 analysis and a large 3-way design, beside statsmodels AnovaRM.
+"""Benchmark: the mm23 analysis and a large 3-way design, beside statsmodels AnovaRM; the
+binomial GLMM beside statsmodels' variational Bayes.
 
 Prints our times, statsmodels' on the same n=24 data in the same process, and the ratio.
 Run: .venv/bin/python benchmarks/bench_anova.py   (or `make bench`)
@@ -15,12 +16,14 @@ from statsmodels.stats.anova import AnovaRM
 from timing import best_of  # benchmarks/timing.py (this script's folder is on sys.path)
 
 from analysis import anova_from_design, build_design, pairwise_from_design, rm_anova
+from analysis.glmm import glmm_binomial, recognition_glmm
 from analysis.measures import cell_means, trial_scores
 from analysis.plan import run_plan
 from analysis.simulate import simulate_raw
 from emostudy.protocol import load_protocol
 
 ROOT = Path(__file__).resolve().parents[1]
+CBPP = ROOT.parent / "shared" / "stats-refs" / "glmm_cbpp_binomial.csv"
 WITHIN = ["method", "character", "emotion"]
 
 
@@ -74,6 +77,30 @@ def main() -> None:
     print(f"3-way RM ANOVA, n={n} (84 cells, {len(big)} rows), ours:     {t_big * 1e3:8.1f} ms"
           f"  (target <= 1000 ms)")
     print("statsmodels AnovaRM at n=1000: not run (needs ~52 GiB on this 3-way design)")
+    _glmm(scores)
+
+
+def _glmm(scores: pd.DataFrame) -> None:
+    """The report's recognition model (video trials, n = 24, participants x stimuli
+    crossed) by each SE route and by statsmodels' VB; cbpp as in R."""
+    video = scores[scores.media == "video"]
+    times = {se: best_of(lambda se=se: glmm_binomial(
+        video.assign(recognition=video["recognition"].astype(float)), "recognition",
+        ["method"], ["participant_id", "stimulus_id"], se=se), repeat=3)
+        for se in ("glmer", "exact", "rx")}
+    t_vb = best_of(lambda: recognition_glmm(video, method="vb"), repeat=3)
+    print(f"GLMM, recognition ~ method + (1|participant) + (1|stimulus), {len(video)} video "
+          f"trials:")
+    for se, t in times.items():
+        print(f"  ours, Laplace, SEs by {se:5s}: {t * 1e3:8.1f} ms")
+    print(f"  statsmodels BinomialBayesMixedGLM (VB): {t_vb * 1e3:8.1f} ms  "
+          f"(ratio VB / ours-glmer {t_vb / times['glmer']:.2f}x)")
+    if CBPP.exists():
+        cbpp = pd.read_csv(CBPP)
+        t = best_of(lambda: glmm_binomial(cbpp, "y", ["period"], ["herd"]), repeat=3)
+        se = glmm_binomial(cbpp, "y", ["period"], ["herd"]).fixed["se"].round(4).tolist()
+        print(f"GLMM on lme4's cbpp (842 rows): {t * 1e3:8.1f} ms; SEs {se} "
+              "(glmer prints [0.2312, 0.3032, 0.3228, 0.422])")
 
 
 if __name__ == "__main__":

@@ -102,23 +102,52 @@ def test_cbpp_log_likelihood_as_glmer_defines_it():
     assert aic_aggregated == pytest.approx(lme4["aggregated_fit_only"]["aic"], abs=5e-4)
 
 
-def test_cbpp_standard_errors():
-    """glmer's default route (use.hessian = TRUE) done exactly: the glmm package (0.6.2, its
-    printed summary of the same model) gives 0.2325, 0.3066, 0.3266, 0.4274. glmer's own
-    printed SEs (the secondary source) differ by up to 0.0054 (its Hessian is taken over a
-    deviance whose PIRLS stops at tolPwrss = 1e-7, lme4 issue #998): we check them only
-    loosely, and the RX route (θ treated as known) against both."""
+def test_cbpp_standard_errors_equal_glmers():
+    """glmer's printed SEs (0.2312, 0.3032, 0.3228, 0.4220, 4 digits) within 2e-4: its
+    Hessian is taken over its own deviance function, which starts PIRLS from the stage-1
+    linear predictor and stops at tolPwrss; the default route evaluates that function. The
+    z values are glmer's to 0.002 (it printed them at slightly other estimates)."""
     data, _, printed = _cbpp()
     fit = glmm_binomial(data, "y", ["period"], ["herd"])
-    se = fit.fixed.set_index("term")["se"]
-    exact = {"(Intercept)": 0.2325, "period2": 0.3066, "period3": 0.3266, "period4": 0.4274}
-    for term, value in exact.items():
+    assert fit.se_route == "glmer"
+    tab = fit.fixed.set_index("term")
+    for term, value in printed["fixed_se"].items():
+        assert tab.loc[term, "se"] == pytest.approx(value, abs=2e-4), term
+        assert tab.loc[term, "z"] == pytest.approx(printed["z"][term], abs=2e-3), term
+    assert np.allclose(tab["z"], tab["estimate"] / tab["se"])
+
+
+def test_cbpp_other_se_routes():
+    """The converged Hessian is the glmm package's (0.6.2, its printed summary of the same
+    model); glmer's own differs from it by up to 0.0054, more than the routes' tolerance,
+    so the test tells the two apart. RX treats θ as known."""
+    data, _, printed = _cbpp()
+    exact = glmm_binomial(data, "y", ["period"], ["herd"], se="exact")
+    se = exact.fixed.set_index("term")["se"]
+    glmm_package = {"(Intercept)": 0.2325, "period2": 0.3066, "period3": 0.3266,
+                    "period4": 0.4274}
+    for term, value in glmm_package.items():
         assert se[term] == pytest.approx(value, abs=6e-5), term
-        assert se[term] == pytest.approx(printed["fixed_se"][term], abs=6e-3), term
-    z = fit.fixed.set_index("term")["z"]
-    assert np.allclose(z, fit.fixed.set_index("term")["estimate"] / se)
-    rx = glmm_binomial(data, "y", ["period"], ["herd"], se="rx").fixed.set_index("term")["se"]
-    assert (rx["period2":] < se["period2":] + 0.003).all() and rx["(Intercept)"] < se["(Intercept)"]
+    assert max(abs(se[t] - printed["fixed_se"][t]) for t in se.index) > 0.004
+    rx = glmm_binomial(data, "y", ["period"], ["herd"], se="rx")
+    assert rx.se_route == "rx"
+    assert rx.fixed.set_index("term")["se"].round(4).tolist() == [0.2279, 0.3054, 0.3260,
+                                                                  0.4288]
+    with pytest.raises(ValueError, match="se must be one of"):
+        glmm_binomial(data, "y", ["period"], ["herd"], se="hessian")
+
+
+def test_a_variance_at_zero_falls_back_to_rx_as_glmer_does():
+    """A grouping factor with no variance: θ sits on its bound, where glmer's Hessian is
+    not usable and its vcov falls back to RX; ours says it did."""
+    rng = np.random.default_rng(2)
+    rows = [{"y": int(rng.random() < (0.6 if c == "b" else 0.4)), "cond": c,
+             "subject": f"s{s}"} for s in range(30) for c in ("a", "b") for _ in range(10)]
+    fit = glmm_binomial(pd.DataFrame(rows), "y", ["cond"], ["subject"])
+    assert fit.random["sd"].iloc[0] < 1e-4
+    assert fit.se_route.startswith("rx (glmer's fallback")
+    rx = glmm_binomial(pd.DataFrame(rows), "y", ["cond"], ["subject"], se="rx")
+    np.testing.assert_allclose(fit.fixed["se"], rx.fixed["se"])
 
 
 def test_crossed_groups_recover_both_variances():
