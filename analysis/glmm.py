@@ -391,6 +391,7 @@ class GlmmFit:
     n_participants: int
     n_stimuli: int
     method: str = "laplace"
+    se_route: str = "glmer"      # GlmmResult.se_route; "vb" for variational Bayes
 
 
 def recognition_glmm(trials: pd.DataFrame, factor: str = "method", reference: str | None = None,
@@ -409,13 +410,14 @@ def recognition_glmm(trials: pd.DataFrame, factor: str = "method", reference: st
     order = [reference, *[lv for lv in levels if lv != reference]]
     d["_level"] = pd.Categorical(d[factor].astype(str), categories=order)
     d["_subject"], d["_item"] = d[subject].astype(str), d[item].astype(str)
+    route = "vb"
     if method == "vb":
         mean, cov, variance = _fit_vb(d, outcome)
     elif method == "laplace":
         named = d.assign(**{factor: d["_level"].astype(str), subject: d["_subject"],
                             item: d["_item"]})
         res = glmm_binomial(named, outcome, [factor], [subject, item], levels={factor: order})
-        mean, cov = res.fixed["estimate"].to_numpy(), res.vcov
+        mean, cov, route = res.fixed["estimate"].to_numpy(), res.vcov, res.se_route
         variance = pd.DataFrame({"component": ["participant", "stimulus"],
                                  "variance": res.random["variance"].to_numpy(),
                                  "sd": res.random["sd"].to_numpy()})
@@ -443,7 +445,7 @@ def recognition_glmm(trials: pd.DataFrame, factor: str = "method", reference: st
                      "ci_high": diff + 1.96 * s, "p": float(2 * stats.norm.sf(abs(diff) / s)),
                      "excludes_zero": bool(diff - 1.96 * s > 0 or diff + 1.96 * s < 0)})
     return GlmmFit(terms, pd.DataFrame(rows), variance, len(d), d["_subject"].nunique(),
-                   d["_item"].nunique(), method)
+                   d["_item"].nunique(), method, route)
 
 
 def _fit_vb(d: pd.DataFrame, outcome: str):

@@ -123,7 +123,8 @@ def _glmm_section(results: StudyResults, tmp: Path) -> str:
     parts = ["<h2>Recognition as a logistic mixed model</h2><p class='note'>Trial-level "
              "model: logit P(recognised) ~ method, crossed random intercepts for participants "
              "and stimuli, fitted by the Laplace approximation as lme4's glmer "
-             "(<code>emostudy glmm</code>; Wald SEs from the Hessian, glmer's default). "
+             "(<code>emostudy glmm</code>; Wald SEs from the Hessian of glmer's deviance "
+             "function, as glmer computes them). "
              "Estimates are log-odds against the first method; a contrast's 95 % Wald "
              "interval either excludes 0 or not.</p>"]
     for (spec_id, split), (fit, cmp) in results.glmm.items():
@@ -142,7 +143,8 @@ def _glmm_section(results: StudyResults, tmp: Path) -> str:
                                             else "."))
         parts.append(f"{title}<p class='apa'>{html.escape(verdict)}</p>"
                      f"<p class='note'>{fit.n_trials} trials, {fit.n_participants} participants,"
-                     f" {fit.n_stimuli} stimuli.</p>"
+                     f" {fit.n_stimuli} stimuli; SEs by the {html.escape(fit.se_route)} "
+                     "route.</p>"
                      + _table_html(fit.terms) + _table_html(cmp) + _table_html(fit.variance))
     return "".join(parts)
 
