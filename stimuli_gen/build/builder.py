@@ -100,8 +100,9 @@ def _render_stimulus(job: dict) -> tuple[int, int]:
     controls = job["controls"]
     if job["kind"] == "video":
         r = shared_renderer(job["size"], job["clip_samples"])
-        frames = np.stack([ch.render(r, c) for c in controls])
-        encode_mp4(frames, path, fps=job["fps"])
+        frame = np.empty((job["size"], job["size"], 3), dtype=np.uint8)
+        # Streamed: ffmpeg encodes each frame while the next is drawn.
+        encode_mp4((ch.render(r, c, out=frame) for c in controls), path, fps=job["fps"])
     else:
         r = shared_renderer(job["size"], job["still_samples"])
         write_png(ch.render(r, controls[job["apex"]]), path)

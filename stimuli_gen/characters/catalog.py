@@ -118,11 +118,13 @@ class Character:
     def pose(self, controls: dict[str, float] | np.ndarray) -> np.ndarray:
         return self.mesh.pose(*self.rig.evaluate(controls))
 
-    def render(self, renderer, controls: dict[str, float] | np.ndarray) -> np.ndarray:
+    def render(self, renderer, controls: dict[str, float] | np.ndarray,
+               out: np.ndarray | None = None) -> np.ndarray:
         """This character posed by ``controls``, as ``renderer`` draws it (only the
-        triangles its camera can see, when ``visible`` was computed for that camera)."""
+        triangles its camera can see, when ``visible`` was computed for that camera), into
+        ``out`` when given."""
         return renderer.render(self.pose(controls), self.mesh.colors, self.mesh.faces,
-                               visible=self.visible)
+                               visible=self.visible, out=out)
 
 
 @dataclass

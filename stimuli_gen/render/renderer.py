@@ -134,6 +134,9 @@ class Renderer:
         self.resolved = self.ctx.framebuffer(
             color_attachments=[self.ctx.renderbuffer((size, size), 4)])
         self._cached = None
+        # One readback buffer for every frame: RGBA is read without conversion, and a new
+        # 1 MB buffer per frame would cost more in page faults than the read itself.
+        self._rgba = np.empty((size, size, 4), dtype=np.uint8)
 
     def project(self, points: np.ndarray) -> np.ndarray:
         """Pixel coordinates (x right, y down) of world points, as the camera sees them."""
@@ -160,8 +163,12 @@ class Renderer:
         return self._cached[1], self._cached[3], self._cached[4], self._cached[5]
 
     def render(self, positions: np.ndarray, colors: np.ndarray, faces: np.ndarray,
-               normals: np.ndarray | None = None, visible=None) -> np.ndarray:
-        """``visible`` (a :class:`stimuli_gen.characters.visibility.Visibility`) limits each pass to
+               normals: np.ndarray | None = None, visible=None,
+               out: np.ndarray | None = None) -> np.ndarray:
+        """The size × size × 3 image (uint8, top row first), written into ``out`` when given
+        (a clip's frames can then share one array).
+
+        ``visible`` (a :class:`stimuli_gen.characters.visibility.Visibility`) limits each pass to
         the triangles this camera can see; normals still come from every face. A renderer
         made later in the process does not disturb this one: each call makes this
         renderer's GL context current."""
@@ -191,9 +198,11 @@ class Renderer:
             if self.samples:
                 self.ctx.copy_framebuffer(self.resolved, self.msaa)
                 target = self.resolved
-            raw = target.read(components=3)
-        img = np.frombuffer(raw, dtype=np.uint8).reshape(self.size, self.size, 3)
-        return np.ascontiguousarray(img[::-1])
+            target.read_into(self._rgba, components=4)
+        if out is None:
+            out = np.empty((self.size, self.size, 3), dtype=np.uint8)
+        np.copyto(out, self._rgba[::-1, :, :3])
+        return out
 
     def render_mesh(self, mesh, target_weights=None, joint_angles=None) -> np.ndarray:
         return self.render(mesh.pose(target_weights, joint_angles), mesh.colors, mesh.faces)

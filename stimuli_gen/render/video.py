@@ -4,6 +4,7 @@ give the same bytes."""
 from __future__ import annotations
 
 import io
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
@@ -14,12 +15,20 @@ from emostudy.atomic import atomic_write_bytes
 __all__ = ["encode_mp4", "read_frames", "write_png"]
 
 
-def encode_mp4(frames: np.ndarray, path: Path, fps: float = 24.0) -> None:
-    """H.264 yuv420p with faststart (byte-deterministic for the same frames)."""
+def encode_mp4(frames: Iterable[np.ndarray], path: Path, fps: float = 24.0) -> None:
+    """H.264 yuv420p with faststart (byte-deterministic for the same frames).
+
+    ``frames`` may be a generator: each frame goes to the encoder as it comes, so a clip is
+    never held whole, and ffmpeg encodes one frame while the next is being drawn. A frame
+    may be the same array each time (it is copied into the pipe before the next)."""
     import imageio_ffmpeg
 
+    frames = iter(frames)
+    first = next(frames, None)
+    if first is None:
+        raise ValueError(f"{path}: no frames to encode")
     tmp = path.with_name(f".{path.name}.tmp.mp4")
-    h, w = frames.shape[1:3]
+    h, w = first.shape[:2]
     writer = imageio_ffmpeg.write_frames(
         str(tmp), (w, h), fps=fps, codec="libx264", pix_fmt_out="yuv420p", macro_block_size=1,
         # veryfast with the cheapest subpixel search: 18 % less encode time for 4 % more
@@ -28,10 +37,16 @@ def encode_mp4(frames: np.ndarray, path: Path, fps: float = 24.0) -> None:
                        "subme=1", "-threads", "1", "-fflags", "+bitexact", "-map_metadata",
                        "-1"],
         ffmpeg_log_level="error")
-    writer.send(None)
-    for frame in frames:
-        writer.send(np.ascontiguousarray(frame))
-    writer.close()
+    try:
+        writer.send(None)
+        writer.send(np.ascontiguousarray(first))
+        for frame in frames:
+            writer.send(np.ascontiguousarray(frame))
+        writer.close()
+    except BaseException:
+        writer.close()
+        tmp.unlink(missing_ok=True)
+        raise
     tmp.replace(path)
 
 

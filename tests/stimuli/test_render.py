@@ -85,6 +85,36 @@ def test_png_and_mp4_bytes_are_stable(tmp_path):
     assert (tmp_path / "a.mp4").read_bytes() == (tmp_path / "b.mp4").read_bytes()
 
 
+def test_a_streamed_clip_is_the_same_file(tmp_path):
+    """The build streams a clip's frames, drawn into one reused array, to the encoder: the
+    same bytes as the frames held whole; a failed stream leaves no file behind."""
+    from stimuli_gen.render.renderer import Renderer
+    from stimuli_gen.render.video import encode_mp4
+
+    m = ellipsoid((0, 0, 0), (1, 1.2, 1), color=(0.8, 0.3, 0.2))
+    m.joints["turn"] = Joint(np.zeros(3), np.array([0.0, 1.0, 0.0]), np.ones(m.n_vertices))
+    r = Renderer(64, samples=0)
+    angles = np.linspace(0, 0.6, 5)
+    held = np.stack([r.render(m.pose(joint_angles={"turn": a}), m.colors, m.faces)
+                     for a in angles])
+    assert len({f.tobytes() for f in held}) == 5
+    frame = np.empty((64, 64, 3), dtype=np.uint8)
+    encode_mp4(held, tmp_path / "held.mp4")
+    encode_mp4((r.render(m.pose(joint_angles={"turn": a}), m.colors, m.faces, out=frame)
+                for a in angles), tmp_path / "streamed.mp4")
+    assert (tmp_path / "held.mp4").read_bytes() == (tmp_path / "streamed.mp4").read_bytes()
+
+    def failing():
+        yield held[0]
+        raise RuntimeError("the renderer died")
+
+    with pytest.raises(RuntimeError, match="died"):
+        encode_mp4(failing(), tmp_path / "broken.mp4")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["held.mp4", "streamed.mp4"]
+    with pytest.raises(ValueError, match="no frames"):
+        encode_mp4(iter(()), tmp_path / "empty.mp4")
+
+
 def test_a_second_renderer_does_not_disturb_the_first():
     """A build worker holds one renderer for clips and one for stills."""
     from stimuli_gen.render.renderer import Renderer
