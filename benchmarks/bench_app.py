@@ -1,10 +1,16 @@
 """Submit latency and throughput of the study app under 100 concurrent bot participants.
 
-Runs `emostudy serve` (gunicorn, 1 worker × 8 threads, SQLite WAL) and, for comparison, the
-same app under waitress (4 threads), the server Flask's deployment docs list first. Two
-loads per server, 100 bots each answering the first TRIALS trials:
+Runs the app under gunicorn as `emostudy serve` does (gthread, one worker per core × 16
+threads, at most 2 requests running per worker, SQLite WAL with
+full fsync; from `study_app.wsgi` so that gunicorn's access log gives the server's own time
+per request) and, for comparison, under waitress (4 threads), the server Flask's deployment
+docs list first. Loads, 100 bots each answering the first TRIALS trials:
   saturating — no pause between trials (every bot submits as fast as the server answers);
-  paced      — 0.5–1.5 s per trial (a human takes 5–10 s; this is 5–10x denser than a lab).
+  paced      — 0.5–1.5 s per trial (a human takes 5–10 s; this is 5–10x denser than a lab),
+               all 100 arriving at once ("burst") or over 5 s ("ramp");
+  the ramp again with 1 worker process (the default is one per core).
+The bots run in this process, on the same 2 cores. "server p99" is the POST's time inside
+gunicorn (access log %(D)s): what the bots' own scheduling adds is the difference.
 Only 127.0.0.1; bounded by the trial count. Usage: python benchmarks/bench_app.py [TRIALS]
 """
 
@@ -34,25 +40,36 @@ def pct(values: list[float], q: float) -> float:
     return v[min(len(v) - 1, int(q * len(v)))]
 
 
-def run(server: str, think: tuple[float, float], trials: int, stimuli: Path, work: Path):
-    instance = work / f"{server}-{think[1]}"
+def run(server: str, load: str, trials: int, stimuli: Path, work: Path,
+        workers: int | None = None):
+    workers = workers or len(os.sched_getaffinity(0))           # `emostudy serve`'s default
+    think, ramp = {"saturating": ((0.0, 0.0), 0.0), "paced burst": ((0.5, 1.5), 0.0),
+                   "paced ramp": ((0.5, 1.5), 5.0)}[load]
+    instance = work / f"{server}-{load}-{workers}".replace(" ", "-")
+    log = instance.with_suffix(".access")
     env = {"EMOSTUDY_PROTOCOL": str(PROTOCOL), "EMOSTUDY_STIMULI": str(stimuli),
            "EMOSTUDY_INSTANCE": str(instance)}
-    command = None
     if server == "waitress":
         command = [sys.executable, "-m", "waitress", "--host=127.0.0.1", "--port={port}",
                    "--threads=4", "study_app.wsgi:app"]
-    with ServerProcess(["--protocol", str(PROTOCOL), "--stimuli", str(stimuli)],
-                       instance=instance, env=env, command=command) as srv:
+    else:                              # study_app.server.serve's settings, with a log
+        command = [sys.executable, "-m", "gunicorn", "-k", "gthread", "-w", str(workers),
+                   "--threads", "16", "--keep-alive", "30", "-b", "127.0.0.1:{port}",
+                   "--access-logfile", str(log), "--access-logformat", "%(m)s %(U)s %(D)s",
+                   "study_app.wsgi:app"]
+    with ServerProcess([], instance=instance, env=env, command=command) as srv:
         t0 = time.perf_counter()
         results = run_bots(srv.url, N_BOTS, seed=1, think_s=think, stop_after=trials,
-                           patience=120.0)
+                           patience=120.0, ramp_s=ramp)
         elapsed = time.perf_counter() - t0
     errors = [r.error for r in results if r.error]
     lat = [x for r in results for x in r.submit_ms]
-    return {"server": server, "load": "paced" if think[1] else "saturating",
+    inside = [int(f[2]) / 1000 for f in (line.split() for line in log.read_text().splitlines())
+              if f[:2] == ["POST", "/trial"]] if log.exists() else []
+    return {"server": server + (f" x{workers}" if server == "gunicorn" else ""), "load": load,
             "submits": len(lat), "per_s": len(lat) / elapsed, "p50": pct(lat, 0.5),
-            "p99": pct(lat, 0.99), "errors": len(errors)}
+            "p99": pct(lat, 0.99), "server_p99": pct(inside, 0.99) if inside else None,
+            "errors": len(errors)}
 
 
 def main() -> None:
@@ -68,20 +85,22 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         stimuli = build_cards(load_protocol(PROTOCOL), work / "stimuli", size=64)
-        rows = [run(s, think, trials, stimuli, work)
-                for s in servers for think in ((0.0, 0.0), (0.5, 1.5))]
-    print(f"{'server':10} {'load':11} {'submits':>8} {'per s':>7} {'p50 ms':>8} {'p99 ms':>8}"
-          f" {'errors':>6}")
+        rows = [run(s, load, trials, stimuli, work)
+                for s in servers for load in ("saturating", "paced burst", "paced ramp")]
+        rows.append(run("gunicorn", "paced ramp", trials, stimuli, work, workers=1))
+    print(f"{'server':12} {'load':12} {'submits':>8} {'per s':>7} {'p50 ms':>8} {'p99 ms':>8}"
+          f" {'server p99':>10} {'errors':>6}")
     for r in rows:
-        print(f"{r['server']:10} {r['load']:11} {r['submits']:8d} {r['per_s']:7.1f} "
-              f"{r['p50']:8.1f} {r['p99']:8.1f} {r['errors']:6d}")
-    by = {(r["server"], r["load"]): r for r in rows}
+        inside = f"{r['server_p99']:10.1f}" if r["server_p99"] is not None else f"{'-':>10}"
+        print(f"{r['server']:12} {r['load']:12} {r['submits']:8d} {r['per_s']:7.1f} "
+              f"{r['p50']:8.1f} {r['p99']:8.1f} {inside} {r['errors']:6d}")
+    by = {(r["server"].split()[0], r["load"]): r for r in rows[:-1]}
     if ("waitress", "saturating") in by:
         g, w = by[("gunicorn", "saturating")], by[("waitress", "saturating")]
         print(f"throughput gunicorn / waitress at saturation: {g['per_s'] / w['per_s']:.2f}x")
-    paced = by[("gunicorn", "paced")]
-    print(f"target p99 <= 50 ms at {N_BOTS} concurrent (paced): {paced['p99']:.1f} ms "
-          f"-> {'met' if paced['p99'] <= 50 else 'NOT met'}")
+    paced = by[("gunicorn", "paced ramp")]
+    print(f"target p99 <= 20 ms at {N_BOTS} concurrent (paced, ramp): {paced['p99']:.1f} ms "
+          f"-> {'met' if paced['p99'] <= 20 else 'NOT met'}")
 
 
 if __name__ == "__main__":

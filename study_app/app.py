@@ -117,7 +117,8 @@ def create_app(protocol: str | Path | Protocol, stimuli: str | Path | None = Non
     from study_app import stimuli as stimuli_bp
 
     security.install(app, _platform_origins(proto))
-    app.wsgi_app = security.BodyDeadline(app.wsgi_app)
+    app.wsgi_app = security.BodyDeadline(security.ExecutionSlots(
+        app.wsgi_app, int(app.config.get("EXECUTION_SLOTS", 2))))
     hops = os.environ.get("EMOSTUDY_PROXY_HOPS", "0")
     if not hops.isascii() or not hops.isdigit():
         raise ValueError(f"EMOSTUDY_PROXY_HOPS={hops!r}: the number of proxies in front")

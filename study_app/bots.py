@@ -413,19 +413,28 @@ def platform_entry(platform: str, seed: int) -> dict[str, str]:
             for k, name in enumerate(PLATFORM_IDS[platform])}
 
 
+def _at(when: float, fn: Callable[[], BotResult]) -> BotResult:
+    time.sleep(max(0.0, when - time.monotonic()))
+    return fn()
+
+
 def run_bots(url: str, n: int, seed: int, policy: Policy | None = None,
              concurrency: int | None = None, think_s: tuple[float, float] = (0.0, 0.0),
              progress: Progress | None = None, platform: str | None = None,
-             inattentive: float = 0.0, **bot_args: Any) -> list[BotResult]:
+             inattentive: float = 0.0, ramp_s: float = 0.0,
+             **bot_args: Any) -> list[BotResult]:
     """Run ``n`` bots against ``url``, ``concurrency`` at a time (default: all at once);
     ``progress`` shows the participants who finished. With a ``platform``, each bot enters
     with that platform's ids in the URL, as a recruited participant does. A share
-    ``inattentive`` of the bots (drawn from ``seed``) ignores catch trials' instructions."""
+    ``inattentive`` of the bots (drawn from ``seed``) ignores catch trials' instructions.
+    ``ramp_s`` spreads the arrivals: bot i starts ``i * ramp_s / n`` seconds in."""
     policy = policy or RandomPolicy()
     workers = max(1, min(concurrency or n, n))
     careless = random.Random(seed ^ 0xCA7C).sample(range(n), round(inattentive * n))
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(Bot(url, policy, bot_seed(seed, i), i, think_s,
+        t0 = time.monotonic()
+        futures = [pool.submit(_at, t0 + i * ramp_s / n,
+                               Bot(url, policy, bot_seed(seed, i), i, think_s,
                                    entry=platform_entry(platform, bot_seed(seed, i))
                                    if platform else None, attentive=i not in careless,
                                    **bot_args).run)

@@ -55,7 +55,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
         print(f"warning: sessions cannot start: {store.problem}", file=sys.stderr)
     print(f"emostudy: serving {app.extensions['emostudy'].protocol.id} on "
           f"http://{args.host}:{args.port}/ (experimenters: /admin/)", flush=True)
-    serve(app, args.host, args.port, workers=args.workers, threads=args.threads)
+    workers = args.workers or len(os.sched_getaffinity(0))
+    serve(app, args.host, args.port, workers=workers, threads=args.threads)
     return 0
 
 
@@ -151,8 +152,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--stimuli", help="built stimulus folder with manifest.json")
     p.add_argument("--host", default="127.0.0.1")
     p.add_argument("--port", type=int, default=5000)
-    p.add_argument("--workers", type=int, default=1,
-                   help="processes (keep 1 with SQLite; more with PostgreSQL)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="processes (default: one per core; SQLite or PostgreSQL)")
     p.add_argument("--threads", type=int, default=16,
                    help="threads per worker (a slow client holds one for at most 5 s)")
     p.add_argument("--seed", type=int, default=0, help="study seed for trial orders")

@@ -7,7 +7,10 @@ transaction committed before the app answers, so an acknowledged response is on 
 from __future__ import annotations
 
 import contextlib
+import fcntl
+import os
 import threading
+import weakref
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -19,7 +22,7 @@ from emostudy.errors import InputError
 __all__ = ["metadata", "users", "login_failures", "participants", "responses", "audit",
            "create_tables", "make_engine",
            "study", "init_db", "default_url", "reading", "lock_for_assignment",
-           "study_info", "DatabaseMismatch", "writing"]
+           "study_info", "DatabaseMismatch", "writing", "after_fork"]
 
 metadata = sa.MetaData()
 
@@ -124,13 +127,19 @@ def default_url(instance_path: str | Path) -> str:
 
 
 def make_engine(url: str) -> Engine:
-    """An engine for ``url``; SQLite gets WAL, full fsync and one serialised connection."""
+    """An engine for ``url``; SQLite gets WAL, full fsync and one serialised connection for
+    writes (reads get connections of their own, see :func:`reading`)."""
     if not url.startswith("sqlite"):
         return sa.create_engine(url, pool_size=10, max_overflow=20, pool_pre_ping=True)
-    # One connection per process, used by one thread at a time (see `_sqlite_lock`): SQLite
-    # writes one transaction at a time anyway, and connections of one process that wait on
-    # each other inside SQLite (its busy handler sleeps) cost 100x the work under load.
-    engine = sa.create_engine(url, poolclass=sa.pool.StaticPool,
+    # One connection per process for writes, used by one thread at a time (see
+    # `_sqlite_lock`): SQLite writes one transaction at a time anyway, and connections of
+    # one process that wait on each other inside SQLite (its busy handler sleeps) cost 100x
+    # the work under load.
+    return _sqlite_engine(url, sa.pool.StaticPool, readonly=False)
+
+
+def _sqlite_engine(url, poolclass, readonly: bool, **pool) -> Engine:
+    engine = sa.create_engine(url, poolclass=poolclass, **pool,
                               connect_args={"timeout": 30, "check_same_thread": False})
 
     @sa.event.listens_for(engine, "connect")
@@ -141,42 +150,111 @@ def make_engine(url: str) -> Engine:
         cur.execute("PRAGMA synchronous=FULL")   # a commit survives power loss, not just a crash
         cur.execute("PRAGMA foreign_keys=ON")
         cur.execute("PRAGMA busy_timeout=30000")  # other processes (several workers)
+        if readonly:
+            cur.execute("PRAGMA query_only=ON")
         cur.close()
 
     @sa.event.listens_for(engine, "begin")
     def _begin(conn: Connection) -> None:
         # IMMEDIATE takes the write lock at the start, so that read-then-write transactions
         # (assignment, submit) of different processes cannot interleave.
-        readonly = conn.get_execution_options().get("emostudy_readonly")
-        conn.exec_driver_sql("BEGIN" if readonly else "BEGIN IMMEDIATE")
+        only_reads = readonly or conn.get_execution_options().get("emostudy_readonly")
+        conn.exec_driver_sql("BEGIN" if only_reads else "BEGIN IMMEDIATE")
 
     return engine
 
 
-_SQLITE_LOCKS: dict[int, threading.Lock] = {}
+class _SqliteLocks:
+    """What serialises one SQLite database's writers, and its readers' connections.
+
+    In a process, one thread at a time uses the one write connection (a
+    ``threading.Lock``). Across processes (``serve --workers N``), a write transaction also
+    holds an exclusive ``flock`` on ``<database>.lock``: a writer waiting there wakes the
+    moment the lock is free, where waiting inside SQLite means its busy handler's sleeps
+    (1, 2, 5, 10 … ms). The kernel drops the lock when a process dies (kill -9 included).
+
+    Reads take neither: in WAL mode they do not block writers, nor writers them, so each
+    thread reads on a connection of its own. Before that, a read queued behind every write
+    of the process for the one connection: under 100 participants a submit waited 57 ms
+    (p99) for it, in a request that takes 2 ms alone."""
+
+    def __init__(self, engine: Engine):
+        database = engine.url.database
+        self.thread = threading.Lock()
+        memory = database in (None, "", ":memory:")
+        self.path = None if memory else f"{database}.lock"
+        # An in-memory database exists only on its one connection: reads share it.
+        self.reader = None if memory else _sqlite_engine(
+            engine.url, sa.pool.SingletonThreadPool, readonly=True, pool_size=64)
+        self._fd: tuple[int, int] | None = None      # (pid, fd): the file is opened per process
+
+    def fd(self) -> int | None:
+        if self.path is None:
+            return None
+        # Not across a fork: a shared open file would share the lock, excluding no one.
+        if self._fd is None or self._fd[0] != os.getpid():
+            self._fd = (os.getpid(), os.open(self.path, os.O_RDWR | os.O_CREAT, 0o600))
+        return self._fd[1]
+
+
+_SQLITE_LOCKS: weakref.WeakKeyDictionary[Engine, _SqliteLocks] = weakref.WeakKeyDictionary()
+_MAKING = threading.Lock()
+
+
+def _locks(engine: Engine) -> _SqliteLocks:
+    locks = _SQLITE_LOCKS.get(engine)
+    if locks is None:
+        with _MAKING:
+            locks = _SQLITE_LOCKS.get(engine)
+            if locks is None:
+                locks = _SQLITE_LOCKS[engine] = _SqliteLocks(engine)
+    return locks
+
+
+def after_fork(engine: Engine) -> None:
+    """In a forked worker: drop the parent's connections (a child must not use them)."""
+    engine.dispose(close=False)
+    locks = _SQLITE_LOCKS.get(engine) if engine.dialect.name == "sqlite" else None
+    if locks is not None and locks.reader is not None:
+        locks.reader.dispose(close=False)
 
 
 @contextlib.contextmanager
-def _sqlite_lock(engine: Engine) -> Iterator[None]:
+def _sqlite_lock(engine: Engine, write: bool = False) -> Iterator[None]:
     if engine.dialect.name != "sqlite":
         yield
         return
-    with _SQLITE_LOCKS.setdefault(id(engine), threading.Lock()):
-        yield
+    locks = _locks(engine)
+    with locks.thread:
+        fd = locks.fd() if write else None
+        if fd is None:
+            yield
+            return
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fd, fcntl.LOCK_UN)
 
 
 @contextlib.contextmanager
 def writing(engine: Engine) -> Iterator[Connection]:
     """One write transaction, committed on exit: ``with writing(engine) as conn: ...``."""
-    with _sqlite_lock(engine), engine.begin() as conn:
+    with _sqlite_lock(engine, write=True), engine.begin() as conn:
         yield conn
 
 
 @contextlib.contextmanager
 def reading(engine: Engine) -> Iterator[Connection]:
-    """A connection for reads only: ``with reading(engine) as conn: ...``."""
-    with _sqlite_lock(engine), engine.connect() as conn:
-        yield conn.execution_options(emostudy_readonly=True)
+    """A connection for reads only: ``with reading(engine) as conn: ...`` (with SQLite, this
+    thread's own read connection, which cannot write)."""
+    reader = _locks(engine).reader if engine.dialect.name == "sqlite" else None
+    if reader is None:
+        with _sqlite_lock(engine), engine.connect() as conn:
+            yield conn.execution_options(emostudy_readonly=True)
+        return
+    with reader.connect() as conn:
+        yield conn
 
 
 def create_tables(engine: Engine) -> None:

@@ -77,6 +77,28 @@ def login_required(view: Callable) -> Callable:
 BODY_SECONDS = 5.0      # a request body must arrive within this long
 
 
+class ExecutionSlots:
+    """WSGI middleware: at most ``slots`` requests of this process run the app at once; the
+    others wait on a semaphore, holding their server thread but not the interpreter.
+
+    Python runs one thread at a time. With 16 requests running, the one that holds the
+    database's write lock, back from its fsync, waits for the interpreter behind the other
+    15 (5 ms each at most, CPython's switch interval), and every submit queues behind it:
+    under 100 participants the submit p99 inside the server was 57-71 ms, of requests
+    that take 2-3 ms alone. Two slots keep that queue short (docs/benchmarks.md). Slow
+    clients do not take a slot: :class:`BodyDeadline`, outside, has read the body first.
+    """
+
+    def __init__(self, app, slots: int = 2):
+        import threading
+
+        self.app, self.slots = app, threading.BoundedSemaphore(max(1, slots))
+
+    def __call__(self, environ, start_response):
+        with self.slots:
+            return self.app(environ, start_response)
+
+
 class BodyDeadline:
     """WSGI middleware: read a request's body whole, within ``seconds``, before the app sees
     it; a client that sends half a body and waits gets 408 and its connection is closed,

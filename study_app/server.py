@@ -12,7 +12,20 @@ import urllib.request
 from collections.abc import Sequence
 from pathlib import Path
 
-__all__ = ["serve", "ServerProcess", "free_port"]
+__all__ = ["serve", "ServerProcess", "free_port", "freeze_startup_objects"]
+
+
+def freeze_startup_objects() -> None:
+    """Keep what the app made at startup out of the garbage collector's full passes.
+
+    The protocol, manifest, SQLAlchemy and Flask objects live as long as the worker, and a
+    full (generation 2) collection walks all of them: 70-80 ms with every thread stopped,
+    which was the p99 of a submit under 100 participants. Frozen, a full pass takes 2 ms.
+    """
+    import gc
+
+    gc.collect()
+    gc.freeze()
 
 
 def serve(app, host: str = "127.0.0.1", port: int = 5000, workers: int = 1,
@@ -20,15 +33,20 @@ def serve(app, host: str = "127.0.0.1", port: int = 5000, workers: int = 1,
     """Block serving ``app`` with gunicorn's threaded workers.
 
     (waitress was tried first: with more than one thread its throughput fell to a third under
-    20 concurrent sessions, see docs/benchmarks.md.) Workers are processes: with SQLite keep
-    one; with PostgreSQL use several.
+    20 concurrent sessions, see docs/benchmarks.md.) Workers are processes, one per core
+    by default, with SQLite too (its writers take turns on a lock file, see ``db``); each
+    runs at most two requests at once (``security.ExecutionSlots``), and its threads wait
+    for slow clients.
     """
     from gunicorn.app.base import BaseApplication
 
     def post_fork(_server, _worker) -> None:
         # The app (and its engine) was made before the fork: a child must not use the
         # parent's database connections.
-        app.extensions["emostudy"].engine.dispose(close=False)
+        from study_app import db
+
+        db.after_fork(app.extensions["emostudy"].engine)
+        freeze_startup_objects()
 
     class _Server(BaseApplication):
         def load_config(self) -> None:
