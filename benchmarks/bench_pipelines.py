@@ -87,7 +87,7 @@ def main() -> None:
     print(f"stimuli build, mm23 (84 character clips + 84 stills + 8 human clips/stills "
           f"+ practice), {os.cpu_count()} cores:")
     print(f"  first build incl. generating 35 human recordings: {t1 - t0:.1f} s")
-    print(f"  build with the recordings present: {t2 - t1:.1f} s (target <= 90 s)")
+    print(f"  build with the recordings present: {t2 - t1:.1f} s (target <= 60 s)")
     print(f"  unchanged inputs (reuse): {t3 - t2:.2f} s")
 
 
