@@ -42,7 +42,7 @@ def pct(values: list[float], q: float) -> float:
 
 def run(server: str, load: str, trials: int, stimuli: Path, work: Path,
         workers: int | None = None):
-    workers = workers or len(os.sched_getaffinity(0))           # `emostudy serve`'s default
+    workers = workers or len(os.sched_getaffinity(0))       # `emostudy serve`'s default (Linux)
     think, ramp = {"saturating": ((0.0, 0.0), 0.0), "paced burst": ((0.5, 1.5), 0.0),
                    "paced ramp": ((0.5, 1.5), 5.0)}[load]
     instance = work / f"{server}-{load}-{workers}".replace(" ", "-")

@@ -55,7 +55,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
         print(f"warning: sessions cannot start: {store.problem}", file=sys.stderr)
     print(f"emostudy: serving {app.extensions['emostudy'].protocol.id} on "
           f"http://{args.host}:{args.port}/ (experimenters: /admin/)", flush=True)
-    workers = args.workers or len(os.sched_getaffinity(0))
+    workers = args.workers or (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+                               else os.cpu_count() or 1)
     serve(app, args.host, args.port, workers=workers, threads=args.threads)
     return 0
 
