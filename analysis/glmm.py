@@ -325,10 +325,11 @@ SE_ROUTES = ("glmer", "exact", "rx")
 
 def _covariance(model: _Laplace, se: str, theta: np.ndarray, beta: np.ndarray,
                 eta0: np.ndarray) -> tuple[np.ndarray, str]:
-    """The fixed effects' covariance by the chosen route, and the route taken. Like
-    glmer's ``vcov``, the glmer route falls back to RX where its Hessian is not usable: a
-    variance within a step of 0 (glmer's steps are cut at the bound there), or a
-    covariance that is not positive definite."""
+    """The fixed effects' covariance by the chosen route, and the route taken. The glmer
+    route falls back to RX, as glmer's ``vcov`` does, when the covariance is not positive
+    definite, and when a variance is within a step (1e-4) of 0. At 0 glmer's Hessian is
+    not defined and it falls back too; just above 0 its ``deriv12`` takes one-sided steps,
+    which are not reproduced here."""
     if se == "rx":
         return model.vcov_rx(theta, beta), "rx"
     if se == "exact":

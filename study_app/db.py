@@ -175,8 +175,8 @@ class _SqliteLocks:
 
     Reads take neither: in WAL mode they do not block writers, nor writers them, so each
     thread reads on a connection of its own. Before that, a read queued behind every write
-    of the process for the one connection: under 100 participants a submit waited 57 ms
-    (p99) for it, in a request that takes 2 ms alone."""
+    of the process for the one connection: under 100 participants a stimulus GET, which
+    only reads, took 63-134 ms (p99) inside the server, and 13-17 ms after."""
 
     def __init__(self, engine: Engine):
         database = engine.url.database

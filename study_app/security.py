@@ -85,8 +85,9 @@ class ExecutionSlots:
     database's write lock, back from its fsync, waits for the interpreter behind the other
     15 (5 ms each at most, CPython's switch interval), and every submit queues behind it:
     under 100 participants the submit p99 inside the server was 57-71 ms, of requests
-    that take 2-3 ms alone. Two slots keep that queue short (docs/benchmarks.md). Slow
-    clients do not take a slot: :class:`BodyDeadline`, outside, has read the body first.
+    that take 2-3 ms alone. Two slots made it 34-46 ms in one worker, and 16-23 ms with a
+    worker per core (docs/benchmarks.md). Slow clients do not take a slot:
+    :class:`BodyDeadline`, outside, has read the body first.
     """
 
     def __init__(self, app, slots: int = 2):
