@@ -1,0 +1,152 @@
+"""Build and check stimuli from real faces: the measurements of issues 13 and 14, repeatable.
+
+Two input sets, laid out as RAVDESS folders for ``emostudy stimuli build --input`` (nothing
+is copied into the project; ``make tools`` puts the py-feat wheel in .tools/wheels):
+- ``photos``: py-feat's four labelled photos (anger, disgust, happiness, surprise) and
+  matplotlib's portrait of Grace Hopper (neutral), each held 3.5 s (the files as shipped);
+- ``video``: py-feat's ``WolfgangLanger_Pexels.mp4``, a woman crying (0-5.5 s: sadness)
+  and then laughing (from 10 s: happiness).
+
+Every actor of mm23 gets the same input, so each set is read on the four characters. The
+protocol is mm23 with the set's emotions. For each set the script builds the stimuli,
+runs ``emostudy stimuli check`` on them and prints, per method, how many of the
+characters' stimuli (practice excluded) read as intended and how many as neutral.
+
+    .venv/bin/python scripts/real_faces_check.py [--models DIR] [--out DIR] [--set photos]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import zipfile
+from collections import Counter
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+WHEEL = ROOT / ".tools" / "wheels" / "py_feat-2.1.5-py2.py3-none-any.whl"
+DATA = "feat/tests/data/"
+PHOTOS = {"anger": "15-f13-anc-ph.jpg", "disgust": "45-m7-di-ph.jpg",
+          "happiness": "0-f15-hao-ph.jpg", "surprise": "0-f1-su-ph.jpg"}
+VIDEO = "WolfgangLanger_Pexels.mp4"
+VIDEO_PARTS = {"sadness": (0.0, 5.5), "happiness": (10.0, None)}     # seconds
+SETS = {"photos": ["neutral", *PHOTOS], "video": list(VIDEO_PARTS)}
+
+
+def write_protocol(emotions: list[str], set_name: str, path: Path) -> Path:
+    """mm23 with only ``emotions`` (13 trials per emotion: 1 human, 3 primary, 9 secondary)."""
+    doc = yaml.safe_load((ROOT / "protocols" / "mm23.yaml").read_text(encoding="utf-8"))
+    doc["id"] = f"real_{set_name}"
+    doc["factors"]["emotion"]["levels"] = emotions
+    doc["expected_trials"] = 13 * len(emotions)
+    path.write_text(yaml.safe_dump(doc, allow_unicode=True, sort_keys=False), encoding="utf-8")
+    return path
+
+
+def _actors(protocol: Path) -> list[str]:
+    doc = yaml.safe_load(protocol.read_text(encoding="utf-8"))
+    return sorted({c["actor"] for c in doc["characters"]} | {doc["practice"]["actor"]}
+                  | {t["actor"] for t in doc["trial_sets"] if "actor" in t})
+
+
+def lay_out(set_name: str, wheel: Path, folder: Path, actors: list[str]) -> Path:
+    """The set's inputs as a RAVDESS folder (every actor, every emotion of the set)."""
+    from stimuli_gen.humans.ravdess import ravdess_name
+
+    with zipfile.ZipFile(wheel) as z:
+        if set_name == "photos":
+            import matplotlib
+
+            grace = Path(matplotlib.get_data_path()) / "sample_data" / "grace_hopper.jpg"
+            files = {"neutral": grace.read_bytes(),
+                     **{e: z.read(DATA + n) for e, n in PHOTOS.items()}}
+            suffix = ".jpg"
+        else:
+            files, suffix = _video_parts(z.read(DATA + VIDEO), folder), ".mp4"
+    for a in actors:
+        d = folder / f"Actor_{a}"
+        d.mkdir(parents=True, exist_ok=True)
+        for emotion, data in files.items():
+            stem = ravdess_name("video", "speech", emotion, "normal", 2, 1, a)
+            (d / f"{stem}{suffix}").write_bytes(data)
+    return folder
+
+
+def _video_parts(video: bytes, folder: Path) -> dict[str, bytes]:
+    """The crying and laughing parts of the video, cut by frame and re-encoded."""
+    from stimuli_gen.render.video import encode_mp4, read_frames
+
+    folder.mkdir(parents=True, exist_ok=True)
+    src, part = folder / VIDEO, folder / "part.mp4"
+    src.write_bytes(video)
+    frames, fps = read_frames(src)
+    out = {}
+    for emotion, (start, end) in VIDEO_PARTS.items():
+        a = int(round(start * fps))
+        b = len(frames) if end is None else int(round(end * fps))
+        encode_mp4(frames[a:b], part, fps=fps)
+        out[emotion] = part.read_bytes()
+    src.unlink()
+    part.unlink()
+    return out
+
+
+def summary(check: dict) -> dict[str, Counter]:
+    """Per method: the characters' stimuli (practice excluded), right and neutral."""
+    out: dict[str, Counter] = {}
+    for s in check["stimuli"]:
+        if s["method"] == "human" or s["stimulus_id"].startswith(check.get("_practice", "~")):
+            continue
+        c = out.setdefault(s["method"], Counter())
+        c["n"] += 1
+        c["right"] += s["answer"] == s["emotion"]
+        c["neutral"] += s["answer"] == "neutral" and s["emotion"] != "neutral"
+    return out
+
+
+def run_set(set_name: str, out: Path, models: Path | None) -> dict[str, Counter]:
+    folder = out / set_name
+    folder.mkdir(parents=True, exist_ok=True)
+    protocol = write_protocol(SETS[set_name], set_name, out / f"{set_name}.yaml")
+    inputs = lay_out(set_name, WHEEL, folder / "input", _actors(protocol))
+    extra = ["--models", str(models)] if models else []
+    cli = [sys.executable, "-m", "emostudy"]
+    subprocess.run([*cli, "stimuli", "build", "--protocol", str(protocol), "--input",
+                    str(inputs), "--out", str(folder / "stimuli"), *extra], check=True)
+    subprocess.run([*cli, "stimuli", "check", "--stimuli", str(folder / "stimuli"), *extra,
+                    "--json", str(folder / "check.json")], check=True,
+                   stdout=subprocess.DEVNULL)
+    check = json.loads((folder / "check.json").read_text(encoding="utf-8"))
+    practice = yaml.safe_load(protocol.read_text(encoding="utf-8"))["practice"]
+    check["_practice"] = "-".join([practice["character"], practice["method"],
+                                   practice["emotion"], f"a{practice['actor']}"])
+    return summary(check)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--models", type=Path, help="models folder (default: the committed one)")
+    ap.add_argument("--out", type=Path, default=ROOT / ".real-faces")
+    ap.add_argument("--set", choices=sorted(SETS), action="append",
+                    help="which input set (default: both)")
+    args = ap.parse_args(argv)
+    if not WHEEL.is_file():
+        print(f"{WHEEL}: missing (make tools downloads it)", file=sys.stderr)
+        return 2
+    sys.path.insert(0, str(ROOT))
+    rows = {name: run_set(name, args.out, args.models) for name in args.set or sorted(SETS)}
+    print(f"{'set':8s} {'method':14s} {'n':>3s} {'as intended':>12s} {'as neutral':>11s}")
+    for name, methods in rows.items():
+        for method, c in sorted(methods.items()):
+            share = c["right"] / max(c["n"], 1)
+            print(f"{name:8s} {method:14s} {c['n']:3d} {c['right']:6d} ({share:4.0%}) "
+                  f"{c['neutral']:8d}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,58 @@
+"""scripts/real_faces_check.py: the real-face input sets as RAVDESS folders, their protocols,
+and the per-method count (the build and check themselves are the CLI's, tested elsewhere)."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+from realfaces import FEAT_WHEEL, feat_file
+
+from emostudy.protocol import load_protocol
+from stimuli_gen.humans.ravdess import parse_ravdess_name
+from stimuli_gen.render.video import read_frames
+
+ROOT = Path(__file__).resolve().parents[2]
+spec = importlib.util.spec_from_file_location("real_faces_check",
+                                              ROOT / "scripts" / "real_faces_check.py")
+rfc = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(rfc)
+
+
+def test_each_set_is_a_protocol_and_a_ravdess_folder_of_every_actor(tmp_path):
+    feat_file(rfc.PHOTOS["anger"])                    # skips (fails in CI) without the wheel
+    assert rfc.WHEEL == FEAT_WHEEL
+    for name, emotions in rfc.SETS.items():
+        path = rfc.write_protocol(emotions, name, tmp_path / f"{name}.yaml")
+        protocol = load_protocol(path)
+        assert list(protocol.factors["emotion"].levels) == emotions
+        actors = rfc._actors(path)
+        assert actors == ["01", "02", "03", "04", "06"]
+        folder = rfc.lay_out(name, FEAT_WHEEL, tmp_path / name, actors)
+        for a in actors:
+            files = sorted((folder / f"Actor_{a}").iterdir())
+            assert sorted(parse_ravdess_name(f.name).emotion for f in files) == sorted(emotions)
+            assert {parse_ravdess_name(f.name).actor for f in files} == {a}
+    parts = {parse_ravdess_name(f.name).emotion: f
+             for f in (tmp_path / "video" / "Actor_02").iterdir()}
+    # 0-5.5 s and 10 s to the end of a 472-frame clip at 23.98 fps
+    assert len(read_frames(parts["sadness"])[0]) == 132
+    assert len(read_frames(parts["happiness"])[0]) == 472 - 240
+    grace = next((tmp_path / "photos" / "Actor_01").glob("02-01-01-*"))
+    assert grace.suffix == ".jpg" and grace.stat().st_size > 10_000
+
+
+def test_the_count_leaves_out_the_human_and_the_practice_stimuli():
+    def row(sid, method, emotion, answer):
+        return {"stimulus_id": sid, "method": method, "emotion": emotion, "answer": answer}
+
+    check = {"_practice": "nova-blendshape-happiness-a06", "stimuli": [
+        row("human-human-anger-a02-image", "human", "anger", "anger"),
+        row("nova-blendshape-happiness-a06-image", "blendshape", "happiness", "neutral"),
+        row("nova-blendshape-anger-a02-image", "blendshape", "anger", "neutral"),
+        row("nova-blendshape-neutral-a02-image", "blendshape", "neutral", "neutral"),
+        row("nova-baseline-anger-a02-image", "baseline", "anger", "anger")]}
+    out = rfc.summary(check)
+    assert set(out) == {"blendshape", "baseline"}
+    assert out["blendshape"] == {"n": 2, "right": 1, "neutral": 1}
+    assert out["baseline"]["right"] == 1 and out["baseline"]["neutral"] == 0
