@@ -95,11 +95,12 @@ def _video_parts(video: bytes, folder: Path) -> dict[str, bytes]:
     return out
 
 
-def summary(check: dict) -> dict[str, Counter]:
-    """Per method: the characters' stimuli (practice excluded), right and neutral."""
+def summary(check: dict, practice: str) -> dict[str, Counter]:
+    """Per method: the characters' stimuli of a check's JSON, right and neutral, without
+    the human stimuli and those whose id starts with ``practice``."""
     out: dict[str, Counter] = {}
     for s in check["stimuli"]:
-        if s["method"] == "human" or s["stimulus_id"].startswith(check.get("_practice", "~")):
+        if s["method"] == "human" or s["stimulus_id"].startswith(practice):
             continue
         c = out.setdefault(s["method"], Counter())
         c["n"] += 1
@@ -121,10 +122,8 @@ def run_set(set_name: str, out: Path, models: Path | None) -> dict[str, Counter]
                     "--json", str(folder / "check.json")], check=True,
                    stdout=subprocess.DEVNULL)
     check = json.loads((folder / "check.json").read_text(encoding="utf-8"))
-    practice = yaml.safe_load(protocol.read_text(encoding="utf-8"))["practice"]
-    check["_practice"] = "-".join([practice["character"], practice["method"],
-                                   practice["emotion"], f"a{practice['actor']}"])
-    return summary(check)
+    p = yaml.safe_load(protocol.read_text(encoding="utf-8"))["practice"]
+    return summary(check, f"{p['character']}-{p['method']}-{p['emotion']}-a{p['actor']}-")
 
 
 def main(argv: list[str] | None = None) -> int:

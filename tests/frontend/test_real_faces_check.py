@@ -46,13 +46,13 @@ def test_the_count_leaves_out_the_human_and_the_practice_stimuli():
     def row(sid, method, emotion, answer):
         return {"stimulus_id": sid, "method": method, "emotion": emotion, "answer": answer}
 
-    check = {"_practice": "nova-blendshape-happiness-a06", "stimuli": [
+    check = {"stimuli": [
         row("human-human-anger-a02-image", "human", "anger", "anger"),
         row("nova-blendshape-happiness-a06-image", "blendshape", "happiness", "neutral"),
         row("nova-blendshape-anger-a02-image", "blendshape", "anger", "neutral"),
         row("nova-blendshape-neutral-a02-image", "blendshape", "neutral", "neutral"),
         row("nova-baseline-anger-a02-image", "baseline", "anger", "anger")]}
-    out = rfc.summary(check)
+    out = rfc.summary(check, "nova-blendshape-happiness-a06-")
     assert set(out) == {"blendshape", "baseline"}
     assert out["blendshape"] == {"n": 2, "right": 1, "neutral": 1}
     assert out["baseline"]["right"] == 1 and out["baseline"]["neutral"] == 0
