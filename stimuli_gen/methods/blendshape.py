@@ -1,9 +1,10 @@
 """Solution 2, Blendshape (paper section 4).
 
-Every output frame, the ARKit weights and the primary's last three controller vectors go
-through the blendshape adaptation network (autoregressive), then the adaptation networks
-to the secondaries. ``run`` rolls a whole take out in one ONNX Scan; ``step`` is the same
-network one frame at a time, with its history carried between calls.
+Every output frame, the ARKit weights (with the frame before them) and the primary's last
+three controller vectors go through the blendshape adaptation network (autoregressive),
+then the adaptation networks to the secondaries. ``run`` rolls a whole take out in one
+ONNX Scan; ``step`` is the same network one frame at a time, with its history carried
+between calls.
 """
 
 from __future__ import annotations
@@ -29,6 +30,8 @@ class Blendshape(Method):
                  history: bool = True):
         super().__init__(models, characters, fps)
         self.n_history = int(models.config["history"]) if history else 0
+        # Earlier ARKit frames it also sees (0 in models trained before it had them).
+        self.window = int(models.config.get("input_window", 0)) if history else 0
         # With history: the whole rollout is one ONNX Scan (one call per take).
         self.net = models.session("blendshape_rollout" if history else "blendshape_frame")
         self.start()
@@ -36,20 +39,29 @@ class Blendshape(Method):
     def primary_controls(self, weights: np.ndarray) -> np.ndarray:
         """T × 52 weights (at the output rate) → T × M primary controllers; each frame is
         fed the network's own last ``history`` outputs (neutral before the start)."""
-        y = self.net.run(np.asarray(weights, dtype=np.float32))["y"]
+        weights = np.asarray(weights, dtype=np.float32)
+        if not len(weights):
+            return np.empty((0, len(self.models.rig(self.models.primary).names)))
+        y = self.net.run(weights)["y"]
         return self.models.clamp(self.models.primary, y)
 
     def start(self) -> None:
-        """The history before the first frame: neutral, newest first."""
+        """The history before the first frame: neutral, newest first (the earlier inputs
+        are the first frame's, set when it comes)."""
         self.past = [self.models.rig(self.models.primary).vector({})] * self.n_history
+        self.past_inputs = None
 
     def primary_step(self, weights: np.ndarray) -> np.ndarray:
         """One frame (52 weights) through the single-step network → the primary's
         controllers; the history moves on by one frame."""
-        x = np.concatenate([weights, *self.past])[None]
+        weights = np.array(weights, dtype=np.float64)      # a copy: kept as history
+        if self.past_inputs is None:
+            self.past_inputs = [weights] * self.window
+        x = np.concatenate([weights, *self.past_inputs, *self.past])[None]
         session = self.models.session("blendshape" if self.n_history else "blendshape_frame")
         c = self.models.clamp(self.models.primary, session(x)[0])
         self.past = [c, *self.past[:-1]] if self.n_history else []
+        self.past_inputs = [weights, *self.past_inputs[:-1]] if self.window else []
         return c
 
     def primary_controls_stepwise(self, weights: np.ndarray) -> np.ndarray:

@@ -183,52 +183,75 @@ class MLP:
         return _save(graph, path)
 
     def to_onnx_rollout(self, path: str | Path, history: int, lower: np.ndarray,
-                        upper: np.ndarray, start: np.ndarray, name: str = "rollout") -> Path:
+                        upper: np.ndarray, start: np.ndarray, name: str = "rollout",
+                        window: int = 0) -> Path:
         """The network run autoregressively over a whole sequence, in one ONNX Scan.
 
-        The inputs of step t are ``[w_t, y_{t-1}, …, y_{t-history}]`` (newest first; ``start``
-        before the sequence); each output is clamped to [lower, upper] before it is fed
-        back. Input ``weights`` (T × W) → output ``y`` (T × N). One call per sequence keeps
-        the per-frame cost to the arithmetic.
+        The inputs of step t are ``[w_t, w_{t-1}, …, w_{t-window}, y_{t-1}, …, y_{t-history}]``
+        (newest first; before the sequence, ``w_0`` stands for the earlier inputs and
+        ``start`` for the earlier outputs); each output is clamped to [lower, upper] before
+        it is fed back. Input ``weights`` (T × W, T ≥ 1) → output ``y`` (T × N). One call per
+        sequence keeps the per-frame cost to the arithmetic.
         """
         from onnx import TensorProto, helper, numpy_helper
 
         n_out = self.sizes[-1]
-        n_w = self.sizes[0] - history * n_out
-        if n_w <= 0:
-            raise ValueError(f"{self.sizes[0]} inputs cannot hold {history} × {n_out} history")
+        n_w = (self.sizes[0] - history * n_out) // (1 + window)
+        if n_w <= 0 or n_w * (1 + window) + history * n_out != self.sizes[0]:
+            raise ValueError(f"{self.sizes[0]} inputs are not (1 + {window}) inputs and "
+                             f"{history} × {n_out} history")
 
         def const(n: str, a, dtype=np.float32):
             return numpy_helper.from_array(np.asarray(a, dtype=dtype), n)
 
+        def shift(state: str, new: str, tag: str, out: str) -> list:
+            """``out`` = [new, state without its oldest entry] (newest first)."""
+            return [helper.make_node("Slice", [state, "zero", f"keep{tag}", "axis0"],
+                                     [f"older{tag}"]),
+                    helper.make_node("Concat", [new, f"older{tag}"], [out], axis=0)]
+
         mlp_nodes, mlp_inits = self._onnx_nodes("x2", "yraw")
+        # (state in, state out, size, end name); the names of a window of 0 are the
+        # graph's before it had one, so that its bytes are unchanged.
+        states = [("past_in", "past_out", history * n_out, "past_end")]
+        if window:
+            states.insert(0, ("pastw_in", "pastw_out", window * n_w, "pastw_end"))
         body_nodes = [
-            helper.make_node("Concat", ["w_t", "past_in"], ["x1"], axis=0),
+            helper.make_node("Concat", ["w_t", *[s for s, *_ in states]], ["x1"], axis=0),
             helper.make_node("Unsqueeze", ["x1", "axis0"], ["x2"]),
             *mlp_nodes,
             helper.make_node("Max", ["yraw", "lower"], ["ylo"]),
             helper.make_node("Min", ["ylo", "upper"], ["y2"]),
             helper.make_node("Squeeze", ["y2", "axis0"], ["y_t"]),
-            helper.make_node("Slice", ["past_in", "zero", "keep", "axis0"], ["older"]),
-            helper.make_node("Concat", ["y_t", "older"], ["past_out"], axis=0),
+            *shift("past_in", "y_t", "", "past_out"),
             helper.make_node("Identity", ["y_t"], ["y_out"])]
         body_inits = [*mlp_inits, const("lower", lower), const("upper", upper),
                       const("axis0", [0], np.int64), const("zero", [0], np.int64),
                       const("keep", [(history - 1) * n_out], np.int64)]
+        main_nodes, main_inits = [], [const("past0", np.tile(np.asarray(start, float), history))]
+        if window:
+            body_nodes += shift("pastw_in", "w_t", "_w", "pastw_out")
+            body_inits.append(const("keep_w", [(window - 1) * n_w], np.int64))
+            # The inputs before the first frame: the first frame, ``window`` times.
+            main_nodes = [helper.make_node("Gather", ["weights", "first"], ["w0"], axis=0),
+                          helper.make_node("Tile", ["w0", "reps"], ["pastw0"])]
+            main_inits += [const("first", 0, np.int64), const("reps", [window], np.int64)]
         body = helper.make_graph(
             body_nodes, f"{name}_step",
-            [helper.make_tensor_value_info("past_in", TensorProto.FLOAT, [history * n_out]),
+            [*[helper.make_tensor_value_info(s, TensorProto.FLOAT, [n]) for s, _, n, _ in states],
              helper.make_tensor_value_info("w_t", TensorProto.FLOAT, [n_w])],
-            [helper.make_tensor_value_info("past_out", TensorProto.FLOAT, [history * n_out]),
+            [*[helper.make_tensor_value_info(o, TensorProto.FLOAT, [n]) for _, o, n, _ in states],
              helper.make_tensor_value_info("y_out", TensorProto.FLOAT, [n_out])],
             body_inits)
-        scan = helper.make_node("Scan", ["past0", "weights"], ["past_end", "y"], body=body,
+        init_states = ["pastw0", "past0"] if window else ["past0"]
+        scan = helper.make_node("Scan", [*init_states, "weights"],
+                                [*[end for *_, end in states], "y"], body=body,
                                 num_scan_inputs=1)
         graph = helper.make_graph(
-            [scan], name,
+            [*main_nodes, scan], name,
             [helper.make_tensor_value_info("weights", TensorProto.FLOAT, [None, n_w])],
             [helper.make_tensor_value_info("y", TensorProto.FLOAT, [None, n_out])],
-            [const("past0", np.tile(np.asarray(start, float), history))])
+            main_inits)
         return _save(graph, path)
 
 

@@ -90,11 +90,15 @@ class TrainConfig:
     blend_epochs: int = 30
     blend_lr: float = 0.005
     history: int = 3
+    # Off in the committed models (docs/methods.md, "Tried on 2026-12-15 and not adopted").
+    input_window: int = 0                # earlier ARKit frames the autoregressive net sees
+    smoothness: float = 0.0              # weight of its second difference in the loss
     history_noise: float = 0.01          # SD of the noise on the fed-back controllers (× range)
     weights_noise: float = 0.5           # SD of the noise on its ARKit inputs (× their SD)
     capture_copies: int = 3              # capture-like versions of each CBD take
     rollout_rounds: int = 5              # rounds of training on the network's own rollouts
     rollout_epochs: int = 14
+    rollout_lr_decay: float = 1.0        # round r trains at blend_lr × decay^r
     keyframe_fps: float = 4.0
     hevd_actors: tuple[str, ...] = HEVD_ACTORS
     hevd_repetitions: int = 2
@@ -166,12 +170,38 @@ def _match_table(q_probs, q_feats, q_labels, c_probs, c_feats, c_labels, cfg) ->
     return rows
 
 
+def _input_window(weights: np.ndarray, window: int) -> np.ndarray:
+    """[w_t, w_{t-1}, …, w_{t-window}] per frame of one take (T × W, or K × T × W for K
+    takes); before the first frame, the first frame stands for the earlier ones."""
+    first = weights[..., :1, :]
+    pad = np.concatenate([np.repeat(first, window, axis=-2), weights], axis=-2)
+    n = weights.shape[-2]
+    return np.concatenate([pad[..., window - k:window - k + n, :] for k in range(window + 1)],
+                          axis=-1)
+
+
 def _history_rows(weights: np.ndarray, controls: np.ndarray, neutral: np.ndarray,
-                  history: int) -> np.ndarray:
-    """Inputs [w_t, c_{t-1}, …, c_{t-history}] of one take (neutral before the start)."""
+                  history: int, window: int = 0) -> np.ndarray:
+    """Inputs [w_t, …, w_{t-window}, c_{t-1}, …, c_{t-history}] of one take (neutral
+    before the start)."""
     pad = np.vstack([np.tile(neutral, (history, 1)), controls])
     past = [pad[history - k:len(pad) - k] for k in range(1, history + 1)]
-    return np.hstack([weights, *past])
+    return np.hstack([_input_window(weights, window), *past])
+
+
+def _smooth_targets(x: np.ndarray, y: np.ndarray, n_weights: int, smoothness: float
+                    ) -> np.ndarray:
+    """Targets for rows ``x`` = [weights…, c_{t-1}, c_{t-2}, …] that add the output's second
+    difference to the square loss: ‖ŷ − y‖² + λ‖ŷ − (2c_{t-1} − c_{t-2})‖² is, up to a
+    constant and a factor, ‖ŷ − (y + λ(2c_{t-1} − c_{t-2})) / (1 + λ)‖². With the rollout's
+    own outputs as c, that is the jitter of the sequence it rolls out."""
+    if not smoothness:
+        return y
+    m = y.shape[1]
+    if x.shape[1] < n_weights + 2 * m:
+        raise ValueError("smoothness needs a history of at least two frames")
+    c1, c2 = x[:, n_weights:n_weights + m], x[:, n_weights + m:n_weights + 2 * m]
+    return (y + smoothness * (2 * c1 - c2)) / (1 + smoothness)
 
 
 def _jitter(controls: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> float:
@@ -517,14 +547,15 @@ def _capture_like(cbd: list[np.ndarray], names: list[str], copies: int, seed: in
 
 
 def _rollout(net: MLP, weights: np.ndarray, history: int, neutral: np.ndarray,
-             lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+             lower: np.ndarray, upper: np.ndarray, window: int = 0) -> np.ndarray:
     """The network run on its own outputs, as ``blendshape_rollout.onnx`` runs it, for K
     takes of one length at once: K × T × 52 weights → K × T × M controllers."""
     k, t = weights.shape[:2]
+    inputs = _input_window(weights, window)
     past = [np.tile(neutral, (k, 1))] * history
     out = np.empty((k, t, len(neutral)))
     for i in range(t):
-        y = np.clip(net.predict(np.hstack([weights[:, i], *past])), lower, upper)
+        y = np.clip(net.predict(np.hstack([inputs[:, i], *past])), lower, upper)
         out[:, i] = y
         past = [y, *past[:-1]]
     return out
@@ -537,11 +568,13 @@ def _blendshape_networks(run: _Run, cbd, ccvd, actors, names, read) -> None:
     Both learn from each take's true weights and the front end's reading of its render,
     each also in ``capture_copies`` capture-like versions (the same CCVD targets: the same
     performance, another person and device). The
-    autoregressive network is first trained with teacher forcing (noise on the fed-back
+    autoregressive network sees the ARKit weights of this frame and of ``input_window``
+    earlier ones. It is first trained with teacher forcing (noise on the fed-back
     history), then for ``rollout_rounds`` rounds on its own rollouts: each round runs it on
-    every training take, adds the inputs it really sees ([w_t, its own last outputs]) with
-    CCVD_t as their target, and goes on training (DAgger), so that it learns to come back
-    from its own errors instead of drifting from CCVD.
+    every training take, adds the inputs it really sees ([w_t, …, its own last outputs])
+    with CCVD_t as their target, and goes on training (DAgger), so that it learns to come
+    back from its own errors instead of drifting from CCVD. Its loss can also weigh the
+    second difference of what it rolls out (``smoothness``; :func:`_smooth_targets`).
     """
     from stimuli_gen.methods.blendshape import Blendshape
 
@@ -557,32 +590,36 @@ def _blendshape_networks(run: _Run, cbd, ccvd, actors, names, read) -> None:
     inputs = [w for k in train_rows
               for w in (cbd[k], *versions[k], read[k], *read_versions[k])]
     targets = [ccvd[k] for k in train_rows for _ in range(2 * (1 + cfg.capture_copies))]
-    x_ar = np.vstack([_history_rows(w, c, neutral, cfg.history)
+    x_ar = np.vstack([_history_rows(w, c, neutral, cfg.history, cfg.input_window)
                       for w, c in zip(inputs, targets, strict=True)])
     x_fr, y_bs = np.vstack(inputs), np.vstack(targets)
     # Noise on the ARKit inputs is relative to each weight's spread (some barely move).
-    noise = np.r_[x_fr.std(0) * cfg.weights_noise,
+    noise = np.r_[np.tile(x_fr.std(0) * cfg.weights_noise, 1 + cfg.input_window),
                   np.tile((hi - lo) * cfg.history_noise, cfg.history)]
-    jobs = [((x_ar.shape[1], *cfg.blend_hidden, y_bs.shape[1]), cfg.seed, "mse", x_ar, y_bs,
+    n_w = 52 * (1 + cfg.input_window)
+    y_ar = _smooth_targets(x_ar, y_bs, n_w, cfg.smoothness)
+    jobs = [((x_ar.shape[1], *cfg.blend_hidden, y_bs.shape[1]), cfg.seed, "mse", x_ar, y_ar,
              cfg.blend_epochs, 10, cfg.blend_lr, None, noise),
             ((52, *cfg.blend_hidden, y_bs.shape[1]), cfg.seed, "mse", x_fr, y_bs,
              cfg.blend_epochs, 10, cfg.blend_lr, None, None)]
     ar, fr = run.fit(jobs)
-    x_seen, y_seen = [x_ar], [y_bs]
+    x_seen, y_seen = [x_ar], [y_ar]
     w_all = np.stack(inputs)                                 # every take has one length
     for r in range(1, cfg.rollout_rounds + 1):
-        own = _rollout(ar, w_all, cfg.history, neutral, lo, hi)
-        x_seen.append(np.vstack([_history_rows(w, o, neutral, cfg.history)
+        own = _rollout(ar, w_all, cfg.history, neutral, lo, hi, cfg.input_window)
+        x_seen.append(np.vstack([_history_rows(w, o, neutral, cfg.history, cfg.input_window)
                                  for w, o in zip(w_all, own, strict=True)]))
-        y_seen.append(y_bs)
+        y_seen.append(_smooth_targets(x_seen[-1], y_bs, n_w, cfg.smoothness))
         run.log(f"blendshape rollout round {r}: RMS against CCVD "
                 f"{_controls_error(own.reshape(-1, own.shape[2]), y_bs, lo, hi)['rmse']:.4f}")
-        ar.fit(np.vstack(x_seen), np.vstack(y_seen), epochs=cfg.rollout_epochs, lr=cfg.blend_lr,
-               x_noise=noise, resume=r)
+        ar.fit(np.vstack(x_seen), np.vstack(y_seen), epochs=cfg.rollout_epochs,
+               lr=cfg.blend_lr * cfg.rollout_lr_decay ** r, x_noise=noise, resume=r)
     ar.to_onnx(tmp / files["blendshape"], "blendshape")
     ar.to_onnx_rollout(tmp / files["blendshape_rollout"], cfg.history, lo, hi, neutral,
-                       "blendshape_rollout")
+                       "blendshape_rollout", cfg.input_window)
     fr.to_onnx(tmp / files["blendshape_frame"], "blendshape_frame")
+    run.config.update(history=cfg.history, input_window=cfg.input_window)
+    run.write_config()
     models = Models(tmp)
     variants = {"autoregressive": Blendshape(models, history=True),
                 "frame_by_frame": Blendshape(models, history=False)}

@@ -71,17 +71,19 @@ def test_capture_like_versions_keep_the_expression_and_are_seeded():
     assert np.abs(draws[:, 40, a_] - draws[:, 40, b_]).max() > 0.02
 
 
-def test_the_numpy_rollout_is_the_onnx_rollout(tmp_path):
+@pytest.mark.parametrize("window", [0, 1])
+def test_the_numpy_rollout_is_the_onnx_rollout(tmp_path, window):
     """What the training rolls out is what ``blendshape_rollout.onnx`` computes."""
     from stimuli_gen.methods.networks import OnnxModel
 
     rng = np.random.default_rng(0)
-    net = MLP((52 + 3 * 4, 16, 4), seed=1)
-    net.fit(rng.random((200, 64)), rng.random((200, 4)), epochs=2)
+    n_in = 52 * (1 + window) + 3 * 4
+    net = MLP((n_in, 16, 4), seed=1)
+    net.fit(rng.random((200, n_in)), rng.random((200, 4)), epochs=2)
     lo, hi, start = np.zeros(4), np.full(4, 0.7), np.full(4, 0.1)
-    net.to_onnx_rollout(tmp_path / "r.onnx", 3, lo, hi, start)
+    net.to_onnx_rollout(tmp_path / "r.onnx", 3, lo, hi, start, window=window)
     w = rng.random((2, 30, 52))
-    ours = _rollout(net, w, 3, start, lo, hi)
+    ours = _rollout(net, w, 3, start, lo, hi, window)
     onnx = OnnxModel(tmp_path / "r.onnx")
     for k in range(2):
         np.testing.assert_allclose(ours[k], onnx.run(w[k])["y"], atol=1e-5)
@@ -97,3 +99,35 @@ def test_resumed_training_keeps_the_scaling_and_needs_a_trained_network():
     mean = net.x_mean.copy()
     net.fit(x * 10, y, epochs=1, resume=1)
     np.testing.assert_array_equal(net.x_mean, mean)
+
+
+def test_history_rows_put_the_earlier_inputs_and_outputs_newest_first():
+    from stimuli_gen.training.train import _history_rows
+
+    w = np.arange(8.0).reshape(4, 2)                  # 4 frames of 2 weights
+    c = 10 + np.arange(4.0)[:, None]                  # 4 frames of 1 controller
+    rows = _history_rows(w, c, np.array([-1.0]), history=2, window=1)
+    # [w_t, w_{t-1}, c_{t-1}, c_{t-2}]; the first frame stands for earlier inputs, neutral
+    # for earlier outputs.
+    np.testing.assert_array_equal(rows[0], [0, 1, 0, 1, -1, -1])
+    np.testing.assert_array_equal(rows[2], [4, 5, 2, 3, 11, 10])
+    np.testing.assert_array_equal(_history_rows(w, c, np.array([-1.0]), 2)[3], [6, 7, 12, 11])
+
+
+def test_smooth_targets_minimise_the_loss_with_the_second_difference():
+    from stimuli_gen.training.train import _smooth_targets
+
+    rng = np.random.default_rng(1)
+    x, y, lam = rng.random((50, 3 + 3 * 4)), rng.random((50, 4)), 0.5
+    t = _smooth_targets(x, y, 3, lam)
+    c1, c2 = x[:, 3:7], x[:, 7:11]
+
+    def loss(yhat):
+        return ((yhat - y) ** 2).sum() + lam * ((yhat - 2 * c1 + c2) ** 2).sum()
+
+    # The blended target is the minimum: any step away from it costs more.
+    for _ in range(5):
+        assert loss(t) < loss(t + 1e-3 * rng.normal(size=t.shape))
+    np.testing.assert_array_equal(_smooth_targets(x, y, 3, 0.0), y)
+    with pytest.raises(ValueError, match="at least two"):
+        _smooth_targets(x[:, :3 + 4], y, 3, lam)

@@ -72,26 +72,31 @@ def test_classifier_onnx_matches_torch(tmp_path):
         ExpressionClassifier(tmp_path / "c.onnx")(np.zeros((2, 32, 32)))
 
 
-def test_rollout_scan_equals_the_stepwise_loop(tmp_path):
+@pytest.mark.parametrize("window", [0, 1, 2])
+def test_rollout_scan_equals_the_stepwise_loop(tmp_path, window):
     rng = np.random.default_rng(2)
     c, h, w = 5, 3, 7
-    net = MLP((w + h * c, 12, c), seed=1)
-    net.fit(rng.random((200, w + h * c)), rng.random((200, c)), epochs=2)
+    n_in = w * (1 + window) + h * c
+    net = MLP((n_in, 12, c), seed=1)
+    net.fit(rng.random((200, n_in)), rng.random((200, c)), epochs=2)
     lo, hi, start = np.zeros(c), np.full(c, 0.8), np.full(c, 0.1)
     net.to_onnx(tmp_path / "step.onnx")
-    net.to_onnx_rollout(tmp_path / "roll.onnx", h, lo, hi, start)
+    net.to_onnx_rollout(tmp_path / "roll.onnx", h, lo, hi, start, window=window)
     step, roll = OnnxModel(tmp_path / "step.onnx"), OnnxModel(tmp_path / "roll.onnx")
     weights = rng.random((30, w))
-    past, expected = [start] * h, []
+    past, inputs, expected = [start] * h, [weights[0]] * window, []
     for wt in weights:
-        y = np.clip(step(np.concatenate([wt, *past])[None])[0], lo, hi)
+        y = np.clip(step(np.concatenate([wt, *inputs, *past])[None])[0], lo, hi)
         expected.append(y)
         past = [y, *past[:-1]]             # newest first
+        inputs = [wt, *inputs[:-1]] if window else []
     got = roll.run(weights.astype(np.float32))["y"]
     np.testing.assert_allclose(got, np.array(expected), atol=1e-6)
     # The feedback matters: the same weights with another start give other outputs.
-    net.to_onnx_rollout(tmp_path / "roll2.onnx", h, lo, hi, np.zeros(c))
+    net.to_onnx_rollout(tmp_path / "roll2.onnx", h, lo, hi, np.zeros(c), window=window)
     assert not np.allclose(OnnxModel(tmp_path / "roll2.onnx")(weights)[:3], got[:3])
+    with pytest.raises(ValueError, match="inputs"):
+        net.to_onnx_rollout(tmp_path / "bad.onnx", h, lo, hi, start, window=window + 1)
 
 
 def test_committed_models_are_complete_and_their_metrics_recorded():
@@ -109,6 +114,32 @@ def test_committed_blendshape_rollout_equals_stepwise():
     w = np.random.default_rng(0).random((40, 52)) * 0.5
     np.testing.assert_allclose(bs.primary_controls(w), bs.primary_controls_stepwise(w),
                                atol=1e-5)
+
+
+def test_a_blendshape_network_with_an_input_window_runs_the_same_stepwise(tmp_path):
+    """A models folder whose network also reads the previous frame (``input_window``): the
+    one-call rollout and the live step agree, and a new stream starts afresh."""
+    import shutil
+
+    folder = tmp_path / "models"
+    shutil.copytree(MODELS_DIR, folder)
+    config = json.loads((folder / "config.json").read_text())
+    rig = Models(folder).rig(config["primary"])
+    m = len(rig.names)
+    rng = np.random.default_rng(4)
+    n_in = 2 * 52 + config["history"] * m
+    net = MLP((n_in, 16, m), seed=2)
+    net.fit(rng.random((300, n_in)), rng.uniform(rig.lower, rig.upper, (300, m)), epochs=2)
+    net.to_onnx(folder / config["files"]["blendshape"])
+    net.to_onnx_rollout(folder / config["files"]["blendshape_rollout"], config["history"],
+                        rig.lower, rig.upper, rig.vector({}), window=1)
+    (folder / "config.json").write_text(json.dumps({**config, "input_window": 1}))
+    bs = Blendshape(Models(folder))
+    w = rng.random((40, 52)) * 0.5
+    rolled = bs.primary_controls(w)
+    np.testing.assert_allclose(rolled, bs.primary_controls_stepwise(w), atol=1e-5)
+    np.testing.assert_allclose(bs.primary_controls_stepwise(w), rolled, atol=1e-5)
+    assert bs.primary_controls(w[:0]).shape == (0, m)
 
 
 def test_interpolation_keyframes_and_linear_inbetweens():
