@@ -1,8 +1,9 @@
 """Solution 2, Blendshape (paper section 4).
 
-Every output frame, the ARKit weights (with the frame before them) and the primary's last
-three controller vectors go through the blendshape adaptation network (autoregressive),
-then the adaptation networks to the secondaries. ``run`` rolls a whole take out in one
+Every output frame, the ARKit weights (and, for a network trained with an input window,
+those of earlier frames) and the primary's last three controller vectors go through the
+blendshape adaptation network (autoregressive), then the adaptation networks to the
+secondaries. ``run`` rolls a whole take out in one
 ONNX Scan; ``step`` is the same network one frame at a time, with its history carried
 between calls.
 """

@@ -596,7 +596,7 @@ def _blendshape_networks(run: _Run, cbd, ccvd, actors, names, read) -> None:
     # Noise on the ARKit inputs is relative to each weight's spread (some barely move).
     noise = np.r_[np.tile(x_fr.std(0) * cfg.weights_noise, 1 + cfg.input_window),
                   np.tile((hi - lo) * cfg.history_noise, cfg.history)]
-    n_w = 52 * (1 + cfg.input_window)
+    n_w = x_fr.shape[1] * (1 + cfg.input_window)          # the ARKit inputs of a row
     y_ar = _smooth_targets(x_ar, y_bs, n_w, cfg.smoothness)
     jobs = [((x_ar.shape[1], *cfg.blend_hidden, y_bs.shape[1]), cfg.seed, "mse", x_ar, y_ar,
              cfg.blend_epochs, 10, cfg.blend_lr, None, noise),
