@@ -100,13 +100,24 @@ def _render_stimulus(job: dict) -> tuple[int, int]:
     controls = job["controls"]
     if job["kind"] == "video":
         r = shared_renderer(job["size"], job["clip_samples"])
-        frame = np.empty((job["size"], job["size"], 3), dtype=np.uint8)
         # Streamed: ffmpeg encodes each frame while the next is drawn.
-        encode_mp4((ch.render(r, c, out=frame) for c in controls), path, fps=job["fps"])
+        encode_mp4(_clip_frames(ch, r, controls, job["size"]), path, fps=job["fps"])
     else:
         r = shared_renderer(job["size"], job["still_samples"])
         write_png(ch.render(r, controls[job["apex"]]), path)
     return job["size"], job["size"]
+
+
+def _clip_frames(ch, renderer, controls: np.ndarray, size: int):
+    """A clip's frames, drawn into one reused array; a frame whose controls equal the
+    previous frame's is that frame again (a held pose is not drawn twice)."""
+    frame = np.empty((size, size, 3), dtype=np.uint8)
+    previous = None
+    for c in controls:
+        if previous is None or not np.array_equal(c, previous):
+            ch.render(renderer, c, out=frame)
+        previous = c
+        yield frame
 
 
 def build_stimuli(protocol, out: str | Path, performances: str | Path | None = None,
@@ -270,7 +281,7 @@ def _solve_take(job: dict) -> tuple[int, int, dict[str, dict[str, np.ndarray]], 
     if settings.track:
         take, found = tracked_input(Path(job["recording"]))
     else:
-        take, _ = read_take(Path(job["recording"]))
+        take = read_take(Path(job["recording"]))
     w24 = BlendshapeTrack(take.weights, take.fps).resample(settings.fps).weights
     return (apex_frame(w24, job["emotion"]), len(w24),
             {m: solvers[m].run(take) for m in job["methods"]}, found, w24)

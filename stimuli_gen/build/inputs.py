@@ -58,20 +58,24 @@ def find_recordings(folder: Path, takes: set[tuple[str, str]],
     return {k: found[k] for k in takes}
 
 
-def read_take(mp4: Path, fps: float = 30.0) -> tuple[Take, np.ndarray]:
-    """A recording of a RAVDESS-layout folder as a ``Take`` (+ its decoded frames).
+def read_take(mp4: Path) -> Take:
+    """A recording of a RAVDESS-layout folder as a ``Take``.
 
-    Beside ``X.mp4`` it needs ``X.csv`` (Live Link Face) and ``X.landmarks.csv``.
+    Beside ``X.mp4`` it needs ``X.csv`` (Live Link Face) and ``X.landmarks.csv``, a row per
+    video frame. The video is decoded only when the take's face inputs are asked for, and
+    only those frames; they are the video's own frames (no rate conversion).
     """
-    from stimuli_gen.render.snapshots import face_inputs
-    from stimuli_gen.render.video import read_frames
+    from stimuli_gen.render.video import video_info
 
     csv, lm_csv = mp4.with_suffix(".csv"), mp4.with_name(mp4.stem + ".landmarks.csv")
     for f in (csv, lm_csv):
         if not f.is_file():
             raise FileNotFoundError(f"{f}: missing beside {mp4.name} (each recording needs its "
                                     "Live Link Face CSV and its landmarks CSV)")
-    frames, video_fps = read_frames(mp4)
+    try:
+        n_video, video_fps = video_info(mp4)
+    except ValueError as exc:
+        raise RecordingError(str(exc)) from None
     track = read_livelinkface(csv, fps=video_fps)
     try:
         rows = np.loadtxt(lm_csv, delimiter=",", skiprows=1, ndmin=2)
@@ -84,11 +88,23 @@ def read_take(mp4: Path, fps: float = 30.0) -> tuple[Take, np.ndarray]:
     if not np.isfinite(rows).all():
         bad = int(np.argwhere(~np.isfinite(rows))[0][0]) + 2
         raise RecordingError(f"{lm_csv}:row {bad}: a landmark is NaN or infinite")
-    n = min(len(frames), track.n_frames, len(rows))
+    n = min(n_video, track.n_frames, len(rows))
     landmarks = rows[:n, 1:].reshape(n, 68, 2)
-    take = Take(track.weights[:n], landmarks,
-                lambda idx: face_inputs(frames, landmarks, idx), video_fps, mp4.stem)
-    return take, frames[:n]
+    return Take(track.weights[:n], landmarks, lambda idx: _video_faces(mp4, landmarks, idx),
+                video_fps, mp4.stem)
+
+
+def _video_faces(mp4: Path, landmarks: np.ndarray, idx) -> np.ndarray:
+    """The face inputs of frames ``idx`` of a recording, decoding just those frames."""
+    from stimuli_gen.render.snapshots import face_inputs
+    from stimuli_gen.render.video import read_frames_at
+
+    idx = np.asarray(idx, dtype=int)
+    try:
+        frames = read_frames_at(mp4, idx)
+    except ValueError as exc:
+        raise RecordingError(str(exc)) from None
+    return face_inputs(frames, landmarks[idx], np.arange(len(idx)))
 
 
 def input_frames(path: Path) -> tuple[np.ndarray, float]:

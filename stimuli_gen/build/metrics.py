@@ -72,7 +72,7 @@ def stimulus_metrics(stimuli: str | Path, performances: str | Path, models: str 
     jitter: dict[str, list[float]] = {m: [] for m in solvers}
     for key in sorted({(e.actor, e.emotion, e.character) for e in entries
                        if e.character != "human"}):
-        take, _ = read_take(recordings[key[:2]])
+        take = read_take(recordings[key[:2]])
         for m, solver in solvers.items():
             c = solver.run(take)[key[2]]
             pts = np.stack([camera.project(cache[key[2]].pose(row)[lms[key[2]]]) for row in c])

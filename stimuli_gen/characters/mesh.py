@@ -36,11 +36,12 @@ class Mesh:
     # The 68 landmark vertices of an imported face (ours are found from the groups).
     landmarks: np.ndarray | None = None
 
-    # name -> (array, its nonzero rows): posing touches only the vertices a shape moves
-    # (a tenth of the mesh for most), the same sums as a dense pass.
+    # name -> (array, its nonzero rows, those rows of it): posing touches only the vertices
+    # a shape moves (a tenth of the mesh for most), the same sums as a dense pass.
     _supports: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
-    def _support(self, name: str, values: np.ndarray) -> np.ndarray | slice:
+    def _support(self, name: str, values: np.ndarray) -> tuple[np.ndarray | slice, np.ndarray]:
+        """(the rows ``values`` moves, ``values`` on those rows), kept per shape."""
         cached = self._supports.get(name)
         if cached is None or cached[0] is not values:
             nonzero = values != 0 if values.ndim == 1 else np.any(values != 0, axis=1)
@@ -49,8 +50,8 @@ class Mesh:
             # in the same order, without the gather and scatter of an index array.
             if len(rows) and rows[-1] - rows[0] + 1 == len(rows):
                 rows = slice(int(rows[0]), int(rows[-1]) + 1)
-            cached = self._supports[name] = (values, rows)
-        return cached[1]
+            cached = self._supports[name] = (values, rows, values[rows])
+        return cached[1], cached[2]
 
     @property
     def n_vertices(self) -> int:
@@ -67,16 +68,16 @@ class Mesh:
         p = self.positions.astype(np.float64)
         for name, t in self.targets.items():
             if tw.get(name):
-                rows = self._support(name, t)
-                p[rows] += tw[name] * t[rows]
+                rows, offsets = self._support(name, t)
+                p[rows] += tw[name] * offsets
         for name, j in self.joints.items():
             angle = ja.get(name)
             if not angle:
                 continue
-            rows = self._support(name, j.weights)
+            rows, weights = self._support(name, j.weights)
             q = p[rows]
             moved = (q - j.origin) @ rotation(j.axis, angle).T + j.origin
-            p[rows] = q + j.weights[rows, None] * (moved - q)
+            p[rows] = q + weights[:, None] * (moved - q)
         return p.astype(F32)
 
 

@@ -8,6 +8,8 @@ Needs Debian's libegl1, libgl1-mesa-dri and libegl-mesa0 (``make sysdeps``).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from stimuli_gen.characters.mesh import vertex_normals
@@ -34,17 +36,23 @@ void main() {
 }
 """
 
+# The outline pass has a program of its own: with a uniform branch in the shaded program,
+# llvmpipe paid for the shading in the ink pass too (the same pixels, 0.3 ms more per frame).
+_INK = """
+#version 330
+out vec4 color;
+void main() { color = vec4(0.08, 0.07, 0.09, 1.0); }
+"""
+
 _FRAGMENT = """
 #version 330
 uniform vec3 light_dir;
 uniform vec3 eye;
-uniform int ink;
 in vec3 v_normal;
 in vec3 v_color;
 in vec3 v_world;
 out vec4 color;
 void main() {
-    if (ink == 1) { color = vec4(0.08, 0.07, 0.09, 1.0); return; }
     vec3 n = normalize(v_normal);
     float d = max(dot(n, normalize(light_dir)), 0.0);
     // Three bands: shadow, mid, lit (a cel look that reads at a glance).
@@ -102,6 +110,25 @@ class Camera:
                         axis=-1)
 
 
+@dataclass
+class _Buffers:
+    """One mesh's GL objects: a vertex buffer rewritten per frame, the index buffer and a
+    vertex array per pass."""
+    faces: np.ndarray
+    n_vertices: int
+    visible: object
+    vbo: object
+    ibo: object
+    surface: object             # vertex array of the shaded pass
+    ink: object                 # vertex array of the outline pass
+    n_surface: int              # indices of each pass in the index buffer
+    n_ink: int
+
+    def release(self) -> None:
+        for obj in (self.surface, self.ink, self.vbo, self.ibo):
+            obj.release()
+
+
 class Renderer:
     """One GL context and framebuffer; ``render`` returns H × W × 3 uint8 (top row first).
 
@@ -124,8 +151,12 @@ class Renderer:
         self.ctx = moderngl.create_standalone_context(backend="egl")
         self.vertex_shader = _VERTEX
         self.prog = self.ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
-        self.prog["mvp"].write(self.mvp.T.astype("f4").tobytes())
+        self.ink = self.ctx.program(vertex_shader=_VERTEX, fragment_shader=_INK)
+        for prog in (self.prog, self.ink):
+            prog["mvp"].write(self.mvp.T.astype("f4").tobytes())
         self.prog["model"].write(np.eye(4, dtype="f4").tobytes())
+        self.prog["inflate"].value = 0.0
+        self.ink["inflate"].value = outline
         self.prog["light_dir"].value = (0.45, 0.6, 0.9)
         self.prog["eye"].value = tuple(self.eye)
         self.msaa = self.ctx.framebuffer(
@@ -142,25 +173,30 @@ class Renderer:
         """Pixel coordinates (x right, y down) of world points, as the camera sees them."""
         return self.camera.project(points)
 
-    def _buffers(self, n_vertices: int, faces: np.ndarray, visible=None):
-        """GPU buffers for a mesh, kept while the same faces are drawn (one clip's frames):
-        one index buffer holding the surface pass's triangles, then the ink pass's."""
+    def _buffers(self, n_vertices: int, faces: np.ndarray, visible=None) -> _Buffers:
+        """GPU buffers for a mesh, kept while the same faces array is drawn (one clip's
+        frames; it must not change in place): one index buffer holding the surface pass's
+        triangles, then the ink pass's."""
         if visible is not None and not visible.matches(self.camera, len(faces)):
             visible = None          # computed for another camera: draw everything
-        key = (n_vertices, faces.shape, hash(faces.tobytes()), id(visible))
-        if self._cached is None or self._cached[0] != key:
-            if self._cached is not None:
-                for obj in self._cached[1:4]:
-                    obj.release()
-            surface, ink = (faces, faces) if visible is None else \
-                (faces[visible.surface], faces[visible.ink])
-            vbo = self.ctx.buffer(reserve=n_vertices * 9 * 4, dynamic=True)
-            ibo = self.ctx.buffer(np.ascontiguousarray(np.concatenate([surface, ink]),
-                                                       dtype="u4").tobytes())
-            vao = self.ctx.vertex_array(self.prog, [(vbo, "3f 3f 3f", "in_pos", "in_normal",
-                                                     "in_color")], index_buffer=ibo)
-            self._cached = (key, vbo, ibo, vao, 3 * len(surface), 3 * len(ink), visible)
-        return self._cached[1], self._cached[3], self._cached[4], self._cached[5]
+        b = self._cached
+        if b is not None and b.faces is faces and b.n_vertices == n_vertices \
+                and b.visible is visible:
+            return b
+        if b is not None:
+            b.release()
+        surface, ink = (faces, faces) if visible is None else \
+            (faces[visible.surface], faces[visible.ink])
+        vbo = self.ctx.buffer(reserve=n_vertices * 9 * 4, dynamic=True)
+        ibo = self.ctx.buffer(np.ascontiguousarray(np.concatenate([surface, ink]),
+                                                   dtype="u4").tobytes())
+        vao = self.ctx.vertex_array(
+            self.prog, [(vbo, "3f 3f 3f", "in_pos", "in_normal", "in_color")], index_buffer=ibo)
+        ink_vao = self.ctx.vertex_array(
+            self.ink, [(vbo, "3f 3f 12x", "in_pos", "in_normal")], index_buffer=ibo)
+        self._cached = _Buffers(faces, n_vertices, visible, vbo, ibo, vao, ink_vao,
+                                3 * len(surface), 3 * len(ink))
+        return self._cached
 
     def render(self, positions: np.ndarray, colors: np.ndarray, faces: np.ndarray,
                normals: np.ndarray | None = None, visible=None,
@@ -173,13 +209,12 @@ class Renderer:
         made later in the process does not disturb this one: each call makes this
         renderer's GL context current."""
         with self.ctx:
-            vbo, vao, n_surface, n_ink = self._buffers(len(positions), faces, visible)
-            visible = self._cached[6]           # None when computed for another camera
+            b = self._buffers(len(positions), faces, visible)
+            visible = b.visible                 # None when computed for another camera
             if normals is None:
                 normals = vertex_normals(positions, faces,
                                          None if visible is None else visible.vertices(faces))
-            data = np.concatenate([positions, normals, colors], axis=1).astype("f4")
-            vbo.write(data.tobytes())
+            b.vbo.write(np.concatenate([positions, normals, colors], axis=1, dtype="f4"))
             self.msaa.use()
             self.ctx.clear(*self.background, 1.0)
             self.ctx.enable(self.ctx.DEPTH_TEST | self.ctx.CULL_FACE)
@@ -187,13 +222,9 @@ class Renderer:
             # front, the depth test rejects the ink early (without MSAA a third faster than
             # ink first, and the same image).
             self.ctx.front_face = "ccw"
-            self.prog["ink"].value = 0
-            self.prog["inflate"].value = 0.0
-            vao.render(vertices=n_surface)
+            b.surface.render(vertices=b.n_surface)
             self.ctx.front_face = "cw"
-            self.prog["ink"].value = 1
-            self.prog["inflate"].value = self.outline
-            vao.render(vertices=n_ink, first=n_surface)
+            b.ink.render(vertices=b.n_ink, first=b.n_surface)
             target = self.msaa
             if self.samples:
                 self.ctx.copy_framebuffer(self.resolved, self.msaa)
@@ -201,7 +232,14 @@ class Renderer:
             target.read_into(self._rgba, components=4)
         if out is None:
             out = np.empty((self.size, self.size, 3), dtype=np.uint8)
-        np.copyto(out, self._rgba[::-1, :, :3])
+        flipped = self._rgba[::-1]
+        if out.flags.c_contiguous:
+            # Channel by channel: six times faster than one copy of the 3-of-4-byte view.
+            rows = out.reshape(self.size, 3 * self.size)
+            for c in range(3):
+                rows[:, c::3] = flipped[:, :, c]
+        else:
+            np.copyto(out, flipped[:, :, :3])
         return out
 
     def render_mesh(self, mesh, target_weights=None, joint_angles=None) -> np.ndarray:

@@ -4,7 +4,9 @@ give the same bytes."""
 from __future__ import annotations
 
 import io
-from collections.abc import Iterable
+import re
+import subprocess
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +14,7 @@ from PIL import Image
 
 from emostudy.atomic import atomic_write_bytes
 
-__all__ = ["encode_mp4", "read_frames", "write_png"]
+__all__ = ["encode_mp4", "read_frames", "read_frames_at", "video_info", "write_png"]
 
 
 def encode_mp4(frames: Iterable[np.ndarray], path: Path, fps: float = 24.0) -> None:
@@ -61,6 +63,56 @@ def read_frames(path: str | Path) -> tuple[np.ndarray, float]:
     if not frames:
         raise ValueError(f"{path}: no video frames")
     return np.stack(frames), float(meta["fps"])
+
+
+def video_info(path: str | Path) -> tuple[int, float]:
+    """(frames, fps) of a video file without decoding it: ffmpeg counts the video packets
+    (one per frame in MP4 and the like) and reads the rate as ``read_frames`` does."""
+    import imageio_ffmpeg
+
+    run = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-nostdin", "-i",
+                          str(path), "-map", "0:v:0", "-c", "copy", "-f", "null", "-"],
+                         capture_output=True, text=True, errors="replace")
+    counts = re.findall(r"frame=\s*(\d+)", run.stderr)
+    streams = [line for line in run.stderr.splitlines()
+               if line.lstrip().startswith("Stream ") and " Video: " in line]
+    if run.returncode != 0 or not counts or not streams:
+        last = run.stderr.strip().splitlines()[-1:] or ["no output"]
+        raise ValueError(f"{path}: not a readable video ({last[0]})")
+    if int(counts[-1]) == 0:
+        raise ValueError(f"{path}: no video frames")
+    fps = re.findall(r" ([0-9]+\.?[0-9]*) (fps)", streams[0])
+    return int(counts[-1]), float(fps[0][0]) if fps else 0.0
+
+
+def read_frames_at(path: str | Path, indices: Sequence[int]) -> np.ndarray:
+    """Frames ``indices`` of a video (K × H × W × 3 uint8): the pixels of
+    ``read_frames(path)[0][indices]``, with only those frames converted and sent by ffmpeg
+    (a tenth of the work for Interpolation's keyframes)."""
+    import imageio_ffmpeg
+
+    idx = np.asarray(indices, dtype=int)
+    wanted = np.unique(idx)
+    if len(wanted) == 0:
+        raise ValueError(f"{path}: no frames asked for")
+    if wanted[0] < 0:
+        raise ValueError(f"{path}: frame {wanted[0]} does not exist")
+    select = "+".join(f"eq(n\\,{i})" for i in wanted)
+    reader = imageio_ffmpeg.read_frames(str(path), pix_fmt="rgb24", output_params=[
+        "-vf", f"select={select}", "-fps_mode", "passthrough"])
+    try:
+        w, h = next(reader)["size"]
+    except OSError:
+        raise ValueError(f"{path}: ffmpeg could not decode it") from None
+    got = np.empty((len(wanted), h, w, 3), dtype=np.uint8)
+    k = 0
+    for k, frame in enumerate(reader, start=1):
+        if k <= len(wanted):
+            got[k - 1] = np.frombuffer(frame, dtype=np.uint8).reshape(h, w, 3)
+    if k != len(wanted):
+        raise ValueError(f"{path}: {k} of the {len(wanted)} frames asked for could be "
+                         f"decoded (the last asked for is frame {wanted[-1]})")
+    return got[np.searchsorted(wanted, idx)]
 
 
 def write_png(image: np.ndarray, path: Path) -> Path:

@@ -115,13 +115,16 @@ def test_a_bad_recording_is_named_and_nothing_is_written(built, tmp_path, capsys
     protocol_file = write_small_protocol(tmp_path)
     take = "02-01-03-01-02-01-02"
     for suffix, mangle, expect in (
-            (".landmarks.csv", lambda t: t.replace("\n1,", "\n1,abc;", 1), "landmarks CSV"),
-            (".csv", lambda t: t.replace("0.0000000000,", "abc,", 1), "is not a number")):
-        perf = tmp_path / f"perf{suffix}"
+            (".landmarks.csv", lambda t: t.replace(b"\n1,", b"\n1,abc;", 1), "landmarks CSV"),
+            (".csv", lambda t: t.replace(b"0.0000000000,", b"abc,", 1), "is not a number"),
+            # A video cut short: its first packets only, or the end of its frames missing.
+            (".mp4", lambda t: t[:3000], "no video frames"),
+            (".mp4", lambda t: t[:len(t) * 6 // 10], "could be decoded")):
+        perf = tmp_path / f"perf{suffix}{len(list(tmp_path.iterdir()))}"
         shutil.copytree(root / ".a-performances", perf)
         f = perf / "Actor_02" / f"{take}{suffix}"
-        f.write_text(mangle(f.read_text()))
-        out = tmp_path / f"out{suffix}"
+        f.write_bytes(mangle(f.read_bytes()))
+        out = tmp_path / f"out{perf.name}"
         assert main(["stimuli", "build", "--protocol", str(protocol_file), "--out", str(out),
                      "--performances", str(perf)]) == 2
         err = capsys.readouterr().err
@@ -226,3 +229,27 @@ def test_export_animation_as_csv_and_gltf(built, tmp_path, capsys):
     err = capsys.readouterr().err
     assert str(f) in err and "row 4" in err and "'lots' is not a number" in err
     assert not (tmp_path / "x").exists()
+
+
+def test_a_held_pose_is_drawn_once_and_shown_again():
+    """A clip's frame whose controls repeat the previous frame's is that frame again; a
+    change after a hold is drawn."""
+    from stimuli_gen.build.builder import _clip_frames
+    from stimuli_gen.characters.assets_io import character
+    from stimuli_gen.render.renderer import Renderer
+
+    ch = character("nova")
+    r = Renderer(64, samples=0)
+    x = np.zeros((4, len(ch.rig.names)))
+    x[2:, 0] = 0.8
+    drawn = []
+    real = ch.render
+    ch.render = lambda *a, **k: drawn.append(1) or real(*a, **k)
+    try:
+        frames = [f.copy() for f in _clip_frames(ch, r, x, 64)]
+    finally:
+        del ch.render
+    assert len(drawn) == 2
+    assert np.array_equal(frames[0], frames[1]) and np.array_equal(frames[2], frames[3])
+    assert not np.array_equal(frames[1], frames[2])
+    assert all(np.array_equal(f, ch.render(r, c)) for f, c in zip(frames, x, strict=True))

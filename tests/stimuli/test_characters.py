@@ -211,4 +211,5 @@ def test_posing_by_slices_gives_the_same_bits_as_by_rows():
                 moved = (q - j.origin) @ rotation(j.axis, joints[name]).T + j.origin
                 p[rows] = q + j.weights[rows, None] * (moved - q)
         assert np.array_equal(ch.pose(c), p.astype(np.float32))
-    assert isinstance(m._support("headYaw", m.joints["headYaw"].weights), slice)
+    rows, weights = m._support("headYaw", m.joints["headYaw"].weights)
+    assert isinstance(rows, slice) and np.array_equal(weights, m.joints["headYaw"].weights)

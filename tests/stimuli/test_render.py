@@ -126,3 +126,41 @@ def test_a_second_renderer_does_not_disturb_the_first():
     assert np.array_equal(first.render_mesh(m), before)
     second.render_mesh(m)
     assert np.array_equal(first.render_mesh(m), before)
+
+
+def test_frames_at_are_the_decoded_frames(tmp_path):
+    """Interpolation's keyframes are decoded alone: the same pixels as the whole video's
+    frames, in the order asked, repeats included; what a video lacks is an error."""
+    from stimuli_gen.render.video import encode_mp4, read_frames, read_frames_at, video_info
+
+    rng = np.random.default_rng(1)
+    frames = rng.integers(0, 255, (30, 48, 64, 3), dtype=np.uint8)
+    path = tmp_path / "clip.mp4"
+    encode_mp4(frames, path, fps=30.0)
+    decoded, fps = read_frames(path)
+    assert video_info(path) == (len(decoded), fps) == (30, 30.0)
+    idx = [29, 3, 3, 0, 17]
+    assert np.array_equal(read_frames_at(path, idx), decoded[idx])
+    with pytest.raises(ValueError, match=r"clip\.mp4: 1 of the 2 frames.*frame 30"):
+        read_frames_at(path, [2, 30])
+    (tmp_path / "notes.mp4").write_text("not a video\n")
+    for bad in (lambda: video_info(tmp_path / "notes.mp4"),
+                lambda: read_frames_at(tmp_path / "notes.mp4", [0])):
+        with pytest.raises(ValueError, match="notes.mp4"):
+            bad()
+
+
+def test_render_into_any_array():
+    """The readback fills a contiguous ``out`` channel by channel, any other with one
+    copy: the same image either way."""
+    from stimuli_gen.render.renderer import Renderer
+
+    m = ellipsoid((0, 0, 0), (1, 1.2, 1), color=(0.8, 0.3, 0.2))
+    r = Renderer(64, samples=0)
+    image = r.render_mesh(m)
+    assert image.flags.c_contiguous and len(np.unique(image.reshape(-1, 3), axis=0)) > 3
+    strided = np.zeros((64, 64, 4), dtype=np.uint8)[:, :, :3]
+    r.render(m.pose(), m.colors, m.faces, out=strided)
+    assert np.array_equal(strided, image)
+    upright = r._rgba[::-1, :, :3]          # the GL rows bottom first, RGBA
+    assert np.array_equal(upright, image)
