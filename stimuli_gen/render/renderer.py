@@ -151,12 +151,12 @@ class Renderer:
         self.ctx = moderngl.create_standalone_context(backend="egl")
         self.vertex_shader = _VERTEX
         self.prog = self.ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
-        self.ink = self.ctx.program(vertex_shader=_VERTEX, fragment_shader=_INK)
-        for prog in (self.prog, self.ink):
+        self.ink_prog = self.ctx.program(vertex_shader=_VERTEX, fragment_shader=_INK)
+        for prog in (self.prog, self.ink_prog):
             prog["mvp"].write(self.mvp.T.astype("f4").tobytes())
         self.prog["model"].write(np.eye(4, dtype="f4").tobytes())
         self.prog["inflate"].value = 0.0
-        self.ink["inflate"].value = outline
+        self.ink_prog["inflate"].value = outline
         self.prog["light_dir"].value = (0.45, 0.6, 0.9)
         self.prog["eye"].value = tuple(self.eye)
         self.msaa = self.ctx.framebuffer(
@@ -193,7 +193,7 @@ class Renderer:
         vao = self.ctx.vertex_array(
             self.prog, [(vbo, "3f 3f 3f", "in_pos", "in_normal", "in_color")], index_buffer=ibo)
         ink_vao = self.ctx.vertex_array(
-            self.ink, [(vbo, "3f 3f 12x", "in_pos", "in_normal")], index_buffer=ibo)
+            self.ink_prog, [(vbo, "3f 3f 12x", "in_pos", "in_normal")], index_buffer=ibo)
         self._cached = _Buffers(faces, n_vertices, visible, vbo, ibo, vao, ink_vao,
                                 3 * len(surface), 3 * len(ink))
         return self._cached

@@ -85,9 +85,15 @@ def video_info(path: str | Path) -> tuple[int, float]:
     return int(counts[-1]), float(fps[0][0]) if fps else 0.0
 
 
+# More frames than this are picked from the whole decoded stream: ffmpeg's select
+# expression grows with the frames and one argument may not pass 128 KiB on Linux.
+_SELECT_AT_MOST = 256
+
+
 def read_frames_at(path: str | Path, indices: Sequence[int]) -> np.ndarray:
-    """Frames ``indices`` of a video (K × H × W × 3 uint8): the pixels of
-    ``read_frames(path)[0][indices]``, with only those frames converted and sent by ffmpeg
+    """Frames ``indices`` of a video (K × H × W × 3 uint8), counted as the video's own
+    frames (no rate conversion; for a constant-rate video these are
+    ``read_frames(path)[0][indices]``). Only those frames are converted and sent by ffmpeg
     (a tenth of the work for Interpolation's keyframes)."""
     import imageio_ffmpeg
 
@@ -97,18 +103,21 @@ def read_frames_at(path: str | Path, indices: Sequence[int]) -> np.ndarray:
         raise ValueError(f"{path}: no frames asked for")
     if wanted[0] < 0:
         raise ValueError(f"{path}: frame {wanted[0]} does not exist")
-    select = "+".join(f"eq(n\\,{i})" for i in wanted)
-    reader = imageio_ffmpeg.read_frames(str(path), pix_fmt="rgb24", output_params=[
-        "-vf", f"select={select}", "-fps_mode", "passthrough"])
+    selected = len(wanted) <= _SELECT_AT_MOST
+    params = ["-fps_mode", "passthrough"]
+    if selected:
+        params = ["-vf", "select=" + "+".join(f"eq(n\\,{i})" for i in wanted), *params]
+    reader = imageio_ffmpeg.read_frames(str(path), pix_fmt="rgb24", output_params=params)
     try:
         w, h = next(reader)["size"]
     except OSError:
         raise ValueError(f"{path}: ffmpeg could not decode it") from None
     got = np.empty((len(wanted), h, w, 3), dtype=np.uint8)
-    k = 0
-    for k, frame in enumerate(reader, start=1):
-        if k <= len(wanted):
-            got[k - 1] = np.frombuffer(frame, dtype=np.uint8).reshape(h, w, 3)
+    k = 0                           # frames of ``wanted`` filled so far
+    for n, frame in enumerate(reader):
+        if k < len(wanted) and (selected or n == wanted[k]):
+            got[k] = np.frombuffer(frame, dtype=np.uint8).reshape(h, w, 3)
+            k += 1
     if k != len(wanted):
         raise ValueError(f"{path}: {k} of the {len(wanted)} frames asked for could be "
                          f"decoded (the last asked for is frame {wanted[-1]})")

@@ -128,9 +128,10 @@ def test_a_second_renderer_does_not_disturb_the_first():
     assert np.array_equal(first.render_mesh(m), before)
 
 
-def test_frames_at_are_the_decoded_frames(tmp_path):
+def test_frames_at_are_the_decoded_frames(tmp_path, monkeypatch):
     """Interpolation's keyframes are decoded alone: the same pixels as the whole video's
     frames, in the order asked, repeats included; what a video lacks is an error."""
+    from stimuli_gen.render import video
     from stimuli_gen.render.video import encode_mp4, read_frames, read_frames_at, video_info
 
     rng = np.random.default_rng(1)
@@ -143,6 +144,11 @@ def test_frames_at_are_the_decoded_frames(tmp_path):
     assert np.array_equal(read_frames_at(path, idx), decoded[idx])
     with pytest.raises(ValueError, match=r"clip\.mp4: 1 of the 2 frames.*frame 30"):
         read_frames_at(path, [2, 30])
+    # Many frames are picked from the whole stream instead (no giant select expression).
+    monkeypatch.setattr(video, "_SELECT_AT_MOST", 2)
+    assert np.array_equal(read_frames_at(path, idx), decoded[idx])
+    with pytest.raises(ValueError, match=r"2 of the 3 frames.*frame 30"):
+        read_frames_at(path, [2, 5, 30])
     (tmp_path / "notes.mp4").write_text("not a video\n")
     for bad in (lambda: video_info(tmp_path / "notes.mp4"),
                 lambda: read_frames_at(tmp_path / "notes.mp4", [0])):
