@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import functools
+import json
 import os
 import secrets
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import timedelta
 from pathlib import Path
 from typing import Any
@@ -26,6 +27,8 @@ class StudyState:
     engine: Engine
     stimuli: StimulusStore
     seed: int
+    _order_ids: dict[str, frozenset[str]] = field(default_factory=dict, init=False,
+                                                  repr=False)
 
     @property
     def condition_factor(self) -> str:
@@ -49,6 +52,19 @@ class StudyState:
                       *(proto.catch_trial(cond, c) for c in proto.quality.catch_trials)]:
                 out[t.order_key] = t
         return out
+
+    def order_stimuli(self, trial_order: str) -> frozenset[str]:
+        """The stimulus ids of a recorded trial order (its JSON text). Kept per text: every
+        stimulus request asks, and a session's order never changes."""
+        cache = self._order_ids
+        ids = cache.get(trial_order)
+        if ids is None:
+            if len(cache) >= 4096:
+                cache.clear()
+            trials = self.trials_by_id
+            ids = cache[trial_order] = frozenset(trials[k].stimulus_id
+                                                 for k in json.loads(trial_order))
+        return ids
 
 
 def _secret_key(instance: Path) -> str:
@@ -98,6 +114,10 @@ def create_app(protocol: str | Path | Protocol, stimuli: str | Path | None = Non
     app = Flask(__name__, instance_path=str(instance))
     app.config.update(SECRET_KEY=_secret_key(instance),
                       PERMANENT_SESSION_LIFETIME=timedelta(days=7),
+                      # The cookie is signed again only when the session changes, not on
+                      # every request: re-signing (and compressing) it was a fifth of a
+                      # submit's CPU. A session then lasts 7 days from its last change.
+                      SESSION_REFRESH_EACH_REQUEST=False,
                       SESSION_COOKIE_SECURE=os.environ.get("EMOSTUDY_SECURE_COOKIES") == "1",
                       MAX_CONTENT_LENGTH=64 * 1024)
     app.config.update(config or {})

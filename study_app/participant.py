@@ -82,10 +82,13 @@ def current_participant() -> Row | None:
             with db.reading(_state().engine) as conn:
                 row = conn.execute(_BY_TOKEN, {"token": token}).first()
         g.participant = row
-        trials = _state().trials_by_id
-        g.participant_order = {trials[k].stimulus_id for k in json.loads(row.trial_order)} \
-            if row is not None and row.trial_order else set()
     return g.participant
+
+
+def participant_stimuli(p: Row | None) -> frozenset[str]:
+    """The stimulus ids of ``p``'s trial order (none before consent)."""
+    return _state().order_stimuli(p.trial_order) if p is not None and p.trial_order \
+        else frozenset()
 
 
 _PLATFORM_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")

@@ -12,7 +12,7 @@ import hmac
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from flask import Blueprint, abort, current_app, g, send_file
+from flask import Blueprint, abort, current_app, send_file
 
 from emostudy.manifest import (
     Manifest,
@@ -118,7 +118,8 @@ class StimulusStore:
 
 @bp.get("/stimulus/<key>")
 def serve(key: str):
-    from study_app.participant import current_participant  # the participant blueprint owns it
+    # The participant blueprint owns who the participant is.
+    from study_app.participant import current_participant, participant_stimuli
 
     p = current_participant()
     state = current_app.extensions["emostudy"]
@@ -127,7 +128,7 @@ def serve(key: str):
     if entry is None:
         abort(404)
     # A participant's own stimuli; before consent only the device check's clip.
-    if entry.id != state.check_video and (p is None or entry.id not in g.participant_order):
+    if entry.id != state.check_video and entry.id not in participant_stimuli(p):
         abort(404)
     if not store.verified(entry):
         abort(503, description="this stimulus changed on the server; the study is paused")
