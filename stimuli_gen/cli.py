@@ -206,7 +206,9 @@ def cmd_live(args: argparse.Namespace) -> int:
     else:
         frames, fps = frame_source(args.video, args.camera)
     _use_library(args)
-    pipeline = LivePipeline(args.character, args.method, size=args.size, fps=fps)
+    # The browser that sends the frames shares this machine's cores.
+    pipeline = LivePipeline(args.character, args.method, size=args.size, fps=fps,
+                            spin=not args.browser)
     stats = run_live(frames, fps, pipeline, port=args.port, record=args.record,
                      seconds=args.seconds)
     d = stats.to_dict()

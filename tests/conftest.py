@@ -7,15 +7,12 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from emostudy.chromium import CHROMIUM, launch_chromium  # noqa: F401 (the tests' import)
+
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
 REFS = SHARED / "stats-refs"
 PROTOCOL = ROOT / "protocols" / "mm23.yaml"
-
-
-CHROMIUM = "/usr/bin/chromium"
-BROWSER_FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync", "--no-first-run"]
 
 
 def need_chromium() -> None:
@@ -25,13 +22,6 @@ def need_chromium() -> None:
         if os.environ.get("CI"):
             pytest.fail(msg)
         pytest.skip(msg)
-
-
-def launch_chromium(pw, profile: Path, extra_args: tuple[str, ...] = (), **kw):
-    """Debian's Chromium, headless, with a fresh profile folder (the flags the tests use)."""
-    return pw.chromium.launch_persistent_context(str(profile), executable_path=CHROMIUM,
-                                                 headless=True,
-                                                 args=[*BROWSER_FLAGS, *extra_args], **kw)
 
 
 @pytest.fixture

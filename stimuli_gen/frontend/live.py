@@ -101,10 +101,15 @@ class BrowserFrames:
         except Exception as exc:            # PIL raises many kinds for a broken file
             raise FrameError(f"the JPEG cannot be decoded: {exc}") from None
 
-    def put(self, frame: np.ndarray) -> None:
+    def put(self, frame: np.ndarray, wait_s: float = 0.0) -> None:
+        """Leave ``frame`` for the pipeline; with ``wait_s``, return only when the pipeline
+        has taken it (or another frame replaced it, or the session ended), waiting at most
+        that long."""
         with self.cond:
             self.frame, self.received = frame, self.received + 1
             self.cond.notify_all()
+            if wait_s > 0:
+                self.cond.wait_for(lambda: self.frame is not frame or self.closed, wait_s)
 
     def close(self) -> None:
         with self.cond:
@@ -119,6 +124,7 @@ class BrowserFrames:
                 if self.closed or not got:
                     return
                 frame, self.frame = self.frame, None
+                self.cond.notify_all()                # the poster waits for this
             yield frame
 
 
@@ -126,7 +132,8 @@ class LivePipeline:
     """One frame in, the character's picture out, with the time of each stage."""
 
     def __init__(self, character: str, method: str, size: int = 384,
-                 models_dir: str | Path | None = None, fps: float = 24.0):
+                 models_dir: str | Path | None = None, fps: float = 24.0,
+                 spin: bool = True):
         from stimuli_gen.characters.assets_io import character as load_character
         from stimuli_gen.frontend.blendshapes import FaceBlendshapes
         from stimuli_gen.frontend.tracker import FaceTracker
@@ -139,8 +146,11 @@ class LivePipeline:
         self.solver = make_method(method, self.models, [character])
         self.solver.start()
         # Two threads for the face mesh: the one stage that needs them to keep up with
-        # 24 fps on 2 cores (22 ms in one thread, 14 ms in two).
-        self.tracker, self.blendshapes = FaceTracker(threads=2), FaceBlendshapes()
+        # 24 fps on 2 cores (22 ms in one thread, 14 ms in two). ``spin`` off when a
+        # browser on the same machine sends the frames: its threads then sleep instead of
+        # spinning, and the browser's camera reaches 17 frames/s instead of 15 on 2 cores.
+        self.tracker = FaceTracker(threads=2, spin=spin)
+        self.blendshapes = FaceBlendshapes()
         self.renderer = Renderer(size, samples=0)
         self.face = None
         self.neutral = self.character.rig.vector({})
@@ -265,7 +275,7 @@ video{{display:none}}</style></head>
 <p>Numbers: <a href="/stats.json">/stats.json</a></p></body></html>"""
 
 # The browser's camera: frames drawn to a canvas and posted as JPEG, the next one when the
-# server has taken the last (so a slow pipeline is never flooded).
+# pipeline has taken the last (so a slow pipeline is never flooded).
 _CAMERA = """<p id="camera-status">Starting the camera…</p><video id="camera" muted
 playsinline></video><script src="/camera.js" data-token="{token}"></script>"""
 _CAMERA_JS = """(function () {
@@ -343,7 +353,11 @@ def serve(latest: _Latest, stats: LiveStats, port: int, character: str, method: 
             except FrameError as exc:
                 self._send(f"{exc}\n".encode(), "text/plain", 400)
                 return
-            camera.put(frame)
+            # Answered when the pipeline takes the frame: the page sends its next one
+            # then, so it captures and encodes no more frames than are shown. Answered at
+            # once, the page sent 38 frames/s and the pipeline, sharing the cores with the
+            # browser and those uploads, showed 9 (docs/frontend.md).
+            camera.put(frame, wait_s=self.timeout / 2)
             self._send(b"ok\n", "text/plain")
 
         def _send(self, body: bytes, kind: str, code: int = 200) -> None:

@@ -118,7 +118,10 @@ class FaceTracker:
     """The two networks and the logic between them; one onnxruntime session each."""
 
     def __init__(self, folder: str | Path = TRACKER_DIR, min_score: float = 0.5,
-                 min_presence: float = 0.5, threads: int = 1):
+                 min_presence: float = 0.5, threads: int = 1, spin: bool = True):
+        """``threads`` per network; with ``spin`` off, onnxruntime's threads sleep between
+        their parts of the work instead of spinning (costs a little when the cores are
+        free, saves CPU when a browser shares them)."""
         import onnxruntime as ort
 
         folder = Path(folder)
@@ -129,6 +132,8 @@ class FaceTracker:
                     "with scripts/convert_mediapipe.py)")
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = threads
+        if not spin:
+            opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
         self._det = ort.InferenceSession(str(folder / "face_detector.onnx"), opts,
                                          providers=["CPUExecutionProvider"])
         self._mesh = ort.InferenceSession(str(folder / "face_landmarks.onnx"), opts,

@@ -13,5 +13,6 @@ __getattr__, __dir__, __all__ = attach(__name__, {
     "snapshots": ["INPUT_SIZE", "classifier_input", "face_input", "face_inputs",
                   "classifier_points",
                   "human_snapshots", "character_snapshots"],
-    "video": ["encode_mp4", "read_frames", "read_frames_at", "video_info", "write_png"],
+    "video": ["encode_mp4", "read_frames", "read_frames_at", "video_info", "write_png",
+              "write_y4m"],
 })

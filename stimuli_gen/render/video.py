@@ -14,7 +14,8 @@ from PIL import Image
 
 from emostudy.atomic import atomic_write_bytes
 
-__all__ = ["encode_mp4", "read_frames", "read_frames_at", "video_info", "write_png"]
+__all__ = ["encode_mp4", "read_frames", "read_frames_at", "video_info", "write_png",
+           "write_y4m"]
 
 
 def encode_mp4(frames: Iterable[np.ndarray], path: Path, fps: float = 24.0) -> None:
@@ -122,6 +123,23 @@ def read_frames_at(path: str | Path, indices: Sequence[int]) -> np.ndarray:
         raise ValueError(f"{path}: {k} of the {len(wanted)} frames asked for could be "
                          f"decoded (the last asked for is frame {wanted[-1]})")
     return got[np.searchsorted(wanted, idx)]
+
+
+def write_y4m(frames: np.ndarray, path: Path, fps: float = 24.0) -> Path:
+    """T × H × W × 3 uint8 frames as a raw Y4M video (yuv420p): what Chromium's fake camera
+    plays (``--use-file-for-fake-video-capture``), at ``fps``."""
+    import imageio_ffmpeg
+
+    frames = np.ascontiguousarray(frames, dtype=np.uint8)
+    h, w = frames.shape[1:3]
+    proc = subprocess.run(
+        [imageio_ffmpeg.get_ffmpeg_exe(), "-loglevel", "error", "-y", "-f", "rawvideo",
+         "-pix_fmt", "rgb24", "-s", f"{w}x{h}", "-r", f"{fps:g}", "-i", "-", "-pix_fmt",
+         "yuv420p", "-f", "yuv4mpegpipe", str(path)], input=frames.tobytes(),
+        capture_output=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{path}: ffmpeg could not write it: {proc.stderr.decode()[-300:]}")
+    return Path(path)
 
 
 def write_png(image: np.ndarray, path: Path) -> Path:

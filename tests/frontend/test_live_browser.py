@@ -17,6 +17,7 @@ import pytest
 from conftest import launch_chromium, need_chromium
 from PIL import Image
 
+from emostudy.chromium import FAKE_CAMERA_FLAGS
 from stimuli_gen.frontend.live import BrowserFrames, FrameError, LiveStats, _Latest, serve
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -42,9 +43,17 @@ def test_bad_frames_are_refused(body, why):
 
 @pytest.fixture
 def camera_server():
-    camera = BrowserFrames(idle_s=1.0)
+    """The live server with a camera, and a stand-in pipeline that takes its frames
+    (``camera.taken``)."""
+    import threading
+
+    camera = BrowserFrames(idle_s=30.0)
+    camera.taken = []
+    consumer = threading.Thread(target=lambda: camera.taken.extend(camera), daemon=True)
+    consumer.start()
     server = serve(_Latest(), LiveStats(), 0, "tess", "blendshape", camera=camera)
     yield camera, server.server_address[1]
+    camera.close()
     server.shutdown()
     server.server_close()
 
@@ -81,7 +90,38 @@ def test_the_page_carries_the_token_and_frames_need_it(camera_server):
     assert _post(port, b"\x00" * 64, {**ok, "Content-Length": "64"})[0] == 400
     assert camera.received == 0
     assert _post(port, body, ok)[0] == 200
-    assert camera.received == 1 and next(iter(camera)).shape == (48, 64, 3)
+    assert camera.received == 1
+    _until(lambda: camera.taken)
+    assert camera.taken[0].shape == (48, 64, 3)
+
+
+def _until(ready, seconds: float = 5.0) -> None:
+    deadline = time.monotonic() + seconds
+    while not ready():
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+
+
+def test_a_frame_is_answered_when_the_pipeline_takes_it():
+    """The page sends its next frame when the POST is answered: the answer waits for the
+    pipeline to take the frame, so the page never captures and uploads frames that would
+    only replace each other (at most ``wait_s`` when nothing takes it)."""
+    import threading
+
+    camera = BrowserFrames()
+    frame = np.zeros((20, 20, 3), np.uint8)
+    t0 = time.monotonic()
+    camera.put(frame, wait_s=0.4)                       # nobody takes it: the bound
+    assert 0.35 < time.monotonic() - t0 < 2
+    taker = threading.Timer(0.3, lambda: next(iter(camera)))
+    taker.start()
+    t0 = time.monotonic()
+    camera.put(frame, wait_s=5.0)                       # taken after 0.3 s
+    assert 0.25 < time.monotonic() - t0 < 2.5
+    taker.join()
+    t0 = time.monotonic()
+    camera.put(frame)                                   # no wait asked: at once
+    assert time.monotonic() - t0 < 0.2 and camera.received == 3
 
 
 def test_a_stalled_upload_does_not_hold_the_server(camera_server):
@@ -102,6 +142,7 @@ def test_a_stalled_upload_does_not_hold_the_server(camera_server):
     assert stalled.recv(200).startswith(b"HTTP/1.0 408")   # after the handler's 5 s
     stalled.close()
     assert camera.received == 1
+    _until(lambda: camera.taken)
 
 
 def test_the_camera_ends_when_frames_stop():
@@ -116,20 +157,10 @@ def test_the_camera_ends_when_frames_stop():
 def fake_camera_file(tmp_path_factory) -> Path:
     """Grace Hopper's portrait under a moving camera as a Y4M file (Chromium's fake
     capture plays it in a loop)."""
-    import imageio_ffmpeg
-
     from stimuli_gen.frontend.samples import real_face_clip
+    from stimuli_gen.render.video import write_y4m
 
-    frames = real_face_clip(48)
-    path = tmp_path_factory.mktemp("camera") / "hopper.y4m"
-    h, w = frames.shape[1:3]
-    proc = subprocess.run(
-        [imageio_ffmpeg.get_ffmpeg_exe(), "-loglevel", "error", "-f", "rawvideo",
-         "-pix_fmt", "rgb24", "-s", f"{w}x{h}", "-r", "24", "-i", "-", "-pix_fmt",
-         "yuv420p", "-f", "yuv4mpegpipe", str(path)], input=frames.tobytes(),
-        capture_output=True)
-    assert proc.returncode == 0, proc.stderr
-    return path
+    return write_y4m(real_face_clip(48), tmp_path_factory.mktemp("camera") / "hopper.y4m")
 
 
 @pytest.mark.browser
@@ -147,8 +178,7 @@ def test_the_browser_camera_drives_the_character(fake_camera_file, tmp_path):
         [sys.executable, "-m", "emostudy", "live", "--browser", "--character", "tess",
          "--method", "blendshape", "--port", str(port), "--seconds", "25", "--size", "256"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    camera = ("--use-fake-device-for-media-stream", "--use-fake-ui-for-media-stream",
-              f"--use-file-for-fake-video-capture={fake_camera_file}")
+    camera = (*FAKE_CAMERA_FLAGS, f"--use-file-for-fake-video-capture={fake_camera_file}")
     stats = {}
     try:
         with sync_playwright() as pw:

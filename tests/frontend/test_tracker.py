@@ -78,6 +78,16 @@ def test_a_tilted_face_is_cropped_upright(tracker, renderer):
         assert _nme(to68(face.points), moved)[INNER].mean() < 0.12, deg
 
 
+def test_sleeping_threads_find_the_same_points(tracker, renderer):
+    """``spin=False`` (``live --browser``) only changes how onnxruntime's threads wait."""
+    image, _ = _face(renderer, ACTOR_IDS[0], prototype_weights("happiness"))
+    sleeping = FaceTracker(threads=2, spin=False)
+    options = sleeping._mesh.get_session_options()
+    assert options.get_session_config_entry("session.intra_op.allow_spinning") == "0"
+    np.testing.assert_allclose(sleeping.find(image).points, tracker.find(image).points,
+                               atol=1e-3)
+
+
 def test_no_face_in_a_blank_image(tracker):
     blank = np.full((360, 480, 3), 200, np.uint8)
     assert tracker.detect(blank) == [] and tracker.find(blank) is None
