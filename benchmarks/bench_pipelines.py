@@ -2,7 +2,8 @@
 
 Beside the paper's numbers (section 6): Blendshape 9 ms per frame, Faceware 24 ms per frame,
 Interpolation 3–4 keyframes per second. Targets: Blendshape ≤ 0.05 ms per frame for all
-four characters; Interpolation ≥ 24 keyframes per second (no inbetweening needed).
+four characters; Interpolation ≥ 24 keyframes per second (no inbetweening needed); the
+build ≤ 60 s; ``stimuli check`` of the built set (about 180 stimuli) ≤ 30 s.
 The alternative to the one-call ONNX Scan rollout is the same network called frame by frame.
 Usage: python benchmarks/bench_pipelines.py [--skip-build]
 """
@@ -25,6 +26,7 @@ from timing import best_of  # noqa: E402
 
 from emostudy.protocol import load_protocol  # noqa: E402
 from stimuli_gen.build.builder import build_stimuli  # noqa: E402
+from stimuli_gen.build.check import check_stimuli  # noqa: E402
 from stimuli_gen.humans.arkit import BlendshapeTrack  # noqa: E402
 from stimuli_gen.humans.performance import generate  # noqa: E402
 from stimuli_gen.humans.recordings import render_performance  # noqa: E402
@@ -84,11 +86,15 @@ def main() -> None:
         t2 = time.perf_counter()
         build_stimuli(protocol, Path(tmp) / "stimuli", log=lambda _: None)
         t3 = time.perf_counter()
+        checked = check_stimuli(Path(tmp) / "stimuli")["stimuli"]
+        t4 = time.perf_counter()
     print(f"stimuli build, mm23 (84 character clips + 84 stills + 8 human clips/stills "
           f"+ practice), {os.cpu_count()} cores:")
     print(f"  first build incl. generating 35 human recordings: {t1 - t0:.1f} s")
     print(f"  build with the recordings present: {t2 - t1:.1f} s (target <= 60 s)")
     print(f"  unchanged inputs (reuse): {t3 - t2:.2f} s")
+    print(f"stimuli check of the built set ({len(checked)} stimuli, the workers started "
+          f"included): {t4 - t3:.1f} s (target <= 30 s)")
 
 
 if __name__ == "__main__":
