@@ -115,7 +115,7 @@ def create_app(protocol: str | Path | Protocol, stimuli: str | Path | None = Non
     app.config.update(SECRET_KEY=_secret_key(instance),
                       PERMANENT_SESSION_LIFETIME=timedelta(days=7),
                       # The cookie is signed again only when the session changes, not on
-                      # every request: re-signing (and compressing) it was a fifth of a
+                      # every request: re-signing (and compressing) it was a tenth of a
                       # submit's CPU. A session then lasts 7 days from its last change.
                       SESSION_REFRESH_EACH_REQUEST=False,
                       SESSION_COOKIE_SECURE=os.environ.get("EMOSTUDY_SECURE_COOKIES") == "1",

@@ -119,7 +119,7 @@ def test_headers_and_cookie_flags(app):
     assert cookie.http_only and cookie.same_site == "Lax"
     assert len(first.hidden["csrf_token"]) >= 40
     # The cookie is sent again only when the session changes (signing it on every request
-    # was a fifth of a submit's work); the session still works.
+    # was a tenth of a submit's work); the session still works.
     ack = submit(client, first.hidden["csrf_token"], first.trial)
     assert ack.status_code == 200 and ack.get_json()["stored"]
     assert "Set-Cookie" not in ack.headers and "Set-Cookie" not in client.get("/trial").headers
