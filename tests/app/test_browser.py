@@ -29,11 +29,9 @@ def _index(page) -> int:
     return int(page.locator("input[name=trial_index]").input_value())
 
 
-def _wait_until_playing_or_failed(page, timeout_s: float = 40.0) -> None:
+def _wait_until_playing_or_failed(page, timeout_s: float = 15.0) -> None:
     """A participant answers after the clip has started (or after its error showed); on a
-    busy machine the keyboard is faster than the first decoded frame. (A first clip took
-    more than 15 s to start once in CI, on a day the VM ran slow, right after the
-    PostgreSQL and demo tests.)"""
+    busy machine the keyboard is faster than the first decoded frame."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if page.input_value("input[name=video_started_ms]") or \
