@@ -40,6 +40,8 @@
       media.addEventListener("stalled", function () { log("stalled"); });
       media.addEventListener("ended", function () { log("ended"); });
       media.addEventListener("error", function () { if (!failed) { fail(media); } });
+      // Only this starts a clip (no autoplay attribute): a clip that played before the
+      // script listened would have no recorded start.
       log("play");
       if (media.error) { fail(media); return; }   // the preloaded copy failed already
       var p = media.play();
@@ -101,7 +103,7 @@
       el.src = next.src;
     }
     el.id = "media"; el.width = next.width; el.height = next.height;
-    if (next.kind === "video") { el.autoplay = true; el.setAttribute("playsinline", ""); }
+    if (next.kind === "video") { el.setAttribute("playsinline", ""); }
     else { el.alt = ""; }
     figure.replaceChild(el, old);
     form.reset();

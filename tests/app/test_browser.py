@@ -115,6 +115,49 @@ def test_full_sessions_in_both_conditions_by_keyboard(server, browser_context, t
     assert all(r["video_started_ms"] is None and not r["playback_error"] for r in image)
 
 
+def _to_first_trial(page, url: str) -> None:
+    page.goto(url + "/")
+    for step in ("info", "consent", "instructions", "trial"):
+        page.keyboard.press("Enter")
+        page.wait_for_url(f"**/{step}")
+
+
+def test_the_first_clip_is_timed_when_the_page_script_comes_late(server, browser_context):
+    """The page's script arrives after the first clip could have started (a slow network):
+    the clip's start is still recorded, because only the script starts a clip. (With the
+    video's autoplay attribute, the clip played before the script listened, and its start was
+    never recorded: the participant's keys waited for ever.)"""
+    for _ in range(2):                       # balanced conditions: one of two is the video's
+        page = browser_context().new_page()
+        held = []
+        page.route("**/static/trial.js*", held.append)   # answered below, not here
+        page.goto(server.url + "/")
+        for step in ("info", "consent", "instructions"):
+            page.keyboard.press("Enter")
+            page.wait_for_url(f"**/{step}")
+        page.keyboard.press("Enter")
+        page.wait_for_selector("#media", state="attached")
+        if page.locator("video#media").count():
+            break
+        page.wait_for_timeout(50)            # the image page's script is let through
+        while held:
+            held.pop().continue_()
+    else:
+        pytest.fail("no session was in the video condition")
+    # Hold the script until the clip has played for a moment, or 2 s when nothing plays it.
+    deadline = time.monotonic() + 2
+    while time.monotonic() < deadline and not held:
+        page.wait_for_timeout(20)
+    while time.monotonic() < deadline and \
+            not page.locator("#media").evaluate("m => m.currentTime > 0"):
+        page.wait_for_timeout(20)
+    assert held, "the page never asked for its script"
+    held.pop().continue_()
+    _wait_until_playing_or_failed(page, timeout_s=10)
+    assert not page.locator("#video-error").is_visible()
+    assert int(page.input_value("input[name=video_started_ms]")) >= 0
+
+
 def test_mouse_answers_and_chinese_on_a_tablet(server, browser_context):
     ctx = browser_context()
     page = ctx.new_page()
