@@ -46,8 +46,9 @@ CODEBOOK: dict[str, tuple[bool, str]] = {
     "actor": (False, "two-digit actor id of the performance behind the stimulus"),
     "kind": (False, "image | video"),
     "video_started_ms": (False, "ms from serving the trial to the video's first frame"),
-    "playback_events": (False, "video play/stall/error events, ';'-separated"),
-    "playback_error": (False, "true when the video failed to play"),
+    "playback_events": (False, "video play/stall/error events (an image's error too), "
+                               "';'-separated"),
+    "playback_error": (False, "true when the video failed to play or the image to load"),
     "language": (False, "interface language of the session (en | zh)"),
     "catch_id": (False, "the protocol's catch trial (attention check, quality.catch_trials) "
                         "this row answered, else empty; catch rows are not analysed, they "

@@ -27,6 +27,8 @@ UI: dict[str, dict[str, str]] = {
                      "Backspace goes back; Enter submits.",
         "video_error": "This video could not be played. Please answer as best you can; the "
                        "trial is marked for the experimenter.",
+        "image_error": "This image could not be shown. Please answer as best you can; the "
+                       "trial is marked for the experimenter.",
         "done_title": "Thank you!",
         "done_body": "You have completed the study. Your completion code is:",
         "closed_title": "The study is not open",
@@ -65,6 +67,7 @@ UI: dict[str, dict[str, str]] = {
         "keys_hint": "按键：1–8 选择表情，然后 1–7 选择强度，再 1–7 选择吸引力；"
                      "退格键返回；回车提交。",
         "video_error": "该视频无法播放。请尽量作答；此题会被标记给实验人员。",
+        "image_error": "该图片无法显示。请尽量作答；此题会被标记给实验人员。",
         "done_title": "谢谢！",
         "done_body": "您已完成本研究。您的完成码是：",
         "closed_title": "研究尚未开放",

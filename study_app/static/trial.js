@@ -23,6 +23,7 @@
     failed = true;
     log("error:" + (media.error ? media.error.code : "load"));
     markOnset();  // RT then runs from the moment the failure was shown
+    videoError.textContent = videoError.dataset[trial.kind === "video" ? "video" : "image"];
     videoError.hidden = false;
   }
 
@@ -57,7 +58,9 @@
         // Two frames after decoding: the image is on the screen.
         requestAnimationFrame(function () { requestAnimationFrame(markOnset); });
       };
+      // An image that loaded, or failed, before the script came has fired its event.
       if (media.complete && media.naturalWidth) { painted(); }
+      else if (media.complete && media.getAttribute("src")) { fail(media); return; }
       else { media.addEventListener("load", painted); }
       media.addEventListener("error", function () { fail(media); });
     }

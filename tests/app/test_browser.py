@@ -122,40 +122,74 @@ def _to_first_trial(page, url: str) -> None:
         page.wait_for_url(f"**/{step}")
 
 
-def test_the_first_clip_is_timed_when_the_page_script_comes_late(server, browser_context):
-    """The page's script arrives after the first clip could have started (a slow network):
-    the clip's start is still recorded, because only the script starts a clip. (With the
-    video's autoplay attribute, the clip played before the script listened, and its start was
-    never recorded: the participant's keys waited for ever.)"""
-    for _ in range(2):                       # balanced conditions: one of two is the video's
+def _first_trial_with_script_held(server, browser_context, kind: str, fail_stimuli=False):
+    """A page at trial 0 of a session in ``kind``'s condition whose trial.js is held (the
+    second item is the held requests); with ``fail_stimuli`` every stimulus request fails
+    as on a broken network."""
+    for _ in range(2):                       # balanced conditions: one of two is ``kind``'s
         page = browser_context().new_page()
         held = []
-        page.route("**/static/trial.js*", held.append)   # answered below, not here
+        page.route("**/static/trial.js*", held.append)   # answered by the test, later
+        if fail_stimuli:
+            page.route("**/stimulus/**", lambda route: route.abort("connectionreset"))
         page.goto(server.url + "/")
         for step in ("info", "consent", "instructions"):
             page.keyboard.press("Enter")
             page.wait_for_url(f"**/{step}")
         page.keyboard.press("Enter")
         page.wait_for_selector("#media", state="attached")
-        if page.locator("video#media").count():
-            break
-        page.wait_for_timeout(50)            # the image page's script is let through
+        if page.locator("video#media" if kind == "video" else "img#media").count():
+            return page, held
+        page.wait_for_timeout(50)            # the other condition's script is let through
         while held:
             held.pop().continue_()
-    else:
-        pytest.fail("no session was in the video condition")
-    # Hold the script until the clip has played for a moment, or 2 s when nothing plays it.
+    pytest.fail(f"no session was in the {kind} condition")
+
+
+def _release_when(page, held: list, ready: str) -> None:
+    """Let the held script through once ``ready`` (JS, on the media element) holds, or
+    after 2 s when it never does."""
     deadline = time.monotonic() + 2
     while time.monotonic() < deadline and not held:
         page.wait_for_timeout(20)
-    while time.monotonic() < deadline and \
-            not page.locator("#media").evaluate("m => m.currentTime > 0"):
+    while time.monotonic() < deadline and not page.locator("#media").evaluate(ready):
         page.wait_for_timeout(20)
     assert held, "the page never asked for its script"
     held.pop().continue_()
+
+
+def test_the_first_clip_is_timed_when_the_page_script_comes_late(server, browser_context):
+    """The page's script arrives after the first clip could have started (a slow network):
+    the clip's start is still recorded, because only the script starts a clip. (With the
+    video's autoplay attribute, the clip played before the script listened, and its start was
+    never recorded: the participant's keys waited for ever.)"""
+    page, held = _first_trial_with_script_held(server, browser_context, "video")
+    _release_when(page, held, "m => m.currentTime > 0")
     _wait_until_playing_or_failed(page, timeout_s=10)
     assert not page.locator("#video-error").is_visible()
     assert int(page.input_value("input[name=video_started_ms]")) >= 0
+
+
+def test_images_that_fail_before_the_script_listens_are_recorded(server, browser_context):
+    """On a broken network the first image fails before the page's script came, and the
+    next one while it was preloaded: both are shown as failed, with the image's wording, and
+    stored as playback errors."""
+    from playwright.sync_api import expect
+
+    page, held = _first_trial_with_script_held(server, browser_context, "image",
+                                               fail_stimuli=True)
+    _release_when(page, held, "m => m.complete")
+    for index in (0, 1):
+        expect(page.locator("#video-error")).to_be_visible(timeout=10000)
+        assert "image could not be shown" in page.locator("#video-error").inner_text()
+        _answer_by_keyboard(page)
+        assert _index(page) == index + 1
+    engine = db.make_engine(db.default_url(server.instance))
+    with engine.connect() as conn:
+        rows = conn.execute(sa.select(db.responses).order_by(db.responses.c.trial_index)
+                            ).mappings().all()
+    assert [(r["trial_index"], r["playback_error"]) for r in rows] == [(0, True), (1, True)]
+    assert all("error:load" in r["playback_events"] for r in rows)
 
 
 def test_mouse_answers_and_chinese_on_a_tablet(server, browser_context):
