@@ -29,6 +29,7 @@ UI: dict[str, dict[str, str]] = {
                        "trial is marked for the experimenter.",
         "image_error": "This image could not be shown. Please answer as best you can; the "
                        "trial is marked for the experimenter.",
+        "play": "▶ Play the video",
         "done_title": "Thank you!",
         "done_body": "You have completed the study. Your completion code is:",
         "closed_title": "The study is not open",
@@ -68,6 +69,7 @@ UI: dict[str, dict[str, str]] = {
                      "退格键返回；回车提交。",
         "video_error": "该视频无法播放。请尽量作答；此题会被标记给实验人员。",
         "image_error": "该图片无法显示。请尽量作答；此题会被标记给实验人员。",
+        "play": "▶ 播放视频",
         "done_title": "谢谢！",
         "done_body": "您已完成本研究。您的完成码是：",
         "closed_title": "研究尚未开放",

@@ -23,7 +23,24 @@
     if (video.currentTime > 0) { send("played"); }
   });
   video.addEventListener("error", function () { send("failed"); });
-  setTimeout(function () { send("timeout"); }, 10000);
-  var p = video.play();
-  if (p && p.catch) { p.catch(function () { if (video.error) { send("failed"); } }); }
+  var timer = setTimeout(function () { send("timeout"); }, 10000);
+  var button = document.getElementById("play");
+
+  function start() {
+    var p = video.play();
+    if (p && p.catch) {
+      p.catch(function () {
+        if (video.error) { send("failed"); return; }
+        // The browser wants a tap first (as on the trials): the 10 s start at the tap.
+        clearTimeout(timer);
+        button.hidden = false;
+        button.onclick = function () {
+          button.hidden = true;
+          timer = setTimeout(function () { send("timeout"); }, 10000);
+          start();
+        };
+      });
+    }
+  }
+  start();
 }());

@@ -9,6 +9,7 @@
   var bar = document.getElementById("progress-bar");
   var figure = document.getElementById("stimulus");
   var videoError = document.getElementById("video-error");
+  var playButton = document.getElementById("play");
   var instruction = document.getElementById("instruction");
   var questions = Array.prototype.slice.call(form.querySelectorAll("fieldset.question"));
   var trial = JSON.parse(document.getElementById("trial-data").textContent);
@@ -29,7 +30,7 @@
 
   function attach(media) {
     shownAt = performance.now(); onset = null; events = []; failed = false;
-    videoError.hidden = true;
+    videoError.hidden = true; playButton.hidden = true; playButton.onclick = null;
     if (trial.kind === "video") {
       media.muted = true; media.playsInline = true;
       media.addEventListener("playing", function () {
@@ -45,14 +46,7 @@
       // script listened would have no recorded start.
       log("play");
       if (media.error) { fail(media); return; }   // the preloaded copy failed already
-      var p = media.play();
-      if (p && p.catch) {
-        p.catch(function () {
-          if (failed) { return; }
-          if (media.error || media.networkState === 3) { fail(media); }  // NETWORK_NO_SOURCE
-          else { log("play-rejected"); }
-        });
-      }
+      start(media);
     } else {
       var painted = function () {
         // Two frames after decoding: the image is on the screen.
@@ -63,6 +57,26 @@
       else if (media.complete && media.getAttribute("src")) { fail(media); return; }
       else { media.addEventListener("load", painted); }
       media.addEventListener("error", function () { fail(media); });
+    }
+  }
+
+  function start(media) {
+    var p = media.play();
+    if (p && p.catch) {
+      p.catch(function () {
+        if (failed || media !== document.getElementById("media")) { return; }
+        if (media.error || media.networkState === 3) { fail(media); }  // NETWORK_NO_SOURCE
+        else {
+          // The browser wants a tap first (iOS in Low Power Mode, a strict autoplay
+          // setting): a button starts the clip, and RT runs from when it plays.
+          log("play-rejected");
+          playButton.hidden = false;
+          playButton.onclick = function () {
+            playButton.hidden = true; log("tap");
+            start(media);
+          };
+        }
+      });
     }
   }
 

@@ -192,6 +192,62 @@ def test_images_that_fail_before_the_script_listens_are_recorded(server, browser
     assert all("error:load" in r["playback_events"] for r in rows)
 
 
+# A browser that starts media only inside a tap's handler (iOS in Low Power Mode): play()
+# anywhere else is rejected as Safari rejects it.
+_NEEDS_A_TAP = """
+(function () {
+  var play = HTMLMediaElement.prototype.play, inTap = false;
+  document.addEventListener("click", function () {
+    inTap = true; setTimeout(function () { inTap = false; }, 0);
+  }, true);
+  HTMLMediaElement.prototype.play = function () {
+    if (!inTap) {
+      return Promise.reject(new DOMException("needs a gesture", "NotAllowedError"));
+    }
+    return play.call(this);
+  };
+}());
+"""
+
+
+def test_a_clip_the_browser_will_not_start_gets_a_play_button(server, browser_context):
+    from playwright.sync_api import expect
+
+    for _ in range(2):                       # balanced conditions: one of two is the video's
+        page = browser_context().new_page()
+        page.add_init_script(_NEEDS_A_TAP)
+        _to_first_trial(page, server.url)
+        if page.locator("video#media").count():
+            break
+    else:
+        pytest.fail("no session was in the video condition")
+    for index in (0, 1):                     # the first page's clip, then one the script shows
+        expect(page.locator("#play")).to_be_visible(timeout=10000)
+        assert page.input_value("input[name=video_started_ms]") == ""
+        page.click("#play")
+        _wait_until_playing_or_failed(page, timeout_s=10)
+        expect(page.locator("#play")).to_be_hidden()
+        _answer_by_keyboard(page)
+        assert _index(page) == index + 1
+    engine = db.make_engine(db.default_url(server.instance))
+    with engine.connect() as conn:
+        rows = conn.execute(sa.select(db.responses).order_by(db.responses.c.trial_index)
+                            ).mappings().all()
+    assert [r["trial_index"] for r in rows] == [0, 1]
+    for r in rows:
+        events = r["playback_events"].split(";")
+        names = [e.split("@")[0] for e in events]
+        assert names[:4] == ["play", "play-rejected", "tap", "playing"], events
+        assert not r["playback_error"] and r["video_started_ms"] > 0
+
+
+def _to_first_trial(page, url: str) -> None:
+    page.goto(url + "/")
+    for step in ("info", "consent", "instructions", "trial"):
+        page.keyboard.press("Enter")
+        page.wait_for_url(f"**/{step}")
+
+
 def test_mouse_answers_and_chinese_on_a_tablet(server, browser_context):
     ctx = browser_context()
     page = ctx.new_page()
@@ -339,6 +395,28 @@ def test_a_small_window_is_screened_out_at_the_device_check(prolific_server, bro
         (p,) = conn.execute(sa.select(db.participants)).mappings().all()
     assert p["state"] == "screened_out"
     assert p["screen_out_reason"] == "device check: window 800x560 is smaller than 1024x600"
+
+
+def test_the_device_check_clip_plays_after_a_tap(prolific_server, browser_context):
+    """A browser that starts media only on a tap passes the device check once tapped,
+    instead of timing out and being screened out."""
+    from playwright.sync_api import expect
+
+    page, visited = _platform_page(browser_context())
+    page.add_init_script(_NEEDS_A_TAP)
+    page.goto(f"{prolific_server.url}/?PROLIFIC_PID=eeeeffff00001111&STUDY_ID=s&SESSION_ID=u")
+    page.click("#start")
+    page.click("#next")
+    expect(page.locator("#play")).to_be_visible(timeout=10000)
+    page.click("#play")
+    page.wait_for_url("**/consent", timeout=20000)
+    page.click("#agree")                         # the participant's row starts here
+    page.wait_for_url("**/instructions")
+    assert visited == []
+    engine = db.make_engine(db.default_url(prolific_server.instance))
+    with engine.connect() as conn:
+        (p,) = conn.execute(sa.select(db.participants)).mappings().all()
+    assert json.loads(p["device"])["video"] == "played"
 
 
 def test_declining_in_the_browser_returns_to_prolific(prolific_server, browser_context):
