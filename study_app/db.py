@@ -273,8 +273,30 @@ def create_tables(engine: Engine) -> None:
                     conn.execute(sa.text(f"ALTER TABLE {table} ADD COLUMN {name} {kind}"))
 
 
+@contextlib.contextmanager
+def _schema_lock(engine: Engine) -> Iterator[None]:
+    """Workers starting at once on a fresh database make its tables in turn: each checks
+    for a table and then creates it, and two doing that together collide ("table already
+    exists", "database is locked"), so one worker failed to boot."""
+    if engine.dialect.name == "postgresql":
+        with engine.connect() as conn:
+            conn.execute(sa.text("SELECT pg_advisory_lock(4243)"))   # held by this session
+            try:
+                yield
+            finally:
+                conn.execute(sa.text("SELECT pg_advisory_unlock(4243)"))
+        return
+    with _sqlite_lock(engine, write=True):
+        yield
+
+
 def init_db(engine: Engine, protocol) -> None:
     """Create the tables; a database belongs to one protocol id and version."""
+    with _schema_lock(engine):
+        _init_db(engine, protocol)
+
+
+def _init_db(engine: Engine, protocol) -> None:
     create_tables(engine)
     want = {"protocol_id": protocol.id, "protocol_version": protocol.version,
             "condition_factor": protocol.stimulus_kind_by}

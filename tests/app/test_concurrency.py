@@ -179,3 +179,36 @@ def test_at_most_two_requests_run_the_app_at_once():
         t.join(10)
     assert answered_while_sending == 16 and most[0] == 2
     assert len(bodies) == 18 and bodies.count(b"x") == 2
+
+
+def test_workers_starting_at_once_make_the_tables_in_turn(db_url, mm23, monkeypatch):
+    """Four workers start on a fresh database together (gunicorn -w 4 study_app.wsgi:app):
+    each checks for each table and creates it, with a pause between the two here so that
+    they would overlap. None fails, and the database is made once."""
+    dialect = type(db.make_engine(db_url).dialect)
+    has_table = dialect.has_table
+
+    def slow_has_table(self, *args, **kwargs):
+        found = has_table(self, *args, **kwargs)
+        time.sleep(0.02)                     # another worker runs meanwhile
+        return found
+    monkeypatch.setattr(dialect, "has_table", slow_has_table)
+    errors: list[Exception] = []
+    engines = [db.make_engine(db_url) for _ in range(4)]
+
+    def start(engine) -> None:
+        try:
+            db.init_db(engine, mm23)
+        except Exception as exc:             # the failure is the finding
+            errors.append(exc)
+    threads = [threading.Thread(target=start, args=(e,)) for e in engines]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=60)
+    assert errors == []
+    with engines[0].connect() as conn:
+        assert db.study_info(conn)["protocol_id"] == mm23.id
+        assert conn.execute(sa.select(sa.func.count()).select_from(db.study)).scalar() == 3
+    for e in engines:
+        e.dispose()
