@@ -29,6 +29,7 @@
   }
 
   function attach(media) {
+    figure.classList.add("shown");      // the stimulus is seen from now (app.css)
     shownAt = performance.now(); onset = null; events = []; failed = false;
     videoError.hidden = true; playButton.hidden = true; playButton.onclick = null;
     if (trial.kind === "video") {

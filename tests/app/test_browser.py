@@ -146,15 +146,20 @@ def _first_trial_with_script_held(server, browser_context, kind: str, fail_stimu
     pytest.fail(f"no session was in the {kind} condition")
 
 
-def _release_when(page, held: list, ready: str) -> None:
-    """Let the held script through once ``ready`` (JS, on the media element) holds, or
-    after 2 s when it never does."""
+def _hold_until(page, held: list, ready: str) -> None:
+    """Keep the page's script held until ``ready`` (JS, on the media element) holds, or for
+    2 s when it never does."""
     deadline = time.monotonic() + 2
     while time.monotonic() < deadline and not held:
         page.wait_for_timeout(20)
     while time.monotonic() < deadline and not page.locator("#media").evaluate(ready):
         page.wait_for_timeout(20)
     assert held, "the page never asked for its script"
+
+
+def _release_when(page, held: list, ready: str) -> None:
+    """Let the held script through once ``ready`` holds (or after 2 s)."""
+    _hold_until(page, held, ready)
     held.pop().continue_()
 
 
@@ -168,6 +173,22 @@ def test_the_first_clip_is_timed_when_the_page_script_comes_late(server, browser
     _wait_until_playing_or_failed(page, timeout_s=10)
     assert not page.locator("#video-error").is_visible()
     assert int(page.input_value("input[name=video_started_ms]")) >= 0
+
+
+def test_an_image_is_not_shown_before_the_script_times_it(server, browser_context):
+    """An image that loaded before the page's script came stays hidden (its place kept)
+    until the script shows it, so that nobody sees it before its RT starts."""
+    from playwright.sync_api import expect
+
+    page, held = _first_trial_with_script_held(server, browser_context, "image")
+    loaded = "m => m.complete && m.naturalWidth > 0"
+    _hold_until(page, held, loaded)
+    assert page.locator("#media").evaluate(loaded)
+    assert not page.locator("#media").is_visible()
+    box = page.locator("#media").bounding_box()
+    assert box is not None and box["width"] > 0          # its place is kept
+    held.pop().continue_()
+    expect(page.locator("#media")).to_be_visible(timeout=10000)
 
 
 def test_images_that_fail_before_the_script_listens_are_recorded(server, browser_context):
