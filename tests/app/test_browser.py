@@ -191,6 +191,14 @@ def test_an_image_is_not_shown_before_the_script_times_it(server, browser_contex
     expect(page.locator("#media")).to_be_visible(timeout=10000)
 
 
+def _responses(server) -> list:
+    """The stored answers, in trial order."""
+    engine = db.make_engine(db.default_url(server.instance))
+    with engine.connect() as conn:
+        return conn.execute(sa.select(db.responses).order_by(db.responses.c.trial_index)
+                            ).mappings().all()
+
+
 def test_images_that_fail_before_the_script_listens_are_recorded(server, browser_context):
     """On a broken network the first image fails before the page's script came, and the
     next one while it was preloaded: both are shown as failed, with the image's wording, and
@@ -205,10 +213,7 @@ def test_images_that_fail_before_the_script_listens_are_recorded(server, browser
         assert "image could not be shown" in page.locator("#video-error").inner_text()
         _answer_by_keyboard(page)
         assert _index(page) == index + 1
-    engine = db.make_engine(db.default_url(server.instance))
-    with engine.connect() as conn:
-        rows = conn.execute(sa.select(db.responses).order_by(db.responses.c.trial_index)
-                            ).mappings().all()
+    rows = _responses(server)
     assert [(r["trial_index"], r["playback_error"]) for r in rows] == [(0, True), (1, True)]
     assert all("error:load" in r["playback_events"] for r in rows)
 
@@ -250,14 +255,12 @@ def test_a_clip_the_browser_will_not_start_gets_a_play_button(server, browser_co
         expect(page.locator("#play")).to_be_hidden()
         _answer_by_keyboard(page)
         assert _index(page) == index + 1
-    engine = db.make_engine(db.default_url(server.instance))
-    with engine.connect() as conn:
-        rows = conn.execute(sa.select(db.responses).order_by(db.responses.c.trial_index)
-                            ).mappings().all()
+    rows = _responses(server)
     assert [r["trial_index"] for r in rows] == [0, 1]
     for r in rows:
         events = r["playback_events"].split(";")
-        names = [e.split("@")[0] for e in events]
+        # (a stall may come between, on a busy machine)
+        names = [e.split("@")[0] for e in events if not e.startswith("stall")]
         assert names[:4] == ["play", "play-rejected", "tap", "playing"], events
         assert not r["playback_error"] and r["video_started_ms"] > 0
 
