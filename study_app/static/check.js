@@ -29,8 +29,9 @@
   function start() {
     var p = video.play();
     if (p && p.catch) {
-      p.catch(function () {
+      p.catch(function (err) {
         if (video.error) { send("failed"); return; }
+        if (!err || err.name !== "NotAllowedError") { return; }   // the 10 s run on
         // The browser wants a tap first (as on the trials): the 10 s start at the tap.
         clearTimeout(timer);
         button.hidden = false;

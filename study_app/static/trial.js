@@ -64,19 +64,20 @@
   function start(media) {
     var p = media.play();
     if (p && p.catch) {
-      p.catch(function () {
+      p.catch(function (err) {
         if (failed || media !== document.getElementById("media")) { return; }
-        if (media.error || media.networkState === 3) { fail(media); }  // NETWORK_NO_SOURCE
-        else {
+        if (err && err.name === "NotAllowedError") {
           // The browser wants a tap first (iOS in Low Power Mode, a strict autoplay
-          // setting): a button starts the clip, and RT runs from when it plays.
+          // setting): a button starts the clip, and RT runs from when it plays. (Checked
+          // first: while its source is still being chosen a clip reads NETWORK_NO_SOURCE.)
           log("play-rejected");
           playButton.hidden = false;
           playButton.onclick = function () {
             playButton.hidden = true; log("tap");
             start(media);
           };
-        }
+        } else if (media.error || media.networkState === 3) { fail(media); }  // NO_SOURCE
+        else { log("play-rejected"); }
       });
     }
   }

@@ -219,15 +219,21 @@ def test_images_that_fail_before_the_script_listens_are_recorded(server, browser
 
 
 # A browser that starts media only inside a tap's handler (iOS in Low Power Mode): play()
-# anywhere else is rejected as Safari rejects it.
+# anywhere else is rejected as Safari rejects it. A refused clip reads NETWORK_NO_SOURCE
+# (3), as one does while its source is still being chosen (CI met that once).
 _NEEDS_A_TAP = """
 (function () {
-  var play = HTMLMediaElement.prototype.play, inTap = false;
+  var proto = HTMLMediaElement.prototype, play = proto.play, inTap = false;
+  var state = Object.getOwnPropertyDescriptor(proto, "networkState");
   document.addEventListener("click", function () {
     inTap = true; setTimeout(function () { inTap = false; }, 0);
   }, true);
-  HTMLMediaElement.prototype.play = function () {
-    if (!inTap) {
+  Object.defineProperty(proto, "networkState", { configurable: true, get: function () {
+    return this.refused ? 3 : state.get.call(this);
+  } });
+  proto.play = function () {
+    this.refused = !inTap;
+    if (this.refused) {
       return Promise.reject(new DOMException("needs a gesture", "NotAllowedError"));
     }
     return play.call(this);
