@@ -145,10 +145,9 @@ class LivePipeline:
         self.character, self.method = load_character(character), method
         self.solver = make_method(method, self.models, [character])
         self.solver.start()
-        # Two threads for the face mesh: the one stage that needs them to keep up with
-        # 24 fps on 2 cores (22 ms in one thread, 14 ms in two). ``spin`` off when a
-        # browser on the same machine sends the frames: its threads then sleep instead of
-        # spinning, and the browser's camera reaches 17 frames/s instead of 15 on 2 cores.
+        # Two threads for the face mesh, the longest stage (13 ms in one thread, 11 ms in
+        # two). ``spin`` off when a browser on the same machine sends the frames: its
+        # threads then sleep instead of spinning, and leave the cores to the browser.
         self.tracker = FaceTracker(threads=2, spin=spin)
         self.blendshapes = FaceBlendshapes()
         self.renderer = Renderer(size, samples=0)
@@ -173,8 +172,9 @@ class LivePipeline:
             face.image = face_input(frame, points, eye_centres(self.face.points))
         return self.solver.step(face)[self.character.id]
 
-    def __call__(self, frame: np.ndarray) -> tuple[np.ndarray, dict[str, float], bool]:
-        """(character image, {stage: ms}, a face was found)."""
+    def follow(self, frame: np.ndarray) -> tuple[dict[str, float], bool]:
+        """Track the face in ``frame`` and set ``self.controls`` by the method: ({stage:
+        ms} of the stages before the render, a face was found)."""
         from stimuli_gen.frontend.takes import kept
 
         ms = {}
@@ -195,10 +195,20 @@ class LivePipeline:
             k = kept(self.frames_without_face / self.fps)
             self.controls = self.neutral + k * (self.last_seen - self.neutral)
             ms["blendshapes"] = ms["solution"] = 0.0
-        t3 = time.perf_counter()
-        out = self.character.render(self.renderer, self.controls)
-        ms["render"] = 1000 * (time.perf_counter() - t3)
-        return out, ms, self.face is not None
+        return ms, self.face is not None
+
+    def render(self, controls: np.ndarray) -> tuple[np.ndarray, float]:
+        """(the character posed by ``controls``, ms it took)."""
+        t0 = time.perf_counter()
+        out = self.character.render(self.renderer, controls)
+        return out, 1000 * (time.perf_counter() - t0)
+
+    def __call__(self, frame: np.ndarray) -> tuple[np.ndarray, dict[str, float], bool]:
+        """(character image, {stage: ms}, a face was found): :meth:`follow`, then
+        :meth:`render`, in this thread."""
+        ms, found = self.follow(frame)
+        out, ms["render"] = self.render(self.controls)
+        return out, ms, found
 
 
 def preview(frame: np.ndarray, character: np.ndarray, points: np.ndarray | None,
@@ -411,13 +421,79 @@ def serve(latest: _Latest, stats: LiveStats, port: int, character: str, method: 
     return server
 
 
+class _Follower(threading.Thread):
+    """The first stage of ``run_live``, in a thread of its own: frames read at their pace
+    (dropped when behind), the face tracked and the method's controls solved, while the
+    caller's thread renders and shows the frame before. One frame waits between the stages
+    at most, so every frame followed is shown, in order. The renderer's GL context stays
+    in the caller's thread: an EGL context is current in one thread at a time."""
+
+    def __init__(self, frames: Iterator[np.ndarray], fps: float, pipeline: LivePipeline,
+                 stats: LiveStats, paced: bool, seconds: float | None):
+        import queue
+
+        super().__init__(daemon=True, name="live-follower")
+        self.frames, self.fps, self.pipeline, self.stats = frames, fps, pipeline, stats
+        self.paced, self.seconds = paced, seconds
+        self.followed: queue.Queue = queue.Queue(maxsize=1)
+        self.stop = threading.Event()
+        self.error: BaseException | None = None
+
+    def _hand_over(self, item) -> bool:
+        import queue
+
+        while not self.stop.is_set():
+            try:
+                self.followed.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                pass
+        return False
+
+    def run(self) -> None:
+        from stimuli_gen.frontend.tracker import to68
+
+        pipeline, stats, fps = self.pipeline, self.stats, self.fps
+        try:
+            start = time.monotonic()
+            for k, frame in enumerate(self.frames):
+                stats.frames_read = k + 1
+                due = start + k / fps
+                now = time.monotonic()
+                if self.stop.is_set() or (self.seconds is not None
+                                          and now - start >= self.seconds):
+                    break
+                if self.paced and now > due + 1.0 / fps:
+                    continue                          # behind: drop this frame
+                if self.paced and now < due:
+                    time.sleep(due - now)
+                ms, found = pipeline.follow(frame)
+                stats.frames_without_face += not found
+                points = to68(pipeline.face.points) if pipeline.face is not None else None
+                if not self._hand_over((frame, pipeline.controls.copy(), points, ms)):
+                    break
+        except BaseException as exc:                  # raised again in the caller's thread
+            self.error = exc
+        finally:
+            self._hand_over(None)
+
+    def halt(self) -> None:
+        self.stop.set()
+        if isinstance(self.frames, BrowserFrames):
+            self.frames.close()                      # wakes a wait for the next frame
+        self.join(timeout=10)
+
+
 def run_live(frames: Iterator[np.ndarray], fps: float, pipeline: LivePipeline,
              port: int | None = None, record: str | Path | None = None,
              seconds: float | None = None, paced: bool = True, log=print) -> LiveStats:
     """Drive ``pipeline`` with ``frames`` at their real pace until they end (or
-    ``seconds``); serve the preview on ``port`` and record it to ``record``."""
-    from stimuli_gen.frontend.tracker import to68
+    ``seconds``); serve the preview on ``port`` and record it to ``record``.
 
+    Two stages: tracking and the method's solution in a :class:`_Follower` thread, the
+    render, preview and recording here. In turn, one frame took the sum of their times;
+    the browser's camera reached 23 frames/s on 2 cores with half a core idle
+    (docs/benchmarks.md)."""
     stats, latest = LiveStats(source_fps=fps), _Latest()
     camera = frames if isinstance(frames, BrowserFrames) else None
     paced = paced and camera is None          # the browser's frames come in real time
@@ -425,39 +501,31 @@ def run_live(frames: Iterator[np.ndarray], fps: float, pipeline: LivePipeline,
                    camera=camera) if port is not None else None
     if server is not None:
         log(f"preview at http://127.0.0.1:{server.server_address[1]}/")
+    follower = _Follower(frames, fps, pipeline, stats, paced, seconds)
     writer, tmp, failed = None, None, False
     sums = dict.fromkeys(STAGES, 0.0)
     try:
-        start = time.monotonic()
-        shown_fps = 0.0
-        for k, frame in enumerate(frames):
-            stats.frames_read = k + 1
-            due = start + k / fps
-            now = time.monotonic()
-            if seconds is not None and now - start >= seconds:
-                break
-            if paced and now > due + 1.0 / fps:
-                continue                              # behind: drop this frame
-            if paced and now < due:
-                time.sleep(due - now)
-            image, ms, found = pipeline(frame)
-            stats.frames_without_face += not found
+        follower.start()
+        while (item := follower.followed.get()) is not None:
+            frame, controls, points, ms = item
+            image, ms["render"] = pipeline.render(controls)
             stats.frames_shown += 1
             for s in STAGES:
                 sums[s] += ms[s]
             stats.ms = {s: sums[s] / stats.frames_shown for s in STAGES}
-            shown_fps = stats.rate()
-            points = to68(pipeline.face.points) if pipeline.face is not None else None
-            view = preview(frame, image, points, ms, shown_fps, pipeline.method)
+            view = preview(frame, image, points, ms, stats.rate(), pipeline.method)
             latest.put(view)
             if record is not None:
                 writer, tmp = _record(writer, tmp, record, view, fps)
+        if follower.error is not None:
+            raise follower.error
     except KeyboardInterrupt:
         pass                                          # Ctrl-C: how a camera session ends
     except BaseException:
         failed = True
         raise
     finally:
+        follower.halt()
         stats.done = True
         latest.close()
         if camera is not None:

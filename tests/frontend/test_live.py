@@ -126,3 +126,42 @@ def test_a_failed_live_run_leaves_no_recording(tmp_path):
         run_live(frames(), 24.0, LivePipeline("nova", "baseline", size=64), record=record,
                  paced=False, log=lambda _: None)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_every_followed_frame_is_shown_and_recorded_in_order(tmp_path):
+    """The two stages (following in a thread, render and preview in the caller's) drop
+    nothing between them: unpaced, every frame is shown once and recorded, in order."""
+    from stimuli_gen.frontend.live import LivePipeline, run_live
+    from stimuli_gen.render.video import read_frames
+
+    levels = [20 + 18 * k for k in range(12)]                # no face: each a plain grey
+    frames = [np.full((96, 128, 3), v, np.uint8) for v in levels]
+    record = tmp_path / "out.mp4"
+    stats = run_live(iter(frames), 24.0, LivePipeline("nova", "baseline", size=64),
+                     record=record, paced=False, log=lambda _: None)
+    assert stats.frames_read == stats.frames_shown == 12 and stats.done
+    got, _ = read_frames(record)
+    assert len(got) == 12
+    left = got[:, 4:60, 4:80].reshape(12, -1).mean(1)         # the input's side
+    assert np.all(np.abs(left - levels) < 6), left.round(1)
+
+
+def test_a_failure_while_showing_ends_the_run_without_a_recording(tmp_path):
+    from stimuli_gen.frontend.live import LivePipeline, run_live
+    from stimuli_gen.frontend.samples import real_face_clip
+
+    pipe = LivePipeline("nova", "baseline", size=64)
+    calls = []
+
+    def render(controls):
+        calls.append(1)
+        if len(calls) == 3:
+            raise RuntimeError("the GL context was lost")
+        return type(pipe).render(pipe, controls)
+
+    pipe.render = render
+    record = tmp_path / "out.mp4"
+    with pytest.raises(RuntimeError, match="context was lost"):
+        run_live(iter(real_face_clip(24)), 24.0, pipe, record=record, paced=False,
+                 log=lambda _: None)
+    assert len(calls) == 3 and list(tmp_path.iterdir()) == []
