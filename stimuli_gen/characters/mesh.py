@@ -53,6 +53,29 @@ class Mesh:
             cached = self._supports[name] = (values, rows, values[rows])
         return cached[1], cached[2]
 
+    def _flat_support(self, name: str, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(indices into the flattened V × 3 positions, the offsets there), kept per shape."""
+        key = ("flat", name)
+        cached = self._supports.get(key)
+        if cached is None or cached[0] is not values:
+            rows, offsets = self._support(name, values)
+            if isinstance(rows, slice):
+                rows = np.arange(rows.start, rows.stop)
+            flat = (3 * rows[:, None] + np.arange(3)).reshape(-1)
+            cached = self._supports[key] = (values, flat, np.ascontiguousarray(offsets).reshape(-1))
+        return cached[1], cached[2]
+
+    def _joint_support(self, name: str, weights: np.ndarray) -> tuple[np.ndarray | slice,
+                                                                       np.ndarray]:
+        """(the rows a joint moves, their weights as a float64 column), kept per joint: the
+        products a float32 weight gives, without casting it in every frame."""
+        key = ("joint", name)
+        cached = self._supports.get(key)
+        if cached is None or cached[0] is not weights:
+            rows, w = self._support(name, weights)
+            cached = self._supports[key] = (weights, rows, w.astype(np.float64)[:, None])
+        return cached[1], cached[2]
+
     @property
     def n_vertices(self) -> int:
         return len(self.positions)
@@ -66,18 +89,33 @@ class Mesh:
         if unknown:
             raise KeyError(f"unknown shape(s) {sorted(unknown)}")
         p = self.positions.astype(np.float64)
+        # The weighted targets' offsets added by one unbuffered add, element by element in
+        # target order: each coordinate gets the sums one target at a time would give, in
+        # the same order (the same bits, in a quarter of the time). A product is float32 or
+        # float64 as the weight's type makes it, as before.
+        index, values = [], []
         for name, t in self.targets.items():
             if tw.get(name):
-                rows, offsets = self._support(name, t)
-                p[rows] += tw[name] * offsets
+                flat_index, flat_offsets = self._flat_support(name, t)
+                index.append(flat_index)
+                values.append(tw[name] * flat_offsets)
+        if index:
+            np.add.at(p.reshape(-1), np.concatenate(index), np.concatenate(values))
         for name, j in self.joints.items():
             angle = ja.get(name)
             if not angle:
                 continue
-            rows, weights = self._support(name, j.weights)
-            q = p[rows]
-            moved = (q - j.origin) @ rotation(j.axis, angle).T + j.origin
-            p[rows] = q + weights[:, None] * (moved - q)
+            rows, weights = self._joint_support(name, j.weights)
+            q = p[rows]                     # a view for a run of rows (a head turn)
+            # q + w · (((q − origin) R^T + origin) − q), with two temporaries instead of six.
+            moved = (q - j.origin) @ rotation(j.axis, angle).T
+            moved += j.origin
+            moved -= q
+            moved *= weights
+            if isinstance(rows, slice):
+                q += moved
+            else:
+                p[rows] = q + moved
         return p.astype(F32)
 
 
