@@ -232,3 +232,27 @@ def test_an_i420_clip_decodes_as_its_rgb_clip_does(tmp_path):
     with pytest.raises(ValueError, match=r"odd\.mp4: an I420 frame"):
         encode_mp4([np.zeros((95, 64), np.uint8)], tmp_path / "odd.mp4")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["i420.mp4", "rgb.mp4"]
+
+
+def test_pose_has_the_bits_of_one_shape_at_a_time():
+    """Posing adds the targets in one unbuffered add and blends the joints in place; the
+    result is bit for bit the plain sum, one target, then one joint, at a time, as the
+    committed models were trained on."""
+    from stimuli_gen.characters.assets_io import character
+    from stimuli_gen.characters.mesh import rotation
+
+    ch = character("kip")                       # has correctives: float64 weights too
+    m = ch.mesh
+    rng = np.random.default_rng(11)
+    for k in range(12):
+        x = ch.rig.vector({}) + rng.uniform(-0.3, 0.9, len(ch.rig.names)) * (k % 4 != 0)
+        tw, ja = ch.rig.evaluate(x)
+        p = m.positions.astype(np.float64)
+        for name, t in m.targets.items():
+            if tw.get(name):
+                p += tw[name] * t
+        for name, j in m.joints.items():
+            if ja.get(name):
+                moved = (p - j.origin) @ rotation(j.axis, ja[name]).T + j.origin
+                p = p + j.weights[:, None] * (moved - p)
+        assert np.array_equal(m.pose(tw, ja), p.astype(np.float32)), k
