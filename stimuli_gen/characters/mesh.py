@@ -100,7 +100,8 @@ class Mesh:
                 index.append(flat_index)
                 values.append(tw[name] * flat_offsets)
         if index:
-            np.add.at(p.reshape(-1), np.concatenate(index), np.concatenate(values))
+            np.add.at(p.reshape(-1), np.concatenate(index),
+                      np.concatenate(values, dtype=np.float64))   # one dtype: the fast loop
         for name, j in self.joints.items():
             angle = ja.get(name)
             if not angle:

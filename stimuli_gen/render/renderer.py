@@ -74,6 +74,9 @@ _BT601 = np.array([[65.481, 128.553, 24.966],
                    [-37.797, -74.203, 112.0],
                    [112.0, -93.786, -18.214]]) / 255.0
 _BT601_OFFSET = np.array([16.0, 128.0, 128.0]) / 255.0
+# Written as (Cb, Y', Cr, 1): the two chroma bytes of a pixel, masked out of its 32 bits
+# together, have room to be summed over a 2 × 2 block in one integer array.
+_YCC_CHANNELS = [1, 0, 2]
 LAYOUTS = ("rgb", "i420")
 
 
@@ -85,11 +88,12 @@ def _shaders(layout: str) -> tuple[str, str]:
     """(surface, ink) fragment shaders writing ``layout``'s channels."""
     if layout == "rgb":
         return _FRAGMENT, _INK
-    ink = _BT601 @ np.array([0.08, 0.07, 0.09]) + _BT601_OFFSET
+    m, offset = _BT601[_YCC_CHANNELS], _BT601_OFFSET[_YCC_CHANNELS]
+    ink = m @ np.array([0.08, 0.07, 0.09]) + offset
     surface = _FRAGMENT.replace(
         "    color = vec4(min(c, vec3(1.0)), 1.0);",
-        f"    const mat3 to_ycc = mat3({_glsl_vec(_BT601.T)});   // columns\n"
-        f"    color = vec4(to_ycc * min(c, vec3(1.0)) + vec3({_glsl_vec(_BT601_OFFSET)}), 1.0);")
+        f"    const mat3 to_ycc = mat3({_glsl_vec(m.T)});   // columns\n"
+        f"    color = vec4(to_ycc * min(c, vec3(1.0)) + vec3({_glsl_vec(offset)}), 1.0);")
     assert surface != _FRAGMENT
     return surface, _INK.replace("vec4(0.08, 0.07, 0.09, 1.0)", f"vec4({_glsl_vec(ink)}, 1.0)")
 
@@ -270,7 +274,7 @@ class Renderer:
             b.vbo.write(np.concatenate([positions, normals, colors], axis=1, dtype="f4"))
             self.msaa.use()
             background = self.background if layout == "rgb" else \
-                tuple(_BT601 @ np.asarray(self.background) + _BT601_OFFSET)
+                tuple((_BT601 @ np.asarray(self.background) + _BT601_OFFSET)[_YCC_CHANNELS])
             self.ctx.clear(*background, 1.0)
             self.ctx.enable(self.ctx.DEPTH_TEST | self.ctx.CULL_FACE)
             # The surface first, then the inflated hull's back faces: where the surface is in
@@ -289,12 +293,14 @@ class Renderer:
         if layout == "i420":
             if out is None:
                 out = np.empty((n * 3 // 2, n), dtype=np.uint8)
-            out[:n] = flipped[:, :, 0]
+            out[:n] = flipped[:, :, 1]
+            # Cb in bits 0-7 and Cr in 16-23 of each pixel; a 2 × 2 sum fits in 10 bits.
+            both = flipped.view(np.uint32)[:, :, 0] & np.uint32(0x00FF00FF)
+            both = both[0::2] + both[1::2]
+            both = both[:, 0::2] + both[:, 1::2] + np.uint32(0x00020002)   # rounded mean
             chroma = out[n:].reshape(2, n // 2, n // 2)        # Cb, then Cr
-            for k, c in enumerate((1, 2)):
-                block = (flipped[0::2, 0::2, c].astype(np.uint16) + flipped[0::2, 1::2, c]
-                         + flipped[1::2, 0::2, c] + flipped[1::2, 1::2, c])
-                chroma[k] = (block + 2) >> 2
+            np.copyto(chroma[0], both >> 2, casting="unsafe")   # the low byte: Cb
+            np.copyto(chroma[1], both >> 18, casting="unsafe")
             return out
         if out is None:
             out = np.empty((n, n, 3), dtype=np.uint8)
