@@ -8,7 +8,7 @@ Needs Debian's libegl1, libgl1-mesa-dri and libegl-mesa0 (``make sysdeps``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -65,39 +65,6 @@ void main() {
 """
 
 
-# Clips go to the encoder as Y'CbCr 4:2:0 (I420), so that ffmpeg need not convert them:
-# the same shaders with their output converted, BT.601 studio range (Y' 16-235, Cb Cr
-# 16-240), the matrix swscale applies to RGB by default. The matrix is a constant of the
-# program: as a uniform it cost llvmpipe 1.6 ms per 512² frame, and the ink's colour a
-# constant for the same reason.
-_BT601 = np.array([[65.481, 128.553, 24.966],
-                   [-37.797, -74.203, 112.0],
-                   [112.0, -93.786, -18.214]]) / 255.0
-_BT601_OFFSET = np.array([16.0, 128.0, 128.0]) / 255.0
-# Written as (Cb, Y', Cr, 1): the two chroma bytes of a pixel, masked out of its 32 bits
-# together, have room to be summed over a 2 × 2 block in one integer array.
-_YCC_CHANNELS = [1, 0, 2]
-LAYOUTS = ("rgb", "i420")
-
-
-def _glsl_vec(v) -> str:
-    return ", ".join(f"{float(x):.9g}" for x in np.ravel(v))
-
-
-def _shaders(layout: str) -> tuple[str, str]:
-    """(surface, ink) fragment shaders writing ``layout``'s channels."""
-    if layout == "rgb":
-        return _FRAGMENT, _INK
-    m, offset = _BT601[_YCC_CHANNELS], _BT601_OFFSET[_YCC_CHANNELS]
-    ink = m @ np.array([0.08, 0.07, 0.09]) + offset
-    surface = _FRAGMENT.replace(
-        "    color = vec4(min(c, vec3(1.0)), 1.0);",
-        f"    const mat3 to_ycc = mat3({_glsl_vec(m.T)});   // columns\n"
-        f"    color = vec4(to_ycc * min(c, vec3(1.0)) + vec3({_glsl_vec(offset)}), 1.0);")
-    assert surface != _FRAGMENT
-    return surface, _INK.replace("vec4(0.08, 0.07, 0.09, 1.0)", f"vec4({_glsl_vec(ink)}, 1.0)")
-
-
 def perspective(fov_y_deg: float, aspect: float, near: float, far: float) -> np.ndarray:
     f = 1.0 / np.tan(np.radians(fov_y_deg) / 2)
     return np.array([[f / aspect, 0, 0, 0], [0, f, 0, 0],
@@ -152,13 +119,13 @@ class _Buffers:
     visible: object
     vbo: object
     ibo: object
+    surface: object             # vertex array of the shaded pass
+    ink: object                 # vertex array of the outline pass
     n_surface: int              # indices of each pass in the index buffer
     n_ink: int
-    # layout -> (vertex array of the shaded pass, of the outline pass), made when needed
-    passes: dict = field(default_factory=dict)
 
     def release(self) -> None:
-        for obj in (*[v for vaos in self.passes.values() for v in vaos], self.vbo, self.ibo):
+        for obj in (self.surface, self.ink, self.vbo, self.ibo):
             obj.release()
 
 
@@ -183,8 +150,15 @@ class Renderer:
         self.samples = samples
         self.ctx = moderngl.create_standalone_context(backend="egl")
         self.vertex_shader = _VERTEX
-        self._programs: dict[str, tuple] = {}          # layout -> (surface, ink) programs
-        self.prog, self.ink_prog = self._programs_for("rgb")
+        self.prog = self.ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
+        self.ink_prog = self.ctx.program(vertex_shader=_VERTEX, fragment_shader=_INK)
+        for prog in (self.prog, self.ink_prog):
+            prog["mvp"].write(self.mvp.T.astype("f4").tobytes())
+        self.prog["model"].write(np.eye(4, dtype="f4").tobytes())
+        self.prog["inflate"].value = 0.0
+        self.ink_prog["inflate"].value = outline
+        self.prog["light_dir"].value = (0.45, 0.6, 0.9)
+        self.prog["eye"].value = tuple(self.eye)
         self.msaa = self.ctx.framebuffer(
             color_attachments=[self.ctx.renderbuffer((size, size), 4, samples=samples)],
             depth_attachment=self.ctx.depth_renderbuffer((size, size), samples=samples))
@@ -194,33 +168,6 @@ class Renderer:
         # One readback buffer for every frame: RGBA is read without conversion, and a new
         # 1 MB buffer per frame would cost more in page faults than the read itself.
         self._rgba = np.empty((size, size, 4), dtype=np.uint8)
-
-    def _programs_for(self, layout: str) -> tuple:
-        """The (surface, ink) programs that write ``layout``, compiled on first use."""
-        if layout not in self._programs:
-            if layout not in LAYOUTS:
-                raise ValueError(f"layout must be one of {LAYOUTS}, not {layout!r}")
-            surface, ink = (self.ctx.program(vertex_shader=_VERTEX, fragment_shader=f)
-                            for f in _shaders(layout))
-            for prog in (surface, ink):
-                prog["mvp"].write(self.mvp.T.astype("f4").tobytes())
-            surface["model"].write(np.eye(4, dtype="f4").tobytes())
-            surface["inflate"].value = 0.0
-            ink["inflate"].value = self.outline
-            surface["light_dir"].value = (0.45, 0.6, 0.9)
-            surface["eye"].value = tuple(self.eye)
-            self._programs[layout] = (surface, ink)
-        return self._programs[layout]
-
-    def _passes(self, b: _Buffers, layout: str) -> tuple:
-        if layout not in b.passes:
-            surface, ink = self._programs_for(layout)
-            b.passes[layout] = (
-                self.ctx.vertex_array(surface, [(b.vbo, "3f 3f 3f", "in_pos", "in_normal",
-                                                 "in_color")], index_buffer=b.ibo),
-                self.ctx.vertex_array(ink, [(b.vbo, "3f 3f 12x", "in_pos", "in_normal")],
-                                      index_buffer=b.ibo))
-        return b.passes[layout]
 
     def project(self, points: np.ndarray) -> np.ndarray:
         """Pixel coordinates (x right, y down) of world points, as the camera sees them."""
@@ -243,70 +190,52 @@ class Renderer:
         vbo = self.ctx.buffer(reserve=n_vertices * 9 * 4, dynamic=True)
         ibo = self.ctx.buffer(np.ascontiguousarray(np.concatenate([surface, ink]),
                                                    dtype="u4").tobytes())
-        self._cached = _Buffers(faces, n_vertices, visible, vbo, ibo, 3 * len(surface),
-                                3 * len(ink))
+        vao = self.ctx.vertex_array(
+            self.prog, [(vbo, "3f 3f 3f", "in_pos", "in_normal", "in_color")], index_buffer=ibo)
+        ink_vao = self.ctx.vertex_array(
+            self.ink_prog, [(vbo, "3f 3f 12x", "in_pos", "in_normal")], index_buffer=ibo)
+        self._cached = _Buffers(faces, n_vertices, visible, vbo, ibo, vao, ink_vao,
+                                3 * len(surface), 3 * len(ink))
         return self._cached
 
     def render(self, positions: np.ndarray, colors: np.ndarray, faces: np.ndarray,
                normals: np.ndarray | None = None, visible=None,
-               out: np.ndarray | None = None, layout: str = "rgb") -> np.ndarray:
+               out: np.ndarray | None = None) -> np.ndarray:
         """The size × size × 3 image (uint8, top row first), written into ``out`` when given
         (a clip's frames can then share one array).
-
-        ``layout="i420"`` gives the frame as planar Y'CbCr 4:2:0 instead, an (size · 3/2) ×
-        size array: the Y' rows, then Cb, then Cr at half size, each chroma sample the mean
-        of a 2 × 2 block (swscale takes the mean of two across, and filters down). It is
-        what the H.264 encoder reads, so ffmpeg need not convert a clip's RGB.
 
         ``visible`` (a :class:`stimuli_gen.characters.visibility.Visibility`) limits each pass to
         the triangles this camera can see; normals still come from every face. A renderer
         made later in the process does not disturb this one: each call makes this
         renderer's GL context current."""
-        if layout == "i420" and self.size % 2:
-            raise ValueError(f"an I420 frame needs an even size, not {self.size}")
         with self.ctx:
             b = self._buffers(len(positions), faces, visible)
-            surface, ink = self._passes(b, layout)
             visible = b.visible                 # None when computed for another camera
             if normals is None:
                 normals = vertex_normals(positions, faces,
                                          None if visible is None else visible.vertices(faces))
             b.vbo.write(np.concatenate([positions, normals, colors], axis=1, dtype="f4"))
             self.msaa.use()
-            background = self.background if layout == "rgb" else \
-                tuple((_BT601 @ np.asarray(self.background) + _BT601_OFFSET)[_YCC_CHANNELS])
-            self.ctx.clear(*background, 1.0)
+            self.ctx.clear(*self.background, 1.0)
             self.ctx.enable(self.ctx.DEPTH_TEST | self.ctx.CULL_FACE)
             # The surface first, then the inflated hull's back faces: where the surface is in
             # front, the depth test rejects the ink early (without MSAA a third faster than
             # ink first, and the same image).
             self.ctx.front_face = "ccw"
-            surface.render(vertices=b.n_surface)
+            b.surface.render(vertices=b.n_surface)
             self.ctx.front_face = "cw"
-            ink.render(vertices=b.n_ink, first=b.n_surface)
+            b.ink.render(vertices=b.n_ink, first=b.n_surface)
             target = self.msaa
             if self.samples:
                 self.ctx.copy_framebuffer(self.resolved, self.msaa)
                 target = self.resolved
             target.read_into(self._rgba, components=4)
-        flipped, n = self._rgba[::-1], self.size
-        if layout == "i420":
-            if out is None:
-                out = np.empty((n * 3 // 2, n), dtype=np.uint8)
-            out[:n] = flipped[:, :, 1]
-            # Cb in bits 0-7 and Cr in 16-23 of each pixel; a 2 × 2 sum fits in 10 bits.
-            both = flipped.view(np.uint32)[:, :, 0] & np.uint32(0x00FF00FF)
-            both = both[0::2] + both[1::2]
-            both = both[:, 0::2] + both[:, 1::2] + np.uint32(0x00020002)   # rounded mean
-            chroma = out[n:].reshape(2, n // 2, n // 2)        # Cb, then Cr
-            np.copyto(chroma[0], both >> 2, casting="unsafe")   # the low byte: Cb
-            np.copyto(chroma[1], both >> 18, casting="unsafe")
-            return out
         if out is None:
-            out = np.empty((n, n, 3), dtype=np.uint8)
+            out = np.empty((self.size, self.size, 3), dtype=np.uint8)
+        flipped = self._rgba[::-1]
         if out.flags.c_contiguous:
             # Channel by channel: six times faster than one copy of the 3-of-4-byte view.
-            rows = out.reshape(n, 3 * n)
+            rows = out.reshape(self.size, 3 * self.size)
             for c in range(3):
                 rows[:, c::3] = flipped[:, :, c]
         else:
