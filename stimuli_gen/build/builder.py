@@ -109,13 +109,14 @@ def _render_stimulus(job: dict) -> tuple[int, int]:
 
 
 def _clip_frames(ch, renderer, controls: np.ndarray, size: int):
-    """A clip's frames, drawn into one reused array; a frame whose controls equal the
-    previous frame's is that frame again (a held pose is not drawn twice)."""
-    frame = np.empty((size, size, 3), dtype=np.uint8)
+    """A clip's frames as the encoder reads them (I420), drawn into one reused array; a
+    frame whose controls equal the previous frame's is that frame again (a held pose is
+    not drawn twice)."""
+    frame = np.empty((size * 3 // 2, size), dtype=np.uint8)
     previous = None
     for c in controls:
         if previous is None or not np.array_equal(c, previous):
-            ch.render(renderer, c, out=frame)
+            ch.render(renderer, c, out=frame, layout="i420")
         previous = c
         yield frame
 

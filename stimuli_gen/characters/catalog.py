@@ -119,12 +119,12 @@ class Character:
         return self.mesh.pose(*self.rig.evaluate(controls))
 
     def render(self, renderer, controls: dict[str, float] | np.ndarray,
-               out: np.ndarray | None = None) -> np.ndarray:
+               out: np.ndarray | None = None, layout: str = "rgb") -> np.ndarray:
         """This character posed by ``controls``, as ``renderer`` draws it (only the
         triangles its camera can see, when ``visible`` was computed for that camera), into
-        ``out`` when given."""
+        ``out`` when given, in ``layout`` (:meth:`Renderer.render`)."""
         return renderer.render(self.pose(controls), self.mesh.colors, self.mesh.faces,
-                               visible=self.visible, out=out)
+                               visible=self.visible, out=out, layout=layout)
 
 
 @dataclass

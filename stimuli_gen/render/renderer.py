@@ -65,6 +65,56 @@ void main() {
 """
 
 
+# Clips go to the encoder as planar Y'CbCr 4:2:0 (I420), so that ffmpeg need not convert
+# RGB: BT.601 studio range (Y' 16-235, Cb Cr 16-240), the matrix swscale applies to RGB
+# by default. The surface and ink shaders write Y' to one target and (Cb, Cr) to another;
+# the matrix and the ink's colour are constants of the program (as uniforms they cost
+# llvmpipe 1.6 ms per 512² frame).
+_BT601 = np.array([[65.481, 128.553, 24.966],
+                   [-37.797, -74.203, 112.0],
+                   [112.0, -93.786, -18.214]]) / 255.0
+_BT601_OFFSET = np.array([16.0, 128.0, 128.0]) / 255.0
+LAYOUTS = ("rgb", "i420")
+_YCC_OUT = "layout(location = 0) out float luma;\nlayout(location = 1) out vec2 chroma;"
+# A 2 × 2 block's chroma mean: one bilinear fetch at the block's centre.
+_FULL_SCREEN = """
+#version 330
+void main() {
+    gl_Position = vec4((gl_VertexID & 1) * 4 - 1, (gl_VertexID & 2) * 2 - 1, 0.0, 1.0);
+}
+"""
+_HALVE = """
+#version 330
+uniform sampler2D chroma_full;
+uniform float two_over_size;
+layout(location = 0) out float cb;
+layout(location = 1) out float cr;
+void main() {
+    vec2 c = texture(chroma_full, gl_FragCoord.xy * two_over_size).rg;
+    cb = c.r;
+    cr = c.g;
+}
+"""
+
+
+def _glsl(v) -> str:
+    return ", ".join(f"{float(x):.9g}" for x in np.ravel(v))
+
+
+def _ycc_shaders() -> tuple[str, str]:
+    """(surface, ink) fragment shaders that write Y' and (Cb, Cr) instead of RGB."""
+    surface = _FRAGMENT.replace("out vec4 color;", _YCC_OUT).replace(
+        "    color = vec4(min(c, vec3(1.0)), 1.0);",
+        f"    vec3 ycc = mat3({_glsl(_BT601.T)}) * min(c, vec3(1.0))\n"
+        f"               + vec3({_glsl(_BT601_OFFSET)});\n"
+        "    luma = ycc.x;\n    chroma = ycc.yz;")
+    y, cb, cr = _BT601 @ np.array([0.08, 0.07, 0.09]) + _BT601_OFFSET
+    ink = (f"#version 330\n{_YCC_OUT}\n"
+           f"void main() {{ luma = {y:.9g}; chroma = vec2({cb:.9g}, {cr:.9g}); }}\n")
+    assert "luma = ycc.x" in surface
+    return surface, ink
+
+
 def perspective(fov_y_deg: float, aspect: float, near: float, far: float) -> np.ndarray:
     f = 1.0 / np.tan(np.radians(fov_y_deg) / 2)
     return np.array([[f / aspect, 0, 0, 0], [0, f, 0, 0],
@@ -123,10 +173,73 @@ class _Buffers:
     ink: object                 # vertex array of the outline pass
     n_surface: int              # indices of each pass in the index buffer
     n_ink: int
+    ycc: tuple = ()             # the two passes' vertex arrays for I420, made when needed
 
     def release(self) -> None:
-        for obj in (self.surface, self.ink, self.vbo, self.ibo):
+        for obj in (self.surface, self.ink, *self.ycc, self.vbo, self.ibo):
             obj.release()
+
+
+class _I420Passes:
+    """A renderer's I420 drawing: Y' and (Cb, Cr) targets at full size, drawn upside down
+    (the projection's y negated) so that GL's bottom-first rows read top first, then the
+    chroma halved by one bilinear fetch per 2 × 2 block. Each plane is read straight into
+    the frame: no copy, no conversion in ffmpeg."""
+
+    def __init__(self, r: Renderer):
+        ctx, n = r.ctx, r.size
+        flipped = np.diag([1.0, -1.0, 1.0, 1.0]) @ r.mvp
+        self.surface, self.ink = (ctx.program(vertex_shader=_VERTEX, fragment_shader=f)
+                                  for f in _ycc_shaders())
+        for prog in (self.surface, self.ink):
+            prog["mvp"].write(flipped.T.astype("f4").tobytes())
+        self.surface["model"].write(np.eye(4, dtype="f4").tobytes())
+        self.surface["inflate"].value = 0.0
+        self.ink["inflate"].value = r.outline
+        self.surface["light_dir"].value = (0.45, 0.6, 0.9)
+        self.surface["eye"].value = tuple(r.eye)
+        self.luma = ctx.texture((n, n), 1)
+        self.chroma = ctx.texture((n, n), 2)
+        self.chroma.filter = (ctx.LINEAR, ctx.LINEAR)
+        self.target = ctx.framebuffer([self.luma, self.chroma], ctx.depth_renderbuffer((n, n)))
+        # glClear gives every target one colour: each plane is cleared through its own.
+        self.clear_luma, self.clear_chroma = (ctx.framebuffer([t])
+                                              for t in (self.luma, self.chroma))
+        self.background = _BT601 @ np.asarray(r.background) + _BT601_OFFSET
+        self.halved = ctx.framebuffer([ctx.renderbuffer((n // 2, n // 2), 1),
+                                       ctx.renderbuffer((n // 2, n // 2), 1)])
+        halve = ctx.program(vertex_shader=_FULL_SCREEN, fragment_shader=_HALVE)
+        halve["two_over_size"].value = 2.0 / n
+        self.halve = ctx.vertex_array(halve, [])
+
+    def draw(self, r: Renderer, b: _Buffers, out: np.ndarray) -> None:
+        """Draw ``b``'s mesh (its vertex buffer written) into ``out``, (n · 3/2) × n."""
+        ctx, n = r.ctx, r.size
+        if not b.ycc:
+            b.ycc = (ctx.vertex_array(self.surface, [(b.vbo, "3f 3f 3f", "in_pos",
+                                                       "in_normal", "in_color")],
+                                      index_buffer=b.ibo),
+                     ctx.vertex_array(self.ink, [(b.vbo, "3f 3f 12x", "in_pos", "in_normal")],
+                                      index_buffer=b.ibo))
+        self.target.clear(depth=1.0)
+        y, cb, cr = self.background
+        self.clear_luma.clear(y, 0.0, 0.0, 1.0)
+        self.clear_chroma.clear(cb, cr, 0.0, 1.0)
+        self.target.use()
+        ctx.enable(ctx.DEPTH_TEST | ctx.CULL_FACE)
+        # Mirrored, so each pass's front faces wind the other way.
+        ctx.front_face = "cw"
+        b.ycc[0].render(vertices=b.n_surface)
+        ctx.front_face = "ccw"
+        b.ycc[1].render(vertices=b.n_ink, first=b.n_surface)
+        ctx.disable(ctx.DEPTH_TEST | ctx.CULL_FACE)
+        self.chroma.use(0)
+        self.halved.use()
+        self.halve.render(vertices=3)
+        flat = out.reshape(-1)
+        self.target.read_into(flat, components=1, attachment=0)
+        self.halved.read_into(flat, components=1, attachment=0, write_offset=n * n)
+        self.halved.read_into(flat, components=1, attachment=1, write_offset=n * n * 5 // 4)
 
 
 class Renderer:
@@ -165,6 +278,7 @@ class Renderer:
         self.resolved = self.ctx.framebuffer(
             color_attachments=[self.ctx.renderbuffer((size, size), 4)])
         self._cached = None
+        self._i420: _I420Passes | None = None            # made on the first I420 frame
         # One readback buffer for every frame: RGBA is read without conversion, and a new
         # 1 MB buffer per frame would cost more in page faults than the read itself.
         self._rgba = np.empty((size, size, 4), dtype=np.uint8)
@@ -200,14 +314,25 @@ class Renderer:
 
     def render(self, positions: np.ndarray, colors: np.ndarray, faces: np.ndarray,
                normals: np.ndarray | None = None, visible=None,
-               out: np.ndarray | None = None) -> np.ndarray:
+               out: np.ndarray | None = None, layout: str = "rgb") -> np.ndarray:
         """The size × size × 3 image (uint8, top row first), written into ``out`` when given
         (a clip's frames can then share one array).
+
+        ``layout="i420"`` gives the frame as the H.264 encoder reads it instead: planar
+        Y'CbCr 4:2:0, an (size · 3/2) × size array of the Y' rows, then Cb and Cr at half
+        size, each the mean of a 2 × 2 block (as swscale, which takes the mean of two
+        across and filters down).
 
         ``visible`` (a :class:`stimuli_gen.characters.visibility.Visibility`) limits each pass to
         the triangles this camera can see; normals still come from every face. A renderer
         made later in the process does not disturb this one: each call makes this
         renderer's GL context current."""
+        n = self.size
+        if layout not in LAYOUTS:
+            raise ValueError(f"layout must be one of {LAYOUTS}, not {layout!r}")
+        if layout == "i420" and (n % 2 or self.samples):
+            raise ValueError(f"an I420 frame needs an even size and no MSAA, not {n} "
+                             f"with {self.samples} samples")
         with self.ctx:
             b = self._buffers(len(positions), faces, visible)
             visible = b.visible                 # None when computed for another camera
@@ -215,6 +340,17 @@ class Renderer:
                 normals = vertex_normals(positions, faces,
                                          None if visible is None else visible.vertices(faces))
             b.vbo.write(np.concatenate([positions, normals, colors], axis=1, dtype="f4"))
+            if layout == "i420":
+                if out is None:
+                    out = np.empty((n * 3 // 2, n), dtype=np.uint8)
+                elif out.shape != (n * 3 // 2, n) or out.dtype != np.uint8 \
+                        or not out.flags.c_contiguous:
+                    raise ValueError(f"an I420 frame is read into a contiguous "
+                                     f"{n * 3 // 2} x {n} uint8 array, not {out.shape}")
+                if self._i420 is None:
+                    self._i420 = _I420Passes(self)
+                self._i420.draw(self, b, out)
+                return out
             self.msaa.use()
             self.ctx.clear(*self.background, 1.0)
             self.ctx.enable(self.ctx.DEPTH_TEST | self.ctx.CULL_FACE)
@@ -231,11 +367,11 @@ class Renderer:
                 target = self.resolved
             target.read_into(self._rgba, components=4)
         if out is None:
-            out = np.empty((self.size, self.size, 3), dtype=np.uint8)
+            out = np.empty((n, n, 3), dtype=np.uint8)
         flipped = self._rgba[::-1]
         if out.flags.c_contiguous:
             # Channel by channel: six times faster than one copy of the 3-of-4-byte view.
-            rows = out.reshape(self.size, 3 * self.size)
+            rows = out.reshape(n, 3 * n)
             for c in range(3):
                 rows[:, c::3] = flipped[:, :, c]
         else:

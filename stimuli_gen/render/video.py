@@ -21,9 +21,11 @@ __all__ = ["encode_mp4", "read_frames", "read_frames_at", "video_info", "write_p
 def encode_mp4(frames: Iterable[np.ndarray], path: Path, fps: float = 24.0) -> None:
     """H.264 yuv420p with faststart (byte-deterministic for the same frames).
 
-    ``frames`` may be a generator: each frame goes to the encoder as it comes, so a clip is
-    never held whole, and ffmpeg encodes one frame while the next is being drawn. A frame
-    may be the same array each time (it is copied into the pipe before the next)."""
+    A frame is H × W × 3 RGB, converted by ffmpeg, or an (H · 3/2) × W array of planar
+    Y'CbCr 4:2:0 (I420, as ``Renderer.render(layout="i420")`` gives), which x264 reads as
+    it is. ``frames`` may be a generator: each frame goes to the encoder as it comes, so a
+    clip is never held whole, and ffmpeg encodes one frame while the next is being drawn. A
+    frame may be the same array each time (it is copied into the pipe before the next)."""
     import imageio_ffmpeg
 
     frames = iter(frames)
@@ -31,9 +33,16 @@ def encode_mp4(frames: Iterable[np.ndarray], path: Path, fps: float = 24.0) -> N
     if first is None:
         raise ValueError(f"{path}: no frames to encode")
     tmp = path.with_name(f".{path.name}.tmp.mp4")
-    h, w = first.shape[:2]
+    if first.ndim == 2:                                  # I420
+        if first.shape[0] % 3 or first.shape[0] // 3 % 2 or first.shape[1] % 2:
+            raise ValueError(f"{path}: an I420 frame is (H * 3/2) x W with H and W even, "
+                             f"not {first.shape}")
+        (h, w), pix_fmt = (first.shape[0] * 2 // 3, first.shape[1]), "yuv420p"
+    else:
+        (h, w), pix_fmt = first.shape[:2], "rgb24"
     writer = imageio_ffmpeg.write_frames(
-        str(tmp), (w, h), fps=fps, codec="libx264", pix_fmt_out="yuv420p", macro_block_size=1,
+        str(tmp), (w, h), fps=fps, codec="libx264", pix_fmt_in=pix_fmt,
+        pix_fmt_out="yuv420p", macro_block_size=1,
         # veryfast with the cheapest subpixel search: 18 % less encode time for 4 % more
         # bytes (docs/benchmarks.md).
         output_params=["-movflags", "+faststart", "-preset", "veryfast", "-x264-params",
@@ -44,6 +53,9 @@ def encode_mp4(frames: Iterable[np.ndarray], path: Path, fps: float = 24.0) -> N
         writer.send(None)
         writer.send(np.ascontiguousarray(first))
         for frame in frames:
+            if frame.shape != first.shape:
+                raise ValueError(f"{path}: a frame of shape {frame.shape} after frames of "
+                                 f"{first.shape}")
             writer.send(np.ascontiguousarray(frame))
         writer.close()
     except BaseException:

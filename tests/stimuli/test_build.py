@@ -252,4 +252,5 @@ def test_a_held_pose_is_drawn_once_and_shown_again():
     assert len(drawn) == 2
     assert np.array_equal(frames[0], frames[1]) and np.array_equal(frames[2], frames[3])
     assert not np.array_equal(frames[1], frames[2])
-    assert all(np.array_equal(f, ch.render(r, c)) for f, c in zip(frames, x, strict=True))
+    assert all(np.array_equal(f, ch.render(r, c, layout="i420"))
+               for f, c in zip(frames, x, strict=True))

@@ -172,6 +172,73 @@ def test_render_into_any_array():
     assert np.array_equal(upright, image)
 
 
+def _ffmpeg_i420(rgb: np.ndarray) -> np.ndarray:
+    """ffmpeg's own conversion of an RGB frame to I420 (what the encoder got before)."""
+    import imageio_ffmpeg
+
+    h, w = rgb.shape[:2]
+    run = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-v", "error", "-f", "rawvideo",
+                          "-pix_fmt", "rgb24", "-s", f"{w}x{h}", "-i", "-", "-f", "rawvideo",
+                          "-pix_fmt", "yuv420p", "-"], input=rgb.tobytes(),
+                         capture_output=True, check=True)
+    return np.frombuffer(run.stdout, np.uint8).reshape(h * 3 // 2, w)
+
+
+def test_an_i420_frame_has_the_colours_ffmpeg_would_give():
+    """Clips are drawn as Y'CbCr 4:2:0 for the encoder (upside down, so that GL's rows
+    read top first): Y' within one level of ffmpeg's conversion of the RGB render, chroma
+    within a few (a 2 x 2 mean against swscale's filter), and the RGB renders before and
+    after are unchanged, bit for bit."""
+    from stimuli_gen.characters.assets_io import character
+    from stimuli_gen.render.renderer import Renderer
+
+    ch = character("nova")
+    x = ch.rig.vector({}) + np.random.default_rng(3).uniform(0, 0.5, len(ch.rig.names))
+    r = Renderer(128, samples=0)
+    rgb = ch.render(r, x).copy()
+    i420 = ch.render(r, x, layout="i420")
+    assert i420.shape == (192, 128) and i420.dtype == np.uint8
+    assert np.array_equal(ch.render(r, x), rgb)
+    d = i420.astype(int) - _ffmpeg_i420(rgb)
+    assert np.abs(d[:128]).max() <= 1 and np.abs(d[:128]).mean() < 0.1          # Y'
+    assert np.abs(d[128:]).max() <= 8 and np.abs(d[128:]).mean() < 1.0          # Cb, Cr
+    background = np.full((2, 2, 3), np.round(np.array(r.background) * 255), np.uint8)
+    assert abs(int(i420[0, 0]) - int(_ffmpeg_i420(background)[0, 0])) <= 1
+    with pytest.raises(ValueError, match="layout must be one of"):
+        ch.render(r, x, layout="yuv444")
+    with pytest.raises(ValueError, match="even size"):
+        ch.render(Renderer(63, samples=0), x, layout="i420")
+    with pytest.raises(ValueError, match="no MSAA"):
+        ch.render(Renderer(64, samples=4), x, layout="i420")
+    with pytest.raises(ValueError, match="contiguous 192 x 128"):
+        ch.render(r, x, out=np.empty((192, 256), np.uint8)[:, ::2], layout="i420")
+
+
+def test_an_i420_clip_decodes_as_its_rgb_clip_does(tmp_path):
+    """encode_mp4 takes I420 frames as they are: the clip decodes to nearly the pixels of
+    the same clip encoded from RGB; a frame of another shape is an error naming the file."""
+    from stimuli_gen.render.renderer import Renderer
+    from stimuli_gen.render.video import encode_mp4, read_frames
+
+    m = ellipsoid((0, 0, 0), (1, 1.2, 1), color=(0.8, 0.3, 0.2))
+    m.joints["turn"] = Joint(np.zeros(3), np.array([0.0, 1.0, 0.0]), np.ones(m.n_vertices))
+    r = Renderer(64, samples=0)
+    poses = [m.pose(joint_angles={"turn": a}) for a in np.linspace(0, 0.6, 5)]
+    encode_mp4([r.render(p, m.colors, m.faces) for p in poses], tmp_path / "rgb.mp4")
+    encode_mp4([r.render(p, m.colors, m.faces, layout="i420").copy() for p in poses],
+               tmp_path / "i420.mp4")
+    a, _ = read_frames(tmp_path / "rgb.mp4")
+    b, fps = read_frames(tmp_path / "i420.mp4")
+    assert a.shape == b.shape == (5, 64, 64, 3) and fps == 24.0
+    assert np.abs(a.astype(int) - b).mean() < 1.5
+    with pytest.raises(ValueError, match=r"bad\.mp4: a frame of shape \(64, 64, 3\)"):
+        encode_mp4([r.render(poses[0], m.colors, m.faces, layout="i420"),
+                    r.render(poses[0], m.colors, m.faces)], tmp_path / "bad.mp4")
+    with pytest.raises(ValueError, match=r"odd\.mp4: an I420 frame"):
+        encode_mp4([np.zeros((95, 64), np.uint8)], tmp_path / "odd.mp4")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["i420.mp4", "rgb.mp4"]
+
+
 def test_pose_has_the_bits_of_one_shape_at_a_time():
     """Posing adds the targets in one unbuffered add and blends the joints in place; the
     result is bit for bit the plain sum, one target, then one joint, at a time, as the
