@@ -165,3 +165,38 @@ def test_a_failure_while_showing_ends_the_run_without_a_recording(tmp_path):
         run_live(iter(real_face_clip(24)), 24.0, pipe, record=record, paced=False,
                  log=lambda _: None)
     assert len(calls) == 3 and list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.slow
+def test_ctrl_c_ends_a_live_run_and_keeps_its_recording(clip, tmp_path):
+    """Ctrl-C is how a camera session ends: with the two stages running, the follower is
+    stopped, the process exits 0 and the recording holds the frames shown."""
+    import contextlib
+    import re
+    import signal
+
+    from stimuli_gen.render.video import read_frames
+
+    port = _free_port()
+    record = tmp_path / "live.mp4"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "emostudy", "live", "--video", str(clip), "--character",
+         "tess", "--method", "baseline", "--port", str(port), "--record", str(record)],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline, shown = time.monotonic() + 60, 0
+        while time.monotonic() < deadline and shown < 10:
+            with contextlib.suppress(OSError):          # the server is still starting
+                shown = json.loads(_get(f"http://127.0.0.1:{port}/stats.json")[1])[
+                    "frames_shown"]
+            time.sleep(0.05)
+        assert shown >= 10
+        proc.send_signal(signal.SIGINT)
+    finally:
+        out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    total = int(re.search(r"(\d+) of \d+ frames shown", out).group(1))
+    assert total < 96                                    # it stopped before the video ended
+    frames, _ = read_frames(record)
+    # Every frame shown is recorded, but for one that Ctrl-C cut off on its way to ffmpeg.
+    assert total - 1 <= len(frames) <= total
