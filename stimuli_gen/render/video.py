@@ -34,7 +34,7 @@ def encode_mp4(frames: Iterable[np.ndarray], path: Path, fps: float = 24.0) -> N
         raise ValueError(f"{path}: no frames to encode")
     tmp = path.with_name(f".{path.name}.tmp.mp4")
     if first.ndim == 2:                                  # I420
-        if first.shape[0] % 3 or first.shape[0] // 3 % 2 or first.shape[1] % 2:
+        if first.shape[0] % 3 or first.shape[1] % 2:        # H = rows · 2/3 is even
             raise ValueError(f"{path}: an I420 frame is (H * 3/2) x W with H and W even, "
                              f"not {first.shape}")
         (h, w), pix_fmt = (first.shape[0] * 2 // 3, first.shape[1]), "yuv420p"

@@ -237,6 +237,9 @@ def test_an_i420_clip_decodes_as_its_rgb_clip_does(tmp_path):
     with pytest.raises(ValueError, match=r"odd\.mp4: an I420 frame"):
         encode_mp4([np.zeros((95, 64), np.uint8)], tmp_path / "odd.mp4")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["i420.mp4", "rgb.mp4"]
+    # A height that is even but not a multiple of 4 (6 rows: 9 rows of I420) is taken.
+    encode_mp4([np.full((9, 8), 128, np.uint8)] * 3, tmp_path / "six.mp4")
+    assert read_frames(tmp_path / "six.mp4")[0].shape == (3, 6, 8, 3)
 
 
 def test_pose_has_the_bits_of_one_shape_at_a_time():
