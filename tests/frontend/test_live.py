@@ -42,15 +42,20 @@ def _get(url: str) -> tuple[int, bytes]:
         return exc.code, exc.read()
 
 
+def _start_live(clip: Path, method: str, port: int, record: Path) -> subprocess.Popen:
+    """``emostudy live --video`` on tess, previewed on ``port`` and recorded."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "emostudy", "live", "--video", str(clip), "--character",
+         "tess", "--method", method, "--port", str(port), "--record", str(record)],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
 @pytest.mark.slow
 def test_live_serves_frames_and_stops_cleanly(clip, tmp_path):
     port = _free_port()
     base = f"http://127.0.0.1:{port}"
     record = tmp_path / "live.mp4"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "emostudy", "live", "--video", str(clip), "--character",
-         "tess", "--method", "blendshape", "--port", str(port), "--record", str(record)],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = _start_live(clip, "blendshape", port, record)
     try:
         deadline, jpeg = time.monotonic() + 60, None
         while time.monotonic() < deadline and jpeg is None:
@@ -179,10 +184,7 @@ def test_ctrl_c_ends_a_live_run_and_keeps_its_recording(clip, tmp_path):
 
     port = _free_port()
     record = tmp_path / "live.mp4"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "emostudy", "live", "--video", str(clip), "--character",
-         "tess", "--method", "baseline", "--port", str(port), "--record", str(record)],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = _start_live(clip, "baseline", port, record)
     try:
         deadline, shown = time.monotonic() + 60, 0
         while time.monotonic() < deadline and shown < 10:
