@@ -11,6 +11,8 @@ docs list first. Loads, 100 bots each answering the first TRIALS trials:
   the ramp again with 1 worker process (the default is one per core).
 The bots run in this process, on the same 2 cores. "server p99" is the POST's time inside
 gunicorn (access log %(D)s): what the bots' own scheduling adds is the difference.
+"fsync p99" is this disk's: a probe thread appends 4 KiB to a file in the same folder and
+fsyncs it every 50 ms during the run (every stored answer waits for one fsync).
 Only 127.0.0.1; bounded by the trial count. Usage: python benchmarks/bench_app.py [TRIALS]
 """
 
@@ -20,6 +22,7 @@ import os
 import platform
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -40,6 +43,35 @@ def pct(values: list[float], q: float) -> float:
     return v[min(len(v) - 1, int(q * len(v)))]
 
 
+class FsyncProbe:
+    """Samples the disk's fsync latency (ms) in a thread until the ``with`` block ends."""
+
+    def __init__(self, folder: Path, every_s: float = 0.05):
+        self.path, self.every_s, self.ms = folder / "fsync-probe.bin", every_s, []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o600)
+        try:
+            while not self._stop.wait(self.every_s):
+                os.write(fd, b"\0" * 4096)
+                t = time.perf_counter()
+                os.fsync(fd)
+                self.ms.append(1000 * (time.perf_counter() - t))
+        finally:
+            os.close(fd)
+            self.path.unlink(missing_ok=True)
+
+    def __enter__(self) -> FsyncProbe:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
 def run(server: str, load: str, trials: int, stimuli: Path, work: Path,
         workers: int | None = None):
     workers = workers or len(os.sched_getaffinity(0))       # `emostudy serve`'s default (Linux)
@@ -57,7 +89,8 @@ def run(server: str, load: str, trials: int, stimuli: Path, work: Path,
                    "--threads", "16", "--keep-alive", "30", "-b", "127.0.0.1:{port}",
                    "--access-logfile", str(log), "--access-logformat", "%(m)s %(U)s %(D)s",
                    "study_app.wsgi:app"]
-    with ServerProcess([], instance=instance, env=env, command=command) as srv:
+    with ServerProcess([], instance=instance, env=env, command=command) as srv, \
+            FsyncProbe(work) as probe:
         t0 = time.perf_counter()
         results = run_bots(srv.url, N_BOTS, seed=1, think_s=think, stop_after=trials,
                            patience=120.0, ramp_s=ramp)
@@ -69,7 +102,7 @@ def run(server: str, load: str, trials: int, stimuli: Path, work: Path,
     return {"server": server + (f" x{workers}" if server == "gunicorn" else ""), "load": load,
             "submits": len(lat), "per_s": len(lat) / elapsed, "p50": pct(lat, 0.5),
             "p99": pct(lat, 0.99), "server_p99": pct(inside, 0.99) if inside else None,
-            "errors": len(errors)}
+            "errors": len(errors), "fsync_p99": pct(probe.ms, 0.99) if probe.ms else None}
 
 
 def main() -> None:
@@ -89,11 +122,12 @@ def main() -> None:
                 for s in servers for load in ("saturating", "paced burst", "paced ramp")]
         rows.append(run("gunicorn", "paced ramp", trials, stimuli, work, workers=1))
     print(f"{'server':12} {'load':12} {'submits':>8} {'per s':>7} {'p50 ms':>8} {'p99 ms':>8}"
-          f" {'server p99':>10} {'errors':>6}")
+          f" {'server p99':>10} {'errors':>6} {'fsync p99':>9}")
     for r in rows:
         inside = f"{r['server_p99']:10.1f}" if r["server_p99"] is not None else f"{'-':>10}"
         print(f"{r['server']:12} {r['load']:12} {r['submits']:8d} {r['per_s']:7.1f} "
-              f"{r['p50']:8.1f} {r['p99']:8.1f} {inside} {r['errors']:6d}")
+              f"{r['p50']:8.1f} {r['p99']:8.1f} {inside} {r['errors']:6d} "
+              f"{r['fsync_p99'] or float('nan'):9.2f}")
     by = {(r["server"].split()[0], r["load"]): r for r in rows[:-1]}
     if ("waitress", "saturating") in by:
         g, w = by[("gunicorn", "saturating")], by[("waitress", "saturating")]
