@@ -45,6 +45,10 @@ class MLP:
     x_sd: np.ndarray | None = None
     y_mean: np.ndarray | None = None
     y_sd: np.ndarray | None = None
+    # A trained network of the first ``skip.sizes[0]`` inputs whose output is added to this
+    # one's: this network learns only what ``skip`` leaves of the targets (the
+    # autoregressive Blendshape network over the frame-by-frame one, docs/methods.md).
+    skip: MLP | None = None
 
     def __post_init__(self) -> None:
         rng = np.random.default_rng(self.seed)
@@ -74,6 +78,11 @@ class MLP:
         the blendshape network).
         """
         x, y = np.asarray(x, float), np.asarray(y, float)
+        # The targets' spread, also the unit of what a skip leaves of them: a residual that
+        # barely varies is not blown up to unit variance (SGD diverged on it).
+        spread = _sd(y)
+        if self.skip is not None:
+            y = y - self._skip(x)
         if resume:
             if self.x_mean is None or self.loss != "mse":
                 raise ValueError("resume needs a network already trained on the mse loss")
@@ -88,7 +97,7 @@ class MLP:
             ys = (y - self.y_mean) / self.y_sd
             self.mass = float(ys.sum(1).mean())
         elif self.loss == "mse":
-            self.y_mean, self.y_sd = y.mean(0), _sd(y)
+            self.y_mean, self.y_sd = y.mean(0), spread
             ys = (y - self.y_mean) / self.y_sd
         else:
             raise ValueError(f"unknown loss {self.loss!r} (mse or eq2)")
@@ -134,40 +143,60 @@ class MLP:
             return float(np.mean(-(target * logp).sum(1)))
         return float(np.mean((out - target) ** 2))
 
+    def _skip(self, x: np.ndarray) -> np.ndarray:
+        return self.skip.predict(x[:, :self.skip.sizes[0]])
+
     def predict(self, x: np.ndarray) -> np.ndarray:
-        xs = (np.asarray(x, float) - self.x_mean) / self.x_sd
-        out = self._forward(xs)[-1]
+        x = np.asarray(x, float)
+        out = self._forward((x - self.x_mean) / self.x_sd)[-1]
         if self.loss == "eq2":
             out = _softmax(out) * self.mass
-        return out * self.y_sd + self.y_mean
+        out = out * self.y_sd + self.y_mean
+        return out if self.skip is None else out + self._skip(x)
 
-    def _onnx_nodes(self, x: str, y: str) -> tuple[list, list]:
-        """(nodes, initializers) computing ``y`` from ``x`` (standardisation included)."""
+    def _onnx_nodes(self, x: str, y: str, prefix: str = "") -> tuple[list, list]:
+        """(nodes, initializers) computing ``y`` from ``x`` (standardisation and ``skip``
+        included); every name they make starts with ``prefix``."""
         from onnx import helper, numpy_helper
 
-        def const(n: str, a: np.ndarray):
-            return numpy_helper.from_array(np.asarray(a, dtype=np.float32), n)
+        def n(name: str) -> str:
+            return prefix + name
+
+        def const(name: str, a: np.ndarray):
+            return numpy_helper.from_array(np.asarray(a, dtype=np.float32), n(name))
 
         inits = [const("x_mean", self.x_mean), const("x_sd", self.x_sd),
                  const("y_mean", self.y_mean), const("y_sd", self.y_sd)]
-        nodes = [helper.make_node("Sub", [x, "x_mean"], ["xc"]),
-                 helper.make_node("Div", ["xc", "x_sd"], ["h0"])]
+        nodes = [helper.make_node("Sub", [x, n("x_mean")], [n("xc")]),
+                 helper.make_node("Div", [n("xc"), n("x_sd")], [n("h0")])]
         for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             inits += [const(f"W{k}", w), const(f"b{k}", b)]
-            nodes += [helper.make_node("MatMul", [f"h{k}", f"W{k}"], [f"m{k}"]),
-                      helper.make_node("Add", [f"m{k}", f"b{k}"], [f"z{k}"])]
+            nodes += [helper.make_node("MatMul", [n(f"h{k}"), n(f"W{k}")], [n(f"m{k}")]),
+                      helper.make_node("Add", [n(f"m{k}"), n(f"b{k}")], [n(f"z{k}")])]
             if k < len(self.weights) - 1:
-                nodes.append(helper.make_node("Relu", [f"z{k}"], [f"h{k + 1}"]))
+                nodes.append(helper.make_node("Relu", [n(f"z{k}")], [n(f"h{k + 1}")]))
         last = len(self.weights) - 1
         if self.loss == "eq2":
             inits.append(const("mass", self.mass))
-            nodes += [helper.make_node("Softmax", [f"z{last}"], ["sm"], axis=-1),
-                      helper.make_node("Mul", ["sm", "mass"], [f"u{last}"])]
-            last_out = f"u{last}"
+            nodes += [helper.make_node("Softmax", [n(f"z{last}")], [n("sm")], axis=-1),
+                      helper.make_node("Mul", [n("sm"), n("mass")], [n(f"u{last}")])]
+            last_out = n(f"u{last}")
         else:
-            last_out = f"z{last}"
-        nodes += [helper.make_node("Mul", [last_out, "y_sd"], ["ys"]),
-                  helper.make_node("Add", ["ys", "y_mean"], [y])]
+            last_out = n(f"z{last}")
+        out = y if self.skip is None else n("ynet")
+        nodes += [helper.make_node("Mul", [last_out, n("y_sd")], [n("ys")]),
+                  helper.make_node("Add", [n("ys"), n("y_mean")], [out])]
+        if self.skip is not None:
+            # skip(x[:, :k]) added: the skip network's own nodes, under its own prefix.
+            inits += [numpy_helper.from_array(np.array([v], dtype=np.int64), n(name))
+                      for name, v in (("skip_from", 0), ("skip_to", self.skip.sizes[0]),
+                                      ("skip_axis", 1))]
+            nodes.append(helper.make_node("Slice", [x, n("skip_from"), n("skip_to"),
+                                                    n("skip_axis")], [n("skip_x")]))
+            skip_nodes, skip_inits = self.skip._onnx_nodes(n("skip_x"), n("skip_y"),
+                                                           n("skip_"))
+            nodes += [*skip_nodes, helper.make_node("Add", [out, n("skip_y")], [y])]
+            inits += skip_inits
         return nodes, inits
 
     def to_onnx(self, path: str | Path, name: str = "mlp") -> Path:

@@ -99,6 +99,9 @@ class TrainConfig:
     rollout_rounds: int = 5              # rounds of training on the network's own rollouts
     rollout_epochs: int = 14
     rollout_lr_decay: float = 1.0        # round r trains at blend_lr × decay^r
+    # The autoregressive network learns what the frame-by-frame one leaves of CCVD, that
+    # network's output added to its own (docs/methods.md, "over the frame-by-frame").
+    blend_skip: bool = False
     keyframe_fps: float = 4.0
     hevd_actors: tuple[str, ...] = HEVD_ACTORS
     hevd_repetitions: int = 2
@@ -137,9 +140,10 @@ def _controls_error(pred: np.ndarray, true: np.ndarray, lower: np.ndarray,
 
 
 def _fit_mlp(job: tuple) -> MLP:
-    """Worker: (sizes, seed, loss, x, y, epochs, batch, lr, y_range, x_noise) → trained MLP."""
-    sizes, seed, loss, x, y, epochs, batch, lr, y_range, x_noise = job
-    net = MLP(sizes, seed=seed, loss=loss)
+    """Worker: (sizes, seed, loss, x, y, epochs, batch, lr, y_range, x_noise[, skip]) →
+    trained MLP."""
+    sizes, seed, loss, x, y, epochs, batch, lr, y_range, x_noise, *skip = job
+    net = MLP(sizes, seed=seed, loss=loss, skip=skip[0] if skip else None)
     net.fit(x, y, epochs=epochs, batch=batch, lr=lr, y_range=y_range, x_noise=x_noise)
     return net
 
@@ -598,11 +602,15 @@ def _blendshape_networks(run: _Run, cbd, ccvd, actors, names, read) -> None:
                   np.tile((hi - lo) * cfg.history_noise, cfg.history)]
     n_w = x_fr.shape[1] * (1 + cfg.input_window)          # the ARKit inputs of a row
     y_ar = _smooth_targets(x_ar, y_bs, n_w, cfg.smoothness)
-    jobs = [((x_ar.shape[1], *cfg.blend_hidden, y_bs.shape[1]), cfg.seed, "mse", x_ar, y_ar,
-             cfg.blend_epochs, 10, cfg.blend_lr, None, noise),
-            ((52, *cfg.blend_hidden, y_bs.shape[1]), cfg.seed, "mse", x_fr, y_bs,
-             cfg.blend_epochs, 10, cfg.blend_lr, None, None)]
-    ar, fr = run.fit(jobs)
+    ar_job = ((x_ar.shape[1], *cfg.blend_hidden, y_bs.shape[1]), cfg.seed, "mse", x_ar, y_ar,
+              cfg.blend_epochs, 10, cfg.blend_lr, None, noise)
+    fr_job = ((52, *cfg.blend_hidden, y_bs.shape[1]), cfg.seed, "mse", x_fr, y_bs,
+              cfg.blend_epochs, 10, cfg.blend_lr, None, None)
+    if cfg.blend_skip:              # the frame-by-frame network first: it is a part of ar
+        (fr,) = run.fit([fr_job])
+        (ar,) = run.fit([(*ar_job, fr)])
+    else:
+        ar, fr = run.fit([ar_job, fr_job])
     x_seen, y_seen = [x_ar], [y_ar]
     w_all = np.stack(inputs)                                 # every take has one length
     for r in range(1, cfg.rollout_rounds + 1):

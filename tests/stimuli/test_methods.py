@@ -72,12 +72,16 @@ def test_classifier_onnx_matches_torch(tmp_path):
         ExpressionClassifier(tmp_path / "c.onnx")(np.zeros((2, 32, 32)))
 
 
-@pytest.mark.parametrize("window", [0, 1, 2])
-def test_rollout_scan_equals_the_stepwise_loop(tmp_path, window):
+@pytest.mark.parametrize(("window", "skip"), [(0, False), (1, False), (2, False), (1, True)])
+def test_rollout_scan_equals_the_stepwise_loop(tmp_path, window, skip):
     rng = np.random.default_rng(2)
     c, h, w = 5, 3, 7
     n_in = w * (1 + window) + h * c
-    net = MLP((n_in, 12, c), seed=1)
+    first = None
+    if skip:                               # the frame-by-frame network under it
+        first = MLP((w, 6, c), seed=2)
+        first.fit(rng.random((200, w)), rng.random((200, c)), epochs=2)
+    net = MLP((n_in, 12, c), seed=1, skip=first)
     net.fit(rng.random((200, n_in)), rng.random((200, c)), epochs=2)
     lo, hi, start = np.zeros(c), np.full(c, 0.8), np.full(c, 0.1)
     net.to_onnx(tmp_path / "step.onnx")

@@ -99,3 +99,26 @@ def test_the_blendshape_step_alone_replaces_only_its_networks(small_models, tmp_
     assert metrics["blendshape"] == json.loads(before["metrics.json"])["blendshape"]
     with pytest.raises(FileNotFoundError, match="not a models folder"):
         retrain_blendshape(tmp_path / "nothing", SMALL, log=lambda _: None)
+
+
+def test_the_network_over_the_frame_by_frame_one(small_models, tmp_path):
+    """``blend_skip``: the frame-by-frame network is trained as before (the same bytes), the
+    autoregressive one learns what it leaves, and its rollout graph equals its step graph
+    run frame by frame."""
+    import dataclasses
+    import shutil
+
+    out, _ = small_models
+    copy = tmp_path / "models"
+    shutil.copytree(out, copy)
+    retrain_blendshape(copy, dataclasses.replace(SMALL, blend_skip=True), log=lambda _: None)
+    config = json.loads((copy / "config.json").read_text())
+    assert config["train"]["blend_skip"] is True
+    files = config["files"]
+    assert (copy / files["blendshape_frame"]).read_bytes() == \
+        (out / files["blendshape_frame"]).read_bytes()
+    assert (copy / files["blendshape"]).read_bytes() != (out / files["blendshape"]).read_bytes()
+    method = Blendshape(Models(copy))
+    weights = generate("07", "anger").weights[::2][:40]
+    np.testing.assert_allclose(method.primary_controls(weights),
+                               method.primary_controls_stepwise(weights), atol=1e-5)
