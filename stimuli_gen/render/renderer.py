@@ -180,6 +180,15 @@ class _Buffers:
             obj.release()
 
 
+def _pass_arrays(ctx, surface, ink, vbo, ibo) -> tuple:
+    """The vertex arrays of the shaded and the outline pass over one mesh's buffers (the
+    outline reads positions and normals only)."""
+    return (ctx.vertex_array(surface, [(vbo, "3f 3f 3f", "in_pos", "in_normal", "in_color")],
+                             index_buffer=ibo),
+            ctx.vertex_array(ink, [(vbo, "3f 3f 12x", "in_pos", "in_normal")],
+                             index_buffer=ibo))
+
+
 class _I420Passes:
     """A renderer's I420 drawing: Y' and (Cb, Cr) targets at full size, drawn upside down
     (the projection's y negated) so that GL's bottom-first rows read top first, then the
@@ -188,16 +197,8 @@ class _I420Passes:
 
     def __init__(self, r: Renderer):
         ctx, n = r.ctx, r.size
-        flipped = np.diag([1.0, -1.0, 1.0, 1.0]) @ r.mvp
-        self.surface, self.ink = (ctx.program(vertex_shader=_VERTEX, fragment_shader=f)
-                                  for f in _ycc_shaders())
-        for prog in (self.surface, self.ink):
-            prog["mvp"].write(flipped.T.astype("f4").tobytes())
-        self.surface["model"].write(np.eye(4, dtype="f4").tobytes())
-        self.surface["inflate"].value = 0.0
-        self.ink["inflate"].value = r.outline
-        self.surface["light_dir"].value = (0.45, 0.6, 0.9)
-        self.surface["eye"].value = tuple(r.eye)
+        self.surface, self.ink = r.programs(*_ycc_shaders(),
+                                            mvp=np.diag([1.0, -1.0, 1.0, 1.0]) @ r.mvp)
         self.luma = ctx.texture((n, n), 1)
         self.chroma = ctx.texture((n, n), 2)
         self.chroma.filter = (ctx.LINEAR, ctx.LINEAR)
@@ -216,11 +217,7 @@ class _I420Passes:
         """Draw ``b``'s mesh (its vertex buffer written) into ``out``, (n · 3/2) × n."""
         ctx, n = r.ctx, r.size
         if not b.ycc:
-            b.ycc = (ctx.vertex_array(self.surface, [(b.vbo, "3f 3f 3f", "in_pos",
-                                                       "in_normal", "in_color")],
-                                      index_buffer=b.ibo),
-                     ctx.vertex_array(self.ink, [(b.vbo, "3f 3f 12x", "in_pos", "in_normal")],
-                                      index_buffer=b.ibo))
+            b.ycc = _pass_arrays(ctx, self.surface, self.ink, b.vbo, b.ibo)
         self.target.clear(depth=1.0)
         y, cb, cr = self.background
         self.clear_luma.clear(y, 0.0, 0.0, 1.0)
@@ -263,15 +260,7 @@ class Renderer:
         self.samples = samples
         self.ctx = moderngl.create_standalone_context(backend="egl")
         self.vertex_shader = _VERTEX
-        self.prog = self.ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
-        self.ink_prog = self.ctx.program(vertex_shader=_VERTEX, fragment_shader=_INK)
-        for prog in (self.prog, self.ink_prog):
-            prog["mvp"].write(self.mvp.T.astype("f4").tobytes())
-        self.prog["model"].write(np.eye(4, dtype="f4").tobytes())
-        self.prog["inflate"].value = 0.0
-        self.ink_prog["inflate"].value = outline
-        self.prog["light_dir"].value = (0.45, 0.6, 0.9)
-        self.prog["eye"].value = tuple(self.eye)
+        self.prog, self.ink_prog = self.programs(_FRAGMENT, _INK, self.mvp)
         self.msaa = self.ctx.framebuffer(
             color_attachments=[self.ctx.renderbuffer((size, size), 4, samples=samples)],
             depth_attachment=self.ctx.depth_renderbuffer((size, size), samples=samples))
@@ -282,6 +271,20 @@ class Renderer:
         # One readback buffer for every frame: RGBA is read without conversion, and a new
         # 1 MB buffer per frame would cost more in page faults than the read itself.
         self._rgba = np.empty((size, size, 4), dtype=np.uint8)
+
+    def programs(self, surface: str, ink: str, mvp: np.ndarray) -> tuple:
+        """The (shaded, outline) programs of two fragment shaders, with this renderer's
+        camera (``mvp``), light and outline."""
+        progs = tuple(self.ctx.program(vertex_shader=_VERTEX, fragment_shader=f)
+                      for f in (surface, ink))
+        for prog in progs:
+            prog["mvp"].write(mvp.T.astype("f4").tobytes())
+        progs[0]["model"].write(np.eye(4, dtype="f4").tobytes())
+        progs[0]["inflate"].value = 0.0
+        progs[1]["inflate"].value = self.outline
+        progs[0]["light_dir"].value = (0.45, 0.6, 0.9)
+        progs[0]["eye"].value = tuple(self.eye)
+        return progs
 
     def project(self, points: np.ndarray) -> np.ndarray:
         """Pixel coordinates (x right, y down) of world points, as the camera sees them."""
@@ -304,10 +307,7 @@ class Renderer:
         vbo = self.ctx.buffer(reserve=n_vertices * 9 * 4, dynamic=True)
         ibo = self.ctx.buffer(np.ascontiguousarray(np.concatenate([surface, ink]),
                                                    dtype="u4").tobytes())
-        vao = self.ctx.vertex_array(
-            self.prog, [(vbo, "3f 3f 3f", "in_pos", "in_normal", "in_color")], index_buffer=ibo)
-        ink_vao = self.ctx.vertex_array(
-            self.ink_prog, [(vbo, "3f 3f 12x", "in_pos", "in_normal")], index_buffer=ibo)
+        vao, ink_vao = _pass_arrays(self.ctx, self.prog, self.ink_prog, vbo, ibo)
         self._cached = _Buffers(faces, n_vertices, visible, vbo, ibo, vao, ink_vao,
                                 3 * len(surface), 3 * len(ink))
         return self._cached
