@@ -19,7 +19,8 @@ import numpy as np
 
 from stimuli_gen.humans.arkit import ARKIT_52
 
-__all__ = ["CaptureStats", "measure", "realistic", "STATS_FILE", "load_stats", "PAIRS"]
+__all__ = ["CaptureStats", "measure", "realistic", "partial", "STATS_FILE", "load_stats",
+           "PAIRS", "REGIONS"]
 
 STATS_FILE = Path(__file__).resolve().parent / "capture_stats.json"
 _IDX = {n: i for i, n in enumerate(ARKIT_52)}
@@ -27,6 +28,17 @@ _IDX = {n: i for i, n in enumerate(ARKIT_52)}
 PAIRS = tuple((_IDX[n], _IDX[n[:-4] + "Right"]) for n in ARKIT_52 if n.endswith("Left"))
 _BLINK = (_IDX["eyeBlinkLeft"], _IDX["eyeBlinkRight"])
 _JAW = _IDX["jawOpen"]
+# The face's regions, as a person may move one and not another: the angry man of a py-feat
+# photo lowers his brows and presses his lips, where our anger also raises the upper lip.
+_PREFIXES = {"brows": ("brow",), "lids": ("eyeBlink", "eyeSquint", "eyeWide"),
+             "cheeks": ("cheek", "nose"),
+             "corners": ("mouthSmile", "mouthFrown", "mouthDimple", "mouthStretch"),
+             "lips": ("mouthUpperUp", "mouthLowerDown", "mouthRoll", "mouthShrug",
+                      "mouthPress", "mouthFunnel", "mouthPucker", "mouthClose", "mouthLeft",
+                      "mouthRight"),
+             "jaw": ("jaw",)}
+REGIONS = {g: tuple(i for i, n in enumerate(ARKIT_52) if n.startswith(p))
+           for g, p in _PREFIXES.items()}
 ACTIVE = 0.1           # a channel moves in a take when its 95th − 10th percentile exceeds it
 
 
@@ -173,3 +185,21 @@ def realistic(weights: np.ndarray, fps: float, rng: np.random.Generator,
     w = rest + (1 - rest) * np.clip(w, 0.0, 1.0)
     w += rng.normal(0.0, 1.0, w.shape) * np.asarray(stats.noise_sd)
     return np.clip(w, 0.0, 1.0)
+
+
+def partial(weights: np.ndarray, rng: np.random.Generator, drop: float) -> np.ndarray:
+    """A clean T × 52 track with some of the face's regions (:data:`REGIONS`) left out: a
+    rate r ~ U(0, ``drop``) is drawn, then each region that moves in the take is put at
+    rest with probability r (one of them is always kept), the kept ones at a gain
+    U(0.6, 1). Gaze and the tongue are kept: the same emotion, shown with fewer regions."""
+    w = np.asarray(weights, float).copy()
+    moving = _moving(w)
+    active = [idx for idx in REGIONS.values() if moving[list(idx)].any()]
+    if not active:
+        return w
+    out = rng.random(len(active)) < rng.uniform(0.0, drop)
+    if out.all():
+        out[rng.integers(len(active))] = False
+    for idx, gone in zip(active, out, strict=True):
+        w[:, idx] *= 0.0 if gone else rng.uniform(0.6, 1.0)
+    return w

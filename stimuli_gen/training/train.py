@@ -28,7 +28,7 @@ from __future__ import annotations
 import json
 import shutil
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -96,9 +96,14 @@ class TrainConfig:
     history_noise: float = 0.01          # SD of the noise on the fed-back controllers (× range)
     weights_noise: float = 0.5           # SD of the noise on its ARKit inputs (× their SD)
     capture_copies: int = 3              # capture-like versions of each CBD take
+    # Versions of each HEVD take with regions of the face left out (capture.partial), each
+    # with Interpolation's CCVD of its own render and one capture-like version
+    # (docs/methods.md, "Faces that show part of a prototype").
+    region_versions: int = 2
+    region_drop: float = 0.8             # the highest rate at which a region is left out
     rollout_rounds: int = 5              # rounds of training on the network's own rollouts
     rollout_epochs: int = 14
-    rollout_lr_decay: float = 1.0        # round r trains at blend_lr × decay^r
+    rollout_lr_decay: float = 0.6        # round r trains at blend_lr × decay^r (1: off)
     # The autoregressive network learns what the frame-by-frame one leaves of CCVD, that
     # network's output added to its own (docs/methods.md, "over the frame-by-frame").
     blend_skip: bool = False
@@ -115,8 +120,8 @@ SMALL = TrainConfig(hed_per_class=40, ced_size=420, finetune_per_character=200,
                     observer_per_character=140,
                     observer_epochs=2,
                     top_k=10, transfer_epochs=5, adapt_epochs=4, blend_epochs=4,
-                    capture_copies=1, rollout_rounds=1, rollout_epochs=1,
-                    hevd_actors=HEVD_ACTORS[:2], hevd_repetitions=1)
+                    capture_copies=1, region_versions=1, rollout_rounds=1,
+                    rollout_epochs=1, hevd_actors=HEVD_ACTORS[:2], hevd_repetitions=1)
 
 
 def _neutral_landmarks(cid: str) -> np.ndarray:
@@ -475,12 +480,26 @@ def _adaptation(run: _Run, ced, c_probs, c_z, c_test) -> None:
 def _blendshape_databases(run: _Run):
     """6a. HEVD performances of other actors: CBD (their ARKit weights at the output rate,
     and what the front end reads from their renders) and CCVD (Interpolation's primary
-    controllers for the same takes)."""
+    controllers for the same takes). Then ``region_versions`` versions of each take with
+    regions of the face left out, rendered and read by Interpolation as the takes are:
+    their CCVD is the teacher's own reading of a face that shows part of a prototype. The
+    front end's reading of those is ``None`` (not made: tracking is the step's costliest
+    part)."""
+    from stimuli_gen.humans.capture import partial
+
     cfg = run.cfg
     models = Models(run.tmp)          # now with the transfer and adaptation networks
     interp = Interpolation(models, keyframe_fps=cfg.keyframe_fps)
     takes = [generate(a, e, "normal", rep, cfg.seed) for a in cfg.hevd_actors
              for e in EMOTIONS for rep in range(1, cfg.hevd_repetitions + 1)]
+    names = [_take(perf, None, None).name for perf in takes]
+    regions = [(replace(perf, weights=partial(perf.weights, rng_for(
+                    "regions", cfg.seed, name, r), cfg.region_drop)), f"{name}-regions{r}")
+               for perf, name in zip(takes, names, strict=True)
+               for r in range(cfg.region_versions)]
+    performed = len(takes)
+    takes += [perf for perf, _ in regions]
+    names += [name for _, name in regions]
     key_jobs = [(perf, interp.keyframes(_take(perf, None, None))) for perf in takes]
     ids = np.concatenate([[perf.actor] * len(idx) for perf, idx in key_jobs])
     kw = np.concatenate([perf.weights[idx] for perf, idx in key_jobs])
@@ -489,7 +508,7 @@ def _blendshape_databases(run: _Run):
                                    run.progress, "render HEVD keyframes")
     k_img = np.stack([face_input(img, classifier_points(p)) for img, p in zip(k_img, k_pts,
                                                                             strict=True)])
-    cbd, ccvd, actors, names = [], [], [], []
+    cbd, ccvd, actors = [], [], []
     start = 0
     for perf, idx in key_jobs:
         sl = slice(start, start + len(idx))
@@ -501,8 +520,8 @@ def _blendshape_databases(run: _Run):
         ccvd.append(interp.run(take)[PRIMARY])
         cbd.append(BlendshapeTrack(perf.weights, perf.fps).resample(OUTPUT_FPS).weights)
         actors.append(perf.actor)
-        names.append(take.name)
-    return cbd, ccvd, actors, names, _front_end_readings(run, takes, cbd)
+    read = _front_end_readings(run, takes[:performed], cbd[:performed])
+    return cbd, ccvd, actors, names, read + [None] * (len(takes) - performed)
 
 
 def _front_end_readings(run: _Run, takes, cbd: list[np.ndarray]) -> list[np.ndarray]:
@@ -587,13 +606,25 @@ def _blendshape_networks(run: _Run, cbd, ccvd, actors, names, read) -> None:
     test_actor = cfg.hevd_actors[-1]
     neutral = rig_p.vector({})
     lo, hi = rig_p.lower, rig_p.upper
-    versions = _capture_like(cbd, names, cfg.capture_copies, cfg.seed)
-    read_versions = _capture_like(read, [f"{n}-read" for n in names], cfg.capture_copies,
-                                  cfg.seed)
+    performed = [k for k, r in enumerate(read) if r is not None]    # not region versions
+    region = [k for k, r in enumerate(read) if r is None]
+    versions = dict(zip(performed, _capture_like([cbd[k] for k in performed],
+                                                 [names[k] for k in performed],
+                                                 cfg.capture_copies, cfg.seed), strict=True))
+    versions.update(zip(region, _capture_like([cbd[k] for k in region],
+                                              [names[k] for k in region], 1, cfg.seed),
+                        strict=True))
+    read_versions = dict(zip(performed, _capture_like(
+        [read[k] for k in performed], [f"{names[k]}-read" for k in performed],
+        cfg.capture_copies, cfg.seed), strict=True))
+
+    def take_versions(k: int) -> list[np.ndarray]:
+        extra = [] if read[k] is None else [read[k], *read_versions[k]]
+        return [cbd[k], *versions[k], *extra]
+
     train_rows = [k for k, a in enumerate(actors) if a != test_actor]
-    inputs = [w for k in train_rows
-              for w in (cbd[k], *versions[k], read[k], *read_versions[k])]
-    targets = [ccvd[k] for k in train_rows for _ in range(2 * (1 + cfg.capture_copies))]
+    inputs = [w for k in train_rows for w in take_versions(k)]
+    targets = [ccvd[k] for k in train_rows for _ in take_versions(k)]
     x_ar = np.vstack([_history_rows(w, c, neutral, cfg.history, cfg.input_window)
                       for w, c in zip(inputs, targets, strict=True)])
     x_fr, y_bs = np.vstack(inputs), np.vstack(targets)
@@ -631,9 +662,9 @@ def _blendshape_networks(run: _Run, cbd, ccvd, actors, names, read) -> None:
     models = Models(tmp)
     variants = {"autoregressive": Blendshape(models, history=True),
                 "frame_by_frame": Blendshape(models, history=False)}
-    test = [k for k, a in enumerate(actors) if a == test_actor]
+    test = [k for k in performed if actors[k] == test_actor]
     result = {"test_actor": test_actor, "capture_copies": cfg.capture_copies,
-              "rollout_rounds": cfg.rollout_rounds}
+              "region_versions": cfg.region_versions, "rollout_rounds": cfg.rollout_rounds}
     for kind, takes in (("clean", [(cbd[k], ccvd[k]) for k in test]),
                         ("capture_like", [(versions[k][0], ccvd[k]) for k in test]),
                         ("front_end", [(read[k], ccvd[k]) for k in test])):
@@ -679,10 +710,12 @@ def retrain_blendshape(out: str | Path, cfg: TrainConfig = TrainConfig(),
 def _blendshape_step(run: _Run) -> None:
     """6. CBD and CCVD, then the blendshape networks."""
     cbd, ccvd, actors, names, read = _blendshape_databases(run)
+    n = sum(r is not None for r in read)          # the takes as performed, then regions
     run.metrics.setdefault("databases", {}).update({
-        "CBD": {"takes": len(cbd), "frames": int(sum(len(w) for w in cbd)),
-                "versions_per_take": 2 * (1 + run.cfg.capture_copies)},
-        "CCVD": {"takes": len(ccvd), "frames": int(sum(len(c) for c in ccvd))}})
+        "CBD": {"takes": n, "frames": int(sum(len(w) for w in cbd[:n])),
+                "versions_per_take": 2 * (1 + run.cfg.capture_copies),
+                "region_versions": len(cbd) - n},
+        "CCVD": {"takes": n, "frames": int(sum(len(c) for c in ccvd[:n]))}})
     _blendshape_networks(run, cbd, ccvd, actors, names, read)
 
 

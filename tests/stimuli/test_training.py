@@ -122,3 +122,35 @@ def test_the_network_over_the_frame_by_frame_one(small_models, tmp_path):
     weights = generate("07", "anger").weights[::2][:40]
     np.testing.assert_allclose(method.primary_controls(weights),
                                method.primary_controls_stepwise(weights), atol=1e-5)
+
+
+def test_region_versions_are_read_by_the_teacher(small_models, tmp_path):
+    """``region_versions``: each HEVD take again with regions of the face at rest, and as
+    its CCVD Interpolation's reading of its own renders, not the performed take's."""
+    import dataclasses
+    import shutil
+
+    from stimuli_gen.training import train as training
+
+    out, _ = small_models
+    copy = tmp_path / "models"
+    shutil.copytree(out, copy)
+    cfg = dataclasses.replace(SMALL, region_versions=1, region_drop=1.0)
+    config = json.loads((copy / "config.json").read_text())
+    run = training._Run(copy, cfg, None, lambda _: None, config["files"], {}, config)
+    cbd, ccvd, actors, names, read = training._blendshape_databases(run)
+    n = sum(r is not None for r in read)
+    assert len(cbd) == len(ccvd) == len(read) == 2 * n
+    changed = 0
+    for k in range(n):
+        r = n + k
+        assert names[r] == f"{names[k]}-regions0" and actors[r] == actors[k]
+        assert read[r] is None and cbd[r].shape == cbd[k].shape
+        assert np.all(cbd[r] <= cbd[k] + 1e-12)           # regions at rest or weaker
+        if not np.array_equal(cbd[r], cbd[k]):
+            changed += 1
+            assert not np.array_equal(ccvd[r], ccvd[k])    # the teacher read its render
+    assert changed >= n // 2
+    metrics = retrain_blendshape(copy, cfg, log=lambda _: None)
+    assert metrics["databases"]["CBD"]["region_versions"] == n
+    assert metrics["blendshape"]["region_versions"] == 1
