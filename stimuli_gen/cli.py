@@ -258,7 +258,7 @@ def _add_performances(sub: argparse._SubParsersAction) -> None:
 
 def _add_train(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="rebuild the databases and every network of the two "
-                                     "solutions from seeds (needs the train extra; ~27 min)")
+                                     "solutions from seeds (needs the train extra; ~35 min)")
     p.add_argument("--out", help="models folder (default: stimuli_gen/models, replaced whole)")
     p.add_argument("--seed", type=int)
     p.add_argument("--small", action="store_true",
