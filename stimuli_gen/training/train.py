@@ -590,7 +590,8 @@ def _blendshape_networks(run: _Run, cbd, ccvd, actors, names, read) -> None:
 
     Both learn from each take's true weights and the front end's reading of its render,
     each also in ``capture_copies`` capture-like versions (the same CCVD targets: the same
-    performance, another person and device). The
+    performance, another person and device), and from the region versions of 6a (their
+    ``read`` is ``None``), each with its own CCVD and one capture-like version. The
     autoregressive network sees the ARKit weights of this frame and of ``input_window``
     earlier ones. It is first trained with teacher forcing (noise on the fed-back
     history), then for ``rollout_rounds`` rounds on its own rollouts: each round runs it on
