@@ -29,7 +29,7 @@ PAIRS = tuple((_IDX[n], _IDX[n[:-4] + "Right"]) for n in ARKIT_52 if n.endswith(
 _BLINK = (_IDX["eyeBlinkLeft"], _IDX["eyeBlinkRight"])
 _JAW = _IDX["jawOpen"]
 # The face's regions, as a person may move one and not another: the angry woman of a py-feat
-# photo lowers her brows and presses his lips, where our anger also raises the upper lip.
+# photo lowers her brows and presses her lips, where our anger also raises the upper lip.
 _PREFIXES = {"brows": ("brow",), "lids": ("eyeBlink", "eyeSquint", "eyeWide"),
              "cheeks": ("cheek", "nose"),
              "corners": ("mouthSmile", "mouthFrown", "mouthDimple", "mouthStretch"),
