@@ -92,7 +92,9 @@ class TrainConfig:
     history: int = 3
     # Off in the committed models (docs/methods.md, "Tried on 2026-12-15 and not adopted").
     input_window: int = 0                # earlier ARKit frames the autoregressive net sees
-    smoothness: float = 0.0              # weight of its second difference in the loss
+    # Weight of the rollout's second difference in the loss: 0.3 in the committed networks
+    # since the evening of 2026-12-18 (docs/methods.md, "A smoothness term that now holds").
+    smoothness: float = 0.3
     history_noise: float = 0.01          # SD of the noise on the fed-back controllers (× range)
     weights_noise: float = 0.5           # SD of the noise on its ARKit inputs (× their SD)
     capture_copies: int = 3              # capture-like versions of each CBD take

@@ -113,6 +113,17 @@ def test_committed_models_are_complete_and_their_metrics_recorded():
     assert metrics["observer"]["test_accuracy"] > 1 / 7
 
 
+def test_the_committed_models_were_trained_with_the_default_settings():
+    """A plain `emostudy train` uses the settings the committed models record, so that it
+    retrains them (a default changed without retraining, or the reverse, fails here)."""
+    from dataclasses import asdict
+
+    from stimuli_gen.training.train import TrainConfig
+
+    defaults = {k: v for k, v in asdict(TrainConfig()).items() if k != "workers"}
+    assert Models().config["train"] == json.loads(json.dumps(defaults))
+
+
 def test_committed_blendshape_rollout_equals_stepwise():
     bs = Blendshape(Models())
     w = np.random.default_rng(0).random((40, 52)) * 0.5
