@@ -9,8 +9,9 @@ from a seed, odd ids male (the RAVDESS rule). Generated ids:
 - ``HEVD_ACTORS`` (05–10): the performances CBD and CCVD are made from.
 
 A HED sample is an emotion's FACS prototype at a random intensity with per-action-unit
-jitter, some speech (jaw), a random blink and a small head pose; it is rendered small for
-the classifier, and its 68 landmarks are projected for the geometric features.
+jitter, a frame of speech (a syllable of the takes' sentence), a random blink and a small
+head pose; it is rendered small for the classifier, and its 68 landmarks are projected for
+the geometric features.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from emostudy.vocabulary import EMOTIONS
 from stimuli_gen.characters.catalog import ACTOR_IDS, Actor, expressions
 from stimuli_gen.characters.face import FaceParams, build_face
 from stimuli_gen.humans.arkit import ARKIT_52
+from stimuli_gen.humans.performance import SYLLABLES, add_syllable
 
 __all__ = ["HED_IDENTITIES", "HEVD_ACTORS", "identity", "HumanSet", "hed_samples",
            "expression_weights"]
@@ -76,7 +78,14 @@ def expression_weights(emotion: str, intensity: float, rng: np.random.Generator)
         gain = rng.uniform(0.75, 1.2)
         for name, v in ex["action_units"][au].items():
             w[_IDX[name]] += intensity * strength * v * gain
-    w[_IDX["jawOpen"]] += rng.uniform(0, 0.25) * (rng.random() < 0.6)
+    if rng.random() < 0.6:
+        # One frame of the takes' speech: a syllable at a random phase (in syllables from
+        # its centre), with the lips meeting between syllables. A still with a jaw alone
+        # taught the classifier that a spoken "i" (lips spread) is a smile.
+        vowel, stressed = SYLLABLES[rng.integers(len(SYLLABLES))]
+        x = rng.uniform(-0.5, 0.5)
+        closing = np.exp(-0.5 * ((abs(x) - 0.5) / 0.15) ** 2)
+        add_syllable(w, vowel, stressed, np.exp(-0.5 * (x / 0.32) ** 2), closing)
     blink = rng.uniform(0, 1) ** 4
     w[_IDX["eyeBlinkLeft"]] += blink
     w[_IDX["eyeBlinkRight"]] += blink

@@ -20,7 +20,8 @@ from emostudy.seeds import rng_for
 from stimuli_gen.characters.catalog import expressions
 from stimuli_gen.humans.arkit import ARKIT_52
 
-__all__ = ["Performance", "generate", "INTENSITY", "SYLLABLES", "write_livelinkface"]
+__all__ = ["Performance", "generate", "add_syllable", "INTENSITY", "SYLLABLES",
+           "write_livelinkface"]
 
 FPS = 30.0
 DURATION = 3.5
@@ -57,6 +58,20 @@ def _prototype(emotion: str, gains: dict[str, float]) -> np.ndarray:
     return w
 
 
+def add_syllable(w: np.ndarray, vowel: str, stressed: bool, pulse, closing) -> None:
+    """Add one spoken syllable to weights ``w`` (… × 52), in place: the jaw and the vowel's
+    lip shape at ``pulse`` (0–1, per frame), the lips meeting at ``closing``. The HED's
+    stills use it too, so that the classifiers see speech as the takes show it."""
+    w[..., _IDX["jawOpen"]] += pulse * (0.32 if stressed else 0.2)
+    if vowel == "o":
+        w[..., _IDX["mouthFunnel"]] += 0.35 * pulse
+        w[..., _IDX["mouthPucker"]] += 0.2 * pulse
+    elif vowel == "i":
+        w[..., _IDX["mouthStretchLeft"]] += 0.2 * pulse
+        w[..., _IDX["mouthStretchRight"]] += 0.2 * pulse
+    w[..., _IDX["mouthClose"]] += 0.1 * closing
+
+
 def generate(actor: str, emotion: str, intensity: str = "normal", repetition: int = 1,
              seed: int = 0) -> Performance:
     """One seeded performance; the same arguments give the same numbers."""
@@ -77,15 +92,8 @@ def generate(actor: str, emotion: str, intensity: str = "normal", repetition: in
     for k, (vowel, stressed) in enumerate(SYLLABLES):
         centre = speech_start + (k + 0.5) / rate
         pulse = np.exp(-0.5 * ((t - centre) / (0.32 / rate)) ** 2)
-        w[:, _IDX["jawOpen"]] += pulse * (0.32 if stressed else 0.2)
-        if vowel == "o":
-            w[:, _IDX["mouthFunnel"]] += 0.35 * pulse
-            w[:, _IDX["mouthPucker"]] += 0.2 * pulse
-        elif vowel == "i":
-            w[:, _IDX["mouthStretchLeft"]] += 0.2 * pulse
-            w[:, _IDX["mouthStretchRight"]] += 0.2 * pulse
-        w[:, _IDX["mouthClose"]] += 0.1 * np.exp(-0.5 * ((t - centre - 0.5 / rate)
-                                                        / (0.15 / rate)) ** 2)
+        closing = np.exp(-0.5 * ((t - centre - 0.5 / rate) / (0.15 / rate)) ** 2)
+        add_syllable(w, vowel, stressed, pulse, closing)
     # Blinks: about every 2.5–4 s, 150 ms each.
     blink_t = take.uniform(0.2, 1.2)
     while blink_t < DURATION:

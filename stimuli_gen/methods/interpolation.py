@@ -1,11 +1,11 @@
 """Solution 1, Interpolation (paper section 3).
 
 At keyframes (``keyframe_fps``, the paper 3–4 fps), the human-face classifier's emotion
-probabilities (``Models.human_classifier``, on the face framed as real faces are) and the
-nine normalised geometric features of the human frame go through the 3D expression
-transfer network to the primary's controllers, and through the multi-character adaptation
-networks to the secondaries'; linear inbetweens fill the output rate (24 fps). A stream
-makes every frame a keyframe.
+probabilities (``Models.human_reader``: real faces and our renders each have their own, on
+the face framed as real faces are) and the nine normalised geometric features of the human
+frame go through the 3D expression transfer network to the primary's controllers, and
+through the multi-character adaptation networks to the secondaries'; linear inbetweens
+fill the output rate (24 fps). A stream makes every frame a keyframe.
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ class Interpolation(Method):
                          tracked: bool = False) -> np.ndarray:
         """K keyframes (64² face inputs, 68 landmarks in the study frame, by the tracker
         or not) → K × M primary controllers."""
-        probs, _ = self.models.human_classifier(faces)
+        probs, _ = self.models.human_reader(tracked)(faces)
         x = np.c_[probs, self.features(landmarks, tracked)]
         return self.models.clamp(self.models.primary, self.transfer(x))
 

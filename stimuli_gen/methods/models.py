@@ -72,12 +72,26 @@ class Models:
 
     @cached_property
     def human_classifier(self) -> ExpressionClassifier:
-        """The human-face classifier (real faces, fine-tuned on HED): face inputs
-        (``snapshots.face_input``) → (probs, embedding)."""
-        name = self.config["files"].get("human_classifier")
+        """The human-face classifier for real faces (trained on real faces, fine-tuned on
+        HED): face inputs (``snapshots.face_input``) → (probs, embedding)."""
+        return self._human_classifier("human_classifier", "human_classifier.onnx")
+
+    @cached_property
+    def rendered_human_classifier(self) -> ExpressionClassifier:
+        """The same network fine-tuned for our rendered human faces (recordings, a Live
+        Link Face CSV rendered on an actor), read from 512² renders."""
+        return self._human_classifier("rendered_human_classifier",
+                                      "human_classifier_renders.onnx")
+
+    def human_reader(self, tracked: bool) -> ExpressionClassifier:
+        """The human-face classifier for a take: real faces (tracked) or our renders."""
+        return self.human_classifier if tracked else self.rendered_human_classifier
+
+    def _human_classifier(self, key: str, default: str) -> ExpressionClassifier:
+        name = self.config["files"].get(key)
         if name is None or not (self.folder / name).is_file():
-            raise FileNotFoundError(f"{self.folder}: no human-face classifier "
-                                    "(human_classifier.onnx); run `emostudy train`")
+            raise FileNotFoundError(f"{self.folder}: no {key.replace('_', ' ')} ({default}); "
+                                    "run `emostudy train`")
         return ExpressionClassifier(self.folder / name)
 
     def clamp(self, cid: str, controls: np.ndarray) -> np.ndarray:

@@ -6,6 +6,12 @@ render) is turned grey, cropped to the square where the study camera frames the 
 step for training and inference. Training images are rendered at 128² with
 the study camera (the same framing as the stimuli) and reduced the same way. Landmarks are
 the posed mesh's landmark vertices as the 512² study camera projects them.
+
+The human-face classifiers see a face framed as real faces are (``face_input``). For the
+one that reads our rendered humans, HED's faces are also cropped from their 512² render
+(``human_snapshots(faces=True)``), pixel for pixel as from a recording's frame: a large face
+is sampled bilinearly, which a crop of the 64² image (box-averaged) does not look like, and
+a network fine-tuned on those read our recordings' disgust as anger.
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ __all__ = ["INPUT_SIZE", "classifier_input", "face_input", "face_inputs", "class
 
 INPUT_SIZE = 64
 RENDER_SIZE = 128
+FACE_RENDER_SIZE = 512             # the study frame, where human faces are cropped from
 CROP = (0.14, 0.09, 0.86, 0.81)     # left, top, right, bottom, as fractions of the frame
 CHUNK = 200
 
@@ -107,52 +114,62 @@ def _face(kind: str, key: str):
     return per_process((kind, key), lambda: identity(key) if kind == "actor" else character(key))
 
 
-def _render_chunk(job: tuple) -> tuple[np.ndarray, np.ndarray]:
-    """Worker: (kind, id, rows…) → (k × 64 × 64 grey images, k × 68 × 2 landmarks)."""
+def _render_chunk(job: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Worker: (kind, id, rows…) → (k × 64 × 64 grey images, k × 68 × 2 landmarks, and for
+    actors asked for them k × 64 × 64 face inputs cropped from the 512² render, else None)."""
     kind, key = job[0], job[1]
     r = shared_renderer(RENDER_SIZE, samples=0)
-    camera = Camera(512)
+    camera = Camera(FACE_RENDER_SIZE)
     face = _face(kind, key)
     mesh = face.mesh
     lm = landmark_vertices(mesh)
-    images, points = [], []
+    images, points, faces = [], [], []
     if kind == "actor":
-        weights, head = job[2], job[3]
+        weights, head, with_faces = job[2], job[3], job[4]
+        big = shared_renderer(FACE_RENDER_SIZE, samples=0) if with_faces else None
         for w, (yaw, pitch, roll) in zip(weights, head, strict=True):
             targets, joints = face.shapes(w)
             joints.update(headYaw=float(yaw), headPitch=float(pitch), headRoll=float(roll))
             pos = mesh.pose(targets, joints)
             images.append(classifier_input(r.render(pos, mesh.colors, mesh.faces)))
             points.append(camera.project(pos[lm]))
+            if big is not None:
+                faces.append(face_input(big.render(pos, mesh.colors, mesh.faces), points[-1]))
     else:
         for c in job[2]:
             pos = face.pose(c)
             images.append(classifier_input(r.render(pos, mesh.colors, mesh.faces)))
             points.append(camera.project(pos[lm]))
-    return np.stack(images), np.stack(points)
+    return np.stack(images), np.stack(points), np.stack(faces) if faces else None
 
 
 def _gather(jobs: list[tuple], workers: int | None, progress: Progress | None, desc: str
-            ) -> tuple[np.ndarray, np.ndarray]:
+            ) -> list[np.ndarray | None]:
     out = run_jobs(_render_chunk, jobs, workers, progress, desc)
-    return np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out])
+    return [None if out[0][k] is None else np.concatenate([o[k] for o in out])
+            for k in range(3)]
 
 
 def human_snapshots(identities: np.ndarray, weights: np.ndarray, head: np.ndarray,
                     workers: int | None = None, progress: Progress | None = None,
-                    desc: str = "human renders") -> tuple[np.ndarray, np.ndarray]:
-    """Grey 64² images and 68 landmarks of human faces (one row per sample, in order)."""
+                    desc: str = "human renders", faces: bool = False) -> tuple[np.ndarray, ...]:
+    """Grey 64² images and 68 landmarks of human faces (one row per sample, in order); with
+    ``faces``, also their face inputs (``face_input``) cropped from 512² renders, as from a
+    recording's frames."""
     jobs = []
     for aid in dict.fromkeys(identities.tolist()):
         rows = np.flatnonzero(identities == aid)
         for s in range(0, len(rows), CHUNK):
             part = rows[s:s + CHUNK]
-            jobs.append(("actor", aid, weights[part], head[part], part))
-    images, points = _gather([j[:4] for j in jobs], workers, progress, desc)
-    order = np.concatenate([j[4] for j in jobs])
-    out_i, out_p = np.empty_like(images), np.empty_like(points)
-    out_i[order], out_p[order] = images, points
-    return out_i, out_p
+            jobs.append(("actor", aid, weights[part], head[part], faces, part))
+    parts = _gather([j[:5] for j in jobs], workers, progress, desc)
+    order = np.concatenate([j[5] for j in jobs])
+    out = []
+    for a in parts[:3 if faces else 2]:
+        b = np.empty_like(a)
+        b[order] = a
+        out.append(b)
+    return tuple(out)
 
 
 def character_snapshots(cid: str, controls: np.ndarray, workers: int | None = None,
@@ -160,4 +177,5 @@ def character_snapshots(cid: str, controls: np.ndarray, workers: int | None = No
                         ) -> tuple[np.ndarray, np.ndarray]:
     """Grey 64² images and 68 landmarks of a character's controller vectors (in order)."""
     jobs = [("character", cid, controls[s:s + CHUNK]) for s in range(0, len(controls), CHUNK)]
-    return _gather(jobs, workers, progress, desc)
+    images, points, _ = _gather(jobs, workers, progress, desc)
+    return images, points

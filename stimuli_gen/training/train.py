@@ -50,8 +50,6 @@ from stimuli_gen.methods.models import Models
 from stimuli_gen.render.renderer import Camera
 from stimuli_gen.render.snapshots import (
     character_snapshots,
-    classifier_points,
-    face_input,
     human_snapshots,
 )
 from stimuli_gen.training.databases import ExpressionDB, ced3d
@@ -76,6 +74,10 @@ class TrainConfig:
     # The L2-SP pull toward the real-face weights: higher keeps more of what they read on
     # real faces, lower learns our renders better (docs/methods.md has both numbers).
     human_anchor: float = 0.1
+    # The same network fine-tuned for our rendered humans (recordings, CBD keyframes), read
+    # from 512² renders as the recordings are; real faces keep the one above. It never
+    # reads a real face, so nothing pulls it toward the real-face weights.
+    render_anchor: float = 0.0
     tracked_map_samples: int = 1500
     observer_per_character: int = 2500
     observer_epochs: int = 6
@@ -250,6 +252,7 @@ def train(out: str | Path, cfg: TrainConfig = TrainConfig(),
     """
     metrics: dict = {"config": {k: v for k, v in asdict(cfg).items() if k != "workers"}}
     files = {"classifier": "classifier.onnx", "human_classifier": "human_classifier.onnx",
+             "rendered_human_classifier": "human_classifier_renders.onnx",
              "observer": "observer.onnx",
              "transfer": f"transfer_{cfg.transfer_loss}.onnx", "transfer_eq2":
              "transfer_eq2.onnx", "transfer_mse": "transfer_mse.onnx",
@@ -261,10 +264,11 @@ def train(out: str | Path, cfg: TrainConfig = TrainConfig(),
                    {"schema": "emostudy.models/1", "primary": PRIMARY,
                     "secondaries": list(SECONDARIES), "keyframe_fps": cfg.keyframe_fps,
                     "history": cfg.history, "files": files, "features": {}})
-        hed, h_img, h_pts, h_test = _human_set(run)                               # 1
+        hed, h_img, h_pts, h_faces, h_test = _human_set(run)                      # 1
         ced, c_img, c_test = _character_sets(run)                                 # 2
         c_probs = _classifier(run, hed, h_img, h_test, ced, c_img, c_test)         # 3
-        h_probs = _human_classifier(run, hed, h_img, h_pts, h_test, c_probs, c_test)
+        h_probs = _human_classifiers(run, hed, h_img, h_pts, h_faces, h_test, c_probs,
+                                     c_test)
         h_z, c_z = _feature_spaces(run, hed, h_pts, ced)
         _transfer(run, hed, h_probs, h_z, h_test, ced[PRIMARY], c_probs, c_z)       # 4
         _adaptation(run, ced, c_probs, c_z, c_test)                               # 5
@@ -284,12 +288,12 @@ def _human_set(run: _Run):
     """1. HED: its images, landmarks and the held-out identities."""
     cfg = run.cfg
     hed = hed_samples(cfg.hed_per_class, seed=cfg.seed)
-    h_img, h_pts = human_snapshots(hed.identity, hed.weights, hed.head, cfg.workers,
-                                   run.progress, "render human set")
+    h_img, h_pts, h_faces = human_snapshots(hed.identity, hed.weights, hed.head, cfg.workers,
+                                            run.progress, "render human set", faces=True)
     h_test = np.isin(hed.identity, HED_IDENTITIES[-2:])
     run.log(f"HED: {len(hed)} images of {len(set(hed.identity))} identities "
             f"({int(h_test.sum())} held out)")
-    return hed, h_img, h_pts, h_test
+    return hed, h_img, h_pts, h_faces, h_test
 
 
 def _character_sets(run: _Run):
@@ -337,17 +341,38 @@ def _classifier(run: _Run, hed, h_img, h_test, ced, c_img, c_test):
     return c_probs
 
 
-def _human_classifier(run: _Run, hed, h_img, h_pts, h_test, c_probs, c_test) -> np.ndarray:
-    """3b. The human-face classifier: the real-face network fine-tuned on HED's training
-    identities, framed as real faces; its probabilities of every HED image.
+def _human_classifiers(run: _Run, hed, h_img, h_pts, h_faces, h_test, c_probs, c_test
+                       ) -> np.ndarray:
+    """3b. The human-face classifiers: the real-face network fine-tuned on HED's training
+    identities twice, for real faces and for our rendered ones; the rendered one's
+    probabilities of every HED image (the HED is renders).
 
-    The two-step filter compares its probabilities with the character classifier's by
+    One small network cannot read both well (docs/methods.md): fine-tuned on our renders as
+    a recording shows them (512², sampled as real faces are), it loses real faces; framed
+    from the 64² image, it keeps them but reads our recordings' disgust as anger. So real
+    faces (tracked: videos, photos, the camera) are read by the first, our renders by the
+    second.
+
+    The two-step filter compares the human reading with the character classifier's by
     Jensen–Shannon divergence, so both must be as sharp: a softer human reading matches
-    ambiguous, weak character expressions (sadness came out neutral). Its softmax gets the
+    ambiguous, weak character expressions (sadness came out neutral). Each softmax gets the
     temperature at which its mean top probability on HED's training images equals the
     character classifier's on CED-2D's."""
-    from stimuli_gen.methods.networks import ExpressionClassifier
     from stimuli_gen.render.snapshots import classifier_points, face_input
+
+    target = float(np.mean([c_probs[c][~c_test].max(1).mean() for c in c_probs]))
+    real = np.stack([face_input(img, classifier_points(p)) for img, p in zip(h_img, h_pts,
+                                                                           strict=True)])
+    _fine_tune_human(run, "human_classifier", real, hed, h_test, target, run.cfg.human_anchor)
+    return _fine_tune_human(run, "rendered_human_classifier", h_faces, hed, h_test, target,
+                            run.cfg.render_anchor)
+
+
+def _fine_tune_human(run: _Run, name: str, faces, hed, h_test, target: float,
+                     anchor: float) -> np.ndarray:
+    """One human-face classifier (``run.files[name]``) fine-tuned on HED's training faces
+    ``faces``, its temperature and metrics; its probabilities of every HED face."""
+    from stimuli_gen.methods.networks import ExpressionClassifier
     from stimuli_gen.training.realface import (
         BASE_MODEL,
         export_onnx,
@@ -356,30 +381,25 @@ def _human_classifier(run: _Run, hed, h_img, h_pts, h_test, c_probs, c_test) -> 
     )
 
     cfg = run.cfg
-    faces = np.stack([face_input(img, classifier_points(p)) for img, p in zip(h_img, h_pts,
-                                                                            strict=True)])
     net, losses = finetune(faces[~h_test], hed.labels[~h_test], seed=cfg.seed,
-                           epochs=cfg.human_epochs, anchor=cfg.human_anchor,
-                           progress=run.progress)
-    path = run.tmp / run.files["human_classifier"]
+                           epochs=cfg.human_epochs, anchor=anchor, progress=run.progress)
+    path = run.tmp / run.files[name]
     export_onnx(net, path)
-    target = float(np.mean([c_probs[c][~c_test].max(1).mean() for c in c_probs]))
     temperature = sharpness_temperature(ExpressionClassifier(path)(faces[~h_test])[0],
                                         target)
     export_onnx(net, path, temperature)
     run.write_config()
     base_probs, _ = ExpressionClassifier(BASE_MODEL)(faces[h_test])
     h_probs, _ = ExpressionClassifier(path)(faces)
-    run.metrics["human_classifier"] = {
-        "losses": losses, "anchor": cfg.human_anchor, "temperature": temperature,
+    m = run.metrics[name] = {
+        "losses": losses, "anchor": anchor, "temperature": temperature,
         "mean_top_probability": float(h_probs[~h_test].max(1).mean()),
         "character_mean_top_probability": target,
         "hed_test_accuracy": float(np.mean(h_probs[h_test].argmax(1) == hed.labels[h_test])),
         "hed_test_accuracy_before_finetune": float(np.mean(base_probs.argmax(1)
                                                            == hed.labels[h_test]))}
-    run.log(f"human-face classifier: HED test accuracy "
-            f"{run.metrics['human_classifier']['hed_test_accuracy']:.3f} (before fine-tuning "
-            f"{run.metrics['human_classifier']['hed_test_accuracy_before_finetune']:.3f})")
+    run.log(f"{name.replace('_', ' ')}: HED test accuracy {m['hed_test_accuracy']:.3f} "
+            f"(before fine-tuning {m['hed_test_accuracy_before_finetune']:.3f})")
     return h_probs
 
 
@@ -506,10 +526,8 @@ def _blendshape_databases(run: _Run):
     ids = np.concatenate([[perf.actor] * len(idx) for perf, idx in key_jobs])
     kw = np.concatenate([perf.weights[idx] for perf, idx in key_jobs])
     kh = np.concatenate([perf.head[idx] for perf, idx in key_jobs])
-    k_img, k_pts = human_snapshots(ids, kw, kh, cfg.workers,
-                                   run.progress, "render HEVD keyframes")
-    k_img = np.stack([face_input(img, classifier_points(p)) for img, p in zip(k_img, k_pts,
-                                                                            strict=True)])
+    _, k_pts, k_img = human_snapshots(ids, kw, kh, cfg.workers, run.progress,
+                                      "render HEVD keyframes", faces=True)
     cbd, ccvd, actors = [], [], []
     start = 0
     for perf, idx in key_jobs:

@@ -108,8 +108,8 @@ def test_real_photos_read_as_labelled(photos, which):
 def test_a_real_video_reads_sad_then_happy(tracker, tmp_path):
     """py-feat's video of a woman crying, then laughing: the committed human-face
     classifier reads most half-second samples of each part as the part's emotion (our own
-    classifier read 0 of them). Measured: sadness 9 of 12, happiness 16 of 20, framed by
-    the 478-point mesh's iris centres (8 and 11 framed by its eye contours)."""
+    classifier read 0 of them). Measured 2026-12-20: sadness 9 of 12, happiness 19 of 20,
+    framed by the 478-point mesh's iris centres (the classifier for our renders: 4 and 17)."""
     from stimuli_gen.render.video import read_frames
 
     frames, fps = read_frames(video_path(tmp_path))
@@ -185,3 +185,55 @@ def test_tracked_features_are_mapped_onto_the_renders():
             after.append(mapped(points) - truth)
     rms = [float(np.sqrt(np.mean(np.square(e)))) for e in (before, after)]
     assert rms[1] < 0.75 * rms[0], rms
+
+
+
+def test_the_training_faces_are_cropped_as_a_recordings_frames():
+    """The human-face classifier is fine-tuned on the crops that Interpolation later reads
+    from our recordings: a HED sample's face input is ``face_input`` of the same face in a
+    512² recording frame, pixel for pixel (a crop of the 64² image looked otherwise, and
+    the network read our recordings' disgust as anger)."""
+    from stimuli_gen.humans.identities import expression_weights, identity
+    from stimuli_gen.humans.performance import Performance
+    from stimuli_gen.humans.recordings import render_performance
+    from stimuli_gen.render.renderer import shared_renderer
+    from stimuli_gen.render.snapshots import human_snapshots
+
+    w = np.stack([expression_weights(e, 0.8, np.random.default_rng(k))
+                  for k, e in enumerate(("disgust", "happiness"))])
+    head = np.zeros((2, 3))
+    _, points, faces = human_snapshots(np.array(["01", "01"]), w, head, workers=1,
+                                       faces=True)
+    perf = Performance("01", "disgust", "normal", 1, w, head, 0, 30.0)
+    frames, marks = render_performance(perf, shared_renderer(512, samples=0), identity("01"))
+    np.testing.assert_allclose(points, marks, atol=1e-3)
+    for k in range(2):
+        assert np.array_equal(faces[k], face_input(frames[k], marks[k]))
+
+
+@pytest.mark.slow
+def test_our_recordings_are_read_by_the_rendered_classifier():
+    """The stimuli's actors (01–04, in no training set) performing each emotion, three
+    frames around the apex of each take, rendered and cropped as a recording's frames
+    are: the classifier fine-tuned on renders reads most as performed, disgust included
+    (the real-face one read our actors' disgust as anger). Measured 2026-12-20: 82 of 84,
+    disgust 11 of 12; the real-face classifier: 59, disgust 3 (62 and 2 before then)."""
+    from stimuli_gen.characters.catalog import ACTOR_IDS
+    from stimuli_gen.humans.performance import Performance, generate
+    from stimuli_gen.humans.recordings import render_performance
+    from stimuli_gen.render.renderer import shared_renderer
+    from stimuli_gen.render.snapshots import face_inputs
+
+    clf = Models().rendered_human_classifier
+    right = {e: 0 for e in EMOTIONS}
+    for aid in ACTOR_IDS:
+        for emotion in EMOTIONS:
+            perf = generate(aid, emotion, "normal", 1, seed=0)
+            idx = perf.apex_frame + np.array([-6, 0, 6])
+            perf = Performance(aid, emotion, "normal", 1, perf.weights[idx], perf.head[idx],
+                               0, perf.fps)
+            frames, marks = render_performance(perf, shared_renderer(512, samples=0))
+            probs, _ = clf(face_inputs(frames, marks, np.arange(len(idx))))
+            right[emotion] += int(np.sum(probs.argmax(1) == EMOTIONS.index(emotion)))
+    total = sum(right.values()) / (len(ACTOR_IDS) * len(EMOTIONS) * 3)
+    assert total >= 0.9 and right["disgust"] >= 10, right

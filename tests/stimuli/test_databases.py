@@ -33,3 +33,21 @@ def test_ced2d_landmarks_and_features_tell_emotions_apart(tmp_path):
     assert f["surprise"][col["left_brow_height"]] > f["anger"][col["left_brow_height"]]
     back = ExpressionDB.load(db.save(tmp_path / "kip.npz"))
     assert np.array_equal(back.features, db.features) and back.character == "kip"
+
+
+def test_hed_stills_speak_as_the_takes_do():
+    """A HED still's speech is a frame of the takes' sentence (the same vowel shapes), so
+    the human-face classifier learns that a spoken "i" is not a smile: some neutral stills
+    have the lips spread by speech alone, some rounded, and none more than a take does."""
+    from stimuli_gen.humans.arkit import ARKIT_52
+    from stimuli_gen.humans.identities import hed_samples
+    from stimuli_gen.humans.performance import generate
+
+    idx = {n: i for i, n in enumerate(ARKIT_52)}
+    hed = hed_samples(200, seed=3)
+    neutral = hed.weights[hed.labels == EMOTIONS.index("neutral")]
+    take = np.max([generate(a, "neutral", seed=3).weights for a in ("05", "06")], axis=(0, 1))
+    for name in ("mouthStretchLeft", "mouthFunnel", "jawOpen"):
+        w = neutral[:, idx[name]]
+        assert np.mean(w > 0.1) > 0.1, name
+        assert w.max() <= take[idx[name]] + 0.1, name

@@ -186,6 +186,25 @@ def test_interpolation_keyframes_and_linear_inbetweens():
                                                             key[models.primary][:, j]))
 
 
+def test_real_faces_and_our_renders_are_read_by_their_own_classifier():
+    """A tracked take (a real face) is read by the real-face classifier, a rendered one
+    (our recordings) by the one fine-tuned on our renders; each keyframe's controllers
+    are that classifier's probabilities through the transfer network."""
+    models = Models()
+    interp = Interpolation(models)
+    rng = np.random.default_rng(5)
+    faces = rng.integers(0, 256, (3, 64, 64)).astype(np.uint8)
+    landmarks = np.tile(models.space("human").reference, (3, 1, 1))
+    for tracked, clf in ((True, models.human_classifier),
+                         (False, models.rendered_human_classifier)):
+        probs, _ = clf(faces)
+        x = np.c_[probs, interp.features(landmarks, tracked)]
+        want = models.clamp(models.primary, interp.transfer(x))
+        np.testing.assert_allclose(interp.primary_controls(faces, landmarks, tracked), want)
+    assert not np.allclose(models.human_classifier(faces)[0],
+                           models.rendered_human_classifier(faces)[0], atol=1e-3)
+
+
 def _take_of(perf, models) -> tuple[Take, np.ndarray]:
     """A generated take with its renders' face inputs (each frame its own keyframe)."""
     from stimuli_gen.humans.recordings import render_performance
