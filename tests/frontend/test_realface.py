@@ -187,7 +187,6 @@ def test_tracked_features_are_mapped_onto_the_renders():
     assert rms[1] < 0.75 * rms[0], rms
 
 
-
 def test_the_training_faces_are_cropped_as_a_recordings_frames():
     """The human-face classifier is fine-tuned on the crops that Interpolation later reads
     from our recordings: a HED sample's face input is ``face_input`` of the same face in a
