@@ -130,6 +130,119 @@ class MLP:
                                          f"(loss {history[-1]}); lower the learning rate")
         return history
 
+    def fit_rollout(self, weights: np.ndarray, targets: np.ndarray, history: int,
+                    start: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                    epochs: int, lr: float, batch: int = 16,
+                    weights_noise: np.ndarray | None = None, smoothness: float = 0.0,
+                    progress: Progress | None = None) -> list[float]:
+        """Train the network as it runs: on its own rollouts, by backpropagation through
+        time (the loss of the whole rolled-out sequence, not of each step given the
+        history it happens to have).
+
+        ``weights`` K × T × W (a frame's inputs before the history: its ARKit weights, and
+        those of earlier frames with an input window) and ``targets`` K × T × N are K takes
+        of one length; the rollout is :meth:`to_onnx_rollout`'s (``start`` before the first
+        frame, each output clamped to [lower, upper] before it is fed back; a ``skip``
+        network's output added and kept as it is). The loss is the
+        mean square error of the clamped outputs in the targets' standardised units, plus
+        ``smoothness`` × that of their second difference. Adam (β 0.9, 0.999) on
+        mini-batches of ``batch`` takes, the rate falling linearly to 0 over the epochs (the
+        held-out error moves from one epoch to the next at a fixed rate), the gradient's
+        norm clipped at 1; ``weights_noise``
+        (an SD per ARKit input, raw units) is added to every batch's weights. The
+        standardisation is kept. Returns the mean loss per epoch.
+        """
+        if self.x_mean is None or self.loss != "mse":
+            raise ValueError("fit_rollout goes on training a network trained on the mse loss")
+        w_all, y_all = np.asarray(weights, float), np.asarray(targets, float)
+        k_takes, t_len, n_w = w_all.shape
+        n_out = self.sizes[-1]
+        if n_w + history * n_out != self.sizes[0] or y_all.shape != (k_takes, t_len, n_out):
+            raise ValueError(f"{self.sizes[0]} inputs are not {n_w} weights and {history} × "
+                             f"{n_out} history, or the targets are not K × T × {n_out}")
+        lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+        rng = np.random.default_rng(self.seed + 7919)
+        params = [*self.weights, *self.biases]
+        moments = [(np.zeros_like(p), np.zeros_like(p)) for p in params]
+        beta1, beta2, step = 0.9, 0.999, 0
+        n_steps = epochs * -(-k_takes // batch)
+        history_loss = []
+        for _ in track(range(epochs), progress, "rollout epochs"):
+            order, total = rng.permutation(k_takes), 0.0
+            for s in range(0, k_takes, batch):
+                idx = order[s:s + batch]
+                w = w_all[idx]
+                if weights_noise is not None:
+                    w = w + rng.normal(0, 1, w.shape) * weights_noise
+                loss, grads = self._rollout_grad(w, y_all[idx], history, start, lower,
+                                                 upper, smoothness)
+                total += loss * len(idx)
+                norm = np.sqrt(sum(float(np.sum(g * g)) for g in grads))
+                scale = min(1.0, 1.0 / max(norm, 1e-12))
+                rate = lr * (1 - step / n_steps)
+                step += 1
+                for p, g, (m, v) in zip(params, grads, moments, strict=True):
+                    g = g * scale
+                    m *= beta1
+                    m += (1 - beta1) * g
+                    v *= beta2
+                    v += (1 - beta2) * g * g
+                    p -= rate * (m / (1 - beta1 ** step)) / (np.sqrt(v / (1 - beta2 ** step))
+                                                           + 1e-8)
+            history_loss.append(total / k_takes)
+            if not np.isfinite(history_loss[-1]):
+                raise FloatingPointError(f"rollout training diverged after "
+                                         f"{len(history_loss)} epoch(s); lower the rate")
+        return history_loss
+
+    def _rollout_grad(self, w: np.ndarray, y: np.ndarray, history: int, start: np.ndarray,
+                      lower: np.ndarray, upper: np.ndarray, smoothness: float
+                      ) -> tuple[float, list[np.ndarray]]:
+        """(loss, its gradient for weights then biases) of one batch of rollouts."""
+        b, t_len, n_w = w.shape
+        n_out = self.sizes[-1]
+        past = [np.tile(np.asarray(start, float), (b, 1))] * history
+        steps, outs = [], np.empty((b, t_len, n_out))
+        for t in range(t_len):
+            x = np.hstack([w[:, t], *past])
+            acts = self._forward((x - self.x_mean) / self.x_sd)
+            raw = acts[-1] * self.y_sd + self.y_mean
+            if self.skip is not None:
+                raw = raw + self._skip(x)
+            out = np.clip(raw, lower, upper)
+            steps.append((acts, (raw > lower) & (raw < upper)))
+            outs[:, t] = out
+            past = [out, *past[:-1]]
+        # The loss in standardised units; d loss / d output per frame, before recurrence.
+        err = (outs - y) / self.y_sd
+        n = b * t_len * n_out
+        loss = float(np.sum(err ** 2)) / n
+        g_out = 2 * err / self.y_sd / n
+        if smoothness and t_len > 2:
+            d2 = (outs[:, 2:] - 2 * outs[:, 1:-1] + outs[:, :-2]) / self.y_sd
+            loss += smoothness * float(np.sum(d2 ** 2)) / n
+            g2 = 2 * smoothness * d2 / self.y_sd / n
+            g_out[:, 2:] += g2
+            g_out[:, 1:-1] -= 2 * g2
+            g_out[:, :-2] += g2
+        gw = [np.zeros_like(a) for a in self.weights]
+        gb = [np.zeros_like(a) for a in self.biases]
+        for t in range(t_len - 1, -1, -1):
+            acts, inside = steps[t]
+            grad = g_out[:, t] * inside * self.y_sd          # d loss / d network output
+            for k in range(len(self.weights) - 1, -1, -1):
+                gw[k] += acts[k].T @ grad
+                gb[k] += grad.sum(0)
+                grad = grad @ self.weights[k].T
+                if k:
+                    grad *= acts[k] > 0
+            g_x = grad / self.x_sd
+            # Output t - j fed this step's j-th history slot.
+            for j in range(1, history + 1):
+                if t - j >= 0:
+                    g_out[:, t - j] += g_x[:, n_w + (j - 1) * n_out:n_w + j * n_out]
+        return loss, [*gw, *gb]
+
     def _grad(self, out: np.ndarray, target: np.ndarray) -> np.ndarray:
         """d loss / d output, per sample."""
         if self.loss == "eq2":

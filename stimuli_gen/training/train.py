@@ -108,6 +108,10 @@ class TrainConfig:
     rollout_rounds: int = 5              # rounds of training on the network's own rollouts
     rollout_epochs: int = 14
     rollout_lr_decay: float = 0.6        # round r trains at blend_lr × decay^r (1: off)
+    # Then epochs of backpropagation through its whole rollouts (MLP.fit_rollout), Adam at
+    # this rate falling to 0 (docs/methods.md, "Trained through its rollouts"; 0: off).
+    rollout_bptt_epochs: int = 10
+    rollout_bptt_lr: float = 1e-3
     # The autoregressive network learns what the frame-by-frame one leaves of CCVD, that
     # network's output added to its own (docs/methods.md, "over the frame-by-frame").
     blend_skip: bool = False
@@ -125,7 +129,8 @@ SMALL = TrainConfig(hed_per_class=40, ced_size=420, finetune_per_character=200,
                     observer_epochs=2,
                     top_k=10, transfer_epochs=5, adapt_epochs=4, blend_epochs=4,
                     capture_copies=1, region_versions=1, rollout_rounds=1,
-                    rollout_epochs=1, hevd_actors=HEVD_ACTORS[:2], hevd_repetitions=1)
+                    rollout_epochs=1, rollout_bptt_epochs=1, hevd_actors=HEVD_ACTORS[:2],
+                    hevd_repetitions=1)
 
 
 def _neutral_landmarks(cid: str) -> np.ndarray:
@@ -619,6 +624,8 @@ def _blendshape_networks(run: _Run, cbd, ccvd, actors, names, read) -> None:
     with CCVD_t as their target, and goes on training (DAgger), so that it learns to come
     back from its own errors instead of drifting from CCVD. Its loss can also weigh the
     second difference of what it rolls out (``smoothness``; :func:`_smooth_targets`).
+    Last, ``rollout_bptt_epochs`` epochs train it through its whole rollouts, the loss of
+    the rolled-out sequence against CCVD with the same smoothness (:meth:`MLP.fit_rollout`).
     """
     from stimuli_gen.methods.blendshape import Blendshape
 
@@ -674,6 +681,12 @@ def _blendshape_networks(run: _Run, cbd, ccvd, actors, names, read) -> None:
                 f"{_controls_error(own.reshape(-1, own.shape[2]), y_bs, lo, hi)['rmse']:.4f}")
         ar.fit(np.vstack(x_seen), np.vstack(y_seen), epochs=cfg.rollout_epochs,
                lr=cfg.blend_lr * cfg.rollout_lr_decay ** r, x_noise=noise, resume=r)
+    if cfg.rollout_bptt_epochs:
+        loss = ar.fit_rollout(_input_window(w_all, cfg.input_window), np.stack(targets),
+                              cfg.history, neutral, lo, hi, cfg.rollout_bptt_epochs,
+                              cfg.rollout_bptt_lr, smoothness=cfg.smoothness,
+                              progress=run.progress)
+        run.log(f"blendshape through its rollouts: loss {loss[0]:.4f} -> {loss[-1]:.4f}")
     ar.to_onnx(tmp / files["blendshape"], "blendshape")
     ar.to_onnx_rollout(tmp / files["blendshape_rollout"], cfg.history, lo, hi, neutral,
                        "blendshape_rollout", cfg.input_window)
@@ -685,7 +698,8 @@ def _blendshape_networks(run: _Run, cbd, ccvd, actors, names, read) -> None:
                 "frame_by_frame": Blendshape(models, history=False)}
     test = [k for k in performed if actors[k] == test_actor]
     result = {"test_actor": test_actor, "capture_copies": cfg.capture_copies,
-              "region_versions": cfg.region_versions, "rollout_rounds": cfg.rollout_rounds}
+              "region_versions": cfg.region_versions, "rollout_rounds": cfg.rollout_rounds,
+              "rollout_bptt_epochs": cfg.rollout_bptt_epochs}
     for kind, takes in (("clean", [(cbd[k], ccvd[k]) for k in test]),
                         ("capture_like", [(versions[k][0], ccvd[k]) for k in test]),
                         ("front_end", [(read[k], ccvd[k]) for k in test])):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from stimuli_gen.methods.networks import OnnxModel
 from stimuli_gen.training.mlp import MLP
@@ -72,3 +73,82 @@ def test_a_skip_network_is_added_and_exported(tmp_path):
     np.testing.assert_allclose(OnnxModel(net.to_onnx(tmp_path / "s.onnx"))(x[:50]),
                                net.predict(x[:50]), atol=1e-4)
     assert not np.allclose(net.predict(x[:50]), plain.predict(x[:50]), atol=1e-2)
+
+
+def _recurrent_problem(takes=24, frames=30, seed=0):
+    """Targets that lag their inputs (y_t = 0.6 y_{t-1} + 0.4 tanh(w_t A)): a network that
+    sees only w_t cannot follow them, one that sees its own last outputs can."""
+    rng = np.random.default_rng(seed)
+    a = rng.normal(0, 1, (4, 2))
+    w = np.cumsum(rng.normal(0, 0.3, (takes, frames, 4)), axis=1)
+    y = np.zeros((takes, frames, 2))
+    for t in range(frames):
+        y[:, t] = 0.4 * np.tanh(w[:, t] @ a) + (0.6 * y[:, t - 1] if t else 0)
+    return w, y
+
+
+def _history_inputs(w, y, history):
+    pad = np.concatenate([np.zeros((len(w), history, y.shape[2])), y], axis=1)
+    past = [pad[:, history - k:pad.shape[1] - k] for k in range(1, history + 1)]
+    return np.concatenate([w, *past], axis=2).reshape(-1, w.shape[2] + history * y.shape[2])
+
+
+def _rolled(net, w, history, lo, hi):
+    past = [np.zeros((len(w), net.sizes[-1]))] * history
+    out = []
+    for t in range(w.shape[1]):
+        y = np.clip(net.predict(np.hstack([w[:, t], *past])), lo, hi)
+        out.append(y)
+        past = [y, *past[:-1]]
+    return np.stack(out, axis=1)
+
+
+@pytest.mark.parametrize("skip", [False, True])
+def test_rollout_gradient_equals_finite_differences(skip):
+    w, y = _recurrent_problem(takes=3, frames=7)
+    h, lo, hi = 2, np.full(2, -0.5), np.full(2, 0.5)        # some outputs clamped
+    under = None
+    if skip:                                 # a frame-by-frame network under this one
+        under = MLP((4, 6, 2), seed=3)
+        under.fit(w.reshape(-1, 4), y.reshape(-1, 2), epochs=1)
+    net = MLP((4 + 2 * h, 8, 8, 2), seed=1, skip=under)
+    net.fit(_history_inputs(w, y, h), y.reshape(-1, 2), epochs=1)
+    loss, grads = net._rollout_grad(w, y, h, np.zeros(2), lo, hi, 0.3)
+    rng = np.random.default_rng(4)
+    for p, g in zip([*net.weights, *net.biases], grads, strict=True):
+        for _ in range(4):
+            i = tuple(int(rng.integers(0, s)) for s in p.shape)
+            old, eps = p[i], 1e-6
+            p[i] = old + eps
+            up = net._rollout_grad(w, y, h, np.zeros(2), lo, hi, 0.3)[0]
+            p[i] = old - eps
+            down = net._rollout_grad(w, y, h, np.zeros(2), lo, hi, 0.3)[0]
+            p[i] = old
+            numeric = (up - down) / (2 * eps)
+            assert abs(numeric - g[i]) <= 1e-5 * max(1e-3, abs(numeric) + abs(g[i]))
+
+
+def test_training_through_the_rollout_brings_it_nearer_the_targets():
+    w, y = _recurrent_problem()
+    h, lo, hi = 2, np.full(2, -5.0), np.full(2, 5.0)
+    net = MLP((4 + 2 * h, 16, 16, 2), seed=2)
+    net.fit(_history_inputs(w, y, h), y.reshape(-1, 2), epochs=3)   # teacher forcing only
+    before = np.sqrt(np.mean((_rolled(net, w, h, lo, hi) - y) ** 2))
+    losses = net.fit_rollout(w, y, h, np.zeros(2), lo, hi, epochs=30, lr=3e-3, batch=6)
+    after = np.sqrt(np.mean((_rolled(net, w, h, lo, hi) - y) ** 2))
+    assert losses[-1] < losses[0] and after < 0.7 * before
+    again = MLP((4 + 2 * h, 16, 16, 2), seed=2)
+    again.fit(_history_inputs(w, y, h), y.reshape(-1, 2), epochs=3)
+    again.fit_rollout(w, y, h, np.zeros(2), lo, hi, epochs=30, lr=3e-3, batch=6)
+    assert all(np.array_equal(u, v) for u, v in zip(net.weights, again.weights, strict=True))
+
+
+def test_training_through_the_rollout_refuses_what_it_cannot_run():
+    w, y = _recurrent_problem(takes=2, frames=5)
+    untrained = MLP((8, 4, 2))
+    with pytest.raises(ValueError, match="mse"):
+        untrained.fit_rollout(w, y, 2, np.zeros(2), -np.ones(2), np.ones(2), 1, 1e-3)
+    net = MLP((8, 4, 2))
+    net.fit(_history_inputs(w, y, 2), y.reshape(-1, 2), epochs=1)
+    with pytest.raises(ValueError, match="history"):
+        net.fit_rollout(w, y, 3, np.zeros(2), -np.ones(2), np.ones(2), 1, 1e-3)
