@@ -12,7 +12,14 @@ protocol is mm23 with the set's emotions. For each set the script builds the sti
 runs ``emostudy stimuli check`` on them and prints, per method, how many of the
 characters' stimuli (practice excluded) read as intended and how many as neutral.
 
+With ``--teacher`` it also asks, for each photo, whether the Blendshape network follows
+its teacher there: the photo's front-end weights are held on HEVD actors (not the
+stimuli's), rendered and read by Interpolation as CCVD is made (``emostudy train``'s
+step 6), and the observer names nova's controls at mid-take from the teacher and from
+the network on the same weights.
+
     .venv/bin/python scripts/real_faces_check.py [--models DIR] [--out DIR] [--set photos]
+                                                 [--teacher]
 """
 
 from __future__ import annotations
@@ -126,12 +133,65 @@ def run_set(set_name: str, out: Path, models: Path | None) -> dict[str, Counter]
     return summary(check, f"{p['character']}-{p['method']}-{p['emotion']}-a{p['actor']}-")
 
 
+def teacher_probe(inputs: Path, models: Path | None, actors=("05", "07", "10")
+                  ) -> list[tuple[str, str, str, float, str, float]]:
+    """(photo's emotion, HEVD actor, teacher's answer, p, network's answer, p) per photo and
+    actor, for the photos laid out in ``inputs``."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from emostudy.vocabulary import EMOTIONS
+    from stimuli_gen.build.inputs import tracked_input
+    from stimuli_gen.humans.arkit import BlendshapeTrack
+    from stimuli_gen.humans.performance import generate
+    from stimuli_gen.humans.ravdess import parse_ravdess_name
+    from stimuli_gen.methods.base import OUTPUT_FPS
+    from stimuli_gen.methods.blendshape import Blendshape
+    from stimuli_gen.methods.interpolation import Interpolation
+    from stimuli_gen.methods.models import MODELS_DIR, Models
+    from stimuli_gen.methods.networks import ExpressionClassifier
+    from stimuli_gen.render.snapshots import character_snapshots, human_snapshots
+    from stimuli_gen.training.train import PRIMARY, TrainConfig, _take
+
+    folder = models or MODELS_DIR
+    loaded = Models(folder)
+    teacher = Interpolation(loaded, keyframe_fps=TrainConfig().keyframe_fps)
+    network = Blendshape(loaded, history=True)
+    observer = ExpressionClassifier(folder / "observer.onnx")
+    rows = []
+    for photo in sorted((inputs / "Actor_01").glob("*.jpg")):
+        emotion = parse_ravdess_name(photo.name).emotion
+        held = tracked_input(photo)[0].weights[:1]
+        for actor in actors:
+            perf = generate(actor, "neutral")
+            perf = replace(perf, weights=np.repeat(held, len(perf.weights), 0),
+                           head=np.zeros_like(perf.head))
+            idx = teacher.keyframes(_take(perf, None, None))
+            _, pts, faces = human_snapshots(np.array([actor] * len(idx)), perf.weights[idx],
+                                            perf.head[idx], faces=True)
+            marks = np.zeros((len(perf.weights), 68, 2))
+            marks[idx] = pts
+            take = _take(perf, lambda i, f=faces, ix=idx: f[np.searchsorted(ix, i)], marks)
+            ccvd = teacher.run(take)[PRIMARY]
+            own = network.primary_controls(
+                BlendshapeTrack(perf.weights, perf.fps).resample(OUTPUT_FPS).weights)
+            mid = len(ccvd) // 2
+            images, _ = character_snapshots(PRIMARY, np.stack([ccvd[mid], own[mid]]))
+            p, _ = observer(images)
+            rows.append((emotion, actor, EMOTIONS[p[0].argmax()], float(p[0].max()),
+                         EMOTIONS[p[1].argmax()], float(p[1].max())))
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--models", type=Path, help="models folder (default: the committed one)")
     ap.add_argument("--out", type=Path, default=ROOT / ".real-faces")
     ap.add_argument("--set", choices=sorted(SETS), action="append",
                     help="which input set (default: both)")
+    ap.add_argument("--teacher", action="store_true",
+                    help="also: does Blendshape follow its teacher on each photo's weights")
     args = ap.parse_args(argv)
     if not WHEEL.is_file():
         print(f"{WHEEL}: missing (make tools downloads it)", file=sys.stderr)
@@ -144,6 +204,12 @@ def main(argv: list[str] | None = None) -> int:
             share = c["right"] / max(c["n"], 1)
             print(f"{name:8s} {method:14s} {c['n']:3d} {c['right']:6d} ({share:4.0%}) "
                   f"{c['neutral']:8d}")
+    if args.teacher:
+        print(f"\n{'photo':10s} {'actor':5s} {'teacher (Interpolation)':>24s} "
+              f"{'Blendshape':>18s}")
+        for emotion, actor, t, tp, b, bp in teacher_probe(args.out / "photos" / "input",
+                                                           args.models):
+            print(f"{emotion:10s} {actor:5s} {t:>17s} {tp:5.2f} {b:>12s} {bp:5.2f}")
     return 0
 
 

@@ -7,7 +7,8 @@ through each method (:mod:`stimuli_gen.methods`). Each character × method × em
 re-timed to 24 fps, and its apex frame. Rendering runs on every core.
 
 Apex rule: the output frame where the take's ARKit weights, summed over the shapes that are
-not speech or blinks and smoothed over 5 frames, peak; the middle frame for neutral. The
+not speech or blinks and smoothed over 5 frames, peak; the middle frame for neutral and
+for a photo held (weights that do not move). The
 same frame is used for the human still and every method's still (paper 5.2.2: "the same
 frame via Faceware, Interpolation, and Blendshape").
 
@@ -68,6 +69,11 @@ def apex_frame(weights: np.ndarray, emotion: str) -> int:
     if emotion == "neutral":
         return len(weights) // 2
     energy = weights[:, _EXPRESSION].sum(1)
+    if np.ptp(energy) <= 1e-9:
+        # A photo held (--input): no apex in time. The middle frame, as for neutral, where
+        # a method with a history (Blendshape's rollout from rest) has settled, not its
+        # third frame.
+        return len(weights) // 2
     smooth = np.convolve(energy, np.ones(5) / 5, mode="same")
     return int(np.argmax(smooth))
 

@@ -19,8 +19,8 @@ import numpy as np
 
 from stimuli_gen.humans.arkit import ARKIT_52
 
-__all__ = ["CaptureStats", "measure", "realistic", "partial", "STATS_FILE", "load_stats",
-           "PAIRS", "REGIONS"]
+__all__ = ["CaptureStats", "measure", "realistic", "partial", "mixed", "STATS_FILE",
+           "load_stats", "PAIRS", "REGIONS"]
 
 STATS_FILE = Path(__file__).resolve().parent / "capture_stats.json"
 _IDX = {n: i for i, n in enumerate(ARKIT_52)}
@@ -202,4 +202,29 @@ def partial(weights: np.ndarray, rng: np.random.Generator, drop: float) -> np.nd
         out[rng.integers(len(active))] = False
     for idx, gone in zip(active, out, strict=True):
         w[:, idx] *= 0.0 if gone else rng.uniform(0.6, 1.0)
+    return w
+
+
+def mixed(weights: np.ndarray, donor: np.ndarray, rng: np.random.Generator,
+          share: float = 0.5) -> np.ndarray:
+    """A clean T × 52 track with some of its regions (:data:`REGIONS`) taken from another
+    take of the same length (``donor``, another emotion of the same performer): each region
+    that moves in either is the donor's with probability ``share``, at least one of each
+    kind. A real face need not show one prototype: the angry woman of a py-feat photo
+    lowers her brows, squints and raises her chin, which our prototypes give to anger,
+    happiness and sadness. Gaze and the tongue are kept."""
+    w = np.asarray(weights, float).copy()
+    donor = np.asarray(donor, float)
+    if donor.shape != w.shape:
+        raise ValueError(f"donor take {donor.shape} is not the take's shape {w.shape}")
+    moving = _moving(w) | _moving(donor)
+    active = [list(idx) for idx in REGIONS.values() if moving[list(idx)].any()]
+    if len(active) < 2:
+        return w
+    take = rng.random(len(active)) < share
+    if take.all() or not take.any():
+        take[rng.integers(len(active))] = not take[0]
+    for idx, theirs in zip(active, take, strict=True):
+        if theirs:
+            w[:, idx] = donor[:, idx]
     return w

@@ -20,8 +20,8 @@ from emostudy.seeds import rng_for
 from stimuli_gen.characters.catalog import expressions
 from stimuli_gen.humans.arkit import ARKIT_52
 
-__all__ = ["Performance", "generate", "add_syllable", "INTENSITY", "SYLLABLES",
-           "write_livelinkface"]
+__all__ = ["Performance", "generate", "add_syllable", "random_expression", "INTENSITY",
+           "SYLLABLES", "write_livelinkface"]
 
 FPS = 30.0
 DURATION = 3.5
@@ -58,6 +58,20 @@ def _prototype(emotion: str, gains: dict[str, float]) -> np.ndarray:
     return w
 
 
+def random_expression(rng: np.random.Generator, most: int = 5) -> np.ndarray:
+    """ARKit-52 weights of 1 to ``most`` action units of ``assets/expressions.yaml`` drawn
+    at random, each at a strength U(0.3, 1): a face that is no emotion's prototype, for
+    the teacher to name (the Blendshape network's "free" versions)."""
+    units = expressions()["action_units"]
+    names = sorted(units)
+    w = np.zeros(len(ARKIT_52))
+    for au in rng.choice(names, int(rng.integers(1, most + 1)), replace=False):
+        strength = rng.uniform(0.3, 1.0)
+        for name, v in units[au].items():
+            w[_IDX[name]] += strength * v
+    return w
+
+
 def add_syllable(w: np.ndarray, vowel: str, stressed: bool, pulse, closing) -> None:
     """Add one spoken syllable to weights ``w`` (… × 52), in place: the jaw and the vowel's
     lip shape at ``pulse`` (0–1, per frame), the lips meeting at ``closing``. The HED's
@@ -73,8 +87,10 @@ def add_syllable(w: np.ndarray, vowel: str, stressed: bool, pulse, closing) -> N
 
 
 def generate(actor: str, emotion: str, intensity: str = "normal", repetition: int = 1,
-             seed: int = 0) -> Performance:
-    """One seeded performance; the same arguments give the same numbers."""
+             seed: int = 0, apex: np.ndarray | None = None) -> Performance:
+    """One seeded performance; the same arguments give the same numbers. ``apex`` (52
+    weights at the apex, before the intensity) stands for the emotion's prototype: the
+    take keeps its timing, speech, blinks and head motion."""
     person = rng_for("actor", seed, actor)               # the actor's style, fixed per actor
     gains = {au: float(person.uniform(0.8, 1.15)) for au in expressions()["action_units"]}
     onset, hold = person.uniform(0.35, 0.6), person.uniform(1.6, 2.1)
@@ -85,7 +101,8 @@ def generate(actor: str, emotion: str, intensity: str = "normal", repetition: in
     apex_at = start + take.uniform(0.5, 0.8)
     release = apex_at + hold * take.uniform(0.9, 1.05)
     env = _smooth(t, start, apex_at) * (1 - _smooth(t, release, min(release + 0.6, DURATION)))
-    w = np.outer(env, _prototype(emotion, gains) * INTENSITY[intensity])
+    face = _prototype(emotion, gains) if apex is None else np.asarray(apex, float)
+    w = np.outer(env, face * INTENSITY[intensity])
     # Speech: one jaw pulse per syllable, with its vowel's lip shape.
     speech_start = take.uniform(0.8, 1.0)
     rate = person.uniform(4.0, 5.0)                  # syllables per second

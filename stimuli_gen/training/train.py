@@ -42,7 +42,7 @@ from stimuli_gen.characters.assets_io import character
 from stimuli_gen.characters.landmarks import landmark_vertices
 from stimuli_gen.humans.arkit import BlendshapeTrack
 from stimuli_gen.humans.identities import HED_IDENTITIES, HEVD_ACTORS, hed_samples
-from stimuli_gen.humans.performance import generate
+from stimuli_gen.humans.performance import generate, random_expression
 from stimuli_gen.methods.base import OUTPUT_FPS, Take
 from stimuli_gen.methods.features import FeatureSpace
 from stimuli_gen.methods.interpolation import Interpolation
@@ -105,6 +105,13 @@ class TrainConfig:
     # (docs/methods.md, "Faces that show part of a prototype").
     region_versions: int = 2
     region_drop: float = 0.8             # the highest rate at which a region is left out
+    # Versions of each take with regions from another emotion's take of the same actor
+    # (capture.mixed), each with its own CCVD, as the region versions
+    # (docs/methods.md, "Faces that mix prototypes").
+    mix_versions: int = 2
+    # Versions of each take whose expression is random action units
+    # (performance.random_expression), each with its own CCVD (docs/methods.md).
+    free_versions: int = 1
     rollout_rounds: int = 5              # rounds of training on the network's own rollouts
     rollout_epochs: int = 14
     rollout_lr_decay: float = 0.6        # round r trains at blend_lr × decay^r (1: off)
@@ -508,11 +515,12 @@ def _blendshape_databases(run: _Run):
     """6a. HEVD performances of other actors: CBD (their ARKit weights at the output rate,
     and what the front end reads from their renders) and CCVD (Interpolation's primary
     controllers for the same takes). Then ``region_versions`` versions of each take with
-    regions of the face left out, rendered and read by Interpolation as the takes are:
-    their CCVD is the teacher's own reading of a face that shows part of a prototype. The
-    front end's reading of those is ``None`` (not made: tracking is the step's costliest
-    part)."""
-    from stimuli_gen.humans.capture import partial
+    regions of the face left out, and ``mix_versions`` with regions from another emotion's
+    take of the same actor, rendered and read by Interpolation as the takes are: their
+    CCVD is the teacher's own reading of a face that shows part of a prototype, or parts
+    of two. The front end's reading of those is ``None`` (not made: tracking is the step's
+    costliest part)."""
+    from stimuli_gen.humans.capture import mixed, partial
 
     cfg = run.cfg
     models = Models(run.tmp)          # now with the transfer and adaptation networks
@@ -524,6 +532,18 @@ def _blendshape_databases(run: _Run):
                     "regions", cfg.seed, name, r), cfg.region_drop)), f"{name}-regions{r}")
                for perf, name in zip(takes, names, strict=True)
                for r in range(cfg.region_versions)]
+    by_key = {(p.actor, p.emotion, p.repetition): p for p in takes}
+    for perf, name in zip(takes, names, strict=True):
+        for m in range(cfg.mix_versions):
+            rng = rng_for("mix", cfg.seed, name, m)
+            other = rng.choice([e for e in EMOTIONS if e not in (perf.emotion, "neutral")])
+            donor = by_key[(perf.actor, other, perf.repetition)]
+            regions.append((replace(perf, weights=mixed(perf.weights, donor.weights, rng)),
+                            f"{name}-mix{m}"))
+        for f in range(cfg.free_versions):
+            face = random_expression(rng_for("free", cfg.seed, name, f))
+            regions.append((generate(perf.actor, perf.emotion, perf.intensity,
+                                     perf.repetition, cfg.seed, apex=face), f"{name}-free{f}"))
     performed = len(takes)
     takes += [perf for perf, _ in regions]
     names += [name for _, name in regions]
@@ -698,7 +718,9 @@ def _blendshape_networks(run: _Run, cbd, ccvd, actors, names, read) -> None:
                 "frame_by_frame": Blendshape(models, history=False)}
     test = [k for k in performed if actors[k] == test_actor]
     result = {"test_actor": test_actor, "capture_copies": cfg.capture_copies,
-              "region_versions": cfg.region_versions, "rollout_rounds": cfg.rollout_rounds,
+              "region_versions": cfg.region_versions, "mix_versions": cfg.mix_versions,
+              "free_versions": cfg.free_versions,
+              "rollout_rounds": cfg.rollout_rounds,
               "rollout_bptt_epochs": cfg.rollout_bptt_epochs}
     for kind, takes in (("clean", [(cbd[k], ccvd[k]) for k in test]),
                         ("capture_like", [(versions[k][0], ccvd[k]) for k in test]),
@@ -749,7 +771,9 @@ def _blendshape_step(run: _Run) -> None:
     run.metrics.setdefault("databases", {}).update({
         "CBD": {"takes": n, "frames": int(sum(len(w) for w in cbd[:n])),
                 "versions_per_take": 2 * (1 + run.cfg.capture_copies),
-                "region_versions": len(cbd) - n},
+                "region_versions": n * run.cfg.region_versions,
+                "mix_versions": n * run.cfg.mix_versions,
+                "free_versions": n * run.cfg.free_versions},
         "CCVD": {"takes": n, "frames": int(sum(len(c) for c in ccvd[:n]))}})
     _blendshape_networks(run, cbd, ccvd, actors, names, read)
 

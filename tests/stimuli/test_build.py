@@ -104,6 +104,11 @@ def test_apex_rule_finds_the_expression_peak():
         assert env[apex] >= 0.9 * env.max()
         assert abs(apex / 24 - perf.apex_frame / perf.fps) < 2.5
     assert apex_frame(np.zeros((84, 52)), "neutral") == 42
+    # A photo held has no apex in time: the middle frame, where a rollout has settled.
+    held = np.repeat(generate("03", "anger").weights[[60]], 84, 0)
+    assert apex_frame(held, "anger") == 42
+    held[10, np.flatnonzero(_EXPRESSION)[0]] += 0.01                  # one frame that moves: the peak again
+    assert apex_frame(held, "anger") in range(8, 13)
 
 
 def test_a_bad_recording_is_named_and_nothing_is_written(built, tmp_path, capsys):

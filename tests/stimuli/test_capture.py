@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from stimuli_gen.humans.arkit import ARKIT_52
-from stimuli_gen.humans.capture import PAIRS, load_stats, measure, realistic
+from stimuli_gen.humans.capture import PAIRS, REGIONS, load_stats, measure, mixed, realistic
 from stimuli_gen.training.mlp import MLP
 from stimuli_gen.training.train import _rollout
 
@@ -131,3 +131,30 @@ def test_smooth_targets_minimise_the_loss_with_the_second_difference():
     np.testing.assert_array_equal(_smooth_targets(x, y, 3, 0.0), y)
     with pytest.raises(ValueError, match="at least two"):
         _smooth_targets(x[:, :3 + 4], y, 3, lam)
+
+
+def test_mixed_takes_whole_regions_from_the_donor_and_is_seeded():
+    from stimuli_gen.humans.performance import generate
+
+    anger, joy = generate("05", "anger").weights, generate("05", "happiness").weights
+    seen = set()
+    for seed in range(12):
+        w = mixed(anger, joy, np.random.default_rng(seed))
+        np.testing.assert_array_equal(w, mixed(anger, joy, np.random.default_rng(seed)))
+        theirs, own = [], []
+        for name, idx in REGIONS.items():
+            idx = list(idx)
+            mine = np.array_equal(w[:, idx], anger[:, idx])
+            donor = np.array_equal(w[:, idx], joy[:, idx])
+            assert mine or donor, name                    # a region is one take's, whole
+            if donor and not mine:
+                theirs.append(name)
+            if mine and not donor:
+                own.append(name)
+        assert theirs and own                             # some of each
+        seen.add(tuple(theirs))
+        rest = [i for i in range(len(ARKIT_52)) if not any(i in r for r in REGIONS.values())]
+        np.testing.assert_array_equal(w[:, rest], anger[:, rest])   # gaze, tongue kept
+    assert len(seen) > 3
+    with pytest.raises(ValueError, match="shape"):
+        mixed(anger, joy[:-1], np.random.default_rng(0))

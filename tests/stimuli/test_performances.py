@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 
 from stimuli_gen.humans.arkit import ARKIT_52, read_livelinkface
-from stimuli_gen.humans.performance import generate
+from stimuli_gen.humans.performance import INTENSITY, generate, random_expression
 from stimuli_gen.humans.ravdess import PAPER_SELECTION, parse_ravdess_name, scan_ravdess
 from stimuli_gen.humans.recordings import write_ravdess
 
@@ -63,3 +63,30 @@ def test_ravdess_folder_layout_and_contents(tmp_path):
     picked = scan_ravdess(out, **PAPER_SELECTION, extensions=(".mp4",))
     assert [(r.actor, r.emotion) for r in picked] == [("01", "neutral"), ("01", "fear"),
                                                       ("04", "neutral"), ("04", "fear")]
+
+
+def test_a_random_expression_keeps_the_take_and_replaces_its_face():
+    from stimuli_gen.characters.catalog import expressions
+
+    units = expressions()["action_units"]
+    take = generate("05", "anger", repetition=2)
+    faces = [random_expression(np.random.default_rng(s)) for s in range(20)]
+    np.testing.assert_array_equal(faces[3], random_expression(np.random.default_rng(3)))
+    assert len({tuple(np.flatnonzero(f)) for f in faces}) > 10      # other units each time
+    for face in faces:
+        moved = set(np.flatnonzero(face))
+        assert moved and face.max() <= 1.0
+        # only the weights of some of the action units, nothing else
+        allowed = {ARKIT_52.index(n) for u in units.values() for n in u}
+        assert moved <= allowed
+    free = generate("05", "anger", repetition=2, apex=faces[0])
+    assert free.apex_frame == take.apex_frame
+    np.testing.assert_array_equal(free.head, take.head)
+    at = take.apex_frame
+    unit = np.flatnonzero(faces[0])[0]
+    mouth = {ARKIT_52.index(n) for n in ("jawOpen", "mouthFunnel", "mouthPucker",
+                                         "mouthStretchLeft", "mouthStretchRight",
+                                         "mouthClose", "eyeBlinkLeft", "eyeBlinkRight")}
+    if unit not in mouth:       # speech and blinks add to these
+        assert np.isclose(free.weights[at, unit], min(1.0, faces[0][unit] * INTENSITY["normal"]))
+    np.testing.assert_array_equal(generate("05", "anger", repetition=2).weights, take.weights)

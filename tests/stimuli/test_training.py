@@ -124,9 +124,11 @@ def test_the_network_over_the_frame_by_frame_one(small_models, tmp_path):
                                method.primary_controls_stepwise(weights), atol=1e-5)
 
 
-def test_region_versions_are_read_by_the_teacher(small_models, tmp_path):
-    """``region_versions``: each HEVD take again with regions of the face at rest, and as
-    its CCVD Interpolation's reading of its own renders, not the performed take's."""
+def test_region_and_mix_versions_are_read_by_the_teacher(small_models, tmp_path):
+    """``region_versions``: each HEVD take again with regions of the face at rest;
+    ``mix_versions``: with regions from another emotion's take of the same actor;
+    ``free_versions``: with random action units for its expression; each has as its CCVD
+    Interpolation's reading of its own renders, not the performed take's."""
     import dataclasses
     import shutil
 
@@ -135,12 +137,13 @@ def test_region_versions_are_read_by_the_teacher(small_models, tmp_path):
     out, _ = small_models
     copy = tmp_path / "models"
     shutil.copytree(out, copy)
-    cfg = dataclasses.replace(SMALL, region_versions=1, region_drop=1.0)
+    cfg = dataclasses.replace(SMALL, region_versions=1, region_drop=1.0, mix_versions=1,
+                              free_versions=1)
     config = json.loads((copy / "config.json").read_text())
     run = training._Run(copy, cfg, None, lambda _: None, config["files"], {}, config)
     cbd, ccvd, actors, names, read = training._blendshape_databases(run)
     n = sum(r is not None for r in read)
-    assert len(cbd) == len(ccvd) == len(read) == 2 * n
+    assert len(cbd) == len(ccvd) == len(read) == 4 * n
     changed = 0
     for k in range(n):
         r = n + k
@@ -151,6 +154,22 @@ def test_region_versions_are_read_by_the_teacher(small_models, tmp_path):
             changed += 1
             assert not np.array_equal(ccvd[r], ccvd[k])    # the teacher read its render
     assert changed >= n // 2
+    # A mix version is its take with whole regions of another of the actor's takes.
+    by_name = dict(zip(names[:n], cbd[:n], strict=True))
+    for k in range(n):
+        m, f = 2 * n + 2 * k, 2 * n + 2 * k + 1          # each take's mix, then free version
+        assert names[m] == f"{names[k]}-mix0" and actors[m] == actors[k] and read[m] is None
+        assert names[f] == f"{names[k]}-free0" and actors[f] == actors[k] and read[f] is None
+        assert not np.array_equal(cbd[f], cbd[k]) and not np.array_equal(ccvd[f], ccvd[k])
+        assert not np.array_equal(cbd[m], cbd[k])
+        assert not np.array_equal(ccvd[m], ccvd[k])
+        donors = [w for name, w in by_name.items() if name != names[k]
+                  and name.split("-")[0] == actors[k] and name.split("-")[1] != "neutral"]
+        assert any(np.all((cbd[m] == cbd[k]) | (cbd[m] == w)) for w in donors)
     metrics = retrain_blendshape(copy, cfg, log=lambda _: None)
     assert metrics["databases"]["CBD"]["region_versions"] == n
+    assert metrics["databases"]["CBD"]["mix_versions"] == n
+    assert metrics["databases"]["CBD"]["free_versions"] == n
     assert metrics["blendshape"]["region_versions"] == 1
+    assert metrics["blendshape"]["mix_versions"] == 1
+    assert metrics["blendshape"]["free_versions"] == 1
