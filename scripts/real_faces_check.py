@@ -151,8 +151,8 @@ def teacher_probe(inputs: Path, models: Path | None, actors=("05", "07", "10")
     from stimuli_gen.methods.interpolation import Interpolation
     from stimuli_gen.methods.models import MODELS_DIR, Models
     from stimuli_gen.methods.networks import ExpressionClassifier
-    from stimuli_gen.render.snapshots import character_snapshots, human_snapshots
-    from stimuli_gen.training.train import PRIMARY, TrainConfig, _take
+    from stimuli_gen.render.snapshots import character_snapshots
+    from stimuli_gen.training.train import PRIMARY, TrainConfig, teacher_controls
 
     folder = models or MODELS_DIR
     loaded = Models(folder)
@@ -167,13 +167,7 @@ def teacher_probe(inputs: Path, models: Path | None, actors=("05", "07", "10")
             perf = generate(actor, "neutral")
             perf = replace(perf, weights=np.repeat(held, len(perf.weights), 0),
                            head=np.zeros_like(perf.head))
-            idx = teacher.keyframes(_take(perf, None, None))
-            _, pts, faces = human_snapshots(np.array([actor] * len(idx)), perf.weights[idx],
-                                            perf.head[idx], faces=True)
-            marks = np.zeros((len(perf.weights), 68, 2))
-            marks[idx] = pts
-            take = _take(perf, lambda i, f=faces, ix=idx: f[np.searchsorted(ix, i)], marks)
-            ccvd = teacher.run(take)[PRIMARY]
+            (ccvd,) = teacher_controls(teacher, [perf])
             own = network.primary_controls(
                 BlendshapeTrack(perf.weights, perf.fps).resample(OUTPUT_FPS).weights)
             mid = len(ccvd) // 2

@@ -209,10 +209,10 @@ def mixed(weights: np.ndarray, donor: np.ndarray, rng: np.random.Generator,
           share: float = 0.5) -> np.ndarray:
     """A clean T × 52 track with some of its regions (:data:`REGIONS`) taken from another
     take of the same length (``donor``, another emotion of the same performer): each region
-    that moves in either is the donor's with probability ``share``, at least one of each
-    kind. A real face need not show one prototype: the angry woman of a py-feat photo
-    lowers her brows, squints and raises her chin, which our prototypes give to anger,
-    happiness and sadness. Gaze and the tongue are kept."""
+    that moves in either is the donor's with probability ``share``, and at least one
+    region comes from each take. A real face need not show one prototype: the angry
+    woman of a py-feat photo lowers her brows, squints and raises her chin, which our
+    prototypes give to anger, happiness and sadness. Gaze and the tongue are kept."""
     w = np.asarray(weights, float).copy()
     donor = np.asarray(donor, float)
     if donor.shape != w.shape:
@@ -222,8 +222,8 @@ def mixed(weights: np.ndarray, donor: np.ndarray, rng: np.random.Generator,
     if len(active) < 2:
         return w
     take = rng.random(len(active)) < share
-    if take.all() or not take.any():
-        take[rng.integers(len(active))] = not take[0]
+    if take.all() or not take.any():               # flip one: some of each take
+        take[rng.integers(len(active))] = not take.all()
     for idx, theirs in zip(active, take, strict=True):
         if theirs:
             w[:, idx] = donor[:, idx]

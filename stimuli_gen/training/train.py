@@ -107,10 +107,10 @@ class TrainConfig:
     region_drop: float = 0.8             # the highest rate at which a region is left out
     # Versions of each take with regions from another emotion's take of the same actor
     # (capture.mixed), each with its own CCVD, as the region versions
-    # (docs/methods.md, "Faces that mix prototypes").
+    # (docs/methods.md, "Faces that mix prototypes, and faces that are none").
     mix_versions: int = 2
     # Versions of each take whose expression is random action units
-    # (performance.random_expression), each with its own CCVD (docs/methods.md).
+    # (performance.random_expression), each with its own CCVD (the same section).
     free_versions: int = 1
     rollout_rounds: int = 5              # rounds of training on the network's own rollouts
     rollout_epochs: int = 14
@@ -547,14 +547,26 @@ def _blendshape_databases(run: _Run):
     performed = len(takes)
     takes += [perf for perf, _ in regions]
     names += [name for _, name in regions]
+    ccvd = teacher_controls(interp, takes, cfg.workers, run.progress)
+    cbd = [BlendshapeTrack(perf.weights, perf.fps).resample(OUTPUT_FPS).weights
+           for perf in takes]
+    actors = [perf.actor for perf in takes]
+    read = _front_end_readings(run, takes[:performed], cbd[:performed])
+    return cbd, ccvd, actors, names, read + [None] * (len(takes) - performed)
+
+
+def teacher_controls(interp: Interpolation, takes: list, workers: int | None = None,
+                     progress: Progress | None = None) -> list[np.ndarray]:
+    """CCVD: the primary's controllers that solution 1 (``interp``) gives each generated
+    performance, from its keyframes rendered on the performer and cropped as a
+    recording's frames are."""
     key_jobs = [(perf, interp.keyframes(_take(perf, None, None))) for perf in takes]
     ids = np.concatenate([[perf.actor] * len(idx) for perf, idx in key_jobs])
     kw = np.concatenate([perf.weights[idx] for perf, idx in key_jobs])
     kh = np.concatenate([perf.head[idx] for perf, idx in key_jobs])
-    _, k_pts, k_img = human_snapshots(ids, kw, kh, cfg.workers, run.progress,
+    _, k_pts, k_img = human_snapshots(ids, kw, kh, workers, progress,
                                       "render HEVD keyframes", faces=True)
-    cbd, ccvd, actors = [], [], []
-    start = 0
+    ccvd, start = [], 0
     for perf, idx in key_jobs:
         sl = slice(start, start + len(idx))
         start += len(idx)
@@ -563,10 +575,7 @@ def _blendshape_databases(run: _Run):
         lm[idx] = pts
         take = _take(perf, lambda i, g=grey, ix=idx: g[np.searchsorted(ix, i)], lm)
         ccvd.append(interp.run(take)[PRIMARY])
-        cbd.append(BlendshapeTrack(perf.weights, perf.fps).resample(OUTPUT_FPS).weights)
-        actors.append(perf.actor)
-    read = _front_end_readings(run, takes[:performed], cbd[:performed])
-    return cbd, ccvd, actors, names, read + [None] * (len(takes) - performed)
+    return ccvd
 
 
 def _front_end_readings(run: _Run, takes, cbd: list[np.ndarray]) -> list[np.ndarray]:
