@@ -20,7 +20,8 @@ from emostudy.seeds import rng_for
 from stimuli_gen.characters.catalog import expressions
 from stimuli_gen.humans.arkit import ARKIT_52
 
-__all__ = ["Performance", "generate", "add_syllable", "random_expression", "INTENSITY",
+__all__ = ["Performance", "generate", "add_syllable", "random_expression", "random_face",
+           "INTENSITY",
            "SYLLABLES", "write_livelinkface"]
 
 FPS = 30.0
@@ -70,6 +71,29 @@ def random_expression(rng: np.random.Generator, most: int = 5) -> np.ndarray:
         for name, v in units[au].items():
             w[_IDX[name]] += strength * v
     return w
+
+
+def random_face(rng: np.random.Generator) -> np.ndarray:
+    """ARKit-52 weights of one still face, as a photo shows a person: with probability 0.6
+    an emotion's prototype at a strength U(0.15, 1), half of those with up to 2 other
+    action units at up to half strength, else :func:`random_expression` at U(0.3, 1) of
+    its strength; then gaze in one direction, partly closed lids and parted lips, each at
+    a small random amount. The Blendshape network's "held faces": real faces are seldom
+    our prototypes at our takes' strength, and a photo holds its face from the first frame.
+    """
+    emotions = [e for e in expressions()["prototypes"] if e != "neutral"]
+    if rng.random() < 0.6:
+        w = _prototype(str(rng.choice(emotions)), {}) * rng.uniform(0.15, 1.0)
+        if rng.random() < 0.5:
+            w += random_expression(rng, 2) * rng.uniform(0.0, 0.5)
+    else:
+        w = random_expression(rng) * rng.uniform(0.3, 1.0)
+    look, gaze = rng.uniform(0.0, 0.3), str(rng.choice(["Up", "Down", "In", "Out"]))
+    for side in ("Left", "Right"):
+        w[_IDX[f"eyeLook{gaze}{side}"]] += look
+        w[_IDX[f"eyeBlink{side}"]] += rng.uniform(0.0, 0.3)
+    w[_IDX["jawOpen"]] += rng.uniform(0.0, 0.15)
+    return np.clip(w, 0.0, 1.0)
 
 
 def add_syllable(w: np.ndarray, vowel: str, stressed: bool, pulse, closing) -> None:

@@ -130,7 +130,8 @@ class MLP:
                                          f"(loss {history[-1]}); lower the learning rate")
         return history
 
-    def fit_rollout(self, weights: np.ndarray, targets: np.ndarray, history: int,
+    def fit_rollout(self, weights: np.ndarray | Sequence[np.ndarray],
+                    targets: np.ndarray | Sequence[np.ndarray], history: int,
                     start: np.ndarray, lower: np.ndarray, upper: np.ndarray,
                     epochs: int, lr: float, batch: int = 16,
                     weights_noise: np.ndarray | None = None, smoothness: float = 0.0,
@@ -141,40 +142,49 @@ class MLP:
 
         ``weights`` K × T × W (a frame's inputs before the history: its ARKit weights, and
         those of earlier frames with an input window) and ``targets`` K × T × N are K takes
-        of one length; the rollout is :meth:`to_onnx_rollout`'s (``start`` before the first
-        frame, each output clamped to [lower, upper] before it is fed back; a ``skip``
-        network's output added and kept as it is). The loss is the
-        mean square error of the clamped outputs in the targets' standardised units, plus
-        ``smoothness`` × that of their second difference. Adam (β 0.9, 0.999) on
-        mini-batches of ``batch`` takes, the rate falling linearly to 0 over the epochs (the
-        held-out error moves from one epoch to the next at a fixed rate), the gradient's
-        norm clipped at 1; ``weights_noise``
-        (an SD per ARKit input, raw units) is added to every batch's weights. The
+        of one length, or lists of such arrays, one per length (each batch is taken from
+        one of them; the batches of all come in a shuffled order). The rollout is
+        :meth:`to_onnx_rollout`'s (``start`` before the first frame, each output clamped to
+        [lower, upper] before it is fed back; a ``skip`` network's output added and kept
+        as it is). The loss is the mean square error of the clamped outputs in the targets'
+        standardised units, plus ``smoothness`` × that of their second difference. Adam
+        (β 0.9, 0.999) on mini-batches of ``batch`` takes, the rate falling linearly to 0
+        over the epochs (the held-out error moves from one epoch to the next at a fixed
+        rate), the gradient's norm clipped at 1; ``weights_noise`` (an SD per ARKit input,
+        raw units) is added to every batch's weights. The
         standardisation is kept. Returns the mean loss per epoch.
         """
         if self.x_mean is None or self.loss != "mse":
             raise ValueError("fit_rollout goes on training a network trained on the mse loss")
-        w_all, y_all = np.asarray(weights, float), np.asarray(targets, float)
-        k_takes, t_len, n_w = w_all.shape
+        one = isinstance(weights, np.ndarray)
+        w_groups = [np.asarray(w, float) for w in ([weights] if one else weights)]
+        y_groups = [np.asarray(y, float) for y in ([targets] if one else targets)]
         n_out = self.sizes[-1]
-        if n_w + history * n_out != self.sizes[0] or y_all.shape != (k_takes, t_len, n_out):
-            raise ValueError(f"{self.sizes[0]} inputs are not {n_w} weights and {history} × "
-                             f"{n_out} history, or the targets are not K × T × {n_out}")
+        for w_all, y_all in zip(w_groups, y_groups, strict=True):
+            k, t_len, n_w = w_all.shape
+            if n_w + history * n_out != self.sizes[0] or y_all.shape != (k, t_len, n_out):
+                raise ValueError(f"{self.sizes[0]} inputs are not {n_w} weights and {history}"
+                                 f" × {n_out} history, or the targets are not K × T × {n_out}")
+        k_takes = sum(len(w) for w in w_groups)
         lower, upper = np.asarray(lower, float), np.asarray(upper, float)
         rng = np.random.default_rng(self.seed + 7919)
         params = [*self.weights, *self.biases]
         moments = [(np.zeros_like(p), np.zeros_like(p)) for p in params]
         beta1, beta2, step = 0.9, 0.999, 0
-        n_steps = epochs * -(-k_takes // batch)
+        n_steps = epochs * sum(-(-len(w) // batch) for w in w_groups)
         history_loss = []
         for _ in track(range(epochs), progress, "rollout epochs"):
-            order, total = rng.permutation(k_takes), 0.0
-            for s in range(0, k_takes, batch):
-                idx = order[s:s + batch]
-                w = w_all[idx]
+            batches = [(g, order[s:s + batch]) for g, order in
+                       enumerate(rng.permutation(len(w)) for w in w_groups)
+                       for s in range(0, len(order), batch)]
+            if not one:
+                batches = [batches[i] for i in rng.permutation(len(batches))]
+            total = 0.0
+            for g, idx in batches:
+                w = w_groups[g][idx]
                 if weights_noise is not None:
                     w = w + rng.normal(0, 1, w.shape) * weights_noise
-                loss, grads = self._rollout_grad(w, y_all[idx], history, start, lower,
+                loss, grads = self._rollout_grad(w, y_groups[g][idx], history, start, lower,
                                                  upper, smoothness)
                 total += loss * len(idx)
                 norm = np.sqrt(sum(float(np.sum(g * g)) for g in grads))

@@ -42,7 +42,7 @@ from stimuli_gen.characters.assets_io import character
 from stimuli_gen.characters.landmarks import landmark_vertices
 from stimuli_gen.humans.arkit import BlendshapeTrack
 from stimuli_gen.humans.identities import HED_IDENTITIES, HEVD_ACTORS, hed_samples
-from stimuli_gen.humans.performance import generate, random_expression
+from stimuli_gen.humans.performance import generate, random_expression, random_face
 from stimuli_gen.methods.base import OUTPUT_FPS, Take
 from stimuli_gen.methods.features import FeatureSpace
 from stimuli_gen.methods.interpolation import Interpolation
@@ -112,6 +112,12 @@ class TrainConfig:
     # Versions of each take whose expression is random action units
     # (performance.random_expression), each with its own CCVD (the same section).
     free_versions: int = 1
+    # Still faces (performance.random_face) held for held_frames frames from the first, as
+    # a photo is, on the HEVD actors in turn, each read by the teacher from its render and
+    # by the front end. Off: tried on 2026-12-22, it moved no real face (docs/methods.md,
+    # "Still faces held from the first frame").
+    held_faces: int = 0
+    held_frames: int = 24
     rollout_rounds: int = 5              # rounds of training on the network's own rollouts
     rollout_epochs: int = 14
     rollout_lr_decay: float = 0.6        # round r trains at blend_lr × decay^r (1: off)
@@ -135,7 +141,7 @@ SMALL = TrainConfig(hed_per_class=40, ced_size=420, finetune_per_character=200,
                     observer_per_character=140,
                     observer_epochs=2,
                     top_k=10, transfer_epochs=5, adapt_epochs=4, blend_epochs=4,
-                    capture_copies=1, region_versions=1, rollout_rounds=1,
+                    capture_copies=1, region_versions=1, held_faces=12, rollout_rounds=1,
                     rollout_epochs=1, rollout_bptt_epochs=1, hevd_actors=HEVD_ACTORS[:2],
                     hevd_repetitions=1)
 
@@ -555,6 +561,51 @@ def _blendshape_databases(run: _Run):
     return cbd, ccvd, actors, names, read + [None] * (len(takes) - performed)
 
 
+@dataclass(frozen=True)
+class HeldFaces:
+    """Still faces for the Blendshape network: N × 52 ARKit weights on ``actors``, what
+    the teacher gives each (N × M primary controllers) and what the front end reads from
+    its render (N × 52; ``found`` False where it found no face)."""
+    actors: np.ndarray
+    weights: np.ndarray
+    ccvd: np.ndarray
+    read: np.ndarray
+    found: np.ndarray
+
+
+def _held_faces(run: _Run) -> HeldFaces:
+    """6a. ``held_faces`` still faces (:func:`random_face`, each with a person's resting
+    levels, gain and asymmetry) on the HEVD actors in turn, each at a small seeded head
+    pose: Interpolation reads each from its one render (a face held still gives the same
+    keyframe throughout, so this is the CCVD of the held take), and the front end reads
+    its render as it reads a take's."""
+    from stimuli_gen.frontend.blendshapes import FaceBlendshapes
+    from stimuli_gen.frontend.tracked_renders import tracked_set
+    from stimuli_gen.humans.capture import load_stats, realistic
+
+    cfg = run.cfg
+    n = cfg.held_faces
+    actors = np.array([cfg.hevd_actors[i % len(cfg.hevd_actors)] for i in range(n)])
+    stats = load_stats()
+    # each face as a person shows it: their resting levels, gain and asymmetry (the first
+    # frame of a 2 s capture-like version), which the teacher then sees in the render
+    weights = np.array([realistic(np.repeat(random_face(rng)[None], 48, 0), OUTPUT_FPS, rng,
+                                  stats)[0]
+                        for rng in (rng_for("held", cfg.seed, i) for i in range(n))])
+    head = rng_for("held head", cfg.seed).uniform(-0.05, 0.05, (n, 3))
+    interp = Interpolation(Models(run.tmp), keyframe_fps=cfg.keyframe_fps)
+    _, pts, img = human_snapshots(actors, weights, head, cfg.workers, run.progress,
+                                  "render held faces", faces=True)
+    ccvd = interp.primary_controls(img, pts)
+    points = tracked_set(actors, weights, head, workers=cfg.workers, progress=run.progress,
+                         desc="track held faces")
+    found = ~np.isnan(points).any(axis=(1, 2))
+    read = np.zeros_like(weights)
+    if found.any():
+        read[found] = FaceBlendshapes()(points[found])
+    return HeldFaces(actors, weights, ccvd, read, found)
+
+
 def teacher_controls(interp: Interpolation, takes: list, workers: int | None = None,
                      progress: Progress | None = None) -> list[np.ndarray]:
     """CCVD: the primary's controllers that solution 1 (``interp``) gives each generated
@@ -638,7 +689,17 @@ def _rollout(net: MLP, weights: np.ndarray, history: int, neutral: np.ndarray,
     return out
 
 
-def _blendshape_networks(run: _Run, cbd, ccvd, actors, names, read) -> None:
+def _by_length(seqs: list[np.ndarray]) -> list[np.ndarray]:
+    """The indices of ``seqs`` in groups of one length (the takes, the held faces), in
+    order of first appearance: rollouts run a group at once."""
+    groups: dict[int, list[int]] = {}
+    for k, x in enumerate(seqs):
+        groups.setdefault(len(x), []).append(k)
+    return [np.array(g) for g in groups.values()]
+
+
+def _blendshape_networks(run: _Run, cbd, ccvd, actors, names, read,
+                         held: HeldFaces | None = None) -> None:
     """6b. The blendshape adaptation network (with its rollout graph) and the
     frame-by-frame variant, trained on every HEVD actor but the last, tested on it.
 
@@ -655,6 +716,10 @@ def _blendshape_networks(run: _Run, cbd, ccvd, actors, names, read) -> None:
     second difference of what it rolls out (``smoothness``; :func:`_smooth_targets`).
     Last, ``rollout_bptt_epochs`` epochs train it through its whole rollouts, the loss of
     the rolled-out sequence against CCVD with the same smoothness (:meth:`MLP.fit_rollout`).
+    The ``held`` faces of the training actors join every stage as takes of
+    ``held_frames`` frames that hold one face from the first: its true weights, one
+    capture-like version of them and the front end's reading, each with the teacher's
+    reading as the target throughout.
     """
     from stimuli_gen.methods.blendshape import Blendshape
 
@@ -682,6 +747,15 @@ def _blendshape_networks(run: _Run, cbd, ccvd, actors, names, read) -> None:
     train_rows = [k for k, a in enumerate(actors) if a != test_actor]
     inputs = [w for k in train_rows for w in take_versions(k)]
     targets = [ccvd[k] for k in train_rows for _ in take_versions(k)]
+    if held is not None and len(held.actors):
+        t_held = cfg.held_frames
+        still = [np.repeat(w[None], t_held, 0) for w in held.weights]
+        like = _capture_like(still, [f"held{i}" for i in range(len(still))], 1, cfg.seed)
+        for i in np.flatnonzero(held.actors != test_actor):
+            faces = [still[i], like[i][0]] + ([np.repeat(held.read[i][None], t_held, 0)]
+                                              if held.found[i] else [])
+            inputs += faces
+            targets += [np.repeat(held.ccvd[i][None], t_held, 0)] * len(faces)
     x_ar = np.vstack([_history_rows(w, c, neutral, cfg.history, cfg.input_window)
                       for w, c in zip(inputs, targets, strict=True)])
     x_fr, y_bs = np.vstack(inputs), np.vstack(targets)
@@ -700,18 +774,27 @@ def _blendshape_networks(run: _Run, cbd, ccvd, actors, names, read) -> None:
     else:
         ar, fr = run.fit([ar_job, fr_job])
     x_seen, y_seen = [x_ar], [y_ar]
-    w_all = np.stack(inputs)                                 # every take has one length
+    groups = _by_length(inputs)                 # the takes; the held faces
+    w_groups = [np.stack([inputs[k] for k in g]) for g in groups]
     for r in range(1, cfg.rollout_rounds + 1):
-        own = _rollout(ar, w_all, cfg.history, neutral, lo, hi, cfg.input_window)
+        own: list[np.ndarray] = [np.empty(0)] * len(inputs)
+        for g, w in zip(groups, w_groups, strict=True):
+            for k, o in zip(g, _rollout(ar, w, cfg.history, neutral, lo, hi,
+                                        cfg.input_window), strict=True):
+                own[k] = o
         x_seen.append(np.vstack([_history_rows(w, o, neutral, cfg.history, cfg.input_window)
-                                 for w, o in zip(w_all, own, strict=True)]))
+                                 for w, o in zip(inputs, own, strict=True)]))
         y_seen.append(_smooth_targets(x_seen[-1], y_bs, n_w, cfg.smoothness))
         run.log(f"blendshape rollout round {r}: RMS against CCVD "
-                f"{_controls_error(own.reshape(-1, own.shape[2]), y_bs, lo, hi)['rmse']:.4f}")
+                f"{_controls_error(np.vstack(own), y_bs, lo, hi)['rmse']:.4f}")
         ar.fit(np.vstack(x_seen), np.vstack(y_seen), epochs=cfg.rollout_epochs,
                lr=cfg.blend_lr * cfg.rollout_lr_decay ** r, x_noise=noise, resume=r)
     if cfg.rollout_bptt_epochs:
-        loss = ar.fit_rollout(_input_window(w_all, cfg.input_window), np.stack(targets),
+        w_bptt = [_input_window(w, cfg.input_window) for w in w_groups]
+        y_bptt = [np.stack([targets[k] for k in g]) for g in groups]
+        if len(groups) == 1:           # one length: the batches in the order they had before
+            w_bptt, y_bptt = w_bptt[0], y_bptt[0]
+        loss = ar.fit_rollout(w_bptt, y_bptt,
                               cfg.history, neutral, lo, hi, cfg.rollout_bptt_epochs,
                               cfg.rollout_bptt_lr, smoothness=cfg.smoothness,
                               progress=run.progress)
@@ -728,12 +811,20 @@ def _blendshape_networks(run: _Run, cbd, ccvd, actors, names, read) -> None:
     test = [k for k in performed if actors[k] == test_actor]
     result = {"test_actor": test_actor, "capture_copies": cfg.capture_copies,
               "region_versions": cfg.region_versions, "mix_versions": cfg.mix_versions,
-              "free_versions": cfg.free_versions,
+              "free_versions": cfg.free_versions, "held_faces": cfg.held_faces,
               "rollout_rounds": cfg.rollout_rounds,
               "rollout_bptt_epochs": cfg.rollout_bptt_epochs}
-    for kind, takes in (("clean", [(cbd[k], ccvd[k]) for k in test]),
-                        ("capture_like", [(versions[k][0], ccvd[k]) for k in test]),
-                        ("front_end", [(read[k], ccvd[k]) for k in test])):
+    kinds = [("clean", [(cbd[k], ccvd[k]) for k in test]),
+             ("capture_like", [(versions[k][0], ccvd[k]) for k in test]),
+             ("front_end", [(read[k], ccvd[k]) for k in test])]
+    if held is not None and (held.actors == test_actor).any():
+        t_held, i_test = cfg.held_frames, np.flatnonzero(held.actors == test_actor)
+        kinds += [(f"held_{kind}", [(np.repeat(w[i][None], t_held, 0),
+                                     np.repeat(held.ccvd[i][None], t_held, 0))
+                                    for i in i_test if ok[i]])
+                  for kind, w, ok in (("clean", held.weights, np.ones(len(held.found), bool)),
+                                      ("front_end", held.read, held.found))]
+    for kind, takes in kinds:
         jit = {"ccvd": float(np.mean([_jitter(c, lo, hi) for _, c in takes]))}
         err = {}
         for name, method in variants.items():
@@ -776,15 +867,18 @@ def retrain_blendshape(out: str | Path, cfg: TrainConfig = TrainConfig(),
 def _blendshape_step(run: _Run) -> None:
     """6. CBD and CCVD, then the blendshape networks."""
     cbd, ccvd, actors, names, read = _blendshape_databases(run)
+    held = _held_faces(run) if run.cfg.held_faces else None
     n = sum(r is not None for r in read)          # the takes as performed, then regions
     run.metrics.setdefault("databases", {}).update({
         "CBD": {"takes": n, "frames": int(sum(len(w) for w in cbd[:n])),
                 "versions_per_take": 2 * (1 + run.cfg.capture_copies),
                 "region_versions": n * run.cfg.region_versions,
                 "mix_versions": n * run.cfg.mix_versions,
-                "free_versions": n * run.cfg.free_versions},
+                "free_versions": n * run.cfg.free_versions,
+                "held_faces": run.cfg.held_faces,
+                "held_faces_without_a_face": 0 if held is None else int((~held.found).sum())},
         "CCVD": {"takes": n, "frames": int(sum(len(c) for c in ccvd[:n]))}})
-    _blendshape_networks(run, cbd, ccvd, actors, names, read)
+    _blendshape_networks(run, cbd, ccvd, actors, names, read, held)
 
 
 def _observer(run: _Run) -> None:

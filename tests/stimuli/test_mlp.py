@@ -143,6 +143,34 @@ def test_training_through_the_rollout_brings_it_nearer_the_targets():
     assert all(np.array_equal(u, v) for u, v in zip(net.weights, again.weights, strict=True))
 
 
+def test_training_through_the_rollout_takes_takes_of_several_lengths():
+    # The takes (30 frames) and the held faces (12) train together, each batch of one.
+    w, y = _recurrent_problem(takes=34)
+    w, y, w2, y2 = w[:24], y[:24], w[24:, :12], y[24:, :12]
+    h, lo, hi = 2, np.full(2, -5.0), np.full(2, 5.0)
+
+    def trained(groups_w, groups_y):
+        net = MLP((4 + 2 * h, 16, 16, 2), seed=2)
+        net.fit(np.vstack([_history_inputs(a, b, h) for a, b in zip(groups_w, groups_y, strict=True)]),
+                np.vstack([b.reshape(-1, 2) for b in groups_y]), epochs=3)
+        before = [np.sqrt(np.mean((_rolled(net, a, h, lo, hi) - b) ** 2))
+                  for a, b in zip(groups_w, groups_y, strict=True)]
+        net.fit_rollout(groups_w, groups_y, h, np.zeros(2), lo, hi, epochs=30, lr=3e-3,
+                        batch=6)
+        after = [np.sqrt(np.mean((_rolled(net, a, h, lo, hi) - b) ** 2))
+                 for a, b in zip(groups_w, groups_y, strict=True)]
+        return net, before, after
+
+    net, before, after = trained([w, w2], [y, y2])
+    assert after[0] < 0.7 * before[0] and after[1] < 0.7 * before[1]
+    again, _, _ = trained([w, w2], [y, y2])
+    assert all(np.array_equal(u, v) for u, v in zip(net.weights, again.weights, strict=True))
+    alone, _, _ = trained([w], [y])                  # the short takes are trained on too
+    assert not np.allclose(alone.weights[0], net.weights[0])
+    with pytest.raises(ValueError, match="targets"):
+        net.fit_rollout([w, w2], [y, y2[:, :5]], h, np.zeros(2), lo, hi, 1, 1e-3)
+
+
 def test_training_through_the_rollout_refuses_what_it_cannot_run():
     w, y = _recurrent_problem(takes=2, frames=5)
     untrained = MLP((8, 4, 2))

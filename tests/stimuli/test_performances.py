@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 
 from stimuli_gen.humans.arkit import ARKIT_52, read_livelinkface
-from stimuli_gen.humans.performance import INTENSITY, generate, random_expression
+from stimuli_gen.humans.performance import INTENSITY, generate, random_expression, random_face
 from stimuli_gen.humans.ravdess import PAPER_SELECTION, parse_ravdess_name, scan_ravdess
 from stimuli_gen.humans.recordings import write_ravdess
 
@@ -90,3 +90,28 @@ def test_a_random_expression_keeps_the_take_and_replaces_its_face():
     if unit not in mouth:       # speech and blinks add to these
         assert np.isclose(free.weights[at, unit], min(1.0, faces[0][unit] * INTENSITY["normal"]))
     np.testing.assert_array_equal(generate("05", "anger", repetition=2).weights, take.weights)
+
+
+def test_a_random_face_is_seeded_and_often_a_prototype_at_some_strength():
+    from stimuli_gen.humans.performance import _prototype
+
+    faces = np.array([random_face(np.random.default_rng(s)) for s in range(300)])
+    np.testing.assert_array_equal(faces[7], random_face(np.random.default_rng(7)))
+    assert faces.min() >= 0.0 and faces.max() <= 1.0
+    assert len({tuple(np.round(f, 6)) for f in faces}) == 300
+    looks = {ARKIT_52.index(n) for n in ARKIT_52 if n.startswith(("eyeLook", "eyeBlink"))}
+    rest = [i for i in range(52) if i not in looks | {ARKIT_52.index("jawOpen")}]
+    # nearly every face moves more than its gaze, lids and jaw (a few draw only those units)
+    assert (faces[:, rest].max(axis=1) > 0.02).mean() > 0.95
+    assert (faces[:, sorted(looks)].max(axis=1) > 0).all()
+    # a prototype alone (p 0.6 × 0.5) points the way the prototype does, at its own strength
+    protos = np.array([_prototype(e, {})[rest] for e in
+                       ("anger", "disgust", "fear", "happiness", "sadness", "surprise")])
+    unit = lambda x: x / np.linalg.norm(x, axis=-1, keepdims=True)  # noqa: E731
+    cos = unit(faces[:, rest]) @ unit(protos).T
+    alone = cos.max(axis=1) > 1 - 1e-9
+    assert 0.2 < alone.mean() < 0.4
+    strength = np.linalg.norm(faces[alone][:, rest], axis=1) / np.linalg.norm(
+        protos[cos[alone].argmax(axis=1)], axis=1)
+    assert strength.min() >= 0.15 - 1e-9 and strength.max() <= 1 + 1e-9
+    assert strength.min() < 0.35 and strength.max() > 0.8       # weak and strong faces

@@ -38,8 +38,9 @@ def test_every_model_and_its_metrics_are_written(small_models):
         SMALL.combined_weights)
     assert metrics["databases"]["CCVD"]["frames"] == metrics["databases"]["CBD"]["frames"] > 0
     assert metrics["databases"]["CBD"]["versions_per_take"] == 2 * (1 + SMALL.capture_copies)
+    assert metrics["databases"]["CBD"]["held_faces"] == SMALL.held_faces
     bs = metrics["blendshape"]
-    for kind in ("clean", "capture_like", "front_end"):
+    for kind in ("clean", "capture_like", "front_end", "held_clean", "held_front_end"):
         assert set(bs[kind]["jitter_mean_abs_second_difference"]) == {
             "autoregressive", "frame_by_frame", "ccvd"}
         assert set(bs[kind]["rmse_vs_ccvd"]) == {"autoregressive", "frame_by_frame"}
@@ -173,3 +174,30 @@ def test_region_and_mix_versions_are_read_by_the_teacher(small_models, tmp_path)
     assert metrics["blendshape"]["region_versions"] == 1
     assert metrics["blendshape"]["mix_versions"] == 1
     assert metrics["blendshape"]["free_versions"] == 1
+
+
+def test_held_faces_are_read_by_the_teacher_and_by_the_front_end(small_models):
+    """Still faces on the HEVD actors in turn: the teacher's reading of each face's render
+    is its target, the front end's reading of it one of its inputs."""
+    from stimuli_gen.training import train as training
+
+    out, _ = small_models
+    config = json.loads((out / "config.json").read_text())
+    run = training._Run(out, SMALL, None, lambda _: None, config["files"], {}, config)
+    held = training._held_faces(run)
+    n = SMALL.held_faces
+    assert held.weights.shape == held.read.shape == (n, 52) and held.ccvd.shape[0] == n
+    assert list(held.actors) == [SMALL.hevd_actors[i % 2] for i in range(n)]
+    assert held.found.mean() >= 0.9
+    # the front end reads each face's own weights (0.25 against 0.05 for the next face's),
+    # the teacher gives each face its own controls
+    read, shown = held.read[held.found], held.weights[held.found]
+
+    def corr(a, b):
+        return np.mean([np.corrcoef(x, y)[0, 1] for x, y in zip(a, b, strict=True)])
+
+    assert corr(read, shown) > corr(read, np.roll(shown, 1, axis=0)) + 0.1
+    assert len({tuple(np.round(c, 5)) for c in held.ccvd}) == n
+    again = training._held_faces(run)
+    np.testing.assert_array_equal(again.ccvd, held.ccvd)
+    np.testing.assert_array_equal(again.read, held.read)
