@@ -107,7 +107,10 @@ def test_a_random_face_is_seeded_and_often_a_prototype_at_some_strength():
     # a prototype alone (p 0.6 × 0.5) points the way the prototype does, at its own strength
     protos = np.array([_prototype(e, {})[rest] for e in
                        ("anger", "disgust", "fear", "happiness", "sadness", "surprise")])
-    unit = lambda x: x / np.linalg.norm(x, axis=-1, keepdims=True)  # noqa: E731
+
+    def unit(x):                       # a face of gaze, lids and jaw alone stays 0
+        return x / np.maximum(np.linalg.norm(x, axis=-1, keepdims=True), 1e-12)
+
     cos = unit(faces[:, rest]) @ unit(protos).T
     alone = cos.max(axis=1) > 1 - 1e-9
     assert 0.2 < alone.mean() < 0.4
