@@ -21,8 +21,7 @@ from stimuli_gen.characters.catalog import expressions
 from stimuli_gen.humans.arkit import ARKIT_52
 
 __all__ = ["Performance", "generate", "add_syllable", "random_expression", "random_face",
-           "INTENSITY",
-           "SYLLABLES", "write_livelinkface"]
+           "INTENSITY", "SYLLABLES", "write_livelinkface"]
 
 FPS = 30.0
 DURATION = 3.5

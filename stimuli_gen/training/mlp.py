@@ -143,7 +143,8 @@ class MLP:
         ``weights`` K × T × W (a frame's inputs before the history: its ARKit weights, and
         those of earlier frames with an input window) and ``targets`` K × T × N are K takes
         of one length, or lists of such arrays, one per length (each batch is taken from
-        one of them; the batches of all come in a shuffled order). The rollout is
+        one of them; the batches of all come in a shuffled order; a list of one array
+        trains as that array does). The rollout is
         :meth:`to_onnx_rollout`'s (``start`` before the first frame, each output clamped to
         [lower, upper] before it is fed back; a ``skip`` network's output added and kept
         as it is). The loss is the mean square error of the clamped outputs in the targets'
@@ -159,6 +160,8 @@ class MLP:
         one = isinstance(weights, np.ndarray)
         w_groups = [np.asarray(w, float) for w in ([weights] if one else weights)]
         y_groups = [np.asarray(y, float) for y in ([targets] if one else targets)]
+        if len(w_groups) != len(y_groups):
+            raise ValueError(f"{len(w_groups)} groups of weights, {len(y_groups)} of targets")
         n_out = self.sizes[-1]
         for w_all, y_all in zip(w_groups, y_groups, strict=True):
             k, t_len, n_w = w_all.shape
@@ -177,7 +180,7 @@ class MLP:
             batches = [(g, order[s:s + batch]) for g, order in
                        enumerate(rng.permutation(len(w)) for w in w_groups)
                        for s in range(0, len(order), batch)]
-            if not one:
+            if len(w_groups) > 1:          # one length keeps the single array's draws
                 batches = [batches[i] for i in rng.permutation(len(batches))]
             total = 0.0
             for g, idx in batches:

@@ -790,11 +790,8 @@ def _blendshape_networks(run: _Run, cbd, ccvd, actors, names, read,
         ar.fit(np.vstack(x_seen), np.vstack(y_seen), epochs=cfg.rollout_epochs,
                lr=cfg.blend_lr * cfg.rollout_lr_decay ** r, x_noise=noise, resume=r)
     if cfg.rollout_bptt_epochs:
-        w_bptt = [_input_window(w, cfg.input_window) for w in w_groups]
-        y_bptt = [np.stack([targets[k] for k in g]) for g in groups]
-        if len(groups) == 1:           # one length: the batches in the order they had before
-            w_bptt, y_bptt = w_bptt[0], y_bptt[0]
-        loss = ar.fit_rollout(w_bptt, y_bptt,
+        loss = ar.fit_rollout([_input_window(w, cfg.input_window) for w in w_groups],
+                              [np.stack([targets[k] for k in g]) for g in groups],
                               cfg.history, neutral, lo, hi, cfg.rollout_bptt_epochs,
                               cfg.rollout_bptt_lr, smoothness=cfg.smoothness,
                               progress=run.progress)

@@ -149,14 +149,14 @@ def test_training_through_the_rollout_takes_takes_of_several_lengths():
     w, y, w2, y2 = w[:24], y[:24], w[24:, :12], y[24:, :12]
     h, lo, hi = 2, np.full(2, -5.0), np.full(2, 5.0)
 
-    def trained(groups_w, groups_y):
+    def trained(groups_w, groups_y, as_array=False):
         net = MLP((4 + 2 * h, 16, 16, 2), seed=2)
-        net.fit(np.vstack([_history_inputs(a, b, h) for a, b in zip(groups_w, groups_y, strict=True)]),
+        pairs = list(zip(groups_w, groups_y, strict=True))
+        net.fit(np.vstack([_history_inputs(a, b, h) for a, b in pairs]),
                 np.vstack([b.reshape(-1, 2) for b in groups_y]), epochs=3)
-        before = [np.sqrt(np.mean((_rolled(net, a, h, lo, hi) - b) ** 2))
-                  for a, b in zip(groups_w, groups_y, strict=True)]
-        net.fit_rollout(groups_w, groups_y, h, np.zeros(2), lo, hi, epochs=30, lr=3e-3,
-                        batch=6)
+        before = [np.sqrt(np.mean((_rolled(net, a, h, lo, hi) - b) ** 2)) for a, b in pairs]
+        given = (groups_w[0], groups_y[0]) if as_array else (groups_w, groups_y)
+        net.fit_rollout(*given, h, np.zeros(2), lo, hi, epochs=30, lr=3e-3, batch=6)
         after = [np.sqrt(np.mean((_rolled(net, a, h, lo, hi) - b) ** 2))
                  for a, b in zip(groups_w, groups_y, strict=True)]
         return net, before, after
@@ -167,8 +167,13 @@ def test_training_through_the_rollout_takes_takes_of_several_lengths():
     assert all(np.array_equal(u, v) for u, v in zip(net.weights, again.weights, strict=True))
     alone, _, _ = trained([w], [y])                  # the short takes are trained on too
     assert not np.allclose(alone.weights[0], net.weights[0])
+    # one length in a list trains as the array does (the committed networks' batches)
+    plain, _, _ = trained([w], [y], as_array=True)
+    assert all(np.array_equal(u, v) for u, v in zip(alone.weights, plain.weights, strict=True))
     with pytest.raises(ValueError, match="targets"):
         net.fit_rollout([w, w2], [y, y2[:, :5]], h, np.zeros(2), lo, hi, 1, 1e-3)
+    with pytest.raises(ValueError, match="2 groups of weights, 1 of targets"):
+        net.fit_rollout([w, w2], [y], h, np.zeros(2), lo, hi, 1, 1e-3)
 
 
 def test_training_through_the_rollout_refuses_what_it_cannot_run():
