@@ -35,7 +35,7 @@ from emostudy.errors import InputError
 
 __all__ = ["ARKIT_52", "BlendshapeTrack", "BlendshapeFileError", "read_livelinkface",
            "read_mediapipe_pbtxt", "read_blendshape_csv", "read_blendshape_array",
-           "read_blendshapes", "canonical_name", "BLENDSHAPE_SUFFIXES"]
+           "read_blendshapes", "canonical_name", "BLENDSHAPE_SUFFIXES", "GAZE"]
 
 BLENDSHAPE_SUFFIXES = (".csv", ".pbtxt", ".npy", ".json")
 _FILLABLE = ("tongueOut",)        # shapes MediaPipe does not estimate: 0 when absent
@@ -56,6 +56,8 @@ ARKIT_52: tuple[str, ...] = (
     "noseSneerRight", "tongueOut",
 )
 _INDEX = {n.lower(): i for i, n in enumerate(ARKIT_52)}
+# Where the eyes look (eyeLook…, both eyes): not an expression's part.
+GAZE: tuple[int, ...] = tuple(i for i, n in enumerate(ARKIT_52) if n.startswith("eyeLook"))
 _TIMECODE = re.compile(r"^(\d{1,2}):(\d{2}):(\d{2})[:;.](\d{1,3}(?:\.\d+)?)$")
 _TIMECODE_RATES = (24, 25, 30, 48, 50, 60, 120)
 _LLF_EXTRA = {"headyaw", "headpitch", "headroll", "lefteyeyaw", "lefteyepitch", "lefteyeroll",

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from stimuli_gen.humans.arkit import BlendshapeTrack
+from stimuli_gen.humans.arkit import GAZE, BlendshapeTrack
 from stimuli_gen.methods.base import OUTPUT_FPS, Frame, Method, Take
 
 __all__ = ["Blendshape"]
@@ -35,12 +35,21 @@ class Blendshape(Method):
         self.window = int(models.config.get("input_window", 0)) if history else 0
         # With history: the whole rollout is one ONNX Scan (one call per take).
         self.net = models.session("blendshape_rollout" if history else "blendshape_frame")
+        # Networks trained without gaze read it as 0 (models trained before: with it).
+        self.gaze_input = bool(models.config.get("gaze_input", True))
         self.start()
+
+    def _inputs(self, weights: np.ndarray, dtype=np.float32) -> np.ndarray:
+        """The weights as the network was trained to read them (a copy)."""
+        x = np.array(weights, dtype=dtype)
+        if not self.gaze_input:
+            x[..., list(GAZE)] = 0.0
+        return x
 
     def primary_controls(self, weights: np.ndarray) -> np.ndarray:
         """T × 52 weights (at the output rate) → T × M primary controllers; each frame is
         fed the network's own last ``history`` outputs (neutral before the start)."""
-        weights = np.asarray(weights, dtype=np.float32)
+        weights = self._inputs(weights)
         if not len(weights):
             return np.empty((0, len(self.models.rig(self.models.primary).names)))
         y = self.net.run(weights)["y"]
@@ -55,7 +64,7 @@ class Blendshape(Method):
     def primary_step(self, weights: np.ndarray) -> np.ndarray:
         """One frame (52 weights) through the single-step network → the primary's
         controllers; the history moves on by one frame."""
-        weights = np.array(weights, dtype=np.float64)      # a copy: kept as history
+        weights = self._inputs(weights, np.float64)      # a copy: kept as history
         if self.past_inputs is None:
             self.past_inputs = [weights] * self.window
         x = np.concatenate([weights, *self.past_inputs, *self.past])[None]

@@ -40,7 +40,7 @@ from emostudy.seeds import rng_for
 from emostudy.vocabulary import EMOTIONS
 from stimuli_gen.characters.assets_io import character
 from stimuli_gen.characters.landmarks import landmark_vertices
-from stimuli_gen.humans.arkit import BlendshapeTrack
+from stimuli_gen.humans.arkit import GAZE, BlendshapeTrack
 from stimuli_gen.humans.identities import HED_IDENTITIES, HEVD_ACTORS, hed_samples
 from stimuli_gen.humans.performance import generate, random_expression, random_face
 from stimuli_gen.methods.base import OUTPUT_FPS, Take
@@ -112,6 +112,16 @@ class TrainConfig:
     # Versions of each take whose expression is random action units
     # (performance.random_expression), each with its own CCVD (the same section).
     free_versions: int = 1
+    # Versions of each take in which idle weights move along with the expression
+    # (capture.coactive), each with its own CCVD, as the region versions. With them, the
+    # capture-like versions no longer add such weights under the clean take's target: a
+    # face that moves them is another face to the teacher. 0: the capture-like versions
+    # add them. Off, and gaze_input on: tried on 2026-12-22, no real face gained
+    # (docs/methods.md, "co-moving weights the teacher sees, and no gaze").
+    coactive_versions: int = 0
+    # Whether the Blendshape network reads where the eyes look (ARKit's eyeLook…): if not,
+    # it reads them as 0 in training and at run time (config.json's gaze_input).
+    gaze_input: bool = True
     # Still faces (performance.random_face) held for held_frames frames from the first, as
     # a photo is, on the HEVD actors in turn, each read by the teacher from its render and
     # by the front end. Off: tried on 2026-12-22, it moved no real face (docs/methods.md,
@@ -521,14 +531,16 @@ def _blendshape_databases(run: _Run):
     """6a. HEVD performances of other actors: CBD (their ARKit weights at the output rate,
     and what the front end reads from their renders) and CCVD (Interpolation's primary
     controllers for the same takes). Then ``region_versions`` versions of each take with
-    regions of the face left out, and ``mix_versions`` with regions from another emotion's
-    take of the same actor, rendered and read by Interpolation as the takes are: their
-    CCVD is the teacher's own reading of a face that shows part of a prototype, or parts
-    of two. The front end's reading of those is ``None`` (not made: tracking is the step's
-    costliest part)."""
-    from stimuli_gen.humans.capture import mixed, partial
+    regions of the face left out, ``mix_versions`` with regions from another emotion's
+    take of the same actor, ``free_versions`` with random action units and
+    ``coactive_versions`` with idle weights moving along, rendered and read by
+    Interpolation as the takes are: their CCVD is the teacher's own reading of a face that
+    shows part of a prototype, parts of two, or more than one. The front end's reading of
+    those is ``None`` (not made: tracking is the step's costliest part)."""
+    from stimuli_gen.humans.capture import coactive, load_stats, mixed, partial
 
     cfg = run.cfg
+    stats = load_stats()
     models = Models(run.tmp)          # now with the transfer and adaptation networks
     interp = Interpolation(models, keyframe_fps=cfg.keyframe_fps)
     takes = [generate(a, e, "normal", rep, cfg.seed) for a in cfg.hevd_actors
@@ -550,6 +562,10 @@ def _blendshape_databases(run: _Run):
             face = random_expression(rng_for("free", cfg.seed, name, f))
             regions.append((generate(perf.actor, perf.emotion, perf.intensity,
                                      perf.repetition, cfg.seed, apex=face), f"{name}-free{f}"))
+        for c in range(cfg.coactive_versions):
+            moved = coactive(perf.weights, perf.fps, rng_for("coactive", cfg.seed, name, c),
+                             stats)
+            regions.append((replace(perf, weights=moved), f"{name}-coactive{c}"))
     performed = len(takes)
     takes += [perf for perf, _ in regions]
     names += [name for _, name in regions]
@@ -662,16 +678,22 @@ def _front_end_readings(run: _Run, takes, cbd: list[np.ndarray]) -> list[np.ndar
     return out
 
 
-def _capture_like(cbd: list[np.ndarray], names: list[str], copies: int, seed: int
-                  ) -> list[list[np.ndarray]]:
+def _capture_like(cbd: list[np.ndarray], names: list[str], copies: int, seed: int,
+                  co_moving: bool = True) -> list[list[np.ndarray]]:
     """For each take, ``copies`` capture-like versions of its clean weights
     (:func:`stimuli_gen.humans.capture.realistic`, the measured statistics), seeded by the
     take's name."""
     from stimuli_gen.humans.capture import load_stats, realistic
 
     stats = load_stats()
-    return [[realistic(w, OUTPUT_FPS, rng_for("cbd", seed, name, c), stats)
+    return [[realistic(w, OUTPUT_FPS, rng_for("cbd", seed, name, c), stats, co_moving)
              for c in range(copies)] for w, name in zip(cbd, names, strict=True)]
+
+
+def _without_gaze(weights: np.ndarray) -> np.ndarray:
+    w = np.array(weights, dtype=float)
+    w[:, list(GAZE)] = 0.0
+    return w
 
 
 def _rollout(net: MLP, weights: np.ndarray, history: int, neutral: np.ndarray,
@@ -730,15 +752,17 @@ def _blendshape_networks(run: _Run, cbd, ccvd, actors, names, read,
     lo, hi = rig_p.lower, rig_p.upper
     performed = [k for k, r in enumerate(read) if r is not None]    # not region versions
     region = [k for k, r in enumerate(read) if r is None]
+    co_moving = cfg.coactive_versions == 0       # else the coactive versions show them
     versions = dict(zip(performed, _capture_like([cbd[k] for k in performed],
                                                  [names[k] for k in performed],
-                                                 cfg.capture_copies, cfg.seed), strict=True))
-    versions.update(zip(region, _capture_like([cbd[k] for k in region],
-                                              [names[k] for k in region], 1, cfg.seed),
+                                                 cfg.capture_copies, cfg.seed, co_moving),
                         strict=True))
+    versions.update(zip(region, _capture_like([cbd[k] for k in region],
+                                              [names[k] for k in region], 1, cfg.seed,
+                                              co_moving), strict=True))
     read_versions = dict(zip(performed, _capture_like(
         [read[k] for k in performed], [f"{names[k]}-read" for k in performed],
-        cfg.capture_copies, cfg.seed), strict=True))
+        cfg.capture_copies, cfg.seed, co_moving), strict=True))
 
     def take_versions(k: int) -> list[np.ndarray]:
         extra = [] if read[k] is None else [read[k], *read_versions[k]]
@@ -756,6 +780,8 @@ def _blendshape_networks(run: _Run, cbd, ccvd, actors, names, read,
                                               if held.found[i] else [])
             inputs += faces
             targets += [np.repeat(held.ccvd[i][None], t_held, 0)] * len(faces)
+    if not cfg.gaze_input:                    # as Blendshape reads them at run time
+        inputs = [_without_gaze(w) for w in inputs]
     x_ar = np.vstack([_history_rows(w, c, neutral, cfg.history, cfg.input_window)
                       for w, c in zip(inputs, targets, strict=True)])
     x_fr, y_bs = np.vstack(inputs), np.vstack(targets)
@@ -800,7 +826,8 @@ def _blendshape_networks(run: _Run, cbd, ccvd, actors, names, read,
     ar.to_onnx_rollout(tmp / files["blendshape_rollout"], cfg.history, lo, hi, neutral,
                        "blendshape_rollout", cfg.input_window)
     fr.to_onnx(tmp / files["blendshape_frame"], "blendshape_frame")
-    run.config.update(history=cfg.history, input_window=cfg.input_window)
+    run.config.update(history=cfg.history, input_window=cfg.input_window,
+                      gaze_input=cfg.gaze_input)
     run.write_config()
     models = Models(tmp)
     variants = {"autoregressive": Blendshape(models, history=True),
@@ -809,6 +836,7 @@ def _blendshape_networks(run: _Run, cbd, ccvd, actors, names, read,
     result = {"test_actor": test_actor, "capture_copies": cfg.capture_copies,
               "region_versions": cfg.region_versions, "mix_versions": cfg.mix_versions,
               "free_versions": cfg.free_versions, "held_faces": cfg.held_faces,
+              "coactive_versions": cfg.coactive_versions, "gaze_input": cfg.gaze_input,
               "rollout_rounds": cfg.rollout_rounds,
               "rollout_bptt_epochs": cfg.rollout_bptt_epochs}
     kinds = [("clean", [(cbd[k], ccvd[k]) for k in test]),
@@ -872,6 +900,7 @@ def _blendshape_step(run: _Run) -> None:
                 "region_versions": n * run.cfg.region_versions,
                 "mix_versions": n * run.cfg.mix_versions,
                 "free_versions": n * run.cfg.free_versions,
+                "coactive_versions": n * run.cfg.coactive_versions,
                 "held_faces": run.cfg.held_faces,
                 "held_faces_without_a_face": 0 if held is None else int((~held.found).sum())},
         "CCVD": {"takes": n, "frames": int(sum(len(c) for c in ccvd[:n]))}})

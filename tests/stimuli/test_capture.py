@@ -7,7 +7,16 @@ import numpy as np
 import pytest
 
 from stimuli_gen.humans.arkit import ARKIT_52
-from stimuli_gen.humans.capture import PAIRS, REGIONS, load_stats, measure, mixed, realistic
+from stimuli_gen.humans.capture import (
+    ACTIVE,
+    PAIRS,
+    REGIONS,
+    coactive,
+    load_stats,
+    measure,
+    mixed,
+    realistic,
+)
 from stimuli_gen.training.mlp import MLP
 from stimuli_gen.training.train import _rollout
 
@@ -69,6 +78,33 @@ def test_capture_like_versions_keep_the_expression_and_are_seeded():
     draws = np.stack([realistic(clean, 24.0, np.random.default_rng(k), s) for k in range(20)])
     a_, b_ = PAIRS[[p[0] for p in PAIRS].index(IDX["mouthSmileLeft"])]
     assert np.abs(draws[:, 40, a_] - draws[:, 40, b_]).max() > 0.02
+
+
+def _moving(w: np.ndarray, span: float = ACTIVE) -> set[int]:
+    spans = np.percentile(w, 95, axis=0) - np.percentile(w, 10, axis=0)
+    return set(np.flatnonzero(spans > span).tolist())
+
+
+def test_coactive_moves_idle_weights_with_the_take_and_realistic_can_leave_them_out():
+    s = load_stats()
+    clean = _track(84, 0)
+    moved = coactive(clean, 24.0, np.random.default_rng(3), s)
+    np.testing.assert_array_equal(moved, coactive(clean, 24.0, np.random.default_rng(3), s))
+    assert moved.min() >= 0 and moved.max() <= 1
+    assert np.all(moved >= clean)                  # it adds motion, the smile stays
+    # About as many weights move as in the measured takes (the clean track moves two).
+    assert len(_moving(clean)) == 2
+    assert len(_moving(moved)) >= s.active_channels - 3 * s.active_channels_sd
+    blink_jaw = {IDX["eyeBlinkLeft"], IDX["eyeBlinkRight"], IDX["jawOpen"]}
+    # A capture-like version adds them too, by default; without co_moving it moves only
+    # what the face moved, and the blinks and speech that a capture adds (a span of 0.2:
+    # the gaze's noise alone spans about 0.12).
+    for k in range(10):
+        with_them = realistic(clean, 24.0, np.random.default_rng(k), s)
+        without = realistic(clean, 24.0, np.random.default_rng(k), s, co_moving=False)
+        assert _moving(without, 0.2) - blink_jaw <= _moving(clean)
+        assert len(_moving(with_them, 0.2) - blink_jaw) > len(_moving(without, 0.2)
+                                                               - blink_jaw)
 
 
 @pytest.mark.parametrize("window", [0, 1])

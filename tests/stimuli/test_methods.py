@@ -157,6 +157,34 @@ def test_a_blendshape_network_with_an_input_window_runs_the_same_stepwise(tmp_pa
     assert bs.primary_controls(w[:0]).shape == (0, m)
 
 
+def test_a_blendshape_network_trained_without_gaze_reads_it_as_zero(tmp_path):
+    """``gaze_input`` false in config.json: where the eyes look changes nothing, in the
+    rollout and in the live step alike; the committed networks (without the key) read it."""
+    import shutil
+
+    from stimuli_gen.humans.arkit import ARKIT_52, GAZE
+
+    assert sorted(ARKIT_52[i] for i in GAZE) == sorted(
+        f"eyeLook{d}{s}" for d in ("Up", "Down", "In", "Out") for s in ("Left", "Right"))
+    rng = np.random.default_rng(5)
+    w = rng.random((30, 52)) * 0.5
+    looking = w.copy()
+    looking[:, list(GAZE)] = 0.9
+    with_gaze = Blendshape(Models())
+    assert not np.allclose(with_gaze.primary_controls(w), with_gaze.primary_controls(looking))
+    folder = tmp_path / "models"
+    shutil.copytree(MODELS_DIR, folder)
+    config = json.loads((folder / "config.json").read_text())
+    (folder / "config.json").write_text(json.dumps({**config, "gaze_input": False}))
+    bs = Blendshape(Models(folder))
+    np.testing.assert_array_equal(bs.primary_controls(w), bs.primary_controls(looking))
+    np.testing.assert_array_equal(bs.primary_controls_stepwise(w),
+                                  bs.primary_controls_stepwise(looking))
+    np.testing.assert_allclose(bs.primary_controls(w), bs.primary_controls_stepwise(w),
+                               atol=1e-5)
+    assert w[:, list(GAZE)].max() > 0               # the caller's array is left as it was
+
+
 def test_interpolation_keyframes_and_linear_inbetweens():
     models = Models()
     interp = Interpolation(models, keyframe_fps=4)

@@ -128,8 +128,9 @@ def test_the_network_over_the_frame_by_frame_one(small_models, tmp_path):
 def test_region_and_mix_versions_are_read_by_the_teacher(small_models, tmp_path):
     """``region_versions``: each HEVD take again with regions of the face at rest;
     ``mix_versions``: with regions from another emotion's take of the same actor;
-    ``free_versions``: with random action units for its expression; each has as its CCVD
-    Interpolation's reading of its own renders, not the performed take's."""
+    ``free_versions``: with random action units for its expression; ``coactive_versions``:
+    with idle weights moving along; each has as its CCVD Interpolation's reading of its
+    own renders, not the performed take's."""
     import dataclasses
     import shutil
 
@@ -139,12 +140,12 @@ def test_region_and_mix_versions_are_read_by_the_teacher(small_models, tmp_path)
     copy = tmp_path / "models"
     shutil.copytree(out, copy)
     cfg = dataclasses.replace(SMALL, region_versions=1, region_drop=1.0, mix_versions=1,
-                              free_versions=1)
+                              free_versions=1, coactive_versions=1, gaze_input=False)
     config = json.loads((copy / "config.json").read_text())
     run = training._Run(copy, cfg, None, lambda _: None, config["files"], {}, config)
     cbd, ccvd, actors, names, read = training._blendshape_databases(run)
     n = sum(r is not None for r in read)
-    assert len(cbd) == len(ccvd) == len(read) == 4 * n
+    assert len(cbd) == len(ccvd) == len(read) == 5 * n
     changed = 0
     for k in range(n):
         r = n + k
@@ -157,8 +158,15 @@ def test_region_and_mix_versions_are_read_by_the_teacher(small_models, tmp_path)
     assert changed >= n // 2
     # A mix version is its take with whole regions of another of the actor's takes.
     by_name = dict(zip(names[:n], cbd[:n], strict=True))
+    coactive_moved = coactive_changed = 0
     for k in range(n):
-        m, f = 2 * n + 2 * k, 2 * n + 2 * k + 1          # each take's mix, then free version
+        # each take's mix, then free, then coactive version
+        m, f, c = 2 * n + 3 * k, 2 * n + 3 * k + 1, 2 * n + 3 * k + 2
+        assert names[c] == f"{names[k]}-coactive0" and actors[c] == actors[k]
+        assert read[c] is None and np.all(cbd[c] >= cbd[k] - 1e-12)    # motion added
+        # (none where the take already moves as many weights as the drawn count)
+        coactive_moved += not np.array_equal(cbd[c], cbd[k])
+        coactive_changed += not np.array_equal(ccvd[c], ccvd[k])
         assert names[m] == f"{names[k]}-mix0" and actors[m] == actors[k] and read[m] is None
         assert names[f] == f"{names[k]}-free0" and actors[f] == actors[k] and read[f] is None
         assert not np.array_equal(cbd[f], cbd[k]) and not np.array_equal(ccvd[f], ccvd[k])
@@ -167,7 +175,22 @@ def test_region_and_mix_versions_are_read_by_the_teacher(small_models, tmp_path)
         donors = [w for name, w in by_name.items() if name != names[k]
                   and name.split("-")[0] == actors[k] and name.split("-")[1] != "neutral"]
         assert any(np.all((cbd[m] == cbd[k]) | (cbd[m] == w)) for w in donors)
+    assert coactive_moved >= n // 2
+    assert coactive_changed >= n // 2                 # the teacher read their renders
     metrics = retrain_blendshape(copy, cfg, log=lambda _: None)
+    assert metrics["databases"]["CBD"]["coactive_versions"] == n
+    assert metrics["blendshape"]["coactive_versions"] == 1
+    # Trained without gaze, the network is told so and reads none.
+    assert metrics["blendshape"]["gaze_input"] is False
+    assert json.loads((copy / "config.json").read_text())["gaze_input"] is False
+    from stimuli_gen.humans.arkit import GAZE
+    from stimuli_gen.methods.blendshape import Blendshape
+    from stimuli_gen.methods.models import Models
+
+    bs = Blendshape(Models(copy))
+    looking = cbd[0].copy()
+    looking[:, list(GAZE)] = 0.8
+    np.testing.assert_array_equal(bs.primary_controls(looking), bs.primary_controls(cbd[0]))
     assert metrics["databases"]["CBD"]["region_versions"] == n
     assert metrics["databases"]["CBD"]["mix_versions"] == n
     assert metrics["databases"]["CBD"]["free_versions"] == n
