@@ -19,7 +19,6 @@ __all__ = ["Camera", "Renderer", "look_at", "perspective", "shared_renderer"]
 _VERTEX = """
 #version 330
 uniform mat4 mvp;
-uniform mat4 model;
 uniform float inflate;
 in vec3 in_pos;
 in vec3 in_normal;
@@ -29,9 +28,9 @@ out vec3 v_color;
 out vec3 v_world;
 void main() {
     vec3 p = in_pos + inflate * in_normal;
-    v_normal = mat3(model) * in_normal;
+    v_normal = in_normal;
     v_color = in_color;
-    v_world = (model * vec4(p, 1.0)).xyz;
+    v_world = p;
     gl_Position = mvp * vec4(p, 1.0);
 }
 """
@@ -44,21 +43,24 @@ out vec4 color;
 void main() { color = vec4(0.08, 0.07, 0.09, 1.0); }
 """
 
+# The light and the eye are constants of the program, not uniforms, and the rim's cube a
+# product, not pow: llvmpipe then spends a quarter less on the shading (5.9 against 4.5 ms
+# per 512² frame; docs/benchmarks.md). With the constants folded the pixels are the same.
+LIGHT = (0.45, 0.6, 0.9)
 _FRAGMENT = """
 #version 330
-uniform vec3 light_dir;
-uniform vec3 eye;
 in vec3 v_normal;
 in vec3 v_color;
 in vec3 v_world;
 out vec4 color;
 void main() {
     vec3 n = normalize(v_normal);
-    float d = max(dot(n, normalize(light_dir)), 0.0);
+    float d = max(dot(n, normalize(vec3(LIGHT))), 0.0);
     // Three bands: shadow, mid, lit (a cel look that reads at a glance).
     float band = d > 0.65 ? 1.0 : (d > 0.25 ? 0.78 : 0.56);
-    vec3 view = normalize(eye - v_world);
-    float rim = pow(1.0 - max(dot(n, view), 0.0), 3.0);
+    vec3 view = normalize(vec3(EYE) - v_world);
+    float r = 1.0 - max(dot(n, view), 0.0);
+    float rim = r * r * r;
     vec3 c = v_color * band + 0.10 * smoothstep(0.55, 0.75, rim);
     color = vec4(min(c, vec3(1.0)), 1.0);
 }
@@ -101,9 +103,14 @@ def _glsl(v) -> str:
     return ", ".join(f"{float(x):.9g}" for x in np.ravel(v))
 
 
-def _ycc_shaders() -> tuple[str, str]:
+def _surface_shader(eye) -> str:
+    """The shaded pass's fragment shader (RGB) for a camera at ``eye``."""
+    return _FRAGMENT.replace("LIGHT", _glsl(LIGHT)).replace("EYE", _glsl(eye))
+
+
+def _ycc_shaders(eye) -> tuple[str, str]:
     """(surface, ink) fragment shaders that write Y' and (Cb, Cr) instead of RGB."""
-    surface = _FRAGMENT.replace("out vec4 color;", _YCC_OUT).replace(
+    surface = _surface_shader(eye).replace("out vec4 color;", _YCC_OUT).replace(
         "    color = vec4(min(c, vec3(1.0)), 1.0);",
         f"    vec3 ycc = mat3({_glsl(_BT601.T)}) * min(c, vec3(1.0))\n"
         f"               + vec3({_glsl(_BT601_OFFSET)});\n"
@@ -197,7 +204,7 @@ class _I420Passes:
 
     def __init__(self, r: Renderer):
         ctx, n = r.ctx, r.size
-        self.surface, self.ink = r.programs(*_ycc_shaders(),
+        self.surface, self.ink = r.programs(*_ycc_shaders(r.eye),
                                             mvp=np.diag([1.0, -1.0, 1.0, 1.0]) @ r.mvp)
         self.luma = ctx.texture((n, n), 1)
         self.chroma = ctx.texture((n, n), 2)
@@ -260,7 +267,7 @@ class Renderer:
         self.samples = samples
         self.ctx = moderngl.create_standalone_context(backend="egl")
         self.vertex_shader = _VERTEX
-        self.prog, self.ink_prog = self.programs(_FRAGMENT, _INK, self.mvp)
+        self.prog, self.ink_prog = self.programs(_surface_shader(self.eye), _INK, self.mvp)
         self.msaa = self.ctx.framebuffer(
             color_attachments=[self.ctx.renderbuffer((size, size), 4, samples=samples)],
             depth_attachment=self.ctx.depth_renderbuffer((size, size), samples=samples))
@@ -274,16 +281,13 @@ class Renderer:
 
     def programs(self, surface: str, ink: str, mvp: np.ndarray) -> tuple:
         """The (shaded, outline) programs of two fragment shaders, with this renderer's
-        camera (``mvp``), light and outline."""
+        projection (``mvp``) and outline."""
         progs = tuple(self.ctx.program(vertex_shader=_VERTEX, fragment_shader=f)
                       for f in (surface, ink))
         for prog in progs:
             prog["mvp"].write(mvp.T.astype("f4").tobytes())
-        progs[0]["model"].write(np.eye(4, dtype="f4").tobytes())
         progs[0]["inflate"].value = 0.0
         progs[1]["inflate"].value = self.outline
-        progs[0]["light_dir"].value = (0.45, 0.6, 0.9)
-        progs[0]["eye"].value = tuple(self.eye)
         return progs
 
     def project(self, points: np.ndarray) -> np.ndarray:
