@@ -44,8 +44,9 @@ void main() { color = vec4(0.08, 0.07, 0.09, 1.0); }
 """
 
 # The light and the eye are constants of the program, not uniforms, and the rim's cube a
-# product, not pow: llvmpipe then spends a quarter less on the shading (5.9 against 4.5 ms
-# per 512² frame; docs/benchmarks.md). With the constants folded the pixels are the same.
+# product, not pow: llvmpipe then takes a quarter less for the shaded pass (4.5 against
+# 5.9 ms per 512² frame; docs/benchmarks.md). Folded constants give the same pixels as the
+# uniforms; the product moved 1 pixel by 1 level in 336 test frames.
 LIGHT = (0.45, 0.6, 0.9)
 _FRAGMENT = """
 #version 330
