@@ -16,7 +16,9 @@ With ``--teacher`` it also asks, for each photo, whether the Blendshape network 
 its teacher there: the photo's front-end weights are held on HEVD actors (not the
 stimuli's), rendered and read by Interpolation as CCVD is made (``emostudy train``'s
 step 6), and the observer names nova's controls at mid-take from the teacher and from
-the network on the same weights.
+the network on the same weights; then, on every character, the teacher's mean over the
+training actors (what a network trained by square error on CCVD at best follows) and
+the network.
 
     .venv/bin/python scripts/real_faces_check.py [--models DIR] [--out DIR] [--set photos]
                                                  [--teacher]
@@ -133,15 +135,16 @@ def run_set(set_name: str, out: Path, models: Path | None) -> dict[str, Counter]
     return summary(check, f"{p['character']}-{p['method']}-{p['emotion']}-a{p['actor']}-")
 
 
-def teacher_probe(inputs: Path, models: Path | None, actors=("05", "07", "10")
-                  ) -> list[tuple[str, str, str, float, str, float]]:
-    """(photo's emotion, HEVD actor, teacher's answer, p, network's answer, p) per photo and
-    actor, for the photos laid out in ``inputs``."""
+def teacher_readings(inputs: Path, models: Path | None, actors=None) -> list[dict]:
+    """For each photo laid out in ``inputs``: its front-end weights held on each HEVD actor
+    (default: all), rendered and read by Interpolation as CCVD is made (``emostudy
+    train``'s step 6), and the Blendshape network on the same weights; both at mid-take.
+    A dict per photo: ``emotion``, ``actors``, ``teacher`` (actors × M primary
+    controllers) and ``network`` (M)."""
     from dataclasses import replace
 
     import numpy as np
 
-    from emostudy.vocabulary import EMOTIONS
     from stimuli_gen.build.inputs import tracked_input
     from stimuli_gen.humans.arkit import BlendshapeTrack
     from stimuli_gen.humans.performance import generate
@@ -150,31 +153,85 @@ def teacher_probe(inputs: Path, models: Path | None, actors=("05", "07", "10")
     from stimuli_gen.methods.blendshape import Blendshape
     from stimuli_gen.methods.interpolation import Interpolation
     from stimuli_gen.methods.models import MODELS_DIR, Models
-    from stimuli_gen.methods.networks import ExpressionClassifier
-    from stimuli_gen.render.snapshots import character_snapshots
-    from stimuli_gen.training.train import PRIMARY, TrainConfig, teacher_controls
+    from stimuli_gen.training.train import TrainConfig, teacher_controls
 
-    folder = models or MODELS_DIR
-    loaded = Models(folder)
-    teacher = Interpolation(loaded, keyframe_fps=TrainConfig().keyframe_fps)
+    cfg = TrainConfig()
+    actors = list(actors or cfg.hevd_actors)
+    loaded = Models(models or MODELS_DIR)
+    teacher = Interpolation(loaded, keyframe_fps=cfg.keyframe_fps)
     network = Blendshape(loaded, history=True)
-    observer = ExpressionClassifier(folder / "observer.onnx")
-    rows = []
+    out = []
     for photo in sorted((inputs / "Actor_01").glob("*.jpg")):
-        emotion = parse_ravdess_name(photo.name).emotion
         held = tracked_input(photo)[0].weights[:1]
+        mids, own = [], None
         for actor in actors:
             perf = generate(actor, "neutral")
             perf = replace(perf, weights=np.repeat(held, len(perf.weights), 0),
                            head=np.zeros_like(perf.head))
             (ccvd,) = teacher_controls(teacher, [perf])
-            own = network.primary_controls(
-                BlendshapeTrack(perf.weights, perf.fps).resample(OUTPUT_FPS).weights)
-            mid = len(ccvd) // 2
-            images, _ = character_snapshots(PRIMARY, np.stack([ccvd[mid], own[mid]]))
-            p, _ = observer(images)
-            rows.append((emotion, actor, EMOTIONS[p[0].argmax()], float(p[0].max()),
-                         EMOTIONS[p[1].argmax()], float(p[1].max())))
+            mids.append(ccvd[len(ccvd) // 2])
+            if own is None:           # the same weights on every actor: one rollout
+                own = network.primary_controls(
+                    BlendshapeTrack(perf.weights, perf.fps).resample(OUTPUT_FPS).weights)
+                own = own[len(own) // 2]
+        out.append({"emotion": parse_ravdess_name(photo.name).emotion, "actors": actors,
+                    "teacher": np.stack(mids), "network": own})
+    return out
+
+
+def _names(observer, character: str, controls) -> list[tuple[str, float]]:
+    """The observer's answer and its probability for each row of ``controls`` on
+    ``character``."""
+    from emostudy.vocabulary import EMOTIONS
+    from stimuli_gen.render.snapshots import character_snapshots
+
+    p, _ = observer(character_snapshots(character, controls)[0])
+    return [(EMOTIONS[q.argmax()], float(q.max())) for q in p]
+
+
+def teacher_probe(readings: list[dict], models: Path | None, actors=("05", "07", "10")
+                  ) -> list[tuple[str, str, str, float, str, float]]:
+    """(photo's emotion, HEVD actor, teacher's answer, p, network's answer, p) per photo and
+    actor of ``actors``: the observer names the primary's controls."""
+    import numpy as np
+
+    from stimuli_gen.methods.models import MODELS_DIR
+    from stimuli_gen.methods.networks import ExpressionClassifier
+    from stimuli_gen.training.train import PRIMARY
+
+    observer = ExpressionClassifier((models or MODELS_DIR) / "observer.onnx")
+    rows = []
+    for r in readings:
+        for actor in actors:
+            mid = r["teacher"][r["actors"].index(actor)]
+            (t, tp), (b, bp) = _names(observer, PRIMARY, np.stack([mid, r["network"]]))
+            rows.append((r["emotion"], actor, t, tp, b, bp))
+    return rows
+
+
+def teacher_mean_probe(readings: list[dict], models: Path | None
+                       ) -> list[tuple[str, str, str, str]]:
+    """(photo's emotion, character, answer for the teacher's mean, answer for the network)
+    per photo and character. The mean is over the training actors (the HEVD actors but the
+    held-out last): what a network trained by square error on CCVD comes nearest to when
+    it follows its teacher. Both are carried to every character by the adaptation
+    networks, as the stimuli are."""
+    import numpy as np
+
+    from stimuli_gen.methods.models import MODELS_DIR, Models
+    from stimuli_gen.methods.networks import ExpressionClassifier
+    from stimuli_gen.training.train import TrainConfig
+
+    loaded = Models(models or MODELS_DIR)
+    observer = ExpressionClassifier((models or MODELS_DIR) / "observer.onnx")
+    held_out = TrainConfig().hevd_actors[-1]
+    rows = []
+    for r in readings:
+        train = [i for i, a in enumerate(r["actors"]) if a != held_out]
+        both = np.stack([r["teacher"][train].mean(0), r["network"]])
+        for character, controls in loaded.adapt(both).items():
+            (t, _), (b, _) = _names(observer, character, controls)
+            rows.append((r["emotion"], character, t, b))
     return rows
 
 
@@ -201,9 +258,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.teacher:
         print(f"\n{'photo':10s} {'actor':5s} {'teacher (Interpolation)':>24s} "
               f"{'Blendshape':>18s}")
-        for emotion, actor, t, tp, b, bp in teacher_probe(args.out / "photos" / "input",
-                                                           args.models):
+        readings = teacher_readings(args.out / "photos" / "input", args.models)
+        for emotion, actor, t, tp, b, bp in teacher_probe(readings, args.models):
             print(f"{emotion:10s} {actor:5s} {t:>17s} {tp:5.2f} {b:>12s} {bp:5.2f}")
+        print(f"\n{'photo':10s} {'character':9s} {'teacher, mean of the training actors':>37s} "
+              f"{'Blendshape':>11s}")
+        for emotion, character, t, b in teacher_mean_probe(readings, args.models):
+            print(f"{emotion:10s} {character:9s} {t:>37s} {b:>11s}")
     return 0
 
 

@@ -56,3 +56,23 @@ def test_the_count_leaves_out_the_human_and_the_practice_stimuli():
     assert set(out) == {"blendshape", "baseline"}
     assert out["blendshape"] == {"n": 2, "right": 1, "neutral": 1}
     assert out["baseline"]["right"] == 1 and out["baseline"]["neutral"] == 0
+
+
+def test_the_teachers_mean_leaves_out_the_held_out_actor_and_reaches_every_character():
+    import numpy as np
+
+    from stimuli_gen.characters.assets_io import character
+    from stimuli_gen.training.train import PRIMARY, TrainConfig
+
+    rig, poses = character(PRIMARY).rig, character(PRIMARY).key_poses
+    actors = list(TrainConfig().hevd_actors)
+    teacher = np.tile(rig.vector(poses["happiness"]), (len(actors), 1))
+    teacher[-1] = np.nan                      # the held-out actor: a mean with it is NaN
+    readings = [{"emotion": "happiness", "actors": actors, "teacher": teacher,
+                 "network": rig.vector(poses["surprise"])}]
+    rows = rfc.teacher_mean_probe(readings, None)
+    assert [r[1] for r in rows] == ["nova", "tess", "bruno", "kip"]
+    assert all(r[0] == "happiness" and r[2] == "happiness" and r[3] == "surprise"
+               for r in rows), rows
+    (row,) = rfc.teacher_probe(readings, None, actors=("05",))
+    assert row[:3] == ("happiness", "05", "happiness") and row[4] == "surprise"
