@@ -1,7 +1,8 @@
 """Submit latency and throughput of the study app under 100 concurrent bot participants.
 
 Runs the app under gunicorn as `emostudy serve` does (gthread, one worker per core × 16
-threads, at most 2 requests running per worker, SQLite WAL with
+threads, each worker on a listening socket of its own, at most 2 requests running per
+worker, SQLite WAL with
 full fsync; from `study_app.wsgi` so that gunicorn's access log gives the server's own time
 per request) and, for comparison, under waitress (4 threads), the server Flask's deployment
 docs list first. Loads, 100 bots each answering the first TRIALS trials:
@@ -86,7 +87,8 @@ def run(server: str, load: str, trials: int, stimuli: Path, work: Path,
                    "--threads=4", "study_app.wsgi:app"]
     else:                              # study_app.server.serve's settings, with a log
         command = [sys.executable, "-m", "gunicorn", "-k", "gthread", "-w", str(workers),
-                   "--threads", "16", "--keep-alive", "30", "-b", "127.0.0.1:{port}",
+                   "--threads", "16", "--keep-alive", "30", "--reuse-port",
+                   "-b", "127.0.0.1:{port}",
                    "--access-logfile", str(log), "--access-logformat", "%(m)s %(U)s %(D)s",
                    "study_app.wsgi:app"]
     with ServerProcess([], instance=instance, env=env, command=command) as srv, \

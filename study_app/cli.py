@@ -46,8 +46,12 @@ def _engine(url: str):
 
 def cmd_serve(args: argparse.Namespace) -> int:
     from study_app import create_app
-    from study_app.server import serve
+    from study_app.server import check_port_free, serve
 
+    try:
+        check_port_free(args.host, args.port)
+    except OSError as exc:
+        raise UsageError(f"cannot serve: {exc.strerror}") from None
     app = create_app(args.protocol, args.stimuli, database_url=_database_url(args),
                      instance_path=args.instance, seed=args.seed)
     store = app.extensions["emostudy"].stimuli

@@ -12,7 +12,7 @@ import urllib.request
 from collections.abc import Sequence
 from pathlib import Path
 
-__all__ = ["serve", "ServerProcess", "free_port", "freeze_startup_objects"]
+__all__ = ["serve", "ServerProcess", "free_port", "freeze_startup_objects", "check_port_free"]
 
 
 def freeze_startup_objects() -> None:
@@ -37,6 +37,13 @@ def serve(app, host: str = "127.0.0.1", port: int = 5000, workers: int = 1,
     by default, with SQLite too (its writers take turns on a lock file, see ``db``); each
     runs at most two requests at once (``security.ExecutionSlots``), and its threads wait
     for slow clients.
+
+    Each worker listens on a socket of its own (``SO_REUSEPORT``), and the kernel spreads
+    new connections evenly over them. On one shared socket, whichever worker woke first
+    took the connection, and a browser (or nginx) keeps its connection: one worker of two
+    served 70-74 % of 100 participants' answers, and its queue was the submit's p99
+    (docs/benchmarks.md). A second server on the same port would then share it silently,
+    so :func:`check_port_free` refuses to start on a port in use, as a plain bind would.
     """
     from gunicorn.app.base import BaseApplication
 
@@ -53,6 +60,7 @@ def serve(app, host: str = "127.0.0.1", port: int = 5000, workers: int = 1,
             for key, value in {"bind": f"{host}:{port}", "workers": workers,
                                "threads": threads, "worker_class": "gthread",
                                "timeout": 60, "graceful_timeout": 10, "keepalive": 30,
+                               "reuse_port": True,
                                "accesslog": None, "errorlog": "-", "loglevel": "warning",
                                "preload_app": False, "post_fork": post_fork}.items():
                 self.cfg.set(key, value)
@@ -61,6 +69,22 @@ def serve(app, host: str = "127.0.0.1", port: int = 5000, workers: int = 1,
             return app
 
     _Server().run()
+
+
+def check_port_free(host: str, port: int) -> None:
+    """Raise OSError if something listens on ``host:port`` (another ``emostudy serve``
+    included, whose workers' ``SO_REUSEPORT`` sockets would let a second one share it).
+    ``SO_REUSEADDR`` lets the test bind past connections of an earlier server that are
+    closing (TIME_WAIT); on Linux it still fails where a socket listens."""
+    for family, kind, proto, _, address in socket.getaddrinfo(host, port,
+                                                              type=socket.SOCK_STREAM):
+        with socket.socket(family, kind, proto) as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                s.bind(address)
+            except OSError as exc:
+                raise OSError(exc.errno, f"{host}:{port} is in use ({exc.strerror}): "
+                              f"stop the server there or choose another --port") from None
 
 
 def free_port(host: str = "127.0.0.1") -> int:

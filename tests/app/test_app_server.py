@@ -3,6 +3,7 @@ load test and the kill -9 fault test. Every loop here is bounded in count and ti
 
 from __future__ import annotations
 
+import socket
 import subprocess
 import sys
 import threading
@@ -87,6 +88,39 @@ def test_cli_add_user_and_database_errors(tmp_path):
     proc = _emostudy("export", "--database", "nosuchdialect://x", "--out",
                      str(tmp_path / "x.csv"))
     assert proc.returncode != 0 and not (tmp_path / "x.csv").exists()
+
+
+def _listening(port: int) -> int:
+    """How many sockets listen on 127.0.0.1:``port`` (the kernel's table, any process)."""
+    rows = Path("/proc/net/tcp").read_text().splitlines()[1:]
+    return sum(1 for r in rows if r.split()[1] == f"0100007F:{port:04X}" and r.split()[3] == "0A")
+
+
+def test_each_worker_listens_and_a_second_server_on_the_port_is_refused(tmp_path, cards):
+    """``serve`` gives each worker a socket of its own (the kernel spreads connections over
+    them); a second ``serve`` on that port would share it silently, so it must fail, clearly
+    and before it writes anything, and the first keeps serving."""
+    first = tmp_path / "first"
+    with ServerProcess(["--protocol", PROTOCOL, "--stimuli", str(cards), "--workers", "2"],
+                       instance=first, log=tmp_path / "server.log") as srv:
+        deadline = time.monotonic() + 20          # /healthz answered once one worker is up
+        while _listening(srv.port) < 2 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert _listening(srv.port) == 2
+        second = _emostudy("serve", "--protocol", PROTOCOL, "--stimuli", str(cards),
+                           "--instance", str(tmp_path / "second"), "--host", "127.0.0.1",
+                           "--port", str(srv.port), "--workers", "2")
+        assert second.returncode != 0
+        assert f"127.0.0.1:{srv.port} is in use" in second.stderr
+        assert not (tmp_path / "second" / "emostudy.sqlite").exists()
+        assert run_bots(srv.url, 2, seed=3, stop_after=2)[0].error is None
+    with socket.socket() as s:                     # and a plain listener on a port: the same
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        other = _emostudy("serve", "--protocol", PROTOCOL, "--stimuli", str(cards),
+                          "--instance", str(tmp_path / "third"), "--host", "127.0.0.1",
+                          "--port", str(s.getsockname()[1]))
+    assert other.returncode != 0 and "is in use" in other.stderr
 
 
 @pytest.mark.slow
