@@ -13,7 +13,8 @@ docs list first. Loads, 100 bots each answering the first TRIALS trials:
 The bots run in this process, on the same 2 cores. "server p99" is the POST's time inside
 gunicorn (access log %(D)s): what the bots' own scheduling adds is the difference.
 "fsync p99" is this disk's: a probe thread appends 4 KiB to a file in the same folder and
-fsyncs it every 50 ms during the run (every stored answer waits for one fsync).
+fsyncs it every 50 ms during the run (every stored answer waits for one fsync). "busiest"
+is the share of the answers that the busiest worker served (50 % is an even spread).
 Only 127.0.0.1; bounded by the trial count. Usage: python benchmarks/bench_app.py [TRIALS]
 """
 
@@ -25,6 +26,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections import Counter
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -89,7 +91,7 @@ def run(server: str, load: str, trials: int, stimuli: Path, work: Path,
         command = [sys.executable, "-m", "gunicorn", "-k", "gthread", "-w", str(workers),
                    "--threads", "16", "--keep-alive", "30", "--reuse-port",
                    "-b", "127.0.0.1:{port}",
-                   "--access-logfile", str(log), "--access-logformat", "%(m)s %(U)s %(D)s",
+                   "--access-logfile", str(log), "--access-logformat", "%(m)s %(U)s %(D)s %(p)s",
                    "study_app.wsgi:app"]
     with ServerProcess([], instance=instance, env=env, command=command) as srv, \
             FsyncProbe(work) as probe:
@@ -99,12 +101,15 @@ def run(server: str, load: str, trials: int, stimuli: Path, work: Path,
         elapsed = time.perf_counter() - t0
     errors = [r.error for r in results if r.error]
     lat = [x for r in results for x in r.submit_ms]
-    inside = [int(f[2]) / 1000 for f in (line.split() for line in log.read_text().splitlines())
-              if f[:2] == ["POST", "/trial"]] if log.exists() else []
+    posts = [f for f in (line.split() for line in log.read_text().splitlines())
+             if f[:2] == ["POST", "/trial"]] if log.exists() else []
+    inside = [int(f[2]) / 1000 for f in posts]
+    per_worker = Counter(f[3] for f in posts)
     return {"server": server + (f" x{workers}" if server == "gunicorn" else ""), "load": load,
             "submits": len(lat), "per_s": len(lat) / elapsed, "p50": pct(lat, 0.5),
             "p99": pct(lat, 0.99), "server_p99": pct(inside, 0.99) if inside else None,
-            "errors": len(errors), "fsync_p99": pct(probe.ms, 0.99) if probe.ms else None}
+            "errors": len(errors), "fsync_p99": pct(probe.ms, 0.99) if probe.ms else None,
+            "busiest": max(per_worker.values()) / len(posts) if posts else None}
 
 
 def main() -> None:
@@ -124,12 +129,13 @@ def main() -> None:
                 for s in servers for load in ("saturating", "paced burst", "paced ramp")]
         rows.append(run("gunicorn", "paced ramp", trials, stimuli, work, workers=1))
     print(f"{'server':12} {'load':12} {'submits':>8} {'per s':>7} {'p50 ms':>8} {'p99 ms':>8}"
-          f" {'server p99':>10} {'errors':>6} {'fsync p99':>9}")
+          f" {'server p99':>10} {'errors':>6} {'fsync p99':>9} {'busiest':>7}")
     for r in rows:
         inside = f"{r['server_p99']:10.1f}" if r["server_p99"] is not None else f"{'-':>10}"
+        busiest = f"{100 * r['busiest']:.0f} %" if r["busiest"] is not None else "-"
         print(f"{r['server']:12} {r['load']:12} {r['submits']:8d} {r['per_s']:7.1f} "
               f"{r['p50']:8.1f} {r['p99']:8.1f} {inside} {r['errors']:6d} "
-              f"{r['fsync_p99'] or float('nan'):9.2f}")
+              f"{r['fsync_p99'] or float('nan'):9.2f} {busiest:>7}")
     by = {(r["server"].split()[0], r["load"]): r for r in rows[:-1]}
     if ("waitress", "saturating") in by:
         g, w = by[("gunicorn", "saturating")], by[("waitress", "saturating")]
