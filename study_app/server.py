@@ -41,7 +41,7 @@ def serve(app, host: str = "127.0.0.1", port: int = 5000, workers: int = 1,
     Each worker listens on a socket of its own (``SO_REUSEPORT``), and the kernel spreads
     new connections evenly over them. On one shared socket, whichever worker woke first
     took the connection, and a browser (or nginx) keeps its connection: one worker of two
-    served 70-74 % of 100 participants' answers, and its queue was the submit's p99
+    served 60-75 % of 100 participants' answers, and its queue was the submit's p99
     (docs/benchmarks.md). A second server on the same port would then share it silently,
     so :func:`check_port_free` refuses to start on a port in use, as a plain bind would.
     """

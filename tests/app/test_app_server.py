@@ -113,7 +113,7 @@ def test_each_worker_listens_and_a_second_server_on_the_port_is_refused(tmp_path
         assert second.returncode != 0
         assert f"127.0.0.1:{srv.port} is in use" in second.stderr
         assert not (tmp_path / "second" / "emostudy.sqlite").exists()
-        assert run_bots(srv.url, 2, seed=3, stop_after=2)[0].error is None
+        assert [r.error for r in run_bots(srv.url, 2, seed=3, stop_after=2)] == [None, None]
     with socket.socket() as s:                     # and a plain listener on a port: the same
         s.bind(("127.0.0.1", 0))
         s.listen()
