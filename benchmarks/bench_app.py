@@ -15,6 +15,9 @@ gunicorn (access log %(D)s): what the bots' own scheduling adds is the differenc
 "fsync p99" is this disk's: a probe thread appends 4 KiB to a file in the same folder and
 fsyncs it every 50 ms during the run (every stored answer waits for one fsync). "busiest"
 is the share of the answers that the busiest worker served (50 % is an even spread).
+"Write lock held" is measured apart, in this process with Flask's test client and one
+participant at a time: how long a consent and a submit hold the database's write lock,
+which every submit of every worker waits for.
 Only 127.0.0.1; bounded by the trial count. Usage: python benchmarks/bench_app.py [TRIALS]
 """
 
@@ -75,6 +78,49 @@ class FsyncProbe:
         self._thread.join()
 
 
+def lock_held(stimuli: Path, work: Path, participants: int = 40, trials: int = 5
+              ) -> dict[str, float]:
+    """Median ms the write lock is held, per request kind (``POST /consent``, ...)."""
+    import contextlib
+
+    from flask import request
+
+    from study_app import db
+    from study_app.app import create_app
+    from study_app.bots import Page
+
+    held: dict[str, list[float]] = {}
+    writing = db.writing
+
+    @contextlib.contextmanager
+    def timed(engine):
+        t = time.perf_counter()
+        with writing(engine) as conn:
+            yield conn
+        held.setdefault(f"{request.method} /{request.path.split('/')[1]}", []).append(
+            1000 * (time.perf_counter() - t))
+
+    db.writing = timed
+    try:
+        app = create_app(PROTOCOL, stimuli, instance_path=work / "lock-held")
+        for _ in range(participants):
+            c = app.test_client()
+            page = Page(c.get("/consent").get_data(as_text=True))
+            c.post("/consent", data={"csrf_token": page.hidden["csrf_token"],
+                                     "decision": "agree"})
+            page = Page(c.get("/trial").get_data(as_text=True))
+            trial = page.trial
+            for _ in range(trials):
+                ack = c.post("/trial", headers={"Accept": "application/json"}, data={
+                    "csrf_token": page.hidden["csrf_token"], "trial_index": trial["index"],
+                    "response_expression": "anger", "intensity": 5, "appeal": 4,
+                    "rt_ms": 1000}).get_json()
+                trial = ack["next"]
+    finally:
+        db.writing = writing
+    return {kind: pct(ms[3:], 0.5) for kind, ms in held.items()}
+
+
 def run(server: str, load: str, trials: int, stimuli: Path, work: Path,
         workers: int | None = None):
     workers = workers or len(os.sched_getaffinity(0))       # `emostudy serve`'s default (Linux)
@@ -128,6 +174,7 @@ def main() -> None:
         rows = [run(s, load, trials, stimuli, work)
                 for s in servers for load in ("saturating", "paced burst", "paced ramp")]
         rows.append(run("gunicorn", "paced ramp", trials, stimuli, work, workers=1))
+        held = lock_held(stimuli, work)
     print(f"{'server':12} {'load':12} {'submits':>8} {'per s':>7} {'p50 ms':>8} {'p99 ms':>8}"
           f" {'server p99':>10} {'errors':>6} {'fsync p99':>9} {'busiest':>7}")
     for r in rows:
@@ -136,6 +183,8 @@ def main() -> None:
         print(f"{r['server']:12} {r['load']:12} {r['submits']:8d} {r['per_s']:7.1f} "
               f"{r['p50']:8.1f} {r['p99']:8.1f} {inside} {r['errors']:6d} "
               f"{r['fsync_p99'] or float('nan'):9.2f} {busiest:>7}")
+    print("write lock held (median, one participant at a time): "
+          + ", ".join(f"{kind} {ms:.2f} ms" for kind, ms in sorted(held.items())))
     by = {(r["server"].split()[0], r["load"]): r for r in rows[:-1]}
     if ("waitress", "saturating") in by:
         g, w = by[("gunicorn", "saturating")], by[("waitress", "saturating")]

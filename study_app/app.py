@@ -43,15 +43,21 @@ class StudyState:
         return self.protocol.practice_trial("video").stimulus_id
 
     @functools.cached_property
+    def session_trials(self) -> dict[str, tuple[Trial, tuple[Trial, ...], tuple[Trial, ...]]]:
+        """Per condition: the practice trial, the measured trials (in protocol order) and
+        the catch trials. The same for every session, so made once, not while a new
+        session holds the write lock."""
+        proto = self.protocol
+        return {cond: (proto.practice_trial(cond), tuple(proto.trials(cond)),
+                       tuple(proto.catch_trial(cond, c) for c in proto.quality.catch_trials))
+                for cond in proto.levels(self.condition_factor)}
+
+    @functools.cached_property
     def trials_by_id(self) -> dict[str, Trial]:
         """Every trial (practice and catch trials too) of every condition, by the key a
         recorded trial order names it by (:attr:`Trial.order_key`)."""
-        proto, out = self.protocol, {}
-        for cond in proto.levels(self.condition_factor):
-            for t in [proto.practice_trial(cond), *proto.trials(cond),
-                      *(proto.catch_trial(cond, c) for c in proto.quality.catch_trials)]:
-                out[t.order_key] = t
-        return out
+        return {t.order_key: t for practice, trials, catch in self.session_trials.values()
+                for t in (practice, *trials, *catch)}
 
     def order_stimuli(self, trial_order: str) -> frozenset[str]:
         """The stimulus ids of a recorded trial order (its JSON text). Kept per text: every

@@ -172,11 +172,16 @@ def consent_post():
     if decision not in ("agree", "decline"):
         abort(400, description="field 'decision' must be 'agree' or 'decline'")
     token = secrets.token_urlsafe(32)
+    if decision == "decline":
+        values = _participant_values(token, state="declined")
+    else:
+        values = _participant_values(token, state="active", consent_at=now_iso(),
+                                     consent_version=str(st.protocol.consent["version"]))
     with db.writing(st.engine) as conn:
         if decision == "decline":
-            _insert_participant(conn, token, state="declined")
+            _insert_participant(conn, values)
         else:
-            _start_session(conn, token)
+            _start_session(conn, values)
     session.permanent = True
     session["ptoken"] = token
     screenout = st.protocol.recruitment.screenout_url
@@ -185,40 +190,53 @@ def consent_post():
     return redirect(url_for(".declined" if decision == "decline" else ".instructions"))
 
 
-def _insert_participant(conn: Connection, token: str, state: str, **values: Any) -> int:
+def _participant_values(token: str, state: str, **values: Any) -> dict[str, Any]:
+    """A new participant's row, made before the write lock is taken."""
     now = now_iso()
     ids = session.get("platform") or {}
     names = _state().protocol.recruitment.id_names
-    res = conn.execute(db.participants.insert().values(
-        code="P" + secrets.token_hex(5), token=token, state=state, language=_lang(),
-        created_at=now, last_seen_at=now, platform_ids=json.dumps(ids) if ids else None,
-        platform_pid=ids.get(names[0]) if names else None,
-        device=json.dumps(session["device"]) if "device" in session else None, **values))
-    return res.inserted_primary_key[0]
+    return {"code": "P" + secrets.token_hex(5), "token": token, "state": state,
+            "language": _lang(), "created_at": now, "last_seen_at": now,
+            "platform_ids": json.dumps(ids) if ids else None,
+            "platform_pid": ids.get(names[0]) if names else None,
+            "device": json.dumps(session["device"]) if "device" in session else None,
+            **values}
 
 
-def _start_session(conn: Connection, token: str) -> None:
-    """Consent, balanced assignment and the recorded trial order, in one transaction."""
+def _insert_participant(conn: Connection, values: dict[str, Any]) -> int:
+    return conn.execute(db.participants.insert(), values).inserted_primary_key[0]
+
+
+_HOLDING = (sa.select(db.participants.c.condition, sa.func.count())
+            .where(sa.or_(db.participants.c.state == "completed",
+                          sa.and_(db.participants.c.state == "active",
+                                  db.participants.c.last_seen_at >= sa.bindparam("stale"))))
+            .group_by(db.participants.c.condition))
+_ASSIGN = (db.participants.update().where(db.participants.c.id == sa.bindparam("pid"))
+           .values(condition=sa.bindparam("condition"), seed=sa.bindparam("seed"),
+                   n_trials=sa.bindparam("n_trials"),
+                   trial_order=sa.bindparam("trial_order")))
+
+
+def _start_session(conn: Connection, values: dict[str, Any]) -> None:
+    """Consent, balanced assignment and the recorded trial order, in one transaction.
+    Everything that does not depend on the other participants is made before (``values``,
+    :attr:`StudyState.session_trials`): every submit of every worker waits while this
+    transaction holds the write lock, and 100 participants may arrive within seconds."""
     st = _state()
     proto = st.protocol
     db.lock_for_assignment(conn)
-    levels = proto.levels(st.condition_factor)
     stale = now_iso(datetime.now(UTC) - timedelta(minutes=proto.assignment.stale_after_minutes))
-    pt = db.participants.c
-    holding = sa.or_(pt.state == "completed",
-                     sa.and_(pt.state == "active", pt.last_seen_at >= stale))
-    counts = dict(conn.execute(sa.select(pt.condition, sa.func.count())
-                               .where(holding).group_by(pt.condition)).all())
-    pid = _insert_participant(conn, token, state="active",
-                              consent_version=str(proto.consent["version"]), consent_at=now_iso())
+    counts = dict(conn.execute(_HOLDING, {"stale": stale}).all())
+    pid = _insert_participant(conn, values)
     seed = participant_seed(st.seed, pid)
-    condition = choose_condition(levels, counts, seed)
-    measured = trial_order(proto.trials(condition), seed, proto.randomization.no_immediate_repeat)
-    catch = [proto.catch_trial(condition, c) for c in proto.quality.catch_trials]
-    order = [proto.practice_trial(condition), *with_catch_trials(measured, catch, seed)]
-    conn.execute(db.participants.update().where(pt.id == pid).values(
-        condition=condition, seed=seed, n_trials=len(order),
-        trial_order=json.dumps([t.order_key for t in order])))
+    condition = choose_condition(proto.levels(st.condition_factor), counts, seed)
+    practice, trials, catch = st.session_trials[condition]
+    measured = trial_order(trials, seed, proto.randomization.no_immediate_repeat)
+    order = [practice, *with_catch_trials(measured, catch, seed)]
+    conn.execute(_ASSIGN, {"pid": pid, "condition": condition, "seed": seed,
+                           "n_trials": len(order),
+                           "trial_order": json.dumps([t.order_key for t in order])})
 
 
 @bp.get("/check")
@@ -274,12 +292,13 @@ def check_post():
     problems = _device_problems(measured)
     if not problems:
         return redirect(url_for(".consent"))
-    token = secrets.token_urlsafe(32)
+    values = _participant_values(secrets.token_urlsafe(32), state="screened_out",
+                                 screen_out_reason="device check: "
+                                 + "; ".join(problems)[:180])
     with db.writing(st.engine) as conn:
-        _insert_participant(conn, token, state="screened_out",
-                            screen_out_reason="device check: " + "; ".join(problems)[:180])
+        _insert_participant(conn, values)
     session.permanent = True
-    session["ptoken"] = token
+    session["ptoken"] = values["token"]
     return redirect(url_for(".screened_out"))
 
 
