@@ -44,6 +44,16 @@ _ADVANCE = (db.participants.update().where(db.participants.c.id == sa.bindparam(
             .values(next_index=sa.bindparam("next_index"), last_seen_at=sa.bindparam("now"),
                     presented_at=sa.bindparam("now")))
 _BY_TOKEN = sa.select(db.participants).where(db.participants.c.token == sa.bindparam("token"))
+# Places held per condition (the dropout rule): completed, or active and seen since `stale`.
+_HOLDING = (sa.select(db.participants.c.condition, sa.func.count())
+            .where(sa.or_(db.participants.c.state == "completed",
+                          sa.and_(db.participants.c.state == "active",
+                                  db.participants.c.last_seen_at >= sa.bindparam("stale"))))
+            .group_by(db.participants.c.condition))
+_ASSIGN = (db.participants.update().where(db.participants.c.id == sa.bindparam("pid"))
+           .values(condition=sa.bindparam("condition"), seed=sa.bindparam("seed"),
+                   n_trials=sa.bindparam("n_trials"),
+                   trial_order=sa.bindparam("trial_order")))
 
 
 def _state():
@@ -205,17 +215,6 @@ def _participant_values(token: str, state: str, **values: Any) -> dict[str, Any]
 
 def _insert_participant(conn: Connection, values: dict[str, Any]) -> int:
     return conn.execute(db.participants.insert(), values).inserted_primary_key[0]
-
-
-_HOLDING = (sa.select(db.participants.c.condition, sa.func.count())
-            .where(sa.or_(db.participants.c.state == "completed",
-                          sa.and_(db.participants.c.state == "active",
-                                  db.participants.c.last_seen_at >= sa.bindparam("stale"))))
-            .group_by(db.participants.c.condition))
-_ASSIGN = (db.participants.update().where(db.participants.c.id == sa.bindparam("pid"))
-           .values(condition=sa.bindparam("condition"), seed=sa.bindparam("seed"),
-                   n_trials=sa.bindparam("n_trials"),
-                   trial_order=sa.bindparam("trial_order")))
 
 
 def _start_session(conn: Connection, values: dict[str, Any]) -> None:
