@@ -159,8 +159,8 @@ def _sqlite_engine(url, poolclass, readonly: bool, **pool) -> Engine:
         # IMMEDIATE takes the write lock at the start, so that read-then-write transactions
         # (assignment, submit) of different processes cannot interleave.
         only_reads = readonly or conn.get_execution_options().get("emostudy_readonly")
-        # On the driver's connection: through SQLAlchemy's execution this one statement
-        # cost as much CPU as the query a read makes.
+        # On the driver's connection: sent through SQLAlchemy's execution, this one
+        # statement was a fifth to a quarter of a read's CPU (docs/benchmarks.md).
         conn.connection.driver_connection.execute("BEGIN" if only_reads else "BEGIN IMMEDIATE")
 
     return engine
