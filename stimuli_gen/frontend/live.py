@@ -21,8 +21,10 @@ The methods, one frame at a time:
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
+import signal
 import threading
 import time
 from collections.abc import Iterator
@@ -484,6 +486,46 @@ class _Follower(threading.Thread):
         self.join(timeout=10)
 
 
+class _CtrlC:
+    """Ctrl-C, held off while the recording is written to.
+
+    imageio-ffmpeg's writer kills ffmpeg when a KeyboardInterrupt is raised inside it
+    (while a frame is on its way, or while it waits for ffmpeg to finish the file), and
+    the file is left without its index (the moov atom): no player opens it. So in the
+    main thread SIGINT raises at once only outside :meth:`held`; inside, it raises when
+    the block ends."""
+
+    def __init__(self) -> None:
+        self.holding = self.pending = False
+        self.previous = None
+
+    def __enter__(self) -> _CtrlC:
+        if threading.current_thread() is threading.main_thread():
+            self.previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.previous is not None:
+            signal.signal(signal.SIGINT, self.previous)
+
+    def _handle(self, _signum, _frame) -> None:
+        if self.holding:
+            self.pending = True
+        else:
+            raise KeyboardInterrupt
+
+    @contextlib.contextmanager
+    def held(self) -> Iterator[None]:
+        self.holding = True
+        try:
+            yield
+        finally:
+            self.holding = False
+        if self.pending:
+            self.pending = False
+            raise KeyboardInterrupt
+
+
 def run_live(frames: Iterator[np.ndarray], fps: float, pipeline: LivePipeline,
              port: int | None = None, record: str | Path | None = None,
              seconds: float | None = None, paced: bool = True, log=print) -> LiveStats:
@@ -504,41 +546,44 @@ def run_live(frames: Iterator[np.ndarray], fps: float, pipeline: LivePipeline,
     follower = _Follower(frames, fps, pipeline, stats, paced, seconds)
     writer, tmp, failed = None, None, False
     sums = dict.fromkeys(STAGES, 0.0)
-    try:
-        follower.start()
-        while (item := follower.followed.get()) is not None:
-            frame, controls, points, ms = item
-            image, ms["render"] = pipeline.render(controls)
-            stats.frames_shown += 1
-            for s in STAGES:
-                sums[s] += ms[s]
-            stats.ms = {s: sums[s] / stats.frames_shown for s in STAGES}
-            view = preview(frame, image, points, ms, stats.rate(), pipeline.method)
-            latest.put(view)
-            if record is not None:
-                writer, tmp = _record(writer, tmp, record, view, fps)
-        if follower.error is not None:
-            raise follower.error
-    except KeyboardInterrupt:
-        pass                                          # Ctrl-C: how a camera session ends
-    except BaseException:
-        failed = True
-        raise
-    finally:
-        follower.halt()
-        stats.done = True
-        latest.close()
-        if camera is not None:
-            camera.close()
-        if writer is not None:
-            writer.close()
-            if failed:                                # no half-written recording
-                Path(tmp).unlink(missing_ok=True)
-            else:
-                Path(tmp).replace(record)
-        if server is not None:
-            server.shutdown()
-            server.server_close()
+    with _CtrlC() as ctrl_c:
+        try:
+            follower.start()
+            while (item := follower.followed.get()) is not None:
+                frame, controls, points, ms = item
+                image, ms["render"] = pipeline.render(controls)
+                stats.frames_shown += 1
+                for s in STAGES:
+                    sums[s] += ms[s]
+                stats.ms = {s: sums[s] / stats.frames_shown for s in STAGES}
+                view = preview(frame, image, points, ms, stats.rate(), pipeline.method)
+                latest.put(view)
+                if record is not None:
+                    with ctrl_c.held():
+                        writer, tmp = _record(writer, tmp, record, view, fps)
+            if follower.error is not None:
+                raise follower.error
+        except KeyboardInterrupt:
+            pass                                          # Ctrl-C: how a camera session ends
+        except BaseException:
+            failed = True
+            raise
+        finally:
+            follower.halt()
+            stats.done = True
+            latest.close()
+            if camera is not None:
+                camera.close()
+            if writer is not None:
+                with contextlib.suppress(KeyboardInterrupt), ctrl_c.held():
+                    writer.close()                        # a second Ctrl-C waits for it
+                if failed:                                # no half-written recording
+                    Path(tmp).unlink(missing_ok=True)
+                else:
+                    Path(tmp).replace(record)
+            if server is not None:
+                server.shutdown()
+                server.server_close()
     return stats
 
 

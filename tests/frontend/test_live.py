@@ -202,3 +202,31 @@ def test_ctrl_c_ends_a_live_run_and_keeps_its_recording(clip, tmp_path):
     frames, _ = read_frames(record)
     # Every frame shown is recorded, but for one that Ctrl-C cut off on its way to ffmpeg.
     assert total - 1 <= len(frames) <= total
+
+
+def test_ctrl_c_while_a_frame_is_recorded_keeps_a_whole_recording(tmp_path, monkeypatch):
+    """SIGINT that arrives while a frame goes to ffmpeg waits for the write: raised inside
+    imageio-ffmpeg's writer, it killed ffmpeg and left a file without its index."""
+    import signal
+
+    from stimuli_gen.frontend import live
+    from stimuli_gen.frontend.samples import real_face_clip
+    from stimuli_gen.render.video import read_frames
+
+    real, calls = live._record, []
+
+    def interrupted(*args):
+        calls.append(1)
+        if len(calls) == 3:
+            signal.raise_signal(signal.SIGINT)       # as Ctrl-C would, mid-write
+        return real(*args)
+
+    monkeypatch.setattr(live, "_record", interrupted)
+    record = tmp_path / "out.mp4"
+    stats = live.run_live(iter(real_face_clip(8)), 24.0,
+                          live.LivePipeline("nova", "baseline", size=64), record=record,
+                          paced=False, log=lambda _: None)
+    assert stats.frames_shown == 3
+    frames, _ = read_frames(record)
+    assert len(frames) == 3                          # the frame on its way is in the file
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler   # put back
