@@ -200,7 +200,8 @@ def test_ctrl_c_ends_a_live_run_and_keeps_its_recording(clip, tmp_path):
     total = int(re.search(r"(\d+) of \d+ frames shown", out).group(1))
     assert total < 96                                    # it stopped before the video ended
     frames, _ = read_frames(record)
-    # Every frame shown is recorded, but for one that Ctrl-C cut off on its way to ffmpeg.
+    # Every frame shown is recorded, but for one that Ctrl-C stopped after it was counted
+    # as shown and before it reached the writer (a write itself is never cut off).
     assert total - 1 <= len(frames) <= total
 
 
