@@ -121,6 +121,43 @@ def lock_held(stimuli: Path, work: Path, participants: int = 40, trials: int = 5
     return {kind: pct(ms[3:], 0.5) for kind, ms in held.items()}
 
 
+def lookup_cost(work: Path, calls: int = 3000) -> dict[str, float]:
+    """Thread CPU (µs) of one participant lookup by token, the read every participant
+    request makes: ``db.FirstRow`` (the app's) and the same SELECT through
+    ``db.reading`` and SQLAlchemy's execution (the usual way)."""
+    import sqlalchemy as sa
+
+    from study_app import db
+
+    engine = db.make_engine(db.default_url(work / "lookup"))
+    (work / "lookup").mkdir(exist_ok=True)
+    db.create_tables(engine)
+    pt = db.participants
+    order = "[" + ",".join(['"nova-blendshape-anger-a02-video"'] * 92) + "]"
+    with db.writing(engine) as conn:
+        conn.execute(pt.insert(), [dict(code=f"P{k}", token=f"t{k}", state="active",
+                                        language="en", trial_order=order, created_at="x",
+                                        last_seen_at="x") for k in range(200)])
+    stmt = sa.select(pt).where(pt.c.token == sa.bindparam("token"))
+    first = db.FirstRow(stmt)
+
+    def through_sqlalchemy(token: str):
+        with db.reading(engine) as conn:
+            return conn.execute(stmt, {"token": token}).first()
+
+    out = {}
+    for name, fn in (("FirstRow", lambda t: first(engine, token=t)),
+                     ("SQLAlchemy", through_sqlalchemy)):
+        for k in range(200):                                    # warm: compile, connect
+            fn(f"t{k}")
+        t0 = time.thread_time()
+        for k in range(calls):
+            fn(f"t{k % 200}")
+        out[name] = 1e6 * (time.thread_time() - t0) / calls
+    engine.dispose()
+    return out
+
+
 def run(server: str, load: str, trials: int, stimuli: Path, work: Path,
         workers: int | None = None):
     workers = workers or len(os.sched_getaffinity(0))       # `emostudy serve`'s default (Linux)
@@ -175,6 +212,7 @@ def main() -> None:
                 for s in servers for load in ("saturating", "paced burst", "paced ramp")]
         rows.append(run("gunicorn", "paced ramp", trials, stimuli, work, workers=1))
         held = lock_held(stimuli, work)
+        lookup = lookup_cost(work)
     print(f"{'server':12} {'load':12} {'submits':>8} {'per s':>7} {'p50 ms':>8} {'p99 ms':>8}"
           f" {'server p99':>10} {'errors':>6} {'fsync p99':>9} {'busiest':>7}")
     for r in rows:
@@ -185,6 +223,9 @@ def main() -> None:
               f"{r['fsync_p99'] or float('nan'):9.2f} {busiest:>7}")
     print("write lock held (median, one participant at a time): "
           + ", ".join(f"{kind} {ms:.2f} ms" for kind, ms in sorted(held.items())))
+    print(f"participant lookup, CPU per call: db.FirstRow {lookup['FirstRow']:.1f} us, "
+          f"through SQLAlchemy's execution {lookup['SQLAlchemy']:.1f} us "
+          f"({lookup['SQLAlchemy'] / lookup['FirstRow']:.1f}x)")
     by = {(r["server"].split()[0], r["load"]): r for r in rows[:-1]}
     if ("waitress", "saturating") in by:
         g, w = by[("gunicorn", "saturating")], by[("waitress", "saturating")]

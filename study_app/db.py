@@ -11,6 +11,7 @@ import fcntl
 import os
 import threading
 import weakref
+from collections import namedtuple
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -21,7 +22,7 @@ from emostudy.errors import InputError
 
 __all__ = ["metadata", "users", "login_failures", "participants", "responses", "audit",
            "create_tables", "make_engine",
-           "study", "init_db", "default_url", "reading", "lock_for_assignment",
+           "study", "init_db", "default_url", "reading", "FirstRow", "lock_for_assignment",
            "study_info", "DatabaseMismatch", "writing", "after_fork"]
 
 metadata = sa.MetaData()
@@ -257,6 +258,38 @@ def reading(engine: Engine) -> Iterator[Connection]:
         return
     with reader.connect() as conn:
         yield conn
+
+
+class FirstRow:
+    """A SELECT of plain columns (integers and text, no type conversion) for its first row,
+    or None: ``by_token = FirstRow(stmt); row = by_token(engine, token=...)``.
+
+    With SQLite it runs on this thread's read connection's driver, in one statement's
+    implicit transaction. Every participant request looks its participant up, and through
+    :func:`reading` and SQLAlchemy's execution that took 0.12-0.17 ms of CPU, against
+    0.012 ms so (docs/benchmarks.md). The row has the statement's column names as
+    attributes, as SQLAlchemy's rows do."""
+
+    def __init__(self, stmt: sa.Select):
+        self.stmt = stmt
+        self._row = namedtuple("Row", stmt.selected_columns.keys())
+        self._sqlite: tuple[str, tuple[str, ...]] | None = None
+
+    def __call__(self, engine: Engine, **params):
+        reader = _locks(engine).reader if engine.dialect.name == "sqlite" else None
+        if reader is None:
+            with reading(engine) as conn:
+                return conn.execute(self.stmt, params).first()
+        if self._sqlite is None:
+            compiled = self.stmt.compile(dialect=engine.dialect)
+            self._sqlite = (str(compiled), tuple(compiled.positiontup))
+        sql, keys = self._sqlite
+        fairy = reader.raw_connection()          # this thread's own (SingletonThreadPool)
+        try:
+            got = fairy.driver_connection.execute(sql, [params[k] for k in keys]).fetchone()
+        finally:
+            fairy.close()
+        return None if got is None else self._row(*got)
 
 
 def create_tables(engine: Engine) -> None:

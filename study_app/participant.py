@@ -43,7 +43,8 @@ _INSERT_RESPONSE = db.responses.insert()
 _ADVANCE = (db.participants.update().where(db.participants.c.id == sa.bindparam("pid"))
             .values(next_index=sa.bindparam("next_index"), last_seen_at=sa.bindparam("now"),
                     presented_at=sa.bindparam("now")))
-_BY_TOKEN = sa.select(db.participants).where(db.participants.c.token == sa.bindparam("token"))
+_BY_TOKEN = db.FirstRow(sa.select(db.participants)
+                        .where(db.participants.c.token == sa.bindparam("token")))
 # Places held per condition (the dropout rule): completed, or active and seen since `stale`.
 _HOLDING = (sa.select(db.participants.c.condition, sa.func.count())
             .where(sa.or_(db.participants.c.state == "completed",
@@ -89,8 +90,7 @@ def current_participant() -> Row | None:
         token = session.get("ptoken")
         row = None
         if isinstance(token, str):
-            with db.reading(_state().engine) as conn:
-                row = conn.execute(_BY_TOKEN, {"token": token}).first()
+            row = _BY_TOKEN(_state().engine, token=token)
         g.participant = row
     return g.participant
 

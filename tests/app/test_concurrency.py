@@ -79,6 +79,51 @@ def test_a_read_connection_cannot_write(tmp_path):
             raise AssertionError("a read connection wrote")
 
 
+def test_a_first_row_read_gives_sqlalchemys_row_and_does_not_wait_for_a_write(tmp_path):
+    """db.FirstRow, the participant lookup of every request, reads SQLite's driver
+    directly: the same values and names as SQLAlchemy's row, None for no row, the last
+    committed state while a write is open, and the same on an in-memory database."""
+    by_token = db.FirstRow(sa.select(db.participants)
+                           .where(db.participants.c.token == sa.bindparam("token")))
+    pt = db.participants
+    rows = [dict(code=f"P{k}", token=f"t{k}", state="active", language="en", seed=2**40 + k,
+                 trial_order='["a", "b"]', created_at="2026-12-23T00:00:00Z",
+                 last_seen_at="2026-12-23T00:00:00Z") for k in range(3)]
+    for engine in (_engine(tmp_path), db.make_engine("sqlite://")):
+        db.create_tables(engine)
+        with db.writing(engine) as conn:
+            conn.execute(pt.insert(), rows)
+        with db.reading(engine) as conn:
+            want = conn.execute(sa.select(pt).where(pt.c.token == "t1")).first()
+        got = by_token(engine, token="t1")
+        assert tuple(got) == tuple(want) and got.seed == 2**40 + 1 and got.code == "P1"
+        assert got.trial_order == '["a", "b"]' and got.next_index == 0
+        assert by_token(engine, token="nobody") is None
+        assert by_token(engine, token="t1' OR '1'='1") is None
+    engine = db.make_engine(f"sqlite:///{tmp_path / 'other.sqlite'}")
+    db.create_tables(engine)
+    inside, finish = threading.Event(), threading.Event()
+
+    def write() -> None:
+        with db.writing(engine) as conn:
+            conn.execute(pt.insert(), rows[:1])
+            inside.set()
+            finish.wait(10)
+
+    writer = threading.Thread(target=write)
+    writer.start()
+    assert inside.wait(10)
+    seen: list = []
+    reader = threading.Thread(target=lambda: seen.append(by_token(engine, token="t0")))
+    reader.start()
+    reader.join(5)
+    done_while_open = not reader.is_alive()
+    finish.set()
+    writer.join(10)
+    assert done_while_open and seen == [None]
+    assert by_token(engine, token="t0").code == "P0"
+
+
 def test_writers_of_two_processes_take_turns_on_the_lock_file(tmp_path):
     engine = _engine(tmp_path)
     url = str(engine.url)
