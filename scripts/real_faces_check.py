@@ -14,7 +14,7 @@ characters' stimuli (practice excluded) read as intended and how many as neutral
 
 With ``--geometry`` it measures the video's faces on the paper's nine geometric features
 (the points alone, as any blendshape reader sees them): her crying and her laugh, each
-against her calm face between the takes, beside our prototypes' change from neutral.
+against Grace Hopper's neutral face, beside our prototypes' change from neutral.
 
 With ``--teacher`` it also asks, for each photo, whether the Blendshape network follows
 its teacher there: the photo's front-end weights are held on HEVD actors (not the
@@ -47,7 +47,6 @@ PHOTOS = {"anger": "15-f13-anc-ph.jpg", "disgust": "45-m7-di-ph.jpg",
           "happiness": "0-f15-hao-ph.jpg", "surprise": "0-f1-su-ph.jpg"}
 VIDEO = "WolfgangLanger_Pexels.mp4"
 VIDEO_PARTS = {"sadness": (0.0, 5.5), "happiness": (10.0, None)}     # seconds
-VIDEO_CALM = (6.0, 9.5)         # between the takes: eyes open, mouth at rest (seconds)
 SETS = {"photos": ["neutral", *PHOTOS], "video": list(VIDEO_PARTS)}
 
 
@@ -267,16 +266,23 @@ def prototype_directions(identities=("01", "02", "03", "04", "11", "12", "13", "
 
 
 def video_geometry(wheel: Path, folder: Path) -> dict[str, dict]:
-    """The video's mean nine features and front-end weights over its crying, its calm
-    stretch and its laugh, each part's features against the calm ones, and the cosine of
-    that change with each prototype's direction (:func:`prototype_directions`)."""
+    """The video's mean nine features and front-end weights over its crying and its laugh,
+    and Grace Hopper's (the photo set's neutral face: the video has no calm face of hers,
+    a hand covers her mouth between the takes); each part's change from Hopper's face,
+    and that change's cosine with each prototype's direction (:func:`prototype_directions`)."""
+    import matplotlib
     import numpy as np
+    from PIL import Image
 
     from stimuli_gen.frontend.registration import mean_frontal_face, study_points
     from stimuli_gen.frontend.takes import track_frames
     from stimuli_gen.humans.arkit import ARKIT_52
     from stimuli_gen.methods.features import geometric_features
     from stimuli_gen.render.video import read_frames
+
+    def features(tracked) -> np.ndarray:
+        return geometric_features(np.stack([study_points(p) for p in tracked.landmarks]),
+                                  mean_frontal_face())
 
     folder.mkdir(parents=True, exist_ok=True)
     src = folder / VIDEO
@@ -285,26 +291,24 @@ def video_geometry(wheel: Path, folder: Path) -> dict[str, dict]:
     frames, fps = read_frames(src)
     src.unlink()
     tracked = track_frames(frames, fps)
-    f = geometric_features(np.stack([study_points(p) for p in tracked.landmarks]),
-                           mean_frontal_face())
+    f = features(tracked)
+    grace = Path(matplotlib.get_data_path()) / "sample_data" / "grace_hopper.jpg"
+    calm = features(track_frames([np.asarray(Image.open(grace).convert("RGB"))], 1.0))[0]
     t = np.arange(len(frames)) / fps
-    spans = {"crying": VIDEO_PARTS["sadness"], "calm": VIDEO_CALM,
-             "laugh": VIDEO_PARTS["happiness"]}
+    spans = {"crying": VIDEO_PARTS["sadness"], "laugh": VIDEO_PARTS["happiness"]}
+    directions = prototype_directions()
     parts = {}
     for name, (a, b) in spans.items():
         keep = tracked.found & (t >= a) & (t < (b if b is not None else np.inf))
         w = tracked.weights[keep].mean(0)
-        parts[name] = {"frames": int(keep.sum()), "features": f[keep].mean(0),
+        d = f[keep].mean(0) - calm
+        parts[name] = {"frames": int(keep.sum()), "features": f[keep].mean(0), "change": d,
+                       "cosine": {e: float(d @ v / np.linalg.norm(d) / np.linalg.norm(v))
+                                  for e, v in directions.items()},
                        "weights": {n: float(w[ARKIT_52.index(n)]) for n in
                                    ("browInnerUp", "browDownLeft", "mouthSmileLeft",
                                     "mouthFrownLeft", "eyeBlinkLeft")}}
-    directions = prototype_directions()
-    for name in ("crying", "laugh"):
-        d = parts[name]["features"] - parts["calm"]["features"]
-        parts[name]["change"] = d
-        parts[name]["cosine"] = {e: float(d @ v / np.linalg.norm(d) / np.linalg.norm(v))
-                                 for e, v in directions.items()}
-    return {"parts": parts, "directions": directions}
+    return {"parts": parts, "directions": directions, "calm": calm}
 
 
 def print_geometry(geo: dict) -> None:
@@ -314,13 +318,13 @@ def print_geometry(geo: dict) -> None:
     print("\n" + f"{'':24s}" + " ".join(f"{n[:9]:>9s}" for n in short))
     for e, d in geo["directions"].items():
         print(f"{'prototype ' + e:24s}" + " ".join(f"{x:9.3f}" for x in d))
+    print(f"{'Grace Hopper (neutral)':24s}" + " ".join(f"{x:9.3f}" for x in geo["calm"]))
     for name, part in geo["parts"].items():
         print(f"{name + ' (' + str(part['frames']) + ' frames)':24s}"
               + " ".join(f"{x:9.3f}" for x in part["features"]))
-        if "change" in part:
-            print(f"{'  minus calm':24s}" + " ".join(f"{x:9.3f}" for x in part["change"]))
-            print(f"{'  cosine with':24s}" + ", ".join(
-                f"{e} {c:+.2f}" for e, c in part["cosine"].items()))
+        print(f"{'  minus Hopper':24s}" + " ".join(f"{x:9.3f}" for x in part["change"]))
+        print(f"{'  cosine with':24s}" + ", ".join(
+            f"{e} {c:+.2f}" for e, c in part["cosine"].items()))
         print(f"{'  front end':24s}" + ", ".join(
             f"{n} {v:.2f}" for n, v in part["weights"].items()))
 

@@ -78,19 +78,20 @@ def test_the_teachers_mean_leaves_out_the_held_out_actor_and_reaches_every_chara
     assert row[:3] == ("happiness", "05", "happiness") and row[4] == "surprise"
 
 
-def test_the_geometry_of_the_video_puts_her_crying_nearer_a_smile_than_our_sadness(tmp_path):
+def test_the_geometry_of_the_video_puts_her_crying_mouth_nearer_a_smile_than_our_sadness(
+        tmp_path):
     feat_file(rfc.VIDEO)
     geo = rfc.video_geometry(FEAT_WHEEL, tmp_path)
-    width, left_lip, right_lip = 0, 8, 7                   # features.FEATURE_NAMES
+    width, lips = 0, [7, 8]                                # features.FEATURE_NAMES
     happy, sad = geo["directions"]["happiness"], geo["directions"]["sadness"]
-    assert happy[width] > 0.1 and min(happy[left_lip], happy[right_lip]) > 0.05
-    assert sad[width] < 0 and max(sad[left_lip], sad[right_lip]) < 0
+    assert happy[width] > 0.1 and min(happy[lips]) > 0.05
+    assert sad[width] < 0 and max(sad[lips]) < 0
     parts = geo["parts"]
-    assert [parts[p]["frames"] for p in ("crying", "calm", "laugh")] == [132, 84, 232]
-    # Her crying widens the mouth and lifts its corners from her calm face, as a smile
-    # does; the front end reads a smile there and none at rest.
-    cry = parts["crying"]
-    assert cry["change"][width] > 0.05 and cry["cosine"]["happiness"] > 0.3
-    assert cry["cosine"]["sadness"] < -0.3
-    assert parts["laugh"]["cosine"]["happiness"] > 0.8
-    assert cry["weights"]["mouthSmileLeft"] > 0.4 > parts["calm"]["weights"]["mouthSmileLeft"]
+    assert [parts[p]["frames"] for p in ("crying", "laugh")] == [132, 232]
+    # Against a neutral face, her crying widens the mouth and does not lower its corners,
+    # as a smile and unlike our sadness; the front end reads a smile there.
+    cry, laugh = parts["crying"], parts["laugh"]
+    assert cry["change"][width] > 0.05 and min(cry["change"][lips]) > max(sad[lips])
+    assert cry["cosine"]["happiness"] > cry["cosine"]["sadness"]
+    assert laugh["change"][width] > 0.1 and min(laugh["change"][lips]) > 0.03
+    assert cry["weights"]["mouthSmileLeft"] > 0.4
