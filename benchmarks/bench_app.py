@@ -129,8 +129,8 @@ def lookup_cost(work: Path, calls: int = 3000) -> dict[str, float]:
 
     from study_app import db
 
-    engine = db.make_engine(db.default_url(work / "lookup"))
     (work / "lookup").mkdir(exist_ok=True)
+    engine = db.make_engine(db.default_url(work / "lookup"))
     db.create_tables(engine)
     pt = db.participants
     order = "[" + ",".join(['"nova-blendshape-anger-a02-video"'] * 92) + "]"

@@ -267,7 +267,7 @@ class FirstRow:
     With SQLite it runs on this thread's read connection's driver, in one statement's
     implicit transaction. Every participant request looks its participant up, and through
     :func:`reading` and SQLAlchemy's execution that took 0.12-0.17 ms of CPU, against
-    0.012 ms so (docs/benchmarks.md). The row has the statement's column names as
+    0.01-0.03 ms so (docs/benchmarks.md). The row has the statement's column names as
     attributes, as SQLAlchemy's rows do."""
 
     def __init__(self, stmt: sa.Select):
