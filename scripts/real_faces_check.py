@@ -7,7 +7,14 @@ is copied into the project; ``make tools`` puts the py-feat wheel in .tools/whee
 - ``video``: py-feat's ``WolfgangLanger_Pexels.mp4``, a woman crying (0-5.5 s: sadness)
   and then laughing (from 10 s: happiness).
 
-Every actor of mm23 gets the same input, so each set is read on the four characters. The
+and one set that is not real faces, for want of labelled real captures on the registries:
+- ``captures``: each actor's own generated take of each of the seven emotions, as a
+  capture-like Live Link Face CSV (``capture.realistic``, with a seed that no training
+  uses: another person on another device, as the measured real captures vary), read on
+  the take's actor. It stands in for issue 14's labelled iPhone captures.
+
+Every actor of mm23 gets the same photo or video input, so each set is read on the four
+characters. The
 protocol is mm23 with the set's emotions. For each set the script builds the stimuli,
 runs ``emostudy stimuli check`` on them and prints, per method, how many of the
 characters' stimuli (practice excluded) read as intended and how many as neutral.
@@ -47,7 +54,10 @@ PHOTOS = {"anger": "15-f13-anc-ph.jpg", "disgust": "45-m7-di-ph.jpg",
           "happiness": "0-f15-hao-ph.jpg", "surprise": "0-f1-su-ph.jpg"}
 VIDEO = "WolfgangLanger_Pexels.mp4"
 VIDEO_PARTS = {"sadness": (0.0, 5.5), "happiness": (10.0, None)}     # seconds
-SETS = {"photos": ["neutral", *PHOTOS], "video": list(VIDEO_PARTS)}
+EMOTIONS = ["neutral", "anger", "disgust", "fear", "happiness", "sadness", "surprise"]
+SETS = {"photos": ["neutral", *PHOTOS], "video": list(VIDEO_PARTS), "captures": EMOTIONS}
+REAL = ("photos", "video")                  # the sets run when none is named
+CAPTURE_SEED = 7                            # the captures set's draw (not a training seed)
 
 
 def write_protocol(emotions: list[str], set_name: str, path: Path) -> Path:
@@ -66,10 +76,13 @@ def _actors(protocol: Path) -> list[str]:
                   | {t["actor"] for t in doc["trial_sets"] if "actor" in t})
 
 
-def lay_out(set_name: str, wheel: Path, folder: Path, actors: list[str]) -> Path:
+def lay_out(set_name: str, wheel: Path, folder: Path, actors: list[str],
+            seed: int = CAPTURE_SEED) -> Path:
     """The set's inputs as a RAVDESS folder (every actor, every emotion of the set)."""
     from stimuli_gen.humans.ravdess import ravdess_name
 
+    if set_name == "captures":
+        return lay_out_captures(folder, actors, seed)
     with zipfile.ZipFile(wheel) as z:
         if set_name == "photos":
             import matplotlib
@@ -86,6 +99,31 @@ def lay_out(set_name: str, wheel: Path, folder: Path, actors: list[str]) -> Path
         for emotion, data in files.items():
             stem = ravdess_name("video", "speech", emotion, "normal", 2, 1, a)
             (d / f"{stem}{suffix}").write_bytes(data)
+    return folder
+
+
+def lay_out_captures(folder: Path, actors: list[str], seed: int = CAPTURE_SEED) -> Path:
+    """Each actor's generated take of each emotion as a capture-like Live Link Face CSV,
+    one draw of ``capture.realistic`` per take (seeded by ``seed``, the actor and the
+    emotion), so that each take looks like another person's capture of that performance."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from stimuli_gen.humans import capture
+    from stimuli_gen.humans.performance import generate, write_livelinkface
+    from stimuli_gen.humans.ravdess import ravdess_name
+
+    stats = capture.load_stats()
+    for a in actors:
+        d = folder / f"Actor_{a}"
+        d.mkdir(parents=True, exist_ok=True)
+        for k, emotion in enumerate(EMOTIONS):
+            take = generate(a, emotion)
+            rng = np.random.default_rng([seed, int(a), k])
+            weights = capture.realistic(take.weights, take.fps, rng, stats)
+            stem = ravdess_name("video", "speech", emotion, "normal", 2, 1, a)
+            write_livelinkface(replace(take, weights=weights), d / f"{stem}.csv")
     return folder
 
 
@@ -122,11 +160,12 @@ def summary(check: dict, practice: str) -> dict[str, Counter]:
     return out
 
 
-def run_set(set_name: str, out: Path, models: Path | None) -> dict[str, Counter]:
+def run_set(set_name: str, out: Path, models: Path | None,
+            seed: int = CAPTURE_SEED) -> dict[str, Counter]:
     folder = out / set_name
     folder.mkdir(parents=True, exist_ok=True)
     protocol = write_protocol(SETS[set_name], set_name, out / f"{set_name}.yaml")
-    inputs = lay_out(set_name, WHEEL, folder / "input", _actors(protocol))
+    inputs = lay_out(set_name, WHEEL, folder / "input", _actors(protocol), seed)
     extra = ["--models", str(models)] if models else []
     cli = [sys.executable, "-m", "emostudy"]
     subprocess.run([*cli, "stimuli", "build", "--protocol", str(protocol), "--input",
@@ -334,7 +373,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--models", type=Path, help="models folder (default: the committed one)")
     ap.add_argument("--out", type=Path, default=ROOT / ".real-faces")
     ap.add_argument("--set", choices=sorted(SETS), action="append",
-                    help="which input set (default: both)")
+                    help="which input set (default: photos and video, the real ones)")
+    ap.add_argument("--seed", type=int, default=CAPTURE_SEED,
+                    help=f"the captures set's draw (default {CAPTURE_SEED})")
     ap.add_argument("--teacher", action="store_true",
                     help="also: does Blendshape follow its teacher on each photo's weights")
     ap.add_argument("--geometry", action="store_true",
@@ -344,7 +385,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{WHEEL}: missing (make tools downloads it)", file=sys.stderr)
         return 2
     sys.path.insert(0, str(ROOT))
-    rows = {name: run_set(name, args.out, args.models) for name in args.set or sorted(SETS)}
+    rows = {name: run_set(name, args.out, args.models, args.seed)
+            for name in args.set or REAL}
     print(f"{'set':8s} {'method':14s} {'n':>3s} {'as intended':>12s} {'as neutral':>11s}")
     for name, methods in rows.items():
         for method, c in sorted(methods.items()):

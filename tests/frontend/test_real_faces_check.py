@@ -42,6 +42,31 @@ def test_each_set_is_a_protocol_and_a_ravdess_folder_of_every_actor(tmp_path):
     assert grace.suffix == ".jpg" and grace.stat().st_size > 10_000
 
 
+def test_the_captures_set_is_each_take_capture_like_and_the_seed_says_which_draw(tmp_path):
+    from stimuli_gen.humans.arkit import ARKIT_52, read_livelinkface
+    from stimuli_gen.humans.performance import generate
+
+    first = rfc.lay_out_captures(tmp_path / "a", ["02", "03"])
+    again = rfc.lay_out_captures(tmp_path / "b", ["02"])
+    other = rfc.lay_out_captures(tmp_path / "c", ["02"], seed=8)
+    name = next(f.name for f in (first / "Actor_02").iterdir()
+                if parse_ravdess_name(f.name).emotion == "sadness")
+    assert (first / "Actor_02" / name).read_bytes() == (again / "Actor_02" / name).read_bytes()
+    take = generate("02", "sadness")
+    read = {d: read_livelinkface(d / "Actor_02" / name, fps=take.fps).weights
+            for d in (first, other)}
+    clean = take.weights
+    assert read[first].shape == clean.shape
+    # Another person's capture of the same take: a resting level where the take is at rest,
+    # and the expression still there (browInnerUp, sadness's strongest weight, rises).
+    assert (read[first][:5] > clean[:5] + 0.02).sum() >= 10
+    brow = ARKIT_52.index("browInnerUp")
+    assert read[first][:, brow].max() - read[first][:5, brow].mean() > 0.2
+    assert abs(read[first] - read[other]).mean() > 0.01          # another draw
+    three = sorted(f.name for f in (first / "Actor_03").iterdir())
+    assert sorted(parse_ravdess_name(n).emotion for n in three) == sorted(rfc.EMOTIONS)
+
+
 def test_the_count_leaves_out_the_human_and_the_practice_stimuli():
     def row(sid, method, emotion, answer):
         return {"stimulus_id": sid, "method": method, "emotion": emotion, "answer": answer}
