@@ -11,7 +11,9 @@ docs list first. Loads, 100 bots each answering the first TRIALS trials:
                all 100 arriving at once ("burst") or over 5 s ("ramp");
   the ramp again with 1 worker process (the default is one per core).
 The bots run in this process, on the same 2 cores. "server p99" is the POST's time inside
-gunicorn (access log %(D)s): what the bots' own scheduling adds is the difference.
+gunicorn (access log %(D)s, written to /dev/shm where it exists: `emostudy serve` keeps no
+access log, and this one should not share the disk with the fsyncs it times): what the
+bots' own scheduling adds is the difference.
 "fsync p99" is this disk's: a probe thread appends 4 KiB to a file in the same folder and
 fsyncs it every 50 ms during the run (every stored answer waits for one fsync). "busiest"
 is the share of the answers that the busiest worker served (50 % is an even spread).
@@ -159,12 +161,12 @@ def lookup_cost(work: Path, calls: int = 3000) -> dict[str, float]:
 
 
 def run(server: str, load: str, trials: int, stimuli: Path, work: Path,
-        workers: int | None = None):
+        workers: int | None = None, logs: Path | None = None):
     workers = workers or len(os.sched_getaffinity(0))       # `emostudy serve`'s default (Linux)
     think, ramp = {"saturating": ((0.0, 0.0), 0.0), "paced burst": ((0.5, 1.5), 0.0),
                    "paced ramp": ((0.5, 1.5), 5.0)}[load]
     instance = work / f"{server}-{load}-{workers}".replace(" ", "-")
-    log = instance.with_suffix(".access")
+    log = (logs or work) / f"{instance.name}.access"
     env = {"EMOSTUDY_PROTOCOL": str(PROTOCOL), "EMOSTUDY_STIMULI": str(stimuli),
            "EMOSTUDY_INSTANCE": str(instance)}
     if server == "waitress":
@@ -205,12 +207,16 @@ def main() -> None:
     except ImportError:
         servers = ["gunicorn"]
         print("(waitress is not installed: pip install waitress to compare)")
-    with tempfile.TemporaryDirectory() as tmp:
+    # `emostudy serve` keeps no access log; the one kept here to measure goes to memory
+    # (tmpfs) where there is one, off the disk whose fsyncs every answer waits for.
+    shm = "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else None
+    with tempfile.TemporaryDirectory() as tmp, tempfile.TemporaryDirectory(dir=shm) as logs:
         work = Path(tmp)
         stimuli = build_cards(load_protocol(PROTOCOL), work / "stimuli", size=64)
-        rows = [run(s, load, trials, stimuli, work)
+        rows = [run(s, load, trials, stimuli, work, logs=Path(logs))
                 for s in servers for load in ("saturating", "paced burst", "paced ramp")]
-        rows.append(run("gunicorn", "paced ramp", trials, stimuli, work, workers=1))
+        rows.append(run("gunicorn", "paced ramp", trials, stimuli, work, workers=1,
+                        logs=Path(logs)))
         held = lock_held(stimuli, work)
         lookup = lookup_cost(work)
     print(f"{'server':12} {'load':12} {'submits':>8} {'per s':>7} {'p50 ms':>8} {'p99 ms':>8}"
