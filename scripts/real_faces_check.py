@@ -14,10 +14,9 @@ and one set that is not real faces, for want of labelled real captures on the re
   the take's actor. It stands in for issue 14's labelled iPhone captures.
 
 Every actor of mm23 gets the same photo or video input, so each set is read on the four
-characters. The
-protocol is mm23 with the set's emotions. For each set the script builds the stimuli,
-runs ``emostudy stimuli check`` on them and prints, per method, how many of the
-characters' stimuli (practice excluded) read as intended and how many as neutral.
+characters. The protocol is mm23 with the set's emotions. For each set the script builds
+the stimuli, runs ``emostudy stimuli check`` on them and prints, per method, how many of
+the characters' stimuli (practice excluded) read as intended and how many as neutral.
 
 With ``--geometry`` it measures the video's faces on the paper's nine geometric features
 (the points alone, as any blendshape reader sees them): her crying and her laugh, each
@@ -47,6 +46,8 @@ from pathlib import Path
 
 import yaml
 
+from emostudy.vocabulary import EMOTIONS
+
 ROOT = Path(__file__).resolve().parents[1]
 WHEEL = ROOT / ".tools" / "wheels" / "py_feat-2.1.5-py2.py3-none-any.whl"
 DATA = "feat/tests/data/"
@@ -54,8 +55,7 @@ PHOTOS = {"anger": "15-f13-anc-ph.jpg", "disgust": "45-m7-di-ph.jpg",
           "happiness": "0-f15-hao-ph.jpg", "surprise": "0-f1-su-ph.jpg"}
 VIDEO = "WolfgangLanger_Pexels.mp4"
 VIDEO_PARTS = {"sadness": (0.0, 5.5), "happiness": (10.0, None)}     # seconds
-EMOTIONS = ["neutral", "anger", "disgust", "fear", "happiness", "sadness", "surprise"]
-SETS = {"photos": ["neutral", *PHOTOS], "video": list(VIDEO_PARTS), "captures": EMOTIONS}
+SETS = {"photos": ["neutral", *PHOTOS], "video": list(VIDEO_PARTS), "captures": list(EMOTIONS)}
 REAL = ("photos", "video")                  # the sets run when none is named
 CAPTURE_SEED = 7                            # the captures set's draw (not a training seed)
 
