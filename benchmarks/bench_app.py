@@ -19,7 +19,9 @@ fsyncs it every 50 ms during the run (every stored answer waits for one fsync). 
 is the share of the answers that the busiest worker served (50 % is an even spread).
 "Write lock held" is measured apart, in this process with Flask's test client and one
 participant at a time: how long a consent and a submit hold the database's write lock,
-which every submit of every worker waits for.
+which every submit of every worker waits for. "Storing an answer" times the app's two
+ways of storing one (its transaction, and the one statement that most answers take),
+alone and beside a thread running Python, as the other request of a worker may be.
 Only 127.0.0.1; bounded by the trial count. Usage: python benchmarks/bench_app.py [TRIALS]
 """
 
@@ -92,17 +94,18 @@ def lock_held(stimuli: Path, work: Path, participants: int = 40, trials: int = 5
     from study_app.bots import Page
 
     held: dict[str, list[float]] = {}
-    writing = db.writing
+    lock = db._sqlite_lock
 
     @contextlib.contextmanager
-    def timed(engine):
-        t = time.perf_counter()
-        with writing(engine) as conn:
-            yield conn
-        held.setdefault(f"{request.method} /{request.path.split('/')[1]}", []).append(
-            1000 * (time.perf_counter() - t))
+    def timed(engine, write: bool = False):
+        with lock(engine, write):
+            t = time.perf_counter()
+            yield
+            if write:
+                held.setdefault(f"{request.method} /{request.path.split('/')[1]}", []).append(
+                    1000 * (time.perf_counter() - t))
 
-    db.writing = timed
+    db._sqlite_lock = timed
     try:
         app = create_app(PROTOCOL, stimuli, instance_path=work / "lock-held")
         for _ in range(participants):
@@ -119,7 +122,7 @@ def lock_held(stimuli: Path, work: Path, participants: int = 40, trials: int = 5
                     "rt_ms": 1000}).get_json()
                 trial = ack["next"]
     finally:
-        db.writing = writing
+        db._sqlite_lock = lock
     return {kind: pct(ms[3:], 0.5) for kind, ms in held.items()}
 
 
@@ -157,6 +160,68 @@ def lookup_cost(work: Path, calls: int = 3000) -> dict[str, float]:
             fn(f"t{k % 200}")
         out[name] = 1e6 * (time.thread_time() - t0) / calls
     engine.dispose()
+    return out
+
+
+def beside_a_busy_thread(work: Path, answers: int = 300) -> dict[str, tuple[float, float]]:
+    """(p50, p99) ms of storing one answer, as the app's transaction (BEGIN, SELECT, INSERT,
+    UPDATE, COMMIT) and as its one statement (`db.OneStatement`), while another thread
+    of the process runs Python: what a request holding the write lock meets when the
+    other request of its worker is busy."""
+    import sqlalchemy as sa
+
+    from study_app import db
+    from study_app import participant as pp
+
+    (work / "busy").mkdir(exist_ok=True)
+    engine = db.make_engine(db.default_url(work / "busy"))
+    db.create_tables(engine)
+    with db.writing(engine) as conn:
+        conn.execute(db.participants.insert(), [dict(
+            code="P", token="t", state="active", language="en", trial_order="[]",
+            n_trials=10 ** 6, created_at="x", last_seen_at="x")])
+    values = {"stimulus_id": "s", "practice": False, "role": "primary", "character": "nova",
+              "method": "blendshape", "emotion": "anger", "actor": "02", "kind": "video",
+              "answered_at": "x", "catch_id": None, "response_expression": "anger",
+              "intensity": 5, "appeal": 4, "rt_ms": 1000.0, "video_started_ms": None,
+              "playback_events": None, "playback_error": False}
+
+    def transaction(index: int) -> None:
+        with db.writing(engine) as conn:
+            row = conn.execute(pp._PARTICIPANT_FOR_UPDATE, {"pid": 1}).first()
+            conn.execute(pp._INSERT_RESPONSE, {"participant_id": 1, "presented_at": "x",
+                                               "trial_index": index, **values})
+            conn.execute(pp._ADVANCE, {"pid": row.id, "next_index": index + 1, "now": "x"})
+
+    def one_statement(index: int) -> None:
+        assert pp._ANSWER_NOW(engine, pid=1, trial_index=index, **values) == 1
+
+    stop = threading.Event()
+
+    def busy() -> None:
+        while not stop.is_set():
+            sum(range(1000))
+
+    out, index = {}, 0
+    for busy_too in (False, True):
+        thread = threading.Thread(target=busy, daemon=True)
+        if busy_too:
+            thread.start()
+        for name, store in (("transaction", transaction), ("one statement", one_statement)):
+            ms = []
+            for _ in range(answers):
+                t = time.perf_counter()
+                store(index)
+                ms.append(1000 * (time.perf_counter() - t))
+                index += 1
+            out[f"{name}{', beside a busy thread' if busy_too else ', alone'}"] = (
+                pct(ms, 0.5), pct(ms, 0.99))
+        if busy_too:
+            stop.set()
+            thread.join()
+    engine.dispose()
+    with engine.connect() as conn:       # every answer stored, the participant advanced
+        assert conn.execute(sa.select(db.participants.c.next_index)).scalar() == index
     return out
 
 
@@ -219,6 +284,7 @@ def main() -> None:
                         logs=Path(logs)))
         held = lock_held(stimuli, work)
         lookup = lookup_cost(work)
+        busy = beside_a_busy_thread(work)
     print(f"{'server':12} {'load':12} {'submits':>8} {'per s':>7} {'p50 ms':>8} {'p99 ms':>8}"
           f" {'server p99':>10} {'errors':>6} {'fsync p99':>9} {'busiest':>7}")
     for r in rows:
@@ -232,6 +298,8 @@ def main() -> None:
     print(f"participant lookup, CPU per call: db.FirstRow {lookup['FirstRow']:.1f} us, "
           f"through SQLAlchemy's execution {lookup['SQLAlchemy']:.1f} us "
           f"({lookup['SQLAlchemy'] / lookup['FirstRow']:.1f}x)")
+    print("storing an answer (p50 / p99 ms): " + "; ".join(
+        f"{name} {p50:.2f} / {p99:.2f}" for name, (p50, p99) in busy.items()))
     by = {(r["server"].split()[0], r["load"]): r for r in rows[:-1]}
     if ("waitress", "saturating") in by:
         g, w = by[("gunicorn", "saturating")], by[("waitress", "saturating")]

@@ -23,7 +23,7 @@ from emostudy.errors import InputError
 __all__ = ["metadata", "users", "login_failures", "participants", "responses", "audit",
            "create_tables", "make_engine",
            "study", "init_db", "default_url", "reading", "FirstRow", "lock_for_assignment",
-           "study_info", "DatabaseMismatch", "writing", "after_fork"]
+           "study_info", "DatabaseMismatch", "writing", "after_fork", "OneStatement"]
 
 metadata = sa.MetaData()
 
@@ -273,28 +273,81 @@ class FirstRow:
     def __init__(self, stmt: sa.Select):
         self.stmt = stmt
         self._row = namedtuple("Row", stmt.selected_columns.keys())
-        self._sqlite: tuple[str, tuple[str, ...]] | None = None
+        self._sqlite: _DriverSQL | None = None
 
     def __call__(self, engine: Engine, **params):
         reader = _locks(engine).reader if engine.dialect.name == "sqlite" else None
         if reader is None:
             with reading(engine) as conn:
                 return conn.execute(self.stmt, params).first()
-        if self._sqlite is None:
-            compiled = self.stmt.compile(dialect=engine.dialect)
-            self._sqlite = (str(compiled), tuple(compiled.positiontup))
-        sql, keys = self._sqlite
+        self._sqlite = self._sqlite or _driver_sql(self.stmt, engine)
         fairy = reader.raw_connection()          # this thread's own (SingletonThreadPool)
         try:
-            got = fairy.driver_connection.execute(sql, [params[k] for k in keys]).fetchone()
+            got = fairy.driver_connection.execute(*self._sqlite.args(params)).fetchone()
         finally:
             fairy.close()
         return None if got is None else self._row(*got)
 
 
+class OneStatement:
+    """A write that is one statement, committed alone, on SQLite's write connection's
+    driver: ``advance = OneStatement(stmt); n = advance(engine, **params)`` gives the number
+    of rows it wrote, or None where the engine is not SQLite (write by :func:`writing`).
+
+    Why: while a thread holds the write lock, it gives up the interpreter at every call into
+    SQLite (BEGIN, each statement, COMMIT) and, when another request is running Python, gets
+    it back only after the switch interval (5 ms). Every answer of every worker queues
+    behind those waits. A transaction of five statements took 40-50 ms (p50) beside a busy
+    thread, one statement 5.5 ms, where alone both take 0.2 ms (docs/benchmarks.md)."""
+
+    def __init__(self, stmt: sa.Executable):
+        self.stmt = stmt
+        self._sqlite: _DriverSQL | None = None
+
+    def __call__(self, engine: Engine, **params) -> int | None:
+        if engine.dialect.name != "sqlite":
+            return None
+        self._sqlite = self._sqlite or _driver_sql(self.stmt, engine)
+        with _sqlite_lock(engine, write=True):
+            fairy = engine.raw_connection()      # the process's one write connection
+            try:
+                return fairy.driver_connection.execute(*self._sqlite.args(params)).rowcount
+            finally:
+                fairy.close()
+
+
+class _DriverSQL(namedtuple("_DriverSQL", "sql keys defaults")):
+    """A statement compiled for the sqlite3 driver: its SQL, its parameters' order, and the
+    values the statement itself gives (its literals)."""
+
+    def args(self, params: dict) -> tuple[str, list]:
+        given = {**self.defaults, **params}
+        return self.sql, [given[k] for k in self.keys]     # a KeyError names a missing one
+
+
+def _driver_sql(stmt: sa.Executable, engine: Engine) -> _DriverSQL:
+    compiled = stmt.compile(dialect=engine.dialect)
+    literals = {k: v for k, v in compiled.params.items() if v is not None}
+    return _DriverSQL(str(compiled), tuple(compiled.positiontup), literals)
+
+
+# SQLite: storing an answer advances its participant to the next trial in the same
+# statement, so that an answer can be one statement under the write lock (`OneStatement`).
+# The app's transactions set the same values themselves (PostgreSQL has no trigger).
+_ADVANCE_ON_ANSWER = """CREATE TRIGGER IF NOT EXISTS answer_advances_participant
+AFTER INSERT ON responses BEGIN
+  UPDATE participants SET next_index = NEW.trial_index + 1, last_seen_at = NEW.answered_at,
+                          presented_at = NEW.answered_at
+  WHERE id = NEW.participant_id;
+END"""
+
+
 def create_tables(engine: Engine) -> None:
     """Create what is missing, including the columns later versions added to old tables."""
     metadata.create_all(engine)
+    if engine.dialect.name == "sqlite":
+        with engine.begin() as conn:
+            conn.exec_driver_sql(_ADVANCE_ON_ANSWER)
     added = {"users": {"session_version": "INTEGER NOT NULL DEFAULT 0"},
              "participants": {"platform_ids": "TEXT", "platform_pid": "VARCHAR(64)",
                               "device": "TEXT", "screen_out_reason": "VARCHAR(200)"},

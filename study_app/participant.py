@@ -45,6 +45,23 @@ _ADVANCE = (db.participants.update().where(db.participants.c.id == sa.bindparam(
                     presented_at=sa.bindparam("now")))
 _BY_TOKEN = db.FirstRow(sa.select(db.participants)
                         .where(db.participants.c.token == sa.bindparam("token")))
+_SERVED = db.OneStatement(db.participants.update()
+                          .where(db.participants.c.id == sa.bindparam("pid"))
+                          .values(presented_at=sa.bindparam("now"),
+                                  last_seen_at=sa.bindparam("now")))
+# An answer to the current trial, stored only while it is the current one and not the last
+# (the trigger of `db.create_tables` advances the participant): with SQLite, one statement
+# under the write lock (`db.OneStatement`). Every other case takes the transaction in submit.
+_ANSWER_COLUMNS = [c.name for c in db.responses.c if c.name not in ("id", "participant_id",
+                                                                    "presented_at")]
+_ANSWER_NOW = db.OneStatement(db.responses.insert().from_select(
+    ["participant_id", "presented_at", *_ANSWER_COLUMNS],
+    sa.select(db.participants.c.id,
+              sa.func.coalesce(db.participants.c.presented_at, sa.bindparam("answered_at")),
+              *(sa.bindparam(name, type_=db.responses.c[name].type) for name in _ANSWER_COLUMNS))
+    .where(db.participants.c.id == sa.bindparam("pid"), db.participants.c.state == "active",
+           db.participants.c.next_index == sa.bindparam("trial_index"),
+           db.participants.c.n_trials > sa.bindparam("trial_index") + 1)))
 # Places held per condition (the dropout rule): completed, or active and seen since `stale`.
 _HOLDING = (sa.select(db.participants.c.condition, sa.func.count())
             .where(sa.or_(db.participants.c.state == "completed",
@@ -368,9 +385,10 @@ def trial():
     gate = _gate(p)
     if gate is not None:
         return gate
-    with db.writing(_state().engine) as conn:
-        conn.execute(db.participants.update().where(db.participants.c.id == p.id)
-                     .values(presented_at=now_iso(), last_seen_at=now_iso()))
+    engine, now = _state().engine, now_iso()
+    if _SERVED(engine, pid=p.id, now=now) is None:             # not SQLite
+        with db.writing(engine) as conn:
+            conn.execute(_SERVED.stmt, {"pid": p.id, "now": now})
     return render_template("trial.html", trial=trial_payload(p, p.next_index),
                            questions=_state().protocol.questions)
 
@@ -451,6 +469,21 @@ def submit():
         if wants_json:
             return jsonify(error=str(exc), field=exc.field, status=400), 400
         abort(400, description=str(exc))
+    order = json.loads(p.trial_order)
+    t = st.trials_by_id[order[index]] if index < len(order) else None
+
+    def stored_values(now: str) -> dict[str, Any]:
+        return {"trial_index": index, "stimulus_id": t.stimulus_id, "practice": index == 0,
+                "role": t.role, "character": t.character, "method": t.method,
+                "emotion": t.emotion, "actor": t.actor, "kind": t.kind, "answered_at": now,
+                "catch_id": t.catch_id, **answer}
+
+    # The usual answer: the current trial, not a catch trial (its answer may screen out),
+    # not the last (it completes the session). Stored by one statement, or not at all.
+    if (t is not None and not t.catch_id and index == p.next_index
+            and index + 1 < p.n_trials
+            and _ANSWER_NOW(st.engine, pid=p.id, **stored_values(now_iso())) == 1):
+        return _acknowledge(p, wants_json, stored=True, next_index=index + 1)
     stored = screened = False
     with db.writing(st.engine) as conn:
         row = conn.execute(_PARTICIPANT_FOR_UPDATE, {"pid": p.id}).first()
@@ -462,13 +495,9 @@ def submit():
                                    f"({row.next_index}); reload the page")
         if index == row.next_index:
             now = now_iso()
-            t = st.trials_by_id[json.loads(row.trial_order)[index]]
-            conn.execute(_INSERT_RESPONSE, {
-                "participant_id": row.id, "trial_index": index, "stimulus_id": t.stimulus_id,
-                "practice": index == 0, "role": t.role, "character": t.character,
-                "method": t.method, "emotion": t.emotion, "actor": t.actor, "kind": t.kind,
-                "presented_at": row.presented_at or now, "answered_at": now,
-                "catch_id": t.catch_id, **answer})
+            conn.execute(_INSERT_RESPONSE, {"participant_id": row.id,
+                                            "presented_at": row.presented_at or now,
+                                            **stored_values(now)})
             reason = _catch_screen_out(conn, row.id) if t.catch_id else None
             if reason is not None:
                 conn.execute(db.participants.update().where(db.participants.c.id == row.id)
@@ -487,14 +516,20 @@ def submit():
         else:
             next_index = row.next_index
             screened = row.state == "screened_out"
+    return _acknowledge(row, wants_json, stored, next_index, screened)
+
+
+def _acknowledge(p: Row, wants_json: bool, stored: bool, next_index: int,
+                 screened: bool = False):
+    """The answer to a stored (or already stored) answer: the next trial, or where to go."""
     if not wants_json:
         return redirect(url_for(".trial"))
     if screened:
         return jsonify(ok=True, stored=stored, done=True, done_url=url_for(".screened_out"),
                        next=None)
-    done = next_index >= row.n_trials
+    done = next_index >= p.n_trials
     return jsonify(ok=True, stored=stored, done=done, done_url=url_for(".done"),
-                   next=None if done else trial_payload(row, next_index))
+                   next=None if done else trial_payload(p, next_index))
 
 
 def _catch_screen_out(conn: Connection, participant_id: int) -> str | None:

@@ -162,3 +162,98 @@ def test_playback_events_are_recorded(make_app, db_url, mm23):
     raw = pd.read_csv(io.StringIO(raw_csv(_engine(app), mm23)), dtype=str, keep_default_na=False)
     assert raw.loc[0, "playback_error"] == "true"
     assert raw.loc[0, "playback_events"] == "play@1;error:4@9"
+
+
+def _stored(app) -> pd.DataFrame:
+    with _engine(app).connect() as conn:
+        rows = pd.DataFrame(conn.execute(sa.select(db.responses)).mappings().all())
+    return rows.sort_values("trial_index").reset_index(drop=True)
+
+
+def test_a_usual_answer_is_one_statement_and_stores_what_the_transaction_stores(
+        make_app, tmp_path, monkeypatch):
+    """With SQLite, an answer that neither completes nor may screen out is one INSERT under
+    the write lock (a trigger advances the participant): the same rows and the same
+    participant as the transaction, which PostgreSQL and the other answers take."""
+    from study_app import participant
+
+    one = make_app(f"sqlite:///{tmp_path / 'one.sqlite'}")
+    engine = _engine(one)
+    statements: list[str] = []
+    fairy = engine.raw_connection()
+    fairy.driver_connection.set_trace_callback(statements.append)   # the write connection
+    fairy.close()
+    client = one.test_client()
+    first = consent(client)
+    statements.clear()
+    ack = submit(client, first.hidden["csrf_token"], first.trial).get_json()
+    assert ack["stored"] and ack["next"]["index"] == 1
+    # (sqlite3 traces the statement again as each trigger step starts)
+    assert [s.split()[0] for s in dict.fromkeys(statements)] == ["INSERT"]
+    complete(one.test_client())                           # a new participant, every trial
+
+    monkeypatch.setattr(participant, "_ANSWER_NOW", lambda engine, **params: None)
+    both = make_app(f"sqlite:///{tmp_path / 'transaction.sqlite'}")
+    complete(both.test_client())
+
+    quick, slow = _stored(one), _stored(both)
+    quick = quick[quick.participant_id == quick.participant_id.max()].reset_index(drop=True)
+    assert len(quick) == len(slow) == 92
+    kept = [c for c in slow.columns if c not in ("id", "participant_id", "stimulus_id",
+                                                 "role", "character", "method", "emotion",
+                                                 "actor", "kind", "catch_id", "presented_at",
+                                                 "answered_at")]
+    pd.testing.assert_frame_equal(quick[kept], slow[kept])
+    for rows in (quick, slow):            # each trial was shown when the last was answered
+        assert (rows.presented_at.iloc[1:].to_numpy()
+                == rows.answered_at.iloc[:-1].to_numpy()).all()
+    with engine.connect() as conn:
+        a = conn.execute(sa.select(db.participants).order_by(db.participants.c.id)).all()[-1]
+    with _engine(both).connect() as conn:
+        b = conn.execute(sa.select(db.participants)).one()
+    assert (a.state, a.next_index, a.n_trials) == (b.state, b.next_index, b.n_trials) \
+        == ("completed", 92, 92)
+
+
+def test_one_answer_sent_at_once_from_many_threads_is_stored_once(make_app, tmp_path):
+    import threading
+
+    from study_app import participant
+
+    app = make_app(f"sqlite:///{tmp_path / 'study.sqlite'}")
+    engine = _engine(app)
+    consent(app.test_client())
+    with engine.connect() as conn:
+        p = conn.execute(sa.select(db.participants)).one()
+    values = {"trial_index": 0, "stimulus_id": "x", "practice": True, "role": "practice",
+              "character": "nova", "method": "baseline", "emotion": "anger", "actor": "01",
+              "kind": "image", "answered_at": "2026-12-24T00:00:00", "catch_id": None,
+              "response_expression": "anger", "intensity": 5, "appeal": 4, "rt_ms": 1.0,
+              "video_started_ms": None, "playback_events": None, "playback_error": False}
+    start, counts = threading.Barrier(8), []
+
+    def send() -> None:
+        start.wait()
+        counts.append(participant._ANSWER_NOW(engine, pid=p.id, **values))
+
+    threads = [threading.Thread(target=send) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sorted(counts) == [0] * 7 + [1]
+    with engine.connect() as conn:
+        assert conn.execute(sa.select(sa.func.count()).select_from(db.responses)).scalar() == 1
+        assert conn.execute(sa.select(db.participants.c.next_index)).scalar() == 1
+
+
+def test_an_older_database_gets_the_answer_trigger(tmp_path, mm23):
+    engine = db.make_engine(f"sqlite:///{tmp_path / 'old.sqlite'}")
+    db.init_db(engine, mm23)
+    with engine.begin() as conn:
+        conn.exec_driver_sql("DROP TRIGGER answer_advances_participant")
+    db.init_db(engine, mm23)                            # what a newer app does at start
+    with engine.connect() as conn:
+        names = conn.exec_driver_sql("SELECT name FROM sqlite_master WHERE type = 'trigger'"
+                                     ).scalars().all()
+    assert names == ["answer_advances_participant"]
