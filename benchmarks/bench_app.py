@@ -87,7 +87,7 @@ def lock_held(stimuli: Path, work: Path, participants: int = 40, trials: int = 5
     """Median ms the write lock is held, per request kind (``POST /consent``, ...)."""
     import contextlib
 
-    from flask import request
+    from flask import has_request_context, request
 
     from study_app import db
     from study_app.app import create_app
@@ -101,7 +101,7 @@ def lock_held(stimuli: Path, work: Path, participants: int = 40, trials: int = 5
         with lock(engine, write):
             t = time.perf_counter()
             yield
-            if write:
+            if write and has_request_context():
                 held.setdefault(f"{request.method} /{request.path.split('/')[1]}", []).append(
                     1000 * (time.perf_counter() - t))
 

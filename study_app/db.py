@@ -1,8 +1,7 @@
 """The study database: tables, engine and transactions (SQLAlchemy Core).
 
 SQLite (WAL, default) or PostgreSQL (``EMOSTUDY_DATABASE_URL``). Every write is one
-transaction committed, and on disk, before the app answers, so an acknowledged response
-survives a crash and a power loss.
+transaction committed before the app answers, so an acknowledged response is on disk.
 """
 
 from __future__ import annotations
@@ -149,10 +148,7 @@ def _sqlite_engine(url, poolclass, readonly: bool, **pool) -> Engine:
         dbapi_conn.isolation_level = None  # we issue BEGIN ourselves, below
         cur = dbapi_conn.cursor()
         cur.execute("PRAGMA journal_mode=WAL")
-        # A commit writes the log without waiting for the disk; the writer then fsyncs the
-        # log itself, after it has let go of the write lock and before the app answers
-        # (`_SqliteLocks.sync`): an acknowledged write survives power loss, as with FULL.
-        cur.execute("PRAGMA synchronous=NORMAL")
+        cur.execute("PRAGMA synchronous=FULL")   # a commit survives power loss, not just a crash
         cur.execute("PRAGMA foreign_keys=ON")
         cur.execute("PRAGMA busy_timeout=30000")  # other processes (several workers)
         if readonly:
@@ -194,34 +190,6 @@ class _SqliteLocks:
         self.reader = None if memory else _sqlite_engine(
             engine.url, sa.pool.SingletonThreadPool, readonly=True, pool_size=64)
         self._fd: tuple[int, int] | None = None      # (pid, fd): the file is opened per process
-        self.log = None if memory else f"{database}-wal"
-        self._folder_synced: int | None = None        # the pid that has fsynced the folder
-
-    def sync(self) -> None:
-        """fsync the write-ahead log, which holds every commit since the last checkpoint.
-
-        Why here and not in the commit (``synchronous=FULL``): the committing thread held
-        the write lock through its fsync and then waited, up to CPython's switch interval
-        (5 ms), for the interpreter that another request held meanwhile; every writer of
-        every worker queued behind that (docs/benchmarks.md). Done after the lock, the
-        fsyncs of several writers overlap, and none waits for another's."""
-        if self.log is None:
-            return
-        try:
-            fd = os.open(self.log, os.O_RDONLY)
-        except FileNotFoundError:     # the last connection closed: checkpointed and synced
-            return
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        if self._folder_synced != os.getpid():     # the log's name, once per process
-            folder = os.open(os.path.dirname(self.log) or ".", os.O_RDONLY)
-            try:
-                os.fsync(folder)
-            finally:
-                os.close(folder)
-            self._folder_synced = os.getpid()
 
     def fd(self) -> int | None:
         if self.path is None:
@@ -274,16 +242,9 @@ def _sqlite_lock(engine: Engine, write: bool = False) -> Iterator[None]:
 
 @contextlib.contextmanager
 def writing(engine: Engine) -> Iterator[Connection]:
-    """One write transaction, committed on exit and on disk before the block's next line:
-    ``with writing(engine) as conn: ...``."""
+    """One write transaction, committed on exit: ``with writing(engine) as conn: ...``."""
     with _sqlite_lock(engine, write=True), engine.begin() as conn:
         yield conn
-    _sync(engine)
-
-
-def _sync(engine: Engine) -> None:
-    if engine.dialect.name == "sqlite":
-        _locks(engine).sync()
 
 
 @contextlib.contextmanager
@@ -350,12 +311,9 @@ class OneStatement:
         with _sqlite_lock(engine, write=True):
             fairy = engine.raw_connection()      # the process's one write connection
             try:
-                written = fairy.driver_connection.execute(*self._sqlite.args(params)).rowcount
+                return fairy.driver_connection.execute(*self._sqlite.args(params)).rowcount
             finally:
                 fairy.close()
-        if written:
-            _sync(engine)
-        return written
 
 
 class _DriverSQL(namedtuple("_DriverSQL", "sql keys defaults")):
@@ -424,7 +382,6 @@ def init_db(engine: Engine, protocol) -> None:
     """Create the tables; a database belongs to one protocol id and version."""
     with _schema_lock(engine):
         _init_db(engine, protocol)
-    _sync(engine)
 
 
 def _init_db(engine: Engine, protocol) -> None:

@@ -257,31 +257,3 @@ def test_an_older_database_gets_the_answer_trigger(tmp_path, mm23):
         names = conn.exec_driver_sql("SELECT name FROM sqlite_master WHERE type = 'trigger'"
                                      ).scalars().all()
     assert names == ["answer_advances_participant"]
-
-
-def test_every_acknowledged_write_is_fsynced_after_the_write_lock_is_let_go(
-        make_app, tmp_path, monkeypatch):
-    """SQLite commits without waiting for the disk (synchronous=NORMAL), and the app fsyncs
-    the write-ahead log itself before it answers, outside the write lock."""
-    import os
-
-    database = tmp_path / "study.sqlite"
-    app = make_app(f"sqlite:///{database}")
-    engine = _engine(app)
-    locks = db._locks(engine)
-    synced: list[tuple[str, bool]] = []
-    fsync = os.fsync
-
-    def recording(fd: int) -> None:
-        fsync(fd)
-        synced.append((os.readlink(f"/proc/self/fd/{fd}"), locks.thread.locked()))
-
-    monkeypatch.setattr(os, "fsync", recording)
-    client = app.test_client()
-    first = consent(client)                                    # a transaction (writing)
-    assert (f"{database}-wal", False) in synced
-    with engine.connect() as conn:
-        assert conn.exec_driver_sql("PRAGMA synchronous").scalar() == 1    # NORMAL
-    synced.clear()
-    ack = submit(client, first.hidden["csrf_token"], first.trial).get_json()  # one statement
-    assert ack["stored"] and synced == [(f"{database}-wal", False)]
