@@ -297,8 +297,9 @@ class OneStatement:
     Why: while a thread holds the write lock, it gives up the interpreter at every call into
     SQLite (BEGIN, each statement, COMMIT) and, when another request is running Python, gets
     it back only after the switch interval (5 ms). Every answer of every worker queues
-    behind those waits. A transaction of five statements took 40-50 ms (p50) beside a busy
-    thread, one statement 5.5 ms, where alone both take 0.2 ms (docs/benchmarks.md)."""
+    behind those waits. Beside a busy thread a transaction of five statements took 42-64 ms
+    (p50) in most runs, one statement 5.5-6 ms; alone 0.5-0.9 and 0.2-0.4 ms
+    (docs/benchmarks.md)."""
 
     def __init__(self, stmt: sa.Executable):
         self.stmt = stmt

@@ -211,6 +211,16 @@ def test_a_usual_answer_is_one_statement_and_stores_what_the_transaction_stores(
         a = conn.execute(sa.select(db.participants).order_by(db.participants.c.id)).all()[-1]
     with _engine(both).connect() as conn:
         b = conn.execute(sa.select(db.participants)).one()
+    # Each row holds its own trial's stimulus and levels, from the participant's order.
+    trials = one.extensions["emostudy"].trials_by_id
+    for rows, who in ((quick, a), (slow, b)):
+        order = json.loads(who.trial_order)
+        assert rows.stimulus_id.tolist() == order
+        for row in rows.itertuples():
+            t = trials[row.stimulus_id]
+            assert (row.role, row.character, row.method, row.emotion, row.actor, row.kind,
+                    row.catch_id) == (t.role, t.character, t.method, t.emotion, t.actor,
+                                      t.kind, t.catch_id), row.trial_index
     assert (a.state, a.next_index, a.n_trials) == (b.state, b.next_index, b.n_trials) \
         == ("completed", 92, 92)
 
