@@ -271,8 +271,8 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
                                     "stimuli_gen/models)")
     p.add_argument("--only", choices=["blendshape"],
                    help="only step 6 on the existing models folder: CBD, CCVD (Interpolation "
-                        "as the folder has it) and the blendshape networks (~3 min); run it "
-                        "again whenever Interpolation changes")
+                        "as the folder has it) and the blendshape networks (about 25 min on "
+                        "2 cores); run it again whenever Interpolation changes")
     p.set_defaults(func=cmd_train)
 
 

@@ -33,6 +33,11 @@ class MLP:
     With ``loss="eq2"`` the outputs are logits whose softmax is fitted to the targets'
     proportions; eq. 2 says nothing of their sum, so the prediction is the softmax times
     the training targets' mean sum (``mass``), mapped back to the controllers' ranges.
+
+    With the mse loss, ``tau`` above 0.5 makes it an expectile loss about ``neutral`` (raw
+    output units): an output nearer ``neutral`` than its target weighs 2τ, any other
+    2(1 − τ). Where the inputs leave the target in doubt, the prediction then leans to the
+    expressive side of the mean instead of damping the face toward rest (docs/methods.md).
     """
 
     sizes: Sequence[int]
@@ -49,8 +54,14 @@ class MLP:
     # one's: this network learns only what ``skip`` leaves of the targets (the
     # autoregressive Blendshape network over the frame-by-frame one, docs/methods.md).
     skip: MLP | None = None
+    tau: float = 0.5
+    neutral: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        if self.tau != 0.5 and (self.loss != "mse" or self.neutral is None
+                                or self.skip is not None):
+            raise ValueError("an expectile (tau ≠ 0.5) needs the mse loss, a neutral output "
+                             "and no skip network")
         rng = np.random.default_rng(self.seed)
         if not self.weights:
             for a, b in zip(self.sizes[:-1], self.sizes[1:], strict=True):
@@ -148,7 +159,8 @@ class MLP:
         :meth:`to_onnx_rollout`'s (``start`` before the first frame, each output clamped to
         [lower, upper] before it is fed back; a ``skip`` network's output added and kept
         as it is). The loss is the mean square error of the clamped outputs in the targets'
-        standardised units, plus ``smoothness`` × that of their second difference. Adam
+        standardised units (each weighted by ``tau``'s expectile), plus ``smoothness`` ×
+        that of their second difference. Adam
         (β 0.9, 0.999) on mini-batches of ``batch`` takes, the rate falling linearly to 0
         over the epochs (the held-out error moves from one epoch to the next at a fixed
         rate), the gradient's norm clipped at 1; ``weights_noise`` (an SD per ARKit input,
@@ -229,8 +241,9 @@ class MLP:
         # The loss in standardised units; d loss / d output per frame, before recurrence.
         err = (outs - y) / self.y_sd
         n = b * t_len * n_out
-        loss = float(np.sum(err ** 2)) / n
-        g_out = 2 * err / self.y_sd / n
+        weight = self._expectile((outs - self.y_mean) / self.y_sd, (y - self.y_mean) / self.y_sd)
+        loss = float(np.sum(weight * err ** 2)) / n
+        g_out = 2 * weight * err / self.y_sd / n
         if smoothness and t_len > 2:
             d2 = (outs[:, 2:] - 2 * outs[:, 1:-1] + outs[:, :-2]) / self.y_sd
             loss += smoothness * float(np.sum(d2 ** 2)) / n
@@ -256,18 +269,27 @@ class MLP:
                     g_out[:, t - j] += g_x[:, n_w + (j - 1) * n_out:n_w + j * n_out]
         return loss, [*gw, *gb]
 
+    def _expectile(self, out: np.ndarray, target: np.ndarray) -> np.ndarray | float:
+        """Each square error's weight, outputs and targets in standardised units (1 for
+        the plain square loss)."""
+        if self.tau == 0.5:
+            return 1.0
+        n = (np.asarray(self.neutral, float) - self.y_mean) / self.y_sd
+        damped = np.abs(out - n) < np.abs(target - n)
+        return np.where(damped, 2 * self.tau, 2 * (1 - self.tau))
+
     def _grad(self, out: np.ndarray, target: np.ndarray) -> np.ndarray:
         """d loss / d output, per sample."""
         if self.loss == "eq2":
             return target.sum(1, keepdims=True) * _softmax(out) - target
-        return 2 * (out - target)
+        return 2 * self._expectile(out, target) * (out - target)
 
     def _loss(self, out: np.ndarray, target: np.ndarray) -> float:
         if self.loss == "eq2":
             logp = out - out.max(1, keepdims=True)
             logp -= np.log(np.exp(logp).sum(1, keepdims=True))
             return float(np.mean(-(target * logp).sum(1)))
-        return float(np.mean((out - target) ** 2))
+        return float(np.mean(self._expectile(out, target) * (out - target) ** 2))
 
     def _skip(self, x: np.ndarray) -> np.ndarray:
         return self.skip.predict(x[:, :self.skip.sizes[0]])

@@ -138,6 +138,10 @@ class TrainConfig:
     # The autoregressive network learns what the frame-by-frame one leaves of CCVD, that
     # network's output added to its own (docs/methods.md, "over the frame-by-frame").
     blend_skip: bool = False
+    # Both Blendshape networks' loss: an expectile about the neutral pose (MLP.tau; 0.5: the
+    # square loss). Above 0.5, a face shown nearer rest than CCVD costs more than one shown
+    # further from it. Tried at 0.8 on 2026-12-24, not adopted (docs/methods.md).
+    blend_tau: float = 0.5
     keyframe_fps: float = 4.0
     hevd_actors: tuple[str, ...] = HEVD_ACTORS
     hevd_repetitions: int = 2
@@ -177,10 +181,10 @@ def _controls_error(pred: np.ndarray, true: np.ndarray, lower: np.ndarray,
 
 
 def _fit_mlp(job: tuple) -> MLP:
-    """Worker: (sizes, seed, loss, x, y, epochs, batch, lr, y_range, x_noise[, skip]) →
-    trained MLP."""
-    sizes, seed, loss, x, y, epochs, batch, lr, y_range, x_noise, *skip = job
-    net = MLP(sizes, seed=seed, loss=loss, skip=skip[0] if skip else None)
+    """Worker: (sizes, seed, loss, x, y, epochs, batch, lr, y_range, x_noise[, fields])
+    → trained MLP; ``fields`` are more of the MLP's own (a skip network, an expectile)."""
+    sizes, seed, loss, x, y, epochs, batch, lr, y_range, x_noise, *fields = job
+    net = MLP(sizes, seed=seed, loss=loss, **(fields[0] if fields else {}))
     net.fit(x, y, epochs=epochs, batch=batch, lr=lr, y_range=y_range, x_noise=x_noise)
     return net
 
@@ -790,13 +794,14 @@ def _blendshape_networks(run: _Run, cbd, ccvd, actors, names, read,
                   np.tile((hi - lo) * cfg.history_noise, cfg.history)]
     n_w = x_fr.shape[1] * (1 + cfg.input_window)          # the ARKit inputs of a row
     y_ar = _smooth_targets(x_ar, y_bs, n_w, cfg.smoothness)
+    expectile = {"tau": cfg.blend_tau, "neutral": neutral}
     ar_job = ((x_ar.shape[1], *cfg.blend_hidden, y_bs.shape[1]), cfg.seed, "mse", x_ar, y_ar,
-              cfg.blend_epochs, 10, cfg.blend_lr, None, noise)
+              cfg.blend_epochs, 10, cfg.blend_lr, None, noise, expectile)
     fr_job = ((52, *cfg.blend_hidden, y_bs.shape[1]), cfg.seed, "mse", x_fr, y_bs,
-              cfg.blend_epochs, 10, cfg.blend_lr, None, None)
+              cfg.blend_epochs, 10, cfg.blend_lr, None, None, expectile)
     if cfg.blend_skip:              # the frame-by-frame network first: it is a part of ar
         (fr,) = run.fit([fr_job])
-        (ar,) = run.fit([(*ar_job, fr)])
+        (ar,) = run.fit([(*ar_job[:-1], {"skip": fr})])
     else:
         ar, fr = run.fit([ar_job, fr_job])
     x_seen, y_seen = [x_ar], [y_ar]

@@ -103,15 +103,15 @@ def _rolled(net, w, history, lo, hi):
     return np.stack(out, axis=1)
 
 
-@pytest.mark.parametrize("skip", [False, True])
-def test_rollout_gradient_equals_finite_differences(skip):
+@pytest.mark.parametrize("skip, tau", [(False, 0.5), (True, 0.5), (False, 0.8)])
+def test_rollout_gradient_equals_finite_differences(skip, tau):
     w, y = _recurrent_problem(takes=3, frames=7)
     h, lo, hi = 2, np.full(2, -0.5), np.full(2, 0.5)        # some outputs clamped
     under = None
     if skip:                                 # a frame-by-frame network under this one
         under = MLP((4, 6, 2), seed=3)
         under.fit(w.reshape(-1, 4), y.reshape(-1, 2), epochs=1)
-    net = MLP((4 + 2 * h, 8, 8, 2), seed=1, skip=under)
+    net = MLP((4 + 2 * h, 8, 8, 2), seed=1, skip=under, tau=tau, neutral=np.full(2, 0.1))
     net.fit(_history_inputs(w, y, h), y.reshape(-1, 2), epochs=1)
     loss, grads = net._rollout_grad(w, y, h, np.zeros(2), lo, hi, 0.3)
     rng = np.random.default_rng(4)
@@ -185,3 +185,31 @@ def test_training_through_the_rollout_refuses_what_it_cannot_run():
     net.fit(_history_inputs(w, y, 2), y.reshape(-1, 2), epochs=1)
     with pytest.raises(ValueError, match="history"):
         net.fit_rollout(w, y, 3, np.zeros(2), -np.ones(2), np.ones(2), 1, 1e-3)
+
+
+def test_an_expectile_leans_to_the_expressive_side_where_the_target_is_in_doubt():
+    # One input, two answers: at rest (0) 60 % of the time, a face (1) 40 %. The square loss
+    # gives the mean, 0.4; the 0.8 expectile about rest solves 0.8·0.4·(1 − e) = 0.2·0.6·e.
+    rng = np.random.default_rng(0)
+    x = np.c_[rng.uniform(-1, 1, 2000), np.zeros(2000)]
+    y = (rng.random((2000, 1)) < 0.4).astype(float)
+    kw = {"epochs": 20, "batch": 20, "lr": 0.01}
+    mean = MLP((2, 8, 1), seed=1)
+    mean.fit(x, y, **kw)
+    lean = MLP((2, 8, 1), seed=1, tau=0.8, neutral=np.zeros(1))
+    lean.fit(x, y, **kw)
+    grid = np.c_[np.linspace(-0.9, 0.9, 7), np.zeros(7)]
+    np.testing.assert_allclose(mean.predict(grid), y.mean(), atol=0.06)
+    np.testing.assert_allclose(lean.predict(grid), 0.32 / 0.44, atol=0.06)
+    # At 0.5 it is the square loss, to the byte.
+    same = MLP((2, 8, 1), seed=1, tau=0.5, neutral=np.zeros(1))
+    same.fit(x, y, **kw)
+    for a, b in zip(same.weights, mean.weights, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_an_expectile_needs_the_square_loss_and_a_neutral_output():
+    with pytest.raises(ValueError, match="expectile"):
+        MLP((2, 4, 1), tau=0.8)
+    with pytest.raises(ValueError, match="expectile"):
+        MLP((2, 4, 1), loss="eq2", tau=0.8, neutral=np.zeros(1))
