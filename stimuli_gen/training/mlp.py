@@ -58,6 +58,8 @@ class MLP:
     neutral: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        if not 0 < self.tau < 1:
+            raise ValueError(f"an expectile's tau is between 0 and 1, not {self.tau}")
         if self.tau != 0.5 and (self.loss != "mse" or self.neutral is None
                                 or self.skip is not None):
             raise ValueError("an expectile (tau ≠ 0.5) needs the mse loss, a neutral output "

@@ -140,7 +140,9 @@ class TrainConfig:
     blend_skip: bool = False
     # Both Blendshape networks' loss: an expectile about the neutral pose (MLP.tau; 0.5: the
     # square loss). Above 0.5, a face shown nearer rest than CCVD costs more than one shown
-    # further from it. Tried at 0.8 on 2026-12-24, not adopted (docs/methods.md).
+    # further from it. Tried at 0.8 on 2026-12-24, not adopted (docs/methods.md). With it,
+    # the smoothed targets of the DAgger rounds (_smooth_targets) are exact for 0.5 only.
+    # Not with blend_skip (MLP refuses the two together).
     blend_tau: float = 0.5
     keyframe_fps: float = 4.0
     hevd_actors: tuple[str, ...] = HEVD_ACTORS
@@ -801,7 +803,7 @@ def _blendshape_networks(run: _Run, cbd, ccvd, actors, names, read,
               cfg.blend_epochs, 10, cfg.blend_lr, None, None, expectile)
     if cfg.blend_skip:              # the frame-by-frame network first: it is a part of ar
         (fr,) = run.fit([fr_job])
-        (ar,) = run.fit([(*ar_job[:-1], {"skip": fr})])
+        (ar,) = run.fit([(*ar_job[:-1], {**expectile, "skip": fr})])
     else:
         ar, fr = run.fit([ar_job, fr_job])
     x_seen, y_seen = [x_ar], [y_ar]

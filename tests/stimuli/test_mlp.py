@@ -213,3 +213,7 @@ def test_an_expectile_needs_the_square_loss_and_a_neutral_output():
         MLP((2, 4, 1), tau=0.8)
     with pytest.raises(ValueError, match="expectile"):
         MLP((2, 4, 1), loss="eq2", tau=0.8, neutral=np.zeros(1))
+    with pytest.raises(ValueError, match="expectile"):
+        MLP((2, 4, 1), tau=0.8, neutral=np.zeros(1), skip=MLP((2, 4, 1)))
+    with pytest.raises(ValueError, match="between 0 and 1"):
+        MLP((2, 4, 1), tau=1.0, neutral=np.zeros(1))
