@@ -8,6 +8,8 @@ from pathlib import Path
 
 import matplotlib
 
+from emostudy.vocabulary import HUMAN
+
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
@@ -16,7 +18,7 @@ import pandas as pd  # noqa: E402
 __all__ = ["figure_means", "figure_confusion", "save_figure"]
 
 # Colour-blind-safe (Okabe–Ito) per method; human in grey.
-METHOD_COLOURS = {"human": "#7f7f7f", "baseline": "#E69F00", "interpolation": "#0072B2",
+METHOD_COLOURS = {HUMAN: "#7f7f7f", "baseline": "#E69F00", "interpolation": "#0072B2",
                   "blendshape": "#009E73"}
 _RC = {"svg.hashsalt": "emostudy", "font.size": 9, "axes.spines.top": False,
        "axes.spines.right": False}

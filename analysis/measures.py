@@ -7,6 +7,7 @@ from collections.abc import Sequence
 import pandas as pd
 
 from emostudy.protocol import Protocol
+from emostudy.vocabulary import HUMAN
 
 __all__ = ["trial_scores", "catch_results", "cell_means"]
 
@@ -77,7 +78,7 @@ def wide_table(raw: pd.DataFrame, protocol: Protocol,
     between = list(protocol.between_factors)
     out = scores[["participant_id", *between]].drop_duplicates("participant_id")
     out = out.set_index("participant_id")
-    rank = {f: {v: i for i, v in enumerate(("human", *protocol.levels(f)))} for f in factors}
+    rank = {f: {v: i for i, v in enumerate((HUMAN, *protocol.levels(f)))} for f in factors}
     for name in protocol.analysis.measures:
         means = scores.groupby(["participant_id", *factors], sort=False)[name].mean()
         wide = means.unstack(list(factors))

@@ -16,6 +16,7 @@ from analysis.measures import catch_results, cell_means, trial_scores
 from analysis.posthoc import pairwise_from_design
 from emostudy.progress import Progress, track
 from emostudy.protocol import RESPONSES, Protocol
+from emostudy.vocabulary import HUMAN
 
 __all__ = ["AnovaResult", "StudyResults", "run_plan", "exclusions", "plan_analyses"]
 
@@ -149,12 +150,12 @@ def run_plan(raw: pd.DataFrame, protocol: Protocol, drop_incomplete: bool = Fals
                                 observed=True)[measures].mean().reset_index()
     desc = per_person.melt(id_vars=["participant_id", kind_by, "role", "method"],
                            value_vars=measures, var_name="measure")
-    desc["role"] = desc["role"].where(desc["role"] == "human", "character")
+    desc["role"] = desc["role"].where(desc["role"] == HUMAN, "character")
     results.descriptives = (desc.groupby([kind_by, "measure", "role", "method"], observed=True)
                             ["value"].agg(n="count", mean="mean", sd="std").reset_index())
 
     x, hue = plan.figure_x, plan.figure_hue
-    chars = scores[scores["role"] != "human"]
+    chars = scores[scores["role"] != HUMAN]
     fig = chars.groupby(["participant_id", kind_by, x, hue], observed=True)[measures].mean()
     fig = fig.reset_index().melt(id_vars=["participant_id", kind_by, x, hue],
                                  value_vars=measures, var_name="measure")

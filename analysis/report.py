@@ -17,6 +17,7 @@ from analysis.figures import figure_confusion, figure_means, save_figure
 from analysis.plan import AnovaResult, StudyResults
 from emostudy import __version__
 from emostudy.atomic import atomic_directory
+from emostudy.vocabulary import HUMAN
 
 __all__ = ["write_report", "effects_json", "to_jsonable"]
 
@@ -181,7 +182,7 @@ def _labels(protocol):
               (protocol.question(m.column).min, protocol.question(m.column).max)
               for k, m in plan.measures.items()}
     method_labels = {lv: protocol.factors["method"].labels.get(lv, {}).get("en", lv)
-                     for lv in protocol.levels("method")} | {"human": "Human"}
+                     for lv in protocol.levels("method")} | {HUMAN: "Human"}
     return measure_labels, limits, method_labels
 
 
@@ -197,7 +198,7 @@ def _figures(results: StudyResults, tmp: Path) -> None:
                         hue_labels=method_labels, limits=limits, panel_factor=kind_by,
                         x=plan.figure_x, hue=plan.figure_hue)
     save_figure(fig4, tmp / "figures" / "figure4_means")
-    conf_cols = ["human", *protocol.levels("method")]
+    conf_cols = [HUMAN, *protocol.levels("method")]
     fig5 = figure_confusion(results.confusion, rows=protocol.levels(kind_by),
                             cols=conf_cols, col_labels=method_labels)
     save_figure(fig5, tmp / "figures" / "figure5_confusion")

@@ -21,6 +21,7 @@ from scipy import optimize, special, stats
 
 from analysis.paper import PAPER_MEANS
 from emostudy.protocol import RESPONSES, Protocol
+from emostudy.vocabulary import HUMAN
 
 __all__ = ["SimulationEffects", "PAPER_EFFECTS", "load_effects", "simulate_raw", "simulate_study",
            "SimulatedStudy"]
@@ -28,7 +29,7 @@ __all__ = ["SimulationEffects", "PAPER_EFFECTS", "load_effects", "simulate_raw",
 # Paper 5.5: means over all characters per method, for video and image. The human stimuli's
 # means are not reported; those here are our assumptions.
 _HUMAN = {"recognition": 0.60, "intensity": {"video": 4.6, "image": 4.4}, "appeal": 4.3}
-_PAPER = {media: {measure: {**by_method, "human": (
+_PAPER = {media: {measure: {**by_method, HUMAN: (
     _HUMAN[measure][media] if isinstance(_HUMAN[measure], dict) else _HUMAN[measure])}
     for measure, by_method in measures.items()} for media, measures in PAPER_MEANS.items()}
 # Emotion difficulty on the logit scale: joy and surprise easy, fear and disgust hard
@@ -54,7 +55,7 @@ class SimulationEffects:
     trial_sd: float = 1.2
     emotion_logit: Mapping = field(default_factory=lambda: dict(_EMOTION_LOGIT))
     neutral_bias: Mapping = field(default_factory=lambda: {
-        "human": 0.3, "baseline": 0.6, "interpolation": 0.3, "blendshape": 0.3})
+        HUMAN: 0.3, "baseline": 0.6, "interpolation": 0.3, "blendshape": 0.3})
 
 
 PAPER_EFFECTS = SimulationEffects()
@@ -149,7 +150,7 @@ def _calibrate(protocol: Protocol, effects: SimulationEffects) -> _Calibration:
         m = effects.means.get(media)
         if m is None:
             raise ValueError(f"effects give no means for {protocol.stimulus_kind_by} '{media}'")
-        for method in ("human", *protocol.levels("method")):
+        for method in (HUMAN, *protocol.levels("method")):
             try:
                 intercept[media, method] = _calibrate_logit(
                     m["recognition"][method], offsets, effects.participant_sd)

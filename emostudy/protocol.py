@@ -11,14 +11,14 @@ import itertools
 from collections import Counter
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from emostudy.errors import InputError
 from emostudy.manifest import stimulus_id
-from emostudy.vocabulary import EMOTIONS, MEDIA_KINDS, METHODS, RESPONSES, ROLES
+from emostudy.vocabulary import EMOTIONS, HUMAN, MEDIA_KINDS, METHODS, RESPONSES, ROLES
 
 __all__ = [
     "ProtocolError", "Protocol", "Factor", "Character", "TrialSet", "Question", "Trial",
@@ -29,7 +29,11 @@ __all__ = [
     "EMOTIONS", "RESPONSES", "METHODS", "ROLES",
 ]
 
-RAW_ANSWER_COLUMNS = ("response_expression", "intensity", "appeal")
+# The raw CSV's answer columns, each a question's id; declared once, here.
+AnswerColumn = Literal["response_expression", "intensity", "appeal"]
+RAW_ANSWER_COLUMNS: tuple[str, ...] = get_args(AnswerColumn)
+# A trial set's role: ``vocabulary.ROLES`` as a type (a test keeps the two equal).
+Role = Literal["human", "primary", "secondary"]
 
 Name = Annotated[str, Field(pattern=r"^[a-z][a-z0-9_]*$", max_length=64)]
 LocalText = dict[str, str]
@@ -71,7 +75,7 @@ class Character(_Model):
 
 class TrialSet(_Model):
     id: Name
-    role: Literal["human", "primary", "secondary"]
+    role: Role
     characters: tuple[Name, ...] = Field(min_length=1)
     methods: tuple[Name, ...] = Field(min_length=1)
     emotions: tuple[Name, ...] | Literal["all"] = "all"
@@ -85,7 +89,7 @@ class Option(_Model):
 
 
 class Question(_Model):
-    id: Literal["response_expression", "intensity", "appeal"]
+    id: AnswerColumn
     type: Literal["choice", "scale"]
     text: LocalText
     options: tuple[Option, ...] = ()
@@ -170,7 +174,7 @@ class CatchTrial(_Model):
     emotion: Name
     actor: str | None = Field(default=None, pattern=r"^[0-9]{2}$")   # default: the character's
     instruction: LocalText
-    answer: dict[Literal["response_expression", "intensity", "appeal"], str | int] = Field(
+    answer: dict[AnswerColumn, str | int] = Field(
         min_length=1)
 
     def passed(self, given: Mapping[str, Any]) -> bool:
@@ -233,7 +237,7 @@ class Quality(_Model):
 
 class Measure(_Model):
     kind: Literal["match", "rating"]
-    column: Literal["response_expression", "intensity", "appeal"]
+    column: AnswerColumn
     target: Name | None = None
     label: str
 
@@ -247,7 +251,7 @@ class Measure(_Model):
 class AnovaSpec(_Model):
     id: Name
     title: str
-    roles: tuple[Literal["primary", "secondary", "human"], ...] = ("primary", "secondary")
+    roles: tuple[Role, ...] = ("primary", "secondary")
     split_by: tuple[Name, ...] = ()
     within: tuple[Name, ...] = Field(min_length=1)
     between: tuple[Name, ...] = ()
@@ -345,8 +349,8 @@ class Protocol(_Model):
         if sum(c.role == "primary" for c in self.characters) != 1:
             raise ValueError("exactly one character must have role 'primary'")
         for ts in self.trial_sets:
-            if ts.role == "human":
-                if ts.characters != ("human",) or ts.methods != ("human",) or not ts.actor:
+            if ts.role == HUMAN:
+                if ts.characters != (HUMAN,) or ts.methods != (HUMAN,) or not ts.actor:
                     raise ValueError(f"trial set '{ts.id}': a human set has characters [human], "
                                      "methods [human] and an actor")
                 continue

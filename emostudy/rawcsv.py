@@ -15,7 +15,7 @@ import pandas as pd
 from emostudy.atomic import atomic_write_text
 from emostudy.errors import InputError
 from emostudy.protocol import Protocol
-from emostudy.vocabulary import EMOTIONS, METHODS, RESPONSES, ROLES
+from emostudy.vocabulary import EMOTIONS, HUMAN, METHODS, RESPONSES, ROLES
 
 __all__ = ["RAW_COLUMNS", "CODEBOOK", "RawCsvError", "read_raw_csv", "validate_raw",
            "write_raw_csv", "raw_csv_text", "condition_column", "raw_columns", "csv_text",
@@ -108,7 +108,7 @@ def validate_raw(df: pd.DataFrame, protocol: Protocol | None = None,
                "response_expression": RESPONSES}
     if protocol is not None:
         choices[cond] = protocol.levels(protocol.stimulus_kind_by)
-        choices["character"] = (*protocol.levels("character"), "human")
+        choices["character"] = (*protocol.levels("character"), HUMAN)
     for col, allowed in choices.items():
         s = df[col]
         bad((s != "") & ~s.isin(allowed), col,

@@ -46,7 +46,7 @@ from pathlib import Path
 
 import yaml
 
-from emostudy.vocabulary import EMOTIONS
+from emostudy.vocabulary import EMOTIONS, HUMAN
 
 ROOT = Path(__file__).resolve().parents[1]
 WHEEL = ROOT / ".tools" / "wheels" / "py_feat-2.1.5-py2.py3-none-any.whl"
@@ -151,7 +151,7 @@ def summary(check: dict, practice: str) -> dict[str, Counter]:
     the human stimuli and those whose id starts with ``practice``."""
     out: dict[str, Counter] = {}
     for s in check["stimuli"]:
-        if s["method"] == "human" or s["stimulus_id"].startswith(practice):
+        if s["method"] == HUMAN or s["stimulus_id"].startswith(practice):
             continue
         c = out.setdefault(s["method"], Counter())
         c["n"] += 1
@@ -196,7 +196,8 @@ def teacher_readings(inputs: Path, models: Path | None, actors=None) -> list[dic
     from stimuli_gen.methods.blendshape import Blendshape
     from stimuli_gen.methods.interpolation import Interpolation
     from stimuli_gen.methods.models import MODELS_DIR, Models
-    from stimuli_gen.training.train import TrainConfig, teacher_controls
+    from stimuli_gen.training.steps.blendshape_data import teacher_controls
+    from stimuli_gen.training.train import TrainConfig
 
     cfg = TrainConfig()
     actors = list(actors or cfg.hevd_actors)
@@ -240,7 +241,7 @@ def teacher_probe(readings: list[dict], models: Path | None, actors=("05", "07",
 
     from stimuli_gen.methods.models import MODELS_DIR
     from stimuli_gen.methods.networks import ExpressionClassifier
-    from stimuli_gen.training.train import PRIMARY
+    from stimuli_gen.training.steps.run import PRIMARY
 
     observer = ExpressionClassifier((models or MODELS_DIR) / "observer.onnx")
     rows = []

@@ -178,7 +178,7 @@ def overview() -> dict:
                for lv in st.protocol.levels(st.condition_factor)}
     for r in rows:
         state = r["state"]
-        if state == "active" and r["last_seen_at"] < stale:
+        if state == db.State.ACTIVE and r["last_seen_at"] < stale:
             state = "stale"
         if r["condition"] in balance and state in balance[r["condition"]]:
             balance[r["condition"]][state] += 1
@@ -187,8 +187,8 @@ def overview() -> dict:
                        "answered": r["next_index"], "total": r["n_trials"],
                        "platform_ids": ids})
     return {"participants": people, "balance": balance, "responses": n_responses,
-            "declined": sum(r["state"] == "declined" for r in rows),
-            "screened_out": sum(r["state"] == "screened_out" for r in rows),
+            "declined": sum(r["state"] == db.State.DECLINED for r in rows),
+            "screened_out": sum(r["state"] == db.State.SCREENED_OUT for r in rows),
             "stale_after_minutes": st.protocol.assignment.stale_after_minutes,
             "stimuli_problem": st.stimuli.status}
 
@@ -215,12 +215,12 @@ def withdraw(code: str):
         row = conn.execute(sa.select(db.participants).where(p.code == code)).first()
         if row is None:
             abort(404, description=f"no participant {code!r}")
-        if row.state == "withdrawn":
+        if row.state == db.State.WITHDRAWN:
             abort(409, description=f"participant {code} is already withdrawn")
         n = conn.execute(db.responses.delete()
                          .where(db.responses.c.participant_id == row.id)).rowcount
         conn.execute(db.participants.update().where(p.id == row.id)
-                     .values(state="withdrawn", last_seen_at=now_iso()))
+                     .values(state=db.State.WITHDRAWN, last_seen_at=now_iso()))
         _audit(conn, g.user.name, "withdraw",
                {"participant": code, "responses_removed": n, "previous_state": row.state,
                 "reason": request.form.get("reason", "")[:500]})

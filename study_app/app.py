@@ -14,7 +14,8 @@ from typing import Any
 from flask import Flask, render_template
 from sqlalchemy.engine import Engine
 
-from emostudy.protocol import Protocol, Trial, load_protocol
+from emostudy.errors import UsageError
+from emostudy.protocol import Protocol, ProtocolError, Trial, load_protocol
 from study_app import db
 from study_app.stimuli import StimulusStore
 
@@ -115,6 +116,15 @@ def create_app(protocol: str | Path | Protocol, stimuli: str | Path | None = Non
     ``database_url`` defaults to ``EMOSTUDY_DATABASE_URL``, else SQLite in the instance folder.
     ``seed`` is the study seed from which each participant's recorded seed is derived.
     """
+    # What can be refused is refused before anything is written.
+    proto = protocol if isinstance(protocol, Protocol) else load_protocol(protocol)
+    if proto.assignment.factor != proto.stimulus_kind_by or len(proto.between_factors) != 1:
+        raise ProtocolError("study_app runs protocols with one between factor, the stimulus "
+                            f"kind (got assignment.factor={proto.assignment.factor!r}, "
+                            f"stimulus_kind_by={proto.stimulus_kind_by!r})")
+    hops = os.environ.get("EMOSTUDY_PROXY_HOPS", "0")
+    if not hops.isascii() or not hops.isdigit():
+        raise UsageError(f"EMOSTUDY_PROXY_HOPS={hops!r}: the number of proxies in front")
     instance = Path(instance_path or os.environ.get("EMOSTUDY_INSTANCE", "instance")).resolve()
     instance.mkdir(parents=True, exist_ok=True)
     app = Flask(__name__, instance_path=str(instance))
@@ -127,11 +137,6 @@ def create_app(protocol: str | Path | Protocol, stimuli: str | Path | None = Non
                       SESSION_COOKIE_SECURE=os.environ.get("EMOSTUDY_SECURE_COOKIES") == "1",
                       MAX_CONTENT_LENGTH=64 * 1024)
     app.config.update(config or {})
-    proto = protocol if isinstance(protocol, Protocol) else load_protocol(protocol)
-    if proto.assignment.factor != proto.stimulus_kind_by or len(proto.between_factors) != 1:
-        raise ValueError("study_app runs protocols with one between factor, the stimulus kind "
-                         f"(got assignment.factor={proto.assignment.factor!r}, "
-                         f"stimulus_kind_by={proto.stimulus_kind_by!r})")
     url = database_url or os.environ.get("EMOSTUDY_DATABASE_URL") or db.default_url(instance)
     engine = db.make_engine(url)
     db.init_db(engine, proto)
@@ -145,9 +150,6 @@ def create_app(protocol: str | Path | Protocol, stimuli: str | Path | None = Non
     security.install(app, _platform_origins(proto))
     app.wsgi_app = security.BodyDeadline(security.ExecutionSlots(
         app.wsgi_app, int(app.config.get("EXECUTION_SLOTS", 2))))
-    hops = os.environ.get("EMOSTUDY_PROXY_HOPS", "0")
-    if not hops.isascii() or not hops.isdigit():
-        raise ValueError(f"EMOSTUDY_PROXY_HOPS={hops!r}: the number of proxies in front")
     if int(hops):
         # Behind nginx: the client's address (login throttling), scheme and host come from
         # the proxy's X-Forwarded-* headers, trusted for that many hops only.

@@ -32,6 +32,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from emostudy.errors import UsageError
 from emostudy.progress import Progress, track
 
 __all__ = ["Page", "TrialView", "RandomPolicy", "load_policy", "Bot", "BotResult", "run_bots",
@@ -96,7 +97,7 @@ def load_policy(spec: str, seed: int = 0) -> Policy:
             raise FileNotFoundError(f"--policy {spec}: cannot import {module_name}: {exc}") \
                 from None
         if not hasattr(module, attr):
-            raise ValueError(f"--policy {spec}: {module_name} has no {attr}()")
+            raise UsageError(f"--policy {spec}: {module_name} has no {attr}()")
         return getattr(module, attr)(seed)
     path = Path(spec)
     if not path.is_file():
@@ -108,7 +109,7 @@ def load_policy(spec: str, seed: int = 0) -> Policy:
         return module.make_policy(seed)
     if hasattr(module, "answer"):
         return _FunctionPolicy(module.answer)
-    raise ValueError(f"--policy {spec}: the file defines neither answer() nor make_policy()")
+    raise UsageError(f"--policy {spec}: the file defines neither answer() nor make_policy()")
 
 
 class Page(HTMLParser):
@@ -180,9 +181,9 @@ def check_url(url: str) -> urllib.parse.SplitResult:
     try:
         _ = u.port                               # a non-numeric port raises here
     except ValueError:
-        raise ValueError(f"--url {url}: the port must be a number") from None
+        raise UsageError(f"--url {url}: the port must be a number") from None
     if u.scheme not in ("http", "https") or not u.hostname:
-        raise ValueError(f"--url {url}: give http://HOST:PORT or https://HOST[:PORT]")
+        raise UsageError(f"--url {url}: give http://HOST:PORT or https://HOST[:PORT]")
     return u
 
 
@@ -407,7 +408,7 @@ def platform_entry(platform: str, seed: int) -> dict[str, str]:
     from emostudy.protocol import PLATFORM_IDS
 
     if platform not in PLATFORM_IDS:
-        raise ValueError(f"unknown platform {platform!r} (one of {', '.join(PLATFORM_IDS)})")
+        raise UsageError(f"unknown platform {platform!r} (one of {', '.join(PLATFORM_IDS)})")
     digest = hashlib.sha256(f"{platform}:{seed}".encode()).hexdigest()
     return {name: (digest[:24] if k == 0 else f"bots-{name.lower()}-{digest[24 + k:30 + k]}")
             for k, name in enumerate(PLATFORM_IDS[platform])}

@@ -112,10 +112,7 @@ def cmd_bots(args: argparse.Namespace) -> int:
     from emostudy.progress import tqdm_progress
     from study_app.bots import check_url, load_policy, run_bots, timing_summary
 
-    try:
-        check_url(args.url)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
+    check_url(args.url)
     if args.cafile and not Path(args.cafile).is_file():
         raise UsageError(f"--cafile {args.cafile}: no such file")
     if not 0 <= args.inattentive <= 1:
@@ -126,10 +123,7 @@ def cmd_bots(args: argparse.Namespace) -> int:
         from study_app.bots import catch_answers
 
         catch = catch_answers(load_protocol(args.protocol))
-    try:
-        policy = load_policy(args.policy, args.seed)
-    except ValueError as exc:   # a policy file without answer()/make_policy()
-        raise UsageError(str(exc)) from None
+    policy = load_policy(args.policy, args.seed)
     results = run_bots(args.url, args.n, args.seed, policy, concurrency=args.concurrency,
                        think_s=(0.0, args.think), progress=tqdm_progress(leave=True),
                        cafile=args.cafile, platform=args.platform, catch=catch,

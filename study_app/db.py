@@ -47,18 +47,29 @@ login_failures = sa.Table(
     sa.Column("locked_until", sa.Float, nullable=False),
 )
 
+class State:
+    """A participant's states (plain strings, as stored): consent makes one ``ACTIVE``;
+    from there ``COMPLETED``, ``SCREENED_OUT`` (the device check or the catch trials) or
+    ``WITHDRAWN`` (by the experimenter). ``DECLINED`` never consented."""
+
+    ACTIVE = "active"
+    COMPLETED = "completed"
+    DECLINED = "declined"
+    SCREENED_OUT = "screened_out"
+    WITHDRAWN = "withdrawn"
+
+
 participants = sa.Table(
     "participants", metadata,
     sa.Column("id", sa.Integer, primary_key=True),
     sa.Column("code", sa.String(32), nullable=False, unique=True),    # participant_id in CSV
     sa.Column("token", sa.String(64), nullable=False, unique=True),   # secret, in the cookie
-    # consented → active → completed; or declined; or screened_out (failed the device
-    # check or the catch trials); or withdrawn (by the experimenter)
-    sa.Column("state", sa.String(16), nullable=False),
+    sa.Column("state", sa.String(16), nullable=False),           # a State
     sa.Column("condition", sa.String(32)),
     sa.Column("language", sa.String(8), nullable=False),
     sa.Column("seed", sa.BigInteger),
-    sa.Column("trial_order", sa.Text),          # JSON list of stimulus ids, practice first
+    # JSON list of the trials' order keys (Trial.order_key), practice first
+    sa.Column("trial_order", sa.Text),
     sa.Column("n_trials", sa.Integer, nullable=False, default=0),
     sa.Column("next_index", sa.Integer, nullable=False, default=0),
     sa.Column("presented_at", sa.String(32)),   # when trial next_index was last served

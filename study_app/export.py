@@ -28,7 +28,7 @@ def raw_frame(engine: Engine, protocol=None) -> pd.DataFrame:
                        r.video_started_ms, r.playback_events, r.playback_error,
                        p.language, r.catch_id, p.platform_ids)
              .select_from(db.responses.join(db.participants))
-             .where(p.state != "withdrawn")
+             .where(p.state != db.State.WITHDRAWN)
              .order_by(p.id, r.trial_index))
     with db.reading(engine) as conn:
         info = db.study_info(conn)
@@ -49,11 +49,16 @@ def raw_frame(engine: Engine, protocol=None) -> pd.DataFrame:
 
 def _platform_columns(stored: pd.Series, protocol) -> pd.DataFrame:
     """The recruitment platform's ids as columns named as the platform names them
-    (PROLIFIC_PID, …), after the contract's; none for a study without a platform."""
+    (PROLIFIC_PID, …), after the contract's; none for a study without a platform. Without
+    the protocol, the names the database stored (in order of first appearance), so that no
+    id is dropped."""
     import json
 
-    names = protocol.recruitment.id_names if protocol is not None else ()
     parsed = [json.loads(v) if isinstance(v, str) else {} for v in stored]
+    if protocol is not None:
+        names = protocol.recruitment.id_names
+    else:
+        names = tuple(dict.fromkeys(n for d in parsed for n in d))
     return pd.DataFrame({n: [d.get(n, "") for d in parsed] for n in names},
                         index=stored.index)
 

@@ -59,13 +59,13 @@ _ANSWER_NOW = db.OneStatement(db.responses.insert().from_select(
     sa.select(db.participants.c.id,
               sa.func.coalesce(db.participants.c.presented_at, sa.bindparam("answered_at")),
               *(sa.bindparam(name, type_=db.responses.c[name].type) for name in _ANSWER_COLUMNS))
-    .where(db.participants.c.id == sa.bindparam("pid"), db.participants.c.state == "active",
+    .where(db.participants.c.id == sa.bindparam("pid"), db.participants.c.state == db.State.ACTIVE,
            db.participants.c.next_index == sa.bindparam("trial_index"),
            db.participants.c.n_trials > sa.bindparam("trial_index") + 1)))
 # Places held per condition (the dropout rule): completed, or active and seen since `stale`.
 _HOLDING = (sa.select(db.participants.c.condition, sa.func.count())
-            .where(sa.or_(db.participants.c.state == "completed",
-                          sa.and_(db.participants.c.state == "active",
+            .where(sa.or_(db.participants.c.state == db.State.COMPLETED,
+                          sa.and_(db.participants.c.state == db.State.ACTIVE,
                                   db.participants.c.last_seen_at >= sa.bindparam("stale"))))
             .group_by(db.participants.c.condition))
 _ASSIGN = (db.participants.update().where(db.participants.c.id == sa.bindparam("pid"))
@@ -140,7 +140,7 @@ def _platform_entry() -> None:
     pt = db.participants.c
     with db.reading(_state().engine) as conn:
         row = conn.execute(sa.select(pt.token).where(
-            pt.platform_pid == pid, pt.state.in_(("active", "completed", "screened_out")))
+            pt.platform_pid == pid, pt.state.in_((db.State.ACTIVE, db.State.COMPLETED, db.State.SCREENED_OUT)))
             .order_by(pt.id)).first()
     if row is not None:
         session.permanent = True
@@ -159,7 +159,7 @@ def welcome():
         session["lang"] = lang
         return redirect(url_for(".welcome"))
     p = current_participant()
-    resumable = p is not None and p.state == "active"
+    resumable = p is not None and p.state == db.State.ACTIVE
     return render_template("welcome.html", resumable=resumable,
                            ready=_state().stimuli.ready)
 
@@ -174,9 +174,9 @@ def consent():
     if not _state().stimuli.ready:
         return render_template("closed.html"), 503
     p = current_participant()
-    if p is not None and p.state in ("active", "completed"):
+    if p is not None and p.state in (db.State.ACTIVE, db.State.COMPLETED):
         return redirect(url_for(".trial"))
-    if p is not None and p.state == "screened_out":
+    if p is not None and p.state == db.State.SCREENED_OUT:
         return redirect(url_for(".screened_out"))
     if _state().protocol.quality.device is not None and "device" not in session:
         return redirect(url_for(".check"))
@@ -189,9 +189,9 @@ def consent_post():
     if not st.stimuli.ready:
         return render_template("closed.html"), 503
     p = current_participant()
-    if p is not None and p.state in ("active", "completed"):
+    if p is not None and p.state in (db.State.ACTIVE, db.State.COMPLETED):
         return redirect(url_for(".trial"))  # a second click on "I agree" assigns nothing new
-    if p is not None and p.state == "screened_out":
+    if p is not None and p.state == db.State.SCREENED_OUT:
         return redirect(url_for(".screened_out"))
     if st.protocol.quality.device is not None and "device" not in session:
         abort(409, description="the device check comes before consent")
@@ -200,9 +200,9 @@ def consent_post():
         abort(400, description="field 'decision' must be 'agree' or 'decline'")
     token = secrets.token_urlsafe(32)
     if decision == "decline":
-        values = _participant_values(token, state="declined")
+        values = _participant_values(token, state=db.State.DECLINED)
     else:
-        values = _participant_values(token, state="active", consent_at=now_iso(),
+        values = _participant_values(token, state=db.State.ACTIVE, consent_at=now_iso(),
                                      consent_version=str(st.protocol.consent["version"]))
     with db.writing(st.engine) as conn:
         if decision == "decline":
@@ -308,7 +308,7 @@ def check_post():
     problems = _device_problems(measured)
     if not problems:
         return redirect(url_for(".consent"))
-    values = _participant_values(secrets.token_urlsafe(32), state="screened_out",
+    values = _participant_values(secrets.token_urlsafe(32), state=db.State.SCREENED_OUT,
                                  screen_out_reason="device check: "
                                  + "; ".join(problems)[:180])
     with db.writing(st.engine) as conn:
@@ -323,7 +323,7 @@ def screened_out():
     """A participant the protocol's checks screened out: back to the platform's screen-out
     URL, or a page that says so."""
     p = current_participant()
-    if p is None or p.state != "screened_out":
+    if p is None or p.state != db.State.SCREENED_OUT:
         return redirect(url_for(".welcome"))
     url = _state().protocol.recruitment.screenout_url
     if url:
@@ -339,7 +339,7 @@ def declined():
 @bp.get("/instructions")
 def instructions():
     p = current_participant()
-    if p is None or p.state != "active":
+    if p is None or p.state != db.State.ACTIVE:
         return redirect(url_for(".welcome"))
     return render_template("instructions.html")
 
@@ -368,13 +368,13 @@ def _gate(p: Row | None):
     """Where a participant who may not answer now belongs, or None."""
     if p is None:
         return redirect(url_for(".welcome"))
-    if p.state == "completed":
+    if p.state == db.State.COMPLETED:
         return redirect(url_for(".done"))
-    if p.state == "screened_out":
+    if p.state == db.State.SCREENED_OUT:
         return redirect(url_for(".screened_out"))
-    if p.state == "withdrawn":
+    if p.state == db.State.WITHDRAWN:
         return render_template("error.html", error=None, message=ui(_lang())["withdrawn_body"])
-    if p.state != "active":
+    if p.state != db.State.ACTIVE:
         return redirect(url_for(".welcome"))
     return None
 
@@ -487,7 +487,7 @@ def submit():
     stored = screened = False
     with db.writing(st.engine) as conn:
         row = conn.execute(_PARTICIPANT_FOR_UPDATE, {"pid": p.id}).first()
-        if row.state != "active" and not (row.state in ("completed", "screened_out")
+        if row.state != db.State.ACTIVE and not (row.state in (db.State.COMPLETED, db.State.SCREENED_OUT)
                                           and index < row.next_index):
             abort(409, description="this session is not open for answers")
         if index > row.next_index or index >= row.n_trials:
@@ -502,20 +502,20 @@ def submit():
             if reason is not None:
                 conn.execute(db.participants.update().where(db.participants.c.id == row.id)
                              .values(next_index=index + 1, last_seen_at=now,
-                                     state="screened_out", screen_out_reason=reason))
+                                     state=db.State.SCREENED_OUT, screen_out_reason=reason))
                 screened = True
             elif index + 1 < row.n_trials:
                 conn.execute(_ADVANCE, {"pid": row.id, "next_index": index + 1, "now": now})
             else:
                 conn.execute(db.participants.update().where(db.participants.c.id == row.id)
                              .values(next_index=index + 1, last_seen_at=now, presented_at=now,
-                                     state="completed", completed_at=now,
+                                     state=db.State.COMPLETED, completed_at=now,
                                      completion_code=secrets.token_hex(4).upper()))
             stored = True
             next_index = index + 1
         else:
             next_index = row.next_index
-            screened = row.state == "screened_out"
+            screened = row.state == db.State.SCREENED_OUT
     return _acknowledge(row, wants_json, stored, next_index, screened)
 
 
@@ -552,7 +552,7 @@ def _catch_screen_out(conn: Connection, participant_id: int) -> str | None:
 @bp.get("/done")
 def done():
     p = current_participant()
-    if p is None or p.state != "completed":
+    if p is None or p.state != db.State.COMPLETED:
         return redirect(url_for(".welcome"))
     completion = _state().protocol.recruitment.completion_url
     if completion:                              # back to the platform, with the code

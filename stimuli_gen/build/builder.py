@@ -31,6 +31,7 @@ from emostudy.atomic import atomic_directory
 from emostudy.cache import per_process
 from emostudy.manifest import ManifestError, load_manifest, needed_stimuli, write_manifest
 from emostudy.progress import Progress
+from emostudy.vocabulary import HUMAN
 from stimuli_gen.build.inputs import (
     INPUT_KINDS,
     find_recordings,
@@ -92,7 +93,7 @@ def _render_stimulus(job: dict) -> tuple[int, int]:
 
     path = Path(job["out"])
     path.parent.mkdir(parents=True, exist_ok=True)
-    if job["character"] == "human":
+    if job["character"] == HUMAN:
         frames, fps = input_frames(Path(job["recording"]))
         grid = np.minimum(np.round(np.arange(job["n_out"]) / job["fps"] * fps).astype(int),
                           len(frames) - 1)
@@ -265,8 +266,8 @@ def _reusable(out: Path, inputs: str):
 def _take_jobs(needed, recordings: dict, models_dir: Path, settings: BuildSettings
                ) -> list[dict]:
     """One job per take: its recording and the methods and characters it is needed for."""
-    methods_needed = sorted({t.method for t in needed} - {"human"})
-    characters = sorted({t.character for t in needed} - {"human"})
+    methods_needed = sorted({t.method for t in needed} - {HUMAN})
+    characters = sorted({t.character for t in needed} - {HUMAN})
     return [{"recording": str(recordings[key]), "models": str(models_dir),
              "methods": [m for m in methods_needed
                          if any(t.method == m and (t.actor, t.emotion) == key for t in needed)],
@@ -274,10 +275,12 @@ def _take_jobs(needed, recordings: dict, models_dir: Path, settings: BuildSettin
              "settings": asdict(settings)} for key in sorted(recordings)]
 
 
-def _solve_take(job: dict) -> tuple[int, int, dict[str, dict[str, np.ndarray]], np.ndarray | None]:
+def _solve_take(job: dict) -> tuple[int, int, dict[str, dict[str, np.ndarray]],
+                                    np.ndarray | None, np.ndarray]:
     """Worker: one recording through each method it is needed for; returns the apex frame,
-    the number of output frames, {method: {character: frames × controllers}} and, for a
-    tracked recording, which source frames had a face (else ``None``)."""
+    the number of output frames, {method: {character: frames × controllers}}, for a
+    tracked recording which source frames had a face (else ``None``), and its weights at
+    the output rate."""
     settings = BuildSettings(**job["settings"])
     models = per_process(("models", job["models"]), lambda: Models(Path(job["models"])))
     solvers = {m: per_process(("method", m, job["models"], tuple(job["characters"]),
@@ -316,7 +319,7 @@ def _write_curves(folder: Path, needed, solved: dict, fps: float) -> None:
 
     names = {}
     for t in needed:
-        if t.character == "human":
+        if t.character == HUMAN:
             continue
         if t.character not in names:
             names[t.character] = character(t.character).rig.names
@@ -339,7 +342,7 @@ def _stimulus_jobs(needed, solved: dict, recordings: dict, settings: BuildSettin
                "n_out": n_out, "fps": settings.fps, "size": settings.size,
                "clip_samples": settings.clip_samples, "still_samples": settings.still_samples,
                "recording": str(recordings[key])}
-        if t.character != "human":
+        if t.character != HUMAN:
             job["controls"] = controls[t.method][t.character]
         jobs.append(job)
         entry = {"id": t.stimulus_id, "kind": t.kind, "role": t.role,

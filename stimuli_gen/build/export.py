@@ -24,6 +24,7 @@ from emostudy.atomic import atomic_directory
 from emostudy.errors import InputError
 from emostudy.manifest import load_manifest
 from emostudy.progress import Progress, track
+from emostudy.vocabulary import HUMAN
 
 __all__ = ["export_animation", "FORMATS"]
 
@@ -103,7 +104,7 @@ def export_animation(stimuli: str | Path, out: str | Path, fmt: str = "gltf",
         raise InputError(f"--format {fmt!r}: one of {', '.join(FORMATS)}")
     stimuli, out = Path(stimuli), Path(out)
     manifest = load_manifest(stimuli, verify=True)
-    entries = [e for e in manifest.stimuli if e.character != "human"]
+    entries = [e for e in manifest.stimuli if e.character != HUMAN]
     missing = [e.id for e in entries if not (stimuli / "curves" / f"{e.id}.csv").is_file()]
     if missing:
         raise InputError(f"{stimuli}: no curves/ for {len(missing)} stimuli ({missing[0]}, …): "

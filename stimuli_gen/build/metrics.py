@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from emostudy.manifest import load_manifest
-from emostudy.vocabulary import EMOTIONS
+from emostudy.vocabulary import EMOTIONS, HUMAN
 from stimuli_gen.build.inputs import read_take
 
 __all__ = ["stimulus_metrics", "write_metrics_markdown", "PAPER_ADAPTATION_L2"]
@@ -63,7 +63,7 @@ def stimulus_metrics(stimuli: str | Path, performances: str | Path, models: str 
     entries = [e for e in manifest.stimuli if e.id not in practice]
     takes = {(e.actor, e.emotion) for e in entries}
     recordings = find_recordings(Path(performances), takes)
-    characters = sorted({e.character for e in entries} - {"human"})
+    characters = sorted({e.character for e in entries} - {HUMAN})
     methods = [m for m in available_methods() if any(e.method == m for e in entries)]
     solvers = {m: make_method(m, loaded, characters) for m in methods}
     camera = Camera(512)
@@ -71,7 +71,7 @@ def stimulus_metrics(stimuli: str | Path, performances: str | Path, models: str 
     lms = {c: landmark_vertices(cache[c].mesh) for c in characters}
     jitter: dict[str, list[float]] = {m: [] for m in solvers}
     for key in sorted({(e.actor, e.emotion, e.character) for e in entries
-                       if e.character != "human"}):
+                       if e.character != HUMAN}):
         take = read_take(recordings[key[:2]])
         for m, solver in solvers.items():
             c = solver.run(take)[key[2]]

@@ -41,7 +41,7 @@ import yaml
 from emostudy.atomic import atomic_directory, atomic_write_text
 from emostudy.errors import InputError
 from emostudy.progress import Progress
-from emostudy.vocabulary import EMOTIONS
+from emostudy.vocabulary import EMOTIONS, HUMAN
 from stimuli_gen.characters.gltf import GltfDocument, save_glb
 from stimuli_gen.characters.mesh import Joint, Mesh, rotation, vertex_normals
 from stimuli_gen.characters.names import VRM_PRESETS, arkit_name, emotion_name
@@ -389,7 +389,7 @@ def import_character(path: str | Path, cid: str, library: str | Path, sex: str =
     from stimuli_gen.render.sheet import character_sheet
 
     path = Path(path)
-    if not re.match(ID_PATTERN, cid) or cid in CHARACTER_IDS or cid == "human":
+    if not re.match(ID_PATTERN, cid) or cid in CHARACTER_IDS or cid == HUMAN:
         raise CharacterImportError(f"--id {cid!r}: an id is lower-case letters, digits and _ "
                            f"(starting with a letter), and not one of ours "
                            f"({', '.join(CHARACTER_IDS)}) or 'human'")

@@ -19,7 +19,7 @@ import numpy as np
 
 from stimuli_gen.humans.arkit import ARKIT_52
 
-__all__ = ["CaptureStats", "measure", "realistic", "coactive", "partial", "mixed",
+__all__ = ["CaptureStats", "measure", "realistic", "partial", "mixed",
            "STATS_FILE", "load_stats", "PAIRS", "REGIONS"]
 
 STATS_FILE = Path(__file__).resolve().parent / "capture_stats.json"
@@ -122,7 +122,11 @@ def _moving(w: np.ndarray) -> np.ndarray:
 
 def _coactive(w: np.ndarray, fps: float, rng: np.random.Generator, stats: CaptureStats
               ) -> np.ndarray:
-    """What :func:`coactive` adds to ``w``."""
+    """Weights that move in a real take but not in ours: a real face moves more of the 52
+    at once (21–32 in the measured takes, against about 15 in a generated one), e.g.
+    mouthUpperUp with a broad smile, the eyes looking down while crying. Enough idle
+    weights start to move to reach a drawn count: each follows the take's own expression
+    (how far its most active weight is from rest) or a slow motion of its own."""
     t, n = w.shape
     target = int(round(rng.normal(stats.active_channels, stats.active_channels_sd)))
     idle = np.flatnonzero(~_moving(w))
@@ -143,31 +147,16 @@ def _coactive(w: np.ndarray, fps: float, rng: np.random.Generator, stats: Captur
     return extra
 
 
-def coactive(weights: np.ndarray, fps: float, rng: np.random.Generator,
-             stats: CaptureStats) -> np.ndarray:
-    """A clean T × 52 track with weights that move in a real take but not in ours: a real
-    face moves more of the 52 at once (21–32 in the measured takes, against about 15 in a
-    generated one), e.g. mouthUpperUp with a broad smile, the eyes looking down while
-    crying. Enough idle weights start to move to reach a drawn count: each follows the
-    take's own expression (how far its most active weight is from rest) or a slow motion
-    of its own. This is the face moving, not the device: a teacher that sees the face
-    sees it too."""
-    w = np.asarray(weights, float)
-    return np.clip(w + _coactive(w, fps, rng, stats), 0.0, 1.0)
-
-
 def realistic(weights: np.ndarray, fps: float, rng: np.random.Generator,
-              stats: CaptureStats, co_moving: bool = True) -> np.ndarray:
-    """One capture-like version of a clean T × 52 track: a person's resting levels and
-    gain, a bias to one side, extra blinks and speech at the measured rates, and noise;
-    with ``co_moving``, also the weights that move along with the expression
-    (:func:`coactive`). Each draw is a different "person and device"; the expression
-    underneath is the same (without ``co_moving``: the face underneath is the same)."""
+              stats: CaptureStats) -> np.ndarray:
+    """One capture-like version of a clean T × 52 track: the weights that move along with
+    the expression (:func:`_coactive`), a person's resting levels and gain, a bias to one
+    side, extra blinks and speech at the measured rates, and noise. Each draw is a
+    different "person and device"; the expression underneath is the same."""
     w = np.asarray(weights, float).copy()
     t = len(w)
     n = w.shape[1]
-    if co_moving:
-        w += _coactive(w, fps, rng, stats)
+    w += _coactive(w, fps, rng, stats)
     gain = np.exp(rng.normal(0.0, stats.log_gain_sd, n))
     for a, b in PAIRS:
         bias = rng.normal(0.0, stats.asymmetry_sd)

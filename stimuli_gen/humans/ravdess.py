@@ -4,7 +4,8 @@ A RAVDESS name is seven two-digit fields, ``MM-VV-EE-II-SS-RR-AA.ext``: modality
 02 video only, 03 audio only), vocal channel (01 speech, 02 song), emotion (01 neutral,
 02 calm, 03 happy, 04 sad, 05 angry, 06 fearful, 07 disgust, 08 surprised), intensity
 (01 normal, 02 strong; neutral has no strong), statement (01 "Kids are talking by the door",
-02 "Dogs are sitting by the door"), repetition (01, 02), actor (01–24; odd male, even female).
+02 "Dogs are sitting by the door"), repetition (01, 02), actor (01–24 in RAVDESS; odd male,
+even female). A lab's own folder in this layout may go on past 24: any actor 01–99 is read.
 The paper used video-only, normal-intensity recordings of statement 2 by two male and two
 female actors.
 """
@@ -46,7 +47,7 @@ class RavdessName:
     intensity: str     # normal | strong
     statement: int     # 1 | 2
     repetition: int    # 1 | 2
-    actor: str         # "01".."24"
+    actor: str         # "01".."99" (RAVDESS: 01..24)
     path: Path | None = None
 
     @property
@@ -70,8 +71,8 @@ def ravdess_name(modality: str, channel: str, emotion: str, intensity: str, stat
                  repetition: int, actor: str) -> str:
     """The file stem for these levels (``ravdess_name("video", "speech", "anger", "normal",
     2, 1, "03")`` → ``02-01-05-01-02-01-03``)."""
-    if not 1 <= int(actor) <= 24:
-        raise ValueError(f"actor {actor!r} is not 01..24")
+    if not (str(actor).isascii() and str(actor).isdigit() and 1 <= int(actor) <= 99):
+        raise RavdessNameError(f"actor {actor!r} is not 01..99")
     if emotion == "neutral" and intensity == "strong":
         raise ValueError("RAVDESS has no strong-intensity neutral")
     return "-".join([_code(MODALITIES, modality, "modality"), _code(CHANNELS, channel, "channel"),
@@ -94,8 +95,8 @@ def parse_ravdess_name(name: str | Path) -> RavdessName:
         if code not in table:
             raise RavdessNameError(f"{path.name}: {what} code {code} is not one of "
                                    f"{sorted(table)}")
-    if not 1 <= int(aa) <= 24:
-        raise RavdessNameError(f"{path.name}: actor {aa} is not 01..24")
+    if aa == "00":
+        raise RavdessNameError(f"{path.name}: actor 00 is not 01..99")
     if ee == "01" and ii == "02":
         raise RavdessNameError(f"{path.name}: RAVDESS has no strong-intensity neutral")
     if vv == "02" and ee in ("07", "08"):

@@ -1,18 +1,17 @@
 """Solution 2, Blendshape (paper section 4).
 
-Every output frame, the ARKit weights (and, for a network trained with an input window,
-those of earlier frames) and the primary's last three controller vectors go through the
-blendshape adaptation network (autoregressive), then the adaptation networks to the
-secondaries. ``run`` rolls a whole take out in one
-ONNX Scan; ``step`` is the same network one frame at a time, with its history carried
-between calls.
+Every output frame, the ARKit weights and the primary's last three controller vectors go
+through the blendshape adaptation network (autoregressive), then the adaptation networks to
+the secondaries. ``run`` rolls a whole take out in one ONNX Scan; ``step`` is the same
+network one frame at a time, with its history carried between calls.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from stimuli_gen.humans.arkit import GAZE, BlendshapeTrack
+from emostudy.errors import InputError
+from stimuli_gen.humans.arkit import BlendshapeTrack
 from stimuli_gen.methods.base import OUTPUT_FPS, Frame, Method, Take
 
 __all__ = ["Blendshape"]
@@ -31,47 +30,35 @@ class Blendshape(Method):
                  history: bool = True):
         super().__init__(models, characters, fps)
         self.n_history = int(models.config["history"]) if history else 0
-        # Earlier ARKit frames it also sees (0 in models trained before it had them).
-        self.window = int(models.config.get("input_window", 0)) if history else 0
+        # Variants tried and not adopted (docs/decisions/0002): a models folder trained
+        # with one is refused, not read as if it were not.
+        if models.config.get("input_window", 0) or not models.config.get("gaze_input", True):
+            raise InputError(f"{models.folder / 'config.json'}: trained with input_window or "
+                             "without gaze_input, which this version does not run")
         # With history: the whole rollout is one ONNX Scan (one call per take).
         self.net = models.session("blendshape_rollout" if history else "blendshape_frame")
-        # Networks trained without gaze read it as 0 (models trained before: with it).
-        self.gaze_input = bool(models.config.get("gaze_input", True))
         self.start()
-
-    def _inputs(self, weights: np.ndarray, dtype=np.float32) -> np.ndarray:
-        """The weights as the network was trained to read them (a copy)."""
-        x = np.array(weights, dtype=dtype)
-        if not self.gaze_input:
-            x[..., list(GAZE)] = 0.0
-        return x
 
     def primary_controls(self, weights: np.ndarray) -> np.ndarray:
         """T × 52 weights (at the output rate) → T × M primary controllers; each frame is
         fed the network's own last ``history`` outputs (neutral before the start)."""
-        weights = self._inputs(weights)
+        weights = np.asarray(weights, dtype=np.float32)
         if not len(weights):
             return np.empty((0, len(self.models.rig(self.models.primary).names)))
         y = self.net.run(weights)["y"]
         return self.models.clamp(self.models.primary, y)
 
     def start(self) -> None:
-        """The history before the first frame: neutral, newest first (the earlier inputs
-        are the first frame's, set when it comes)."""
+        """The history before the first frame: neutral, newest first."""
         self.past = [self.models.rig(self.models.primary).vector({})] * self.n_history
-        self.past_inputs = None
 
     def primary_step(self, weights: np.ndarray) -> np.ndarray:
         """One frame (52 weights) through the single-step network → the primary's
         controllers; the history moves on by one frame."""
-        weights = self._inputs(weights, np.float64)      # a copy: kept as history
-        if self.past_inputs is None:
-            self.past_inputs = [weights] * self.window
-        x = np.concatenate([weights, *self.past_inputs, *self.past])[None]
+        x = np.concatenate([np.asarray(weights, np.float64), *self.past])[None]
         session = self.models.session("blendshape" if self.n_history else "blendshape_frame")
         c = self.models.clamp(self.models.primary, session(x)[0])
         self.past = [c, *self.past[:-1]] if self.n_history else []
-        self.past_inputs = [weights, *self.past_inputs[:-1]] if self.window else []
         return c
 
     def primary_controls_stepwise(self, weights: np.ndarray) -> np.ndarray:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from emostudy.vocabulary import HUMAN
 from stimuli_gen.methods.base import OUTPUT_FPS, Frame, Method, Take, output_frames
 
 __all__ = ["Interpolation"]
@@ -27,7 +28,7 @@ class Interpolation(Method):
                  keyframe_fps: float | None = None):
         super().__init__(models, characters, fps)
         self.keyframe_fps = float(keyframe_fps or models.config["keyframe_fps"])
-        self.human = models.space("human")
+        self.human = models.space(HUMAN)
         self.transfer = models.session("transfer")
         self._tracked = None
 

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from emostudy.errors import InputError
+from emostudy.vocabulary import HUMAN
 from stimuli_gen.methods.features import FeatureSpace, TrackedFeatures
 from stimuli_gen.methods.networks import ExpressionClassifier, OnnxModel
 
@@ -63,7 +64,7 @@ class Models:
         if m is None:
             raise FileNotFoundError(f"{self.folder}: the models have no map for tracked "
                                     "faces' features; run `emostudy train`")
-        return TrackedFeatures(self.space("human"), np.asarray(m, dtype=np.float64))
+        return TrackedFeatures(self.space(HUMAN), np.asarray(m, dtype=np.float64))
 
     @cached_property
     def classifier(self) -> ExpressionClassifier:

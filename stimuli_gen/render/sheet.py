@@ -10,7 +10,7 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from emostudy.atomic import atomic_write_bytes
-from emostudy.vocabulary import EMOTIONS
+from emostudy.vocabulary import EMOTIONS, HUMAN
 from stimuli_gen.characters.assets_io import actor, character
 from stimuli_gen.characters.catalog import ACTOR_IDS, CHARACTER_IDS, prototype_weights
 from stimuli_gen.render.renderer import Renderer
@@ -67,7 +67,7 @@ def stimulus_sheet(stimuli: str | Path, out: str | Path, size: int = 160) -> Pat
     stills = [e for e in load_manifest(stimuli).stimuli if e.kind == "image"]
     by_row: dict[str, dict[str, Path]] = {}
     for e in stills:
-        label = "human" if e.character == "human" else f"{e.character} {e.method}"
+        label = HUMAN if e.character == HUMAN else f"{e.character} {e.method}"
         if e.method == "blendshape" and e.actor == "06":
             continue                                  # the practice trial
         by_row.setdefault(label, {})[e.emotion] = stimuli / e.path

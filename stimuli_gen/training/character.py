@@ -3,8 +3,8 @@
 The full training (``train.py``) makes the networks every character shares; an imported
 character needs only its own part, in minutes:
 
-1. CED-3D and CED-2D of the character and of the models' primary (``databases.ced3d``,
-   rendered).
+1. CED-3D and CED-2D of the character and of the models' primary (step 2 of the full
+   training, :mod:`stimuli_gen.training.steps`).
 2. The models' expression classifier fine-tuned on both CED-2D sets (the paper fine-tunes
    on CED-2D so that the classifier reads the characters): its probabilities and the
    geometric features pair each primary sample with the character's by the two-step
@@ -24,7 +24,6 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Callable
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +32,7 @@ from emostudy.atomic import atomic_directory, atomic_write_text
 from emostudy.errors import InputError
 from emostudy.progress import Progress
 from stimuli_gen.methods.models import MODELS_DIR, Models
-from stimuli_gen.training.train import TrainConfig, _controls_error, _split, match_quality
+from stimuli_gen.training.train import TrainConfig
 
 __all__ = ["train_character", "CHARACTER", "SMALL_CHARACTER"]
 
@@ -45,23 +44,23 @@ CHARACTER = TrainConfig(ced_size=3000, classifier_epochs=(0, 3), observer_per_ch
 # For the tests: the same steps, small.
 SMALL_CHARACTER = TrainConfig(ced_size=350, classifier_epochs=(0, 1), observer_per_character=210,
                               observer_epochs=1, top_k=10, adapt_epochs=4)
+_USED = ("seed", "ced_size", "test_fraction", "classifier_epochs", "observer_per_character",
+         "observer_epochs", "top_k", "adapt_hidden", "adapt_epochs")
 
 
 def train_character(cid: str, models: str | Path = MODELS_DIR, cfg: TrainConfig = CHARACTER,
                     progress: Progress | None = None,
                     log: Callable[[str], None] = print) -> dict:
     """Train ``cid``'s networks (see the module docstring); returns its metrics."""
-    from stimuli_gen.characters.assets_io import character
-    from stimuli_gen.characters.landmarks import landmark_vertices
     from stimuli_gen.characters.library import find_character
     from stimuli_gen.methods.features import FeatureSpace
     from stimuli_gen.methods.networks import ExpressionClassifier
-    from stimuli_gen.render.renderer import Camera
-    from stimuli_gen.render.snapshots import character_snapshots
     from stimuli_gen.training.classifier import export_onnx, finetune, load_onnx
-    from stimuli_gen.training.databases import ced3d
-    from stimuli_gen.training.matching import two_step_match
-    from stimuli_gen.training.mlp import MLP
+    from stimuli_gen.training.steps.adaptation import adaptation_job, adaptation_metrics
+    from stimuli_gen.training.steps.character_sets import ced_set
+    from stimuli_gen.training.steps.classifiers import neutral_landmarks
+    from stimuli_gen.training.steps.observer import observer_metrics, observer_set
+    from stimuli_gen.training.steps.run import fit, split
 
     folder = find_character(cid)
     if folder is None:
@@ -69,20 +68,16 @@ def train_character(cid: str, models: str | Path = MODELS_DIR, cfg: TrainConfig 
                          "(emostudy characters import … --library DIR, then --library DIR)")
     base = Models(models)
     primary = base.primary
-    ch, pch = character(cid), character(primary)
-    test = _split(cfg.ced_size, cfg.test_fraction)
-    used = ("seed", "ced_size", "test_fraction", "classifier_epochs", "observer_per_character",
-            "observer_epochs", "top_k", "adapt_hidden", "adapt_epochs")
-    metrics: dict = {"config": {k: v for k, v in asdict(cfg).items() if k in used},
-                     "character": cid, "primary": primary}
+    test = split(cfg.ced_size, cfg.test_fraction)
+    record = cfg.record()
+    metrics: dict = {"config": {k: record[k] for k in _USED}, "character": cid,
+                     "primary": primary}
     with atomic_directory(folder / "models") as tmp:
-        # 1. The databases.
-        dbs, imgs, pts = {}, {}, {}
-        for who, c in ((primary, pch), (cid, ch)):
-            dbs[who] = ced3d(c, cfg.ced_size, seed=cfg.seed)
-            imgs[who], pts[who] = character_snapshots(who, dbs[who].controls, cfg.workers,
-                                                      progress, f"render CED-2D {who}")
-        # 2. The classifier, fine-tuned on both; its readings of both.
+        # 1. The databases (step 2 of the full training).
+        dbs, imgs = {}, {}
+        for who in (primary, cid):
+            dbs[who], imgs[who] = ced_set(who, cfg.ced_size, cfg.seed, cfg.workers, progress)
+        # 2. The classifier, fine-tuned on both; its readings of both (step 3a).
         net = load_onnx(base.folder / base.config["files"]["classifier"])
         x = np.concatenate([imgs[primary][~test], imgs[cid][~test]])
         y = np.concatenate([dbs[primary].labels[~test], dbs[cid].labels[~test]])
@@ -103,40 +98,29 @@ def train_character(cid: str, models: str | Path = MODELS_DIR, cfg: TrainConfig 
                                                    == dbs[primary].labels[test]))}
         log(f"{cid}: classifier test accuracy {metrics['classifier']['test_accuracy']:.3f} "
             f"(before fine-tuning {metrics['classifier']['test_accuracy_before_finetune']:.3f})")
-        # 3. Pairs and the adaptation network.
-        camera = Camera(512)
-        neutral = camera.project(ch.pose({})[landmark_vertices(ch.mesh)])[None]
-        space = FeatureSpace.fit(pts[cid], neutral)
-        z = {primary: base.space(primary)(pts[primary]), cid: space(pts[cid])}
-        pairs = two_step_match(probs[primary], z[primary], probs[cid], z[cid], cfg.top_k)
-        metrics["matching_primary_character"] = match_quality(
-            probs[primary][test], z[primary][test], dbs[primary].labels[test], probs[cid],
-            z[cid], dbs[cid].labels, pairs[test], f"two-step (top {cfg.top_k} by JS, then L2)")
-        rig = ch.rig
-        target = dbs[cid].controls[pairs]
-        mlp = MLP((dbs[primary].controls.shape[1], *cfg.adapt_hidden, len(rig.names)),
-                  seed=cfg.seed, loss="mse")
-        mlp.fit(dbs[primary].controls[~test], target[~test], epochs=cfg.adapt_epochs,
-                batch=10, lr=0.01)
+        # 3. Pairs and the adaptation network (step 5).
+        space = FeatureSpace.fit(dbs[cid].landmarks, neutral_landmarks(cid)[None])
+        z = {primary: base.space(primary)(dbs[primary].landmarks),
+             cid: space(dbs[cid].landmarks)}
+        job, pairs = adaptation_job(dbs[primary], probs[primary], z[primary], dbs[cid],
+                                    probs[cid], z[cid], test, cfg.top_k, cfg.adapt_hidden,
+                                    cfg.adapt_epochs, cfg.seed)
+        mlp = fit(job)
         mlp.to_onnx(tmp / "adapt.onnx", f"adapt_{cid}")
-        pred = np.clip(mlp.predict(dbs[primary].controls[test]), rig.lower, rig.upper)
-        metrics["adaptation"] = _controls_error(pred, target[test], rig.lower, rig.upper)
+        metrics["matching_primary_character"], metrics["adaptation"] = adaptation_metrics(
+            mlp, dbs[primary], probs[primary], z[primary], dbs[cid], probs[cid], z[cid],
+            pairs, test, cfg.top_k)
         log(f"{cid}: pairs agree on the emotion "
             f"{metrics['matching_primary_character']['emotion_agreement']:.3f}; adaptation "
             f"test error {metrics['adaptation']}")
-        # 4. The observer.
-        odb = ced3d(ch, cfg.observer_per_character, seed=cfg.seed + 1000)
-        o_img, _ = character_snapshots(cid, odb.controls, cfg.workers, progress,
-                                       f"render observer set {cid}")
-        o_test = np.random.default_rng(cfg.seed).random(len(odb.labels)) < cfg.test_fraction
+        # 4. The observer, fine-tuned from the models' own (step 7).
+        o_img, o_lab, o_test = observer_set((cid,), cfg.observer_per_character, cfg.seed,
+                                            cfg.test_fraction, cfg.workers, progress)
         obs = load_onnx(base.folder / base.config["files"]["observer"])
-        finetune(obs, o_img[~o_test], odb.labels[~o_test], cfg.seed + 1, cfg.observer_epochs,
+        finetune(obs, o_img[~o_test], o_lab[~o_test], cfg.seed + 1, cfg.observer_epochs,
                  lr=1e-3, progress=progress, desc=f"observer: {cid}")
         export_onnx(obs, tmp / "observer.onnx")
-        o_probs = ExpressionClassifier(tmp / "observer.onnx")(o_img[o_test])[0]
-        metrics["observer"] = {"test_accuracy": float(np.mean(o_probs.argmax(1)
-                                                               == odb.labels[o_test])),
-                               "images": int(len(odb.labels))}
+        metrics["observer"] = observer_metrics(tmp / "observer.onnx", o_img, o_lab, o_test)
         log(f"{cid}: observer test accuracy {metrics['observer']['test_accuracy']:.3f}")
         digest = hashlib.sha256((base.folder / "config.json").read_bytes()).hexdigest()
         atomic_write_text(tmp / "config.json", json.dumps(

@@ -33,11 +33,6 @@ class MLP:
     With ``loss="eq2"`` the outputs are logits whose softmax is fitted to the targets'
     proportions; eq. 2 says nothing of their sum, so the prediction is the softmax times
     the training targets' mean sum (``mass``), mapped back to the controllers' ranges.
-
-    With the mse loss, ``tau`` above 0.5 makes it an expectile loss about ``neutral`` (raw
-    output units): an output nearer ``neutral`` than its target weighs 2τ, any other
-    2(1 − τ). Where the inputs leave the target in doubt, the prediction then leans to the
-    expressive side of the mean instead of damping the face toward rest (docs/methods.md).
     """
 
     sizes: Sequence[int]
@@ -50,20 +45,8 @@ class MLP:
     x_sd: np.ndarray | None = None
     y_mean: np.ndarray | None = None
     y_sd: np.ndarray | None = None
-    # A trained network of the first ``skip.sizes[0]`` inputs whose output is added to this
-    # one's: this network learns only what ``skip`` leaves of the targets (the
-    # autoregressive Blendshape network over the frame-by-frame one, docs/methods.md).
-    skip: MLP | None = None
-    tau: float = 0.5
-    neutral: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        if not 0 < self.tau < 1:
-            raise ValueError(f"an expectile's tau is between 0 and 1, not {self.tau}")
-        if self.tau != 0.5 and (self.loss != "mse" or self.neutral is None
-                                or self.skip is not None):
-            raise ValueError("an expectile (tau ≠ 0.5) needs the mse loss, a neutral output "
-                             "and no skip network")
         rng = np.random.default_rng(self.seed)
         if not self.weights:
             for a, b in zip(self.sizes[:-1], self.sizes[1:], strict=True):
@@ -91,11 +74,6 @@ class MLP:
         the blendshape network).
         """
         x, y = np.asarray(x, float), np.asarray(y, float)
-        # The targets' spread, also the unit of what a skip leaves of them: a residual that
-        # barely varies is not blown up to unit variance (SGD diverged on it).
-        spread = _sd(y)
-        if self.skip is not None:
-            y = y - self._skip(x)
         if resume:
             if self.x_mean is None or self.loss != "mse":
                 raise ValueError("resume needs a network already trained on the mse loss")
@@ -110,7 +88,7 @@ class MLP:
             ys = (y - self.y_mean) / self.y_sd
             self.mass = float(ys.sum(1).mean())
         elif self.loss == "mse":
-            self.y_mean, self.y_sd = y.mean(0), spread
+            self.y_mean, self.y_sd = y.mean(0), _sd(y)
             ys = (y - self.y_mean) / self.y_sd
         else:
             raise ValueError(f"unknown loss {self.loss!r} (mse or eq2)")
@@ -153,16 +131,13 @@ class MLP:
         time (the loss of the whole rolled-out sequence, not of each step given the
         history it happens to have).
 
-        ``weights`` K × T × W (a frame's inputs before the history: its ARKit weights, and
-        those of earlier frames with an input window) and ``targets`` K × T × N are K takes
-        of one length, or lists of such arrays, one per length (each batch is taken from
-        one of them; the batches of all come in a shuffled order; a list of one array
-        trains as that array does). The rollout is
-        :meth:`to_onnx_rollout`'s (``start`` before the first frame, each output clamped to
-        [lower, upper] before it is fed back; a ``skip`` network's output added and kept
-        as it is). The loss is the mean square error of the clamped outputs in the targets'
-        standardised units (each weighted by ``tau``'s expectile), plus ``smoothness`` ×
-        that of their second difference. Adam
+        ``weights`` K × T × W (a frame's ARKit weights) and ``targets`` K × T × N are K
+        takes of one length, or lists of such arrays, one per length (each batch is taken
+        from one of them; the batches of all come in a shuffled order; a list of one array
+        trains as that array does). The rollout is :meth:`to_onnx_rollout`'s (``start``
+        before the first frame, each output clamped to [lower, upper] before it is fed
+        back). The loss is the mean square error of the clamped outputs in the targets'
+        standardised units, plus ``smoothness`` × that of their second difference. Adam
         (β 0.9, 0.999) on mini-batches of ``batch`` takes, the rate falling linearly to 0
         over the epochs (the held-out error moves from one epoch to the next at a fixed
         rate), the gradient's norm clipped at 1; ``weights_noise`` (an SD per ARKit input,
@@ -234,8 +209,6 @@ class MLP:
             x = np.hstack([w[:, t], *past])
             acts = self._forward((x - self.x_mean) / self.x_sd)
             raw = acts[-1] * self.y_sd + self.y_mean
-            if self.skip is not None:
-                raw = raw + self._skip(x)
             out = np.clip(raw, lower, upper)
             steps.append((acts, (raw > lower) & (raw < upper)))
             outs[:, t] = out
@@ -243,9 +216,8 @@ class MLP:
         # The loss in standardised units; d loss / d output per frame, before recurrence.
         err = (outs - y) / self.y_sd
         n = b * t_len * n_out
-        weight = self._expectile((outs - self.y_mean) / self.y_sd, (y - self.y_mean) / self.y_sd)
-        loss = float(np.sum(weight * err ** 2)) / n
-        g_out = 2 * weight * err / self.y_sd / n
+        loss = float(np.sum(err ** 2)) / n
+        g_out = 2 * err / self.y_sd / n
         if smoothness and t_len > 2:
             d2 = (outs[:, 2:] - 2 * outs[:, 1:-1] + outs[:, :-2]) / self.y_sd
             loss += smoothness * float(np.sum(d2 ** 2)) / n
@@ -271,42 +243,29 @@ class MLP:
                     g_out[:, t - j] += g_x[:, n_w + (j - 1) * n_out:n_w + j * n_out]
         return loss, [*gw, *gb]
 
-    def _expectile(self, out: np.ndarray, target: np.ndarray) -> np.ndarray | float:
-        """Each square error's weight, outputs and targets in standardised units (1 for
-        the plain square loss)."""
-        if self.tau == 0.5:
-            return 1.0
-        n = (np.asarray(self.neutral, float) - self.y_mean) / self.y_sd
-        damped = np.abs(out - n) < np.abs(target - n)
-        return np.where(damped, 2 * self.tau, 2 * (1 - self.tau))
-
     def _grad(self, out: np.ndarray, target: np.ndarray) -> np.ndarray:
         """d loss / d output, per sample."""
         if self.loss == "eq2":
             return target.sum(1, keepdims=True) * _softmax(out) - target
-        return 2 * self._expectile(out, target) * (out - target)
+        return 2 * (out - target)
 
     def _loss(self, out: np.ndarray, target: np.ndarray) -> float:
         if self.loss == "eq2":
             logp = out - out.max(1, keepdims=True)
             logp -= np.log(np.exp(logp).sum(1, keepdims=True))
             return float(np.mean(-(target * logp).sum(1)))
-        return float(np.mean(self._expectile(out, target) * (out - target) ** 2))
-
-    def _skip(self, x: np.ndarray) -> np.ndarray:
-        return self.skip.predict(x[:, :self.skip.sizes[0]])
+        return float(np.mean((out - target) ** 2))
 
     def predict(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, float)
         out = self._forward((x - self.x_mean) / self.x_sd)[-1]
         if self.loss == "eq2":
             out = _softmax(out) * self.mass
-        out = out * self.y_sd + self.y_mean
-        return out if self.skip is None else out + self._skip(x)
+        return out * self.y_sd + self.y_mean
 
     def _onnx_nodes(self, x: str, y: str, prefix: str = "") -> tuple[list, list]:
-        """(nodes, initializers) computing ``y`` from ``x`` (standardisation and ``skip``
-        included); every name they make starts with ``prefix``."""
+        """(nodes, initializers) computing ``y`` from ``x`` (standardisation included);
+        every name they make starts with ``prefix``."""
         from onnx import helper, numpy_helper
 
         def n(name: str) -> str:
@@ -333,20 +292,8 @@ class MLP:
             last_out = n(f"u{last}")
         else:
             last_out = n(f"z{last}")
-        out = y if self.skip is None else n("ynet")
         nodes += [helper.make_node("Mul", [last_out, n("y_sd")], [n("ys")]),
-                  helper.make_node("Add", [n("ys"), n("y_mean")], [out])]
-        if self.skip is not None:
-            # skip(x[:, :k]) added: the skip network's own nodes, under its own prefix.
-            inits += [numpy_helper.from_array(np.array([v], dtype=np.int64), n(name))
-                      for name, v in (("skip_from", 0), ("skip_to", self.skip.sizes[0]),
-                                      ("skip_axis", 1))]
-            nodes.append(helper.make_node("Slice", [x, n("skip_from"), n("skip_to"),
-                                                    n("skip_axis")], [n("skip_x")]))
-            skip_nodes, skip_inits = self.skip._onnx_nodes(n("skip_x"), n("skip_y"),
-                                                           n("skip_"))
-            nodes += [*skip_nodes, helper.make_node("Add", [out, n("skip_y")], [y])]
-            inits += skip_inits
+                  helper.make_node("Add", [n("ys"), n("y_mean")], [y])]
         return nodes, inits
 
     def to_onnx(self, path: str | Path, name: str = "mlp") -> Path:
@@ -362,22 +309,20 @@ class MLP:
         return _save(graph, path)
 
     def to_onnx_rollout(self, path: str | Path, history: int, lower: np.ndarray,
-                        upper: np.ndarray, start: np.ndarray, name: str = "rollout",
-                        window: int = 0) -> Path:
+                        upper: np.ndarray, start: np.ndarray, name: str = "rollout") -> Path:
         """The network run autoregressively over a whole sequence, in one ONNX Scan.
 
-        The inputs of step t are ``[w_t, w_{t-1}, …, w_{t-window}, y_{t-1}, …, y_{t-history}]``
-        (newest first; before the sequence, ``w_0`` stands for the earlier inputs and
-        ``start`` for the earlier outputs); each output is clamped to [lower, upper] before
-        it is fed back. Input ``weights`` (T × W, T ≥ 1) → output ``y`` (T × N). One call per
-        sequence keeps the per-frame cost to the arithmetic.
+        The inputs of step t are ``[w_t, y_{t-1}, …, y_{t-history}]`` (newest first; before
+        the sequence, ``start`` stands for the earlier outputs); each output is clamped to
+        [lower, upper] before it is fed back. Input ``weights`` (T × W, T ≥ 1) → output
+        ``y`` (T × N). One call per sequence keeps the per-frame cost to the arithmetic.
         """
         from onnx import TensorProto, helper, numpy_helper
 
         n_out = self.sizes[-1]
-        n_w = (self.sizes[0] - history * n_out) // (1 + window)
-        if n_w <= 0 or n_w * (1 + window) + history * n_out != self.sizes[0]:
-            raise ValueError(f"{self.sizes[0]} inputs are not (1 + {window}) inputs and "
+        n_w = self.sizes[0] - history * n_out
+        if n_w <= 0:
+            raise ValueError(f"{self.sizes[0]} inputs leave none for the weights beside "
                              f"{history} × {n_out} history")
 
         def const(n: str, a, dtype=np.float32):
@@ -390,13 +335,8 @@ class MLP:
                     helper.make_node("Concat", [new, f"older{tag}"], [out], axis=0)]
 
         mlp_nodes, mlp_inits = self._onnx_nodes("x2", "yraw")
-        # (state in, state out, size, end name); the names of a window of 0 are the
-        # graph's before it had one, so that its bytes are unchanged.
-        states = [("past_in", "past_out", history * n_out, "past_end")]
-        if window:
-            states.insert(0, ("pastw_in", "pastw_out", window * n_w, "pastw_end"))
         body_nodes = [
-            helper.make_node("Concat", ["w_t", *[s for s, *_ in states]], ["x1"], axis=0),
+            helper.make_node("Concat", ["w_t", "past_in"], ["x1"], axis=0),
             helper.make_node("Unsqueeze", ["x1", "axis0"], ["x2"]),
             *mlp_nodes,
             helper.make_node("Max", ["yraw", "lower"], ["ylo"]),
@@ -407,30 +347,21 @@ class MLP:
         body_inits = [*mlp_inits, const("lower", lower), const("upper", upper),
                       const("axis0", [0], np.int64), const("zero", [0], np.int64),
                       const("keep", [(history - 1) * n_out], np.int64)]
-        main_nodes, main_inits = [], [const("past0", np.tile(np.asarray(start, float), history))]
-        if window:
-            body_nodes += shift("pastw_in", "w_t", "_w", "pastw_out")
-            body_inits.append(const("keep_w", [(window - 1) * n_w], np.int64))
-            # The inputs before the first frame: the first frame, ``window`` times.
-            main_nodes = [helper.make_node("Gather", ["weights", "first"], ["w0"], axis=0),
-                          helper.make_node("Tile", ["w0", "reps"], ["pastw0"])]
-            main_inits += [const("first", 0, np.int64), const("reps", [window], np.int64)]
+        n_past = history * n_out
         body = helper.make_graph(
             body_nodes, f"{name}_step",
-            [*[helper.make_tensor_value_info(s, TensorProto.FLOAT, [n]) for s, _, n, _ in states],
+            [helper.make_tensor_value_info("past_in", TensorProto.FLOAT, [n_past]),
              helper.make_tensor_value_info("w_t", TensorProto.FLOAT, [n_w])],
-            [*[helper.make_tensor_value_info(o, TensorProto.FLOAT, [n]) for _, o, n, _ in states],
+            [helper.make_tensor_value_info("past_out", TensorProto.FLOAT, [n_past]),
              helper.make_tensor_value_info("y_out", TensorProto.FLOAT, [n_out])],
             body_inits)
-        init_states = ["pastw0", "past0"] if window else ["past0"]
-        scan = helper.make_node("Scan", [*init_states, "weights"],
-                                [*[end for *_, end in states], "y"], body=body,
+        scan = helper.make_node("Scan", ["past0", "weights"], ["past_end", "y"], body=body,
                                 num_scan_inputs=1)
         graph = helper.make_graph(
-            [*main_nodes, scan], name,
+            [scan], name,
             [helper.make_tensor_value_info("weights", TensorProto.FLOAT, [None, n_w])],
             [helper.make_tensor_value_info("y", TensorProto.FLOAT, [None, n_out])],
-            main_inits)
+            [const("past0", np.tile(np.asarray(start, float), history))])
         return _save(graph, path)
 
 

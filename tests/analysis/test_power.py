@@ -42,9 +42,13 @@ def test_no_effect_gives_power_near_alpha(mm23):
                     for measure, v in d.items()} for media, d in PAPER_EFFECTS.means.items()}
     null = replace(PAPER_EFFECTS, means=flat,
                    neutral_bias={k: 0.3 for k in PAPER_EFFECTS.neutral_bias})
-    table = power_analysis(mm23, null, ns=[12], sims=8, seed=2, workers=1)
+    table = power_analysis(mm23, null, ns=[12], sims=60, seed=2, workers=1)
     main_effect = table[(table["test"] == "method") & (table["analysis"] == "per_media")]
-    assert main_effect["power"].mean() <= 0.3
+    # 6 tests × 60 simulations: at α = 0.05 the rejection rate's SE is 0.011, so a rate
+    # outside 0.01–0.09 (±3.5 SE) says the tests are not at their level (seeded: 0.036).
+    assert len(main_effect) == 6
+    assert 0.01 <= main_effect["power"].mean() <= 0.09
+    assert main_effect["power"].max() <= 0.2
 
 
 def test_effects_from_raw_recover_the_means(mm23):

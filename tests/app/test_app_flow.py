@@ -267,3 +267,13 @@ def test_an_older_database_gets_the_answer_trigger(tmp_path, mm23):
         names = conn.exec_driver_sql("SELECT name FROM sqlite_master WHERE type = 'trigger'"
                                      ).scalars().all()
     assert names == ["answer_advances_participant"]
+
+
+def test_the_page_header_names_the_study_by_its_title(make_app):
+    from markupsafe import escape
+
+    app = make_app()
+    proto = app.extensions["emostudy"].protocol
+    html = app.test_client().get("/").get_data(as_text=True)
+    assert proto.title != proto.id
+    assert f'<span class="study">{escape(proto.title)}</span>' in html

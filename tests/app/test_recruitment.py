@@ -61,6 +61,23 @@ def test_a_prolific_participant_from_entry_to_the_completion_redirect(app, proli
     assert person["platform_ids"]["PROLIFIC_PID"] == "5f1a2b3c4d5e6f7a8b9c0d1e"
 
 
+def test_an_export_without_the_protocol_keeps_the_platform_ids(app, tmp_path, capsys):
+    """``emostudy export`` without ``--protocol`` names the ids the database stored instead
+    of dropping them."""
+    from emostudy.cli import main
+
+    client = app.test_client()
+    assert client.get(ENTRY).status_code == 200
+    complete(client)
+    url = str(app.extensions["emostudy"].engine.url)
+    out = tmp_path / "raw.csv"
+    assert main(["export", "--database", url, "--out", str(out)]) == 0
+    rows = list(csv.DictReader(io.StringIO(out.read_text())))
+    assert set(list(rows[0])[-3:]) == {"PROLIFIC_PID", "STUDY_ID", "SESSION_ID"}
+    assert {(r["PROLIFIC_PID"], r["SESSION_ID"]) for r in rows} == {
+        ("5f1a2b3c4d5e6f7a8b9c0d1e", "sess7")}
+
+
 def test_the_same_platform_id_resumes_its_session(app):
     first = app.test_client()
     assert first.get(ENTRY).status_code == 200

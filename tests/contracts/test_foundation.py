@@ -30,23 +30,41 @@ def test_help_loads_no_heavy_library():
     assert json.loads(out) == []
 
 
-def test_every_part_input_error_is_an_input_error():
-    from analysis._design import DesignError
-    from emostudy.errors import UsageError
-    from emostudy.manifest import ManifestError
-    from emostudy.protocol import ProtocolError
-    from emostudy.rawcsv import RawCsvError
-    from stimuli_gen.build.inputs import RecordingError
-    from stimuli_gen.characters.gltf import GltfError
-    from stimuli_gen.characters.rig import RigError
-    from stimuli_gen.humans.arkit import BlendshapeFileError
-    from stimuli_gen.humans.ravdess import RavdessNameError
-    from study_app.db import DatabaseMismatch
+# Exceptions that are not the user's input to a command, and where they end instead.
+NOT_INPUT_ERRORS = {
+    "study_app.participant.AnswerError": "a participant's form field: a 400 naming it",
+    "study_app.bots.BotError": "the server a bot talks to answered wrongly",
+    "stimuli_gen.frontend.live.FrameError": "a frame the live page posted: a 400",
+}
 
-    for cls in (DesignError, UsageError, ManifestError, ProtocolError, RawCsvError,
-                RecordingError, GltfError, RigError, BlendshapeFileError, RavdessNameError,
-                DatabaseMismatch):
-        assert issubclass(cls, InputError), cls
+
+def _exception_classes() -> list[str]:
+    """Every class the parts define whose bases name an exception (found in the source, so
+    that a new error class cannot be left out of the list by hand)."""
+    found = []
+    for part in PARTS:
+        for path in sorted((ROOT / part).rglob("*.py")):
+            module = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+                bases = [getattr(b, "id", getattr(b, "attr", "")) for b in
+                         getattr(node, "bases", [])]
+                if isinstance(node, ast.ClassDef) and any(
+                        b.endswith(("Error", "Exception", "Mismatch")) for b in bases):
+                    found.append(f"{module}.{node.name}")
+    return found
+
+
+def test_every_part_input_error_is_an_input_error():
+    classes = _exception_classes()
+    assert len(classes) >= 20 and set(NOT_INPUT_ERRORS) <= set(classes)
+    for name in classes:
+        module, _, cls_name = name.rpartition(".")
+        cls = getattr(importlib.import_module(module), cls_name)
+        assert issubclass(cls, BaseException), name
+        if name in NOT_INPUT_ERRORS:
+            assert not issubclass(cls, InputError), name
+        else:
+            assert issubclass(cls, InputError), name
 
 
 def test_an_input_error_is_exit_2_and_one_line(capsys, tmp_path):

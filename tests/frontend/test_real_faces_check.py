@@ -87,7 +87,8 @@ def test_the_teachers_mean_leaves_out_the_held_out_actor_and_reaches_every_chara
     import numpy as np
 
     from stimuli_gen.characters.assets_io import character
-    from stimuli_gen.training.train import PRIMARY, TrainConfig
+    from stimuli_gen.training.steps.run import PRIMARY
+    from stimuli_gen.training.train import TrainConfig
 
     rig, poses = character(PRIMARY).rig, character(PRIMARY).key_poses
     actors = list(TrainConfig().hevd_actors)

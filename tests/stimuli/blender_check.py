@@ -1,7 +1,7 @@
 """Run inside Blender (``blender -b --factory-startup --python blender_check.py -- FILE.glb DUMP``):
 import an exported .glb with Blender's own glTF importer, play each animation clip to its
 last frame and print, as one JSON line, how far the evaluated mesh moved; its last frame's
-vertices go to ``DUMP-<clip>.npy`` (read by tests/stimuli/test_threejs.py)."""
+vertices go to ``DUMP-<clip>.npy`` (read by tests/stimuli/test_viewers.py)."""
 
 import json
 import sys

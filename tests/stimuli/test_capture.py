@@ -11,14 +11,13 @@ from stimuli_gen.humans.capture import (
     ACTIVE,
     PAIRS,
     REGIONS,
-    coactive,
     load_stats,
     measure,
     mixed,
     realistic,
 )
 from stimuli_gen.training.mlp import MLP
-from stimuli_gen.training.train import _rollout
+from stimuli_gen.training.steps.blendshape_net import history_rows, rollout, smooth_targets
 
 IDX = {n: k for k, n in enumerate(ARKIT_52)}
 
@@ -85,41 +84,29 @@ def _moving(w: np.ndarray, span: float = ACTIVE) -> set[int]:
     return set(np.flatnonzero(spans > span).tolist())
 
 
-def test_coactive_moves_idle_weights_with_the_take_and_realistic_can_leave_them_out():
+def test_capture_like_versions_move_idle_weights_along_with_the_take():
     s = load_stats()
     clean = _track(84, 0)
-    moved = coactive(clean, 24.0, np.random.default_rng(3), s)
-    np.testing.assert_array_equal(moved, coactive(clean, 24.0, np.random.default_rng(3), s))
-    assert moved.min() >= 0 and moved.max() <= 1
-    assert np.all(moved >= clean)                  # it adds motion, the smile stays
-    # About as many weights move as in the measured takes (the clean track moves two).
+    moved = realistic(clean, 24.0, np.random.default_rng(3), s)
+    # About as many weights move as in the measured takes (the clean track moves two),
+    # beyond the blinks and speech that a capture adds.
     assert len(_moving(clean)) == 2
-    assert len(_moving(moved)) >= s.active_channels - 3 * s.active_channels_sd
     blink_jaw = {IDX["eyeBlinkLeft"], IDX["eyeBlinkRight"], IDX["jawOpen"]}
-    # A capture-like version adds them too, by default; without co_moving it moves only
-    # what the face moved, and the blinks and speech that a capture adds (a span of 0.2:
-    # the gaze's noise alone spans about 0.12).
-    for k in range(10):
-        with_them = realistic(clean, 24.0, np.random.default_rng(k), s)
-        without = realistic(clean, 24.0, np.random.default_rng(k), s, co_moving=False)
-        assert _moving(without, 0.2) - blink_jaw <= _moving(clean)
-        assert len(_moving(with_them, 0.2) - blink_jaw) > len(_moving(without, 0.2)
-                                                               - blink_jaw)
+    assert len(_moving(moved, 0.2) - blink_jaw - _moving(clean)) >= 3
 
 
-@pytest.mark.parametrize("window", [0, 1])
-def test_the_numpy_rollout_is_the_onnx_rollout(tmp_path, window):
+def test_the_numpy_rollout_is_the_onnx_rollout(tmp_path):
     """What the training rolls out is what ``blendshape_rollout.onnx`` computes."""
     from stimuli_gen.methods.networks import OnnxModel
 
     rng = np.random.default_rng(0)
-    n_in = 52 * (1 + window) + 3 * 4
+    n_in = 52 + 3 * 4
     net = MLP((n_in, 16, 4), seed=1)
     net.fit(rng.random((200, n_in)), rng.random((200, 4)), epochs=2)
     lo, hi, start = np.zeros(4), np.full(4, 0.7), np.full(4, 0.1)
-    net.to_onnx_rollout(tmp_path / "r.onnx", 3, lo, hi, start, window=window)
+    net.to_onnx_rollout(tmp_path / "r.onnx", 3, lo, hi, start)
     w = rng.random((2, 30, 52))
-    ours = _rollout(net, w, 3, start, lo, hi, window)
+    ours = rollout(net, w, 3, start, lo, hi)
     onnx = OnnxModel(tmp_path / "r.onnx")
     for k in range(2):
         np.testing.assert_allclose(ours[k], onnx.run(w[k])["y"], atol=1e-5)
@@ -138,24 +125,19 @@ def test_resumed_training_keeps_the_scaling_and_needs_a_trained_network():
 
 
 def test_history_rows_put_the_earlier_inputs_and_outputs_newest_first():
-    from stimuli_gen.training.train import _history_rows
-
     w = np.arange(8.0).reshape(4, 2)                  # 4 frames of 2 weights
     c = 10 + np.arange(4.0)[:, None]                  # 4 frames of 1 controller
-    rows = _history_rows(w, c, np.array([-1.0]), history=2, window=1)
-    # [w_t, w_{t-1}, c_{t-1}, c_{t-2}]; the first frame stands for earlier inputs, neutral
-    # for earlier outputs.
-    np.testing.assert_array_equal(rows[0], [0, 1, 0, 1, -1, -1])
-    np.testing.assert_array_equal(rows[2], [4, 5, 2, 3, 11, 10])
-    np.testing.assert_array_equal(_history_rows(w, c, np.array([-1.0]), 2)[3], [6, 7, 12, 11])
+    rows = history_rows(w, c, np.array([-1.0]), history=2)
+    # [w_t, c_{t-1}, c_{t-2}]; neutral for the outputs before the first frame.
+    np.testing.assert_array_equal(rows[0], [0, 1, -1, -1])
+    np.testing.assert_array_equal(rows[2], [4, 5, 11, 10])
+    np.testing.assert_array_equal(rows[3], [6, 7, 12, 11])
 
 
 def test_smooth_targets_minimise_the_loss_with_the_second_difference():
-    from stimuli_gen.training.train import _smooth_targets
-
     rng = np.random.default_rng(1)
     x, y, lam = rng.random((50, 3 + 3 * 4)), rng.random((50, 4)), 0.5
-    t = _smooth_targets(x, y, 3, lam)
+    t = smooth_targets(x, y, 3, lam)
     c1, c2 = x[:, 3:7], x[:, 7:11]
 
     def loss(yhat):
@@ -164,9 +146,9 @@ def test_smooth_targets_minimise_the_loss_with_the_second_difference():
     # The blended target is the minimum: any step away from it costs more.
     for _ in range(5):
         assert loss(t) < loss(t + 1e-3 * rng.normal(size=t.shape))
-    np.testing.assert_array_equal(_smooth_targets(x, y, 3, 0.0), y)
+    np.testing.assert_array_equal(smooth_targets(x, y, 3, 0.0), y)
     with pytest.raises(ValueError, match="at least two"):
-        _smooth_targets(x[:, :3 + 4], y, 3, lam)
+        smooth_targets(x[:, :3 + 4], y, 3, lam)
 
 
 def test_mixed_takes_whole_regions_from_the_donor_and_is_seeded():

@@ -72,35 +72,29 @@ def test_classifier_onnx_matches_torch(tmp_path):
         ExpressionClassifier(tmp_path / "c.onnx")(np.zeros((2, 32, 32)))
 
 
-@pytest.mark.parametrize(("window", "skip"), [(0, False), (1, False), (2, False), (1, True)])
-def test_rollout_scan_equals_the_stepwise_loop(tmp_path, window, skip):
+def test_rollout_scan_equals_the_stepwise_loop(tmp_path):
     rng = np.random.default_rng(2)
     c, h, w = 5, 3, 7
-    n_in = w * (1 + window) + h * c
-    first = None
-    if skip:                               # the frame-by-frame network under it
-        first = MLP((w, 6, c), seed=2)
-        first.fit(rng.random((200, w)), rng.random((200, c)), epochs=2)
-    net = MLP((n_in, 12, c), seed=1, skip=first)
+    n_in = w + h * c
+    net = MLP((n_in, 12, c), seed=1)
     net.fit(rng.random((200, n_in)), rng.random((200, c)), epochs=2)
     lo, hi, start = np.zeros(c), np.full(c, 0.8), np.full(c, 0.1)
     net.to_onnx(tmp_path / "step.onnx")
-    net.to_onnx_rollout(tmp_path / "roll.onnx", h, lo, hi, start, window=window)
+    net.to_onnx_rollout(tmp_path / "roll.onnx", h, lo, hi, start)
     step, roll = OnnxModel(tmp_path / "step.onnx"), OnnxModel(tmp_path / "roll.onnx")
     weights = rng.random((30, w))
-    past, inputs, expected = [start] * h, [weights[0]] * window, []
+    past, expected = [start] * h, []
     for wt in weights:
-        y = np.clip(step(np.concatenate([wt, *inputs, *past])[None])[0], lo, hi)
+        y = np.clip(step(np.concatenate([wt, *past])[None])[0], lo, hi)
         expected.append(y)
         past = [y, *past[:-1]]             # newest first
-        inputs = [wt, *inputs[:-1]] if window else []
     got = roll.run(weights.astype(np.float32))["y"]
     np.testing.assert_allclose(got, np.array(expected), atol=1e-6)
     # The feedback matters: the same weights with another start give other outputs.
-    net.to_onnx_rollout(tmp_path / "roll2.onnx", h, lo, hi, np.zeros(c), window=window)
+    net.to_onnx_rollout(tmp_path / "roll2.onnx", h, lo, hi, np.zeros(c))
     assert not np.allclose(OnnxModel(tmp_path / "roll2.onnx")(weights)[:3], got[:3])
     with pytest.raises(ValueError, match="inputs"):
-        net.to_onnx_rollout(tmp_path / "bad.onnx", h, lo, hi, start, window=window + 1)
+        net.to_onnx_rollout(tmp_path / "bad.onnx", n_in, lo, hi, start)
 
 
 def test_committed_models_are_complete_and_their_metrics_recorded():
@@ -109,19 +103,41 @@ def test_committed_models_are_complete_and_their_metrics_recorded():
         assert (MODELS_DIR / file).is_file(), name
     metrics = json.loads((MODELS_DIR / "metrics.json").read_text())
     assert set(metrics["adaptation"]) == set(models.secondaries)
-    assert metrics["classifier"]["human_test_accuracy"] > 1 / 7
-    assert metrics["observer"]["test_accuracy"] > 1 / 7
+    # As recorded at training (0.75 humans, 0.95-0.98 characters, observer 0.98).
+    assert metrics["classifier"]["human_test_accuracy"] > 0.7
+    assert min(metrics["classifier"]["character_test_accuracy"].values()) > 0.9
+    assert metrics["observer"]["test_accuracy"] > 0.9
+
+
+@pytest.mark.parametrize("cid", ["nova", "kip"])
+def test_the_committed_classifiers_read_fresh_renders_as_recorded(cid):
+    """Renders of a seed no training used (20 per emotion): the classifier and the observer
+    read them about as their metrics say (seeded: 0.97-0.99 both)."""
+    from stimuli_gen.methods.networks import ExpressionClassifier
+    from stimuli_gen.training.steps.character_sets import ced_set
+
+    models = Models()
+    db, images = ced_set(cid, 140, seed=4242)
+    observer = ExpressionClassifier(MODELS_DIR / models.config["files"]["observer"])
+    for reader in (models.classifier, observer):
+        assert np.mean(reader(images)[0].argmax(1) == db.labels) >= 0.9
 
 
 def test_the_committed_models_were_trained_with_the_default_settings():
     """A plain `emostudy train` uses the settings the committed models record, so that it
-    retrains them (a default changed without retraining, or the reverse, fails here)."""
+    retrains them (a default changed without retraining, or the reverse, fails here). The
+    record also names the switches of variants since removed, each at its off value
+    (docs/decisions/0002-blendshape-variants.md)."""
     from dataclasses import asdict
 
     from stimuli_gen.training.train import TrainConfig
 
     defaults = {k: v for k, v in asdict(TrainConfig()).items() if k != "workers"}
-    assert Models().config["train"] == json.loads(json.dumps(defaults))
+    record = Models().config["train"]
+    assert {k: record[k] for k in defaults} == json.loads(json.dumps(defaults))
+    assert {k: v for k, v in record.items() if k not in defaults} == {
+        "input_window": 0, "coactive_versions": 0, "gaze_input": True, "held_faces": 0,
+        "held_frames": 24, "blend_skip": False, "blend_tau": 0.5}
 
 
 def test_committed_blendshape_rollout_equals_stepwise():
@@ -131,58 +147,33 @@ def test_committed_blendshape_rollout_equals_stepwise():
                                atol=1e-5)
 
 
-def test_a_blendshape_network_with_an_input_window_runs_the_same_stepwise(tmp_path):
-    """A models folder whose network also reads the previous frame (``input_window``): the
-    one-call rollout and the live step agree, and a new stream starts afresh."""
+@pytest.mark.parametrize("setting", [{"input_window": 1}, {"gaze_input": False}])
+def test_a_models_folder_of_a_removed_variant_is_refused(tmp_path, setting):
+    """Networks trained with an input window or without gaze (variants not adopted) are
+    refused by name, not run as if they were the shipped kind."""
     import shutil
+
+    from emostudy.errors import InputError
 
     folder = tmp_path / "models"
     shutil.copytree(MODELS_DIR, folder)
     config = json.loads((folder / "config.json").read_text())
-    rig = Models(folder).rig(config["primary"])
-    m = len(rig.names)
-    rng = np.random.default_rng(4)
-    n_in = 2 * 52 + config["history"] * m
-    net = MLP((n_in, 16, m), seed=2)
-    net.fit(rng.random((300, n_in)), rng.uniform(rig.lower, rig.upper, (300, m)), epochs=2)
-    net.to_onnx(folder / config["files"]["blendshape"])
-    net.to_onnx_rollout(folder / config["files"]["blendshape_rollout"], config["history"],
-                        rig.lower, rig.upper, rig.vector({}), window=1)
-    (folder / "config.json").write_text(json.dumps({**config, "input_window": 1}))
-    bs = Blendshape(Models(folder))
-    w = rng.random((40, 52)) * 0.5
-    rolled = bs.primary_controls(w)
-    np.testing.assert_allclose(rolled, bs.primary_controls_stepwise(w), atol=1e-5)
-    np.testing.assert_allclose(bs.primary_controls_stepwise(w), rolled, atol=1e-5)
-    assert bs.primary_controls(w[:0]).shape == (0, m)
+    (folder / "config.json").write_text(json.dumps({**config, **setting}))
+    with pytest.raises(InputError, match="config.json: trained with input_window"):
+        Blendshape(Models(folder))
 
 
-def test_a_blendshape_network_trained_without_gaze_reads_it_as_zero(tmp_path):
-    """``gaze_input`` false in config.json: where the eyes look changes nothing, in the
-    rollout and in the live step alike; the committed networks (without the key) read it."""
-    import shutil
-
+def test_the_committed_blendshape_network_reads_the_gaze():
     from stimuli_gen.humans.arkit import ARKIT_52, GAZE
 
     assert sorted(ARKIT_52[i] for i in GAZE) == sorted(
         f"eyeLook{d}{s}" for d in ("Up", "Down", "In", "Out") for s in ("Left", "Right"))
-    rng = np.random.default_rng(5)
-    w = rng.random((30, 52)) * 0.5
+    w = np.random.default_rng(5).random((30, 52)) * 0.5
     looking = w.copy()
     looking[:, list(GAZE)] = 0.9
-    with_gaze = Blendshape(Models())
-    assert not np.allclose(with_gaze.primary_controls(w), with_gaze.primary_controls(looking))
-    folder = tmp_path / "models"
-    shutil.copytree(MODELS_DIR, folder)
-    config = json.loads((folder / "config.json").read_text())
-    (folder / "config.json").write_text(json.dumps({**config, "gaze_input": False}))
-    bs = Blendshape(Models(folder))
-    np.testing.assert_array_equal(bs.primary_controls(w), bs.primary_controls(looking))
-    np.testing.assert_array_equal(bs.primary_controls_stepwise(w),
-                                  bs.primary_controls_stepwise(looking))
-    np.testing.assert_allclose(bs.primary_controls(w), bs.primary_controls_stepwise(w),
-                               atol=1e-5)
-    assert w[:, list(GAZE)].max() > 0               # the caller's array is left as it was
+    bs = Blendshape(Models())
+    assert not np.allclose(bs.primary_controls(w), bs.primary_controls(looking))
+    assert bs.primary_controls(w[:0]).shape[0] == 0
 
 
 def test_interpolation_keyframes_and_linear_inbetweens():

@@ -48,33 +48,6 @@ def test_onnx_matches_numpy(tmp_path):
 
 
 
-def test_a_skip_network_is_added_and_exported(tmp_path):
-    """With ``skip`` (a trained network of the first inputs) the network learns what the
-    skip leaves of the targets, standardised by the targets' own spread, and adds the
-    skip's output to its own: the same network as one trained without it on the targets
-    minus the skip's outputs (scaled alike), rollout rounds (``resume``) included. The
-    ONNX graph adds the same network."""
-    x, y = _problem(300)
-    first = MLP((4, 8, 3), seed=5)
-    first.fit(x[:, :4], y, epochs=2)
-    left = y - first.predict(x[:, :4])
-    net = MLP((6, 16, 3), seed=3, skip=first)
-    net.fit(x, y, epochs=3)
-    assert np.array_equal(net.y_sd, y.std(0))
-    plain = MLP((6, 16, 3), seed=3)
-    plain.x_mean, plain.x_sd, plain.y_mean, plain.y_sd = net.x_mean, net.x_sd, net.y_mean, net.y_sd
-    plain._sgd(x, (left - net.y_mean) / net.y_sd, 3, 10, 0.01, None, None)
-    assert all(np.array_equal(u, v) for u, v in zip(net.weights, plain.weights, strict=True))
-    np.testing.assert_allclose(net.predict(x), plain.predict(x) + first.predict(x[:, :4]),
-                               rtol=0, atol=1e-12)
-    net.fit(x, y, epochs=1, resume=1)
-    plain.fit(x, left, epochs=1, resume=1)
-    assert all(np.array_equal(u, v) for u, v in zip(net.weights, plain.weights, strict=True))
-    np.testing.assert_allclose(OnnxModel(net.to_onnx(tmp_path / "s.onnx"))(x[:50]),
-                               net.predict(x[:50]), atol=1e-4)
-    assert not np.allclose(net.predict(x[:50]), plain.predict(x[:50]), atol=1e-2)
-
-
 def _recurrent_problem(takes=24, frames=30, seed=0):
     """Targets that lag their inputs (y_t = 0.6 y_{t-1} + 0.4 tanh(w_t A)): a network that
     sees only w_t cannot follow them, one that sees its own last outputs can."""
@@ -103,15 +76,10 @@ def _rolled(net, w, history, lo, hi):
     return np.stack(out, axis=1)
 
 
-@pytest.mark.parametrize("skip, tau", [(False, 0.5), (True, 0.5), (False, 0.8)])
-def test_rollout_gradient_equals_finite_differences(skip, tau):
+def test_rollout_gradient_equals_finite_differences():
     w, y = _recurrent_problem(takes=3, frames=7)
     h, lo, hi = 2, np.full(2, -0.5), np.full(2, 0.5)        # some outputs clamped
-    under = None
-    if skip:                                 # a frame-by-frame network under this one
-        under = MLP((4, 6, 2), seed=3)
-        under.fit(w.reshape(-1, 4), y.reshape(-1, 2), epochs=1)
-    net = MLP((4 + 2 * h, 8, 8, 2), seed=1, skip=under, tau=tau, neutral=np.full(2, 0.1))
+    net = MLP((4 + 2 * h, 8, 8, 2), seed=1)
     net.fit(_history_inputs(w, y, h), y.reshape(-1, 2), epochs=1)
     loss, grads = net._rollout_grad(w, y, h, np.zeros(2), lo, hi, 0.3)
     rng = np.random.default_rng(4)
@@ -185,35 +153,3 @@ def test_training_through_the_rollout_refuses_what_it_cannot_run():
     net.fit(_history_inputs(w, y, 2), y.reshape(-1, 2), epochs=1)
     with pytest.raises(ValueError, match="history"):
         net.fit_rollout(w, y, 3, np.zeros(2), -np.ones(2), np.ones(2), 1, 1e-3)
-
-
-def test_an_expectile_leans_to_the_expressive_side_where_the_target_is_in_doubt():
-    # One input, two answers: at rest (0) 60 % of the time, a face (1) 40 %. The square loss
-    # gives the mean, 0.4; the 0.8 expectile about rest solves 0.8·0.4·(1 − e) = 0.2·0.6·e.
-    rng = np.random.default_rng(0)
-    x = np.c_[rng.uniform(-1, 1, 2000), np.zeros(2000)]
-    y = (rng.random((2000, 1)) < 0.4).astype(float)
-    kw = {"epochs": 20, "batch": 20, "lr": 0.01}
-    mean = MLP((2, 8, 1), seed=1)
-    mean.fit(x, y, **kw)
-    lean = MLP((2, 8, 1), seed=1, tau=0.8, neutral=np.zeros(1))
-    lean.fit(x, y, **kw)
-    grid = np.c_[np.linspace(-0.9, 0.9, 7), np.zeros(7)]
-    np.testing.assert_allclose(mean.predict(grid), y.mean(), atol=0.06)
-    np.testing.assert_allclose(lean.predict(grid), 0.32 / 0.44, atol=0.06)
-    # At 0.5 it is the square loss, to the byte.
-    same = MLP((2, 8, 1), seed=1, tau=0.5, neutral=np.zeros(1))
-    same.fit(x, y, **kw)
-    for a, b in zip(same.weights, mean.weights, strict=True):
-        np.testing.assert_array_equal(a, b)
-
-
-def test_an_expectile_needs_the_square_loss_and_a_neutral_output():
-    with pytest.raises(ValueError, match="expectile"):
-        MLP((2, 4, 1), tau=0.8)
-    with pytest.raises(ValueError, match="expectile"):
-        MLP((2, 4, 1), loss="eq2", tau=0.8, neutral=np.zeros(1))
-    with pytest.raises(ValueError, match="expectile"):
-        MLP((2, 4, 1), tau=0.8, neutral=np.zeros(1), skip=MLP((2, 4, 1)))
-    with pytest.raises(ValueError, match="between 0 and 1"):
-        MLP((2, 4, 1), tau=1.0, neutral=np.zeros(1))

@@ -139,12 +139,23 @@ def test_real_ravdess_names_parse_and_round_trip(name):
     ("04-01-06-01-02-01-12.mp4", "modality code 04"),
     ("02-01-09-01-02-01-12.mp4", "emotion code 09"),
     ("02-01-01-02-02-01-12.mp4", "no strong-intensity neutral"),
-    ("02-01-06-01-02-01-25.mp4", "actor 25"),
+    ("02-01-06-01-02-01-00.mp4", "actor 00"),
     ("02-02-07-01-02-01-12.mp4", "song has no disgust"),
 ])
 def test_bad_ravdess_names(name, why):
     with pytest.raises(RavdessNameError, match=why):
         parse_ravdess_name(name)
+
+
+def test_a_labs_own_actors_go_past_24(tmp_path):
+    # RAVDESS stops at 24; a lab's folder in its layout need not (issue 46: Actor_31).
+    stem = ravdess_name("video", "speech", "anger", "normal", 2, 1, "31")
+    assert stem == "02-01-05-01-02-01-31"
+    (tmp_path / "Actor_31").mkdir()
+    (tmp_path / "Actor_31" / f"{stem}.mp4").write_bytes(b"")
+    assert [r.actor for r in scan_ravdess(tmp_path)] == ["31"]
+    with pytest.raises(RavdessNameError, match="01..99"):
+        ravdess_name("video", "speech", "anger", "normal", 2, 1, "100")
 
 
 def test_scanner_selects_as_the_paper(tmp_path):

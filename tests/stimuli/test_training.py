@@ -38,9 +38,8 @@ def test_every_model_and_its_metrics_are_written(small_models):
         SMALL.combined_weights)
     assert metrics["databases"]["CCVD"]["frames"] == metrics["databases"]["CBD"]["frames"] > 0
     assert metrics["databases"]["CBD"]["versions_per_take"] == 2 * (1 + SMALL.capture_copies)
-    assert metrics["databases"]["CBD"]["held_faces"] == SMALL.held_faces
     bs = metrics["blendshape"]
-    for kind in ("clean", "capture_like", "front_end", "held_clean", "held_front_end"):
+    for kind in ("clean", "capture_like", "front_end"):
         assert set(bs[kind]["jitter_mean_abs_second_difference"]) == {
             "autoregressive", "frame_by_frame", "ccvd"}
         assert set(bs[kind]["rmse_vs_ccvd"]) == {"autoregressive", "frame_by_frame"}
@@ -70,12 +69,12 @@ def test_a_failed_training_leaves_the_old_models(tmp_path, monkeypatch):
     out = tmp_path / "models"
     out.mkdir()
     (out / "config.json").write_text("{}")
-    import stimuli_gen.training.train as training
+    import stimuli_gen.training.steps.character_sets as step2
 
     def boom(*args, **kwargs):
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr(training, "ced3d", boom)
+    monkeypatch.setattr(step2, "ced3d", boom)
     with pytest.raises(RuntimeError, match="disk full"):
         train(out, SMALL, log=lambda _: None)
     assert (out / "config.json").read_text() == "{}"
@@ -102,55 +101,32 @@ def test_the_blendshape_step_alone_replaces_only_its_networks(small_models, tmp_
         retrain_blendshape(tmp_path / "nothing", SMALL, log=lambda _: None)
 
 
-def test_the_network_over_the_frame_by_frame_one(small_models, tmp_path):
-    """``blend_skip``: the frame-by-frame network is trained as before (the same bytes), the
-    autoregressive one learns what it leaves, and its rollout graph equals its step graph
-    run frame by frame."""
-    import dataclasses
-    import shutil
-
-    out, _ = small_models
-    copy = tmp_path / "models"
-    shutil.copytree(out, copy)
-    retrain_blendshape(copy, dataclasses.replace(SMALL, blend_skip=True), log=lambda _: None)
-    config = json.loads((copy / "config.json").read_text())
-    assert config["train"]["blend_skip"] is True
-    files = config["files"]
-    assert (copy / files["blendshape_frame"]).read_bytes() == \
-        (out / files["blendshape_frame"]).read_bytes()
-    assert (copy / files["blendshape"]).read_bytes() != (out / files["blendshape"]).read_bytes()
-    method = Blendshape(Models(copy))
-    weights = generate("07", "anger").weights[::2][:40]
-    np.testing.assert_allclose(method.primary_controls(weights),
-                               method.primary_controls_stepwise(weights), atol=1e-5)
-
-
 def test_region_and_mix_versions_are_read_by_the_teacher(small_models, tmp_path):
     """``region_versions``: each HEVD take again with regions of the face at rest;
     ``mix_versions``: with regions from another emotion's take of the same actor;
-    ``free_versions``: with random action units for its expression; ``coactive_versions``:
-    with idle weights moving along; each has as its CCVD Interpolation's reading of its
-    own renders, not the performed take's."""
+    ``free_versions``: with random action units for its expression; each has as its CCVD
+    Interpolation's reading of its own renders, not the performed take's."""
     import dataclasses
     import shutil
 
-    from stimuli_gen.training import train as training
+    from stimuli_gen.training.steps.blendshape_data import blendshape_data
+    from stimuli_gen.training.steps.run import Run
 
     out, _ = small_models
     copy = tmp_path / "models"
     shutil.copytree(out, copy)
     cfg = dataclasses.replace(SMALL, region_versions=1, region_drop=1.0, mix_versions=1,
-                              free_versions=1, coactive_versions=1, gaze_input=False)
+                              free_versions=1)
     config = json.loads((copy / "config.json").read_text())
-    run = training._Run(copy, cfg, None, lambda _: None, config["files"], {}, config)
-    cbd, ccvd, actors, names, read = training._blendshape_databases(run)
-    n = sum(r is not None for r in read)
-    assert len(cbd) == len(ccvd) == len(read) == 5 * n
+    run = Run(copy, cfg, None, lambda _: None, config["files"], {}, config)
+    data = blendshape_data(run)
+    cbd, ccvd, actors, names, n = data.cbd, data.ccvd, data.actors, data.names, data.performed
+    assert len(cbd) == len(ccvd) == len(names) == 4 * n and len(data.read) == n
     changed = 0
     for k in range(n):
         r = n + k
         assert names[r] == f"{names[k]}-regions0" and actors[r] == actors[k]
-        assert read[r] is None and cbd[r].shape == cbd[k].shape
+        assert cbd[r].shape == cbd[k].shape
         assert np.all(cbd[r] <= cbd[k] + 1e-12)           # regions at rest or weaker
         if not np.array_equal(cbd[r], cbd[k]):
             changed += 1
@@ -158,39 +134,17 @@ def test_region_and_mix_versions_are_read_by_the_teacher(small_models, tmp_path)
     assert changed >= n // 2
     # A mix version is its take with whole regions of another of the actor's takes.
     by_name = dict(zip(names[:n], cbd[:n], strict=True))
-    coactive_moved = coactive_changed = 0
     for k in range(n):
-        # each take's mix, then free, then coactive version
-        m, f, c = 2 * n + 3 * k, 2 * n + 3 * k + 1, 2 * n + 3 * k + 2
-        assert names[c] == f"{names[k]}-coactive0" and actors[c] == actors[k]
-        assert read[c] is None and np.all(cbd[c] >= cbd[k] - 1e-12)    # motion added
-        # (none where the take already moves as many weights as the drawn count)
-        coactive_moved += not np.array_equal(cbd[c], cbd[k])
-        coactive_changed += not np.array_equal(ccvd[c], ccvd[k])
-        assert names[m] == f"{names[k]}-mix0" and actors[m] == actors[k] and read[m] is None
-        assert names[f] == f"{names[k]}-free0" and actors[f] == actors[k] and read[f] is None
+        m, f = 2 * n + 2 * k, 2 * n + 2 * k + 1          # each take's mix, then free version
+        assert names[m] == f"{names[k]}-mix0" and actors[m] == actors[k]
+        assert names[f] == f"{names[k]}-free0" and actors[f] == actors[k]
         assert not np.array_equal(cbd[f], cbd[k]) and not np.array_equal(ccvd[f], ccvd[k])
         assert not np.array_equal(cbd[m], cbd[k])
         assert not np.array_equal(ccvd[m], ccvd[k])
         donors = [w for name, w in by_name.items() if name != names[k]
                   and name.split("-")[0] == actors[k] and name.split("-")[1] != "neutral"]
         assert any(np.all((cbd[m] == cbd[k]) | (cbd[m] == w)) for w in donors)
-    assert coactive_moved >= n // 2
-    assert coactive_changed >= n // 2                 # the teacher read their renders
     metrics = retrain_blendshape(copy, cfg, log=lambda _: None)
-    assert metrics["databases"]["CBD"]["coactive_versions"] == n
-    assert metrics["blendshape"]["coactive_versions"] == 1
-    # Trained without gaze, the network is told so and reads none.
-    assert metrics["blendshape"]["gaze_input"] is False
-    assert json.loads((copy / "config.json").read_text())["gaze_input"] is False
-    from stimuli_gen.humans.arkit import GAZE
-    from stimuli_gen.methods.blendshape import Blendshape
-    from stimuli_gen.methods.models import Models
-
-    bs = Blendshape(Models(copy))
-    looking = cbd[0].copy()
-    looking[:, list(GAZE)] = 0.8
-    np.testing.assert_array_equal(bs.primary_controls(looking), bs.primary_controls(cbd[0]))
     assert metrics["databases"]["CBD"]["region_versions"] == n
     assert metrics["databases"]["CBD"]["mix_versions"] == n
     assert metrics["databases"]["CBD"]["free_versions"] == n
@@ -199,28 +153,14 @@ def test_region_and_mix_versions_are_read_by_the_teacher(small_models, tmp_path)
     assert metrics["blendshape"]["free_versions"] == 1
 
 
-def test_held_faces_are_read_by_the_teacher_and_by_the_front_end(small_models):
-    """Still faces on the HEVD actors in turn: the teacher's reading of each face's render
-    is its target, the front end's reading of it one of its inputs."""
-    from stimuli_gen.training import train as training
+def test_an_imported_characters_training_shares_the_full_trainings_steps():
+    """``train --character`` calls the same step functions as ``emostudy train`` (one
+    implementation each): the adaptation pairs and network, the observer's sets."""
+    import inspect
 
-    out, _ = small_models
-    config = json.loads((out / "config.json").read_text())
-    run = training._Run(out, SMALL, None, lambda _: None, config["files"], {}, config)
-    held = training._held_faces(run)
-    n = SMALL.held_faces
-    assert held.weights.shape == held.read.shape == (n, 52) and held.ccvd.shape[0] == n
-    assert list(held.actors) == [SMALL.hevd_actors[i % 2] for i in range(n)]
-    assert held.found.mean() >= 0.9
-    # the front end reads each face's own weights (0.25 against 0.05 for the next face's),
-    # the teacher gives each face its own controls
-    read, shown = held.read[held.found], held.weights[held.found]
+    from stimuli_gen.training import character
 
-    def corr(a, b):
-        return np.mean([np.corrcoef(x, y)[0, 1] for x, y in zip(a, b, strict=True)])
-
-    assert corr(read, shown) > corr(read, np.roll(shown, 1, axis=0)) + 0.1
-    assert len({tuple(np.round(c, 5)) for c in held.ccvd}) == n
-    again = training._held_faces(run)
-    np.testing.assert_array_equal(again.ccvd, held.ccvd)
-    np.testing.assert_array_equal(again.read, held.read)
+    source = inspect.getsource(character.train_character)
+    for name in ("ced_set", "adaptation_job", "adaptation_metrics", "observer_set",
+                 "observer_metrics", "neutral_landmarks"):
+        assert f"{name}(" in source, name

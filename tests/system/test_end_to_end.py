@@ -24,9 +24,13 @@ def test_small_study_end_to_end(tmp_path):
     raw = read_raw_csv(out / "raw.csv")
     assert raw["participant_id"].nunique() == 6 and len(raw) == 6 * 15
     assert sorted(raw.groupby("media")["participant_id"].nunique()) == [3, 3]
-    # Perceiving bots answer from the faces: not every answer is the same, and most
-    # happy characters are seen as something other than neutral.
-    assert raw["response_expression"].nunique() > 1
+    # Perceiving bots answer from the faces: most happy characters are seen as something
+    # other than neutral, and most neutral ones as neutral.
+    trials = raw[~raw["practice"] & (raw["role"] != "human")]
+    happy = trials[trials["emotion"] == "happiness"]["response_expression"]
+    calm = trials[trials["emotion"] == "neutral"]["response_expression"]
+    assert len(happy) and len(calm)
+    assert (happy != "neutral").mean() > 0.5 and (calm == "neutral").mean() > 0.5
     again = tmp_path / "again"
     assert main(["analyze", str(out / "raw.csv"), "--protocol", str(protocol), "--out",
                  str(again)]) == 0
