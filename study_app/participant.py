@@ -140,7 +140,8 @@ def _platform_entry() -> None:
     pt = db.participants.c
     with db.reading(_state().engine) as conn:
         row = conn.execute(sa.select(pt.token).where(
-            pt.platform_pid == pid, pt.state.in_((db.State.ACTIVE, db.State.COMPLETED, db.State.SCREENED_OUT)))
+            pt.platform_pid == pid,
+            pt.state.in_((db.State.ACTIVE, db.State.COMPLETED, db.State.SCREENED_OUT)))
             .order_by(pt.id)).first()
     if row is not None:
         session.permanent = True
@@ -487,8 +488,8 @@ def submit():
     stored = screened = False
     with db.writing(st.engine) as conn:
         row = conn.execute(_PARTICIPANT_FOR_UPDATE, {"pid": p.id}).first()
-        if row.state != db.State.ACTIVE and not (row.state in (db.State.COMPLETED, db.State.SCREENED_OUT)
-                                          and index < row.next_index):
+        closed = (db.State.COMPLETED, db.State.SCREENED_OUT)
+        if row.state != db.State.ACTIVE and not (row.state in closed and index < row.next_index):
             abort(409, description="this session is not open for answers")
         if index > row.next_index or index >= row.n_trials:
             abort(409, description=f"trial {index} is not the current trial "
