@@ -400,9 +400,9 @@ def rm_anova(
     ...                    "t": ["a", "b", "c"] * 4,
     ...                    "y": [1, 3, 4, 2, 3, 6, 1, 4, 4, 2, 5, 7]})
     >>> aov = rm_anova(df, dv="y", subject="s", within="t")
-    >>> aov[["effect", "df1", "df2", "F"]].round(3)
-      effect  df1  df2     F
-    0      t    2    6  19.5
+    >>> aov[["effect", "df1", "df2", "F"]].round(3)     # pingouin.rm_anova: F 24.428571
+      effect  df1  df2       F
+    0      t    2    6  24.429
     """
     design = build_design(data, dv=dv, subject=subject, within=within, between=between,
                           drop_incomplete=drop_incomplete)

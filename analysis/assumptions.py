@@ -43,10 +43,10 @@ def shapiro_by_cell(
     >>> from analysis import shapiro_by_cell
     >>> df = pd.DataFrame({"s": list(range(6)) * 2, "t": ["a"] * 6 + ["b"] * 6,
     ...                    "y": [1, 2, 3, 4, 5, 9, 2, 2, 3, 3, 4, 4]})
-    >>> shapiro_by_cell(df, "y", "s", within="t").round(3)
+    >>> shapiro_by_cell(df, "y", "s", within="t").round(3)   # scipy.stats.shapiro per cell
        t  n      W      p  normal
-    0  a  6  0.882  0.277    True
-    1  b  6  0.866  0.212    True
+    0  a  6  0.922  0.523    True
+    1  b  6  0.853  0.167    True
     """
     rows = []
     for levels, _, x in _cells(data, dv, subject, within, between):

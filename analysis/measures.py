@@ -72,7 +72,7 @@ def wide_table(raw: pd.DataFrame, protocol: Protocol,
     >>> p = load_protocol("protocols/mm23.yaml")
     >>> wide = wide_table(simulate_raw(p, 2, seed=1), p)
     >>> wide.shape, list(wide.columns[:3])
-    ((2, 275), ['participant_id', 'media', 'recognition_baseline_nova_neutral'])
+    ((2, 275), ['participant_id', 'media', 'recognition_human_human_neutral'])
     """
     scores = trial_scores(raw, protocol)
     between = list(protocol.between_factors)

@@ -210,9 +210,11 @@ def pairwise_tests(
     ...                    "y": [1, 3, 4, 2, 3, 6, 1, 4, 4, 2, 5, 7]})
     >>> pairwise_tests(df, "y", "s", effect="t", within="t")[["A", "B", "mean_diff", "p_adj"]]
        A  B  mean_diff     p_adj
-    0  a  b      -2.25  0.023376
-    1  a  c      -3.75  0.022140
-    2  b  c      -1.50  0.261216
+    0  a  b      -2.25  0.054660
+    1  a  c      -3.75  0.012996
+    2  b  c      -1.50  0.308184
+
+    (pingouin.pairwise_tests with ``padjust="bonf"`` gives the same p_corr.)
     """
     design = build_design(data, dv=dv, subject=subject, within=within, between=between,
                           drop_incomplete=drop_incomplete)

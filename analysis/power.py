@@ -16,8 +16,20 @@ The effects come from a file (``--effects``, as for ``emostudy simulate``) or fr
 observed raw CSV (``--effect-from``: its means per media × method × measure become the
 targets; the variance components keep their defaults, which the docs state).
 
->>> table = power_analysis(protocol, PAPER_EFFECTS, ns=[8, 12], sims=50)   # doctest: +SKIP
->>> table.query("test == 'method'")[["n", "measure", "split", "power"]]     # doctest: +SKIP
+>>> from analysis.simulate import PAPER_EFFECTS
+>>> from emostudy.protocol import load_protocol
+>>> protocol = load_protocol("protocols/mm23.yaml")
+>>> table = power_analysis(protocol, PAPER_EFFECTS, ns=[8, 12], sims=20, seed=1, workers=1)
+>>> rec = table.query("test == 'method' and measure == 'recognition'")
+>>> print(rec[["n", "split", "power"]].to_string(index=False))   # per media, then mixed
+ n       split  power
+ 8 media=video   0.95
+ 8 media=image   1.00
+ 8               1.00
+12 media=video   1.00
+12 media=image   1.00
+12               1.00
+
 """
 
 from __future__ import annotations

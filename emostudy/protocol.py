@@ -21,7 +21,7 @@ from emostudy.manifest import stimulus_id
 from emostudy.vocabulary import EMOTIONS, HUMAN, MEDIA_KINDS, METHODS, RESPONSES, ROLES
 
 __all__ = [
-    "ProtocolError", "Protocol", "Factor", "Character", "TrialSet", "Question", "Trial",
+    "ProtocolError", "Protocol", "Factor", "StudyCharacter", "TrialSet", "Question", "Trial",
     "AnalysisPlan", "AnovaSpec", "Measure", "Recruitment", "Quality", "CatchTrial",
     "DeviceCheck", "PLATFORM_IDS",
     "load_protocol",
@@ -66,7 +66,9 @@ class Factor(_Model):
         return self
 
 
-class Character(_Model):
+class StudyCharacter(_Model):
+    """A character as the study names it (not the built one: ``stimuli_gen.characters``)."""
+
     id: Name
     role: Literal["primary", "secondary"]
     sex: Literal["female", "male"]
@@ -306,7 +308,7 @@ class Protocol(_Model):
     languages: tuple[str, ...] = ("en",)
     factors: dict[Name, Factor]
     stimulus_kind_by: Name
-    characters: tuple[Character, ...] = Field(min_length=1)
+    characters: tuple[StudyCharacter, ...] = Field(min_length=1)
     trial_sets: tuple[TrialSet, ...] = Field(min_length=1)
     practice: PracticeTrial
     questions: tuple[Question, ...] = Field(min_length=1)
@@ -417,7 +419,7 @@ class Protocol(_Model):
         return {k: v for k, v in self.factors.items() if v.kind == "between"}
 
     @property
-    def primary(self) -> Character:
+    def primary(self) -> StudyCharacter:
         return next(c for c in self.characters if c.role == "primary")
 
     def levels(self, factor: str) -> tuple[str, ...]:

@@ -195,7 +195,8 @@ def _train_character(args: argparse.Namespace) -> int:
 
 
 def cmd_live(args: argparse.Namespace) -> int:
-    from stimuli_gen.frontend.live import BrowserFrames, LivePipeline, frame_source, run_live
+    from stimuli_gen.frontend.live import LivePipeline, frame_source, run_live
+    from stimuli_gen.frontend.live_web import BrowserFrames
 
     if args.browser:
         # The page's webcam; the frames' rate is the camera's, 24 for the hold-and-fade.

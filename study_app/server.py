@@ -96,8 +96,11 @@ def free_port(host: str = "127.0.0.1") -> int:
 class ServerProcess:
     """``emostudy serve`` in a child process on 127.0.0.1, waited for and stopped on exit.
 
-    >>> with ServerProcess(["--protocol", "p.yaml", "--stimuli", "s/"], instance="i") as srv:
-    ...     run_bots(srv.url, 2, seed=1)                           # doctest: +SKIP
+    >>> import tempfile, urllib.request
+    >>> args = ["--protocol", "protocols/mm23.yaml", "--workers", "1"]   # and --stimuli DIR
+    >>> with ServerProcess(args, instance=tempfile.mkdtemp()) as srv:
+    ...     urllib.request.urlopen(srv.url + "/healthz").status
+    200
     """
 
     def __init__(self, serve_args: Sequence[str], instance: str | Path, port: int | None = None,

@@ -10,7 +10,7 @@ from emostudy.lazy import attach
 __getattr__, __dir__, __all__ = attach(__name__, {
     "assets_io": ["build_assets", "character", "actor", "BUILT"],
     "catalog": ["ASSETS", "Character", "Actor", "character_specs", "expressions",
-        "load_character", "load_actor", "shape_pose", "solve_pose", "face_params",
+        "build_character", "load_actor", "shape_pose", "solve_pose", "face_params",
         "prototype_weights", "CHARACTER_IDS", "ACTOR_IDS"],
     "face": ["FaceParams", "build_face", "SHAPES", "JOINTS"],
     "gltf": ["save_glb", "load_glb", "GltfError", "GltfDocument", "Bone", "skin_of"],

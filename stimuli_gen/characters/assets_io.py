@@ -20,10 +20,10 @@ from stimuli_gen.characters.catalog import (
     CHARACTER_IDS,
     Actor,
     Character,
+    build_character,
     character_specs,
     face_params,
     load_actor,
-    load_character,
 )
 from stimuli_gen.characters.gltf import load_glb, save_glb
 from stimuli_gen.characters.rig import Rig
@@ -43,7 +43,7 @@ def build_assets(root: Path = BUILT, progress: Progress | None = None) -> list[P
     written = []
     ids = list(CHARACTER_IDS)
     for cid in track(ids, progress, "characters"):
-        ch = load_character(cid)
+        ch = build_character(cid)
         d = _char_dir(cid, root)
         written.append(save_glb(ch.mesh, d / f"{cid}.glb", cid))
         written.append(ch.rig.save(d / "rig.json"))

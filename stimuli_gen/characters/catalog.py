@@ -23,7 +23,7 @@ from stimuli_gen.characters.mesh import Mesh
 from stimuli_gen.characters.rig import Controller, Corrective, Driver, Rig
 from stimuli_gen.humans.arkit import ARKIT_52
 
-__all__ = ["ASSETS", "Character", "Actor", "character_specs", "expressions", "load_character",
+__all__ = ["ASSETS", "Character", "Actor", "character_specs", "expressions", "build_character",
            "load_actor", "shape_pose", "solve_pose", "face_params", "prototype_weights",
            "CHARACTER_IDS", "ACTOR_IDS"]
 
@@ -153,7 +153,7 @@ class Actor:
         return self.mesh.pose(*self.shapes(weights))
 
 
-def load_character(cid: str, solve: bool = True) -> Character:
+def build_character(cid: str, solve: bool = True) -> Character:
     """Build a character from the authored data; ``solve`` its key and ARKit setup poses."""
     spec = character_specs()["characters"][cid]
     params = face_params(spec["face"])

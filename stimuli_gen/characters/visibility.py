@@ -8,9 +8,10 @@ resolution, and keeps every triangle that ever shows plus a margin of ``rings`` 
 ``characters build`` stores the result as ``visible.json`` beside the rig; the renderer draws
 the subsets only for the camera they were computed for.
 
->>> from stimuli_gen.characters.assets_io import character  # doctest: +SKIP
->>> vis = find_visible(character("nova"))  # doctest: +SKIP
->>> len(vis.surface) < len(character("nova").mesh.faces)  # doctest: +SKIP
+>>> from stimuli_gen.characters.assets_io import character
+>>> kip = character("kip")
+>>> vis = find_visible(kip, size=256, n_random=20, n_corners=10)   # a quick, coarse pass
+>>> len(vis.surface) < 0.6 * len(kip.mesh.faces)
 True
 """
 

@@ -7,7 +7,8 @@ The names below load their module on first use (``emostudy.lazy``).
 from emostudy.lazy import attach
 
 __getattr__, __dir__, __all__ = attach(__name__, {
-    "live": ["LivePipeline", "LiveStats", "frame_source", "serve", "run_live"],
+    "live": ["LivePipeline", "LiveStats", "frame_source", "run_live"],
+    "live_web": ["BrowserFrames", "FrameError", "LatestFrame", "PreviewServer", "serve"],
     "registration": ["STUDY_SIZE", "mean_frontal_face", "definition_offset", "registration",
         "register", "study_points"],
     "blendshapes": ["FaceBlendshapes", "BLENDSHAPES_FILE", "MESH_SUBSET", "NETWORK_NAMES"],

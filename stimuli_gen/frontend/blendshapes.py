@@ -10,9 +10,15 @@ single photo reads as well as a video. Its weights are absolute, as a capture's 
 face at rest keeps some (eyeSquint 0.5–0.6 on a relaxed real face), which the Blendshape
 network is trained to expect (docs/methods.md, "CBD").
 
->>> est = FaceBlendshapes()                         # doctest: +SKIP
->>> est(face.points).shape                          # doctest: +SKIP
-(52,)
+>>> import numpy as np
+>>> from matplotlib import cbook
+>>> from PIL import Image
+>>> from stimuli_gen.frontend.tracker import FaceTracker
+>>> with cbook.get_sample_data("grace_hopper.jpg") as f:       # a real face
+...     image = np.asarray(Image.open(f).convert("RGB"))
+>>> weights = FaceBlendshapes()(FaceTracker().find(image).points)
+>>> weights.shape, bool(0 <= weights.min() and weights.max() <= 1)
+((52,), True)
 """
 
 from __future__ import annotations

@@ -22,22 +22,20 @@ The methods, one frame at a time:
 from __future__ import annotations
 
 import contextlib
-import io
-import json
 import signal
 import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
 import numpy as np
 from PIL import Image, ImageDraw
 
+from stimuli_gen.frontend.live_web import BrowserFrames, LatestFrame, serve
 from stimuli_gen.methods.base import Frame
 
-__all__ = ["LivePipeline", "LiveStats", "BrowserFrames", "frame_source", "serve", "run_live"]
+__all__ = ["LivePipeline", "LiveStats", "frame_source", "run_live"]
 
 STAGES = ("track", "blendshapes", "solution", "render")
 
@@ -65,78 +63,13 @@ def frame_source(video: str | None = None, camera: int | None = None
     return (np.frombuffer(f, np.uint8).reshape(h, w, 3) for f in reader), fps
 
 
-class FrameError(ValueError):
-    """A posted frame that is not a JPEG picture of a sensible size."""
-
-
-class BrowserFrames:
-    """Frames posted by the page's camera: a mailbox of the newest one (a frame that
-    arrives while the pipeline is busy replaces the waiting one). Iterating yields frames
-    until :meth:`close`, or until none arrived for ``idle_s`` seconds after the first."""
-
-    MAX_BYTES = 4 * 1024 * 1024
-    MAX_SIDE = 2048
-
-    def __init__(self, idle_s: float = 10.0):
-        import secrets
-
-        self.token = secrets.token_urlsafe(24)   # in the page; a frame must carry it
-        self.idle_s = idle_s
-        self.cond = threading.Condition()
-        self.frame: np.ndarray | None = None
-        self.received = 0
-        self.closed = False
-
-    @classmethod
-    def decode(cls, body: bytes) -> np.ndarray:
-        """A posted body as an H × W × 3 picture, or a :class:`FrameError`."""
-        if not body.startswith(b"\xff\xd8"):
-            raise FrameError("the body is not a JPEG picture")
-        try:
-            img = Image.open(io.BytesIO(body))
-            if max(img.size) > cls.MAX_SIDE or min(img.size) < 16:
-                raise FrameError(f"a frame of {img.size[0]}x{img.size[1]} is outside "
-                                 f"16..{cls.MAX_SIDE} pixels a side")
-            return np.asarray(img.convert("RGB"))
-        except FrameError:
-            raise
-        except Exception as exc:            # PIL raises many kinds for a broken file
-            raise FrameError(f"the JPEG cannot be decoded: {exc}") from None
-
-    def put(self, frame: np.ndarray, wait_s: float = 0.0) -> None:
-        """Leave ``frame`` for the pipeline; with ``wait_s``, return only when the pipeline
-        has taken it (or another frame replaced it, or the session ended), waiting at most
-        that long."""
-        with self.cond:
-            self.frame, self.received = frame, self.received + 1
-            self.cond.notify_all()
-            if wait_s > 0:
-                self.cond.wait_for(lambda: self.frame is not frame or self.closed, wait_s)
-
-    def close(self) -> None:
-        with self.cond:
-            self.closed = True
-            self.cond.notify_all()
-
-    def __iter__(self) -> Iterator[np.ndarray]:
-        while True:
-            with self.cond:
-                got = self.cond.wait_for(lambda: self.frame is not None or self.closed,
-                                         self.idle_s if self.received else None)
-                if self.closed or not got:
-                    return
-                frame, self.frame = self.frame, None
-                self.cond.notify_all()                # the poster waits for this
-            yield frame
-
-
 class LivePipeline:
     """One frame in, the character's picture out, with the time of each stage."""
 
     def __init__(self, character: str, method: str, size: int = 384,
                  models_dir: str | Path | None = None, fps: float = 24.0,
                  spin: bool = True):
-        from stimuli_gen.characters.assets_io import character as load_character
+        from stimuli_gen.characters.assets_io import character as built_character
         from stimuli_gen.frontend.blendshapes import FaceBlendshapes
         from stimuli_gen.frontend.tracker import FaceTracker
         from stimuli_gen.methods import MODELS_DIR, Models, make_method
@@ -144,7 +77,7 @@ class LivePipeline:
 
         self.models = Models(models_dir or MODELS_DIR)
         # Ours, or an imported one of the library in use (an unknown id is a clear error).
-        self.character, self.method = load_character(character), method
+        self.character, self.method = built_character(character), method
         self.solver = make_method(method, self.models, [character])
         self.solver.start()
         # Two threads for the face mesh, the longest stage (13 ms in one thread, 11 ms in
@@ -252,175 +185,6 @@ class LiveStats:
                 "frames_without_face": self.frames_without_face,
                 "fps": round(self.rate(), 2), "source_fps": self.source_fps,
                 "ms": {k: round(v, 2) for k, v in self.ms.items()}, "done": self.done}
-
-
-class _Latest:
-    """The newest preview as JPEG, handed from the pipeline thread to the HTTP threads."""
-
-    def __init__(self):
-        self.cond = threading.Condition()
-        self.jpeg, self.serial, self.closed = b"", 0, False
-
-    def put(self, image: np.ndarray) -> None:
-        buf = io.BytesIO()
-        Image.fromarray(image).save(buf, format="JPEG", quality=85)
-        with self.cond:
-            self.jpeg, self.serial = buf.getvalue(), self.serial + 1
-            self.cond.notify_all()
-
-    def wait(self, after: int, timeout: float = 2.0) -> tuple[bytes, int]:
-        with self.cond:
-            self.cond.wait_for(lambda: self.serial > after or self.closed, timeout)
-            return self.jpeg, self.serial
-
-    def close(self) -> None:
-        """No more frames: wake every waiting stream so that it ends."""
-        with self.cond:
-            self.closed = True
-            self.cond.notify_all()
-
-
-_PAGE = """<!doctype html><html><head><meta charset="utf-8"><title>emostudy live</title>
-<style>body{{background:#111;color:#ddd;font:14px sans-serif;margin:16px}}
-video{{display:none}}</style></head>
-<body><h1>emostudy live: {character}, {method}</h1>{camera}<img src="/stream.mjpg" alt="preview">
-<p>Numbers: <a href="/stats.json">/stats.json</a></p></body></html>"""
-
-# The browser's camera: frames drawn to a canvas and posted as JPEG, the next one when the
-# pipeline has taken the last (so a slow pipeline is never flooded).
-_CAMERA = """<p id="camera-status">Starting the camera…</p><video id="camera" muted
-playsinline></video><script src="/camera.js" data-token="{token}"></script>"""
-_CAMERA_JS = """(function () {
-  "use strict";
-  var token = document.currentScript.dataset.token;
-  var status = document.getElementById("camera-status");
-  var video = document.getElementById("camera");
-  var canvas = document.createElement("canvas");
-  var sent = 0;
-  function next() {
-    if (video.videoWidth === 0) { setTimeout(next, 50); return; }
-    var scale = Math.min(1, 640 / video.videoWidth);
-    canvas.width = Math.round(video.videoWidth * scale);
-    canvas.height = Math.round(video.videoHeight * scale);
-    canvas.getContext("2d").drawImage(video, 0, 0, canvas.width, canvas.height);
-    canvas.toBlob(function (blob) {
-      fetch("/frame", {method: "POST", body: blob,
-                       headers: {"Content-Type": "image/jpeg", "X-Live-Token": token}})
-        .then(function (r) { sent += 1; status.textContent = "camera: " + sent +
-                             " frames sent" + (r.ok ? "" : " (" + r.status + ")");
-                             if (r.status !== 410) { next(); } })
-        .catch(function () { setTimeout(next, 500); });
-    }, "image/jpeg", 0.85);
-  }
-  navigator.mediaDevices.getUserMedia({video: {width: 640, height: 480}, audio: false})
-    .then(function (stream) { video.srcObject = stream; return video.play(); })
-    .then(next)
-    .catch(function (e) { status.textContent = "no camera: " + e.name; });
-}());
-"""
-
-
-def serve(latest: _Latest, stats: LiveStats, port: int, character: str, method: str,
-          host: str = "127.0.0.1", camera: BrowserFrames | None = None
-          ) -> ThreadingHTTPServer:
-    """Start the preview server in a thread; returns it (``shutdown()`` stops it). With a
-    ``camera``, the page also captures the browser's webcam and posts its frames there."""
-
-    class Handler(BaseHTTPRequestHandler):
-        timeout = 5.0                               # a stalled client cannot hold a thread
-
-        def log_message(self, *args) -> None:       # quiet: the terminal shows progress
-            pass
-
-        def do_POST(self) -> None:
-            """A camera frame: this page's token, a JPEG body of a bounded size."""
-            import hmac
-
-            if self.path != "/frame" or camera is None:
-                self._send(b"not found\n", "text/plain", 404)
-                return
-            if not hmac.compare_digest(self.headers.get("X-Live-Token", ""), camera.token):
-                self._send(b"frames come from this server's page (X-Live-Token)\n",
-                           "text/plain", 403)
-                return
-            length = self.headers.get("Content-Length", "")
-            if not length.isascii() or not length.isdigit():
-                self._send(b"a frame needs a Content-Length\n", "text/plain", 411)
-                return
-            if int(length) > camera.MAX_BYTES:
-                self.close_connection = True
-                self._send(b"a frame is at most 4 MiB\n", "text/plain", 413)
-                return
-            if camera.closed:
-                self._send(b"the session has ended\n", "text/plain", 410)
-                return
-            try:
-                body = self.rfile.read(int(length))
-            except TimeoutError:                    # promised a body, did not send it
-                self.close_connection = True
-                self._send(b"the frame did not arrive in time\n", "text/plain", 408)
-                return
-            try:
-                frame = camera.decode(body)
-            except FrameError as exc:
-                self._send(f"{exc}\n".encode(), "text/plain", 400)
-                return
-            # Answered when the pipeline takes the frame: the page sends its next one
-            # then, so it captures and encodes no more frames than are shown. Answered at
-            # once, the page sent 38 frames/s and the pipeline, sharing the cores with the
-            # browser and those uploads, showed 9 (docs/frontend.md).
-            camera.put(frame, wait_s=self.timeout / 2)
-            self._send(b"ok\n", "text/plain")
-
-        def _send(self, body: bytes, kind: str, code: int = 200) -> None:
-            self.send_response(code)
-            self.send_header("Content-Type", kind)
-            self.send_header("Content-Length", str(len(body)))
-            self.send_header("Cache-Control", "no-store")
-            self.end_headers()
-            self.wfile.write(body)
-
-        def do_GET(self) -> None:
-            if self.path == "/":
-                cam = _CAMERA.format(token=camera.token) if camera is not None else ""
-                self._send(_PAGE.format(character=character, method=method,
-                                        camera=cam).encode(), "text/html; charset=utf-8")
-            elif self.path == "/camera.js" and camera is not None:
-                self._send(_CAMERA_JS.encode(), "text/javascript; charset=utf-8")
-            elif self.path == "/stats.json":
-                self._send(json.dumps(stats.to_dict()).encode(), "application/json")
-            elif self.path == "/frame.jpg":
-                jpeg, _ = latest.wait(0)
-                if not jpeg:
-                    self._send(b"no frame yet\n", "text/plain", 503)
-                else:
-                    self._send(jpeg, "image/jpeg")
-            elif self.path == "/stream.mjpg":
-                self.send_response(200)
-                self.send_header("Content-Type", "multipart/x-mixed-replace; boundary=frame")
-                self.send_header("Cache-Control", "no-store")
-                self.end_headers()
-                serial = 0
-                try:
-                    while True:
-                        jpeg, new = latest.wait(serial)
-                        if new == serial:           # closed, or no frame for a while
-                            if latest.closed:
-                                break
-                            continue
-                        serial = new
-                        self.wfile.write(b"--frame\r\nContent-Type: image/jpeg\r\n"
-                                         + f"Content-Length: {len(jpeg)}\r\n\r\n".encode()
-                                         + jpeg + b"\r\n")
-                except (BrokenPipeError, ConnectionResetError):
-                    pass
-            else:
-                self._send(f"{self.path}: not found\n".encode(), "text/plain", 404)
-
-    server = ThreadingHTTPServer((host, port), Handler)
-    server.daemon_threads = True
-    threading.Thread(target=server.serve_forever, daemon=True).start()
-    return server
 
 
 class _Follower(threading.Thread):
@@ -536,7 +300,7 @@ def run_live(frames: Iterator[np.ndarray], fps: float, pipeline: LivePipeline,
     render, preview and recording here. In turn, one frame took the sum of their times;
     the browser's camera reached 23 frames/s on 2 cores with half a core idle
     (docs/benchmarks.md)."""
-    stats, latest = LiveStats(source_fps=fps), _Latest()
+    stats, latest = LiveStats(source_fps=fps), LatestFrame()
     camera = frames if isinstance(frames, BrowserFrames) else None
     paced = paced and camera is None          # the browser's frames come in real time
     server = serve(latest, stats, port, pipeline.character.id, pipeline.method,

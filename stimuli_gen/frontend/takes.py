@@ -7,9 +7,14 @@ neutral over ``fade_s``; ``Tracked.found`` records which frames had a face.
 :func:`tracked_take` makes a :class:`stimuli_gen.methods.Take` of it, registered to the
 mean frontal face.
 
->>> tracked = track_frames(frames, fps=30.0)           # doctest: +SKIP
->>> tracked.weights.shape, tracked.landmarks.shape     # doctest: +SKIP
-((105, 52), (105, 68, 2))
+>>> import numpy as np
+>>> from matplotlib import cbook
+>>> from PIL import Image
+>>> with cbook.get_sample_data("grace_hopper.jpg") as f:       # a real face, 3 frames
+...     frames = [np.asarray(Image.open(f).convert("RGB"))] * 3
+>>> tracked = track_frames(frames, fps=30.0)
+>>> tracked.weights.shape, tracked.landmarks.shape, tracked.found.tolist()
+((3, 52), (3, 68, 2), [True, True, True])
 """
 
 from __future__ import annotations

@@ -16,10 +16,14 @@ Face Landmarker's ``face_landmarker.task`` (both Apache-2.0), converted once to 
 - :func:`to68`: the mesh's points as the 68-point convention of
   :mod:`stimuli_gen.characters.landmarks`.
 
->>> tracker = FaceTracker()                       # doctest: +SKIP
->>> face = tracker.find(image)                    # doctest: +SKIP
->>> to68(face.points).shape                       # doctest: +SKIP
-(68, 2)
+>>> import numpy as np
+>>> from matplotlib import cbook
+>>> from PIL import Image
+>>> with cbook.get_sample_data("grace_hopper.jpg") as f:       # a real face
+...     image = np.asarray(Image.open(f).convert("RGB"))
+>>> face = FaceTracker().find(image)
+>>> face.points.shape, to68(face.points).shape
+((478, 3), (68, 2))
 """
 
 from __future__ import annotations

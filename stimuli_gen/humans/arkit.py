@@ -224,8 +224,8 @@ def read_livelinkface(path: str | Path, fps: float = 30.0,
     """A Live Link Face CSV, resampled to ``fps``.
 
     >>> track = read_livelinkface("../shared/fixtures/livelinkface/"
-    ...                           "MySlate_3_Jason_Millers_iPhone.csv")   # doctest: +SKIP
-    >>> track.fps, track.weights.shape                                   # doctest: +SKIP
+    ...                           "MySlate_3_Jason_Millers_iPhone.csv")
+    >>> track.fps, track.weights.shape
     (30.0, (164, 52))
     """
     path = Path(path)

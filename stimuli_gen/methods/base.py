@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import importlib
 import pkgutil
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import ClassVar
@@ -73,7 +74,7 @@ METHOD_CLASSES: dict[str, type[Method]] = {}
 """Every method by its name (filled as the method classes are defined)."""
 
 
-class Method:
+class Method(ABC):
     """The interface of a method; see the module docstring.
 
     ``models`` are the trained networks (:class:`stimuli_gen.methods.Models`),
@@ -87,6 +88,13 @@ class Method:
     def __init_subclass__(cls, **kwargs) -> None:
         super().__init_subclass__(**kwargs)
         if "name" in cls.__dict__:
+            # A method with a name is a concrete one: it fails here, where it is defined,
+            # not when a build first calls what it lacks.
+            missing = [m for m in ("step", "run")
+                       if getattr(getattr(cls, m), "__isabstractmethod__", False)]
+            if missing:
+                raise TypeError(f"method {cls.name!r} ({cls.__qualname__}) does not define "
+                                f"{' or '.join(missing)}")
             METHOD_CLASSES[cls.name] = cls
 
     def __init__(self, models, characters: Sequence[str] | None = None,
@@ -100,16 +108,16 @@ class Method:
         """The method as a build's settings ask for it (``settings.fps``, options)."""
         return cls(models, characters, fps=settings.fps)
 
-    def start(self) -> None:
+    def start(self) -> None:  # noqa: B027 (optional: a method without state keeps none)
         """Begin a stream: forget what earlier frames left (history, smoothing)."""
 
+    @abstractmethod
     def step(self, frame: Frame) -> dict[str, np.ndarray]:
         """One frame → each character's controller vector."""
-        raise NotImplementedError
 
+    @abstractmethod
     def run(self, take: Take) -> dict[str, np.ndarray]:
         """A whole take → each character's T × C controllers at ``fps``."""
-        raise NotImplementedError
 
 
 def make_method(name: str, models, characters: Sequence[str] | None = None,

@@ -43,8 +43,16 @@ class OnnxModel:
 class ExpressionClassifier:
     """The exported classifier in onnxruntime: grey 64² faces → (probabilities, embedding).
 
-    >>> clf = ExpressionClassifier("stimuli_gen/models/classifier.onnx")  # doctest: +SKIP
-    >>> probs, emb = clf(classifier_input(frame)[None])                   # doctest: +SKIP
+    >>> import numpy as np
+    >>> from emostudy.vocabulary import EMOTIONS
+    >>> from stimuli_gen.characters.assets_io import character
+    >>> from stimuli_gen.render.snapshots import character_snapshots
+    >>> nova = character("nova")
+    >>> poses = np.stack([nova.rig.vector(nova.key_poses[e]) for e in ("happiness", "fear")])
+    >>> images, _ = character_snapshots("nova", poses)             # 64² grey renders
+    >>> probs, emb = ExpressionClassifier("stimuli_gen/models/classifier.onnx")(images)
+    >>> [EMOTIONS[k] for k in probs.argmax(1)], emb.shape
+    (['happiness', 'fear'], (2, 512))
     """
 
     def __init__(self, path: str | Path):

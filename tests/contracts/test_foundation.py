@@ -34,7 +34,7 @@ def test_help_loads_no_heavy_library():
 NOT_INPUT_ERRORS = {
     "study_app.participant.AnswerError": "a participant's form field: a 400 naming it",
     "study_app.bots.BotError": "the server a bot talks to answered wrongly",
-    "stimuli_gen.frontend.live.FrameError": "a frame the live page posted: a 400",
+    "stimuli_gen.frontend.live_web.FrameError": "a frame the live page posted: a 400",
 }
 
 

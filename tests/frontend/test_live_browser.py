@@ -18,7 +18,8 @@ from conftest import launch_chromium, need_chromium
 from PIL import Image
 
 from emostudy.chromium import FAKE_CAMERA_FLAGS
-from stimuli_gen.frontend.live import BrowserFrames, FrameError, LiveStats, _Latest, serve
+from stimuli_gen.frontend.live import LiveStats
+from stimuli_gen.frontend.live_web import BrowserFrames, FrameError, LatestFrame, serve
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -51,7 +52,7 @@ def camera_server():
     camera.taken = []
     consumer = threading.Thread(target=lambda: camera.taken.extend(camera), daemon=True)
     consumer.start()
-    server = serve(_Latest(), LiveStats(), 0, "tess", "blendshape", camera=camera)
+    server = serve(LatestFrame(), LiveStats(), 0, "tess", "blendshape", camera=camera)
     yield camera, server.server_address[1]
     camera.close()
     server.shutdown()

@@ -17,9 +17,9 @@ from stimuli_gen.characters.assets_io import BUILT, character
 from stimuli_gen.characters.catalog import (
     ACTOR_IDS,
     CHARACTER_IDS,
+    build_character,
     character_specs,
     face_params,
-    load_character,
     prototype_weights,
     solve_pose,
 )
@@ -147,7 +147,7 @@ def test_foreign_robot_loads_and_renders_angry():
 
 
 def test_solved_pose_reproduces_a_representable_expression():
-    ch = load_character("tess", solve=False)
+    ch = build_character("tess", solve=False)
     pose = solve_pose(ch.rig, {"smile_B": 0.7, "jaw": 0.21, "mouthOpen": 1.0})
     targets, joints = ch.rig.evaluate(pose)
     assert targets["smile_L"] == pytest.approx(0.7, abs=0.02)

@@ -299,6 +299,21 @@ def test_a_fourth_method_is_one_class():
         METHOD_CLASSES.pop("neutral_test", None)
 
 
+def test_a_method_without_step_fails_where_it_is_defined():
+    from stimuli_gen.methods import METHOD_CLASSES
+    from stimuli_gen.methods.base import Method
+
+    with pytest.raises(TypeError, match="'half_test'.*does not define step"):
+        class Half(Method):
+            name = "half_test"
+
+            def run(self, take):
+                return {}
+    assert "half_test" not in METHOD_CLASSES
+    with pytest.raises(TypeError, match="abstract"):
+        Method(None)                                  # the interface itself is no method
+
+
 def test_unknown_characters_are_refused_by_the_models():
     with pytest.raises(ValueError, match="unknown character 'robot'"):
         Models().adapt(np.zeros((1, len(Models().rig("nova").names))), ["robot"])
