@@ -22,8 +22,8 @@ from flask import (
 from werkzeug.security import check_password_hash, generate_password_hash
 
 from study_app import db
+from study_app.db import now_iso
 from study_app.export import raw_csv, wide_csv
-from study_app.participant import now_iso
 from study_app.security import login_required
 
 __all__ = ["bp", "add_user"]

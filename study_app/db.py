@@ -13,6 +13,7 @@ import threading
 import weakref
 from collections import namedtuple
 from collections.abc import Iterator
+from datetime import UTC, datetime
 from pathlib import Path
 
 import sqlalchemy as sa
@@ -23,9 +24,14 @@ from emostudy.errors import InputError
 __all__ = ["metadata", "users", "login_failures", "participants", "responses", "audit",
            "create_tables", "make_engine",
            "study", "init_db", "default_url", "reading", "FirstRow", "lock_for_assignment",
-           "study_info", "DatabaseMismatch", "writing", "after_fork", "OneStatement"]
+           "study_info", "DatabaseMismatch", "now_iso", "writing", "after_fork", "OneStatement"]
 
 metadata = sa.MetaData()
+
+
+def now_iso(t: datetime | None = None) -> str:
+    """UTC, fixed width, so that stored times also sort as text."""
+    return (t or datetime.now(UTC)).isoformat(timespec="milliseconds").replace("+00:00", "Z")
 
 users = sa.Table(
     "users", metadata,

@@ -8,7 +8,6 @@ from __future__ import annotations
 import json
 import re
 import secrets
-from datetime import UTC, datetime, timedelta
 from typing import Any
 
 import sqlalchemy as sa
@@ -27,13 +26,14 @@ from flask import (
 from sqlalchemy.engine import Connection, Row
 
 from study_app import db
-from study_app.design import choose_condition, participant_seed, trial_order, with_catch_trials
+from study_app.db import now_iso
+from study_app.forms import AnswerError, ascii_whole, device_problems, parse_answer, parse_device
+from study_app.sessions import catch_screen_out, start_session
 from study_app.texts import ui
 
-__all__ = ["bp", "current_participant", "now_iso", "parse_answer", "AnswerError"]
+__all__ = ["bp", "current_participant", "participant_stimuli"]
 
 bp = Blueprint("participant", __name__)
-_MAX_EVENTS_CHARS = 4000
 
 # The statements of the hot path, built once (building them per request cost more than
 # running them).
@@ -62,25 +62,10 @@ _ANSWER_NOW = db.OneStatement(db.responses.insert().from_select(
     .where(db.participants.c.id == sa.bindparam("pid"), db.participants.c.state == db.State.ACTIVE,
            db.participants.c.next_index == sa.bindparam("trial_index"),
            db.participants.c.n_trials > sa.bindparam("trial_index") + 1)))
-# Places held per condition (the dropout rule): completed, or active and seen since `stale`.
-_HOLDING = (sa.select(db.participants.c.condition, sa.func.count())
-            .where(sa.or_(db.participants.c.state == db.State.COMPLETED,
-                          sa.and_(db.participants.c.state == db.State.ACTIVE,
-                                  db.participants.c.last_seen_at >= sa.bindparam("stale"))))
-            .group_by(db.participants.c.condition))
-_ASSIGN = (db.participants.update().where(db.participants.c.id == sa.bindparam("pid"))
-           .values(condition=sa.bindparam("condition"), seed=sa.bindparam("seed"),
-                   n_trials=sa.bindparam("n_trials"),
-                   trial_order=sa.bindparam("trial_order")))
 
 
 def _state():
     return current_app.extensions["emostudy"]
-
-
-def now_iso(t: datetime | None = None) -> str:
-    """UTC, fixed width, so that stored times also sort as text."""
-    return (t or datetime.now(UTC)).isoformat(timespec="milliseconds").replace("+00:00", "Z")
 
 
 def _lang() -> str:
@@ -209,7 +194,7 @@ def consent_post():
         if decision == "decline":
             _insert_participant(conn, values)
         else:
-            _start_session(conn, values)
+            start_session(conn, _state(), values)
     session.permanent = True
     session["ptoken"] = token
     screenout = st.protocol.recruitment.screenout_url
@@ -235,27 +220,6 @@ def _insert_participant(conn: Connection, values: dict[str, Any]) -> int:
     return conn.execute(db.participants.insert(), values).inserted_primary_key[0]
 
 
-def _start_session(conn: Connection, values: dict[str, Any]) -> None:
-    """Consent, balanced assignment and the recorded trial order, in one transaction.
-    Everything that does not depend on the other participants is made before (``values``,
-    :attr:`StudyState.session_trials`): every submit of every worker waits while this
-    transaction holds the write lock, and 100 participants may arrive within seconds."""
-    st = _state()
-    proto = st.protocol
-    db.lock_for_assignment(conn)
-    stale = now_iso(datetime.now(UTC) - timedelta(minutes=proto.assignment.stale_after_minutes))
-    counts = dict(conn.execute(_HOLDING, {"stale": stale}).all())
-    pid = _insert_participant(conn, values)
-    seed = participant_seed(st.seed, pid)
-    condition = choose_condition(proto.levels(st.condition_factor), counts, seed)
-    practice, trials, catch = st.session_trials[condition]
-    measured = trial_order(trials, seed, proto.randomization.no_immediate_repeat)
-    order = [practice, *with_catch_trials(measured, catch, seed)]
-    conn.execute(_ASSIGN, {"pid": pid, "condition": condition, "seed": seed,
-                           "n_trials": len(order),
-                           "trial_order": json.dumps([t.order_key for t in order])})
-
-
 @bp.get("/check")
 def check():
     """The device check (protocol ``quality.device``): the page measures the window and
@@ -274,17 +238,6 @@ def check():
     return render_template("check.html", device=device, src=src)
 
 
-def _device_problems(measured: dict[str, Any]) -> list[str]:
-    device = _state().protocol.quality.device
-    out = []
-    if measured["width"] < device.min_width or measured["height"] < device.min_height:
-        out.append(f"window {measured['width']}x{measured['height']} is smaller than "
-                   f"{device.min_width}x{device.min_height}")
-    if device.video and measured["video"] != "played":
-        out.append(f"the study's video did not play ({measured['video']})")
-    return out
-
-
 @bp.post("/check")
 def check_post():
     """Store what the device check measured in the cookie (consent stores it with the
@@ -296,17 +249,11 @@ def check_post():
     if current_participant() is not None:
         return redirect(url_for(".consent"))
     try:
-        measured = {name: ascii_whole(request.form.get(name, ""), name, 0, 100_000)
-                    for name in ("width", "height")}
+        measured = parse_device(request.form)
     except AnswerError as exc:
         abort(400, description=str(exc))
-    video = request.form.get("video", "")
-    if video not in ("played", "failed", "timeout", "unsupported", "skipped"):
-        abort(400, description=f"field 'video': {video[:20]!r} is not one of played, failed, "
-                               "timeout, unsupported, skipped")
-    measured["video"] = video
     session["device"] = measured
-    problems = _device_problems(measured)
+    problems = device_problems(measured, st.protocol.quality.device)
     if not problems:
         return redirect(url_for(".consent"))
     values = _participant_values(secrets.token_urlsafe(32), state=db.State.SCREENED_OUT,
@@ -394,61 +341,6 @@ def trial():
                            questions=_state().protocol.questions)
 
 
-class AnswerError(ValueError):
-    def __init__(self, field: str, message: str):
-        super().__init__(f"field '{field}': {message}")
-        self.field = field
-
-
-_WHOLE = re.compile(r"[0-9]{1,9}")                 # ASCII digits only: no '²', no '٣'
-_DECIMAL = re.compile(r"-?[0-9]{1,9}(\.[0-9]{1,6})?")   # a sign, to say "outside"
-
-
-def ascii_whole(raw: str, field: str, lo: int, hi: int) -> int:
-    """``raw`` as a whole number in ``lo..hi``, written in ASCII digits (str.isdigit and
-    int() accept other scripts' digits and superscripts), else an :class:`AnswerError`."""
-    if not _WHOLE.fullmatch(raw) or not lo <= int(raw) <= hi:
-        raise AnswerError(field, f"{raw[:20]!r} is not a whole number in {lo}..{hi}")
-    return int(raw)
-
-
-def parse_answer(form, protocol) -> dict[str, Any]:
-    """The submitted answer, typed and checked against the protocol's questions."""
-    out: dict[str, Any] = {}
-    for q in protocol.questions:
-        raw = (form.get(q.id) or "").strip()
-        if not raw:
-            raise AnswerError(q.id, "is missing; answer all three questions")
-        if q.type == "choice":
-            if raw not in {o.value for o in q.options}:
-                raise AnswerError(q.id, f"{raw!r} is not one of the options")
-            out[q.id] = raw
-        else:
-            out[q.id] = ascii_whole(raw, q.id, q.min, q.max)
-    for name, required in (("rt_ms", True), ("video_started_ms", False)):
-        raw = (form.get(name) or "").strip()
-        if not raw:
-            if required:
-                raise AnswerError(name, "is missing (this study needs JavaScript)")
-            out[name] = None
-            continue
-        if not _DECIMAL.fullmatch(raw):
-            raise AnswerError(name, f"{raw[:20]!r} is not a number of milliseconds")
-        value = float(raw)
-        if not 0 <= value < 86_400_000:
-            raise AnswerError(name, f"{raw!r} is outside 0..86400000 ms")
-        out[name] = round(value, 1)
-    events = form.get("playback_events") or ""
-    if len(events) > _MAX_EVENTS_CHARS:
-        raise AnswerError("playback_events", f"longer than {_MAX_EVENTS_CHARS} characters")
-    out["playback_events"] = events or None
-    err = (form.get("playback_error") or "false").lower()
-    if err not in ("true", "false"):
-        raise AnswerError("playback_error", f"{err!r} is not true/false")
-    out["playback_error"] = err == "true"
-    return out
-
-
 @bp.post("/trial")
 def submit():
     """Store one answer (once, however often it is sent), then acknowledge."""
@@ -499,7 +391,7 @@ def submit():
             conn.execute(_INSERT_RESPONSE, {"participant_id": row.id,
                                             "presented_at": row.presented_at or now,
                                             **stored_values(now)})
-            reason = _catch_screen_out(conn, row.id) if t.catch_id else None
+            reason = catch_screen_out(conn, st.protocol.quality, row.id) if t.catch_id else None
             if reason is not None:
                 conn.execute(db.participants.update().where(db.participants.c.id == row.id)
                              .values(next_index=index + 1, last_seen_at=now,
@@ -531,23 +423,6 @@ def _acknowledge(p: Row, wants_json: bool, stored: bool, next_index: int,
     done = next_index >= p.n_trials
     return jsonify(ok=True, stored=stored, done=done, done_url=url_for(".done"),
                    next=None if done else trial_payload(p, next_index))
-
-
-def _catch_screen_out(conn: Connection, participant_id: int) -> str | None:
-    """Why the catch trials answered so far screen this participant out, or None (the
-    protocol's ``quality``: more than ``max_catch_failures`` failed, ``screen_out``)."""
-    q = _state().protocol.quality
-    if q.on_catch_failure != "screen_out":
-        return None
-    r = db.responses.c
-    rows = conn.execute(sa.select(r.catch_id, r.response_expression, r.intensity, r.appeal)
-                        .where(r.participant_id == participant_id, r.catch_id.is_not(None))
-                        ).mappings().all()
-    failed = [row["catch_id"] for row in rows if not q.catch(row["catch_id"]).passed(row)]
-    if len(failed) <= q.max_catch_failures:
-        return None
-    return (f"failed {len(failed)} of {len(rows)} catch trials ({', '.join(failed)}); "
-            f"{q.max_catch_failures} allowed")
 
 
 @bp.get("/done")
