@@ -49,7 +49,7 @@ def _multiply(q: np.ndarray, r: np.ndarray) -> np.ndarray:
 def animation_channels(ch, controls: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Per frame: the morph target weights (N × targets, the mesh's order) and each bone's
     rotation (N × 4 quaternions), from N controller vectors."""
-    from stimuli_gen.characters.gltf import skin_of
+    from stimuli_gen.characters.gltf_write import skin_of
 
     mesh = ch.mesh
     targets = np.zeros((len(controls), len(mesh.targets)))
@@ -98,7 +98,7 @@ def export_animation(stimuli: str | Path, out: str | Path, fmt: str = "gltf",
     """Write the animation of every character stimulus of ``stimuli`` into ``out``."""
     from stimuli_gen.build.curves import read_curves
     from stimuli_gen.characters.assets_io import character
-    from stimuli_gen.characters.gltf import save_glb
+    from stimuli_gen.characters.gltf_write import save_glb
 
     if fmt not in FORMATS:
         raise InputError(f"--format {fmt!r}: one of {', '.join(FORMATS)}")

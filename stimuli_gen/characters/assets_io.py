@@ -25,7 +25,8 @@ from stimuli_gen.characters.catalog import (
     face_params,
     load_actor,
 )
-from stimuli_gen.characters.gltf import load_glb, save_glb
+from stimuli_gen.characters.gltf import load_glb
+from stimuli_gen.characters.gltf_write import save_glb
 from stimuli_gen.characters.rig import Rig
 from stimuli_gen.characters.visibility import find_visible, load_visibility, save_visibility
 

@@ -42,7 +42,8 @@ from emostudy.atomic import atomic_directory, atomic_write_text
 from emostudy.errors import InputError
 from emostudy.progress import Progress
 from emostudy.vocabulary import EMOTIONS, HUMAN
-from stimuli_gen.characters.gltf import GltfDocument, save_glb
+from stimuli_gen.characters.gltf import GltfDocument
+from stimuli_gen.characters.gltf_write import save_glb
 from stimuli_gen.characters.mesh import Joint, Mesh, rotation, vertex_normals
 from stimuli_gen.characters.names import VRM_PRESETS, arkit_name, emotion_name
 from stimuli_gen.characters.rig import Controller, Driver, Rig

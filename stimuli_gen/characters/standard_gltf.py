@@ -1,6 +1,6 @@
 """Standard glTF 2.0 (and VRM 1.0) for other tools: a skin with joints, named morph targets.
 
-:func:`gltf.save_glb` writes a skin of bones and morph targets named in
+:func:`gltf_write.save_glb` writes a skin of bones and morph targets named in
 ``mesh.extras.targetNames``; this module adds what a character from another tool carries:
 any bones (Hips, Spine, Head, Jaw, LeftEye, RightEye) and, for VRM, the ``VRMC_vrm`` (1.0) or
 ``VRM`` (0.x) extension with humanoid bones and expression presets bound to morph targets.
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stimuli_gen.characters.gltf import Bone, save_glb
+from stimuli_gen.characters.gltf_write import Bone, save_glb
 from stimuli_gen.characters.mesh import Mesh
 from stimuli_gen.humans.arkit import ARKIT_52
 

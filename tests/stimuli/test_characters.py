@@ -24,7 +24,8 @@ from stimuli_gen.characters.catalog import (
     solve_pose,
 )
 from stimuli_gen.characters.face import build_face
-from stimuli_gen.characters.gltf import GltfError, load_glb, save_glb
+from stimuli_gen.characters.gltf import GltfError, load_glb
+from stimuli_gen.characters.gltf_write import save_glb
 from stimuli_gen.characters.rig import Rig, RigError
 from stimuli_gen.humans.arkit import ARKIT_52
 

@@ -95,7 +95,7 @@ def test_exported_clips_play_in_three_js(site, tmp_path):
 
     from stimuli_gen.build.export import _clips
     from stimuli_gen.characters.assets_io import character
-    from stimuli_gen.characters.gltf import save_glb
+    from stimuli_gen.characters.gltf_write import save_glb
 
     need_chromium()
     from playwright.sync_api import sync_playwright
@@ -140,7 +140,7 @@ def test_exported_clips_play_in_blender(tmp_path):
 
     from stimuli_gen.build.export import _clips
     from stimuli_gen.characters.assets_io import character
-    from stimuli_gen.characters.gltf import save_glb
+    from stimuli_gen.characters.gltf_write import save_glb
 
     if shutil.which("blender") is None:
         msg = "Blender is missing (make sysdeps installs Debian's blender)"
