@@ -53,6 +53,7 @@ tools: $(TOOLS) $(REALFACES)
 
 test: install sysdeps tools
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy
 	$(PY) -m pytest -q
 
 bench: install
@@ -66,6 +67,7 @@ bench: install
 
 lint: install
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy
 
 clean:
 	rm -rf $(VENV) $(DEMO_OUT) .pytest_cache

@@ -47,7 +47,7 @@ def _levels(col: pd.Series) -> tuple:
     return _coded(col)[1]
 
 
-def _rows(index: Sequence[int], limit: int = 8) -> str:
+def _rows(index: Sequence[int] | np.ndarray, limit: int = 8) -> str:
     # Row numbers as a user sees them in a CSV with a header line (first data row = 2).
     shown = ", ".join(str(i + 2) for i in list(index)[:limit])
     more = len(index) - limit
@@ -208,7 +208,7 @@ def _between_groups(df, between: tuple, subj_codes, subjects: list, keep):
     n = len(subjects)
     # Between factors: constant within each subject.
     group_vals = []
-    between_levels = []
+    levels_found: list[tuple] = []
     for f in between:
         per = df.groupby(subj_codes)[f].nunique()
         varying = per.index[per > 1]
@@ -219,8 +219,8 @@ def _between_groups(df, between: tuple, subj_codes, subjects: list, keep):
             )
         first = df.groupby(subj_codes)[f].first().reindex(range(n))
         group_vals.append(first.to_numpy()[keep])
-        between_levels.append(_levels(pd.Series(first.to_numpy()[keep], dtype=df[f].dtype)))
-    between_levels = tuple(between_levels)
+        levels_found.append(_levels(pd.Series(first.to_numpy()[keep], dtype=df[f].dtype)))
+    between_levels = tuple(levels_found)
     for f, lv in zip(between, between_levels, strict=True):
         if len(lv) < 2:
             raise DesignError(f"between factor '{f}' needs at least 2 levels, has {list(lv)}")

@@ -302,7 +302,7 @@ def _tests(col: dict[str, np.ndarray], correction: str, alpha_sphericity: float)
             "p_corrected": p_c}
 
 
-def _anova_table(rows: list[dict], error_ss_total: np.ndarray, observed: list[str],
+def _anova_table(rows: list[dict], error_ss: np.ndarray, observed: Sequence[str],
                  correction: str, alpha_sphericity: float) -> pd.DataFrame:
     """F, p, effect sizes, Mauchly's verdict and the corrections, in ANOVA_COLUMNS order,
     for the one data set of ``rows``."""
@@ -310,7 +310,7 @@ def _anova_table(rows: list[dict], error_ss_total: np.ndarray, observed: list[st
     col = {k: v[:, 0] for k, v in _columns(rows).items()}
     tests = {k: v[:, 0] for k, v in _tests(_columns(rows), correction,
                                            alpha_sphericity).items()}
-    error_ss_total = float(error_ss_total[0])
+    error_ss_total = float(error_ss[0])
     effect = np.array([r["effect"] for r in rows], dtype=object)
     is_icpt = effect == "(Intercept)"
     kind = np.where(is_icpt, "intercept",

@@ -5,10 +5,14 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import matplotlib
 
 from emostudy.vocabulary import HUMAN
+
+if TYPE_CHECKING:
+    from matplotlib.typing import RcKeyType
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -20,7 +24,7 @@ __all__ = ["figure_means", "figure_confusion", "save_figure"]
 # Colour-blind-safe (Okabe–Ito) per method; human in grey.
 METHOD_COLOURS = {HUMAN: "#7f7f7f", "baseline": "#E69F00", "interpolation": "#0072B2",
                   "blendshape": "#009E73"}
-_RC = {"svg.hashsalt": "emostudy", "font.size": 9, "axes.spines.top": False,
+_RC: dict[RcKeyType, Any] = {"svg.hashsalt": "emostudy", "font.size": 9, "axes.spines.top": False,
        "axes.spines.right": False}
 
 

@@ -39,7 +39,7 @@ def paper_comparison(descriptives: pd.DataFrame, method_tests: dict[tuple[str, s
     rows = []
     for media, measures in PAPER_MEANS.items():
         for measure, by_method in measures.items():
-            row = {"media": media, "measure": measure}
+            row: dict[str, object] = {"media": media, "measure": measure}
             for method, paper_mean in by_method.items():
                 ours = descriptives[(descriptives[media_factor] == media)
                                     & (descriptives["method"] == method)

@@ -47,8 +47,8 @@ class StudyResults:
     protocol: Protocol
     scores: pd.DataFrame
     anovas: list[AnovaResult] = field(default_factory=list)
-    descriptives: pd.DataFrame | None = None
-    figure_summary: pd.DataFrame | None = None
+    descriptives: pd.DataFrame = field(default_factory=pd.DataFrame)    # filled by run_plan
+    figure_summary: pd.DataFrame = field(default_factory=pd.DataFrame)
     confusion: dict[tuple, pd.DataFrame] = field(default_factory=dict)
     # (analysis id, split text) → (GlmmFit, comparison with the ANOVA's post hocs)
     glmm: dict[tuple[str, str], tuple] = field(default_factory=dict)
@@ -164,6 +164,7 @@ def run_plan(raw: pd.DataFrame, protocol: Protocol, drop_incomplete: bool = Fals
 
     by = list(plan.confusion_by)
     first = next(m for m in plan.measures.values() if m.kind == "match")
+    assert first.target and first.column      # a match measure has both (validated)
     for key, part in scores.groupby(by, sort=False, observed=True):
         results.confusion[key if isinstance(key, tuple) else (key,)] = confusion_matrix(
             part, first.target, first.column, protocol.levels(first.target), RESPONSES)
@@ -173,7 +174,7 @@ def run_plan(raw: pd.DataFrame, protocol: Protocol, drop_incomplete: bool = Fals
 def _recognition_models(results: StudyResults) -> None:
     """The logistic mixed model of recognition for each split of each within-subject
     analysis of the match measure (beside its ANOVA)."""
-    from analysis.glmm import compare_with_anova, recognition_glmm
+    from analysis.recognition import compare_with_anova, recognition_glmm
 
     protocol = results.protocol
     plan = protocol.analysis

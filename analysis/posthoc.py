@@ -30,15 +30,15 @@ POSTHOC_COLUMNS = [
 
 def adjust_pvalues(p: Sequence[float], method: str) -> np.ndarray:
     """Bonferroni, Holm (step-down) or no adjustment, as R's p.adjust."""
-    p = np.asarray(p, dtype=float)
-    m = len(p)
+    pv = np.asarray(p, dtype=float)
+    m = len(pv)
     if method == "none" or m == 0:
-        return p.copy()
+        return pv.copy()
     if method == "bonferroni":
-        return np.minimum(p * m, 1.0)
+        return np.minimum(pv * m, 1.0)
     if method == "holm":
-        order = np.argsort(p, kind="stable")
-        stepped = np.maximum.accumulate((m - np.arange(m)) * p[order])
+        order = np.argsort(pv, kind="stable")
+        stepped = np.maximum.accumulate((m - np.arange(m)) * pv[order])
         out = np.empty(m)
         out[order] = np.minimum(stepped, 1.0)
         return out

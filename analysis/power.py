@@ -67,7 +67,7 @@ def effects_from_raw(raw: pd.DataFrame, protocol: Protocol,
                 value = min(max(value, 0.01), 0.99)      # the simulator's logit needs (0, 1)
             else:
                 q = protocol.question(measure)
-                value = min(max(value, q.min + 0.05), q.max - 0.05)
+                value = min(max(value, q.scale[0] + 0.05), q.scale[1] - 0.05)
             means.setdefault(str(media), {}).setdefault(measure, {})[str(method)] = value
     return replace(base, means=means)
 
@@ -179,7 +179,8 @@ def _p_values_batch(job: tuple) -> list[list[dict]]:
     by_assignment: dict[tuple, list[int]] = {}
     order = []
     for i, st in enumerate(studies):
-        order.append(sorted(range(n), key=lambda p, st=st: levels.index(st.conditions[p])))
+        rank = [levels.index(c) for c in st.conditions]
+        order.append(sorted(range(n), key=rank.__getitem__))
         by_assignment.setdefault(tuple(st.conditions[p] for p in order[i]), []).append(i)
     values = {}
     for i, st in enumerate(studies):
@@ -218,8 +219,9 @@ def power_analysis(protocol: Protocol, effects: SimulationEffects, ns: Sequence[
     if batch:
         chunk = 50                 # studies per job: batched, yet spread over the workers
         per_n = [[s for m, s in seeds if m == n] for n in ns]
-        jobs = [(protocol, effects, n, ss[i:i + chunk]) for n, ss in zip(ns, per_n, strict=True)
-                for i in range(0, len(ss), chunk)]
+        jobs: list[tuple] = [(protocol, effects, n, ss[i:i + chunk])
+                             for n, ss in zip(ns, per_n, strict=True)
+                             for i in range(0, len(ss), chunk)]
         results = [tests for part in run_jobs(_p_values_batch, jobs, workers, progress,
                                               "batches of 50 simulated studies")
                    for tests in part]

@@ -179,7 +179,7 @@ def _labels(protocol):
     plan = protocol.analysis
     measure_labels = {k: m.label for k, m in plan.measures.items()}
     limits = {k: (0.0, 1.0) if m.kind == "match" else
-              (protocol.question(m.column).min, protocol.question(m.column).max)
+              protocol.question(m.column).scale
               for k, m in plan.measures.items()}
     method_labels = {lv: protocol.factors["method"].labels.get(lv, {}).get("en", lv)
                      for lv in protocol.levels("method")} | {HUMAN: "Human"}

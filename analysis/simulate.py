@@ -13,6 +13,7 @@ import datetime as dt
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -28,8 +29,9 @@ __all__ = ["SimulationEffects", "PAPER_EFFECTS", "load_effects", "simulate_raw",
 
 # Paper 5.5: means over all characters per method, for video and image. The human stimuli's
 # means are not reported; those here are our assumptions.
-_HUMAN = {"recognition": 0.60, "intensity": {"video": 4.6, "image": 4.4}, "appeal": 4.3}
-_PAPER = {media: {measure: {**by_method, HUMAN: (
+_HUMAN: dict[str, Any] = {"recognition": 0.60, "intensity": {"video": 4.6, "image": 4.4},
+                          "appeal": 4.3}
+_PAPER: dict[str, dict[str, dict[str, float]]] = {media: {measure: {**by_method, HUMAN: (
     _HUMAN[measure][media] if isinstance(_HUMAN[measure], dict) else _HUMAN[measure])}
     for measure, by_method in measures.items()} for media, measures in PAPER_MEANS.items()}
 # Emotion difficulty on the logit scale: joy and surprise easy, fear and disgust hard
@@ -142,7 +144,7 @@ def _calibrate(protocol: Protocol, effects: SimulationEffects) -> _Calibration:
     cond_levels = protocol.levels(protocol.stimulus_kind_by)
     emotions = protocol.levels("emotion")
     offsets = np.array([effects.emotion_logit.get(e, 0.0) for e in emotions])
-    scales = {q: (protocol.question(q).min, protocol.question(q).max)
+    scales = {q: protocol.question(q).scale
               for q in ("intensity", "appeal")}
     total_sd = float(np.hypot(effects.rating_participant_sd, effects.trial_sd))
     intercept, latent = {}, {}
@@ -173,7 +175,7 @@ def simulate_study(protocol: Protocol, n_participants: int = 24, seed: int = 7,
     children = np.random.SeedSequence(seed).spawn(n_participants + 1)
     assign = [cond_levels[i % len(cond_levels)] for i in range(n_participants)]
     np.random.default_rng(children[0]).shuffle(assign)
-    per_condition = {}
+    per_condition: dict[str, dict[str, Any]] = {}
     for c in cond_levels:
         trials = [protocol.practice_trial(c), *protocol.trials(c)]
         emotion = np.array([RESPONSES.index(t.emotion) for t in trials])

@@ -16,9 +16,10 @@ from statsmodels.stats.anova import AnovaRM
 from timing import best_of  # benchmarks/timing.py (this script's folder is on sys.path)
 
 from analysis import anova_from_design, build_design, pairwise_from_design, rm_anova
-from analysis.glmm import glmm_binomial, recognition_glmm
+from analysis.glmm import glmm_binomial
 from analysis.measures import cell_means, trial_scores
 from analysis.plan import run_plan
+from analysis.recognition import recognition_glmm
 from analysis.simulate import simulate_raw
 from emostudy.protocol import load_protocol
 

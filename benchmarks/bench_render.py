@@ -1,15 +1,19 @@
 """Renderer speed: frames per second at 256² and 512², one 3.5 s clip, and the projected time
 for the study's stimulus set (84 clips + 84 images of characters, plus the human clips).
 
-The alternative a user would pick for offline rendering of glTF characters is Blender's
-EEVEE/Cycles; it is not on this machine (no GPU, no Blender package), so this prints our own
-figures only. Usage: python benchmarks/bench_render.py
+The alternative a user would pick for offline rendering of glTF characters is Blender
+(Debian's 3.4, headless, software GL as ours): the same .glb at 512², rendered by its
+Workbench and EEVEE engines (``benchmarks/blender_render.py``), beside our frame. Without
+``blender`` on the PATH that comparison is skipped, and said so.
+Usage: python benchmarks/bench_render.py
 """
 
 from __future__ import annotations
 
 import os
 import platform
+import shutil
+import subprocess
 import sys
 import tempfile
 import time
@@ -68,6 +72,22 @@ def clip_seconds(size: int, samples: int) -> tuple[float, float]:
     return t1 - t0, time.perf_counter() - t1
 
 
+def blender_seconds(engine: str, size: int = 512, n: int = 3) -> float | None:
+    """The fastest of ``n`` Blender renders of nova's .glb (None without Blender)."""
+    if shutil.which("blender") is None:
+        return None
+    glb = ROOT / "stimuli_gen" / "characters" / "assets" / "characters" / "nova" / "nova.glb"
+    proc = subprocess.run(["blender", "-b", "--factory-startup", "--python",
+                           str(ROOT / "benchmarks" / "blender_render.py"), "--", str(glb),
+                           engine, str(size), str(n)],
+                          capture_output=True, text=True, timeout=900, check=True)
+    times = [float(line.split()[1]) for line in proc.stdout.splitlines()
+             if line.startswith("EMOSTUDY_SECONDS")]
+    if len(times) != n:
+        raise RuntimeError(f"blender printed {len(times)} of {n} times:\n{proc.stdout[-2000:]}")
+    return min(times)
+
+
 def main() -> None:
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"Python {platform.python_version()}; renderer: OpenGL 3.3 on Mesa llvmpipe (EGL)")
@@ -78,6 +98,14 @@ def main() -> None:
             print(f"{size}², MSAA {samples}, visible only:   {f['fps']:6.1f} frames/s  (pose "
                   f"{f['pose_ms']:.1f} ms, normals {f['normals_ms']:.1f} ms, draw+readback "
                   f"{f['draw_ms']:.1f} ms per frame)")
+    ours = fps(512, 4)["fps"]
+    for engine, label in (("BLENDER_WORKBENCH", "Workbench"), ("BLENDER_EEVEE", "EEVEE")):
+        sec = blender_seconds(engine)
+        if sec is None:
+            print(f"Blender {label}: not run (no blender on the PATH; make sysdeps installs it)")
+            continue
+        print(f"Blender 3.4 {label}, nova at 512²: {sec:.2f} s per frame; ours (MSAA 4) "
+              f"{1 / ours:.3f} s: {sec * ours:.0f}x faster")
     # mm23 needs 84 character clips + 7 human + 1 practice, and as many stills.
     n_clips = 84 + 7 + 1
     for samples in (4, 0):

@@ -15,7 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from emostudy.atomic import atomic_write_text
 from emostudy.errors import InputError
-from emostudy.vocabulary import EMOTIONS, MEDIA_KINDS, METHODS, ROLES
+from emostudy.vocabulary import Emotion, MediaKind, Method, Role
 
 __all__ = [
     "MANIFEST_SCHEMA", "ManifestError", "Manifest", "StimulusEntry", "Generator",
@@ -53,11 +53,11 @@ class Generator(BaseModel):
 class StimulusEntry(BaseModel):
     model_config = ConfigDict(frozen=True, extra="allow")
     id: str
-    kind: Literal[MEDIA_KINDS]
-    role: Literal[ROLES]
+    kind: MediaKind
+    role: Role
     character: str
-    method: Literal[METHODS]
-    emotion: Literal[EMOTIONS]
+    method: Method
+    emotion: Emotion
     actor: str = Field(pattern=r"^[0-9]{2}$")
     path: str
     sha256: str = Field(pattern=r"^[0-9a-f]{64}$")

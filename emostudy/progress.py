@@ -7,7 +7,7 @@ tests and library callers pass nothing.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sized
 from typing import TypeVar
 
 __all__ = ["Progress", "track", "tqdm_progress"]
@@ -23,7 +23,7 @@ def track(items: Iterable[T], progress: Progress | None, desc: str,
     """``items`` through ``progress`` (when there is one)."""
     if progress is None:
         return items
-    if total is None and hasattr(items, "__len__"):
+    if total is None and isinstance(items, Sized):
         total = len(items)
     return progress(items, desc, total)
 

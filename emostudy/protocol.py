@@ -1,5 +1,8 @@
 """The study protocol as data: typed, frozen models and one validating loader.
 
+Recruitment and quality are ``emostudy/recruitment.py``, the shared base types
+``emostudy/_schema.py``; every name is importable from here.
+
 ``load_protocol(path)`` reads a YAML protocol (see ``protocols/mm23.yaml`` and
 ``docs/contracts.md``), validates it once and raises :class:`ProtocolError` naming the file,
 the line and the key at fault. study_app and analysis both use it.
@@ -9,45 +12,32 @@ from __future__ import annotations
 
 import itertools
 from collections import Counter
-from collections.abc import Mapping
 from pathlib import Path
-from typing import Annotated, Any, Literal, get_args
+from typing import Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from emostudy._schema import RAW_ANSWER_COLUMNS, AnswerColumn, Frozen, LocalText, Name
 from emostudy.errors import InputError
 from emostudy.manifest import stimulus_id
-from emostudy.vocabulary import EMOTIONS, HUMAN, MEDIA_KINDS, METHODS, RESPONSES, ROLES
+from emostudy.recruitment import PLATFORM_IDS, CatchTrial, DeviceCheck, Quality, Recruitment
+from emostudy.vocabulary import EMOTIONS, HUMAN, MEDIA_KINDS, METHODS, RESPONSES, ROLES, Role
 
 __all__ = [
     "ProtocolError", "Protocol", "Factor", "StudyCharacter", "TrialSet", "Question", "Trial",
     "AnalysisPlan", "AnovaSpec", "Measure", "Recruitment", "Quality", "CatchTrial",
-    "DeviceCheck", "PLATFORM_IDS",
+    "DeviceCheck", "PLATFORM_IDS", "RAW_ANSWER_COLUMNS", "AnswerColumn", "Role",
     "load_protocol",
     "parse_protocol",
     "EMOTIONS", "RESPONSES", "METHODS", "ROLES",
 ]
 
-# The raw CSV's answer columns, each a question's id; declared once, here.
-AnswerColumn = Literal["response_expression", "intensity", "appeal"]
-RAW_ANSWER_COLUMNS: tuple[str, ...] = get_args(AnswerColumn)
-# A trial set's role: ``vocabulary.ROLES`` as a type (a test keeps the two equal).
-Role = Literal["human", "primary", "secondary"]
-
-Name = Annotated[str, Field(pattern=r"^[a-z][a-z0-9_]*$", max_length=64)]
-LocalText = dict[str, str]
-
-
 class ProtocolError(InputError):
     """A protocol file that cannot be used, with where and why."""
 
 
-class _Model(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-
-class Factor(_Model):
+class Factor(Frozen):
     kind: Literal["within", "between"]
     levels: tuple[Name, ...] = Field(min_length=2)
     labels: dict[str, LocalText] = {}
@@ -66,7 +56,7 @@ class Factor(_Model):
         return self
 
 
-class StudyCharacter(_Model):
+class StudyCharacter(Frozen):
     """A character as the study names it (not the built one: ``stimuli_gen.characters``)."""
 
     id: Name
@@ -75,7 +65,7 @@ class StudyCharacter(_Model):
     actor: str = Field(pattern=r"^[0-9]{2}$", description="RAVDESS-style actor id driving it")
 
 
-class TrialSet(_Model):
+class TrialSet(Frozen):
     id: Name
     role: Role
     characters: tuple[Name, ...] = Field(min_length=1)
@@ -84,13 +74,13 @@ class TrialSet(_Model):
     actor: str | None = Field(default=None, pattern=r"^[0-9]{2}$")
 
 
-class Option(_Model):
+class Option(Frozen):
     value: Name
     label: LocalText
     key: str = Field(min_length=1, max_length=1)
 
 
-class Question(_Model):
+class Question(Frozen):
     id: AnswerColumn
     type: Literal["choice", "scale"]
     text: LocalText
@@ -111,133 +101,34 @@ class Question(_Model):
                 raise ValueError(f"anchors {bad} outside {self.min}..{self.max}")
         return self
 
+    @property
+    def scale(self) -> tuple[int, int]:
+        """A scale question's (min, max); validated present and ordered."""
+        if self.min is None or self.max is None:
+            raise ValueError(f"question '{self.id}' is not a scale")
+        return self.min, self.max
 
-class PracticeTrial(_Model):
+
+class PracticeTrial(Frozen):
     character: Name
     method: Name
     emotion: Name
     actor: str = Field(pattern=r"^[0-9]{2}$")
 
 
-class Randomization(_Model):
+class Randomization(Frozen):
     order: Literal["random"] = "random"
     no_immediate_repeat: Name | None = None
 
 
-class Assignment(_Model):
+class Assignment(Frozen):
     factor: Name
     method: Literal["balanced"] = "balanced"
     # A participant who started but has not answered for this long no longer holds a place.
     stale_after_minutes: int = Field(default=60, gt=0)
 
 
-# The ids each recruitment platform puts in the study's entry URL, in its own spelling; the
-# first one is the participant's id on that platform.
-PLATFORM_IDS: dict[str, tuple[str, ...]] = {
-    "prolific": ("PROLIFIC_PID", "STUDY_ID", "SESSION_ID"),
-    "mturk": ("workerId", "assignmentId", "hitId"),
-    "sona": ("id",),
-}
-
-
-_RETURN_URL = r"^https://[A-Za-z0-9.-]+(:[0-9]{1,5})?([/?#][^\s]*)?$"
-
-
-class Recruitment(_Model):
-    """Where participants come from and where they go back to.
-
-    ``completion_url`` (may contain ``{code}``, the completion code) receives a participant
-    who finished; ``screenout_url`` one who declined consent or failed the checks.
-    """
-
-    platform: Literal["prolific", "mturk", "sona", "none"] = "none"
-    # https, a plain host name (it also goes into the app's Content-Security-Policy).
-    completion_url: str | None = Field(default=None, pattern=_RETURN_URL)
-    screenout_url: str | None = Field(default=None, pattern=_RETURN_URL)
-
-    @property
-    def id_names(self) -> tuple[str, ...]:
-        return PLATFORM_IDS.get(self.platform, ())
-
-    @model_validator(mode="after")
-    def _urls(self) -> Recruitment:
-        if self.platform != "none" and self.completion_url is None:
-            raise ValueError(f"recruitment on {self.platform} needs a completion_url")
-        return self
-
-
-class CatchTrial(_Model):
-    """An attention check: a stimulus shown with an instruction that names the answer
-    (``answer``: the instructed value of one or more questions), whatever the face shows."""
-
-    id: Name
-    character: Name
-    method: Name
-    emotion: Name
-    actor: str | None = Field(default=None, pattern=r"^[0-9]{2}$")   # default: the character's
-    instruction: LocalText
-    answer: dict[AnswerColumn, str | int] = Field(
-        min_length=1)
-
-    def passed(self, given: Mapping[str, Any]) -> bool:
-        """Whether ``given`` (question id → the answer, as stored or as text) follows the
-        instruction."""
-        def same(got: Any, want: str | int) -> bool:
-            if isinstance(want, str):
-                return str(got) == want
-            try:
-                return float(got) == want        # 7, "7" and 7.0 alike
-            except (TypeError, ValueError):
-                return False
-        return all(same(given.get(q), v) for q, v in self.answer.items())
-
-
-class DeviceCheck(_Model):
-    """Checked in the browser before consent: the window's size in CSS pixels, and whether
-    one of the study's own clips plays."""
-
-    min_width: int = Field(default=0, ge=0, le=10_000)
-    min_height: int = Field(default=0, ge=0, le=10_000)
-    video: bool = False
-
-
-class Quality(_Model):
-    """Who the analysis keeps, and who the app screens out.
-
-    - A measured trial answered faster than ``min_rt_ms`` or slower than ``max_rt_ms`` is out
-      of time; a participant with more than ``max_share_out_of_time`` of their measured
-      trials out of time is excluded from every analysis (the report says who and why).
-    - ``catch_trials`` are spread through each participant's order. A participant who fails
-      more than ``max_catch_failures`` of them is excluded from the analysis; with
-      ``on_catch_failure: screen_out`` the app also ends the session there and sends them to
-      the screen-out URL.
-    - ``device``: a participant whose browser fails the device check is screened out before
-      consent.
-    """
-
-    min_rt_ms: float | None = Field(default=None, ge=0)
-    max_rt_ms: float | None = Field(default=None, gt=0)
-    max_share_out_of_time: float = Field(default=0.25, ge=0, le=1)
-    catch_trials: tuple[CatchTrial, ...] = ()
-    max_catch_failures: int = Field(default=0, ge=0)
-    on_catch_failure: Literal["exclude", "screen_out"] = "exclude"
-    device: DeviceCheck | None = None
-
-    @model_validator(mode="after")
-    def _bounds(self) -> Quality:
-        if self.min_rt_ms is not None and self.max_rt_ms is not None \
-                and self.min_rt_ms >= self.max_rt_ms:
-            raise ValueError("quality.min_rt_ms must be below quality.max_rt_ms")
-        ids = [c.id for c in self.catch_trials]
-        if len(set(ids)) != len(ids):
-            raise ValueError(f"quality.catch_trials: ids must be unique, got {ids}")
-        return self
-
-    def catch(self, catch_id: str) -> CatchTrial:
-        return next(c for c in self.catch_trials if c.id == catch_id)
-
-
-class Measure(_Model):
+class Measure(Frozen):
     kind: Literal["match", "rating"]
     column: AnswerColumn
     target: Name | None = None
@@ -250,7 +141,7 @@ class Measure(_Model):
         return self
 
 
-class AnovaSpec(_Model):
+class AnovaSpec(Frozen):
     id: Name
     title: str
     roles: tuple[Role, ...] = ("primary", "secondary")
@@ -259,12 +150,12 @@ class AnovaSpec(_Model):
     between: tuple[Name, ...] = ()
 
 
-class PosthocSpec(_Model):
+class PosthocSpec(Frozen):
     adjust: Literal["bonferroni", "holm", "none"] = "bonferroni"
     effects: tuple[Name, ...] = ()
 
 
-class AnalysisPlan(_Model):
+class AnalysisPlan(Frozen):
     measures: dict[Name, Measure] = Field(min_length=1)
     anovas: tuple[AnovaSpec, ...] = Field(min_length=1)
     correction: Literal["auto", "gg", "hf", "none"] = "auto"
@@ -301,7 +192,7 @@ class Trial(BaseModel):
             f"catch:{self.catch_id}:{self.stimulus_id}"
 
 
-class Protocol(_Model):
+class Protocol(Frozen):
     id: Name
     version: str = Field(min_length=1)
     title: str
@@ -395,15 +286,15 @@ class Protocol(_Model):
         for name in (*a.posthoc.effects, *a.confusion_by, a.figure_x, a.figure_hue):
             if name not in f:
                 raise ValueError(f"analysis: unknown factor '{name}'")
-        for c in self.quality.catch_trials:
-            where = f"quality.catch_trials '{c.id}'"
-            if c.character not in chars or c.method not in f["method"].levels \
-                    or c.emotion not in f["emotion"].levels:
+        for catch in self.quality.catch_trials:
+            where = f"quality.catch_trials '{catch.id}'"
+            if catch.character not in chars or catch.method not in f["method"].levels \
+                    or catch.emotion not in f["emotion"].levels:
                 raise ValueError(f"{where}: names an unknown character, method or emotion")
-            for qid, value in c.answer.items():
+            for qid, value in catch.answer.items():
                 q = self.question(qid)
                 ok = value in {o.value for o in q.options} if q.type == "choice" else \
-                    isinstance(value, int) and q.min <= value <= q.max
+                    isinstance(value, int) and q.scale[0] <= value <= q.scale[1]
                 if not ok:
                     raise ValueError(f"{where}: answer {qid}={value!r} is not a possible "
                                      "answer to that question")

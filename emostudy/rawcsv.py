@@ -125,8 +125,7 @@ def validate_raw(df: pd.DataFrame, protocol: Protocol | None = None,
     for col in ("intensity", "appeal"):
         lo, hi = 1, 7
         if protocol is not None:
-            q = protocol.question(col)
-            lo, hi = q.min, q.max
+            lo, hi = protocol.question(col).scale
         x = pd.to_numeric(df[col], errors="coerce")
         bad(df[col].ne("") & (x.isna() | (x % 1 != 0) | (x < lo) | (x > hi)), col,
             lambda v, lo=lo, hi=hi: f"{v!r} is not a whole number in {lo}..{hi}")

@@ -3,6 +3,11 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Iterable
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import numpy as np
 
 __all__ = ["register"]
 
@@ -198,6 +203,7 @@ def cmd_live(args: argparse.Namespace) -> int:
     from stimuli_gen.frontend.live import LivePipeline, frame_source, run_live
     from stimuli_gen.frontend.live_web import BrowserFrames
 
+    frames: Iterable[np.ndarray]
     if args.browser:
         # The page's webcam; the frames' rate is the camera's, 24 for the hold-and-fade.
         frames, fps = BrowserFrames(), 24.0

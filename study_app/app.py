@@ -148,15 +148,16 @@ def create_app(protocol: str | Path | Protocol, stimuli: str | Path | None = Non
     from study_app import stimuli as stimuli_bp
 
     security.install(app, _platform_origins(proto))
-    app.wsgi_app = security.BodyDeadline(security.ExecutionSlots(
+    # Flask's documented way to wrap its WSGI app (mypy reads it as replacing a method).
+    app.wsgi_app = security.BodyDeadline(security.ExecutionSlots(  # type: ignore[method-assign]
         app.wsgi_app, int(app.config.get("EXECUTION_SLOTS", 2))))
     if int(hops):
         # Behind nginx: the client's address (login throttling), scheme and host come from
         # the proxy's X-Forwarded-* headers, trusted for that many hops only.
         from werkzeug.middleware.proxy_fix import ProxyFix
 
-        app.wsgi_app = ProxyFix(app.wsgi_app, x_for=int(hops), x_proto=int(hops),
-                                x_host=int(hops))
+        app.wsgi_app = ProxyFix(  # type: ignore[method-assign]
+            app.wsgi_app, x_for=int(hops), x_proto=int(hops), x_host=int(hops))
     app.register_blueprint(participant.bp)
     app.register_blueprint(stimuli_bp.bp)
     app.register_blueprint(admin.bp)

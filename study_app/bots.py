@@ -103,6 +103,8 @@ def load_policy(spec: str, seed: int = 0) -> Policy:
     if not path.is_file():
         raise FileNotFoundError(f"--policy {spec}: neither 'random' nor a Python file")
     mod_spec = importlib.util.spec_from_file_location(f"emostudy_policy_{path.stem}", path)
+    if mod_spec is None or mod_spec.loader is None:
+        raise UsageError(f"--policy {spec}: not a Python file that can be imported")
     module = importlib.util.module_from_spec(mod_spec)
     mod_spec.loader.exec_module(module)
     if hasattr(module, "make_policy"):
@@ -193,7 +195,7 @@ class _Client:
     def __init__(self, base: str, timeout: float, patience: float, cafile: str | None = None):
         u = check_url(base)
         self.tls = u.scheme == "https"
-        self.host, self.port = u.hostname, u.port or (443 if self.tls else 80)
+        self.host, self.port = str(u.hostname), u.port or (443 if self.tls else 80)  # checked
         # https: the system's trusted certificates, and ``cafile`` (a study's own CA).
         self.context = ssl.create_default_context() if self.tls else None
         if self.context is not None and cafile:
@@ -333,7 +335,8 @@ class Bot:
             page = c.page(_link(Page(data.decode()), "begin", "the instructions"))
         if page.trial is None:
             raise BotError("the trial page carries no trial")
-        token, trial = _hidden(page, "csrf_token"), page.trial
+        token = _hidden(page, "csrf_token")
+        trial: dict | None = page.trial
         options = {q: tuple(v) for q, v in page.options.items()}
         answered = 0
         while trial is not None:
@@ -387,8 +390,9 @@ def timing_summary(results: list[BotResult], policy: Policy | None = None) -> st
     if len(ms):
         parts.append(f"{len(ms)} submits: median {np.median(ms):.1f} ms, p99 "
                      f"{np.percentile(ms, 99):.1f} ms")
-    if hasattr(policy, "summary"):
-        parts.append(policy.summary())
+    summary = getattr(policy, "summary", None)
+    if summary is not None:
+        parts.append(summary())
     return "; ".join(parts)
 
 

@@ -45,7 +45,7 @@ def _engine(url: str):
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
-    from study_app import create_app
+    from study_app.app import create_app
     from study_app.server import check_port_free, serve
 
     try:

@@ -15,6 +15,7 @@ from collections import namedtuple
 from collections.abc import Iterator
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 import sqlalchemy as sa
 from sqlalchemy.engine import Connection, Engine
@@ -32,6 +33,23 @@ metadata = sa.MetaData()
 def now_iso(t: datetime | None = None) -> str:
     """UTC, fixed width, so that stored times also sort as text."""
     return (t or datetime.now(UTC)).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
+def inserted_id(result: sa.CursorResult) -> int:
+    """The primary key of the row an INSERT wrote."""
+    key = result.inserted_primary_key
+    if key is None:
+        raise RuntimeError("the INSERT returned no primary key")
+    return int(key[0])
+
+
+def _dbapi(pooled: Any) -> Any:
+    # The DB-API connection under SQLAlchemy's pool wrapper; there while checked out.
+    conn = pooled.driver_connection
+    if conn is None:
+        raise RuntimeError("the pooled database connection is closed")
+    return conn
+
 
 users = sa.Table(
     "users", metadata,
@@ -179,7 +197,7 @@ def _sqlite_engine(url, poolclass, readonly: bool, **pool) -> Engine:
         only_reads = readonly or conn.get_execution_options().get("emostudy_readonly")
         # On the driver's connection: sent through SQLAlchemy's execution, this one
         # statement was a fifth to a quarter of a read's CPU (docs/benchmarks.md).
-        conn.connection.driver_connection.execute("BEGIN" if only_reads else "BEGIN IMMEDIATE")
+        _dbapi(conn.connection).execute("BEGIN" if only_reads else "BEGIN IMMEDIATE")
 
     return engine
 
@@ -289,7 +307,7 @@ class FirstRow:
 
     def __init__(self, stmt: sa.Select):
         self.stmt = stmt
-        self._row = namedtuple("Row", stmt.selected_columns.keys())
+        self._row: Any = namedtuple("Row", stmt.selected_columns.keys())  # type: ignore[misc]
         self._sqlite: _DriverSQL | None = None
 
     def __call__(self, engine: Engine, **params):
@@ -300,7 +318,7 @@ class FirstRow:
         self._sqlite = self._sqlite or _driver_sql(self.stmt, engine)
         fairy = reader.raw_connection()          # this thread's own (SingletonThreadPool)
         try:
-            got = fairy.driver_connection.execute(*self._sqlite.args(params)).fetchone()
+            got = _dbapi(fairy).execute(*self._sqlite.args(params)).fetchone()
         finally:
             fairy.close()
         return None if got is None else self._row(*got)
@@ -318,7 +336,7 @@ class OneStatement:
     (p50) in most runs, one statement 5.5-6 ms; alone 0.5-0.9 and 0.2-0.4 ms
     (docs/benchmarks.md)."""
 
-    def __init__(self, stmt: sa.Executable):
+    def __init__(self, stmt: sa.Insert | sa.Update | sa.Delete):
         self.stmt = stmt
         self._sqlite: _DriverSQL | None = None
 
@@ -329,7 +347,7 @@ class OneStatement:
         with _sqlite_lock(engine, write=True):
             fairy = engine.raw_connection()      # the process's one write connection
             try:
-                return fairy.driver_connection.execute(*self._sqlite.args(params)).rowcount
+                return _dbapi(fairy).execute(*self._sqlite.args(params)).rowcount
             finally:
                 fairy.close()
 
@@ -343,8 +361,8 @@ class _DriverSQL(namedtuple("_DriverSQL", "sql keys defaults")):
         return self.sql, [given[k] for k in self.keys]     # a KeyError names a missing one
 
 
-def _driver_sql(stmt: sa.Executable, engine: Engine) -> _DriverSQL:
-    compiled = stmt.compile(dialect=engine.dialect)
+def _driver_sql(stmt: sa.ClauseElement, engine: Engine) -> _DriverSQL:
+    compiled: Any = stmt.compile(dialect=engine.dialect)    # an SQLCompiler: positiontup
     literals = {k: v for k, v in compiled.params.items() if v is not None}
     return _DriverSQL(str(compiled), tuple(compiled.positiontup), literals)
 

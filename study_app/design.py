@@ -33,9 +33,9 @@ def trial_order(trials: Sequence[Trial], seed: int,
     """
     rng = random.Random(seed)
     if not no_immediate_repeat:
-        out = list(trials)
-        rng.shuffle(out)
-        return out
+        shuffled = list(trials)
+        rng.shuffle(shuffled)
+        return shuffled
     for _attempt in range(200):
         pool = list(trials)
         rng.shuffle(pool)

@@ -54,7 +54,7 @@ def _platform_columns(stored: pd.Series, protocol) -> pd.DataFrame:
     id is dropped."""
     import json
 
-    parsed = [json.loads(v) if isinstance(v, str) else {} for v in stored]
+    parsed: list[dict] = [json.loads(v) if isinstance(v, str) else {} for v in stored]
     if protocol is not None:
         names = protocol.recruitment.id_names
     else:

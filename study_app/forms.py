@@ -49,7 +49,7 @@ def parse_answer(form: Mapping[str, str], protocol) -> dict[str, Any]:
                 raise AnswerError(q.id, f"{raw!r} is not one of the options")
             out[q.id] = raw
         else:
-            out[q.id] = ascii_whole(raw, q.id, q.min, q.max)
+            out[q.id] = ascii_whole(raw, q.id, *q.scale)
     for name, required in (("rt_ms", True), ("video_started_ms", False)):
         raw = (form.get(name) or "").strip()
         if not raw:

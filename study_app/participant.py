@@ -70,7 +70,8 @@ def _state():
 
 def _lang() -> str:
     langs = _state().protocol.languages
-    return session.get("lang") if session.get("lang") in langs else langs[0]
+    chosen = session.get("lang")
+    return chosen if isinstance(chosen, str) and chosen in langs else langs[0]
 
 
 @bp.app_context_processor
@@ -217,7 +218,7 @@ def _participant_values(token: str, state: str, **values: Any) -> dict[str, Any]
 
 
 def _insert_participant(conn: Connection, values: dict[str, Any]) -> int:
-    return conn.execute(db.participants.insert(), values).inserted_primary_key[0]
+    return db.inserted_id(conn.execute(db.participants.insert(), values))
 
 
 @bp.get("/check")

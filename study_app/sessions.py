@@ -39,7 +39,7 @@ def start_session(conn: Connection, st, values: dict[str, Any]) -> int:
     db.lock_for_assignment(conn)
     stale = now_iso(datetime.now(UTC) - timedelta(minutes=proto.assignment.stale_after_minutes))
     counts = dict(conn.execute(_HOLDING, {"stale": stale}).all())
-    pid = conn.execute(db.participants.insert(), values).inserted_primary_key[0]
+    pid = db.inserted_id(conn.execute(db.participants.insert(), values))
     seed = participant_seed(st.seed, pid)
     condition = choose_condition(proto.levels(st.condition_factor), counts, seed)
     practice, trials, catch = st.session_trials[condition]

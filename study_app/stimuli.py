@@ -42,6 +42,12 @@ class StimulusStore:
     _stat: dict[str, tuple[int, int]] = field(default_factory=dict)   # id → (size, mtime_ns)
     changed: dict[str, str] = field(default_factory=dict)              # id → what is wrong
 
+    def path_of(self, entry: StimulusEntry) -> Path:
+        # Entries come from the folder's manifest, so a store with entries has a folder.
+        if self.folder is None:
+            raise LookupError(f"no stimulus folder holds {entry.id}")
+        return self.folder / entry.path
+
     @classmethod
     def open(cls, folder: str | Path | None, protocol: Protocol, secret: bytes,
              verify: bool = True) -> StimulusStore:
@@ -66,7 +72,7 @@ class StimulusStore:
             store._by_key[key] = e
             store._key_of[e.id] = key
             with contextlib.suppress(OSError):
-                st = (store.folder / e.path).stat()
+                st = store.path_of(e).stat()
                 store._stat[e.id] = (st.st_size, st.st_mtime_ns)
         return store
 
@@ -76,7 +82,7 @@ class StimulusStore:
         recorded (``changed``, shown by /healthz) and never served again by this process."""
         if entry.id in self.changed:
             return False
-        path = self.folder / entry.path
+        path = self.path_of(entry)
         try:
             st = path.stat()
         except OSError:
@@ -132,7 +138,7 @@ def serve(key: str):
         abort(404)
     if not store.verified(entry):
         abort(503, description="this stimulus changed on the server; the study is paused")
-    resp = send_file(store.folder / entry.path, mimetype=entry.mime, conditional=True,
+    resp = send_file(store.path_of(entry), mimetype=entry.mime, conditional=True,
                      etag=entry.sha256, max_age=3600)
     resp.cache_control.private = True
     resp.cache_control.public = False

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import os
 
-from study_app import create_app
+from study_app.app import create_app
 from study_app.server import freeze_startup_objects
 
 app = create_app(os.environ["EMOSTUDY_PROTOCOL"], os.environ.get("EMOSTUDY_STIMULI"),

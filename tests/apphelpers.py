@@ -4,6 +4,7 @@ a small protocol for the end-to-end tests."""
 from __future__ import annotations
 
 import re
+import time
 from pathlib import Path
 
 import yaml
@@ -67,3 +68,44 @@ def write_small_protocol(folder: Path, condition: str = "media") -> Path:
     path = folder / "small.yaml"
     path.write_text(yaml.safe_dump(spec, allow_unicode=True, sort_keys=False))
     return path
+
+
+# -- in the browser (Playwright pages) -----------------------------------------------------------
+def trial_index(page) -> int:
+    return int(page.locator("input[name=trial_index]").input_value())
+
+
+def wait_until_playing_or_failed(page, timeout_s: float = 15.0) -> None:
+    """A participant answers after the clip has started (or after its error showed); on a
+    busy machine the keyboard is faster than the first decoded frame."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if page.input_value("input[name=video_started_ms]") or \
+                page.locator("#video-error").is_visible():
+            return
+        page.wait_for_timeout(50)
+    raise AssertionError(f"trial {trial_index(page)}: the clip neither played nor failed")
+
+
+# A browser that starts media only inside a tap's handler (iOS in Low Power Mode): play()
+# anywhere else is rejected as Safari rejects it. A refused clip reads NETWORK_NO_SOURCE
+# (3), as one does while its source is still being chosen (CI met that once).
+NEEDS_A_TAP = """
+(function () {
+  var proto = HTMLMediaElement.prototype, play = proto.play, inTap = false;
+  var state = Object.getOwnPropertyDescriptor(proto, "networkState");
+  document.addEventListener("click", function () {
+    inTap = true; setTimeout(function () { inTap = false; }, 0);
+  }, true);
+  Object.defineProperty(proto, "networkState", { configurable: true, get: function () {
+    return this.refused ? 3 : state.get.call(this);
+  } });
+  proto.play = function () {
+    this.refused = !inTap;
+    if (this.refused) {
+      return Promise.reject(new DOMException("needs a gesture", "NotAllowedError"));
+    }
+    return play.call(this);
+  };
+}());
+"""

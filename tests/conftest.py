@@ -155,6 +155,39 @@ def make_app(tmp_path, mm23, cards):
     return make
 
 
+# -- imported characters (tests/stimuli/test_import*.py) -------------------------------------
+@pytest.fixture
+def no_library_left():
+    # use_library sets an environment variable; each test starts and ends without one, so
+    # that no library leaks into the tests of other modules (or their worker processes).
+    from stimuli_gen.characters.library import ENV
+
+    os.environ.pop(ENV, None)
+    yield
+    os.environ.pop(ENV, None)
+
+
+@pytest.fixture(scope="module")    # per module: a module may train into the library
+def heads(tmp_path_factory):
+    """Our ARKit-named head as glTF (PascalCase names), VRM 1.0 (``_L``/``_R``) and VRM 0.x
+    (facing -Z), imported into one library."""
+    from stimuli_gen.characters.importer import import_character
+    from stimuli_gen.characters.standard_gltf import arkit_head, save_standard_glb
+
+    root = tmp_path_factory.mktemp("byo")
+    files = {}
+    for cid, spelling, vrm, ext in (("head41", "pascal", None, "glb"),
+                                    ("head42", "suffix", "1.0", "vrm"),
+                                    ("head43", "camel", "0.x", "vrm")):
+        h = arkit_head(cid[-2:], spelling)
+        files[cid] = save_standard_glb(h.mesh, root / f"{cid}.{ext}", cid, h.bones,
+                                       expressions=h.expressions, vrm=vrm)
+    library = root / "library"
+    reports = {cid: import_character(f, cid, library, sex="male" if cid == "head41"
+                                     else "female") for cid, f in files.items()}
+    return root, library, files, reports
+
+
 def pytest_collection_modifyitems(items) -> None:
     """Mark every test that needs a PostgreSQL server (``-m 'not postgres'`` skips them)."""
     for item in items:

@@ -19,6 +19,7 @@ manifest records the same inputs (protocol's stimuli, models, assets, recordings
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 from collections.abc import Callable
@@ -285,7 +286,8 @@ def _solve_take(job: dict) -> tuple[int, int, dict[str, dict[str, np.ndarray]],
     models = per_process(("models", job["models"]), lambda: Models(Path(job["models"])))
     solvers = {m: per_process(("method", m, job["models"], tuple(job["characters"]),
                                settings.fps, settings.keyframe_fps),
-                              lambda m=m: make_method(m, models, job["characters"], settings))
+                              functools.partial(make_method, m, models, job["characters"],
+                                                settings))
                for m in job["methods"]}
     found = None
     if settings.track:

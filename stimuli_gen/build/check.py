@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -107,7 +108,7 @@ def check_stimuli(stimuli: str | Path, models: str | Path | None = None,
 def summary_rows(rows: list[dict]) -> list[dict]:
     """Per method × kind (``human`` for the human stimuli): n, read as intended, read as
     neutral."""
-    out = {}
+    out: dict[tuple[str, str], dict[str, Any]] = {}
     for r in rows:
         s = out.setdefault((r["method"], r["kind"]), {"method": r["method"], "kind": r["kind"],
                                                      "n": 0, "correct": 0, "neutral": 0})
@@ -139,7 +140,7 @@ def report_text(result: dict) -> str:
     for s in result["summary"]:
         lines.append(f"{s['method']:15} {s['kind']:5} {s['n']:3}   "
                      f"{s['correct']:3} ({s['correct'] / s['n']:4.0%})     {s['neutral']:3}")
-    by = {}
+    by: dict[tuple[str, str], list[int]] = {}
     for r in result["stimuli"]:
         if r["character"] != HUMAN:
             n = by.setdefault((r["character"], r["method"]), [0, 0])

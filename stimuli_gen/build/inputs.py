@@ -47,6 +47,7 @@ def find_recordings(folder: Path, takes: set[tuple[str, str]],
     for r in scan_ravdess(folder, modality="video", intensity="normal", statement=2,
                           repetition=1, extensions=extensions):
         key = (r.actor, r.emotion)
+        assert r.path is not None             # scan_ravdess names files
         if key not in found or rank[r.path.suffix.lower()] < rank[found[key].suffix.lower()]:
             found[key] = r.path
     missing = sorted(takes - set(found))

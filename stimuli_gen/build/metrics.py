@@ -47,7 +47,8 @@ def stimulus_metrics(stimuli: str | Path, performances: str | Path, models: str 
     from stimuli_gen.build.perception import observe, stimulus_frames
     from stimuli_gen.characters.assets_io import character
     from stimuli_gen.characters.landmarks import landmark_vertices
-    from stimuli_gen.methods import Models, available_methods, make_method
+    from stimuli_gen.methods.base import available_methods, make_method
+    from stimuli_gen.methods.models import Models
     from stimuli_gen.methods.networks import ExpressionClassifier
     from stimuli_gen.render.renderer import Camera
 
@@ -61,7 +62,7 @@ def stimulus_metrics(stimuli: str | Path, performances: str | Path, models: str 
         practice = {protocol.practice_trial(c).stimulus_id
                     for c in protocol.levels(protocol.stimulus_kind_by)}
     entries = [e for e in manifest.stimuli if e.id not in practice]
-    takes = {(e.actor, e.emotion) for e in entries}
+    takes: set[tuple[str, str]] = {(e.actor, e.emotion) for e in entries}
     recordings = find_recordings(Path(performances), takes)
     characters = sorted({e.character for e in entries} - {HUMAN})
     methods = [m for m in available_methods() if any(e.method == m for e in entries)]

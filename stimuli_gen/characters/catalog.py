@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
@@ -51,7 +52,8 @@ def _sides(name: str) -> list[str]:
 
 def shape_pose(spec: dict[str, float]) -> tuple[dict[str, float], dict[str, float]]:
     """(target weights, joint angles) of a shape-space expression (``_B`` = both sides)."""
-    targets, joints = {}, {}
+    targets: dict[str, float] = {}
+    joints: dict[str, float] = {}
     for name, value in spec.items():
         for n in _sides(name):
             if n in JOINTS:
@@ -64,7 +66,9 @@ def shape_pose(spec: dict[str, float]) -> tuple[dict[str, float], dict[str, floa
 
 
 def face_params(spec: dict) -> FaceParams:
-    return FaceParams(**{k: tuple(v) if isinstance(v, list) else v for k, v in spec.items()})
+    fields: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v
+                              for k, v in spec.items()}
+    return FaceParams(**fields)
 
 
 def _rig(cid: str, spec: dict) -> Rig:

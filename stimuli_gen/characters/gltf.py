@@ -224,7 +224,7 @@ class GltfDocument:
             out[idx] = np.frombuffer(buf, dtype=dtype, count=n * width,
                                      offset=start).reshape(-1, width)
         if acc.get("normalized") and dtype.kind in "ui":
-            out = out.astype(np.float32) / np.iinfo(dtype).max
+            out = out.astype(np.float32) / np.iinfo(dtype.name).max
         return out
 
     def world_matrices(self) -> dict[int, np.ndarray]:

@@ -8,6 +8,7 @@ import json
 import struct
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -86,7 +87,8 @@ def skin_of(mesh: Mesh) -> tuple[list[Bone], dict]:
     and whether the whole mesh follows it."""
     if not mesh.joints:
         return [], {}
-    meta, bones = {}, {}
+    meta: dict[str, dict[str, Any]] = {}
+    bones: dict[str, Bone] = {}
     for jname, j in mesh.joints.items():
         everywhere = bool(np.all(j.weights == 1.0))
         bname = _BONE_OF.get(jname, jname)
@@ -95,7 +97,8 @@ def skin_of(mesh: Mesh) -> tuple[list[Bone], dict]:
         if bname in bones:
             other = bones[bname]
             same = (other.weights is None) == everywhere and (
-                everywhere or np.array_equal(other.weights, j.weights))
+                everywhere or (other.weights is not None
+                               and np.array_equal(other.weights, j.weights)))
             if not same or not np.array_equal(other.origin, j.origin):
                 raise GltfError(f"joints of bone {bname!r} differ in pivot or weights")
             continue
@@ -135,17 +138,18 @@ def save_glb(mesh: Mesh, path: str | Path, name: str, bones: list[Bone] | None =
     for k, v in mesh.groups.items():
         if not np.array_equal(v, np.arange(v[0], v[0] + len(v))):
             raise GltfError(f"group {k!r} is not a contiguous vertex range")
-    primitive = {"attributes": attributes, "indices": indices, "mode": 4, "material": 0}
+    primitive: dict[str, Any] = {"attributes": attributes, "indices": indices, "mode": 4,
+                                 "material": 0}
     if targets:
         primitive["targets"] = targets
-    extras = {"targetNames": list(mesh.targets)}
+    extras: dict[str, Any] = {"targetNames": list(mesh.targets)}
     if meta:
         extras["joints"] = meta
     if groups:
         extras["groups"] = groups
     # Nodes: 0 the mesh, then the bones; both the mesh and the root bone are scene roots
     # (a skinned mesh ignores its parents' transforms, so it has none).
-    nodes = [{"name": name, "mesh": 0}]
+    nodes: list[dict[str, Any]] = [{"name": name, "mesh": 0}]
     node_of = {bone.name: 1 + k for k, bone in enumerate(bones)}
     roots = [0]
     by_name = {bone.name: bone for bone in bones}
@@ -153,7 +157,7 @@ def save_glb(mesh: Mesh, path: str | Path, name: str, bones: list[Bone] | None =
         parent = by_name[bone.parent] if bone.parent else None
         local = np.asarray(bone.origin, dtype=np.float64) - (
             parent.origin if parent is not None else 0.0)
-        node = {"name": bone.name}
+        node: dict[str, Any] = {"name": bone.name}
         if np.any(local):
             node["translation"] = [float(v) for v in local]
         nodes.append(node)
@@ -161,7 +165,7 @@ def save_glb(mesh: Mesh, path: str | Path, name: str, bones: list[Bone] | None =
             roots.append(node_of[bone.name])
         else:
             nodes[node_of[parent.name]].setdefault("children", []).append(node_of[bone.name])
-    gltf = {
+    gltf: dict[str, Any] = {
         "asset": {"version": "2.0", "generator": generator},
         "scene": 0, "scenes": [{"nodes": roots}], "nodes": nodes,
         "materials": [{"name": "toon", "pbrMetallicRoughness": {
@@ -172,8 +176,8 @@ def save_glb(mesh: Mesh, path: str | Path, name: str, bones: list[Bone] | None =
         gltf["meshes"][0]["weights"] = [0.0] * len(targets)
     if bones:
         ibm = np.tile(np.eye(4, dtype=np.float32), (len(bones), 1, 1))
-        for k, bone in enumerate(bones):
-            ibm[k, :3, 3] = -np.asarray(bone.origin, dtype=np.float32)
+        for i, bone in enumerate(bones):
+            ibm[i, :3, 3] = -np.asarray(bone.origin, dtype=np.float32)
         nodes[0]["skin"] = 0
         gltf["skins"] = [{"joints": [node_of[bone.name] for bone in bones],
                           "skeleton": node_of[bones[0].name],
@@ -224,8 +228,8 @@ def _skin_attributes(b: _Builder, bones: list[Bone], n: int) -> tuple[int, int]:
     order = np.argsort(key, axis=1, kind="stable")[:, :4]
     rows = np.arange(n)
     for c in range(4):
-        k = order[:, c]
-        used = key[rows, k] < 2
-        joints[used, c] = k[used]
-        weights[used, c] = w[rows, k][used]
+        bone_at = order[:, c]
+        used = key[rows, bone_at] < 2
+        joints[used, c] = bone_at[used]
+        weights[used, c] = w[rows, bone_at][used]
     return b.accessor(joints, "VEC4"), b.accessor(weights, "VEC4")

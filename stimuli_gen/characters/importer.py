@@ -39,13 +39,19 @@ import numpy as np
 import yaml
 
 from emostudy.atomic import atomic_directory, atomic_write_text
-from emostudy.errors import InputError
 from emostudy.progress import Progress
 from emostudy.vocabulary import EMOTIONS, HUMAN
 from stimuli_gen.characters.gltf import GltfDocument
 from stimuli_gen.characters.gltf_write import save_glb
+from stimuli_gen.characters.import_landmarks import landmark_vertices_of
+from stimuli_gen.characters.import_poses import (
+    CharacterImportError,
+    emotion_poses,
+    poses_yaml,
+    setup_poses,
+)
 from stimuli_gen.characters.mesh import Joint, Mesh, rotation, vertex_normals
-from stimuli_gen.characters.names import VRM_PRESETS, arkit_name, emotion_name
+from stimuli_gen.characters.names import arkit_name, emotion_name
 from stimuli_gen.characters.rig import Controller, Driver, Rig
 from stimuli_gen.characters.scene import Scene, read_scene
 from stimuli_gen.humans.arkit import ARKIT_52
@@ -57,14 +63,9 @@ ID_PATTERN = r"^[a-z][a-z0-9_]{0,31}$"
 # fitted into it.
 HEAD_CENTRE = np.array([0.0, 0.07, 0.19])
 HEAD_SIZE = np.array([2.14, 2.37])          # width, height
-ARKIT_RIG = 30                              # ARKit shapes matched: an ARKit-named rig
 JAW_OPEN, EYE_YAW, EYE_PITCH = 0.3, 0.35, 0.25   # bone ranges (radians)
 # The study camera sees |y| < 1.7 at the head; a head turn or nod stays well inside these.
 CROP_BELOW, CROP_SIDE = -2.6, 3.0
-
-
-class CharacterImportError(InputError):
-    """A character file or map this importer cannot use (named, with what is wrong)."""
 
 
 @dataclass
@@ -142,7 +143,7 @@ def _vrm(doc: GltfDocument, scene: Scene) -> tuple[str, dict[str, int], dict[str
         ex = v.get("expressions", {})
         for group in ("preset", "custom"):
             for name, e in (ex.get(group) or {}).items():
-                binds = {}
+                binds: dict[str, float] = {}
                 for bnd in e.get("morphTargetBinds", []):
                     t = scene.slots.get(("node", bnd.get("node"), bnd.get("index")))
                     if t is not None:
@@ -281,142 +282,23 @@ def _bone_poses(joints: dict[str, Joint]) -> dict[str, dict[str, float]]:
     return out
 
 
-def _check_pose(pose: dict, rig: Rig, where: str) -> dict[str, float]:
-    unknown = sorted(set(pose) - set(rig.names))
-    if unknown:
-        raise CharacterImportError(f"{where}: unknown controller(s) {unknown} (this character's: "
-                           f"{', '.join(rig.names[:12])}{', …' if len(rig.names) > 12 else ''})")
-    return {k: float(v) for k, v in pose.items()}
+def _check_arguments(cid: str, sex: str, facing: str | None) -> None:
+    from stimuli_gen.characters.catalog import CHARACTER_IDS
 
-
-def _emotion_poses(rig: Rig, arkit: dict[str, dict[str, float]], vrm_ex: dict[str, dict],
-                   targets: list[str], mapped: dict, map_path) -> tuple[dict, dict]:
-    """The seven key poses and where each came from (see the module docstring)."""
-    from stimuli_gen.characters.catalog import prototype_weights
-
-    poses, source = {"neutral": {}}, {"neutral": "the rest pose"}
-    lo, hi = rig.lower, rig.upper
-    if len(arkit) >= ARKIT_RIG:
-        for e in EMOTIONS[1:]:
-            w = prototype_weights(e)
-            x = np.zeros(len(rig.names))
-            for a, v in zip(ARKIT_52, w, strict=True):
-                if v and a in arkit:
-                    x += v * rig.vector(arkit[a])
-            x = np.clip(x, lo, hi)
-            poses[e] = {n: round(float(v), 4) for n, v in zip(rig.names, x, strict=True)
-                        if abs(v) > 1e-4}
-            source[e] = "FACS prototypes"
-    for name, binds in vrm_ex.items():
-        preset = VRM_PRESETS.get(name.lower(), ("", ()))[0] or emotion_name(name)
-        if preset and preset not in source and binds:
-            poses[preset], source[preset] = dict(binds), f"VRM expression {name!r}"
-    for t in targets:
-        e = emotion_name(t)
-        if e and e not in source:
-            poses[e], source[e] = {t: 1.0}, f"target {t!r}"
-    for e, pose in mapped.items():
-        poses[e] = _check_pose(pose, rig, f"{map_path}: emotions.{e}")
-        source[e] = "the map file"
-    missing = [e for e in EMOTIONS if e not in poses]
-    if missing:
-        raise CharacterImportError(
-            f"no key pose for {', '.join(missing)}: the rig has {len(arkit)} of the 52 ARKit "
-            f"shapes (FACS prototypes need {ARKIT_RIG}) and no expression named for "
-            f"{'them' if len(missing) > 1 else 'it'}; give them in a map file (--map) as "
-            f"emotions: {{{missing[0]}: {{<controller>: <value>, …}}}}")
-    return {e: poses[e] for e in EMOTIONS}, {e: source[e] for e in EMOTIONS}
-
-
-# -- landmarks -----------------------------------------------------------------------------------
-def _landmarks(ch) -> tuple[np.ndarray, str]:
-    """68 vertices: the tracker's landmarks on a neutral render, else our characters' layout
-    (nova's landmarks where they fall in the same frame). Each is a vertex the camera sees
-    within a few pixels of its point; for the inner face (brows, eyes, nose, lips) the one
-    that moves most with the ARKit setup poses, since a landmark must follow its part (a lip
-    corner on the lip, not on the cheek beside it)."""
-    from stimuli_gen.characters.assets_io import character
-    from stimuli_gen.characters.landmarks import landmark_vertices
-    from stimuli_gen.characters.visibility import id_pass
-    from stimuli_gen.frontend.registration import definition_offset
-    from stimuli_gen.frontend.tracker import FaceTracker, to68
-    from stimuli_gen.render.renderer import Camera, Renderer
-
-    mesh = ch.mesh
-    pos = mesh.positions
-    image = Renderer(512, samples=4).render(pos, mesh.colors, mesh.faces)
-    face = FaceTracker().find(image)
-    points, source = None, ""
-    if face is not None:
-        # The render is the study frame; the offset is where our landmark vertices sit
-        # against the tracker's points (the contours are defined differently).
-        p68 = to68(face.points) + definition_offset()
-        if not np.isnan(p68).any():
-            points, source = p68, "the face tracker on a neutral render"
-    if points is None:
-        nova = character("nova")
-        points = Camera(512).project(nova.mesh.positions[landmark_vertices(nova.mesh)])
-        source = "our characters' layout (the face tracker found no face on its render)"
-    with id_pass(Renderer(512, samples=0), mesh.faces, mesh.n_vertices) as draw:
-        ids = draw(pos)
-    cam = Camera(512)
-    proj = cam.project(pos)
-    motion = np.zeros(len(pos))
-    for pose in ch.arkit_poses.values():
-        motion = np.maximum(motion, np.linalg.norm(cam.project(ch.pose(pose)) - proj, axis=1))
-    seen = np.zeros(len(pos), dtype=bool)
-    shown = np.unique(ids[(ids > 0) & (ids <= len(mesh.faces))]) - 1
-    seen[mesh.faces[shown].reshape(-1)] = True
-    out = []
-    for k, (x, y) in enumerate(points):
-        d = np.linalg.norm(proj - (x, y), axis=1)
-        near = np.flatnonzero(seen & (d <= 6.0))
-        if not len(near):
-            near = np.flatnonzero(seen) if seen.any() else np.arange(len(pos))
-            out.append(int(near[np.argmin(d[near])]))
-            continue
-        score = d[near] - (0.5 * np.minimum(motion[near], 8.0) if k >= 17 else 0.0)
-        out.append(int(near[np.argmin(score)]))
-    return np.array(out, dtype=np.int64), source
-
-
-# -- the command ----------------------------------------------------------------------------------
-def import_character(path: str | Path, cid: str, library: str | Path, sex: str = "female",
-                     map_path: str | Path | None = None, facing: str | None = None,
-                     progress: Progress | None = None) -> ImportReport:
-    """Import ``path`` as character ``cid`` into ``library`` (see the module docstring)."""
-    from stimuli_gen.characters.catalog import CHARACTER_IDS, Character
-    from stimuli_gen.characters.visibility import find_visible, save_visibility
-    from stimuli_gen.render.sheet import character_sheet
-
-    path = Path(path)
     if not re.match(ID_PATTERN, cid) or cid in CHARACTER_IDS or cid == HUMAN:
         raise CharacterImportError(f"--id {cid!r}: an id is lower-case letters, digits and _ "
-                           f"(starting with a letter), and not one of ours "
-                           f"({', '.join(CHARACTER_IDS)}) or 'human'")
+                                   f"(starting with a letter), and not one of ours "
+                                   f"({', '.join(CHARACTER_IDS)}) or 'human'")
     if sex not in ("female", "male"):
         raise CharacterImportError(f"--sex {sex!r}: female or male")
     if facing not in (None, "+z", "-z"):
         raise CharacterImportError(f"--facing {facing!r}: +z or -z")
-    mapping = _read_map(Path(map_path) if map_path else None)
-    doc = GltfDocument(path)
-    scene = read_scene(doc)
-    if not scene.targets:
-        raise CharacterImportError(f"{path}: no morph targets: a character is driven through its "
-                           "blend shapes (add them in Blender: Shape Keys)")
-    targets = list(scene.targets)
-    unknown = sorted(set(mapping["names"]) - set(targets))
-    if unknown:
-        more = ", …" if len(targets) > 10 else ""
-        raise CharacterImportError(f"{map_path}: names: {unknown} are not morph targets of {path} "
-                           f"(it has {', '.join(targets[:10])}{more})")
-    with doc.checked():
-        vrm, bones, vrm_ex = _vrm(doc, scene)
-        for k, v in _named_bones(doc).items():
-            bones.setdefault(k, v)
-    frame, framing = _frame(scene, bones.get("head"), facing, vrm)
 
-    # The mesh in the head frame.
+
+def _head(scene: Scene, frame: np.ndarray, bones: dict[str, int], targets: list[str], cid: str
+          ) -> tuple[Mesh, Rig]:
+    """The mesh in the head frame, cropped to the study camera, and its rig: a controller
+    per morph target (0–1) and per bone rotation."""
     lin, off = frame[:3, :3], frame[:3, 3]
     mesh = Mesh((scene.positions @ lin.T + off).astype(np.float32),
                 scene.colors.astype(np.float32), scene.faces.astype(np.uint32))
@@ -427,73 +309,86 @@ def import_character(path: str | Path, cid: str, library: str | Path, sex: str =
     if cropped:
         scene.skipped.append(f"{cropped} triangles out of the study camera's frame (the "
                              "body below the head)")
-
     controllers = [Controller(t, 0.0, 1.0, 0.0) for t in targets] + bone_ctrls
     drivers = [Driver(t, t, ((0.0, 0.0), (1.0, 1.0))) for t in targets]
     drivers += [Driver(c.name, c.name, ((c.min, c.min), (c.max, c.max))) for c in bone_ctrls]
-    rig = Rig(cid, controllers, drivers, [], tuple(joints))
+    return mesh, Rig(cid, controllers, drivers, [], tuple(joints))
 
-    # ARKit setup poses: name matches, then VRM presets, then bones, then the map.
-    arkit_of: dict[str, list[str]] = {}
-    for t in targets:
-        a = mapping["names"].get(t) or arkit_name(t)
-        if a:
-            arkit_of.setdefault(a, []).append(t)
-    arkit: dict[str, dict[str, float]] = {a: {t: 1.0 for t in ts} for a, ts in
-                                          arkit_of.items()}
-    for name, binds in vrm_ex.items():
-        for a in VRM_PRESETS.get(name.lower(), ("", ()))[1]:
-            if a not in arkit and binds:
-                arkit[a] = dict(binds)
-    for a, pose in _bone_poses(joints).items():
-        arkit.setdefault(a, pose)
-    for a, pose in mapping["arkit"].items():
-        arkit[a] = _check_pose(pose, rig, f"{map_path}: arkit.{a}")
+
+def _write_entry(folder: Path, ch, report: ImportReport, arkit_of: dict, sources: dict,
+                 path: Path) -> None:
+    """The library entry, whole or not at all (see the module docstring)."""
+    from stimuli_gen.characters.visibility import find_visible, save_visibility
+    from stimuli_gen.render.sheet import character_sheet
+
+    cid, mesh = ch.id, ch.mesh
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    with atomic_directory(folder) as tmp:
+        save_glb(mesh, tmp / f"{cid}.glb", cid)
+        ch.rig.save(tmp / "rig.json")
+        atomic_write_text(tmp / "poses.yaml", poses_yaml(cid, ch.key_poses, ch.arkit_poses,
+                                                         sources))
+        atomic_write_text(tmp / "landmarks.json", json.dumps(
+            {"schema": "emostudy.landmarks/1", "vertices": mesh.landmarks.tolist(),
+             "source": report.landmarks}) + "\n")
+        ch.visible = find_visible(ch)
+        save_visibility(ch.visible, tmp / "visible.json")
+        character_sheet(tmp / "preview.png", 192, [ch])     # to look at before training
+        atomic_write_text(tmp / "character.yaml", yaml.safe_dump({
+            "schema": "emostudy.character/1", "id": cid, "sex": ch.sex,
+            "source": {"file": path.name, "sha256": digest, "vrm": report.vrm or None},
+            "framing": {k: (round(v, 6) if isinstance(v, float) else v)
+                        for k, v in report.framing.items()},
+            "matched": {"arkit": {a: ts for a, ts in sorted(arkit_of.items())},
+                        "unmatched": report.unmatched, "bones": report.bones,
+                        "emotions": sources}}, sort_keys=False, allow_unicode=True))
+
+
+# -- the command ----------------------------------------------------------------------------------
+def import_character(path: str | Path, cid: str, library: str | Path, sex: str = "female",
+                     map_path: str | Path | None = None, facing: str | None = None,
+                     progress: Progress | None = None) -> ImportReport:
+    """Import ``path`` as character ``cid`` into ``library`` (see the module docstring)."""
+    from stimuli_gen.characters.catalog import Character
+
+    path = Path(path)
+    _check_arguments(cid, sex, facing)
+    mapping = _read_map(Path(map_path) if map_path else None)
+    doc = GltfDocument(path)
+    scene = read_scene(doc)
+    if not scene.targets:
+        raise CharacterImportError(f"{path}: no morph targets: a character is driven through "
+                                   "its blend shapes (add them in Blender: Shape Keys)")
+    targets = list(scene.targets)
+    unknown = sorted(set(mapping["names"]) - set(targets))
+    if unknown:
+        more = ", …" if len(targets) > 10 else ""
+        raise CharacterImportError(f"{map_path}: names: {unknown} are not morph targets of "
+                                   f"{path} (it has {', '.join(targets[:10])}{more})")
+    with doc.checked():
+        vrm, bones, vrm_ex = _vrm(doc, scene)
+        for k, v in _named_bones(doc).items():
+            bones.setdefault(k, v)
+    frame, framing = _frame(scene, bones.get("head"), facing, vrm)
+    mesh, rig = _head(scene, frame, bones, targets, cid)
+    arkit_of, arkit = setup_poses(rig, targets, vrm_ex, _bone_poses(mesh.joints), mapping,
+                                  map_path)
     if not arkit_of and not mapping["emotions"] and not mapping["arkit"] \
             and not any(map(emotion_name, [*targets, *vrm_ex])):
         raise CharacterImportError(f"{path}: none of its {len(targets)} morph targets "
-                           f"({', '.join(targets[:8])}{', …' if len(targets) > 8 else ''}) "
-                           "matches an ARKit shape or an emotion; name them in a map file "
-                           "(--map) under names: and emotions:")
-    emotions, sources = _emotion_poses(rig, arkit, vrm_ex, targets, mapping["emotions"],
-                                       map_path)
+                                   f"({', '.join(targets[:8])}{', …' if len(targets) > 8 else ''})"
+                                   " matches an ARKit shape or an emotion; name them in a map "
+                                   "file (--map) under names: and emotions:")
+    emotions, sources = emotion_poses(rig, arkit, vrm_ex, targets, mapping["emotions"],
+                                      map_path)
     arkit = {a: arkit[a] for a in ARKIT_52 if a in arkit}
-
     ch = Character(cid, "secondary", sex, None, mesh, rig, emotions, arkit)
-    mesh.landmarks, lm_source = _landmarks(ch)
+    mesh.landmarks, lm_source = landmark_vertices_of(ch)
     setup = {a: arkit_of.get(a) or sorted(arkit[a]) for a in arkit}
     report = ImportReport(cid, str(path), targets, setup,
                           [t for t in targets if not (mapping["names"].get(t) or arkit_name(t))],
                           {k: doc.json["nodes"][v].get("name", str(v)) for k, v in bones.items()
                            if k in ("head", "jaw", "leftEye", "rightEye")},
                           sources, framing, lm_source, scene.skipped, vrm)
-    digest = hashlib.sha256(path.read_bytes()).hexdigest()
-    target_dir = Path(library) / cid
-    with atomic_directory(target_dir) as tmp:
-        save_glb(mesh, tmp / f"{cid}.glb", cid)
-        rig.save(tmp / "rig.json")
-        atomic_write_text(tmp / "poses.yaml", _poses_yaml(cid, emotions, arkit, sources))
-        atomic_write_text(tmp / "landmarks.json", json.dumps(
-            {"schema": "emostudy.landmarks/1", "vertices": mesh.landmarks.tolist(),
-             "source": lm_source}) + "\n")
-        ch.visible = find_visible(ch)
-        save_visibility(ch.visible, tmp / "visible.json")
-        character_sheet(tmp / "preview.png", 192, [ch])     # to look at before training
-        atomic_write_text(tmp / "character.yaml", yaml.safe_dump({
-            "schema": "emostudy.character/1", "id": cid, "sex": sex,
-            "source": {"file": path.name, "sha256": digest, "vrm": vrm or None},
-            "framing": {k: (round(v, 6) if isinstance(v, float) else v)
-                        for k, v in framing.items()},
-            "matched": {"arkit": {a: ts for a, ts in sorted(arkit_of.items())},
-                        "unmatched": report.unmatched, "bones": report.bones,
-                        "emotions": sources}}, sort_keys=False, allow_unicode=True))
+    _write_entry(Path(library) / cid, ch, report, arkit_of, sources, path)
     return report
-
-
-def _poses_yaml(cid: str, emotions: dict, arkit: dict, sources: dict) -> str:
-    head = (f"# {cid}: its seven emotion key poses and its ARKit setup poses, in its own\n"
-            "# controllers (rig.json). Edit them; `emostudy train --character` reads them.\n"
-            "# Where each key pose came from: "
-            + "; ".join(f"{e} {s}" for e, s in sources.items()) + "\n")
-    return head + yaml.safe_dump({"schema": "emostudy.poses/1", "character": cid,
-                                  "emotions": emotions, "arkit": arkit}, sort_keys=False)

@@ -45,11 +45,12 @@ class Mesh:
         cached = self._supports.get(name)
         if cached is None or cached[0] is not values:
             nonzero = values != 0 if values.ndim == 1 else np.any(values != 0, axis=1)
-            rows = np.flatnonzero(nonzero)
+            index = np.flatnonzero(nonzero)
             # A run of rows (a head turn moves every vertex) as a slice: the same elements
             # in the same order, without the gather and scatter of an index array.
-            if len(rows) and rows[-1] - rows[0] + 1 == len(rows):
-                rows = slice(int(rows[0]), int(rows[-1]) + 1)
+            rows: np.ndarray | slice = index
+            if len(index) and index[-1] - index[0] + 1 == len(index):
+                rows = slice(int(index[0]), int(index[-1]) + 1)
             cached = self._supports[name] = (values, rows, values[rows])
         return cached[1], cached[2]
 
@@ -150,7 +151,7 @@ def vertex_normals(positions: np.ndarray, faces: np.ndarray,
     return (n / np.where(norm == 0, 1, norm)).astype(F32)
 
 
-_FACE_TABLES: dict[int, tuple] = {}
+_FACE_TABLES: dict[int | tuple[int, int], tuple] = {}
 
 
 def _face_tables(faces: np.ndarray) -> tuple:
@@ -213,13 +214,13 @@ def ellipsoid(center: Iterable[float], radii: Iterable[float], nu: int = 48, nv:
     pos = center + d * radii * r
     cols = color(d) if callable(color) else np.tile(np.asarray(color, dtype=np.float64),
                                                     (len(d), 1))
-    faces = []
+    quads: list[tuple[int, int, int]] = []
     for i in range(nv):
         for j in range(nu):
             a, b = i * nu + j, i * nu + (j + 1) % nu
             c, e = a + nu, b + nu
-            faces += [(a, c, b), (b, c, e)]
-    faces = np.array(faces, dtype=np.int64)
+            quads += [(a, c, b), (b, c, e)]
+    faces = np.array(quads, dtype=np.int64)
     if keep is not None:
         kept = np.asarray(keep(d), dtype=bool)
         faces = faces[kept[faces].all(axis=1)]

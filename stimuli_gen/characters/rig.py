@@ -127,7 +127,7 @@ class Rig:
         try:
             return cls(data["character"], [Controller(**c) for c in data["controllers"]],
                        [Driver(d["controller"], d["shape"],
-                               tuple(tuple(map(float, p)) for p in d["curve"]))
+                               tuple((float(x), float(y)) for x, y in d["curve"]))
                         for d in data["drivers"]],
                        [Corrective(tuple(c["controllers"]), c["shape"], float(c["gain"]))
                         for c in data.get("correctives", [])],

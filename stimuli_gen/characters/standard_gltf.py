@@ -45,12 +45,11 @@ def save_standard_glb(mesh: Mesh, path: str | Path, name: str, bones: list[Bone]
                     {k: t @ turn.T.astype(np.float32) for k, t in mesh.targets.items()})
         bones = [replace(b, origin=turn @ b.origin) for b in bones]
     names = list(mesh.targets)
-    add = {"1.0": _add_vrm1, "0.x": _add_vrm0, None: None}
-    if vrm not in add:
+    add = None if vrm is None else {"1.0": _add_vrm1, "0.x": _add_vrm0}.get(vrm)
+    if vrm is not None and add is None:
         raise ValueError(f"vrm must be '1.0' or '0.x', not {vrm!r}")
-    extend = None if vrm is None else (
-        lambda gltf, node_of, _: add[vrm](gltf, name, bones, node_of, names,
-                                          expressions or {}))
+    extend = None if add is None else (
+        lambda gltf, node_of, _: add(gltf, name, bones, node_of, names, expressions or {}))
     return save_glb(mesh, path, name, bones=bones, extend=extend,
                     generator="emostudy standard_gltf")
 

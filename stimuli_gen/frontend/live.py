@@ -25,14 +25,18 @@ import contextlib
 import signal
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from PIL import Image, ImageDraw
 
 from stimuli_gen.frontend.live_web import BrowserFrames, LatestFrame, serve
+
+if TYPE_CHECKING:
+    from stimuli_gen.frontend.tracker import Face
 from stimuli_gen.methods.base import Frame
 
 __all__ = ["LivePipeline", "LiveStats", "frame_source", "run_live"]
@@ -72,7 +76,8 @@ class LivePipeline:
         from stimuli_gen.characters.assets_io import character as built_character
         from stimuli_gen.frontend.blendshapes import FaceBlendshapes
         from stimuli_gen.frontend.tracker import FaceTracker
-        from stimuli_gen.methods import MODELS_DIR, Models, make_method
+        from stimuli_gen.methods.base import make_method
+        from stimuli_gen.methods.models import MODELS_DIR, Models
         from stimuli_gen.render.renderer import Renderer
 
         self.models = Models(models_dir or MODELS_DIR)
@@ -86,7 +91,7 @@ class LivePipeline:
         self.tracker = FaceTracker(threads=2, spin=spin)
         self.blendshapes = FaceBlendshapes()
         self.renderer = Renderer(size, samples=0)
-        self.face = None
+        self.face: Face | None = None
         self.neutral = self.character.rig.vector({})
         self.controls = self.last_seen = self.neutral
         self.fps, self.frames_without_face = fps, 0
@@ -96,6 +101,8 @@ class LivePipeline:
         estimated ARKit weights are ``weights``, by this pipeline's method."""
         face = Frame(weights, tracked=True)
         if self.solver.reads & {"image", "landmarks"}:
+            if self.face is None:
+                raise ValueError(f"{self.method} reads the picture: follow() a face first")
             # Only for the methods that read the picture: the landmarks registered to the
             # study frame, the face cropped as the human-face classifier reads faces.
             from stimuli_gen.frontend.registration import study_points
@@ -153,7 +160,8 @@ def preview(frame: np.ndarray, character: np.ndarray, points: np.ndarray | None,
     size = character.shape[0]
     h, w = frame.shape[:2]
     scale = size / h
-    left = Image.fromarray(frame).resize((max(1, round(w * scale)), size), Image.BILINEAR)
+    left = Image.fromarray(frame).resize((max(1, round(w * scale)), size),
+                                         Image.Resampling.BILINEAR)
     draw = ImageDraw.Draw(left)
     if points is not None:
         for x, y in points * scale:
@@ -194,7 +202,7 @@ class _Follower(threading.Thread):
     at most, so every frame followed is shown, in order. The renderer's GL context stays
     in the caller's thread: an EGL context is current in one thread at a time."""
 
-    def __init__(self, frames: Iterator[np.ndarray], fps: float, pipeline: LivePipeline,
+    def __init__(self, frames: Iterable[np.ndarray], fps: float, pipeline: LivePipeline,
                  stats: LiveStats, paced: bool, seconds: float | None):
         import queue
 
@@ -261,7 +269,7 @@ class _CtrlC:
 
     def __init__(self) -> None:
         self.holding = self.pending = False
-        self.previous = None
+        self.previous: Any = None       # the SIGINT handler before ours
 
     def __enter__(self) -> _CtrlC:
         if threading.current_thread() is threading.main_thread():
@@ -290,7 +298,7 @@ class _CtrlC:
             raise KeyboardInterrupt
 
 
-def run_live(frames: Iterator[np.ndarray], fps: float, pipeline: LivePipeline,
+def run_live(frames: Iterable[np.ndarray], fps: float, pipeline: LivePipeline,
              port: int | None = None, record: str | Path | None = None,
              seconds: float | None = None, paced: bool = True, log=print) -> LiveStats:
     """Drive ``pipeline`` with ``frames`` at their real pace until they end (or
@@ -308,7 +316,9 @@ def run_live(frames: Iterator[np.ndarray], fps: float, pipeline: LivePipeline,
     if server is not None:
         log(f"preview at http://127.0.0.1:{server.server_address[1]}/")
     follower = _Follower(frames, fps, pipeline, stats, paced, seconds)
-    writer, tmp, failed = None, None, False
+    writer: Any = None
+    tmp: Path | None = None
+    failed = False
     sums = dict.fromkeys(STAGES, 0.0)
     with _CtrlC() as ctrl_c:
         try:
@@ -338,23 +348,24 @@ def run_live(frames: Iterator[np.ndarray], fps: float, pipeline: LivePipeline,
             latest.close()
             if camera is not None:
                 camera.close()
-            if writer is not None:
+            if writer is not None and tmp is not None and record is not None:
                 with contextlib.suppress(KeyboardInterrupt), ctrl_c.held():
                     writer.close()                        # a second Ctrl-C waits for it
                 if failed:                                # no half-written recording
-                    Path(tmp).unlink(missing_ok=True)
+                    tmp.unlink(missing_ok=True)
                 else:
-                    Path(tmp).replace(record)
+                    tmp.replace(record)
             if server is not None:
                 server.shutdown()
                 server.server_close()
     return stats
 
 
-def _record(writer, tmp, record, view: np.ndarray, fps: float):
+def _record(writer: Any, tmp: Path | None, record: str | Path, view: np.ndarray,
+            fps: float) -> tuple[Any, Path]:
     import imageio_ffmpeg
 
-    if writer is None:
+    if writer is None or tmp is None:
         record = Path(record)
         tmp = record.with_name(f".{record.name}.tmp.mp4")
         h, w = view.shape[:2]

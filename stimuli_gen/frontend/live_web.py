@@ -90,7 +90,8 @@ class BrowserFrames:
                     return
                 frame, self.frame = self.frame, None
                 self.cond.notify_all()                # the poster waits for this
-            yield frame
+            if frame is not None:                     # (it is: closed has returned)
+                yield frame
 
 
 class LatestFrame:

@@ -12,6 +12,7 @@ Blendshape network trains on those versions (docs/methods.md, "CBD").
 from __future__ import annotations
 
 import json
+from collections.abc import Set
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -72,21 +73,26 @@ def _running(x: np.ndarray, k: int, fn) -> np.ndarray:
     return fn(win, axis=-1)
 
 
-def measure(tracks: dict[str, np.ndarray], fps: float, speech: set[str] = frozenset()
+def measure(tracks: dict[str, np.ndarray], fps: float, speech: Set[str] = frozenset()
             ) -> CaptureStats:
     """The statistics of capture tracks (name → T × 52 at ``fps``); ``speech`` names the
     tracks in which the person speaks."""
     if not tracks:
         raise ValueError("no capture tracks to measure")
-    rests, spans, asym, noise, blinks, seconds, jaw = [], [], [], [], 0, 0.0, []
-    active = []
+    rest_rows: list[np.ndarray] = []
+    span_rows: list[np.ndarray] = []
+    asym: list[float] = []
+    noise: list[np.ndarray] = []
+    jaw: list[float] = []
+    active: list[int] = []
+    blinks, seconds = 0, 0.0
     for name, w in tracks.items():
         w = np.asarray(w, float)
         if w.ndim != 2 or w.shape[1] != len(ARKIT_52) or len(w) < 5:
             raise ValueError(f"{name}: need T × 52 weights with T ≥ 5, got {w.shape}")
         lo, hi = np.percentile(w, 10, axis=0), np.percentile(w, 95, axis=0)
-        rests.append(lo)
-        spans.append(np.where(hi - lo > ACTIVE, hi - lo, np.nan))
+        rest_rows.append(lo)
+        span_rows.append(np.where(hi - lo > ACTIVE, hi - lo, np.nan))
         active.append(int(np.sum(hi - lo > ACTIVE)))
         for a, b in PAIRS:
             s = w[:, a] + w[:, b]
@@ -99,7 +105,7 @@ def measure(tracks: dict[str, np.ndarray], fps: float, speech: set[str] = frozen
         if name in speech:
             k = max(3, int(round(fps / 2)))
             jaw.append(float((w[:, _JAW] - _running(w[:, [_JAW]], k, np.mean)[:, 0]).std()))
-    rests, spans = np.array(rests), np.array(spans)
+    rests, spans = np.array(rest_rows), np.array(span_rows)
     with np.errstate(invalid="ignore"):
         logs = np.log(spans)
         per_channel = [np.nanstd(c) for c in logs.T if np.sum(~np.isnan(c)) >= 2]

@@ -40,6 +40,11 @@ _HAIR = ((0.08, 0.07, 0.07), (0.30, 0.18, 0.10), (0.45, 0.30, 0.16), (0.60, 0.45
          (0.20, 0.15, 0.12))
 
 
+def _rgb(values: np.ndarray) -> tuple[float, float, float]:
+    r, g, b = (float(v) for v in values)
+    return r, g, b
+
+
 def generated_params(aid: str) -> tuple[str, FaceParams]:
     """(sex, face) of a generated identity: human proportions (small eyes, long face)."""
     r = rng_for("identity", aid)
@@ -50,8 +55,8 @@ def generated_params(aid: str) -> tuple[str, FaceParams]:
               float(r.uniform(0.9, 0.97))),
         jaw_width=float(r.uniform(0.9, 0.98) if male else r.uniform(0.82, 0.9)),
         skin=skin, hair=_HAIR[int(r.integers(len(_HAIR)))],
-        iris=tuple(float(v) for v in r.uniform(0.1, 0.5, 3)),
-        lips=tuple(float(v) for v in np.clip(np.array(skin) * [0.85, 0.55, 0.6], 0, 1)),
+        iris=_rgb(r.uniform(0.1, 0.5, 3)),
+        lips=_rgb(np.clip(np.array(skin) * [0.85, 0.55, 0.6], 0, 1)),
         eye_radius=float(r.uniform(0.14, 0.16)), eye_spacing=float(r.uniform(0.31, 0.35)),
         brow_thickness=float(r.uniform(0.055, 0.065) if male else r.uniform(0.045, 0.055)),
         nose=(float(r.uniform(0.1, 0.15)), float(r.uniform(0.15, 0.19)),

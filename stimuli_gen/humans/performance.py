@@ -147,8 +147,8 @@ def generate(actor: str, emotion: str, intensity: str = "normal", repetition: in
                  0.025 * np.sin(2 * np.pi * 0.45 * t + phase[1]),
                  0.015 * np.sin(2 * np.pi * 0.2 * t + phase[2])]
     w = np.clip(w, 0.0, 1.0)
-    apex = int(np.argmax(env)) if emotion != "neutral" else n // 2
-    return Performance(actor, emotion, intensity, repetition, w, head, apex, FPS)
+    apex_frame = int(np.argmax(env)) if emotion != "neutral" else n // 2
+    return Performance(actor, emotion, intensity, repetition, w, head, apex_frame, FPS)
 
 
 def _timecode(seconds: float, fps: float) -> str:

@@ -143,4 +143,4 @@ def scan_ravdess(root: str | Path, modality: str | None = "video", channel: str 
         found.append(rec)
     order = list(EMOTION_CODES.values())
     return sorted(found, key=lambda r: (r.actor, order.index(r.emotion), r.intensity,
-                                        r.statement, r.repetition, r.path.suffix))
+                                        r.statement, r.repetition, r.path.suffix if r.path else ""))

@@ -28,8 +28,8 @@ class CorrespondenceMap:
     """ARKit-52 weights → controller values: ``neutral + W @ (poses - neutral)``, clamped."""
 
     rig: Rig
-    matrix: np.ndarray = field(default=None, repr=False)    # 52 × C offsets
-    neutral: np.ndarray = field(default=None, repr=False)   # C
+    matrix: np.ndarray | None = field(default=None, repr=False)    # 52 × C offsets
+    neutral: np.ndarray | None = field(default=None, repr=False)   # C
 
     def fit(self, setup_poses: dict[str, dict[str, float]],
             neutral: dict[str, float] | None = None) -> CorrespondenceMap:
@@ -46,7 +46,7 @@ class CorrespondenceMap:
 
     def transform(self, weights: np.ndarray) -> np.ndarray:
         """T × 52 (or 52) ARKit weights → T × C (or C) controller values."""
-        if self.matrix is None:
+        if self.matrix is None or self.neutral is None:
             raise RuntimeError("fit() first")
         w = np.asarray(weights, dtype=np.float64)
         if w.shape[-1] != len(ARKIT_52):

@@ -10,6 +10,8 @@ fill the output rate (24 fps). A stream makes every frame a keyframe.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from emostudy.vocabulary import HUMAN
@@ -30,7 +32,7 @@ class Interpolation(Method):
         self.keyframe_fps = float(keyframe_fps or models.config["keyframe_fps"])
         self.human = models.space(HUMAN)
         self.transfer = models.session("transfer")
-        self._tracked = None
+        self._tracked: Any = None        # the tracked-features space, made when first needed
 
     @classmethod
     def from_settings(cls, models, characters, settings) -> Interpolation:
@@ -60,6 +62,8 @@ class Interpolation(Method):
         return np.unique(np.r_[idx, n - 1])
 
     def step(self, frame: Frame) -> dict[str, np.ndarray]:
+        if frame.image is None or frame.landmarks is None:
+            raise ValueError("Interpolation reads each frame's picture and landmarks")
         primary = self.primary_controls(frame.image[None], frame.landmarks[None],
                                         frame.tracked)
         return {cid: c[0] for cid, c in self.models.adapt(primary, self.characters).items()}

@@ -9,6 +9,7 @@ Needs Debian's libegl1, libgl1-mesa-dri and libegl-mesa0 (``make sysdeps``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -168,17 +169,22 @@ class Camera:
                         axis=-1)
 
 
+def _uniform(prog: Any, name: str) -> Any:
+    # A program's member by name (moderngl types it as any of uniform, block, attribute).
+    return prog[name]
+
+
 @dataclass
 class _Buffers:
     """One mesh's GL objects: a vertex buffer rewritten per frame, the index buffer and a
     vertex array per pass."""
     faces: np.ndarray
     n_vertices: int
-    visible: object
-    vbo: object
-    ibo: object
-    surface: object             # vertex array of the shaded pass
-    ink: object                 # vertex array of the outline pass
+    visible: Any                # a Visibility, or None
+    vbo: Any                    # moderngl objects, from here down
+    ibo: Any
+    surface: Any                # vertex array of the shaded pass
+    ink: Any                    # vertex array of the outline pass
     n_surface: int              # indices of each pass in the index buffer
     n_ink: int
     ycc: tuple = ()             # the two passes' vertex arrays for I420, made when needed
@@ -218,7 +224,7 @@ class _I420Passes:
         self.halved = ctx.framebuffer([ctx.renderbuffer((n // 2, n // 2), 1),
                                        ctx.renderbuffer((n // 2, n // 2), 1)])
         halve = ctx.program(vertex_shader=_FULL_SCREEN, fragment_shader=_HALVE)
-        halve["two_over_size"].value = 2.0 / n
+        _uniform(halve, "two_over_size").value = 2.0 / n
         self.halve = ctx.vertex_array(halve, [])
 
     def draw(self, r: Renderer, b: _Buffers, out: np.ndarray) -> None:
@@ -266,7 +272,8 @@ class Renderer:
         self.camera = Camera(size, eye, target, fov)
         self.eye, self.mvp = self.camera.eye, self.camera.mvp
         self.samples = samples
-        self.ctx = moderngl.create_standalone_context(backend="egl")
+        # (moderngl's stub types backend as a dict; it is the name, as its docs say.)
+        self.ctx = moderngl.create_standalone_context(backend="egl")  # type: ignore[arg-type]
         self.vertex_shader = _VERTEX
         self.prog, self.ink_prog = self.programs(_surface_shader(self.eye), _INK, self.mvp)
         self.msaa = self.ctx.framebuffer(
@@ -274,7 +281,7 @@ class Renderer:
             depth_attachment=self.ctx.depth_renderbuffer((size, size), samples=samples))
         self.resolved = self.ctx.framebuffer(
             color_attachments=[self.ctx.renderbuffer((size, size), 4)])
-        self._cached = None
+        self._cached: _Buffers | None = None
         self._i420: _I420Passes | None = None            # made on the first I420 frame
         # One readback buffer for every frame: RGBA is read without conversion, and a new
         # 1 MB buffer per frame would cost more in page faults than the read itself.
@@ -286,9 +293,9 @@ class Renderer:
         progs = tuple(self.ctx.program(vertex_shader=_VERTEX, fragment_shader=f)
                       for f in (surface, ink))
         for prog in progs:
-            prog["mvp"].write(mvp.T.astype("f4").tobytes())
-        progs[0]["inflate"].value = 0.0
-        progs[1]["inflate"].value = self.outline
+            _uniform(prog, "mvp").write(mvp.T.astype("f4").tobytes())
+        _uniform(progs[0], "inflate").value = 0.0
+        _uniform(progs[1], "inflate").value = self.outline
         return progs
 
     def project(self, points: np.ndarray) -> np.ndarray:
@@ -357,7 +364,8 @@ class Renderer:
                 self._i420.draw(self, b, out)
                 return out
             self.msaa.use()
-            self.ctx.clear(*self.background, 1.0)
+            red, green, blue = self.background
+            self.ctx.clear(red, green, blue, 1.0)
             self.ctx.enable(self.ctx.DEPTH_TEST | self.ctx.CULL_FACE)
             # The surface first, then the inflated hull's back faces: where the surface is in
             # front, the depth test rejects the ink early (without MSAA a third faster than

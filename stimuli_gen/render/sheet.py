@@ -75,5 +75,5 @@ def stimulus_sheet(stimuli: str | Path, out: str | Path, size: int = 160) -> Pat
     rows = []
     for label, cells in by_row.items():
         rows.append((label, [np.asarray(Image.open(cells[em]).convert("RGB").resize(
-            (size, size), Image.LANCZOS)) if em in cells else blank for em in EMOTIONS]))
+            (size, size), Image.Resampling.LANCZOS)) if em in cells else blank for em in EMOTIONS]))
     return atomic_write_bytes(out, _grid(rows, size))

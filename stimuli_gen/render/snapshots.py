@@ -45,7 +45,7 @@ def classifier_input(image: np.ndarray) -> np.ndarray:
     grey = Image.fromarray(img).convert("L")
     h, w = img.shape[:2]
     box = (CROP[0] * w, CROP[1] * h, CROP[2] * w, CROP[3] * h)
-    return np.asarray(grey.resize((INPUT_SIZE, INPUT_SIZE), Image.BOX, box=box),
+    return np.asarray(grey.resize((INPUT_SIZE, INPUT_SIZE), Image.Resampling.BOX, box=box),
                       dtype=np.uint8)
 
 
@@ -144,7 +144,8 @@ def _render_chunk(job: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray | None
 
 
 def _gather(jobs: list[tuple], workers: int | None, progress: Progress | None, desc: str
-            ) -> list[np.ndarray | None]:
+            ) -> list:
+    # One array per output of the jobs, or None for one they do not make.
     out = run_jobs(_render_chunk, jobs, workers, progress, desc)
     return [None if out[0][k] is None else np.concatenate([o[k] for o in out])
             for k in range(3)]

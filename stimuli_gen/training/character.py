@@ -99,9 +99,9 @@ def train_character(cid: str, models: str | Path = MODELS_DIR, cfg: TrainConfig 
         log(f"{cid}: classifier test accuracy {metrics['classifier']['test_accuracy']:.3f} "
             f"(before fine-tuning {metrics['classifier']['test_accuracy_before_finetune']:.3f})")
         # 3. Pairs and the adaptation network (step 5).
-        space = FeatureSpace.fit(dbs[cid].landmarks, neutral_landmarks(cid)[None])
-        z = {primary: base.space(primary)(dbs[primary].landmarks),
-             cid: space(dbs[cid].landmarks)}
+        space = FeatureSpace.fit(dbs[cid].points, neutral_landmarks(cid)[None])
+        z = {primary: base.space(primary)(dbs[primary].points),
+             cid: space(dbs[cid].points)}
         job, pairs = adaptation_job(dbs[primary], probs[primary], z[primary], dbs[cid],
                                     probs[cid], z[cid], test, cfg.top_k, cfg.adapt_hidden,
                                     cfg.adapt_epochs, cfg.seed)

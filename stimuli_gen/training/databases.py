@@ -15,6 +15,7 @@ from __future__ import annotations
 import io
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -41,9 +42,17 @@ class ExpressionDB:
     def __len__(self) -> int:
         return len(self.labels)
 
+    @property
+    def points(self) -> np.ndarray:
+        """The CED-2D landmarks; a CED-3D database has none."""
+        if self.landmarks is None:
+            raise ValueError(f"{self.character}: this CED-3D database has no landmarks")
+        return self.landmarks
+
     def save(self, path: str | Path) -> Path:
         buf = io.BytesIO()
-        arrays = {k: v for k, v in self.__dict__.items() if isinstance(v, np.ndarray)}
+        arrays: dict[str, Any] = {k: v for k, v in self.__dict__.items()
+                                  if isinstance(v, np.ndarray)}
         np.savez(buf, character=np.array(self.character), **arrays)
         return atomic_write_bytes(path, buf.getvalue())
 

@@ -53,6 +53,13 @@ class MLP:
                 self.weights.append(rng.normal(0, np.sqrt(2 / a), (a, b)))   # He init
                 self.biases.append(np.zeros(b))
 
+    def _scales(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(x_mean, x_sd, y_mean, y_sd), which ``fit`` sets."""
+        if self.x_mean is None or self.x_sd is None or self.y_mean is None \
+                or self.y_sd is None:
+            raise RuntimeError("the network has not been fitted")
+        return self.x_mean, self.x_sd, self.y_mean, self.y_sd
+
     def _forward(self, x: np.ndarray) -> list[np.ndarray]:
         acts = [x]
         for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
@@ -172,11 +179,11 @@ class MLP:
             if len(w_groups) > 1:          # one length keeps the single array's draws
                 batches = [batches[i] for i in rng.permutation(len(batches))]
             total = 0.0
-            for g, idx in batches:
-                w = w_groups[g][idx]
+            for group, idx in batches:
+                w = w_groups[group][idx]
                 if weights_noise is not None:
                     w = w + rng.normal(0, 1, w.shape) * weights_noise
-                loss, grads = self._rollout_grad(w, y_groups[g][idx], history, start, lower,
+                loss, grads = self._rollout_grad(w, y_groups[group][idx], history, start, lower,
                                                  upper, smoothness)
                 total += loss * len(idx)
                 norm = np.sqrt(sum(float(np.sum(g * g)) for g in grads))
@@ -201,27 +208,28 @@ class MLP:
                       lower: np.ndarray, upper: np.ndarray, smoothness: float
                       ) -> tuple[float, list[np.ndarray]]:
         """(loss, its gradient for weights then biases) of one batch of rollouts."""
+        x_mean, x_sd, y_mean, y_sd = self._scales()
         b, t_len, n_w = w.shape
         n_out = self.sizes[-1]
         past = [np.tile(np.asarray(start, float), (b, 1))] * history
         steps, outs = [], np.empty((b, t_len, n_out))
         for t in range(t_len):
             x = np.hstack([w[:, t], *past])
-            acts = self._forward((x - self.x_mean) / self.x_sd)
-            raw = acts[-1] * self.y_sd + self.y_mean
+            acts = self._forward((x - x_mean) / x_sd)
+            raw = acts[-1] * y_sd + y_mean
             out = np.clip(raw, lower, upper)
             steps.append((acts, (raw > lower) & (raw < upper)))
             outs[:, t] = out
             past = [out, *past[:-1]]
         # The loss in standardised units; d loss / d output per frame, before recurrence.
-        err = (outs - y) / self.y_sd
+        err = (outs - y) / y_sd
         n = b * t_len * n_out
         loss = float(np.sum(err ** 2)) / n
-        g_out = 2 * err / self.y_sd / n
+        g_out = 2 * err / y_sd / n
         if smoothness and t_len > 2:
-            d2 = (outs[:, 2:] - 2 * outs[:, 1:-1] + outs[:, :-2]) / self.y_sd
+            d2 = (outs[:, 2:] - 2 * outs[:, 1:-1] + outs[:, :-2]) / y_sd
             loss += smoothness * float(np.sum(d2 ** 2)) / n
-            g2 = 2 * smoothness * d2 / self.y_sd / n
+            g2 = 2 * smoothness * d2 / y_sd / n
             g_out[:, 2:] += g2
             g_out[:, 1:-1] -= 2 * g2
             g_out[:, :-2] += g2
@@ -229,14 +237,14 @@ class MLP:
         gb = [np.zeros_like(a) for a in self.biases]
         for t in range(t_len - 1, -1, -1):
             acts, inside = steps[t]
-            grad = g_out[:, t] * inside * self.y_sd          # d loss / d network output
+            grad = g_out[:, t] * inside * y_sd          # d loss / d network output
             for k in range(len(self.weights) - 1, -1, -1):
                 gw[k] += acts[k].T @ grad
                 gb[k] += grad.sum(0)
                 grad = grad @ self.weights[k].T
                 if k:
                     grad *= acts[k] > 0
-            g_x = grad / self.x_sd
+            g_x = grad / x_sd
             # Output t - j fed this step's j-th history slot.
             for j in range(1, history + 1):
                 if t - j >= 0:
@@ -271,11 +279,11 @@ class MLP:
         def n(name: str) -> str:
             return prefix + name
 
-        def const(name: str, a: np.ndarray):
+        def const(name: str, a: np.ndarray | float):
             return numpy_helper.from_array(np.asarray(a, dtype=np.float32), n(name))
 
-        inits = [const("x_mean", self.x_mean), const("x_sd", self.x_sd),
-                 const("y_mean", self.y_mean), const("y_sd", self.y_sd)]
+        inits = [const(k, a) for k, a in zip(("x_mean", "x_sd", "y_mean", "y_sd"),
+                                              self._scales(), strict=True)]
         nodes = [helper.make_node("Sub", [x, n("x_mean")], [n("xc")]),
                  helper.make_node("Div", [n("xc"), n("x_sd")], [n("h0")])]
         for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
@@ -286,6 +294,8 @@ class MLP:
                 nodes.append(helper.make_node("Relu", [n(f"z{k}")], [n(f"h{k + 1}")]))
         last = len(self.weights) - 1
         if self.loss == "eq2":
+            if self.mass is None:
+                raise RuntimeError("an eq. 2 network has its mass from fit")
             inits.append(const("mass", self.mass))
             nodes += [helper.make_node("Softmax", [n(f"z{last}")], [n("sm")], axis=-1),
                       helper.make_node("Mul", [n("sm"), n("mass")], [n(f"u{last}")])]

@@ -162,9 +162,9 @@ def retrain_blendshape(out: str | Path, cfg: TrainConfig = TrainConfig(),
     metrics = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
     config = json.loads((out / "config.json").read_text(encoding="utf-8"))
     with atomic_directory(out) as tmp:
-        for f in out.iterdir():
-            if f.is_file():
-                shutil.copy2(f, tmp / f.name)
+        for path in out.iterdir():
+            if path.is_file():
+                shutil.copy2(path, tmp / path.name)
         run = Run(tmp, cfg, progress, log, config["files"], metrics, config)
         blendshape_networks(run, blendshape_data(run))
         config["train"] = {**config.get("train", {}), **cfg.record()}

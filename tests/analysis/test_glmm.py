@@ -11,8 +11,9 @@ import pandas as pd
 import pytest
 from conftest import REFS, _need
 
-from analysis.glmm import compare_with_anova, glmm_binomial, recognition_glmm
+from analysis.glmm import glmm_binomial
 from analysis.plan import run_plan
+from analysis.recognition import compare_with_anova, recognition_glmm
 from analysis.simulate import simulate_raw
 from emostudy.protocol import load_protocol
 

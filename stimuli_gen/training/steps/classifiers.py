@@ -133,12 +133,12 @@ def feature_spaces(run: Run, hs: HEDImages, ced: dict[str, ExpressionDB]
     pts = hs.points
     spaces = {HUMAN: FeatureSpace.fit(pts, pts[hs.hed.labels == 0])}
     for c in ced:
-        spaces[c] = FeatureSpace.fit(ced[c].landmarks, neutral_landmarks(c)[None])
+        spaces[c] = FeatureSpace.fit(ced[c].points, neutral_landmarks(c)[None])
     run.config["features"] = {k: v.to_dict() for k, v in spaces.items()}
     run.config["features"]["human_tracked_map"] = _tracked_map(run, hs,
                                                                spaces[HUMAN]).tolist()
     run.write_config()
-    return spaces[HUMAN](pts), {c: spaces[c](ced[c].landmarks) for c in ced}
+    return spaces[HUMAN](pts), {c: spaces[c](ced[c].points) for c in ced}
 
 
 def _tracked_map(run: Run, hs: HEDImages, space: FeatureSpace) -> np.ndarray:

@@ -1,0 +1,105 @@
+"""An imported character's poses, in its own controllers: the ARKit setup poses (which the
+baseline needs) and the seven emotion key poses, each with where it came from (see
+:mod:`stimuli_gen.characters.importer`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from emostudy.errors import InputError
+from emostudy.vocabulary import EMOTIONS
+from stimuli_gen.characters.names import VRM_PRESETS, arkit_name, emotion_name
+from stimuli_gen.characters.rig import Rig
+from stimuli_gen.humans.arkit import ARKIT_52
+
+__all__ = ["CharacterImportError", "setup_poses", "emotion_poses", "poses_yaml", "ARKIT_RIG"]
+
+ARKIT_RIG = 30                              # ARKit shapes matched: an ARKit-named rig
+
+
+class CharacterImportError(InputError):
+    """A character file or map this importer cannot use (named, with what is wrong)."""
+
+
+def _check_pose(pose: dict, rig: Rig, where: str) -> dict[str, float]:
+    unknown = sorted(set(pose) - set(rig.names))
+    if unknown:
+        raise CharacterImportError(f"{where}: unknown controller(s) {unknown} (this character's: "
+                           f"{', '.join(rig.names[:12])}{', …' if len(rig.names) > 12 else ''})")
+    return {k: float(v) for k, v in pose.items()}
+
+
+def setup_poses(rig: Rig, targets: list[str], vrm_ex: dict[str, dict],
+                bone_poses: dict[str, dict[str, float]], mapping: dict,
+                map_path: str | Path | None
+                ) -> tuple[dict[str, list[str]], dict[str, dict[str, float]]]:
+    """The ARKit setup poses: name matches, then VRM presets, then the bones' poses, then
+    the map file's; and which targets matched each ARKit name."""
+    arkit_of: dict[str, list[str]] = {}
+    for t in targets:
+        a = mapping["names"].get(t) or arkit_name(t)
+        if a:
+            arkit_of.setdefault(a, []).append(t)
+    arkit: dict[str, dict[str, float]] = {a: {t: 1.0 for t in ts} for a, ts in
+                                          arkit_of.items()}
+    for name, binds in vrm_ex.items():
+        for a in VRM_PRESETS.get(name.lower(), ("", ()))[1]:
+            if a not in arkit and binds:
+                arkit[a] = dict(binds)
+    for a, pose in bone_poses.items():
+        arkit.setdefault(a, pose)
+    for a, pose in mapping["arkit"].items():
+        arkit[a] = _check_pose(pose, rig, f"{map_path}: arkit.{a}")
+    return arkit_of, arkit
+
+
+def emotion_poses(rig: Rig, arkit: dict[str, dict[str, float]], vrm_ex: dict[str, dict],
+                   targets: list[str], mapped: dict, map_path) -> tuple[dict, dict]:
+    """The seven key poses and where each came from (see the module docstring)."""
+    from stimuli_gen.characters.catalog import prototype_weights
+
+    poses: dict[str, dict[str, float]] = {"neutral": {}}
+    source = {"neutral": "the rest pose"}
+    lo, hi = rig.lower, rig.upper
+    if len(arkit) >= ARKIT_RIG:
+        for e in EMOTIONS[1:]:
+            w = prototype_weights(e)
+            x = np.zeros(len(rig.names))
+            for a, v in zip(ARKIT_52, w, strict=True):
+                if v and a in arkit:
+                    x += v * rig.vector(arkit[a])
+            x = np.clip(x, lo, hi)
+            poses[e] = {n: round(float(v), 4) for n, v in zip(rig.names, x, strict=True)
+                        if abs(v) > 1e-4}
+            source[e] = "FACS prototypes"
+    for name, binds in vrm_ex.items():
+        preset = VRM_PRESETS.get(name.lower(), ("", ()))[0] or emotion_name(name)
+        if preset and preset not in source and binds:
+            poses[preset], source[preset] = dict(binds), f"VRM expression {name!r}"
+    for t in targets:
+        named = emotion_name(t)
+        if named and named not in source:
+            poses[named], source[named] = {t: 1.0}, f"target {t!r}"
+    for e, pose in mapped.items():
+        poses[e] = _check_pose(pose, rig, f"{map_path}: emotions.{e}")
+        source[e] = "the map file"
+    missing = [e for e in EMOTIONS if e not in poses]
+    if missing:
+        raise CharacterImportError(
+            f"no key pose for {', '.join(missing)}: the rig has {len(arkit)} of the 52 ARKit "
+            f"shapes (FACS prototypes need {ARKIT_RIG}) and no expression named for "
+            f"{'them' if len(missing) > 1 else 'it'}; give them in a map file (--map) as "
+            f"emotions: {{{missing[0]}: {{<controller>: <value>, …}}}}")
+    return {e: poses[e] for e in EMOTIONS}, {e: source[e] for e in EMOTIONS}
+
+
+def poses_yaml(cid: str, emotions: dict, arkit: dict, sources: dict) -> str:
+    head = (f"# {cid}: its seven emotion key poses and its ARKit setup poses, in its own\n"
+            "# controllers (rig.json). Edit them; `emostudy train --character` reads them.\n"
+            "# Where each key pose came from: "
+            + "; ".join(f"{e} {s}" for e, s in sources.items()) + "\n")
+    return head + yaml.safe_dump({"schema": "emostudy.poses/1", "character": cid,
+                                  "emotions": emotions, "arkit": arkit}, sort_keys=False)
