@@ -7,10 +7,13 @@ below load their module on first use, so ``import analysis`` is cheap.
 
 from emostudy.lazy import attach
 
-__getattr__, __dir__, __all__ = attach(__name__, {
-    "_design": ["Design", "DesignError", "build_design"],
-    "anova": ["anova_from_design", "rm_anova"],
-    "assumptions": ["outliers_by_cell", "shapiro_by_cell"],
-    "confusion": ["confusion_matrices", "confusion_matrix"],
-    "posthoc": ["adjust_pvalues", "pairwise_from_design", "pairwise_tests"],
-})
+__getattr__, __dir__, __all__ = attach(
+    __name__,
+    {
+        "_design": ["Design", "DesignError", "build_design"],
+        "anova": ["anova_from_design", "rm_anova"],
+        "assumptions": ["outliers_by_cell", "shapiro_by_cell"],
+        "confusion": ["confusion_matrices", "confusion_matrix"],
+        "posthoc": ["adjust_pvalues", "pairwise_from_design", "pairwise_tests"],
+    },
+)

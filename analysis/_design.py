@@ -114,15 +114,31 @@ def build_design(
             raise DesignError(f"within factor '{f}' needs at least 2 levels, has {list(lv)}")
     subj_codes, subj_index = pd.factorize(df[subject], sort=False)
     subjects = subj_index.tolist()  # plain Python values, readable in messages
-    Y, keep, dropped = _subject_by_cell(df, values, subject, within, coded, within_levels,
-                                        subj_codes, subjects, drop_incomplete, aggregate)
-    between_levels, between_cells, group = _between_groups(df, between, subj_codes,
-                                                           subjects, keep)
+    Y, keep, dropped = _subject_by_cell(
+        df,
+        values,
+        subject,
+        within,
+        coded,
+        within_levels,
+        subj_codes,
+        subjects,
+        drop_incomplete,
+        aggregate,
+    )
+    between_levels, between_cells, group = _between_groups(df, between, subj_codes, subjects, keep)
     return Design(
-        dv=dv, subject=subject, within=within, between=between,
-        within_levels=within_levels, between_levels=between_levels,
-        subjects=tuple(subjects[i] for i in keep), Y=Y[keep], group=group.astype(np.int64),
-        between_cells=between_cells, dropped=dropped,
+        dv=dv,
+        subject=subject,
+        within=within,
+        between=between,
+        within_levels=within_levels,
+        between_levels=between_levels,
+        subjects=tuple(subjects[i] for i in keep),
+        Y=Y[keep],
+        group=group.astype(np.int64),
+        between_cells=between_cells,
+        dropped=dropped,
     )
 
 
@@ -142,8 +158,11 @@ def _checked_columns(data, dv: str, subject: str, within: tuple, between: tuple)
         raise DesignError(
             f"missing column(s) {missing}; the data have {list(map(str, data.columns))}"
         )
-    df = data if isinstance(data.index, pd.RangeIndex) and data.index.start == 0 \
-        and data.index.step == 1 else data.reset_index(drop=True)
+    df = (
+        data
+        if isinstance(data.index, pd.RangeIndex) and data.index.start == 0 and data.index.step == 1
+        else data.reset_index(drop=True)
+    )
     values = pd.to_numeric(df[dv], errors="coerce")
     bad = values.isna() | ~np.isfinite(values.to_numpy(dtype=float, na_value=np.nan))
     if bad.any():
@@ -156,14 +175,25 @@ def _checked_columns(data, dv: str, subject: str, within: tuple, between: tuple)
     if na.any():
         j = int(np.flatnonzero(na.any(axis=0))[0])
         raise DesignError(
-            f"column '{keys[j]}' is empty in row(s) {_rows(np.flatnonzero(na[:, j]))}")
+            f"column '{keys[j]}' is empty in row(s) {_rows(np.flatnonzero(na[:, j]))}"
+        )
     if not within and not between:
         raise DesignError("give at least one within or between factor")
     return df, values
 
 
-def _subject_by_cell(df, values, subject: str, within: tuple, coded, within_levels,
-                     subj_codes, subjects: list, drop_incomplete: bool, aggregate: bool):
+def _subject_by_cell(
+    df,
+    values,
+    subject: str,
+    within: tuple,
+    coded,
+    within_levels,
+    subj_codes,
+    subjects: list,
+    drop_incomplete: bool,
+    aggregate: bool,
+):
     """Y (subjects × within cells), the complete subjects' rows, and those dropped."""
     n = len(subjects)
     if within:
@@ -226,8 +256,10 @@ def _between_groups(df, between: tuple, subj_codes, subjects: list, keep):
             raise DesignError(f"between factor '{f}' needs at least 2 levels, has {list(lv)}")
     between_cells = tuple(itertools.product(*between_levels)) if between else ((),)
     if between:
-        bcodes = [pd.Categorical(v, categories=list(lv)).codes for v, lv in
-                  zip(group_vals, between_levels, strict=True)]
+        bcodes = [
+            pd.Categorical(v, categories=list(lv)).codes
+            for v, lv in zip(group_vals, between_levels, strict=True)
+        ]
         group = np.ravel_multi_index(bcodes, [len(lv) for lv in between_levels])
     else:
         group = np.zeros(len(keep), dtype=np.int64)

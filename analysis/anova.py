@@ -17,17 +17,49 @@ from scipy import special
 
 from analysis._design import Design, DesignError, as_factor_list, build_design
 
-__all__ = ["rm_anova", "anova_from_design", "anova_batch", "subject_error", "ANOVA_COLUMNS",
-           "CORRECTIONS"]
+__all__ = [
+    "rm_anova",
+    "anova_from_design",
+    "anova_batch",
+    "subject_error",
+    "ANOVA_COLUMNS",
+    "CORRECTIONS",
+]
 
 CORRECTIONS = ("auto", "gg", "hf", "none")
 
 ANOVA_COLUMNS = [
-    "effect", "kind", "SS", "df1", "df2", "MS", "F", "p", "np2", "ges", "n2", "SS_error",
+    "effect",
+    "kind",
+    "SS",
+    "df1",
+    "df2",
+    "MS",
+    "F",
+    "p",
+    "np2",
+    "ges",
+    "n2",
+    "SS_error",
     "MS_error",
-    "sphericity", "mauchly_W", "mauchly_chi2", "mauchly_df", "mauchly_p",
-    "eps_gg", "eps_hf", "eps_lb", "df1_gg", "df2_gg", "p_gg", "df1_hf", "df2_hf", "p_hf",
-    "correction", "df1_corrected", "df2_corrected", "p_corrected",
+    "sphericity",
+    "mauchly_W",
+    "mauchly_chi2",
+    "mauchly_df",
+    "mauchly_p",
+    "eps_gg",
+    "eps_hf",
+    "eps_lb",
+    "df1_gg",
+    "df2_gg",
+    "p_gg",
+    "df1_hf",
+    "df2_hf",
+    "p_hf",
+    "correction",
+    "df1_corrected",
+    "df2_corrected",
+    "p_corrected",
 ]
 
 
@@ -104,8 +136,13 @@ def _mauchly(cov: np.ndarray, df_e: int, n_cells: int):
         log_w = np.sum(np.log(eig), -1) - d * np.log(eig.sum(-1) / d)
     rho = 1 - (2 * d**2 + d + 2) / (6 * d * df_e)
     # R uses the number of within cells (not d) in one place of w2; matched on purpose.
-    w2 = ((d + 2) * (d - 1) * (d - 2) * (2 * d**3 + 6 * d**2 + 3 * n_cells + 2)
-          / (288 * (df_e * d * rho) ** 2))
+    w2 = (
+        (d + 2)
+        * (d - 1)
+        * (d - 2)
+        * (2 * d**3 + 6 * d**2 + 3 * n_cells + 2)
+        / (288 * (df_e * d * rho) ** 2)
+    )
     z = -df_e * rho * log_w
     f = d * (d + 1) // 2 - 1
     p1 = special.chdtrc(f, z)
@@ -151,8 +188,13 @@ def anova_from_design(
     return _anova_table(rows, error_ss_total, observed, correction, alpha_sphericity)
 
 
-def anova_batch(design: Design, Y: np.ndarray, correction: str = "auto", ss_type: int = 3,
-                alpha_sphericity: float = 0.05) -> dict[str, np.ndarray]:
+def anova_batch(
+    design: Design,
+    Y: np.ndarray,
+    correction: str = "auto",
+    ss_type: int = 3,
+    alpha_sphericity: float = 0.05,
+) -> dict[str, np.ndarray]:
     """The corrected p of every effect for S data sets of one design at once.
 
     ``Y`` is S × subjects × within cells, each data set laid out as ``design.Y`` (the same
@@ -165,8 +207,7 @@ def anova_batch(design: Design, Y: np.ndarray, correction: str = "auto", ss_type
         raise ValueError(f"correction must be one of {CORRECTIONS}, got {correction!r}")
     Y = np.asarray(Y, dtype=float)
     if Y.ndim != 3 or Y.shape[1:] != design.Y.shape:
-        raise ValueError(f"Y must be S × {design.Y.shape[0]} × {design.Y.shape[1]}, "
-                         f"got {Y.shape}")
+        raise ValueError(f"Y must be S × {design.Y.shape[0]} × {design.Y.shape[1]}, got {Y.shape}")
     rows, _ = _effect_rows(design, Y, ss_type, include_intercept=False)
     tests = _tests(_columns(rows), correction, alpha_sphericity)
     return {r["effect"]: tests["p_corrected"][i] for i, r in enumerate(rows)}
@@ -209,22 +250,25 @@ def _between_hypotheses(design: Design, Y: np.ndarray, ss_type: int):
         if ss_type == 3:
             H.append(hyp([t]))
         else:
-            relatives = [u for u, other in enumerate(terms)
-                         if u != t and set(term) < set(other)]
+            relatives = [u for u, other in enumerate(terms) if u != t and set(term) < set(other)]
             H.append(hyp(relatives + [t]) - hyp(relatives))
     return E, H, terms, b_levels, df_e
 
 
-def _effect_rows(design: Design, Y: np.ndarray, ss_type: int, include_intercept: bool
-                 ) -> tuple[list[dict], np.ndarray]:
+def _effect_rows(
+    design: Design, Y: np.ndarray, ss_type: int, include_intercept: bool
+) -> tuple[list[dict], np.ndarray]:
     """One row per effect (between term × within stratum): SS, df, the stratum's error SS
     and its sphericity statistics, each an array over the S data sets in ``Y``; and the
     total error SS."""
     E, H, terms, b_levels, df_e = _between_hypotheses(design, Y, ss_type)
     k = E.shape[-1]
     w_levels = tuple(len(lv) for lv in design.within_levels)
-    strata = [()] + [s for r in range(1, len(w_levels) + 1)
-                     for s in itertools.combinations(range(len(w_levels)), r)]
+    strata = [()] + [
+        s
+        for r in range(1, len(w_levels) + 1)
+        for s in itertools.combinations(range(len(w_levels)), r)
+    ]
     rows = []
     error_ss_total = np.zeros(len(Y))
     nan = np.full(len(Y), np.nan)
@@ -243,8 +287,7 @@ def _effect_rows(design: Design, Y: np.ndarray, ss_type: int, include_intercept:
             else:
                 w = chi2 = mp = nan
                 mdf = d * (d + 1) // 2 - 1
-            sph = dict(gg=gg, hf=hf, lb=np.full(len(Y), 1 / d), W=w, chi2=chi2, mdf=mdf,
-                       mp=mp)
+            sph = dict(gg=gg, hf=hf, lb=np.full(len(Y), 1 / d), W=w, chi2=chi2, mdf=mdf, mp=mp)
         for t, term in enumerate(terms):
             if not stratum and not term and not include_intercept:
                 continue  # the grand mean is not an effect of interest
@@ -252,8 +295,19 @@ def _effect_rows(design: Design, Y: np.ndarray, ss_type: int, include_intercept:
             names = names or ["(Intercept)"]
             df_t = int(np.prod([b_levels[f] - 1 for f in term])) if term else 1
             ss = np.trace(M.T @ H[t] @ M, axis1=-2, axis2=-1)
-            rows.append(dict(effect=":".join(names), between_idx=term, within_idx=stratum,
-                             SS=ss, df1=df_t * d, df2=df_e * d, SS_error=ss_err, d=d, **sph))
+            rows.append(
+                dict(
+                    effect=":".join(names),
+                    between_idx=term,
+                    within_idx=stratum,
+                    SS=ss,
+                    df1=df_t * d,
+                    df2=df_e * d,
+                    SS_error=ss_err,
+                    d=d,
+                    **sph,
+                )
+            )
     return rows, error_ss_total
 
 
@@ -261,10 +315,10 @@ def _columns(rows: list[dict]) -> dict[str, np.ndarray]:
     """The rows' statistics as effects × S arrays (NaN where a row has none)."""
     S = len(rows[0]["SS"])
     col = {}
-    for key in ("SS", "df1", "df2", "SS_error", "d", "gg", "hf", "lb", "W", "chi2", "mdf",
-                "mp"):
-        col[key] = np.array([np.broadcast_to(np.asarray(r.get(key, np.nan), dtype=float), S)
-                             for r in rows])
+    for key in ("SS", "df1", "df2", "SS_error", "d", "gg", "hf", "lb", "W", "chi2", "mdf", "mp"):
+        col[key] = np.array(
+            [np.broadcast_to(np.asarray(r.get(key, np.nan), dtype=float), S) for r in rows]
+        )
     return col
 
 
@@ -279,8 +333,9 @@ def _tests(col: dict[str, np.ndarray], correction: str, alpha_sphericity: float)
     p = _f_sf(F, df1, df2)
     multi = d > 1
     testable = multi & ~np.isnan(col["mp"])
-    sphericity = np.select([~multi, ~testable, col["mp"] < alpha_sphericity],
-                           ["1 df", "untestable", "violated"], "met")
+    sphericity = np.select(
+        [~multi, ~testable, col["mp"] < alpha_sphericity], ["1 df", "untestable", "violated"], "met"
+    )
     eps_hf_capped = np.minimum(np.nan_to_num(col["hf"], nan=1.0), 1.0)
     corr = {}
     for tag, eps in (("gg", col["gg"]), ("hf", eps_hf_capped)):
@@ -297,24 +352,41 @@ def _tests(col: dict[str, np.ndarray], correction: str, alpha_sphericity: float)
         df1_c[sel] = corr[f"df1_{tag}"][sel]
         df2_c[sel] = corr[f"df2_{tag}"][sel]
         p_c[sel] = corr[f"p_{tag}"][sel]
-    return {"MS": ms, "MS_error": ms_err, "F": F, "p": p, "np2": np2, "sphericity": sphericity,
-            **corr, "correction": applied, "df1_corrected": df1_c, "df2_corrected": df2_c,
-            "p_corrected": p_c}
+    return {
+        "MS": ms,
+        "MS_error": ms_err,
+        "F": F,
+        "p": p,
+        "np2": np2,
+        "sphericity": sphericity,
+        **corr,
+        "correction": applied,
+        "df1_corrected": df1_c,
+        "df2_corrected": df2_c,
+        "p_corrected": p_c,
+    }
 
 
-def _anova_table(rows: list[dict], error_ss: np.ndarray, observed: Sequence[str],
-                 correction: str, alpha_sphericity: float) -> pd.DataFrame:
+def _anova_table(
+    rows: list[dict],
+    error_ss: np.ndarray,
+    observed: Sequence[str],
+    correction: str,
+    alpha_sphericity: float,
+) -> pd.DataFrame:
     """F, p, effect sizes, Mauchly's verdict and the corrections, in ANOVA_COLUMNS order,
     for the one data set of ``rows``."""
     # Assemble columns as arrays (one DataFrame at the end: pandas per-column work dominated).
     col = {k: v[:, 0] for k, v in _columns(rows).items()}
-    tests = {k: v[:, 0] for k, v in _tests(_columns(rows), correction,
-                                           alpha_sphericity).items()}
+    tests = {k: v[:, 0] for k, v in _tests(_columns(rows), correction, alpha_sphericity).items()}
     error_ss_total = float(error_ss[0])
     effect = np.array([r["effect"] for r in rows], dtype=object)
     is_icpt = effect == "(Intercept)"
-    kind = np.where(is_icpt, "intercept",
-                    np.where([len(r["within_idx"]) > 0 for r in rows], "within", "between"))
+    kind = np.where(
+        is_icpt,
+        "intercept",
+        np.where([len(r["within_idx"]) > 0 for r in rows], "within", "between"),
+    )
     ss, df1, df2, ss_err = col["SS"], col["df1"], col["df2"], col["SS_error"]
     # Generalized eta squared (Olejnik & Algina 2003, as ez/afex): all error SS in the
     # denominator, plus the SS of effects that involve an observed (measured) factor.
@@ -325,17 +397,38 @@ def _anova_table(rows: list[dict], error_ss: np.ndarray, observed: Sequence[str]
     n2 = ss / (ss[~is_icpt].sum() + error_ss_total)
     ges[is_icpt] = n2[is_icpt] = np.nan
     corr = {k: tests[k] for k in ("df1_gg", "df2_gg", "p_gg", "df1_hf", "df2_hf", "p_hf")}
-    out = pd.DataFrame({
-        "effect": effect, "kind": kind, "SS": ss, "df1": df1.astype(int), "df2": df2.astype(int),
-        "MS": tests["MS"], "F": tests["F"], "p": tests["p"], "np2": tests["np2"], "ges": ges,
-        "n2": n2, "SS_error": ss_err, "MS_error": tests["MS_error"],
-        "sphericity": tests["sphericity"], "mauchly_W": col["W"],
-        "mauchly_chi2": col["chi2"], "mauchly_df": pd.array(
-            [None if np.isnan(v) else int(v) for v in col["mdf"]], dtype="Int64"),
-        "mauchly_p": col["mp"], "eps_gg": col["gg"], "eps_hf": col["hf"], "eps_lb": col["lb"],
-        **corr, "correction": tests["correction"], "df1_corrected": tests["df1_corrected"],
-        "df2_corrected": tests["df2_corrected"], "p_corrected": tests["p_corrected"],
-    })
+    out = pd.DataFrame(
+        {
+            "effect": effect,
+            "kind": kind,
+            "SS": ss,
+            "df1": df1.astype(int),
+            "df2": df2.astype(int),
+            "MS": tests["MS"],
+            "F": tests["F"],
+            "p": tests["p"],
+            "np2": tests["np2"],
+            "ges": ges,
+            "n2": n2,
+            "SS_error": ss_err,
+            "MS_error": tests["MS_error"],
+            "sphericity": tests["sphericity"],
+            "mauchly_W": col["W"],
+            "mauchly_chi2": col["chi2"],
+            "mauchly_df": pd.array(
+                [None if np.isnan(v) else int(v) for v in col["mdf"]], dtype="Int64"
+            ),
+            "mauchly_p": col["mp"],
+            "eps_gg": col["gg"],
+            "eps_hf": col["hf"],
+            "eps_lb": col["lb"],
+            **corr,
+            "correction": tests["correction"],
+            "df1_corrected": tests["df1_corrected"],
+            "df2_corrected": tests["df2_corrected"],
+            "p_corrected": tests["p_corrected"],
+        }
+    )
     return out  # built in ANOVA_COLUMNS order (tests check it)
 
 
@@ -404,6 +497,12 @@ def rm_anova(
       effect  df1  df2       F
     0      t    2    6  24.429
     """
-    design = build_design(data, dv=dv, subject=subject, within=within, between=between,
-                          drop_incomplete=drop_incomplete)
+    design = build_design(
+        data,
+        dv=dv,
+        subject=subject,
+        within=within,
+        between=between,
+        drop_incomplete=drop_incomplete,
+    )
     return anova_from_design(design, correction=correction, ss_type=ss_type, observed=observed)

@@ -50,6 +50,7 @@ def apa_f(row: Mapping, style: str = "mm23") -> str:
     df2 = row["df2_corrected"] if corrected else row["df2"]
     p = row["p_corrected"] if corrected else row["p"]
     if style == "apa":
+
         def df(x: float) -> str:
             return str(int(round(x))) if abs(x - round(x)) < 1e-9 else f"{x:.2f}"
 

@@ -29,8 +29,12 @@ def _factors(within, between) -> list[str]:
 
 
 def shapiro_by_cell(
-    data: pd.DataFrame, dv: str, subject: str,
-    within: str | Sequence[str] = (), between: str | Sequence[str] = (), alpha: float = 0.05,
+    data: pd.DataFrame,
+    dv: str,
+    subject: str,
+    within: str | Sequence[str] = (),
+    between: str | Sequence[str] = (),
+    alpha: float = 0.05,
 ) -> pd.DataFrame:
     """Shapiro–Wilk test of ``dv`` in every cell of the design (as R's shapiro.test).
 
@@ -59,8 +63,11 @@ def shapiro_by_cell(
 
 
 def outliers_by_cell(
-    data: pd.DataFrame, dv: str, subject: str,
-    within: str | Sequence[str] = (), between: str | Sequence[str] = (),
+    data: pd.DataFrame,
+    dv: str,
+    subject: str,
+    within: str | Sequence[str] = (),
+    between: str | Sequence[str] = (),
 ) -> pd.DataFrame:
     """Boxplot outliers per cell: beyond 1.5 IQR (outlier) and 3 IQR (extreme) of the quartiles.
 
@@ -74,7 +81,10 @@ def outliers_by_cell(
         iqr = q3 - q1
         out = (x < q1 - 1.5 * iqr) | (x > q3 + 1.5 * iqr)
         ext = (x < q1 - 3 * iqr) | (x > q3 + 3 * iqr)
-        flagged += [(*levels, s, v, True, bool(e))
-                    for s, v, e in zip(subjects[out], x[out], ext[out], strict=True)]
-    return pd.DataFrame(flagged, columns=[*_factors(within, between), subject, dv,
-                                          "is_outlier", "is_extreme"])
+        flagged += [
+            (*levels, s, v, True, bool(e))
+            for s, v, e in zip(subjects[out], x[out], ext[out], strict=True)
+        ]
+    return pd.DataFrame(
+        flagged, columns=[*_factors(within, between), subject, dv, "is_outlier", "is_extreme"]
+    )

@@ -10,8 +10,11 @@ __all__ = ["confusion_matrix", "confusion_matrices"]
 
 
 def confusion_matrix(
-    data: pd.DataFrame, intended: str, perceived: str,
-    labels: Sequence[str], response_labels: Sequence[str] | None = None,
+    data: pd.DataFrame,
+    intended: str,
+    perceived: str,
+    labels: Sequence[str],
+    response_labels: Sequence[str] | None = None,
 ) -> pd.DataFrame:
     """Row-normalised confusion matrix (percent of each intended row's responses).
 
@@ -34,9 +37,11 @@ def confusion_matrix(
     unknown = sorted(set(data[perceived].dropna().astype(str)) - set(response_labels))
     if unknown:
         raise ValueError(f"responses {unknown} are not among {response_labels}")
-    counts = pd.crosstab(pd.Categorical(data[intended], categories=list(labels)),
-                         pd.Categorical(data[perceived], categories=response_labels),
-                         dropna=False)
+    counts = pd.crosstab(
+        pd.Categorical(data[intended], categories=list(labels)),
+        pd.Categorical(data[perceived], categories=response_labels),
+        dropna=False,
+    )
     pct = counts.div(counts.sum(axis=1).where(lambda s: s > 0), axis=0) * 100
     pct.index = pd.Index(list(labels), name="intended")
     pct.columns = pd.Index(response_labels, name="perceived")
@@ -44,12 +49,17 @@ def confusion_matrix(
 
 
 def confusion_matrices(
-    data: pd.DataFrame, by: Sequence[str], intended: str, perceived: str,
-    labels: Sequence[str], response_labels: Sequence[str] | None = None,
+    data: pd.DataFrame,
+    by: Sequence[str],
+    intended: str,
+    perceived: str,
+    labels: Sequence[str],
+    response_labels: Sequence[str] | None = None,
 ) -> dict[tuple, pd.DataFrame]:
     """One :func:`confusion_matrix` per combination of the ``by`` columns' levels."""
     out = {}
     for key, part in data.groupby(list(by), sort=False):
         out[key if isinstance(key, tuple) else (key,)] = confusion_matrix(
-            part, intended, perceived, labels, response_labels)
+            part, intended, perceived, labels, response_labels
+        )
     return out

@@ -47,37 +47,50 @@ from analysis._design import DesignError
 
 __all__ = ["GlmmResult", "glmm_binomial"]
 
-_PIRLS_STEP = 1e-11         # PIRLS ends when no Newton step moves u or β more than this
+_PIRLS_STEP = 1e-11  # PIRLS ends when no Newton step moves u or β more than this
 _PIRLS_MAX = 200
-_HESSIAN_STEP = 1e-3        # central differences of the converged deviance (se="exact")
-_GLMER_STEP = 1e-4          # lme4's deriv12
-_GLMER_TOL_PWRSS = 1e-7     # glmerControl(tolPwrss)
+_HESSIAN_STEP = 1e-3  # central differences of the converged deviance (se="exact")
+_GLMER_STEP = 1e-4  # lme4's deriv12
+_GLMER_TOL_PWRSS = 1e-7  # glmerControl(tolPwrss)
 
 
 @dataclass
 class GlmmResult:
     """A fitted binomial GLMM: the tables of glmer's ``summary()``, tidy."""
 
-    fixed: pd.DataFrame          # term, estimate, se, z, p
-    random: pd.DataFrame         # group, variance, sd, levels
-    vcov: np.ndarray             # of the fixed effects, in ``fixed``'s order
+    fixed: pd.DataFrame  # term, estimate, se, z, p
+    random: pd.DataFrame  # group, variance, sd, levels
+    vcov: np.ndarray  # of the fixed effects, in ``fixed``'s order
     loglik: float
     aic: float
     n: int
     deviance: float
     converged: bool
     method: str = "laplace"
-    se_route: str = "glmer"      # which route gave the SEs (``glmm_binomial``'s ``se``)
+    se_route: str = "glmer"  # which route gave the SEs (``glmm_binomial``'s ``se``)
 
     def to_json(self) -> dict:
         """The contract of ``emostudy glmm --json`` (docs/analysis.md)."""
-        return {"method": self.method,
-                "fixed": [{"term": r["term"], "estimate": float(r["estimate"]),
-                           "se": float(r["se"]), "z": float(r["z"]), "p": float(r["p"])}
-                          for r in self.fixed.to_dict("records")],
-                "random": [{"group": r["group"], "variance": float(r["variance"])}
-                           for r in self.random.to_dict("records")],
-                "loglik": float(self.loglik), "aic": float(self.aic), "n": int(self.n)}
+        return {
+            "method": self.method,
+            "fixed": [
+                {
+                    "term": r["term"],
+                    "estimate": float(r["estimate"]),
+                    "se": float(r["se"]),
+                    "z": float(r["z"]),
+                    "p": float(r["p"]),
+                }
+                for r in self.fixed.to_dict("records")
+            ],
+            "random": [
+                {"group": r["group"], "variance": float(r["variance"])}
+                for r in self.random.to_dict("records")
+            ],
+            "loglik": float(self.loglik),
+            "aic": float(self.aic),
+            "n": int(self.n),
+        }
 
 
 def _levels(col: pd.Series) -> list:
@@ -91,8 +104,9 @@ def _levels(col: pd.Series) -> list:
         return sorted(values, key=str)
 
 
-def _model_matrices(data: pd.DataFrame, dv: str, fixed: Sequence[str], groups: Sequence[str],
-                    levels: dict | None):
+def _model_matrices(
+    data: pd.DataFrame, dv: str, fixed: Sequence[str], groups: Sequence[str], levels: dict | None
+):
     """y, X (intercept + treatment dummies), the term names, and per group its codes and
     level count."""
     missing = [c for c in (dv, *fixed, *groups) if c not in data.columns]
@@ -108,8 +122,9 @@ def _model_matrices(data: pd.DataFrame, dv: str, fixed: Sequence[str], groups: S
     bad = ~np.isin(y, (0.0, 1.0))
     if bad.any():
         rows = (np.flatnonzero(bad)[:5] + 2).tolist()
-        raise DesignError(f"column '{dv}' must be 0 or 1 (one Bernoulli trial per row); "
-                          f"row(s) {rows} are not")
+        raise DesignError(
+            f"column '{dv}' must be 0 or 1 (one Bernoulli trial per row); row(s) {rows} are not"
+        )
     columns, names = [np.ones(len(data))], ["(Intercept)"]
     for f in fixed:
         lv = list((levels or {}).get(f) or _levels(data[f]))
@@ -121,16 +136,20 @@ def _model_matrices(data: pd.DataFrame, dv: str, fixed: Sequence[str], groups: S
             if len(seen) and (seen == seen[0]).all():
                 # Complete separation: that level's log-odds run off to ±∞ (glmer would warn
                 # and print an estimate of the optimiser's choosing).
-                raise DesignError(f"'{dv}' is {seen[0]:g} in all {len(seen)} rows of {f} = "
-                                  f"{level}: its effect is not estimable (complete "
-                                  "separation)")
+                raise DesignError(
+                    f"'{dv}' is {seen[0]:g} in all {len(seen)} rows of {f} = "
+                    f"{level}: its effect is not estimable (complete "
+                    "separation)"
+                )
         for level in lv[1:]:
             columns.append((values == level).astype(float))
             names.append(f"{f}{level}")
     X = np.column_stack(columns)
     if np.linalg.matrix_rank(X) < X.shape[1]:
-        raise DesignError(f"the fixed effects {list(fixed)} are not estimable from these "
-                          "rows (a level never occurs, or two factors coincide)")
+        raise DesignError(
+            f"the fixed effects {list(fixed)} are not estimable from these "
+            "rows (a level never occurs, or two factors coincide)"
+        )
     coded = []
     for g in groups:
         codes, uniques = pd.factorize(data[g], sort=True)
@@ -150,8 +169,7 @@ class _Laplace:
         n = len(y)
         rows = np.concatenate([np.arange(n)] * len(coded))
         cols = np.concatenate([codes + offsets[k] for k, (codes, _) in enumerate(coded)])
-        self.Z = sparse.csr_matrix((np.ones(len(rows)), (rows, cols)),
-                                   shape=(n, int(offsets[-1])))
+        self.Z = sparse.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, int(offsets[-1])))
         self.u = np.zeros(self.Z.shape[1])
 
     def lam(self, theta: np.ndarray) -> np.ndarray:
@@ -184,9 +202,9 @@ class _Laplace:
                 H, g = A, g_u
             step = np.linalg.solve(H, g)
             done = np.abs(step).max() < _PIRLS_STEP
-            for _half in range(30):             # step halving keeps the objective rising
-                u_new = u + step[:len(u)]
-                b_new = b + step[len(u):] if joint else b
+            for _half in range(30):  # step halving keeps the objective rising
+                u_new = u + step[: len(u)]
+                b_new = b + step[len(u) :] if joint else b
                 eta_new = X @ b_new + ZL @ u_new
                 obj_new = _loglik_terms(y, eta_new).sum() - 0.5 * u_new @ u_new
                 if obj_new >= obj - 1e-12 * abs(obj):
@@ -203,11 +221,11 @@ class _Laplace:
 
     def deviance(self, theta: np.ndarray, beta: np.ndarray | None = None) -> float:
         u, _, eta, L, _, _ = self._pirls(np.abs(theta), beta)
-        return float(-2 * _loglik_terms(self.y, eta).sum() + u @ u
-                     + 2 * np.log(np.diag(L)).sum())
+        return float(-2 * _loglik_terms(self.y, eta).sum() + u @ u + 2 * np.log(np.diag(L)).sum())
 
-    def glmer_deviance(self, theta: np.ndarray, beta: np.ndarray, eta0: np.ndarray,
-                       tol: float = _GLMER_TOL_PWRSS) -> float:
+    def glmer_deviance(
+        self, theta: np.ndarray, beta: np.ndarray, eta0: np.ndarray, tol: float = _GLMER_TOL_PWRSS
+    ) -> float:
         """The Laplace deviance as glmer's stage-2 deviance function evaluates it (lme4's
         ``pwrssUpdate``): PIRLS over u alone, from the stage-1 linear predictor ``eta0``
         each time, until the penalized deviance changes by less than ``tol`` (relative);
@@ -225,7 +243,7 @@ class _Laplace:
             L = np.linalg.cholesky(A)
             u = np.linalg.solve(A, ZL.T @ (w * (eta - offset) + (y - mu)))
             pdev = -2 * _loglik_terms(y, offset + ZL @ u).sum() + u @ u
-            for _half in range(10):            # lme4's step halving toward the last u
+            for _half in range(10):  # lme4's step halving toward the last u
                 if old_u is None or pdev <= old:
                     break
                 u = (u + old_u) / 2
@@ -240,8 +258,9 @@ class _Laplace:
         """glmer's SEs (``use.hessian = TRUE``): the β block of 2 H⁻¹, H the Hessian of
         :meth:`glmer_deviance` over (θ, β) by lme4's ``deriv12`` (steps of 1e-4)."""
         k = len(theta)
-        H = _central_hessian(lambda v: self.glmer_deviance(v[:k], v[k:], eta0),
-                             np.r_[theta, beta], _GLMER_STEP)
+        H = _central_hessian(
+            lambda v: self.glmer_deviance(v[:k], v[k:], eta0), np.r_[theta, beta], _GLMER_STEP
+        )
         return 2 * np.linalg.inv(H)[k:, k:]
 
     def vcov_exact(self, theta: np.ndarray, beta: np.ndarray) -> np.ndarray:
@@ -249,9 +268,10 @@ class _Laplace:
         PIRLS run to convergence at every point."""
         k = len(theta)
         v0 = np.r_[theta, beta]
-        H = _central_hessian(lambda v: self.deviance(v[:k], v[k:]), v0,
-                             _HESSIAN_STEP * np.maximum(1.0, np.abs(v0)))
-        self._pirls(theta, beta)                   # leave u at the optimum
+        H = _central_hessian(
+            lambda v: self.deviance(v[:k], v[k:]), v0, _HESSIAN_STEP * np.maximum(1.0, np.abs(v0))
+        )
+        self._pirls(theta, beta)  # leave u at the optimum
         return 2 * np.linalg.inv(H)[k:, k:]
 
     def vcov_rx(self, theta: np.ndarray, beta: np.ndarray) -> np.ndarray:
@@ -261,12 +281,12 @@ class _Laplace:
         X = self.X
         B = np.asarray(ZL.T.multiply(w[None, :]).tocsr() @ X)
         C = X.T @ (w[:, None] * X)
-        S = np.linalg.solve(L, B)                 # L⁻¹ B, so Bᵀ A⁻¹ B = Sᵀ S
+        S = np.linalg.solve(L, B)  # L⁻¹ B, so Bᵀ A⁻¹ B = Sᵀ S
         return np.linalg.inv(C - S.T @ S)
 
 
 def _expit(eta: np.ndarray) -> np.ndarray:
-    return 0.5 * (1 + np.tanh(0.5 * eta))      # stable for large |η|
+    return 0.5 * (1 + np.tanh(0.5 * eta))  # stable for large |η|
 
 
 def _loglik_terms(y: np.ndarray, eta: np.ndarray) -> np.ndarray:
@@ -293,9 +313,12 @@ def _central_hessian(f, x: np.ndarray, step) -> np.ndarray:
     for i in range(n):
         H[i, i] = (at((i, 1)) - 2 * at() + at((i, -1))) / h[i] ** 2
         for j in range(i):
-            H[i, j] = H[j, i] = (at((i, 1), (j, 1)) - at((i, 1), (j, -1))
-                                 - at((i, -1), (j, 1)) + at((i, -1), (j, -1))) / (
-                                    4 * h[i] * h[j])
+            H[i, j] = H[j, i] = (
+                at((i, 1), (j, 1))
+                - at((i, 1), (j, -1))
+                - at((i, -1), (j, 1))
+                + at((i, -1), (j, -1))
+            ) / (4 * h[i] * h[j])
     return H
 
 
@@ -305,23 +328,29 @@ def _optimise(model: _Laplace, k: int):
     from scipy import optimize
 
     # Stage 1 (glmer's nAGQ = 0): θ alone, β found with u in PIRLS.
-    stage1 = optimize.minimize(lambda th: model.deviance(th, None), np.ones(k),
-                               method="L-BFGS-B", bounds=[(0, None)] * k)
+    stage1 = optimize.minimize(
+        lambda th: model.deviance(th, None), np.ones(k), method="L-BFGS-B", bounds=[(0, None)] * k
+    )
     theta0 = np.abs(stage1.x)
     _, beta0, eta0, *_ = model._pirls(theta0, None)
     # Stage 2: θ and β together on the Laplace deviance.
     bounds = [(0, None)] * k + [(None, None)] * len(beta0)
-    stage2 = optimize.minimize(lambda v: model.deviance(v[:k], v[k:]), np.r_[theta0, beta0],
-                               method="L-BFGS-B", bounds=bounds,
-                               options={"ftol": 1e-15, "gtol": 1e-9, "maxiter": 500})
+    stage2 = optimize.minimize(
+        lambda v: model.deviance(v[:k], v[k:]),
+        np.r_[theta0, beta0],
+        method="L-BFGS-B",
+        bounds=bounds,
+        options={"ftol": 1e-15, "gtol": 1e-9, "maxiter": 500},
+    )
     return stage2, eta0
 
 
 SE_ROUTES = ("glmer", "exact", "rx")
 
 
-def _covariance(model: _Laplace, se: str, theta: np.ndarray, beta: np.ndarray,
-                eta0: np.ndarray) -> tuple[np.ndarray, str]:
+def _covariance(
+    model: _Laplace, se: str, theta: np.ndarray, beta: np.ndarray, eta0: np.ndarray
+) -> tuple[np.ndarray, str]:
     """The fixed effects' covariance by the chosen route, and the route taken. The glmer
     route falls back to RX, as glmer's ``vcov`` does, when the covariance is not positive
     definite, and when a variance is within a step (1e-4) of 0. At 0 glmer's Hessian is
@@ -338,8 +367,14 @@ def _covariance(model: _Laplace, se: str, theta: np.ndarray, beta: np.ndarray,
     return model.vcov_rx(theta, beta), "rx (glmer's fallback: its Hessian is not usable here)"
 
 
-def glmm_binomial(data: pd.DataFrame, dv: str, fixed: Sequence[str], groups: Sequence[str],
-                  levels: dict | None = None, se: str = "glmer") -> GlmmResult:
+def glmm_binomial(
+    data: pd.DataFrame,
+    dv: str,
+    fixed: Sequence[str],
+    groups: Sequence[str],
+    levels: dict | None = None,
+    se: str = "glmer",
+) -> GlmmResult:
     """Fit the binomial GLMM (see the module docstring) to one 0/1 row per trial.
 
     ``fixed``: factor columns (treatment contrasts, first level the reference; ``levels``
@@ -362,18 +397,32 @@ def glmm_binomial(data: pd.DataFrame, dv: str, fixed: Sequence[str], groups: Seq
         dev = model.deviance(theta, beta)
         vcov, route = _covariance(model, se, theta, beta, eta0)
     except np.linalg.LinAlgError as exc:
-        raise DesignError(f"the model could not be fitted ({exc}): the outcome is (nearly) "
-                          "separated by the fixed effects, or the design is degenerate"
-                          ) from None
+        raise DesignError(
+            f"the model could not be fitted ({exc}): the outcome is (nearly) "
+            "separated by the fixed effects, or the design is degenerate"
+        ) from None
     if not np.all(np.isfinite(vcov)) or np.any(np.diag(vcov) <= 0):
-        raise DesignError("the model's standard errors are not defined at its optimum (the "
-                          "deviance is flat or not convex there: too few trials per level?)")
+        raise DesignError(
+            "the model's standard errors are not defined at its optimum (the "
+            "deviance is flat or not convex there: too few trials per level?)"
+        )
     sd = np.sqrt(np.diag(vcov))
     z = beta / sd
-    fixed_tab = pd.DataFrame({"term": names, "estimate": beta, "se": sd, "z": z,
-                              "p": 2 * stats.norm.sf(np.abs(z))})
-    random_tab = pd.DataFrame({"group": groups, "variance": theta ** 2, "sd": theta,
-                               "levels": [q for _, q in coded]})
+    fixed_tab = pd.DataFrame(
+        {"term": names, "estimate": beta, "se": sd, "z": z, "p": 2 * stats.norm.sf(np.abs(z))}
+    )
+    random_tab = pd.DataFrame(
+        {"group": groups, "variance": theta**2, "sd": theta, "levels": [q for _, q in coded]}
+    )
     loglik = -dev / 2
-    return GlmmResult(fixed_tab, random_tab, vcov, loglik, -2 * loglik + 2 * (len(beta) + k),
-                      len(y), dev, bool(stage2.success), se_route=route)
+    return GlmmResult(
+        fixed_tab,
+        random_tab,
+        vcov,
+        loglik,
+        -2 * loglik + 2 * (len(beta) + k),
+        len(y),
+        dev,
+        bool(stage2.success),
+        se_route=route,
+    )

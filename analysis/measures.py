@@ -38,16 +38,23 @@ def catch_results(raw: pd.DataFrame, protocol: Protocol) -> pd.DataFrame:
     if "catch_id" not in raw.columns:
         return pd.DataFrame(columns=columns)
     rows = raw.loc[raw["catch_id"].fillna("").astype(str).ne("")]
-    passed = [protocol.quality.catch(r["catch_id"]).passed(r)
-              for r in rows.to_dict("records")]
-    return pd.DataFrame({"participant_id": rows["participant_id"].to_numpy(),
-                         "catch_id": rows["catch_id"].to_numpy(), "passed": passed},
-                        columns=columns)
+    passed = [protocol.quality.catch(r["catch_id"]).passed(r) for r in rows.to_dict("records")]
+    return pd.DataFrame(
+        {
+            "participant_id": rows["participant_id"].to_numpy(),
+            "catch_id": rows["catch_id"].to_numpy(),
+            "passed": passed,
+        },
+        columns=columns,
+    )
 
 
 def cell_means(
-    scores: pd.DataFrame, measure: str, factors: Sequence[str],
-    roles: Sequence[str] = ("primary", "secondary"), subject: str = "participant_id",
+    scores: pd.DataFrame,
+    measure: str,
+    factors: Sequence[str],
+    roles: Sequence[str] = ("primary", "secondary"),
+    subject: str = "participant_id",
     between: Sequence[str] = ("media",),
 ) -> pd.DataFrame:
     """Each participant's mean of ``measure`` per cell of ``factors`` (over repetitions).
@@ -60,8 +67,11 @@ def cell_means(
     return out.rename(columns={measure: "value"})
 
 
-def wide_table(raw: pd.DataFrame, protocol: Protocol,
-               factors: Sequence[str] = ("method", "character", "emotion")) -> pd.DataFrame:
+def wide_table(
+    raw: pd.DataFrame,
+    protocol: Protocol,
+    factors: Sequence[str] = ("method", "character", "emotion"),
+) -> pd.DataFrame:
     """One row per participant, one column per measure and cell, as SPSS and JASP expect.
 
     Columns are ``{measure}_{method}_{character}_{emotion}`` (human trials appear as
@@ -82,8 +92,14 @@ def wide_table(raw: pd.DataFrame, protocol: Protocol,
     for name in protocol.analysis.measures:
         means = scores.groupby(["participant_id", *factors], sort=False)[name].mean()
         wide = means.unstack(list(factors))
-        wide = wide[sorted(wide.columns, key=lambda c: tuple(
-            rank[f].get(v, len(rank[f])) for f, v in zip(factors, c, strict=True)))]
+        wide = wide[
+            sorted(
+                wide.columns,
+                key=lambda c: tuple(
+                    rank[f].get(v, len(rank[f])) for f, v in zip(factors, c, strict=True)
+                ),
+            )
+        ]
         wide.columns = ["_".join([name, *map(str, c)]) for c in wide.columns]
         out = out.join(wide)
     return out.reset_index()

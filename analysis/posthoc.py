@@ -17,14 +17,35 @@ from scipy import special
 
 from analysis._design import Design, as_factor_list, build_design
 
-__all__ = ["pairwise_tests", "pairwise_from_design", "pairwise_batch", "adjust_pvalues",
-           "POSTHOC_COLUMNS"]
+__all__ = [
+    "pairwise_tests",
+    "pairwise_from_design",
+    "pairwise_batch",
+    "adjust_pvalues",
+    "POSTHOC_COLUMNS",
+]
 
 ADJUSTMENTS = ("bonferroni", "holm", "none")
 
 POSTHOC_COLUMNS = [
-    "effect", "by", "A", "B", "mean_A", "mean_B", "mean_diff", "SE", "t", "df", "p_unc",
-    "p_bonferroni", "p_holm", "adjust", "p_adj", "ci_low", "ci_high", "cohen_d",
+    "effect",
+    "by",
+    "A",
+    "B",
+    "mean_A",
+    "mean_B",
+    "mean_diff",
+    "SE",
+    "t",
+    "df",
+    "p_unc",
+    "p_bonferroni",
+    "p_holm",
+    "adjust",
+    "p_adj",
+    "ci_low",
+    "ci_high",
+    "cohen_d",
 ]
 
 
@@ -101,13 +122,20 @@ def pairwise_from_design(
         cols["by"] += [_label(by_levels) if by else ""] * len(pairs)
         cols["A"] += [_label(a) for a, _ in pairs]
         cols["B"] += [_label(b) for _, b in pairs]
-        for name, values in (("mean_A", mean_a), ("mean_B", mean_b), ("mean_diff", est),
-                             ("SE", se), ("t", t), ("p_unc", p_unc),
-                             ("p_bonferroni", adjust_pvalues(p_unc, "bonferroni")),
-                             ("p_holm", adjust_pvalues(p_unc, "holm")),
-                             ("p_adj", adjust_pvalues(p_unc, padjust)),
-                             ("ci_low", est - crit * se), ("ci_high", est + crit * se),
-                             ("cohen_d", est / res["sd_cells"][0])):
+        for name, values in (
+            ("mean_A", mean_a),
+            ("mean_B", mean_b),
+            ("mean_diff", est),
+            ("SE", se),
+            ("t", t),
+            ("p_unc", p_unc),
+            ("p_bonferroni", adjust_pvalues(p_unc, "bonferroni")),
+            ("p_holm", adjust_pvalues(p_unc, "holm")),
+            ("p_adj", adjust_pvalues(p_unc, padjust)),
+            ("ci_low", est - crit * se),
+            ("ci_high", est + crit * se),
+            ("cohen_d", est / res["sd_cells"][0]),
+        ):
             cols[name] += values.tolist()
         cols["df"] += [float(df)] * len(pairs)
         cols["adjust"] += [padjust] * len(pairs)
@@ -125,19 +153,27 @@ def _comparisons(design: Design, Y: np.ndarray, effect: tuple, by: tuple, levels
     df = design.n_subjects - design.n_groups
     sigma = np.einsum("snk,snl->skl", resid, resid) / df
     sd_cells = np.sqrt(np.mean(np.diagonal(sigma, axis1=1, axis2=2), axis=1))  # JASP's d
-    codes = {"within": _cell_codes(design.within_levels), "within_n": Y.shape[2],
-             "between": _cell_codes(design.between_levels)}
+    codes = {
+        "within": _cell_codes(design.within_levels),
+        "within_n": Y.shape[2],
+        "between": _cell_codes(design.between_levels),
+    }
     inv_n = 1 / sizes
     for by_levels in itertools.product(*[levels[f] for f in by]):
         fixed_by = dict(zip(by, by_levels, strict=True))
-        pairs = list(itertools.combinations(
-            itertools.product(*[levels[f] for f in effect]), 2))
-        lam_a = np.array([_weights(design, codes, {**fixed_by, **dict(zip(effect, a,
-                                                                          strict=True))})
-                          for a, _ in pairs])
-        lam_b = np.array([_weights(design, codes, {**fixed_by, **dict(zip(effect, b,
-                                                                          strict=True))})
-                          for _, b in pairs])
+        pairs = list(itertools.combinations(itertools.product(*[levels[f] for f in effect]), 2))
+        lam_a = np.array(
+            [
+                _weights(design, codes, {**fixed_by, **dict(zip(effect, a, strict=True))})
+                for a, _ in pairs
+            ]
+        )
+        lam_b = np.array(
+            [
+                _weights(design, codes, {**fixed_by, **dict(zip(effect, b, strict=True))})
+                for _, b in pairs
+            ]
+        )
         lam = lam_a - lam_b
         mean_a = np.einsum("pgk,sgk->sp", lam_a, means)
         mean_b = np.einsum("pgk,sgk->sp", lam_b, means)
@@ -147,12 +183,24 @@ def _comparisons(design: Design, Y: np.ndarray, effect: tuple, by: tuple, levels
         with np.errstate(divide="ignore", invalid="ignore"):
             t = est / se
         p_unc = 2 * special.stdtr(df, -np.abs(t))
-        yield by_levels, pairs, {"mean_a": mean_a, "mean_b": mean_b, "est": est, "se": se,
-                                 "t": t, "p_unc": p_unc, "sd_cells": sd_cells}
+        yield (
+            by_levels,
+            pairs,
+            {
+                "mean_a": mean_a,
+                "mean_b": mean_b,
+                "est": est,
+                "se": se,
+                "t": t,
+                "p_unc": p_unc,
+                "sd_cells": sd_cells,
+            },
+        )
 
 
-def pairwise_batch(design: Design, Y: np.ndarray, effect: str | Sequence[str],
-                   padjust: str = "bonferroni") -> dict[str, np.ndarray]:
+def pairwise_batch(
+    design: Design, Y: np.ndarray, effect: str | Sequence[str], padjust: str = "bonferroni"
+) -> dict[str, np.ndarray]:
     """The adjusted p of every pair of ``effect`` levels for S data sets of one design
     (S × subjects × cells, laid out as ``design.Y``), as :func:`pairwise_from_design`
     gives them one data set at a time. Returns ``{"A vs B": p_adj (S)}``."""
@@ -216,6 +264,12 @@ def pairwise_tests(
 
     (pingouin.pairwise_tests with ``padjust="bonf"`` gives the same p_corr.)
     """
-    design = build_design(data, dv=dv, subject=subject, within=within, between=between,
-                          drop_incomplete=drop_incomplete)
+    design = build_design(
+        data,
+        dv=dv,
+        subject=subject,
+        within=within,
+        between=between,
+        drop_incomplete=drop_incomplete,
+    )
     return pairwise_from_design(design, effect=effect, by=by, padjust=padjust, alpha=alpha)

@@ -49,8 +49,9 @@ from emostudy.protocol import Protocol
 __all__ = ["power_analysis", "effects_from_raw", "figure_power"]
 
 
-def effects_from_raw(raw: pd.DataFrame, protocol: Protocol,
-                     base: SimulationEffects | None = None) -> SimulationEffects:
+def effects_from_raw(
+    raw: pd.DataFrame, protocol: Protocol, base: SimulationEffects | None = None
+) -> SimulationEffects:
     """Effects whose means per media × method × measure are those observed in ``raw``."""
     from analysis.plan import trial_scores
 
@@ -64,7 +65,7 @@ def effects_from_raw(raw: pd.DataFrame, protocol: Protocol,
                 continue
             value = float(part[measure].mean())
             if measure == "recognition":
-                value = min(max(value, 0.01), 0.99)      # the simulator's logit needs (0, 1)
+                value = min(max(value, 0.01), 0.99)  # the simulator's logit needs (0, 1)
             else:
                 q = protocol.question(measure)
                 value = min(max(value, q.scale[0] + 0.05), q.scale[1] - 0.05)
@@ -85,11 +86,25 @@ def _p_values(job: tuple) -> list[dict]:
         for row in a.table.to_dict("records"):
             p = row.get("p_corrected")
             p = row["p"] if p is None or (isinstance(p, float) and np.isnan(p)) else p
-            out.append({"analysis": a.spec_id, "measure": a.measure, "split": split,
-                        "test": row["effect"], "p": float(p)})
+            out.append(
+                {
+                    "analysis": a.spec_id,
+                    "measure": a.measure,
+                    "split": split,
+                    "test": row["effect"],
+                    "p": float(p),
+                }
+            )
         for row in a.posthoc.to_dict("records") if not a.posthoc.empty else []:
-            out.append({"analysis": a.spec_id, "measure": a.measure, "split": split,
-                        "test": f"{row['A']} vs {row['B']}", "p": float(row["p_adj"])})
+            out.append(
+                {
+                    "analysis": a.spec_id,
+                    "measure": a.measure,
+                    "split": split,
+                    "test": f"{row['A']} vs {row['B']}",
+                    "p": float(row["p_adj"]),
+                }
+            )
     return out
 
 
@@ -101,11 +116,13 @@ def _trial_values(trials: dict, study, measure) -> list[np.ndarray]:
 
     out = []
     for p, cond in enumerate(study.conditions):
-        shown = slice(1, None)                        # the practice trial is not analysed
+        shown = slice(1, None)  # the practice trial is not analysed
         if measure.kind == "match":
             if (measure.column, measure.target) != ("response_expression", "emotion"):
-                raise ValueError(f"power simulates response_expression against emotion; "
-                                 f"measure {measure.column} vs {measure.target} is not")
+                raise ValueError(
+                    f"power simulates response_expression against emotion; "
+                    f"measure {measure.column} vs {measure.target} is not"
+                )
             target = np.array([RESPONSES.index(t.emotion) for t in trials[cond]])
             values = (study.responses[p][shown] == target[study.order[p]]).astype(float)
         elif measure.column in ("intensity", "appeal"):
@@ -118,8 +135,7 @@ def _trial_values(trials: dict, study, measure) -> list[np.ndarray]:
     return out
 
 
-def _design_template(protocol: Protocol, trials: dict, spec, split: dict,
-                     conditions: list[str]):
+def _design_template(protocol: Protocol, trials: dict, spec, split: dict, conditions: list[str]):
     """The design of one analysis for participants in ``conditions`` (their trial values →
     cells by an averaging matrix per condition): (Design with Y unset, subject rows, the
     averaging matrices)."""
@@ -131,30 +147,47 @@ def _design_template(protocol: Protocol, trials: dict, spec, split: dict,
     between_levels = tuple(tuple(protocol.levels(f)) for f in between)
     kind_by = protocol.stimulus_kind_by
     if any(f != kind_by for f in between):
-        raise ValueError(f"power simulates one between factor, {kind_by}; the analysis "
-                         f"{spec.id} has {list(between)}")
+        raise ValueError(
+            f"power simulates one between factor, {kind_by}; the analysis "
+            f"{spec.id} has {list(between)}"
+        )
     rows = [i for i, c in enumerate(conditions) if split.get(kind_by, c) == c]
     k = int(np.prod([len(lv) for lv in within_levels])) if within else 1
     average = {}
     for c in sorted(set(conditions)):
         A = np.zeros((len(trials[c]), k))
         for j, t in enumerate(trials[c]):
-            if t.role not in spec.roles or any(getattr(t, f) != v for f, v in split.items()
-                                               if f != kind_by):
+            if t.role not in spec.roles or any(
+                getattr(t, f) != v for f, v in split.items() if f != kind_by
+            ):
                 continue
-            cell = np.ravel_multi_index([lv.index(getattr(t, f)) for f, lv in
-                                         zip(within, within_levels, strict=True)],
-                                        [len(lv) for lv in within_levels]) if within else 0
+            cell = (
+                np.ravel_multi_index(
+                    [lv.index(getattr(t, f)) for f, lv in zip(within, within_levels, strict=True)],
+                    [len(lv) for lv in within_levels],
+                )
+                if within
+                else 0
+            )
             A[j, cell] = 1.0
         A /= np.maximum(A.sum(0), 1)
         average[c] = A
     between_cells = tuple(itertools.product(*between_levels)) if between else ((),)
-    group = np.array([between_cells.index((conditions[i],)) if between else 0 for i in rows],
-                     dtype=np.int64)
-    design = Design(dv="value", subject="participant_id", within=within, between=between,
-                    within_levels=within_levels, between_levels=between_levels,
-                    subjects=tuple(rows), Y=np.zeros((len(rows), k)), group=group,
-                    between_cells=between_cells)
+    group = np.array(
+        [between_cells.index((conditions[i],)) if between else 0 for i in rows], dtype=np.int64
+    )
+    design = Design(
+        dv="value",
+        subject="participant_id",
+        within=within,
+        between=between,
+        within_levels=within_levels,
+        between_levels=between_levels,
+        subjects=tuple(rows),
+        Y=np.zeros((len(rows), k)),
+        group=group,
+        between_cells=between_cells,
+    )
     return design, rows, average
 
 
@@ -189,24 +222,44 @@ def _p_values_batch(job: tuple) -> list[list[dict]]:
             values[i, m] = [per[p] for p in order[i]]
     for spec, measure, split in plan_analyses(protocol):
         for conditions, members in by_assignment.items():
-            design, rows, average = _design_template(protocol, trials, spec, split,
-                                                     list(conditions))
-            Y = np.stack([np.stack([values[i, measure][r] @ average[conditions[r]]
-                                    for r in rows]) for i in members])
+            design, rows, average = _design_template(
+                protocol, trials, spec, split, list(conditions)
+            )
+            Y = np.stack(
+                [
+                    np.stack([values[i, measure][r] @ average[conditions[r]] for r in rows])
+                    for i in members
+                ]
+            )
             label = ", ".join(f"{k}={v}" for k, v in split.items())
             tests = anova_batch(design, Y, plan.correction, plan.ss_type)
             for e in plan.posthoc.effects:
                 if e in design.within + design.between:
                     tests.update(pairwise_batch(design, Y, e, plan.posthoc.adjust))
             for j, i in enumerate(members):
-                out[i].extend({"analysis": spec.id, "measure": measure, "split": label,
-                               "test": name, "p": float(p[j])} for name, p in tests.items())
+                out[i].extend(
+                    {
+                        "analysis": spec.id,
+                        "measure": measure,
+                        "split": label,
+                        "test": name,
+                        "p": float(p[j]),
+                    }
+                    for name, p in tests.items()
+                )
     return out
 
 
-def power_analysis(protocol: Protocol, effects: SimulationEffects, ns: Sequence[int],
-                   sims: int = 500, seed: int = 0, workers: int | None = None,
-                   progress: Progress | None = None, batch: bool = True) -> pd.DataFrame:
+def power_analysis(
+    protocol: Protocol,
+    effects: SimulationEffects,
+    ns: Sequence[int],
+    sims: int = 500,
+    seed: int = 0,
+    workers: int | None = None,
+    progress: Progress | None = None,
+    batch: bool = True,
+) -> pd.DataFrame:
     """Power of every test of the plan at each n: one row per n × analysis × measure ×
     split × test, with ``power`` and its Monte Carlo SE. ``batch=False`` puts each study
     through ``run_plan`` on its raw table instead (the same p values, slower)."""
@@ -217,14 +270,20 @@ def power_analysis(protocol: Protocol, effects: SimulationEffects, ns: Sequence[
     ns = list(dict.fromkeys(int(n) for n in ns))
     seeds = [(n, seed * 1_000_003 + k * 7919 + n) for n in ns for k in range(sims)]
     if batch:
-        chunk = 50                 # studies per job: batched, yet spread over the workers
+        chunk = 50  # studies per job: batched, yet spread over the workers
         per_n = [[s for m, s in seeds if m == n] for n in ns]
-        jobs: list[tuple] = [(protocol, effects, n, ss[i:i + chunk])
-                             for n, ss in zip(ns, per_n, strict=True)
-                             for i in range(0, len(ss), chunk)]
-        results = [tests for part in run_jobs(_p_values_batch, jobs, workers, progress,
-                                              "batches of 50 simulated studies")
-                   for tests in part]
+        jobs: list[tuple] = [
+            (protocol, effects, n, ss[i : i + chunk])
+            for n, ss in zip(ns, per_n, strict=True)
+            for i in range(0, len(ss), chunk)
+        ]
+        results = [
+            tests
+            for part in run_jobs(
+                _p_values_batch, jobs, workers, progress, "batches of 50 simulated studies"
+            )
+            for tests in part
+        ]
     else:
         jobs = [(protocol, effects, n, s) for n, s in seeds]
         results = run_jobs(_p_values, jobs, workers, progress, "simulated studies")
@@ -242,8 +301,9 @@ def power_analysis(protocol: Protocol, effects: SimulationEffects, ns: Sequence[
     return out
 
 
-def figure_power(table: pd.DataFrame, tests: Sequence[str] = ("method",),
-                 analysis: str | None = None):
+def figure_power(
+    table: pd.DataFrame, tests: Sequence[str] = ("method",), analysis: str | None = None
+):
     """Power against n, one line per measure × split, for the chosen tests."""
     import matplotlib
 

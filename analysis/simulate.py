@@ -24,20 +24,45 @@ from analysis.paper import PAPER_MEANS
 from emostudy.protocol import RESPONSES, Protocol
 from emostudy.vocabulary import HUMAN
 
-__all__ = ["SimulationEffects", "PAPER_EFFECTS", "load_effects", "simulate_raw", "simulate_study",
-           "SimulatedStudy"]
+__all__ = [
+    "SimulationEffects",
+    "PAPER_EFFECTS",
+    "load_effects",
+    "simulate_raw",
+    "simulate_study",
+    "SimulatedStudy",
+]
 
 # Paper 5.5: means over all characters per method, for video and image. The human stimuli's
 # means are not reported; those here are our assumptions.
-_HUMAN: dict[str, Any] = {"recognition": 0.60, "intensity": {"video": 4.6, "image": 4.4},
-                          "appeal": 4.3}
-_PAPER: dict[str, dict[str, dict[str, float]]] = {media: {measure: {**by_method, HUMAN: (
-    _HUMAN[measure][media] if isinstance(_HUMAN[measure], dict) else _HUMAN[measure])}
-    for measure, by_method in measures.items()} for media, measures in PAPER_MEANS.items()}
+_HUMAN: dict[str, Any] = {
+    "recognition": 0.60,
+    "intensity": {"video": 4.6, "image": 4.4},
+    "appeal": 4.3,
+}
+_PAPER: dict[str, dict[str, dict[str, float]]] = {
+    media: {
+        measure: {
+            **by_method,
+            HUMAN: (
+                _HUMAN[measure][media] if isinstance(_HUMAN[measure], dict) else _HUMAN[measure]
+            ),
+        }
+        for measure, by_method in measures.items()
+    }
+    for media, measures in PAPER_MEANS.items()
+}
 # Emotion difficulty on the logit scale: joy and surprise easy, fear and disgust hard
 # (the paper's human confusion matrices, section 6.1).
-_EMOTION_LOGIT = {"neutral": 0.3, "anger": 0.0, "sadness": 0.0, "fear": -0.6,
-                  "disgust": -0.5, "happiness": 0.6, "surprise": 0.4}
+_EMOTION_LOGIT = {
+    "neutral": 0.3,
+    "anger": 0.0,
+    "sadness": 0.0,
+    "fear": -0.6,
+    "disgust": -0.5,
+    "happiness": 0.6,
+    "surprise": 0.4,
+}
 
 
 @dataclass(frozen=True)
@@ -56,8 +81,14 @@ class SimulationEffects:
     rating_participant_sd: float = 0.5
     trial_sd: float = 1.2
     emotion_logit: Mapping = field(default_factory=lambda: dict(_EMOTION_LOGIT))
-    neutral_bias: Mapping = field(default_factory=lambda: {
-        HUMAN: 0.3, "baseline": 0.6, "interpolation": 0.3, "blendshape": 0.3})
+    neutral_bias: Mapping = field(
+        default_factory=lambda: {
+            HUMAN: 0.3,
+            "baseline": 0.6,
+            "interpolation": 0.3,
+            "blendshape": 0.3,
+        }
+    )
 
 
 PAPER_EFFECTS = SimulationEffects()
@@ -91,8 +122,9 @@ def _calibrate_logit(target: float, offsets: np.ndarray, sd: float) -> float:
     weights = weights / weights.sum()
 
     def mean_p(b: float) -> float:
-        return float(np.mean([np.sum(weights * special.expit(b + o + sd * nodes))
-                              for o in offsets]))
+        return float(
+            np.mean([np.sum(weights * special.expit(b + o + sd * nodes)) for o in offsets])
+        )
 
     if not 0 < target < 1:
         raise ValueError(f"recognition targets must be in (0, 1), got {target}")
@@ -133,10 +165,10 @@ class SimulatedStudy:
 
 @dataclass(frozen=True)
 class _Calibration:
-    intercept: dict          # (condition, method) → logit intercept
-    latent: dict             # (condition, method, question) → latent rating mean
-    offsets: dict            # emotion → logit offset
-    scales: dict             # question → (min, max)
+    intercept: dict  # (condition, method) → logit intercept
+    latent: dict  # (condition, method, question) → latent rating mean
+    offsets: dict  # emotion → logit offset
+    scales: dict  # question → (min, max)
 
 
 def _calibrate(protocol: Protocol, effects: SimulationEffects) -> _Calibration:
@@ -144,8 +176,7 @@ def _calibrate(protocol: Protocol, effects: SimulationEffects) -> _Calibration:
     cond_levels = protocol.levels(protocol.stimulus_kind_by)
     emotions = protocol.levels("emotion")
     offsets = np.array([effects.emotion_logit.get(e, 0.0) for e in emotions])
-    scales = {q: protocol.question(q).scale
-              for q in ("intensity", "appeal")}
+    scales = {q: protocol.question(q).scale for q in ("intensity", "appeal")}
     total_sd = float(np.hypot(effects.rating_participant_sd, effects.trial_sd))
     intercept, latent = {}, {}
     for media in cond_levels:
@@ -155,7 +186,8 @@ def _calibrate(protocol: Protocol, effects: SimulationEffects) -> _Calibration:
         for method in (HUMAN, *protocol.levels("method")):
             try:
                 intercept[media, method] = _calibrate_logit(
-                    m["recognition"][method], offsets, effects.participant_sd)
+                    m["recognition"][method], offsets, effects.participant_sd
+                )
                 for q, (lo, hi) in scales.items():
                     latent[media, method, q] = _calibrate_rating(m[q][method], total_sd, lo, hi)
             except KeyError as exc:
@@ -163,9 +195,13 @@ def _calibrate(protocol: Protocol, effects: SimulationEffects) -> _Calibration:
     return _Calibration(intercept, latent, dict(zip(emotions, offsets, strict=True)), scales)
 
 
-def simulate_study(protocol: Protocol, n_participants: int = 24, seed: int = 7,
-                   effects: SimulationEffects = PAPER_EFFECTS,
-                   calibration: _Calibration | None = None) -> SimulatedStudy:
+def simulate_study(
+    protocol: Protocol,
+    n_participants: int = 24,
+    seed: int = 7,
+    effects: SimulationEffects = PAPER_EFFECTS,
+    calibration: _Calibration | None = None,
+) -> SimulatedStudy:
     """Draw one study (see :class:`SimulatedStudy`); ``calibration`` may be reused between
     studies of the same protocol and effects."""
     if n_participants < 1:
@@ -182,16 +218,26 @@ def simulate_study(protocol: Protocol, n_participants: int = 24, seed: int = 7,
         wrong_w = []
         for t in trials:
             bias = effects.neutral_bias.get(t.method, 0.3) if t.emotion != "neutral" else 0
-            w = np.array([bias if r == "neutral" else (1 - bias) / (len(RESPONSES) - 2)
-                          for r in RESPONSES if r != t.emotion]) if bias else \
-                np.full(len(RESPONSES) - 1, 1 / (len(RESPONSES) - 1))
+            w = (
+                np.array(
+                    [
+                        bias if r == "neutral" else (1 - bias) / (len(RESPONSES) - 2)
+                        for r in RESPONSES
+                        if r != t.emotion
+                    ]
+                )
+                if bias
+                else np.full(len(RESPONSES) - 1, 1 / (len(RESPONSES) - 1))
+            )
             wrong_w.append(np.cumsum(w / w.sum()))
         per_condition[c] = {
-            "base": np.array([cal.intercept[c, t.method] + cal.offsets[t.emotion]
-                              for t in trials]),
-            "latent": {q: np.array([cal.latent[c, t.method, q] for t in trials])
-                       for q in cal.scales},
-            "emotion": emotion, "wrong_cdf": np.array(wrong_w)}
+            "base": np.array([cal.intercept[c, t.method] + cal.offsets[t.emotion] for t in trials]),
+            "latent": {
+                q: np.array([cal.latent[c, t.method, q] for t in trials]) for q in cal.scales
+            },
+            "emotion": emotion,
+            "wrong_cdf": np.array(wrong_w),
+        }
     out = SimulatedStudy([], [], [], [], [], [])
     for p in range(n_participants):
         rng = np.random.default_rng(children[p + 1])
@@ -200,12 +246,12 @@ def simulate_study(protocol: Protocol, n_participants: int = 24, seed: int = 7,
         u = rng.normal(0, effects.participant_sd)
         v = {q: rng.normal(0, effects.rating_participant_sd) for q in cal.scales}
         order = rng.permutation(len(cond["base"]) - 1)
-        shown = np.r_[0, order + 1]                  # the practice first, then the order
+        shown = np.r_[0, order + 1]  # the practice first, then the order
         n = len(shown)
         right = rng.random(n) < special.expit(cond["base"][shown] + u)
         pick = (cond["wrong_cdf"][shown] < rng.random(n)[:, None]).sum(1)
         pick = np.minimum(pick, len(RESPONSES) - 2)
-        wrong = pick + (pick >= cond["emotion"][shown])     # skip the intended emotion
+        wrong = pick + (pick >= cond["emotion"][shown])  # skip the intended emotion
         ratings = {}
         for q, (lo, hi) in cal.scales.items():
             x = cond["latent"][q][shown] + v[q] + rng.normal(0, effects.trial_sd, n)
@@ -220,7 +266,9 @@ def simulate_study(protocol: Protocol, n_participants: int = 24, seed: int = 7,
 
 
 def simulate_raw(
-    protocol: Protocol, n_participants: int = 24, seed: int = 7,
+    protocol: Protocol,
+    n_participants: int = 24,
+    seed: int = 7,
     effects: SimulationEffects = PAPER_EFFECTS,
 ) -> pd.DataFrame:
     """A raw trial table (contract columns + actor, kind) for ``n_participants``.
@@ -240,16 +288,30 @@ def simulate_raw(
             rt = float(study.rt_ms[p][index])
             presented = clock
             clock = clock + dt.timedelta(milliseconds=rt + 1500)
-            rows.append({
-                "participant_id": pid, protocol.stimulus_kind_by: media, **dict(
-                trial_index=index, practice=index == 0,
-                stimulus_id=t.stimulus_id, character=t.character, role=t.role,
-                method=t.method, emotion=t.emotion,
-                response_expression=RESPONSES[study.responses[p][index]],
-                intensity=int(study.intensity[p][index]), appeal=int(study.appeal[p][index]),
-                rt_ms=rt, presented_at=presented.isoformat(timespec="milliseconds"),
-                answered_at=clock.isoformat(timespec="milliseconds"),
-                protocol_id=protocol.id, protocol_version=protocol.version,
-                actor=t.actor, kind=t.kind)})
+            rows.append(
+                {
+                    "participant_id": pid,
+                    protocol.stimulus_kind_by: media,
+                    **dict(
+                        trial_index=index,
+                        practice=index == 0,
+                        stimulus_id=t.stimulus_id,
+                        character=t.character,
+                        role=t.role,
+                        method=t.method,
+                        emotion=t.emotion,
+                        response_expression=RESPONSES[study.responses[p][index]],
+                        intensity=int(study.intensity[p][index]),
+                        appeal=int(study.appeal[p][index]),
+                        rt_ms=rt,
+                        presented_at=presented.isoformat(timespec="milliseconds"),
+                        answered_at=clock.isoformat(timespec="milliseconds"),
+                        protocol_id=protocol.id,
+                        protocol_version=protocol.version,
+                        actor=t.actor,
+                        kind=t.kind,
+                    ),
+                }
+            )
             clock += dt.timedelta(milliseconds=500)
     return pd.DataFrame(rows)

@@ -33,8 +33,11 @@ def main() -> None:
     raw = simulate_raw(protocol, n_participants=24, seed=7)
     raw["practice"] = raw["practice"].astype(bool)
     scores = trial_scores(raw, protocol)
-    datasets = [cell_means(scores[scores.media == m], q, WITHIN)
-                for m in ("video", "image") for q in ("recognition", "intensity", "appeal")]
+    datasets = [
+        cell_means(scores[scores.media == m], q, WITHIN)
+        for m in ("video", "image")
+        for q in ("recognition", "intensity", "appeal")
+    ]
 
     def ours_anovas():
         # What `emostudy analyze` runs per dataset: validate once, ANOVA, post hoc.
@@ -59,24 +62,32 @@ def main() -> None:
     rng = np.random.default_rng(0)
     n = 1000
     cells = pd.MultiIndex.from_product([range(3), range(4), range(7)], names=WITHIN)
-    big = pd.DataFrame({
-        "participant_id": np.repeat(np.arange(n), len(cells)),
-        **{f: np.tile(cells.get_level_values(f), n) for f in WITHIN},
-        "value": rng.normal(size=n * len(cells)) + np.repeat(rng.normal(size=n), len(cells)),
-    })
+    big = pd.DataFrame(
+        {
+            "participant_id": np.repeat(np.arange(n), len(cells)),
+            **{f: np.tile(cells.get_level_values(f), n) for f in WITHIN},
+            "value": rng.normal(size=n * len(cells)) + np.repeat(rng.normal(size=n), len(cells)),
+        }
+    )
     t_big = best_of(lambda: rm_anova(big, "value", "participant_id", WITHIN), repeat=3)
 
-    print(f"machine: {platform.processor() or platform.machine()}, "
-          f"{__import__('os').cpu_count()} cores, Python {platform.python_version()}")
-    print(f"mm23 full plan (2 media x 3 measures RM + 3 mixed ANOVAs, all corrections, "
-          f"post hocs, Shapiro/outliers per cell, confusion): {t_plan * 1e3:8.1f} ms")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, "
+        f"{__import__('os').cpu_count()} cores, Python {platform.python_version()}"
+    )
+    print(
+        f"mm23 full plan (2 media x 3 measures RM + 3 mixed ANOVAs, all corrections, "
+        f"post hocs, Shapiro/outliers per cell, confusion): {t_plan * 1e3:8.1f} ms"
+    )
     print(f"6 RM ANOVAs (3-way, n=24) + Bonferroni post hocs, ours:      {t_ours * 1e3:8.1f} ms")
     print(f"6 RM ANOVAs (3-way, n=24), statsmodels AnovaRM (F, p only):  {t_sm * 1e3:8.1f} ms")
     print(f"6 RM ANOVAs (3-way, n=24), ours, rm_anova() alone:           {t_rm * 1e3:8.1f} ms")
     print(f"  ratio statsmodels / ours (with post hocs): {t_sm / t_ours:6.1f}x  (target >= 100x)")
     print(f"  ratio statsmodels / ours (rm_anova alone): {t_sm / t_rm:6.1f}x")
-    print(f"3-way RM ANOVA, n={n} (84 cells, {len(big)} rows), ours:     {t_big * 1e3:8.1f} ms"
-          f"  (target <= 1000 ms)")
+    print(
+        f"3-way RM ANOVA, n={n} (84 cells, {len(big)} rows), ours:     {t_big * 1e3:8.1f} ms"
+        f"  (target <= 1000 ms)"
+    )
     print("statsmodels AnovaRM at n=1000: not run (needs ~52 GiB on this 3-way design)")
     _glmm(scores)
 
@@ -85,23 +96,37 @@ def _glmm(scores: pd.DataFrame) -> None:
     """The report's recognition model (video trials, n = 24, participants x stimuli
     crossed) by each SE route and by statsmodels' VB; cbpp as in R."""
     video = scores[scores.media == "video"]
-    times = {se: best_of(lambda se=se: glmm_binomial(
-        video.assign(recognition=video["recognition"].astype(float)), "recognition",
-        ["method"], ["participant_id", "stimulus_id"], se=se), repeat=3)
-        for se in ("glmer", "exact", "rx")}
+    times = {
+        se: best_of(
+            lambda se=se: glmm_binomial(
+                video.assign(recognition=video["recognition"].astype(float)),
+                "recognition",
+                ["method"],
+                ["participant_id", "stimulus_id"],
+                se=se,
+            ),
+            repeat=3,
+        )
+        for se in ("glmer", "exact", "rx")
+    }
     t_vb = best_of(lambda: recognition_glmm(video, method="vb"), repeat=3)
-    print(f"GLMM, recognition ~ method + (1|participant) + (1|stimulus), {len(video)} video "
-          f"trials:")
+    print(
+        f"GLMM, recognition ~ method + (1|participant) + (1|stimulus), {len(video)} video trials:"
+    )
     for se, t in times.items():
         print(f"  ours, Laplace, SEs by {se:5s}: {t * 1e3:8.1f} ms")
-    print(f"  statsmodels BinomialBayesMixedGLM (VB): {t_vb * 1e3:8.1f} ms  "
-          f"(ratio VB / ours-glmer {t_vb / times['glmer']:.2f}x)")
+    print(
+        f"  statsmodels BinomialBayesMixedGLM (VB): {t_vb * 1e3:8.1f} ms  "
+        f"(ratio VB / ours-glmer {t_vb / times['glmer']:.2f}x)"
+    )
     if CBPP.exists():
         cbpp = pd.read_csv(CBPP)
         t = best_of(lambda: glmm_binomial(cbpp, "y", ["period"], ["herd"]), repeat=3)
         se = glmm_binomial(cbpp, "y", ["period"], ["herd"]).fixed["se"].round(4).tolist()
-        print(f"GLMM on lme4's cbpp (842 rows): {t * 1e3:8.1f} ms; SEs {se} "
-              "(glmer prints [0.2312, 0.3032, 0.3228, 0.422])")
+        print(
+            f"GLMM on lme4's cbpp (842 rows): {t * 1e3:8.1f} ms; SEs {se} "
+            "(glmer prints [0.2312, 0.3032, 0.3228, 0.422])"
+        )
 
 
 if __name__ == "__main__":

@@ -82,8 +82,9 @@ class FsyncProbe:
         self._thread.join()
 
 
-def lock_held(stimuli: Path, work: Path, participants: int = 40, trials: int = 5
-              ) -> dict[str, float]:
+def lock_held(
+    stimuli: Path, work: Path, participants: int = 40, trials: int = 5
+) -> dict[str, float]:
     """Median ms the write lock is held, per request kind (``POST /consent``, ...)."""
     import contextlib
 
@@ -103,7 +104,8 @@ def lock_held(stimuli: Path, work: Path, participants: int = 40, trials: int = 5
             yield
             if write and has_request_context():
                 held.setdefault(f"{request.method} /{request.path.split('/')[1]}", []).append(
-                    1000 * (time.perf_counter() - t))
+                    1000 * (time.perf_counter() - t)
+                )
 
     db._sqlite_lock = timed
     try:
@@ -111,15 +113,22 @@ def lock_held(stimuli: Path, work: Path, participants: int = 40, trials: int = 5
         for _ in range(participants):
             c = app.test_client()
             page = Page(c.get("/consent").get_data(as_text=True))
-            c.post("/consent", data={"csrf_token": page.hidden["csrf_token"],
-                                     "decision": "agree"})
+            c.post("/consent", data={"csrf_token": page.hidden["csrf_token"], "decision": "agree"})
             page = Page(c.get("/trial").get_data(as_text=True))
             trial = page.trial
             for _ in range(trials):
-                ack = c.post("/trial", headers={"Accept": "application/json"}, data={
-                    "csrf_token": page.hidden["csrf_token"], "trial_index": trial["index"],
-                    "response_expression": "anger", "intensity": 5, "appeal": 4,
-                    "rt_ms": 1000}).get_json()
+                ack = c.post(
+                    "/trial",
+                    headers={"Accept": "application/json"},
+                    data={
+                        "csrf_token": page.hidden["csrf_token"],
+                        "trial_index": trial["index"],
+                        "response_expression": "anger",
+                        "intensity": 5,
+                        "appeal": 4,
+                        "rt_ms": 1000,
+                    },
+                ).get_json()
                 trial = ack["next"]
     finally:
         db._sqlite_lock = lock
@@ -140,9 +149,21 @@ def lookup_cost(work: Path, calls: int = 3000) -> dict[str, float]:
     pt = db.participants
     order = "[" + ",".join(['"nova-blendshape-anger-a02-video"'] * 92) + "]"
     with db.writing(engine) as conn:
-        conn.execute(pt.insert(), [dict(code=f"P{k}", token=f"t{k}", state="active",
-                                        language="en", trial_order=order, created_at="x",
-                                        last_seen_at="x") for k in range(200)])
+        conn.execute(
+            pt.insert(),
+            [
+                dict(
+                    code=f"P{k}",
+                    token=f"t{k}",
+                    state="active",
+                    language="en",
+                    trial_order=order,
+                    created_at="x",
+                    last_seen_at="x",
+                )
+                for k in range(200)
+            ],
+        )
     stmt = sa.select(pt).where(pt.c.token == sa.bindparam("token"))
     first = db.FirstRow(stmt)
 
@@ -151,9 +172,11 @@ def lookup_cost(work: Path, calls: int = 3000) -> dict[str, float]:
             return conn.execute(stmt, {"token": token}).first()
 
     out = {}
-    for name, fn in (("FirstRow", lambda t: first(engine, token=t)),
-                     ("SQLAlchemy", through_sqlalchemy)):
-        for k in range(200):                                    # warm: compile, connect
+    for name, fn in (
+        ("FirstRow", lambda t: first(engine, token=t)),
+        ("SQLAlchemy", through_sqlalchemy),
+    ):
+        for k in range(200):  # warm: compile, connect
             fn(f"t{k}")
         t0 = time.thread_time()
         for k in range(calls):
@@ -177,20 +200,48 @@ def beside_a_busy_thread(work: Path, answers: int = 300) -> dict[str, tuple[floa
     engine = db.make_engine(db.default_url(work / "busy"))
     db.create_tables(engine)
     with db.writing(engine) as conn:
-        conn.execute(db.participants.insert(), [dict(
-            code="P", token="t", state="active", language="en", trial_order="[]",
-            n_trials=10 ** 6, created_at="x", last_seen_at="x")])
-    values = {"stimulus_id": "s", "practice": False, "role": "primary", "character": "nova",
-              "method": "blendshape", "emotion": "anger", "actor": "02", "kind": "video",
-              "answered_at": "x", "catch_id": None, "response_expression": "anger",
-              "intensity": 5, "appeal": 4, "rt_ms": 1000.0, "video_started_ms": None,
-              "playback_events": None, "playback_error": False}
+        conn.execute(
+            db.participants.insert(),
+            [
+                dict(
+                    code="P",
+                    token="t",
+                    state="active",
+                    language="en",
+                    trial_order="[]",
+                    n_trials=10**6,
+                    created_at="x",
+                    last_seen_at="x",
+                )
+            ],
+        )
+    values = {
+        "stimulus_id": "s",
+        "practice": False,
+        "role": "primary",
+        "character": "nova",
+        "method": "blendshape",
+        "emotion": "anger",
+        "actor": "02",
+        "kind": "video",
+        "answered_at": "x",
+        "catch_id": None,
+        "response_expression": "anger",
+        "intensity": 5,
+        "appeal": 4,
+        "rt_ms": 1000.0,
+        "video_started_ms": None,
+        "playback_events": None,
+        "playback_error": False,
+    }
 
     def transaction(index: int) -> None:
         with db.writing(engine) as conn:
             row = conn.execute(pp._PARTICIPANT_FOR_UPDATE, {"pid": 1}).first()
-            conn.execute(pp._INSERT_RESPONSE, {"participant_id": 1, "presented_at": "x",
-                                               "trial_index": index, **values})
+            conn.execute(
+                pp._INSERT_RESPONSE,
+                {"participant_id": 1, "presented_at": "x", "trial_index": index, **values},
+            )
             conn.execute(pp._ADVANCE, {"pid": row.id, "next_index": index + 1, "now": "x"})
 
     def one_statement(index: int) -> None:
@@ -215,59 +266,117 @@ def beside_a_busy_thread(work: Path, answers: int = 300) -> dict[str, tuple[floa
                 ms.append(1000 * (time.perf_counter() - t))
                 index += 1
             out[f"{name}{', beside a busy thread' if busy_too else ', alone'}"] = (
-                pct(ms, 0.5), pct(ms, 0.99))
+                pct(ms, 0.5),
+                pct(ms, 0.99),
+            )
         if busy_too:
             stop.set()
             thread.join()
     engine.dispose()
-    with engine.connect() as conn:       # every answer stored, the participant advanced
+    with engine.connect() as conn:  # every answer stored, the participant advanced
         assert conn.execute(sa.select(db.participants.c.next_index)).scalar() == index
     return out
 
 
-def run(server: str, load: str, trials: int, stimuli: Path, work: Path,
-        workers: int | None = None, logs: Path | None = None):
-    workers = workers or len(os.sched_getaffinity(0))       # `emostudy serve`'s default (Linux)
-    think, ramp = {"saturating": ((0.0, 0.0), 0.0), "paced burst": ((0.5, 1.5), 0.0),
-                   "paced ramp": ((0.5, 1.5), 5.0)}[load]
+def run(
+    server: str,
+    load: str,
+    trials: int,
+    stimuli: Path,
+    work: Path,
+    workers: int | None = None,
+    logs: Path | None = None,
+):
+    workers = workers or len(os.sched_getaffinity(0))  # `emostudy serve`'s default (Linux)
+    think, ramp = {
+        "saturating": ((0.0, 0.0), 0.0),
+        "paced burst": ((0.5, 1.5), 0.0),
+        "paced ramp": ((0.5, 1.5), 5.0),
+    }[load]
     instance = work / f"{server}-{load}-{workers}".replace(" ", "-")
     log = (logs or work) / f"{instance.name}.access"
-    env = {"EMOSTUDY_PROTOCOL": str(PROTOCOL), "EMOSTUDY_STIMULI": str(stimuli),
-           "EMOSTUDY_INSTANCE": str(instance)}
+    env = {
+        "EMOSTUDY_PROTOCOL": str(PROTOCOL),
+        "EMOSTUDY_STIMULI": str(stimuli),
+        "EMOSTUDY_INSTANCE": str(instance),
+    }
     if server == "waitress":
-        command = [sys.executable, "-m", "waitress", "--host=127.0.0.1", "--port={port}",
-                   "--threads=4", "study_app.wsgi:app"]
-    else:                              # study_app.server.serve's settings, with a log
-        command = [sys.executable, "-m", "gunicorn", "-k", "gthread", "-w", str(workers),
-                   "--threads", "16", "--keep-alive", "30", "--reuse-port",
-                   "-b", "127.0.0.1:{port}",
-                   "--access-logfile", str(log), "--access-logformat", "%(m)s %(U)s %(D)s %(p)s",
-                   "study_app.wsgi:app"]
-    with ServerProcess([], instance=instance, env=env, command=command) as srv, \
-            FsyncProbe(work) as probe:
+        command = [
+            sys.executable,
+            "-m",
+            "waitress",
+            "--host=127.0.0.1",
+            "--port={port}",
+            "--threads=4",
+            "study_app.wsgi:app",
+        ]
+    else:  # study_app.server.serve's settings, with a log
+        command = [
+            sys.executable,
+            "-m",
+            "gunicorn",
+            "-k",
+            "gthread",
+            "-w",
+            str(workers),
+            "--threads",
+            "16",
+            "--keep-alive",
+            "30",
+            "--reuse-port",
+            "-b",
+            "127.0.0.1:{port}",
+            "--access-logfile",
+            str(log),
+            "--access-logformat",
+            "%(m)s %(U)s %(D)s %(p)s",
+            "study_app.wsgi:app",
+        ]
+    with (
+        ServerProcess([], instance=instance, env=env, command=command) as srv,
+        FsyncProbe(work) as probe,
+    ):
         t0 = time.perf_counter()
-        results = run_bots(srv.url, N_BOTS, seed=1, think_s=think, stop_after=trials,
-                           patience=120.0, ramp_s=ramp)
+        results = run_bots(
+            srv.url, N_BOTS, seed=1, think_s=think, stop_after=trials, patience=120.0, ramp_s=ramp
+        )
         elapsed = time.perf_counter() - t0
     errors = [r.error for r in results if r.error]
     lat = [x for r in results for x in r.submit_ms]
-    posts = [f for f in (line.split() for line in log.read_text().splitlines())
-             if f[:2] == ["POST", "/trial"]] if log.exists() else []
+    posts = (
+        [
+            f
+            for f in (line.split() for line in log.read_text().splitlines())
+            if f[:2] == ["POST", "/trial"]
+        ]
+        if log.exists()
+        else []
+    )
     inside = [int(f[2]) / 1000 for f in posts]
     per_worker = Counter(f[3] for f in posts)
-    return {"server": server + (f" x{workers}" if server == "gunicorn" else ""), "load": load,
-            "submits": len(lat), "per_s": len(lat) / elapsed, "p50": pct(lat, 0.5),
-            "p99": pct(lat, 0.99), "server_p99": pct(inside, 0.99) if inside else None,
-            "errors": len(errors), "fsync_p99": pct(probe.ms, 0.99) if probe.ms else None,
-            "busiest": max(per_worker.values()) / len(posts) if posts else None}
+    return {
+        "server": server + (f" x{workers}" if server == "gunicorn" else ""),
+        "load": load,
+        "submits": len(lat),
+        "per_s": len(lat) / elapsed,
+        "p50": pct(lat, 0.5),
+        "p99": pct(lat, 0.99),
+        "server_p99": pct(inside, 0.99) if inside else None,
+        "errors": len(errors),
+        "fsync_p99": pct(probe.ms, 0.99) if probe.ms else None,
+        "busiest": max(per_worker.values()) / len(posts) if posts else None,
+    }
 
 
 def main() -> None:
     trials = int(sys.argv[1]) if len(sys.argv) > 1 else 30
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-          f"Python {platform.python_version()}; {N_BOTS} bots x {trials} trials each")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"Python {platform.python_version()}; {N_BOTS} bots x {trials} trials each"
+    )
     try:
         import waitress  # noqa: F401
+
         servers = ["gunicorn", "waitress"]
     except ImportError:
         servers = ["gunicorn"]
@@ -278,35 +387,51 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp, tempfile.TemporaryDirectory(dir=shm) as logs:
         work = Path(tmp)
         stimuli = build_cards(load_protocol(PROTOCOL), work / "stimuli", size=64)
-        rows = [run(s, load, trials, stimuli, work, logs=Path(logs))
-                for s in servers for load in ("saturating", "paced burst", "paced ramp")]
-        rows.append(run("gunicorn", "paced ramp", trials, stimuli, work, workers=1,
-                        logs=Path(logs)))
+        rows = [
+            run(s, load, trials, stimuli, work, logs=Path(logs))
+            for s in servers
+            for load in ("saturating", "paced burst", "paced ramp")
+        ]
+        rows.append(
+            run("gunicorn", "paced ramp", trials, stimuli, work, workers=1, logs=Path(logs))
+        )
         held = lock_held(stimuli, work)
         lookup = lookup_cost(work)
         busy = beside_a_busy_thread(work)
-    print(f"{'server':12} {'load':12} {'submits':>8} {'per s':>7} {'p50 ms':>8} {'p99 ms':>8}"
-          f" {'server p99':>10} {'errors':>6} {'fsync p99':>9} {'busiest':>7}")
+    print(
+        f"{'server':12} {'load':12} {'submits':>8} {'per s':>7} {'p50 ms':>8} {'p99 ms':>8}"
+        f" {'server p99':>10} {'errors':>6} {'fsync p99':>9} {'busiest':>7}"
+    )
     for r in rows:
         inside = f"{r['server_p99']:10.1f}" if r["server_p99"] is not None else f"{'-':>10}"
         busiest = f"{100 * r['busiest']:.0f} %" if r["busiest"] is not None else "-"
-        print(f"{r['server']:12} {r['load']:12} {r['submits']:8d} {r['per_s']:7.1f} "
-              f"{r['p50']:8.1f} {r['p99']:8.1f} {inside} {r['errors']:6d} "
-              f"{r['fsync_p99'] or float('nan'):9.2f} {busiest:>7}")
-    print("write lock held (median, one participant at a time): "
-          + ", ".join(f"{kind} {ms:.2f} ms" for kind, ms in sorted(held.items())))
-    print(f"participant lookup, CPU per call: db.FirstRow {lookup['FirstRow']:.1f} us, "
-          f"through SQLAlchemy's execution {lookup['SQLAlchemy']:.1f} us "
-          f"({lookup['SQLAlchemy'] / lookup['FirstRow']:.1f}x)")
-    print("storing an answer (p50 / p99 ms): " + "; ".join(
-        f"{name} {p50:.2f} / {p99:.2f}" for name, (p50, p99) in busy.items()))
+        print(
+            f"{r['server']:12} {r['load']:12} {r['submits']:8d} {r['per_s']:7.1f} "
+            f"{r['p50']:8.1f} {r['p99']:8.1f} {inside} {r['errors']:6d} "
+            f"{r['fsync_p99'] or float('nan'):9.2f} {busiest:>7}"
+        )
+    print(
+        "write lock held (median, one participant at a time): "
+        + ", ".join(f"{kind} {ms:.2f} ms" for kind, ms in sorted(held.items()))
+    )
+    print(
+        f"participant lookup, CPU per call: db.FirstRow {lookup['FirstRow']:.1f} us, "
+        f"through SQLAlchemy's execution {lookup['SQLAlchemy']:.1f} us "
+        f"({lookup['SQLAlchemy'] / lookup['FirstRow']:.1f}x)"
+    )
+    print(
+        "storing an answer (p50 / p99 ms): "
+        + "; ".join(f"{name} {p50:.2f} / {p99:.2f}" for name, (p50, p99) in busy.items())
+    )
     by = {(r["server"].split()[0], r["load"]): r for r in rows[:-1]}
     if ("waitress", "saturating") in by:
         g, w = by[("gunicorn", "saturating")], by[("waitress", "saturating")]
         print(f"throughput gunicorn / waitress at saturation: {g['per_s'] / w['per_s']:.2f}x")
     paced = by[("gunicorn", "paced ramp")]
-    print(f"target p99 <= 20 ms at {N_BOTS} concurrent (paced, ramp): {paced['p99']:.1f} ms "
-          f"-> {'met' if paced['p99'] <= 20 else 'NOT met'}")
+    print(
+        f"target p99 <= 20 ms at {N_BOTS} concurrent (paced, ramp): {paced['p99']:.1f} ms "
+        f"-> {'met' if paced['p99'] <= 20 else 'NOT met'}"
+    )
 
 
 if __name__ == "__main__":

@@ -36,8 +36,10 @@ from stimuli_gen.render.snapshots import face_input  # noqa: E402
 
 
 def main() -> None:
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-          f"Python {platform.python_version()}; onnxruntime on the CPU, one thread")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"Python {platform.python_version()}; onnxruntime on the CPU, one thread"
+    )
     models = Models()
     chars = [models.primary, *models.secondaries]
     perf = generate("02", "happiness")
@@ -53,33 +55,42 @@ def main() -> None:
 
     t_bs = best_of(lambda: bs.run(take24), 7, warmup=True)
     t_step = best_of(stepwise, 3, warmup=True)
-    print(f"Blendshape, 4 characters: {1000 * t_bs / n:.4f} ms per frame (one Scan call per "
-          f"clip of {n} frames; target <= 0.05 ms; paper 9 ms)")
-    print(f"  step() per frame instead (as live): {1000 * t_step / n:.4f} ms per frame "
-          f"(Scan is {t_step / t_bs:.1f}x faster)")
+    print(
+        f"Blendshape, 4 characters: {1000 * t_bs / n:.4f} ms per frame (one Scan call per "
+        f"clip of {n} frames; target <= 0.05 ms; paper 9 ms)"
+    )
+    print(
+        f"  step() per frame instead (as live): {1000 * t_step / n:.4f} ms per frame "
+        f"(Scan is {t_step / t_bs:.1f}x faster)"
+    )
     base = make_method("baseline", models, chars)
     take = Take(perf.weights, np.zeros((len(perf.weights), 68, 2)), lambda i: None, perf.fps)
     t_base = best_of(lambda: base.run(take), 7, warmup=True)
-    print(f"Baseline (correspondence map), 4 characters: {1000 * t_base / n:.4f} ms per frame "
-          f"(paper's Faceware 24 ms)")
+    print(
+        f"Baseline (correspondence map), 4 characters: {1000 * t_base / n:.4f} ms per frame "
+        f"(paper's Faceware 24 ms)"
+    )
     # Interpolation from a 512² video frame to the four characters' controllers.
     frames, points = render_performance(
         type(perf)(**{**perf.__dict__, "weights": perf.weights[:12], "head": perf.head[:12]}),
-        Renderer(512, samples=0))
+        Renderer(512, samples=0),
+    )
     interp = make_method("interpolation", models, chars)
 
     def one_keyframe(k: int = 6) -> None:
         interp.step(Frame(w24[k], points[k], face_input(frames[k], points[k])))
 
     t_key = best_of(one_keyframe, 20, warmup=True)
-    print(f"Interpolation, image -> 4 characters: {1000 * t_key:.2f} ms per keyframe = "
-          f"{1 / t_key:.0f} keyframes/s (target >= 24; paper 3-4 fps)")
+    print(
+        f"Interpolation, image -> 4 characters: {1000 * t_key:.2f} ms per keyframe = "
+        f"{1 / t_key:.0f} keyframes/s (target >= 24; paper 3-4 fps)"
+    )
     if "--skip-build" in sys.argv:
         return
     protocol = load_protocol(ROOT / "protocols" / "mm23.yaml")
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        build_stimuli(protocol, Path(tmp) / "warm", log=lambda _: None)   # makes recordings
+        build_stimuli(protocol, Path(tmp) / "warm", log=lambda _: None)  # makes recordings
         t1 = time.perf_counter()
         os.rename(Path(tmp) / ".warm-performances", Path(tmp) / ".stimuli-performances")
         build_stimuli(protocol, Path(tmp) / "stimuli", log=lambda _: None)
@@ -88,13 +99,17 @@ def main() -> None:
         t3 = time.perf_counter()
         checked = check_stimuli(Path(tmp) / "stimuli")["stimuli"]
         t4 = time.perf_counter()
-    print(f"stimuli build, mm23 (84 character clips + 84 stills + 8 human clips/stills "
-          f"+ practice), {os.cpu_count()} cores:")
+    print(
+        f"stimuli build, mm23 (84 character clips + 84 stills + 8 human clips/stills "
+        f"+ practice), {os.cpu_count()} cores:"
+    )
     print(f"  first build incl. generating 35 human recordings: {t1 - t0:.1f} s")
     print(f"  build with the recordings present: {t2 - t1:.1f} s (target <= 60 s)")
     print(f"  unchanged inputs (reuse): {t3 - t2:.2f} s")
-    print(f"stimuli check of the built set ({len(checked)} stimuli, the workers started "
-          f"included): {t4 - t3:.1f} s (target <= 30 s)")
+    print(
+        f"stimuli check of the built set ({len(checked)} stimuli, the workers started "
+        f"included): {t4 - t3:.1f} s (target <= 30 s)"
+    )
 
 
 if __name__ == "__main__":

@@ -23,20 +23,26 @@ NS, SIMS = (8, 12, 16, 24), 500
 
 def main() -> None:
     protocol = load_protocol(ROOT / "protocols" / "mm23.yaml")
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-          f"Python {platform.python_version()}; {default_workers()} worker processes")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"Python {platform.python_version()}; {default_workers()} worker processes"
+    )
     t0 = time.perf_counter()
     power_analysis(protocol, PAPER_EFFECTS, NS, sims=SIMS, seed=0)
     batched = time.perf_counter() - t0
     studies = len(NS) * SIMS
-    print(f"batched: {studies} simulated studies in {batched:.1f} s "
-          f"({1000 * batched / studies:.1f} ms per study; target <= 60 s)")
+    print(
+        f"batched: {studies} simulated studies in {batched:.1f} s "
+        f"({1000 * batched / studies:.1f} ms per study; target <= 60 s)"
+    )
     t0 = time.perf_counter()
     power_analysis(protocol, PAPER_EFFECTS, NS, sims=10, seed=0, batch=False)
     per_study = (time.perf_counter() - t0) / (len(NS) * 10)
-    print(f"one at a time (run_plan per raw table): {1000 * per_study:.0f} ms per study, "
-          f"{per_study * studies:.0f} s for the plan; batched is "
-          f"{per_study * studies / batched:.1f}x faster")
+    print(
+        f"one at a time (run_plan per raw table): {1000 * per_study:.0f} ms per study, "
+        f"{per_study * studies:.0f} s for the plan; batched is "
+        f"{per_study * studies / batched:.1f}x faster"
+    )
 
 
 if __name__ == "__main__":

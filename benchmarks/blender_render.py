@@ -14,21 +14,21 @@ import numpy
 if not hasattr(numpy, "bool"):
     numpy.bool = bool
 
-glb, engine, size, n = sys.argv[sys.argv.index("--") + 1:]
+glb, engine, size, n = sys.argv[sys.argv.index("--") + 1 :]
 bpy.ops.wm.read_factory_settings(use_empty=True)
 bpy.ops.import_scene.gltf(filepath=glb)
 scene = bpy.context.scene
 cam = bpy.data.objects.new("camera", bpy.data.cameras.new("camera"))
 scene.collection.objects.link(cam)
 scene.camera = cam
-cam.location, cam.rotation_euler = (0.0, -3.0, 0.2), (1.5708, 0.0, 0.0)   # glTF +z is -y here
-cam.data.angle = 0.5236                                                    # 30°, as ours
+cam.location, cam.rotation_euler = (0.0, -3.0, 0.2), (1.5708, 0.0, 0.0)  # glTF +z is -y here
+cam.data.angle = 0.5236  # 30°, as ours
 sun = bpy.data.objects.new("sun", bpy.data.lights.new("sun", "SUN"))
 scene.collection.objects.link(sun)
 scene.render.engine = engine
 scene.render.resolution_x = scene.render.resolution_y = int(size)
 scene.render.filepath = tempfile.mkdtemp() + "/frame.png"
-bpy.ops.render.render(write_still=True)                                   # untimed
+bpy.ops.render.render(write_still=True)  # untimed
 for _ in range(int(n)):
     t = time.perf_counter()
     bpy.ops.render.render(write_still=True)

@@ -25,20 +25,28 @@ __all__ = ["register", "run_demo"]
 
 def _stimuli(protocol, folder: Path, kind: str, settings=None) -> Path:
     from emostudy.manifest import ManifestError, load_manifest, missing_for_protocol
+
     if kind == "build":
         from emostudy.progress import tqdm_progress
         from stimuli_gen.build.builder import BuildSettings, build_stimuli
 
         print(f"[1/5] stimuli: building {folder} (or reusing it when its inputs are unchanged)")
-        out, _ = build_stimuli(protocol, folder, settings=settings or BuildSettings(),
-                               progress=tqdm_progress(), log=lambda m: print(f"      {m}"))
+        out, _ = build_stimuli(
+            protocol,
+            folder,
+            settings=settings or BuildSettings(),
+            progress=tqdm_progress(),
+            log=lambda m: print(f"      {m}"),
+        )
         return out
     from stimuli_gen.render.cards import build_cards
 
     try:
         manifest = load_manifest(folder)
-        if manifest.generator.name == "emostudy.stimuli_gen.render.cards" and \
-                not missing_for_protocol(manifest, protocol):
+        if (
+            manifest.generator.name == "emostudy.stimuli_gen.render.cards"
+            and not missing_for_protocol(manifest, protocol)
+        ):
             print(f"[1/5] stimuli: reusing the test cards in {folder}")
             return folder
     except ManifestError:
@@ -47,8 +55,14 @@ def _stimuli(protocol, folder: Path, kind: str, settings=None) -> Path:
     return build_cards(protocol, folder, size=128)
 
 
-def run_demo(protocol_path: Path, out: Path, participants: int = 24, seed: int = 7,
-             stimuli_kind: str = "build", build_settings=None) -> Path:
+def run_demo(
+    protocol_path: Path,
+    out: Path,
+    participants: int = 24,
+    seed: int = 7,
+    stimuli_kind: str = "build",
+    build_settings=None,
+) -> Path:
     from analysis.cli import analyze_file
     from analysis.simulate import simulate_raw
     from emostudy.atomic import atomic_write_text
@@ -62,31 +76,50 @@ def run_demo(protocol_path: Path, out: Path, participants: int = 24, seed: int =
 
     protocol = load_protocol(protocol_path)
     out.mkdir(parents=True, exist_ok=True)
-    stimuli = _stimuli(protocol, out / ("stimuli" if stimuli_kind == "build" else "cards"),
-                       stimuli_kind, build_settings)
+    stimuli = _stimuli(
+        protocol,
+        out / ("stimuli" if stimuli_kind == "build" else "cards"),
+        stimuli_kind,
+        build_settings,
+    )
     instance = out / "instance"
     shutil.rmtree(instance, ignore_errors=True)
     print("[2/5] serve: starting the study app on 127.0.0.1")
-    with ServerProcess(["--protocol", str(protocol_path), "--stimuli", str(stimuli),
-                        "--seed", str(seed)], instance=instance,
-                       log=out / "server.log") as srv:
+    with ServerProcess(
+        ["--protocol", str(protocol_path), "--stimuli", str(stimuli), "--seed", str(seed)],
+        instance=instance,
+        log=out / "server.log",
+    ) as srv:
         print(f"      {srv.url}/ (log: {out / 'server.log'})")
-        print(f"[3/5] bots: {participants} participants take all "
-              f"{len(protocol.trials(protocol.levels(protocol.stimulus_kind_by)[0])) + 1} "
-              "trials" + (" (perceiving: the observer model judges each stimulus)"
-                          if stimuli_kind == "build" else " (random answers)"))
+        print(
+            f"[3/5] bots: {participants} participants take all "
+            f"{len(protocol.trials(protocol.levels(protocol.stimulus_kind_by)[0])) + 1} "
+            "trials"
+            + (
+                " (perceiving: the observer model judges each stimulus)"
+                if stimuli_kind == "build"
+                else " (random answers)"
+            )
+        )
         policy = None
         if stimuli_kind == "build":
             from study_app.bots import load_policy
+
             policy = load_policy("perceiving", seed)
-        results = run_bots(srv.url, participants, seed=seed, policy=policy,
-                           progress=tqdm_progress(leave=True),
-                           concurrency=4)
+        results = run_bots(
+            srv.url,
+            participants,
+            seed=seed,
+            policy=policy,
+            progress=tqdm_progress(leave=True),
+            concurrency=4,
+        )
     print(f"      {timing_summary(results, policy)}")
     failed = [r for r in results if r.error]
     if failed:
-        raise RuntimeError(f"{len(failed)} bots failed, e.g. {failed[0].error}; "
-                           f"see {out / 'server.log'}")
+        raise RuntimeError(
+            f"{len(failed)} bots failed, e.g. {failed[0].error}; see {out / 'server.log'}"
+        )
     engine = db.make_engine(db.default_url(instance))
     raw_path = atomic_write_text(out / "raw.csv", raw_csv(engine, protocol))
     engine.dispose()
@@ -96,8 +129,9 @@ def run_demo(protocol_path: Path, out: Path, participants: int = 24, seed: int =
     print(f"[5/5] report of {what}: {index.resolve()}")
     sim = out / "simulated"
     sim.mkdir(exist_ok=True)
-    sim_raw = write_raw_csv(simulate_raw(protocol, n_participants=participants, seed=seed),
-                            sim / "raw.csv", protocol)
+    sim_raw = write_raw_csv(
+        simulate_raw(protocol, n_participants=participants, seed=seed), sim / "raw.csv", protocol
+    )
     sim_index = analyze_file(sim_raw, protocol_path, sim / "report")
     print(f"      report of a simulated study with the paper's effects: {sim_index.resolve()}")
     return index
@@ -105,8 +139,7 @@ def run_demo(protocol_path: Path, out: Path, participants: int = 24, seed: int =
 
 def cmd_demo(args: argparse.Namespace) -> int:
     try:
-        run_demo(Path(args.protocol), Path(args.out), args.participants, args.seed,
-                 args.stimuli)
+        run_demo(Path(args.protocol), Path(args.out), args.participants, args.seed, args.stimuli)
     except RuntimeError as exc:
         print(f"emostudy demo: {exc}", file=sys.stderr)
         return 1
@@ -119,6 +152,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--participants", type=int, default=24)
     p.add_argument("--seed", type=int, default=7)
     p.add_argument("--out", default="demo-output")
-    p.add_argument("--stimuli", choices=["build", "cards"], default="build",
-                   help="render the real stimuli (default) or write test cards (fast)")
+    p.add_argument(
+        "--stimuli",
+        choices=["build", "cards"],
+        default="build",
+        help="render the real stimuli (default) or write test cards (fast)",
+    )
     p.set_defaults(func=cmd_demo)

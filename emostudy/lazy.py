@@ -13,8 +13,9 @@ from collections.abc import Callable
 __all__ = ["attach"]
 
 
-def attach(package: str, names: dict[str, list[str]]
-           ) -> tuple[Callable[[str], object], Callable[[], list[str]], list[str]]:
+def attach(
+    package: str, names: dict[str, list[str]]
+) -> tuple[Callable[[str], object], Callable[[], list[str]], list[str]]:
     where = {name: module for module, listed in names.items() for name in listed}
     public = sorted(where)
 

@@ -18,8 +18,16 @@ from emostudy.errors import InputError
 from emostudy.vocabulary import Emotion, MediaKind, Method, Role
 
 __all__ = [
-    "MANIFEST_SCHEMA", "ManifestError", "Manifest", "StimulusEntry", "Generator",
-    "stimulus_id", "load_manifest", "write_manifest", "missing_for_protocol", "needed_stimuli",
+    "MANIFEST_SCHEMA",
+    "ManifestError",
+    "Manifest",
+    "StimulusEntry",
+    "Generator",
+    "stimulus_id",
+    "load_manifest",
+    "write_manifest",
+    "missing_for_protocol",
+    "needed_stimuli",
     "sha256_file",
 ]
 
@@ -108,15 +116,19 @@ def load_manifest(folder: str | Path, verify: bool = True) -> Manifest:
     try:
         raw = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise ManifestError(f"{path}: no stimulus manifest; build one with "
-                            f"`emostudy stimuli build --protocol ... --out {folder}`") from None
+        raise ManifestError(
+            f"{path}: no stimulus manifest; build one with "
+            f"`emostudy stimuli build --protocol ... --out {folder}`"
+        ) from None
     except (OSError, json.JSONDecodeError) as exc:
         raise ManifestError(f"{path}: cannot read manifest: {exc}") from None
     try:
         manifest = Manifest.model_validate(raw)
     except ValidationError as exc:
-        msgs = [f"{'.'.join(map(str, e['loc']))}: {e['msg'].removeprefix('Value error, ')}"
-                for e in exc.errors()[:10]]
+        msgs = [
+            f"{'.'.join(map(str, e['loc']))}: {e['msg'].removeprefix('Value error, ')}"
+            for e in exc.errors()[:10]
+        ]
         raise ManifestError(f"{path}: invalid manifest\n  " + "\n  ".join(msgs)) from None
     if verify:
         for e in manifest.stimuli:
@@ -124,23 +136,36 @@ def load_manifest(folder: str | Path, verify: bool = True) -> Manifest:
             if not f.is_file():
                 raise ManifestError(f"{path}: stimulus {e.id}: file {e.path} is missing")
             if f.stat().st_size != e.bytes or sha256_file(f) != e.sha256:
-                raise ManifestError(f"{path}: stimulus {e.id}: {e.path} does not match its "
-                                    "size/sha256 (changed after the build?)")
+                raise ManifestError(
+                    f"{path}: stimulus {e.id}: {e.path} does not match its "
+                    "size/sha256 (changed after the build?)"
+                )
     return manifest
 
 
-def write_manifest(folder: str | Path, entries: list[dict], generator: dict,
-                   inputs_sha256: str | None = None) -> Path:
+def write_manifest(
+    folder: str | Path, entries: list[dict], generator: dict, inputs_sha256: str | None = None
+) -> Path:
     """Write ``manifest.json`` for files already in ``folder``; fills sha256 and bytes."""
     folder = Path(folder)
     full = []
     for e in entries:
         f = folder / e["path"]
         full.append({**e, "sha256": sha256_file(f), "bytes": f.stat().st_size})
-    manifest = Manifest.model_validate({"schema": MANIFEST_SCHEMA, "generator": generator,
-                                        "inputs_sha256": inputs_sha256, "stimuli": full})
-    text = json.dumps(manifest.model_dump(by_alias=True, mode="json"), indent=1,
-                      ensure_ascii=False, sort_keys=True)
+    manifest = Manifest.model_validate(
+        {
+            "schema": MANIFEST_SCHEMA,
+            "generator": generator,
+            "inputs_sha256": inputs_sha256,
+            "stimuli": full,
+        }
+    )
+    text = json.dumps(
+        manifest.model_dump(by_alias=True, mode="json"),
+        indent=1,
+        ensure_ascii=False,
+        sort_keys=True,
+    )
     return atomic_write_text(folder / "manifest.json", text + "\n")
 
 

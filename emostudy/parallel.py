@@ -26,8 +26,10 @@ def default_workers() -> int:
     env = os.environ.get("EMOSTUDY_WORKERS")
     if env:
         return max(1, int(env))
-    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
-               else (os.cpu_count() or 1))
+    return max(
+        1,
+        len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1),
+    )
 
 
 def _init_worker() -> None:
@@ -42,14 +44,19 @@ class _Pool:
         self.workers = default_workers() if workers is None else workers
         self._pool: ProcessPoolExecutor | None = None
 
-    def run(self, fn: Callable[[Any], Any], jobs: Sequence[Any],
-            progress: Progress | None = None, desc: str = "jobs") -> list[Any]:
+    def run(
+        self,
+        fn: Callable[[Any], Any],
+        jobs: Sequence[Any],
+        progress: Progress | None = None,
+        desc: str = "jobs",
+    ) -> list[Any]:
         if self.workers <= 1 or len(jobs) <= 1:
             return list(track((fn(job) for job in jobs), progress, desc, len(jobs)))
         if self._pool is None:
-            self._pool = ProcessPoolExecutor(max_workers=self.workers,
-                                             mp_context=get_context("spawn"),
-                                             initializer=_init_worker)
+            self._pool = ProcessPoolExecutor(
+                max_workers=self.workers, mp_context=get_context("spawn"), initializer=_init_worker
+            )
         return list(track(self._pool.map(fn, jobs), progress, desc, len(jobs)))
 
     def close(self) -> None:
@@ -69,8 +76,13 @@ def worker_pool(workers: int | None = None) -> Iterator[_Pool]:
         pool.close()
 
 
-def run_jobs(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int | None = None,
-             progress: Progress | None = None, desc: str = "jobs") -> list[Any]:
+def run_jobs(
+    fn: Callable[[Any], Any],
+    jobs: Sequence[Any],
+    workers: int | None = None,
+    progress: Progress | None = None,
+    desc: str = "jobs",
+) -> list[Any]:
     """``[fn(job) for job in jobs]``, spread over ``workers`` processes (in order).
 
     ``fn`` must be a module-level function. With one worker, or one job, it runs here.

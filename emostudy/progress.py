@@ -18,8 +18,9 @@ Progress = Callable[[Iterable, str, "int | None"], Iterable]
 """``progress(items, desc, total) -> items``: yields the same items, showing how far it is."""
 
 
-def track(items: Iterable[T], progress: Progress | None, desc: str,
-          total: int | None = None) -> Iterable[T]:
+def track(
+    items: Iterable[T], progress: Progress | None, desc: str, total: int | None = None
+) -> Iterable[T]:
     """``items`` through ``progress`` (when there is one)."""
     if progress is None:
         return items
@@ -34,5 +35,6 @@ def tqdm_progress(leave: bool = False) -> Progress:
 
     from tqdm import tqdm
 
-    return lambda items, desc, total: tqdm(items, desc=desc, total=total, file=sys.stderr,
-                                           leave=leave)
+    return lambda items, desc, total: tqdm(
+        items, desc=desc, total=total, file=sys.stderr, leave=leave
+    )

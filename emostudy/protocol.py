@@ -25,13 +25,32 @@ from emostudy.recruitment import PLATFORM_IDS, CatchTrial, DeviceCheck, Quality,
 from emostudy.vocabulary import EMOTIONS, HUMAN, MEDIA_KINDS, METHODS, RESPONSES, ROLES, Role
 
 __all__ = [
-    "ProtocolError", "Protocol", "Factor", "StudyCharacter", "TrialSet", "Question", "Trial",
-    "AnalysisPlan", "AnovaSpec", "Measure", "Recruitment", "Quality", "CatchTrial",
-    "DeviceCheck", "PLATFORM_IDS", "RAW_ANSWER_COLUMNS", "AnswerColumn", "Role",
+    "ProtocolError",
+    "Protocol",
+    "Factor",
+    "StudyCharacter",
+    "TrialSet",
+    "Question",
+    "Trial",
+    "AnalysisPlan",
+    "AnovaSpec",
+    "Measure",
+    "Recruitment",
+    "Quality",
+    "CatchTrial",
+    "DeviceCheck",
+    "PLATFORM_IDS",
+    "RAW_ANSWER_COLUMNS",
+    "AnswerColumn",
+    "Role",
     "load_protocol",
     "parse_protocol",
-    "EMOTIONS", "RESPONSES", "METHODS", "ROLES",
+    "EMOTIONS",
+    "RESPONSES",
+    "METHODS",
+    "ROLES",
 ]
+
 
 class ProtocolError(InputError):
     """A protocol file that cannot be used, with where and why."""
@@ -178,7 +197,7 @@ class Trial(BaseModel):
     emotion: str
     actor: str
     kind: str
-    catch_id: str | None = None        # an attention check (quality.catch_trials), else None
+    catch_id: str | None = None  # an attention check (quality.catch_trials), else None
 
     @property
     def stimulus_id(self) -> str:
@@ -188,8 +207,11 @@ class Trial(BaseModel):
     def order_key(self) -> str:
         """How a participant's recorded trial order names this trial: the stimulus id, and
         for a catch trial (which may show a measured stimulus) the check's id before it."""
-        return self.stimulus_id if self.catch_id is None else \
-            f"catch:{self.catch_id}:{self.stimulus_id}"
+        return (
+            self.stimulus_id
+            if self.catch_id is None
+            else f"catch:{self.catch_id}:{self.stimulus_id}"
+        )
 
 
 class Protocol(Frozen):
@@ -244,8 +266,10 @@ class Protocol(Frozen):
         for ts in self.trial_sets:
             if ts.role == HUMAN:
                 if ts.characters != (HUMAN,) or ts.methods != (HUMAN,) or not ts.actor:
-                    raise ValueError(f"trial set '{ts.id}': a human set has characters [human], "
-                                     "methods [human] and an actor")
+                    raise ValueError(
+                        f"trial set '{ts.id}': a human set has characters [human], "
+                        "methods [human] and an actor"
+                    )
                 continue
             for c in ts.characters:
                 if c not in chars or chars[c].role != ts.role:
@@ -266,12 +290,16 @@ class Protocol(Frozen):
             if key not in self.consent:
                 raise ValueError(f"consent needs '{key}'")
         p = self.practice
-        if p.character not in chars or p.method not in f["method"].levels \
-                or p.emotion not in f["emotion"].levels:
+        if (
+            p.character not in chars
+            or p.method not in f["method"].levels
+            or p.emotion not in f["emotion"].levels
+        ):
             raise ValueError("practice trial names an unknown character, method or emotion")
         if self.randomization.no_immediate_repeat not in (None, "character", "emotion", "method"):
-            raise ValueError("randomization.no_immediate_repeat must be character, emotion "
-                             "or method")
+            raise ValueError(
+                "randomization.no_immediate_repeat must be character, emotion or method"
+            )
         a = self.analysis
         for m in a.measures.values():
             if m.target and m.target not in f:
@@ -288,20 +316,28 @@ class Protocol(Frozen):
                 raise ValueError(f"analysis: unknown factor '{name}'")
         for catch in self.quality.catch_trials:
             where = f"quality.catch_trials '{catch.id}'"
-            if catch.character not in chars or catch.method not in f["method"].levels \
-                    or catch.emotion not in f["emotion"].levels:
+            if (
+                catch.character not in chars
+                or catch.method not in f["method"].levels
+                or catch.emotion not in f["emotion"].levels
+            ):
                 raise ValueError(f"{where}: names an unknown character, method or emotion")
             for qid, value in catch.answer.items():
                 q = self.question(qid)
-                ok = value in {o.value for o in q.options} if q.type == "choice" else \
-                    isinstance(value, int) and q.scale[0] <= value <= q.scale[1]
+                ok = (
+                    value in {o.value for o in q.options}
+                    if q.type == "choice"
+                    else isinstance(value, int) and q.scale[0] <= value <= q.scale[1]
+                )
                 if not ok:
-                    raise ValueError(f"{where}: answer {qid}={value!r} is not a possible "
-                                     "answer to that question")
+                    raise ValueError(
+                        f"{where}: answer {qid}={value!r} is not a possible answer to that question"
+                    )
         n = len(self.trials(kind_factor.levels[0]))
         if self.expected_trials is not None and n != self.expected_trials:
-            raise ValueError(f"the trial sets give {n} trials, expected_trials says "
-                             f"{self.expected_trials}")
+            raise ValueError(
+                f"the trial sets give {n} trials, expected_trials says {self.expected_trials}"
+            )
         return self
 
     # -- derived views ------------------------------------------------------------------
@@ -326,23 +362,44 @@ class Protocol(Frozen):
             emotions = self.levels("emotion") if ts.emotions == "all" else ts.emotions
             for c, m, e in itertools.product(ts.characters, ts.methods, emotions):
                 actor = ts.actor or chars[c].actor
-                out.append(Trial(trial_set=ts.id, role=ts.role, character=c, method=m,
-                                 emotion=e, actor=actor, kind=condition))
+                out.append(
+                    Trial(
+                        trial_set=ts.id,
+                        role=ts.role,
+                        character=c,
+                        method=m,
+                        emotion=e,
+                        actor=actor,
+                        kind=condition,
+                    )
+                )
         return out
 
     def practice_trial(self, condition: str) -> Trial:
         p = self.practice
-        return Trial(trial_set="practice", role=next(c.role for c in self.characters
-                                                     if c.id == p.character),
-                     character=p.character, method=p.method, emotion=p.emotion,
-                     actor=p.actor, kind=condition)
+        return Trial(
+            trial_set="practice",
+            role=next(c.role for c in self.characters if c.id == p.character),
+            character=p.character,
+            method=p.method,
+            emotion=p.emotion,
+            actor=p.actor,
+            kind=condition,
+        )
 
     def catch_trial(self, condition: str, catch: CatchTrial) -> Trial:
         """The trial of one catch trial, for one level of the stimulus-kind factor."""
         char = next(c for c in self.characters if c.id == catch.character)
-        return Trial(trial_set="catch", role=char.role, character=catch.character,
-                     method=catch.method, emotion=catch.emotion,
-                     actor=catch.actor or char.actor, kind=condition, catch_id=catch.id)
+        return Trial(
+            trial_set="catch",
+            role=char.role,
+            character=catch.character,
+            method=catch.method,
+            emotion=catch.emotion,
+            actor=catch.actor or char.actor,
+            kind=condition,
+            catch_id=catch.id,
+        )
 
     def question(self, qid: str) -> Question:
         return next(q for q in self.questions if q.id == qid)
@@ -357,8 +414,7 @@ def _line_of(node: yaml.Node | None, loc: tuple) -> int | None:
             if nxt is None:
                 break
             node = nxt
-        elif isinstance(node, yaml.SequenceNode) and isinstance(key, int) \
-                and key < len(node.value):
+        elif isinstance(node, yaml.SequenceNode) and isinstance(key, int) and key < len(node.value):
             node = node.value[key]
         else:
             break

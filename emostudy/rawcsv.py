@@ -17,16 +17,29 @@ from emostudy.errors import InputError
 from emostudy.protocol import Protocol
 from emostudy.vocabulary import EMOTIONS, HUMAN, METHODS, RESPONSES, ROLES
 
-__all__ = ["RAW_COLUMNS", "CODEBOOK", "RawCsvError", "read_raw_csv", "validate_raw",
-           "write_raw_csv", "raw_csv_text", "condition_column", "raw_columns", "csv_text",
-           "csv_cell"]
+__all__ = [
+    "RAW_COLUMNS",
+    "CODEBOOK",
+    "RawCsvError",
+    "read_raw_csv",
+    "validate_raw",
+    "write_raw_csv",
+    "raw_csv_text",
+    "condition_column",
+    "raw_columns",
+    "csv_text",
+    "csv_cell",
+]
 
 # column → (required, description). Order is the file's column order.
 CODEBOOK: dict[str, tuple[bool, str]] = {
     "participant_id": (True, "random participant code (no personal data)"),
-    "media": (True, "between-subject condition: the level of the protocol's stimulus-kind "
-                    "factor; the column takes that factor's name (`stimulus_kind_by`; "
-                    "mm23: media, video or image)"),
+    "media": (
+        True,
+        "between-subject condition: the level of the protocol's stimulus-kind "
+        "factor; the column takes that factor's name (`stimulus_kind_by`; "
+        "mm23: media, video or image)",
+    ),
     "trial_index": (True, "0 for the practice trial, then 1..n in the order presented"),
     "practice": (True, "true for the practice trial (excluded from analysis), else false"),
     "stimulus_id": (True, "manifest id: {character}-{method}-{emotion}-a{actor}-{kind}"),
@@ -46,16 +59,21 @@ CODEBOOK: dict[str, tuple[bool, str]] = {
     "actor": (False, "two-digit actor id of the performance behind the stimulus"),
     "kind": (False, "image | video"),
     "video_started_ms": (False, "ms from serving the trial to the video's first frame"),
-    "playback_events": (False, "video play/stall/error events (an image's error too), "
-                               "';'-separated"),
+    "playback_events": (
+        False,
+        "video play/stall/error events (an image's error too), ';'-separated",
+    ),
     "playback_error": (False, "true when the video failed to play or the image to load"),
     "language": (False, "interface language of the session (en | zh)"),
-    "catch_id": (False, "the protocol's catch trial (attention check, quality.catch_trials) "
-                        "this row answered, else empty; catch rows are not analysed, they "
-                        "decide the catch-trial exclusions"),
+    "catch_id": (
+        False,
+        "the protocol's catch trial (attention check, quality.catch_trials) "
+        "this row answered, else empty; catch rows are not analysed, they "
+        "decide the catch-trial exclusions",
+    ),
 }
 RAW_COLUMNS = [c for c, (req, _) in CODEBOOK.items() if req]
-_CONDITION = "media"        # the codebook's name for the condition column (mm23's factor)
+_CONDITION = "media"  # the codebook's name for the condition column (mm23's factor)
 
 
 def condition_column(protocol: Protocol | None) -> str:
@@ -68,8 +86,10 @@ def raw_columns(protocol: Protocol | None = None, required: bool = True) -> list
     """The contract's columns in file order, the condition column named for ``protocol``
     (only the required ones unless ``required=False``)."""
     cond = condition_column(protocol)
-    return [cond if c == _CONDITION else c for c, (req, _) in CODEBOOK.items()
-            if req or not required]
+    return [
+        cond if c == _CONDITION else c for c, (req, _) in CODEBOOK.items() if req or not required
+    ]
+
 
 _TRUE = {"true", "1", "yes"}
 _FALSE = {"false", "0", "no"}
@@ -84,14 +104,17 @@ def _row(i: int) -> int:
     return i + 2  # header is line 1
 
 
-def validate_raw(df: pd.DataFrame, protocol: Protocol | None = None,
-                 source: str = "raw.csv") -> pd.DataFrame:
+def validate_raw(
+    df: pd.DataFrame, protocol: Protocol | None = None, source: str = "raw.csv"
+) -> pd.DataFrame:
     """Check a raw trial table (strings as read) and return it with typed columns."""
     columns, cond = raw_columns(protocol), condition_column(protocol)
     missing = [c for c in columns if c not in df.columns]
     if missing:
-        raise RawCsvError(f"{source}: missing column(s) {missing}; a raw trial CSV has "
-                          f"{columns} (see docs/contracts.md)")
+        raise RawCsvError(
+            f"{source}: missing column(s) {missing}; a raw trial CSV has "
+            f"{columns} (see docs/contracts.md)"
+        )
     df = df.reset_index(drop=True).copy()
     errors: list[str] = []
 
@@ -104,31 +127,42 @@ def validate_raw(df: pd.DataFrame, protocol: Protocol | None = None,
         df[col] = s
         bad((s == "") | (s.str.lower() == "nan"), col, lambda v: "is empty")
 
-    choices = {"role": ROLES, "method": METHODS, "emotion": EMOTIONS,
-               "response_expression": RESPONSES}
+    choices = {
+        "role": ROLES,
+        "method": METHODS,
+        "emotion": EMOTIONS,
+        "response_expression": RESPONSES,
+    }
     if protocol is not None:
         choices[cond] = protocol.levels(protocol.stimulus_kind_by)
         choices["character"] = (*protocol.levels("character"), HUMAN)
     for col, allowed in choices.items():
         s = df[col]
-        bad((s != "") & ~s.isin(allowed), col,
-            lambda v, a=allowed: f"{v!r} is not one of {list(a)}")
+        bad(
+            (s != "") & ~s.isin(allowed), col, lambda v, a=allowed: f"{v!r} is not one of {list(a)}"
+        )
 
     prac = df["practice"].str.lower()
     bad((prac != "") & ~prac.isin(_TRUE | _FALSE), "practice", lambda v: f"{v!r} is not true/false")
     df["practice"] = prac.isin(_TRUE)
 
     ti = pd.to_numeric(df["trial_index"], errors="coerce")
-    bad(df["trial_index"].ne("") & (ti.isna() | (ti < 0) | (ti % 1 != 0)), "trial_index",
-        lambda v: f"{v!r} is not a whole number ≥ 0")
+    bad(
+        df["trial_index"].ne("") & (ti.isna() | (ti < 0) | (ti % 1 != 0)),
+        "trial_index",
+        lambda v: f"{v!r} is not a whole number ≥ 0",
+    )
 
     for col in ("intensity", "appeal"):
         lo, hi = 1, 7
         if protocol is not None:
             lo, hi = protocol.question(col).scale
         x = pd.to_numeric(df[col], errors="coerce")
-        bad(df[col].ne("") & (x.isna() | (x % 1 != 0) | (x < lo) | (x > hi)), col,
-            lambda v, lo=lo, hi=hi: f"{v!r} is not a whole number in {lo}..{hi}")
+        bad(
+            df[col].ne("") & (x.isna() | (x % 1 != 0) | (x < lo) | (x > hi)),
+            col,
+            lambda v, lo=lo, hi=hi: f"{v!r} is not a whole number in {lo}..{hi}",
+        )
         df[col] = x
     rt = pd.to_numeric(df["rt_ms"], errors="coerce")
     bad(df["rt_ms"].ne("") & (rt.isna() | (rt < 0)), "rt_ms", lambda v: f"{v!r} is not a time ≥ 0")
@@ -141,14 +175,22 @@ def validate_raw(df: pd.DataFrame, protocol: Protocol | None = None,
         df["catch_id"] = df["catch_id"].astype(str).str.strip().replace("nan", "")
         if protocol is not None:
             known = [c.id for c in protocol.quality.catch_trials]
-            bad(df["catch_id"].ne("") & ~df["catch_id"].isin(known), "catch_id",
-                lambda v: f"{v!r} is not one of the protocol's catch trials {known}")
+            bad(
+                df["catch_id"].ne("") & ~df["catch_id"].isin(known),
+                "catch_id",
+                lambda v: f"{v!r} is not one of the protocol's catch trials {known}",
+            )
     if protocol is not None:
-        bad(df["protocol_id"].ne(protocol.id) & df["protocol_id"].ne(""), "protocol_id",
-            lambda v: f"{v!r} is not this protocol ({protocol.id!r})")
-        bad(df["protocol_version"].ne(protocol.version) & df["protocol_version"].ne(""),
-            "protocol_version", lambda v: f"{v!r} differs from the protocol's "
-                                          f"{protocol.version!r}")
+        bad(
+            df["protocol_id"].ne(protocol.id) & df["protocol_id"].ne(""),
+            "protocol_id",
+            lambda v: f"{v!r} is not this protocol ({protocol.id!r})",
+        )
+        bad(
+            df["protocol_version"].ne(protocol.version) & df["protocol_version"].ne(""),
+            "protocol_version",
+            lambda v: f"{v!r} differs from the protocol's {protocol.version!r}",
+        )
     if errors:
         raise RawCsvError(f"{source}: {len(errors)}+ problem(s)\n  " + "\n  ".join(errors))
 
@@ -156,13 +198,17 @@ def validate_raw(df: pd.DataFrame, protocol: Protocol | None = None,
     dup = df.duplicated(["participant_id", "trial_index"], keep=False)
     if dup.any():
         rows = [str(_row(i)) for i in np.flatnonzero(dup)[:10]]
-        raise RawCsvError(f"{source}: rows {', '.join(rows)}: the same participant_id and "
-                          "trial_index appear more than once (duplicate rows)")
+        raise RawCsvError(
+            f"{source}: rows {', '.join(rows)}: the same participant_id and "
+            "trial_index appear more than once (duplicate rows)"
+        )
     conditions = df.groupby("participant_id")[cond].nunique()
     if (conditions > 1).any():
-        raise RawCsvError(f"{source}: participant(s) "
-                          f"{list(conditions.index[conditions > 1][:10])} have rows in more "
-                          f"than one {cond} condition")
+        raise RawCsvError(
+            f"{source}: participant(s) "
+            f"{list(conditions.index[conditions > 1][:10])} have rows in more "
+            f"than one {cond} condition"
+        )
     return df
 
 
@@ -224,7 +270,6 @@ def raw_csv_text(df: pd.DataFrame, protocol: Protocol | None = None) -> str:
     return csv_text(out)
 
 
-def write_raw_csv(df: pd.DataFrame, path: str | Path, protocol: Protocol | None = None
-                  ) -> Path:
+def write_raw_csv(df: pd.DataFrame, path: str | Path, protocol: Protocol | None = None) -> Path:
     """Write the contract columns first (then any extra ones), atomically."""
     return atomic_write_text(path, raw_csv_text(df, protocol))

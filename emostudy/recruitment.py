@@ -56,21 +56,22 @@ class CatchTrial(Frozen):
     character: Name
     method: Name
     emotion: Name
-    actor: str | None = Field(default=None, pattern=r"^[0-9]{2}$")   # default: the character's
+    actor: str | None = Field(default=None, pattern=r"^[0-9]{2}$")  # default: the character's
     instruction: LocalText
-    answer: dict[AnswerColumn, str | int] = Field(
-        min_length=1)
+    answer: dict[AnswerColumn, str | int] = Field(min_length=1)
 
     def passed(self, given: Mapping[str, Any]) -> bool:
         """Whether ``given`` (question id → the answer, as stored or as text) follows the
         instruction."""
+
         def same(got: Any, want: str | int) -> bool:
             if isinstance(want, str):
                 return str(got) == want
             try:
-                return float(got) == want        # 7, "7" and 7.0 alike
+                return float(got) == want  # 7, "7" and 7.0 alike
             except (TypeError, ValueError):
                 return False
+
         return all(same(given.get(q), v) for q, v in self.answer.items())
 
 
@@ -107,8 +108,11 @@ class Quality(Frozen):
 
     @model_validator(mode="after")
     def _bounds(self) -> Quality:
-        if self.min_rt_ms is not None and self.max_rt_ms is not None \
-                and self.min_rt_ms >= self.max_rt_ms:
+        if (
+            self.min_rt_ms is not None
+            and self.max_rt_ms is not None
+            and self.min_rt_ms >= self.max_rt_ms
+        ):
             raise ValueError("quality.min_rt_ms must be below quality.max_rt_ms")
         ids = [c.id for c in self.catch_trials]
         if len(set(ids)) != len(ids):

@@ -4,8 +4,18 @@ type checker, and the same words as a plain tuple."""
 
 from typing import Literal, get_args
 
-__all__ = ["EMOTIONS", "RESPONSES", "METHODS", "ROLES", "MEDIA_KINDS", "HUMAN",
-           "Emotion", "Method", "Role", "MediaKind"]
+__all__ = [
+    "EMOTIONS",
+    "RESPONSES",
+    "METHODS",
+    "ROLES",
+    "MEDIA_KINDS",
+    "HUMAN",
+    "Emotion",
+    "Method",
+    "Role",
+    "MediaKind",
+]
 
 Emotion = Literal["neutral", "anger", "sadness", "fear", "disgust", "happiness", "surprise"]
 # The method and character of the actors' own recordings.

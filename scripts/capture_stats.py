@@ -43,15 +43,18 @@ def main() -> int:
             video.write_bytes(z.read("feat/tests/data/" + name))
             frames, fps = input_frames(video)
             tracked = track_frames(frames, fps)
-            w = tracked.weights[tracked.found]         # frames with a face only
+            w = tracked.weights[tracked.found]  # frames with a face only
             tracks[name] = BlendshapeTrack(w, fps).resample(OUTPUT_FPS).weights
-            print(f"{name}: {len(frames)} frames at {fps:g} fps, a face in "
-                  f"{int(tracked.found.sum())}")
+            print(
+                f"{name}: {len(frames)} frames at {fps:g} fps, a face in {int(tracked.found.sum())}"
+            )
     stats = measure(tracks, OUTPUT_FPS, speech={LLF.name})
     STATS_FILE.write_text(stats.to_json(), encoding="utf-8")
-    print(f"wrote {STATS_FILE}: log gain SD {stats.log_gain_sd}, asymmetry SD "
-          f"{stats.asymmetry_sd}, blinks {stats.blinks_per_s}/s, speech jaw SD "
-          f"{stats.speech_jaw_sd}")
+    print(
+        f"wrote {STATS_FILE}: log gain SD {stats.log_gain_sd}, asymmetry SD "
+        f"{stats.asymmetry_sd}, blinks {stats.blinks_per_s}/s, speech jaw SD "
+        f"{stats.speech_jaw_sd}"
+    )
     return 0
 
 

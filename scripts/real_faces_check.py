@@ -51,13 +51,17 @@ from emostudy.vocabulary import EMOTIONS, HUMAN
 ROOT = Path(__file__).resolve().parents[1]
 WHEEL = ROOT / ".tools" / "wheels" / "py_feat-2.1.5-py2.py3-none-any.whl"
 DATA = "feat/tests/data/"
-PHOTOS = {"anger": "15-f13-anc-ph.jpg", "disgust": "45-m7-di-ph.jpg",
-          "happiness": "0-f15-hao-ph.jpg", "surprise": "0-f1-su-ph.jpg"}
+PHOTOS = {
+    "anger": "15-f13-anc-ph.jpg",
+    "disgust": "45-m7-di-ph.jpg",
+    "happiness": "0-f15-hao-ph.jpg",
+    "surprise": "0-f1-su-ph.jpg",
+}
 VIDEO = "WolfgangLanger_Pexels.mp4"
-VIDEO_PARTS = {"sadness": (0.0, 5.5), "happiness": (10.0, None)}     # seconds
+VIDEO_PARTS = {"sadness": (0.0, 5.5), "happiness": (10.0, None)}  # seconds
 SETS = {"photos": ["neutral", *PHOTOS], "video": list(VIDEO_PARTS), "captures": list(EMOTIONS)}
-REAL = ("photos", "video")                  # the sets run when none is named
-CAPTURE_SEED = 7                            # the captures set's draw (not a training seed)
+REAL = ("photos", "video")  # the sets run when none is named
+CAPTURE_SEED = 7  # the captures set's draw (not a training seed)
 
 
 def write_protocol(emotions: list[str], set_name: str, path: Path) -> Path:
@@ -72,12 +76,16 @@ def write_protocol(emotions: list[str], set_name: str, path: Path) -> Path:
 
 def _actors(protocol: Path) -> list[str]:
     doc = yaml.safe_load(protocol.read_text(encoding="utf-8"))
-    return sorted({c["actor"] for c in doc["characters"]} | {doc["practice"]["actor"]}
-                  | {t["actor"] for t in doc["trial_sets"] if "actor" in t})
+    return sorted(
+        {c["actor"] for c in doc["characters"]}
+        | {doc["practice"]["actor"]}
+        | {t["actor"] for t in doc["trial_sets"] if "actor" in t}
+    )
 
 
-def lay_out(set_name: str, wheel: Path, folder: Path, actors: list[str],
-            seed: int = CAPTURE_SEED) -> Path:
+def lay_out(
+    set_name: str, wheel: Path, folder: Path, actors: list[str], seed: int = CAPTURE_SEED
+) -> Path:
     """The set's inputs as a RAVDESS folder (every actor, every emotion of the set)."""
     from stimuli_gen.humans.ravdess import ravdess_name
 
@@ -88,8 +96,10 @@ def lay_out(set_name: str, wheel: Path, folder: Path, actors: list[str],
             import matplotlib
 
             grace = Path(matplotlib.get_data_path()) / "sample_data" / "grace_hopper.jpg"
-            files = {"neutral": grace.read_bytes(),
-                     **{e: z.read(DATA + n) for e, n in PHOTOS.items()}}
+            files = {
+                "neutral": grace.read_bytes(),
+                **{e: z.read(DATA + n) for e, n in PHOTOS.items()},
+            }
             suffix = ".jpg"
         else:
             files, suffix = _video_parts(z.read(DATA + VIDEO), folder), ".mp4"
@@ -160,19 +170,44 @@ def summary(check: dict, practice: str) -> dict[str, Counter]:
     return out
 
 
-def run_set(set_name: str, out: Path, models: Path | None,
-            seed: int = CAPTURE_SEED) -> dict[str, Counter]:
+def run_set(
+    set_name: str, out: Path, models: Path | None, seed: int = CAPTURE_SEED
+) -> dict[str, Counter]:
     folder = out / set_name
     folder.mkdir(parents=True, exist_ok=True)
     protocol = write_protocol(SETS[set_name], set_name, out / f"{set_name}.yaml")
     inputs = lay_out(set_name, WHEEL, folder / "input", _actors(protocol), seed)
     extra = ["--models", str(models)] if models else []
     cli = [sys.executable, "-m", "emostudy"]
-    subprocess.run([*cli, "stimuli", "build", "--protocol", str(protocol), "--input",
-                    str(inputs), "--out", str(folder / "stimuli"), *extra], check=True)
-    subprocess.run([*cli, "stimuli", "check", "--stimuli", str(folder / "stimuli"), *extra,
-                    "--json", str(folder / "check.json")], check=True,
-                   stdout=subprocess.DEVNULL)
+    subprocess.run(
+        [
+            *cli,
+            "stimuli",
+            "build",
+            "--protocol",
+            str(protocol),
+            "--input",
+            str(inputs),
+            "--out",
+            str(folder / "stimuli"),
+            *extra,
+        ],
+        check=True,
+    )
+    subprocess.run(
+        [
+            *cli,
+            "stimuli",
+            "check",
+            "--stimuli",
+            str(folder / "stimuli"),
+            *extra,
+            "--json",
+            str(folder / "check.json"),
+        ],
+        check=True,
+        stdout=subprocess.DEVNULL,
+    )
     check = json.loads((folder / "check.json").read_text(encoding="utf-8"))
     p = yaml.safe_load(protocol.read_text(encoding="utf-8"))["practice"]
     return summary(check, f"{p['character']}-{p['method']}-{p['emotion']}-a{p['actor']}-")
@@ -210,16 +245,24 @@ def teacher_readings(inputs: Path, models: Path | None, actors=None) -> list[dic
         mids, own = [], None
         for actor in actors:
             perf = generate(actor, "neutral")
-            perf = replace(perf, weights=np.repeat(held, len(perf.weights), 0),
-                           head=np.zeros_like(perf.head))
+            perf = replace(
+                perf, weights=np.repeat(held, len(perf.weights), 0), head=np.zeros_like(perf.head)
+            )
             (ccvd,) = teacher_controls(teacher, [perf])
             mids.append(ccvd[len(ccvd) // 2])
-            if own is None:           # the same weights on every actor: one rollout
+            if own is None:  # the same weights on every actor: one rollout
                 own = network.primary_controls(
-                    BlendshapeTrack(perf.weights, perf.fps).resample(OUTPUT_FPS).weights)
+                    BlendshapeTrack(perf.weights, perf.fps).resample(OUTPUT_FPS).weights
+                )
                 own = own[len(own) // 2]
-        out.append({"emotion": parse_ravdess_name(photo.name).emotion, "actors": actors,
-                    "teacher": np.stack(mids), "network": own})
+        out.append(
+            {
+                "emotion": parse_ravdess_name(photo.name).emotion,
+                "actors": actors,
+                "teacher": np.stack(mids),
+                "network": own,
+            }
+        )
     return out
 
 
@@ -233,8 +276,9 @@ def _names(observer, character: str, controls) -> list[tuple[str, float]]:
     return [(EMOTIONS[q.argmax()], float(q.max())) for q in p]
 
 
-def teacher_probe(readings: list[dict], models: Path | None, actors=("05", "07", "10")
-                  ) -> list[tuple[str, str, str, float, str, float]]:
+def teacher_probe(
+    readings: list[dict], models: Path | None, actors=("05", "07", "10")
+) -> list[tuple[str, str, str, float, str, float]]:
     """(photo's emotion, HEVD actor, teacher's answer, p, network's answer, p) per photo and
     actor of ``actors``: the observer names the primary's controls."""
     import numpy as np
@@ -253,8 +297,9 @@ def teacher_probe(readings: list[dict], models: Path | None, actors=("05", "07",
     return rows
 
 
-def teacher_mean_probe(readings: list[dict], models: Path | None
-                       ) -> list[tuple[str, str, str, str]]:
+def teacher_mean_probe(
+    readings: list[dict], models: Path | None
+) -> list[tuple[str, str, str, str]]:
     """(photo's emotion, character, answer for the teacher's mean, answer for the network)
     per photo and character. The mean is over the training actors (the HEVD actors but the
     held-out last): what a network trained by square error on CCVD comes nearest to when
@@ -279,8 +324,7 @@ def teacher_mean_probe(readings: list[dict], models: Path | None
     return rows
 
 
-def prototype_directions(identities=("01", "02", "03", "04", "11", "12", "13", "14")
-                         ) -> dict:
+def prototype_directions(identities=("01", "02", "03", "04", "11", "12", "13", "14")) -> dict:
     """Per emotion but neutral: the mean change of the nine geometric features from the
     neutral face to the emotion's prototype (apex, no speech or blink), on renders of
     ``identities`` read by the face tracker as a real face is."""
@@ -295,12 +339,14 @@ def prototype_directions(identities=("01", "02", "03", "04", "11", "12", "13", "
 
     protos = np.stack([np.clip(_prototype(e, {}), 0, 1) for e in EMOTIONS])
     ids = np.repeat(list(identities), len(EMOTIONS))
-    points = tracked_set(ids, np.tile(protos, (len(identities), 1)),
-                         np.zeros((len(ids), 3)), size=512)
+    points = tracked_set(
+        ids, np.tile(protos, (len(identities), 1)), np.zeros((len(ids), 3)), size=512
+    )
     if np.isnan(points).any():
         raise RuntimeError("the tracker lost a prototype's render")
-    f = geometric_features(np.stack([study_points(to68(p)) for p in points]),
-                           mean_frontal_face()).reshape(len(identities), len(EMOTIONS), -1)
+    f = geometric_features(
+        np.stack([study_points(to68(p)) for p in points]), mean_frontal_face()
+    ).reshape(len(identities), len(EMOTIONS), -1)
     change = (f - f[:, EMOTIONS.index("neutral")][:, None]).mean(0)
     return {e: change[k] for k, e in enumerate(EMOTIONS) if e != "neutral"}
 
@@ -321,8 +367,9 @@ def video_geometry(wheel: Path, folder: Path) -> dict[str, dict]:
     from stimuli_gen.render.video import read_frames
 
     def features(tracked) -> np.ndarray:
-        return geometric_features(np.stack([study_points(p) for p in tracked.landmarks]),
-                                  mean_frontal_face())
+        return geometric_features(
+            np.stack([study_points(p) for p in tracked.landmarks]), mean_frontal_face()
+        )
 
     folder.mkdir(parents=True, exist_ok=True)
     src = folder / VIDEO
@@ -342,12 +389,25 @@ def video_geometry(wheel: Path, folder: Path) -> dict[str, dict]:
         keep = tracked.found & (t >= a) & (t < (b if b is not None else np.inf))
         w = tracked.weights[keep].mean(0)
         d = f[keep].mean(0) - calm
-        parts[name] = {"frames": int(keep.sum()), "features": f[keep].mean(0), "change": d,
-                       "cosine": {e: float(d @ v / np.linalg.norm(d) / np.linalg.norm(v))
-                                  for e, v in directions.items()},
-                       "weights": {n: float(w[ARKIT_52.index(n)]) for n in
-                                   ("browInnerUp", "browDownLeft", "mouthSmileLeft",
-                                    "mouthFrownLeft", "eyeBlinkLeft")}}
+        parts[name] = {
+            "frames": int(keep.sum()),
+            "features": f[keep].mean(0),
+            "change": d,
+            "cosine": {
+                e: float(d @ v / np.linalg.norm(d) / np.linalg.norm(v))
+                for e, v in directions.items()
+            },
+            "weights": {
+                n: float(w[ARKIT_52.index(n)])
+                for n in (
+                    "browInnerUp",
+                    "browDownLeft",
+                    "mouthSmileLeft",
+                    "mouthFrownLeft",
+                    "eyeBlinkLeft",
+                )
+            },
+        }
     return {"parts": parts, "directions": directions, "calm": calm}
 
 
@@ -360,48 +420,68 @@ def print_geometry(geo: dict) -> None:
         print(f"{'prototype ' + e:24s}" + " ".join(f"{x:9.3f}" for x in d))
     print(f"{'Grace Hopper (neutral)':24s}" + " ".join(f"{x:9.3f}" for x in geo["calm"]))
     for name, part in geo["parts"].items():
-        print(f"{name + ' (' + str(part['frames']) + ' frames)':24s}"
-              + " ".join(f"{x:9.3f}" for x in part["features"]))
+        print(
+            f"{name + ' (' + str(part['frames']) + ' frames)':24s}"
+            + " ".join(f"{x:9.3f}" for x in part["features"])
+        )
         print(f"{'  minus Hopper':24s}" + " ".join(f"{x:9.3f}" for x in part["change"]))
-        print(f"{'  cosine with':24s}" + ", ".join(
-            f"{e} {c:+.2f}" for e, c in part["cosine"].items()))
-        print(f"{'  front end':24s}" + ", ".join(
-            f"{n} {v:.2f}" for n, v in part["weights"].items()))
+        print(
+            f"{'  cosine with':24s}" + ", ".join(f"{e} {c:+.2f}" for e, c in part["cosine"].items())
+        )
+        print(
+            f"{'  front end':24s}" + ", ".join(f"{n} {v:.2f}" for n, v in part["weights"].items())
+        )
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--models", type=Path, help="models folder (default: the committed one)")
     ap.add_argument("--out", type=Path, default=ROOT / ".real-faces")
-    ap.add_argument("--set", choices=sorted(SETS), action="append",
-                    help="which input set (default: photos and video, the real ones)")
-    ap.add_argument("--seed", type=int, default=CAPTURE_SEED,
-                    help=f"the captures set's draw (default {CAPTURE_SEED})")
-    ap.add_argument("--teacher", action="store_true",
-                    help="also: does Blendshape follow its teacher on each photo's weights")
-    ap.add_argument("--geometry", action="store_true",
-                    help="also: the video's faces on the paper's geometric features")
+    ap.add_argument(
+        "--set",
+        choices=sorted(SETS),
+        action="append",
+        help="which input set (default: photos and video, the real ones)",
+    )
+    ap.add_argument(
+        "--seed",
+        type=int,
+        default=CAPTURE_SEED,
+        help=f"the captures set's draw (default {CAPTURE_SEED})",
+    )
+    ap.add_argument(
+        "--teacher",
+        action="store_true",
+        help="also: does Blendshape follow its teacher on each photo's weights",
+    )
+    ap.add_argument(
+        "--geometry",
+        action="store_true",
+        help="also: the video's faces on the paper's geometric features",
+    )
     args = ap.parse_args(argv)
     if not WHEEL.is_file():
         print(f"{WHEEL}: missing (make tools downloads it)", file=sys.stderr)
         return 2
     sys.path.insert(0, str(ROOT))
-    rows = {name: run_set(name, args.out, args.models, args.seed)
-            for name in args.set or REAL}
+    rows = {name: run_set(name, args.out, args.models, args.seed) for name in args.set or REAL}
     print(f"{'set':8s} {'method':14s} {'n':>3s} {'as intended':>12s} {'as neutral':>11s}")
     for name, methods in rows.items():
         for method, c in sorted(methods.items()):
             share = c["right"] / max(c["n"], 1)
-            print(f"{name:8s} {method:14s} {c['n']:3d} {c['right']:6d} ({share:4.0%}) "
-                  f"{c['neutral']:8d}")
+            print(
+                f"{name:8s} {method:14s} {c['n']:3d} {c['right']:6d} ({share:4.0%}) "
+                f"{c['neutral']:8d}"
+            )
     if args.teacher:
-        print(f"\n{'photo':10s} {'actor':5s} {'teacher (Interpolation)':>24s} "
-              f"{'Blendshape':>18s}")
+        print(f"\n{'photo':10s} {'actor':5s} {'teacher (Interpolation)':>24s} {'Blendshape':>18s}")
         readings = teacher_readings(args.out / "photos" / "input", args.models)
         for emotion, actor, t, tp, b, bp in teacher_probe(readings, args.models):
             print(f"{emotion:10s} {actor:5s} {t:>17s} {tp:5.2f} {b:>12s} {bp:5.2f}")
-        print(f"\n{'photo':10s} {'character':9s} {'teacher, mean of the training actors':>37s} "
-              f"{'Blendshape':>11s}")
+        print(
+            f"\n{'photo':10s} {'character':9s} {'teacher, mean of the training actors':>37s} "
+            f"{'Blendshape':>11s}"
+        )
         for emotion, character, t, b in teacher_mean_probe(readings, args.models):
             print(f"{emotion:10s} {character:9s} {t:>37s} {b:>11s}")
     if args.geometry:

@@ -46,19 +46,26 @@ def add_user(engine: sa.Engine, name: str, password: str) -> None:
         u = db.users.c
         if conn.execute(sa.select(u.id).where(u.name == name)).first():
             # A reset ends every session of the account, wherever it was opened.
-            conn.execute(db.users.update().where(u.name == name).values(
-                password_hash=pw_hash, session_version=u.session_version + 1))
+            conn.execute(
+                db.users.update()
+                .where(u.name == name)
+                .values(password_hash=pw_hash, session_version=u.session_version + 1)
+            )
             action = "reset-password"
         else:
-            conn.execute(db.users.insert().values(name=name, password_hash=pw_hash,
-                                                  created_at=now_iso()))
+            conn.execute(
+                db.users.insert().values(name=name, password_hash=pw_hash, created_at=now_iso())
+            )
             action = "add-user"
         _audit(conn, "cli", action, {"user": name})
 
 
 def _audit(conn, actor: str, action: str, detail: dict) -> None:
-    conn.execute(db.audit.insert().values(at=now_iso(), actor=actor, action=action,
-                                          detail=json.dumps(detail, sort_keys=True)))
+    conn.execute(
+        db.audit.insert().values(
+            at=now_iso(), actor=actor, action=action, detail=json.dumps(detail, sort_keys=True)
+        )
+    )
 
 
 @bp.before_app_request
@@ -96,14 +103,23 @@ def _record_failure(conn, keys: list[str], now: float) -> None:
         row = conn.execute(sa.select(db.login_failures).where(f.key == key)).first()
         if row is None or now - row.first_at > FAILURE_WINDOW_S:
             conn.execute(db.login_failures.delete().where(f.key == key))
-            conn.execute(db.login_failures.insert().values(key=key, failures=1, first_at=now,
-                                                           locked_until=0.0))
+            conn.execute(
+                db.login_failures.insert().values(
+                    key=key, failures=1, first_at=now, locked_until=0.0
+                )
+            )
             continue
         failures = row.failures + 1
-        lock = 0.0 if failures <= FREE_FAILURES else min(
-            MAX_LOCK_S, FIRST_LOCK_S * 2 ** (failures - FREE_FAILURES - 1))
-        conn.execute(db.login_failures.update().where(f.key == key).values(
-            failures=failures, locked_until=now + lock if lock else 0.0))
+        lock = (
+            0.0
+            if failures <= FREE_FAILURES
+            else min(MAX_LOCK_S, FIRST_LOCK_S * 2 ** (failures - FREE_FAILURES - 1))
+        )
+        conn.execute(
+            db.login_failures.update()
+            .where(f.key == key)
+            .values(failures=failures, locked_until=now + lock if lock else 0.0)
+        )
 
 
 @bp.route("/login", methods=["GET", "POST"])
@@ -117,14 +133,18 @@ def login():
         with db.writing(_state().engine) as conn:
             wait = _locked_for(conn, keys, now)
             user = conn.execute(sa.select(db.users).where(db.users.c.name == name)).first()
-        if wait > 0:          # refused before the (costly, 130 ms) password hash is checked
+        if wait > 0:  # refused before the (costly, 130 ms) password hash is checked
             seconds = math.ceil(wait)
-            resp = Response(f"too many failed logins; try again in {seconds} s\n",
-                            status=429, mimetype="text/plain")
+            resp = Response(
+                f"too many failed logins; try again in {seconds} s\n",
+                status=429,
+                mimetype="text/plain",
+            )
             resp.headers["Retry-After"] = str(seconds)
             return resp
-        if user is None or not check_password_hash(user.password_hash,
-                                                   request.form.get("password", "")):
+        if user is None or not check_password_hash(
+            user.password_hash, request.form.get("password", "")
+        ):
             error = "Unknown user name or wrong password."
             with db.writing(_state().engine) as conn:
                 _record_failure(conn, keys, now)
@@ -141,8 +161,9 @@ def login():
             return redirect(target)
     with db.reading(_state().engine) as conn:
         has_users = conn.execute(sa.select(sa.func.count()).select_from(db.users)).scalar()
-    return render_template("admin_login.html", error=error, has_users=has_users), \
-        401 if error else 200
+    return render_template(
+        "admin_login.html", error=error, has_users=has_users
+    ), 401 if error else 200
 
 
 @bp.post("/logout")
@@ -151,8 +172,11 @@ def logout():
     if g.get("user") is not None:
         with db.writing(_state().engine) as conn:
             u = db.users.c
-            conn.execute(db.users.update().where(u.id == g.user.id).values(
-                session_version=u.session_version + 1))
+            conn.execute(
+                db.users.update()
+                .where(u.id == g.user.id)
+                .values(session_version=u.session_version + 1)
+            )
             _audit(conn, g.user.name, "logout", {})
     session.pop("user_id", None)
     session.pop("user_version", None)
@@ -163,19 +187,36 @@ def overview() -> dict:
     """Participants with state and progress, and the live balance of conditions."""
     st = _state()
     p = db.participants.c
-    stale = now_iso(datetime.now(UTC) - timedelta(
-        minutes=st.protocol.assignment.stale_after_minutes))
+    stale = now_iso(
+        datetime.now(UTC) - timedelta(minutes=st.protocol.assignment.stale_after_minutes)
+    )
     with db.reading(st.engine) as conn:
-        rows = conn.execute(sa.select(p.code, p.state, p.condition, p.language, p.next_index,
-                                      p.n_trials, p.created_at, p.last_seen_at,
-                                      p.completed_at, p.completion_code, p.platform_ids,
-                                      p.screen_out_reason)
-                            .order_by(p.id)).mappings().all()
-        n_responses = conn.execute(sa.select(sa.func.count())
-                                   .select_from(db.responses)).scalar()
+        rows = (
+            conn.execute(
+                sa.select(
+                    p.code,
+                    p.state,
+                    p.condition,
+                    p.language,
+                    p.next_index,
+                    p.n_trials,
+                    p.created_at,
+                    p.last_seen_at,
+                    p.completed_at,
+                    p.completion_code,
+                    p.platform_ids,
+                    p.screen_out_reason,
+                ).order_by(p.id)
+            )
+            .mappings()
+            .all()
+        )
+        n_responses = conn.execute(sa.select(sa.func.count()).select_from(db.responses)).scalar()
     people = []
-    balance = {lv: {"active": 0, "stale": 0, "completed": 0, "withdrawn": 0}
-               for lv in st.protocol.levels(st.condition_factor)}
+    balance = {
+        lv: {"active": 0, "stale": 0, "completed": 0, "withdrawn": 0}
+        for lv in st.protocol.levels(st.condition_factor)
+    }
     for r in rows:
         state = r["state"]
         if state == db.State.ACTIVE and r["last_seen_at"] < stale:
@@ -183,14 +224,24 @@ def overview() -> dict:
         if r["condition"] in balance and state in balance[r["condition"]]:
             balance[r["condition"]][state] += 1
         ids = json.loads(r["platform_ids"]) if r["platform_ids"] else {}
-        people.append({**{k: v for k, v in r.items() if k != "platform_ids"}, "state": state,
-                       "answered": r["next_index"], "total": r["n_trials"],
-                       "platform_ids": ids})
-    return {"participants": people, "balance": balance, "responses": n_responses,
-            "declined": sum(r["state"] == db.State.DECLINED for r in rows),
-            "screened_out": sum(r["state"] == db.State.SCREENED_OUT for r in rows),
-            "stale_after_minutes": st.protocol.assignment.stale_after_minutes,
-            "stimuli_problem": st.stimuli.status}
+        people.append(
+            {
+                **{k: v for k, v in r.items() if k != "platform_ids"},
+                "state": state,
+                "answered": r["next_index"],
+                "total": r["n_trials"],
+                "platform_ids": ids,
+            }
+        )
+    return {
+        "participants": people,
+        "balance": balance,
+        "responses": n_responses,
+        "declined": sum(r["state"] == db.State.DECLINED for r in rows),
+        "screened_out": sum(r["state"] == db.State.SCREENED_OUT for r in rows),
+        "stale_after_minutes": st.protocol.assignment.stale_after_minutes,
+        "stimuli_problem": st.stimuli.status,
+    }
 
 
 @bp.get("/")
@@ -217,13 +268,25 @@ def withdraw(code: str):
             abort(404, description=f"no participant {code!r}")
         if row.state == db.State.WITHDRAWN:
             abort(409, description=f"participant {code} is already withdrawn")
-        n = conn.execute(db.responses.delete()
-                         .where(db.responses.c.participant_id == row.id)).rowcount
-        conn.execute(db.participants.update().where(p.id == row.id)
-                     .values(state=db.State.WITHDRAWN, last_seen_at=now_iso()))
-        _audit(conn, g.user.name, "withdraw",
-               {"participant": code, "responses_removed": n, "previous_state": row.state,
-                "reason": request.form.get("reason", "")[:500]})
+        n = conn.execute(
+            db.responses.delete().where(db.responses.c.participant_id == row.id)
+        ).rowcount
+        conn.execute(
+            db.participants.update()
+            .where(p.id == row.id)
+            .values(state=db.State.WITHDRAWN, last_seen_at=now_iso())
+        )
+        _audit(
+            conn,
+            g.user.name,
+            "withdraw",
+            {
+                "participant": code,
+                "responses_removed": n,
+                "previous_state": row.state,
+                "reason": request.form.get("reason", "")[:500],
+            },
+        )
     return redirect(url_for(".dashboard"))
 
 
@@ -238,8 +301,11 @@ def audit_json():
 def _csv(text: str, name: str) -> Response:
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     protocol = _state().protocol
-    return Response(text, mimetype="text/csv", headers={
-        "Content-Disposition": f'attachment; filename="{protocol.id}-{name}-{stamp}.csv"'})
+    return Response(
+        text,
+        mimetype="text/csv",
+        headers={"Content-Disposition": f'attachment; filename="{protocol.id}-{name}-{stamp}.csv"'},
+    )
 
 
 @bp.get("/export/raw.csv")

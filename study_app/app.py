@@ -28,8 +28,7 @@ class StudyState:
     engine: Engine
     stimuli: StimulusStore
     seed: int
-    _order_ids: dict[str, frozenset[str]] = field(default_factory=dict, init=False,
-                                                  repr=False)
+    _order_ids: dict[str, frozenset[str]] = field(default_factory=dict, init=False, repr=False)
 
     @property
     def condition_factor(self) -> str:
@@ -49,16 +48,24 @@ class StudyState:
         the catch trials. The same for every session, so made once, not while a new
         session holds the write lock."""
         proto = self.protocol
-        return {cond: (proto.practice_trial(cond), tuple(proto.trials(cond)),
-                       tuple(proto.catch_trial(cond, c) for c in proto.quality.catch_trials))
-                for cond in proto.levels(self.condition_factor)}
+        return {
+            cond: (
+                proto.practice_trial(cond),
+                tuple(proto.trials(cond)),
+                tuple(proto.catch_trial(cond, c) for c in proto.quality.catch_trials),
+            )
+            for cond in proto.levels(self.condition_factor)
+        }
 
     @functools.cached_property
     def trials_by_id(self) -> dict[str, Trial]:
         """Every trial (practice and catch trials too) of every condition, by the key a
         recorded trial order names it by (:attr:`Trial.order_key`)."""
-        return {t.order_key: t for practice, trials, catch in self.session_trials.values()
-                for t in (practice, *trials, *catch)}
+        return {
+            t.order_key: t
+            for practice, trials, catch in self.session_trials.values()
+            for t in (practice, *trials, *catch)
+        }
 
     def order_stimuli(self, trial_order: str) -> frozenset[str]:
         """The stimulus ids of a recorded trial order (its JSON text). Kept per text: every
@@ -69,8 +76,9 @@ class StudyState:
             if len(cache) >= 4096:
                 cache.clear()
             trials = self.trials_by_id
-            ids = cache[trial_order] = frozenset(trials[k].stimulus_id
-                                                 for k in json.loads(trial_order))
+            ids = cache[trial_order] = frozenset(
+                trials[k].stimulus_id for k in json.loads(trial_order)
+            )
         return ids
 
 
@@ -84,7 +92,7 @@ def _secret_key(instance: Path) -> str:
     path = instance / "secret_key"
     if not path.exists():
         tmp = instance / f".secret_key.{os.getpid()}"
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)   # never readable
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)  # never readable
         with os.fdopen(fd, "w") as fh:
             fh.write(secrets.token_hex(32))
             fh.flush()
@@ -107,10 +115,15 @@ def _platform_origins(protocol: Protocol) -> tuple[str, ...]:
     return tuple(dict.fromkeys(f"{urlsplit(u).scheme}://{urlsplit(u).netloc}" for u in urls))
 
 
-def create_app(protocol: str | Path | Protocol, stimuli: str | Path | None = None,
-               database_url: str | None = None, instance_path: str | Path | None = None,
-               seed: int = 0, config: dict[str, Any] | None = None,
-               verify_stimuli: bool = True) -> Flask:
+def create_app(
+    protocol: str | Path | Protocol,
+    stimuli: str | Path | None = None,
+    database_url: str | None = None,
+    instance_path: str | Path | None = None,
+    seed: int = 0,
+    config: dict[str, Any] | None = None,
+    verify_stimuli: bool = True,
+) -> Flask:
     """Build the app for one protocol.
 
     ``database_url`` defaults to ``EMOSTUDY_DATABASE_URL``, else SQLite in the instance folder.
@@ -119,29 +132,34 @@ def create_app(protocol: str | Path | Protocol, stimuli: str | Path | None = Non
     # What can be refused is refused before anything is written.
     proto = protocol if isinstance(protocol, Protocol) else load_protocol(protocol)
     if proto.assignment.factor != proto.stimulus_kind_by or len(proto.between_factors) != 1:
-        raise ProtocolError("study_app runs protocols with one between factor, the stimulus "
-                            f"kind (got assignment.factor={proto.assignment.factor!r}, "
-                            f"stimulus_kind_by={proto.stimulus_kind_by!r})")
+        raise ProtocolError(
+            "study_app runs protocols with one between factor, the stimulus "
+            f"kind (got assignment.factor={proto.assignment.factor!r}, "
+            f"stimulus_kind_by={proto.stimulus_kind_by!r})"
+        )
     hops = os.environ.get("EMOSTUDY_PROXY_HOPS", "0")
     if not hops.isascii() or not hops.isdigit():
         raise UsageError(f"EMOSTUDY_PROXY_HOPS={hops!r}: the number of proxies in front")
     instance = Path(instance_path or os.environ.get("EMOSTUDY_INSTANCE", "instance")).resolve()
     instance.mkdir(parents=True, exist_ok=True)
     app = Flask(__name__, instance_path=str(instance))
-    app.config.update(SECRET_KEY=_secret_key(instance),
-                      PERMANENT_SESSION_LIFETIME=timedelta(days=7),
-                      # The cookie is signed again only when the session changes, not on
-                      # every request: re-signing (and compressing) it was a tenth of a
-                      # submit's CPU. A session then lasts 7 days from its last change.
-                      SESSION_REFRESH_EACH_REQUEST=False,
-                      SESSION_COOKIE_SECURE=os.environ.get("EMOSTUDY_SECURE_COOKIES") == "1",
-                      MAX_CONTENT_LENGTH=64 * 1024)
+    app.config.update(
+        SECRET_KEY=_secret_key(instance),
+        PERMANENT_SESSION_LIFETIME=timedelta(days=7),
+        # The cookie is signed again only when the session changes, not on
+        # every request: re-signing (and compressing) it was a tenth of a
+        # submit's CPU. A session then lasts 7 days from its last change.
+        SESSION_REFRESH_EACH_REQUEST=False,
+        SESSION_COOKIE_SECURE=os.environ.get("EMOSTUDY_SECURE_COOKIES") == "1",
+        MAX_CONTENT_LENGTH=64 * 1024,
+    )
     app.config.update(config or {})
     url = database_url or os.environ.get("EMOSTUDY_DATABASE_URL") or db.default_url(instance)
     engine = db.make_engine(url)
     db.init_db(engine, proto)
-    store = StimulusStore.open(stimuli, proto, app.config["SECRET_KEY"].encode(),
-                               verify=verify_stimuli)
+    store = StimulusStore.open(
+        stimuli, proto, app.config["SECRET_KEY"].encode(), verify=verify_stimuli
+    )
     app.extensions["emostudy"] = StudyState(proto, engine, store, seed)
 
     from study_app import admin, participant, security
@@ -149,15 +167,19 @@ def create_app(protocol: str | Path | Protocol, stimuli: str | Path | None = Non
 
     security.install(app, _platform_origins(proto))
     # Flask's documented way to wrap its WSGI app (mypy reads it as replacing a method).
-    app.wsgi_app = security.BodyDeadline(security.ExecutionSlots(  # type: ignore[method-assign]
-        app.wsgi_app, int(app.config.get("EXECUTION_SLOTS", 2))))
+    app.wsgi_app = security.BodyDeadline(
+        security.ExecutionSlots(  # type: ignore[method-assign]
+            app.wsgi_app, int(app.config.get("EXECUTION_SLOTS", 2))
+        )
+    )
     if int(hops):
         # Behind nginx: the client's address (login throttling), scheme and host come from
         # the proxy's X-Forwarded-* headers, trusted for that many hops only.
         from werkzeug.middleware.proxy_fix import ProxyFix
 
         app.wsgi_app = ProxyFix(  # type: ignore[method-assign]
-            app.wsgi_app, x_for=int(hops), x_proto=int(hops), x_host=int(hops))
+            app.wsgi_app, x_for=int(hops), x_proto=int(hops), x_host=int(hops)
+        )
     app.register_blueprint(participant.bp)
     app.register_blueprint(stimuli_bp.bp)
     app.register_blueprint(admin.bp)
@@ -169,6 +191,7 @@ def create_app(protocol: str | Path | Protocol, stimuli: str | Path | None = Non
     @app.errorhandler(413)
     def _error(exc):
         from flask import request
+
         if request.accept_mimetypes.best == "application/json" or request.is_json:
             return {"error": exc.description, "status": exc.code}, exc.code
         return render_template("error.html", error=exc), exc.code

@@ -35,8 +35,17 @@ import numpy as np
 from emostudy.errors import UsageError
 from emostudy.progress import Progress, track
 
-__all__ = ["Page", "TrialView", "RandomPolicy", "load_policy", "Bot", "BotResult", "run_bots",
-           "BotError", "catch_answers"]
+__all__ = [
+    "Page",
+    "TrialView",
+    "RandomPolicy",
+    "load_policy",
+    "Bot",
+    "BotResult",
+    "run_bots",
+    "BotError",
+    "catch_answers",
+]
 
 
 class BotError(RuntimeError):
@@ -53,8 +62,8 @@ class TrialView:
     kind: str
     width: int
     height: int
-    options: dict[str, tuple[str, ...]]   # question → allowed values, as on the page
-    instruction: str | None = None        # a catch trial's instruction, as shown
+    options: dict[str, tuple[str, ...]]  # question → allowed values, as on the page
+    instruction: str | None = None  # a catch trial's instruction, as shown
 
 
 class Policy(Protocol):
@@ -66,7 +75,7 @@ class RandomPolicy:
 
     def answer(self, view: TrialView, stimulus: bytes, rng: random.Random) -> dict[str, Any]:
         out: dict[str, Any] = {q: rng.choice(vals) for q, vals in view.options.items()}
-        out["rt_ms"] = round(rng.lognormvariate(7.4, 0.35), 1)   # median ≈ 1.6 s
+        out["rt_ms"] = round(rng.lognormvariate(7.4, 0.35), 1)  # median ≈ 1.6 s
         return out
 
 
@@ -94,8 +103,9 @@ def load_policy(spec: str, seed: int = 0) -> Policy:
         try:
             module = importlib.import_module(module_name)
         except ImportError as exc:
-            raise FileNotFoundError(f"--policy {spec}: cannot import {module_name}: {exc}") \
-                from None
+            raise FileNotFoundError(
+                f"--policy {spec}: cannot import {module_name}: {exc}"
+            ) from None
         if not hasattr(module, attr):
             raise UsageError(f"--policy {spec}: {module_name} has no {attr}()")
         return getattr(module, attr)(seed)
@@ -158,11 +168,11 @@ class Page(HTMLParser):
 class BotResult:
     number: int
     completion_code: str | None = None
-    acknowledged: list[int] = field(default_factory=list)   # trial indexes the server stored
-    submit_ms: list[float] = field(default_factory=list)    # POST round trips
+    acknowledged: list[int] = field(default_factory=list)  # trial indexes the server stored
+    submit_ms: list[float] = field(default_factory=list)  # POST round trips
     retries: int = 0
     error: str | None = None
-    left_to: str | None = None      # where the study sent the bot at the end (a platform)
+    left_to: str | None = None  # where the study sent the bot at the end (a platform)
 
 
 def _link(page: Page, name: str, where: str) -> str:
@@ -181,7 +191,7 @@ def check_url(url: str) -> urllib.parse.SplitResult:
     """The study's address: ``http://`` or ``https://`` and a host, else a ValueError."""
     u = urllib.parse.urlsplit(url)
     try:
-        _ = u.port                               # a non-numeric port raises here
+        _ = u.port  # a non-numeric port raises here
     except ValueError:
         raise UsageError(f"--url {url}: the port must be a number") from None
     if u.scheme not in ("http", "https") or not u.hostname:
@@ -207,9 +217,13 @@ class _Client:
 
     def _once(self, method: str, path: str, body: bytes | None, headers: dict) -> tuple:
         if self.conn is None:
-            self.conn = (http.client.HTTPSConnection(self.host, self.port, timeout=self.timeout,
-                                                     context=self.context) if self.tls else
-                         http.client.HTTPConnection(self.host, self.port, timeout=self.timeout))
+            self.conn = (
+                http.client.HTTPSConnection(
+                    self.host, self.port, timeout=self.timeout, context=self.context
+                )
+                if self.tls
+                else http.client.HTTPConnection(self.host, self.port, timeout=self.timeout)
+            )
         h = {"User-Agent": "emostudy-bot", **headers}
         if self.cookies:
             h["Cookie"] = "; ".join(f"{k}={v}" for k, v in self.cookies.items())
@@ -223,8 +237,9 @@ class _Client:
             self.close()
         return resp.status, resp.headers, data
 
-    def request(self, method: str, path: str, form: dict | None = None,
-                headers: dict | None = None) -> tuple[int, Any, bytes]:
+    def request(
+        self, method: str, path: str, form: dict | None = None, headers: dict | None = None
+    ) -> tuple[int, Any, bytes]:
         """Send, resending the same request while the server is unreachable or 5xx."""
         body = urllib.parse.urlencode(form).encode() if form is not None else None
         hdrs = dict(headers or {})
@@ -242,21 +257,24 @@ class _Client:
             except ssl.SSLCertVerificationError as exc:
                 # Not a server that is down: waiting will not make its certificate trusted.
                 self.close()
-                raise BotError(f"{method} {path}: the server's certificate is not trusted "
-                               f"({exc.verify_message}); give --cafile") from None
+                raise BotError(
+                    f"{method} {path}: the server's certificate is not trusted "
+                    f"({exc.verify_message}); give --cafile"
+                ) from None
             except (OSError, http.client.HTTPException) as exc:
                 self.close()
                 last = type(exc).__name__
             if time.monotonic() > deadline:
-                raise BotError(f"{method} {path}: no answer for {self.patience:.0f} s "
-                               f"(last: {last})")
+                raise BotError(
+                    f"{method} {path}: no answer for {self.patience:.0f} s (last: {last})"
+                )
             self.retries += 1
             time.sleep(delay)
             delay = min(delay * 2, 1.0)
         if status in (301, 302, 303, 307) and resp_headers.get("Location"):
             loc = urllib.parse.urlsplit(resp_headers["Location"])
             if loc.netloc and loc.hostname != self.host:
-                return status, resp_headers, data     # off to another site (a platform)
+                return status, resp_headers, data  # off to another site (a platform)
             target = loc.path + (f"?{loc.query}" if loc.query else "")
             return self.request("GET", target)
         return status, resp_headers, data
@@ -276,18 +294,28 @@ class _Client:
 class Bot:
     """One participant, from the welcome page to the completion code."""
 
-    def __init__(self, url: str, policy: Policy, seed: int, number: int = 0,
-                 think_s: tuple[float, float] = (0.0, 0.0), timeout: float = 10.0,
-                 patience: float = 60.0, stop_after: int | None = None,
-                 cafile: str | None = None, entry: dict[str, str] | None = None,
-                 catch: dict[str, dict[str, Any]] | None = None, attentive: bool = True,
-                 device: tuple[int, int, str] = (1280, 800, "played")):
+    def __init__(
+        self,
+        url: str,
+        policy: Policy,
+        seed: int,
+        number: int = 0,
+        think_s: tuple[float, float] = (0.0, 0.0),
+        timeout: float = 10.0,
+        patience: float = 60.0,
+        stop_after: int | None = None,
+        cafile: str | None = None,
+        entry: dict[str, str] | None = None,
+        catch: dict[str, dict[str, Any]] | None = None,
+        attentive: bool = True,
+        device: tuple[int, int, str] = (1280, 800, "played"),
+    ):
         self.client = _Client(url, timeout, patience, cafile)
-        self.entry = entry          # query of the entry URL (a platform's ids), if any
+        self.entry = entry  # query of the entry URL (a platform's ids), if any
         # A catch trial's instruction as shown → the answers it instructs (catch_answers());
         # an attentive bot follows it, as a participant who reads it does.
         self.catch, self.attentive = catch or {}, attentive
-        self.device = device        # what the device check measures: width, height, video
+        self.device = device  # what the device check measures: width, height, video
         if hasattr(policy, "participant"):
             policy = policy.participant(seed)
         self.policy, self.number, self.think_s = policy, number, think_s
@@ -314,22 +342,32 @@ class Bot:
         else:
             info = c.page(_link(welcome, "start", "/"))
             consent = c.page(_link(info, "next", "the information page"))
-            if "video" in consent.hidden and "width" in consent.hidden:   # the device check
+            if "video" in consent.hidden and "width" in consent.hidden:  # the device check
                 w, h, video = self.device
-                status, headers, data = c.request("POST", "/check", {
-                    "csrf_token": _hidden(consent, "csrf_token"), "width": w, "height": h,
-                    "video": video})
-                if status in (301, 302, 303, 307):        # screened out, to the platform
+                status, headers, data = c.request(
+                    "POST",
+                    "/check",
+                    {
+                        "csrf_token": _hidden(consent, "csrf_token"),
+                        "width": w,
+                        "height": h,
+                        "video": video,
+                    },
+                )
+                if status in (301, 302, 303, 307):  # screened out, to the platform
                     res.left_to = headers["Location"]
                     return
                 if status != 200:
                     raise BotError(f"POST /check: HTTP {status}: {data[:200]!r}")
                 consent = Page(data.decode())
-                if "decision" not in data.decode():       # screened out, by a page
+                if "decision" not in data.decode():  # screened out, by a page
                     res.left_to = "screened-out"
                     return
-            status, _, data = c.request("POST", "/consent", {
-                "csrf_token": _hidden(consent, "csrf_token"), "decision": "agree"})
+            status, _, data = c.request(
+                "POST",
+                "/consent",
+                {"csrf_token": _hidden(consent, "csrf_token"), "decision": "agree"},
+            )
             if status != 200:
                 raise BotError(f"POST /consent: HTTP {status}: {data[:200]!r}")
             page = c.page(_link(Page(data.decode()), "begin", "the instructions"))
@@ -345,19 +383,30 @@ class Bot:
             status, _, stimulus = c.request("GET", trial["src"])
             if status != 200:
                 raise BotError(f"GET stimulus of trial {trial['index']}: HTTP {status}")
-            view = TrialView(trial["index"], trial["measured"], trial["practice"],
-                             trial["kind"], trial["width"], trial["height"], options,
-                             trial.get("instruction"))
+            view = TrialView(
+                trial["index"],
+                trial["measured"],
+                trial["practice"],
+                trial["kind"],
+                trial["width"],
+                trial["height"],
+                options,
+                trial.get("instruction"),
+            )
             ans = self.policy.answer(view, stimulus, self.rng)
             if self.attentive and view.instruction in self.catch:
                 ans = {**ans, **self.catch[view.instruction]}
             if self.think_s[1] > 0:
                 time.sleep(self.rng.uniform(*self.think_s))
-            form = {"csrf_token": token, "trial_index": trial["index"],
-                    "playback_events": "", "playback_error": "false", **ans}
+            form = {
+                "csrf_token": token,
+                "trial_index": trial["index"],
+                "playback_events": "",
+                "playback_error": "false",
+                **ans,
+            }
             t0 = time.perf_counter()
-            status, _, data = c.request("POST", "/trial", form,
-                                        {"Accept": "application/json"})
+            status, _, data = c.request("POST", "/trial", form, {"Accept": "application/json"})
             res.submit_ms.append((time.perf_counter() - t0) * 1000)
             if status != 200:
                 raise BotError(f"POST /trial {trial['index']}: HTTP {status}: {data[:200]!r}")
@@ -367,9 +416,10 @@ class Bot:
             trial = None if ack["done"] else ack["next"]
             if ack["done"]:
                 status, headers, data = c.request(
-                    "GET", urllib.parse.urlsplit(ack["done_url"]).path)
+                    "GET", urllib.parse.urlsplit(ack["done_url"]).path
+                )
                 screened = ack["done_url"].endswith("/screened-out")
-                if status in (301, 302, 303, 307):    # back to the recruitment platform
+                if status in (301, 302, 303, 307):  # back to the recruitment platform
                     res.left_to = headers["Location"]
                     query = urllib.parse.parse_qs(urllib.parse.urlsplit(res.left_to).query)
                     if not screened:
@@ -388,8 +438,9 @@ def timing_summary(results: list[BotResult], policy: Policy | None = None) -> st
     ms = np.array([m for r in results for m in r.submit_ms])
     parts = []
     if len(ms):
-        parts.append(f"{len(ms)} submits: median {np.median(ms):.1f} ms, p99 "
-                     f"{np.percentile(ms, 99):.1f} ms")
+        parts.append(
+            f"{len(ms)} submits: median {np.median(ms):.1f} ms, p99 {np.percentile(ms, 99):.1f} ms"
+        )
     summary = getattr(policy, "summary", None)
     if summary is not None:
         parts.append(summary())
@@ -399,8 +450,11 @@ def timing_summary(results: list[BotResult], policy: Policy | None = None) -> st
 def catch_answers(protocol) -> dict[str, dict[str, Any]]:
     """Each catch trial's instruction, in every language of ``protocol``, as the trial page
     shows it → the answers it instructs (for :class:`Bot`'s ``catch``)."""
-    return {text: dict(c.answer) for c in protocol.quality.catch_trials
-            for text in c.instruction.values()}
+    return {
+        text: dict(c.answer)
+        for c in protocol.quality.catch_trials
+        for text in c.instruction.values()
+    }
 
 
 def bot_seed(seed: int, number: int) -> int:
@@ -414,8 +468,10 @@ def platform_entry(platform: str, seed: int) -> dict[str, str]:
     if platform not in PLATFORM_IDS:
         raise UsageError(f"unknown platform {platform!r} (one of {', '.join(PLATFORM_IDS)})")
     digest = hashlib.sha256(f"{platform}:{seed}".encode()).hexdigest()
-    return {name: (digest[:24] if k == 0 else f"bots-{name.lower()}-{digest[24 + k:30 + k]}")
-            for k, name in enumerate(PLATFORM_IDS[platform])}
+    return {
+        name: (digest[:24] if k == 0 else f"bots-{name.lower()}-{digest[24 + k : 30 + k]}")
+        for k, name in enumerate(PLATFORM_IDS[platform])
+    }
 
 
 def _at(when: float, fn: Callable[[], BotResult]) -> BotResult:
@@ -423,11 +479,19 @@ def _at(when: float, fn: Callable[[], BotResult]) -> BotResult:
     return fn()
 
 
-def run_bots(url: str, n: int, seed: int, policy: Policy | None = None,
-             concurrency: int | None = None, think_s: tuple[float, float] = (0.0, 0.0),
-             progress: Progress | None = None, platform: str | None = None,
-             inattentive: float = 0.0, ramp_s: float = 0.0,
-             **bot_args: Any) -> list[BotResult]:
+def run_bots(
+    url: str,
+    n: int,
+    seed: int,
+    policy: Policy | None = None,
+    concurrency: int | None = None,
+    think_s: tuple[float, float] = (0.0, 0.0),
+    progress: Progress | None = None,
+    platform: str | None = None,
+    inattentive: float = 0.0,
+    ramp_s: float = 0.0,
+    **bot_args: Any,
+) -> list[BotResult]:
     """Run ``n`` bots against ``url``, ``concurrency`` at a time (default: all at once);
     ``progress`` shows the participants who finished. With a ``platform``, each bot enters
     with that platform's ids in the URL, as a recruited participant does. A share
@@ -438,11 +502,22 @@ def run_bots(url: str, n: int, seed: int, policy: Policy | None = None,
     careless = random.Random(seed ^ 0xCA7C).sample(range(n), round(inattentive * n))
     with ThreadPoolExecutor(max_workers=workers) as pool:
         t0 = time.monotonic()
-        futures = [pool.submit(_at, t0 + i * ramp_s / n,
-                               Bot(url, policy, bot_seed(seed, i), i, think_s,
-                                   entry=platform_entry(platform, bot_seed(seed, i))
-                                   if platform else None, attentive=i not in careless,
-                                   **bot_args).run)
-                   for i in range(n)]
+        futures = [
+            pool.submit(
+                _at,
+                t0 + i * ramp_s / n,
+                Bot(
+                    url,
+                    policy,
+                    bot_seed(seed, i),
+                    i,
+                    think_s,
+                    entry=platform_entry(platform, bot_seed(seed, i)) if platform else None,
+                    attentive=i not in careless,
+                    **bot_args,
+                ).run,
+            )
+            for i in range(n)
+        ]
         results = [fut.result() for fut in track(as_completed(futures), progress, "bots", n)]
     return sorted(results, key=lambda r: r.number)

@@ -22,10 +22,28 @@ from sqlalchemy.engine import Connection, Engine
 
 from emostudy.errors import InputError
 
-__all__ = ["metadata", "users", "login_failures", "participants", "responses", "audit",
-           "create_tables", "make_engine",
-           "study", "init_db", "default_url", "reading", "FirstRow", "lock_for_assignment",
-           "study_info", "DatabaseMismatch", "now_iso", "writing", "after_fork", "OneStatement"]
+__all__ = [
+    "metadata",
+    "users",
+    "login_failures",
+    "participants",
+    "responses",
+    "audit",
+    "create_tables",
+    "make_engine",
+    "study",
+    "init_db",
+    "default_url",
+    "reading",
+    "FirstRow",
+    "lock_for_assignment",
+    "study_info",
+    "DatabaseMismatch",
+    "now_iso",
+    "writing",
+    "after_fork",
+    "OneStatement",
+]
 
 metadata = sa.MetaData()
 
@@ -52,7 +70,8 @@ def _dbapi(pooled: Any) -> Any:
 
 
 users = sa.Table(
-    "users", metadata,
+    "users",
+    metadata,
     sa.Column("id", sa.Integer, primary_key=True),
     sa.Column("name", sa.String(64), nullable=False, unique=True),
     sa.Column("password_hash", sa.String(256), nullable=False),
@@ -64,12 +83,14 @@ users = sa.Table(
 
 # Failed logins per key ("user:NAME", "addr:IP") and until when the key is refused.
 login_failures = sa.Table(
-    "login_failures", metadata,
+    "login_failures",
+    metadata,
     sa.Column("key", sa.String(128), primary_key=True),
     sa.Column("failures", sa.Integer, nullable=False),
     sa.Column("first_at", sa.Float, nullable=False),
     sa.Column("locked_until", sa.Float, nullable=False),
 )
+
 
 class State:
     """A participant's states (plain strings, as stored): consent makes one ``ACTIVE``;
@@ -84,11 +105,12 @@ class State:
 
 
 participants = sa.Table(
-    "participants", metadata,
+    "participants",
+    metadata,
     sa.Column("id", sa.Integer, primary_key=True),
-    sa.Column("code", sa.String(32), nullable=False, unique=True),    # participant_id in CSV
-    sa.Column("token", sa.String(64), nullable=False, unique=True),   # secret, in the cookie
-    sa.Column("state", sa.String(16), nullable=False),           # a State
+    sa.Column("code", sa.String(32), nullable=False, unique=True),  # participant_id in CSV
+    sa.Column("token", sa.String(64), nullable=False, unique=True),  # secret, in the cookie
+    sa.Column("state", sa.String(16), nullable=False),  # a State
     sa.Column("condition", sa.String(32)),
     sa.Column("language", sa.String(8), nullable=False),
     sa.Column("seed", sa.BigInteger),
@@ -96,7 +118,7 @@ participants = sa.Table(
     sa.Column("trial_order", sa.Text),
     sa.Column("n_trials", sa.Integer, nullable=False, default=0),
     sa.Column("next_index", sa.Integer, nullable=False, default=0),
-    sa.Column("presented_at", sa.String(32)),   # when trial next_index was last served
+    sa.Column("presented_at", sa.String(32)),  # when trial next_index was last served
     sa.Column("consent_version", sa.String(64)),
     sa.Column("consent_at", sa.String(32)),
     sa.Column("created_at", sa.String(32), nullable=False),
@@ -114,7 +136,8 @@ participants = sa.Table(
 )
 
 responses = sa.Table(
-    "responses", metadata,
+    "responses",
+    metadata,
     sa.Column("id", sa.Integer, primary_key=True),
     sa.Column("participant_id", sa.Integer, sa.ForeignKey("participants.id"), nullable=False),
     sa.Column("trial_index", sa.Integer, nullable=False),
@@ -136,20 +159,22 @@ responses = sa.Table(
     sa.Column("video_started_ms", sa.Float),
     sa.Column("playback_events", sa.Text),
     sa.Column("playback_error", sa.Boolean, nullable=False, default=False),
-    sa.Column("catch_id", sa.String(64)),       # an attention check's id, else NULL
+    sa.Column("catch_id", sa.String(64)),  # an attention check's id, else NULL
     # A double submit (double click, resend after a time-out) hits this and stores once.
     sa.UniqueConstraint("participant_id", "trial_index", name="uq_response_trial"),
 )
 
 # One row per key: the protocol this database belongs to (id, version, condition factor).
 study = sa.Table(
-    "study", metadata,
+    "study",
+    metadata,
     sa.Column("key", sa.String(64), primary_key=True),
     sa.Column("value", sa.Text, nullable=False),
 )
 
 audit = sa.Table(
-    "audit", metadata,
+    "audit",
+    metadata,
     sa.Column("id", sa.Integer, primary_key=True),
     sa.Column("at", sa.String(32), nullable=False),
     sa.Column("actor", sa.String(64), nullable=False),
@@ -175,15 +200,16 @@ def make_engine(url: str) -> Engine:
 
 
 def _sqlite_engine(url, poolclass, readonly: bool, **pool) -> Engine:
-    engine = sa.create_engine(url, poolclass=poolclass, **pool,
-                              connect_args={"timeout": 30, "check_same_thread": False})
+    engine = sa.create_engine(
+        url, poolclass=poolclass, **pool, connect_args={"timeout": 30, "check_same_thread": False}
+    )
 
     @sa.event.listens_for(engine, "connect")
     def _pragmas(dbapi_conn, _record) -> None:
         dbapi_conn.isolation_level = None  # we issue BEGIN ourselves, below
         cur = dbapi_conn.cursor()
         cur.execute("PRAGMA journal_mode=WAL")
-        cur.execute("PRAGMA synchronous=FULL")   # a commit survives power loss, not just a crash
+        cur.execute("PRAGMA synchronous=FULL")  # a commit survives power loss, not just a crash
         cur.execute("PRAGMA foreign_keys=ON")
         cur.execute("PRAGMA busy_timeout=30000")  # other processes (several workers)
         if readonly:
@@ -222,9 +248,14 @@ class _SqliteLocks:
         memory = database in (None, "", ":memory:")
         self.path = None if memory else f"{database}.lock"
         # An in-memory database exists only on its one connection: reads share it.
-        self.reader = None if memory else _sqlite_engine(
-            engine.url, sa.pool.SingletonThreadPool, readonly=True, pool_size=64)
-        self._fd: tuple[int, int] | None = None      # (pid, fd): the file is opened per process
+        self.reader = (
+            None
+            if memory
+            else _sqlite_engine(
+                engine.url, sa.pool.SingletonThreadPool, readonly=True, pool_size=64
+            )
+        )
+        self._fd: tuple[int, int] | None = None  # (pid, fd): the file is opened per process
 
     def fd(self) -> int | None:
         if self.path is None:
@@ -316,7 +347,7 @@ class FirstRow:
             with reading(engine) as conn:
                 return conn.execute(self.stmt, params).first()
         self._sqlite = self._sqlite or _driver_sql(self.stmt, engine)
-        fairy = reader.raw_connection()          # this thread's own (SingletonThreadPool)
+        fairy = reader.raw_connection()  # this thread's own (SingletonThreadPool)
         try:
             got = _dbapi(fairy).execute(*self._sqlite.args(params)).fetchone()
         finally:
@@ -345,7 +376,7 @@ class OneStatement:
             return None
         self._sqlite = self._sqlite or _driver_sql(self.stmt, engine)
         with _sqlite_lock(engine, write=True):
-            fairy = engine.raw_connection()      # the process's one write connection
+            fairy = engine.raw_connection()  # the process's one write connection
             try:
                 return _dbapi(fairy).execute(*self._sqlite.args(params)).rowcount
             finally:
@@ -358,11 +389,11 @@ class _DriverSQL(namedtuple("_DriverSQL", "sql keys defaults")):
 
     def args(self, params: dict) -> tuple[str, list]:
         given = {**self.defaults, **params}
-        return self.sql, [given[k] for k in self.keys]     # a KeyError names a missing one
+        return self.sql, [given[k] for k in self.keys]  # a KeyError names a missing one
 
 
 def _driver_sql(stmt: sa.ClauseElement, engine: Engine) -> _DriverSQL:
-    compiled: Any = stmt.compile(dialect=engine.dialect)    # an SQLCompiler: positiontup
+    compiled: Any = stmt.compile(dialect=engine.dialect)  # an SQLCompiler: positiontup
     literals = {k: v for k, v in compiled.params.items() if v is not None}
     return _DriverSQL(str(compiled), tuple(compiled.positiontup), literals)
 
@@ -384,10 +415,16 @@ def create_tables(engine: Engine) -> None:
     if engine.dialect.name == "sqlite":
         with engine.begin() as conn:
             conn.exec_driver_sql(_ADVANCE_ON_ANSWER)
-    added = {"users": {"session_version": "INTEGER NOT NULL DEFAULT 0"},
-             "participants": {"platform_ids": "TEXT", "platform_pid": "VARCHAR(64)",
-                              "device": "TEXT", "screen_out_reason": "VARCHAR(200)"},
-             "responses": {"catch_id": "VARCHAR(64)"}}
+    added = {
+        "users": {"session_version": "INTEGER NOT NULL DEFAULT 0"},
+        "participants": {
+            "platform_ids": "TEXT",
+            "platform_pid": "VARCHAR(64)",
+            "device": "TEXT",
+            "screen_out_reason": "VARCHAR(200)",
+        },
+        "responses": {"catch_id": "VARCHAR(64)"},
+    }
     inspector = sa.inspect(engine)
     for table, columns in added.items():
         have = {c["name"] for c in inspector.get_columns(table)}
@@ -404,7 +441,7 @@ def _schema_lock(engine: Engine) -> Iterator[None]:
     exists", "database is locked"), so one worker failed to boot."""
     if engine.dialect.name == "postgresql":
         with engine.connect() as conn:
-            conn.execute(sa.text("SELECT pg_advisory_lock(4243)"))   # held by this session
+            conn.execute(sa.text("SELECT pg_advisory_lock(4243)"))  # held by this session
             try:
                 yield
             finally:
@@ -422,8 +459,11 @@ def init_db(engine: Engine, protocol) -> None:
 
 def _init_db(engine: Engine, protocol) -> None:
     create_tables(engine)
-    want = {"protocol_id": protocol.id, "protocol_version": protocol.version,
-            "condition_factor": protocol.stimulus_kind_by}
+    want = {
+        "protocol_id": protocol.id,
+        "protocol_version": protocol.version,
+        "condition_factor": protocol.stimulus_kind_by,
+    }
     with engine.begin() as conn:
         have = dict(conn.execute(sa.select(study.c.key, study.c.value)).all())
         if not have:
@@ -433,7 +473,8 @@ def _init_db(engine: Engine, protocol) -> None:
                 f"{engine.url.render_as_string(hide_password=True)}: this database holds "
                 f"protocol {have.get('protocol_id')} {have.get('protocol_version')}, not "
                 f"{protocol.id} {protocol.version}; use another database (--database) or "
-                "instance folder for another protocol or version")
+                "instance folder for another protocol or version"
+            )
 
 
 def study_info(conn: Connection) -> dict[str, str]:

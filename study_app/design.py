@@ -17,8 +17,9 @@ def participant_seed(study_seed: int, participant_number: int) -> int:
     return int.from_bytes(digest[:6], "big")
 
 
-def trial_order(trials: Sequence[Trial], seed: int,
-                no_immediate_repeat: str | None = None) -> list[Trial]:
+def trial_order(
+    trials: Sequence[Trial], seed: int, no_immediate_repeat: str | None = None
+) -> list[Trial]:
     """All ``trials`` in a random order from ``seed``.
 
     With ``no_immediate_repeat`` (character, emotion or method), no two neighbours share that
@@ -45,25 +46,30 @@ def trial_order(trials: Sequence[Trial], seed: int,
             # Draw from the level with most remaining trials first so it cannot strand.
             counts: dict[str, int] = {}
             for t in pool:
-                counts[getattr(t, no_immediate_repeat)] = \
+                counts[getattr(t, no_immediate_repeat)] = (
                     counts.get(getattr(t, no_immediate_repeat), 0) + 1
+                )
             options = [t for t in pool if getattr(t, no_immediate_repeat) != last]
             if not options:
                 break
             top = max(counts[getattr(t, no_immediate_repeat)] for t in options)
             heavy = [t for t in options if counts[getattr(t, no_immediate_repeat)] == top]
-            pick = heavy[rng.randrange(len(heavy))] if 2 * top > len(pool) else \
-                options[rng.randrange(len(options))]
+            pick = (
+                heavy[rng.randrange(len(heavy))]
+                if 2 * top > len(pool)
+                else options[rng.randrange(len(options))]
+            )
             pool.remove(pick)
             out.append(pick)
         if not pool:
             return out
-    raise ValueError(f"cannot order the trials with no immediate repeat of "
-                     f"{no_immediate_repeat!r}: one level has too many trials")
+    raise ValueError(
+        f"cannot order the trials with no immediate repeat of "
+        f"{no_immediate_repeat!r}: one level has too many trials"
+    )
 
 
-def with_catch_trials(order: Sequence[Trial], catch: Sequence[Trial], seed: int
-                      ) -> list[Trial]:
+def with_catch_trials(order: Sequence[Trial], catch: Sequence[Trial], seed: int) -> list[Trial]:
     """``order`` with the ``catch`` trials spread through it: the measured trials are cut
     into ``len(catch) + 1`` nearly equal runs (each cut moved by up to a quarter run, from
     ``seed``) and the catch trials, in a seeded order, go into the cuts; never first nor
@@ -74,8 +80,10 @@ def with_catch_trials(order: Sequence[Trial], catch: Sequence[Trial], seed: int
     picks = list(catch)
     rng.shuffle(picks)
     k, n = len(picks), len(order)
-    cuts = [min(max(1, round((j + rng.uniform(-0.25, 0.25)) * n / (k + 1))), max(n - 1, 1))
-            for j in range(1, k + 1)]
+    cuts = [
+        min(max(1, round((j + rng.uniform(-0.25, 0.25)) * n / (k + 1))), max(n - 1, 1))
+        for j in range(1, k + 1)
+    ]
     out: list[Trial] = []
     last = 0
     for cut, c in zip(sorted(cuts), picks, strict=True):

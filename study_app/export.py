@@ -11,7 +11,7 @@ from study_app import db
 
 __all__ = ["raw_frame", "raw_csv", "wide_csv"]
 
-EXPORT_COLUMNS = list(CODEBOOK)      # the condition column is renamed for the protocol
+EXPORT_COLUMNS = list(CODEBOOK)  # the condition column is renamed for the protocol
 
 
 def raw_frame(engine: Engine, protocol=None) -> pd.DataFrame:
@@ -21,21 +21,46 @@ def raw_frame(engine: Engine, protocol=None) -> pd.DataFrame:
     Practice rows are included and flagged (``practice = true``); analysis skips them.
     """
     p, r = db.participants.c, db.responses.c
-    query = (sa.select(p.code.label("participant_id"), p.condition.label("media"),
-                       r.trial_index, r.practice, r.stimulus_id, r.character, r.role,
-                       r.method, r.emotion, r.response_expression, r.intensity, r.appeal,
-                       r.rt_ms, r.presented_at, r.answered_at, r.actor, r.kind,
-                       r.video_started_ms, r.playback_events, r.playback_error,
-                       p.language, r.catch_id, p.platform_ids)
-             .select_from(db.responses.join(db.participants))
-             .where(p.state != db.State.WITHDRAWN)
-             .order_by(p.id, r.trial_index))
+    query = (
+        sa.select(
+            p.code.label("participant_id"),
+            p.condition.label("media"),
+            r.trial_index,
+            r.practice,
+            r.stimulus_id,
+            r.character,
+            r.role,
+            r.method,
+            r.emotion,
+            r.response_expression,
+            r.intensity,
+            r.appeal,
+            r.rt_ms,
+            r.presented_at,
+            r.answered_at,
+            r.actor,
+            r.kind,
+            r.video_started_ms,
+            r.playback_events,
+            r.playback_error,
+            p.language,
+            r.catch_id,
+            p.platform_ids,
+        )
+        .select_from(db.responses.join(db.participants))
+        .where(p.state != db.State.WITHDRAWN)
+        .order_by(p.id, r.trial_index)
+    )
     with db.reading(engine) as conn:
         info = db.study_info(conn)
         rows = conn.execute(query).mappings().all()
-    df = pd.DataFrame(rows, columns=[*(c for c in EXPORT_COLUMNS
-                                       if c not in ("protocol_id", "protocol_version")),
-                                     "platform_ids"])
+    df = pd.DataFrame(
+        rows,
+        columns=[
+            *(c for c in EXPORT_COLUMNS if c not in ("protocol_id", "protocol_version")),
+            "platform_ids",
+        ],
+    )
     df["protocol_id"] = info["protocol_id"]
     df["protocol_version"] = info["protocol_version"]
     df["rt_ms"] = df["rt_ms"].map(lambda v: f"{v:g}")
@@ -59,8 +84,7 @@ def _platform_columns(stored: pd.Series, protocol) -> pd.DataFrame:
         names = protocol.recruitment.id_names
     else:
         names = tuple(dict.fromkeys(n for d in parsed for n in d))
-    return pd.DataFrame({n: [d.get(n, "") for d in parsed] for n in names},
-                        index=stored.index)
+    return pd.DataFrame({n: [d.get(n, "") for d in parsed] for n in names}, index=stored.index)
 
 
 def raw_csv(engine: Engine, protocol=None) -> str:
@@ -81,7 +105,7 @@ def wide_csv(engine: Engine, protocol) -> str:
     raw = validate_raw(df.astype(str), protocol, source="export")
     wide = wide_table(raw, protocol)
     names = list(protocol.recruitment.id_names)
-    if names:                                   # the platform ids beside the participant
+    if names:  # the platform ids beside the participant
         ids = df[["participant_id", *names]].drop_duplicates("participant_id")
         wide = ids.merge(wide, on="participant_id", how="right")
         wide = wide[["participant_id", *[c for c in wide.columns if c != "participant_id"]]]

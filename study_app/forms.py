@@ -9,8 +9,14 @@ import re
 from collections.abc import Mapping
 from typing import Any
 
-__all__ = ["AnswerError", "ascii_whole", "parse_answer", "parse_device", "device_problems",
-           "VIDEO_OUTCOMES"]
+__all__ = [
+    "AnswerError",
+    "ascii_whole",
+    "parse_answer",
+    "parse_device",
+    "device_problems",
+    "VIDEO_OUTCOMES",
+]
 
 _MAX_EVENTS_CHARS = 4000
 # What the device check may say of the study's clip.
@@ -25,8 +31,8 @@ class AnswerError(ValueError):
         self.field = field
 
 
-_WHOLE = re.compile(r"[0-9]{1,9}")                 # ASCII digits only: no '²', no '٣'
-_DECIMAL = re.compile(r"-?[0-9]{1,9}(\.[0-9]{1,6})?")   # a sign, to say "outside"
+_WHOLE = re.compile(r"[0-9]{1,9}")  # ASCII digits only: no '²', no '٣'
+_DECIMAL = re.compile(r"-?[0-9]{1,9}(\.[0-9]{1,6})?")  # a sign, to say "outside"
 
 
 def ascii_whole(raw: str, field: str, lo: int, hi: int) -> int:
@@ -76,8 +82,9 @@ def parse_answer(form: Mapping[str, str], protocol) -> dict[str, Any]:
 
 def parse_device(form: Mapping[str, str]) -> dict[str, Any]:
     """The device check's measurements: the window's size and what the clip did."""
-    measured: dict[str, Any] = {name: ascii_whole(form.get(name, ""), name, 0, 100_000)
-                                for name in ("width", "height")}
+    measured: dict[str, Any] = {
+        name: ascii_whole(form.get(name, ""), name, 0, 100_000) for name in ("width", "height")
+    }
     video = form.get("video", "")
     if video not in VIDEO_OUTCOMES:
         raise AnswerError("video", f"{video[:20]!r} is not one of {', '.join(VIDEO_OUTCOMES)}")
@@ -89,8 +96,10 @@ def device_problems(measured: dict[str, Any], device) -> list[str]:
     """Why a device fails the protocol's check (``quality.device``); none if it passes."""
     out = []
     if measured["width"] < device.min_width or measured["height"] < device.min_height:
-        out.append(f"window {measured['width']}x{measured['height']} is smaller than "
-                   f"{device.min_width}x{device.min_height}")
+        out.append(
+            f"window {measured['width']}x{measured['height']} is smaller than "
+            f"{device.min_width}x{device.min_height}"
+        )
     if device.video and measured["video"] != "played":
         out.append(f"the study's video did not play ({measured['video']})")
     return out

@@ -37,31 +37,48 @@ bp = Blueprint("participant", __name__)
 
 # The statements of the hot path, built once (building them per request cost more than
 # running them).
-_PARTICIPANT_FOR_UPDATE = (sa.select(db.participants)
-                           .where(db.participants.c.id == sa.bindparam("pid")).with_for_update())
+_PARTICIPANT_FOR_UPDATE = (
+    sa.select(db.participants).where(db.participants.c.id == sa.bindparam("pid")).with_for_update()
+)
 _INSERT_RESPONSE = db.responses.insert()
-_ADVANCE = (db.participants.update().where(db.participants.c.id == sa.bindparam("pid"))
-            .values(next_index=sa.bindparam("next_index"), last_seen_at=sa.bindparam("now"),
-                    presented_at=sa.bindparam("now")))
-_BY_TOKEN = db.FirstRow(sa.select(db.participants)
-                        .where(db.participants.c.token == sa.bindparam("token")))
-_SERVED = db.OneStatement(db.participants.update()
-                          .where(db.participants.c.id == sa.bindparam("pid"))
-                          .values(presented_at=sa.bindparam("now"),
-                                  last_seen_at=sa.bindparam("now")))
+_ADVANCE = (
+    db.participants.update()
+    .where(db.participants.c.id == sa.bindparam("pid"))
+    .values(
+        next_index=sa.bindparam("next_index"),
+        last_seen_at=sa.bindparam("now"),
+        presented_at=sa.bindparam("now"),
+    )
+)
+_BY_TOKEN = db.FirstRow(
+    sa.select(db.participants).where(db.participants.c.token == sa.bindparam("token"))
+)
+_SERVED = db.OneStatement(
+    db.participants.update()
+    .where(db.participants.c.id == sa.bindparam("pid"))
+    .values(presented_at=sa.bindparam("now"), last_seen_at=sa.bindparam("now"))
+)
 # An answer to the current trial, stored only while it is the current one and not the last
 # (the trigger of `db.create_tables` advances the participant): with SQLite, one statement
 # under the write lock (`db.OneStatement`). Every other case takes the transaction in submit.
-_ANSWER_COLUMNS = [c.name for c in db.responses.c if c.name not in ("id", "participant_id",
-                                                                    "presented_at")]
-_ANSWER_NOW = db.OneStatement(db.responses.insert().from_select(
-    ["participant_id", "presented_at", *_ANSWER_COLUMNS],
-    sa.select(db.participants.c.id,
-              sa.func.coalesce(db.participants.c.presented_at, sa.bindparam("answered_at")),
-              *(sa.bindparam(name, type_=db.responses.c[name].type) for name in _ANSWER_COLUMNS))
-    .where(db.participants.c.id == sa.bindparam("pid"), db.participants.c.state == db.State.ACTIVE,
-           db.participants.c.next_index == sa.bindparam("trial_index"),
-           db.participants.c.n_trials > sa.bindparam("trial_index") + 1)))
+_ANSWER_COLUMNS = [
+    c.name for c in db.responses.c if c.name not in ("id", "participant_id", "presented_at")
+]
+_ANSWER_NOW = db.OneStatement(
+    db.responses.insert().from_select(
+        ["participant_id", "presented_at", *_ANSWER_COLUMNS],
+        sa.select(
+            db.participants.c.id,
+            sa.func.coalesce(db.participants.c.presented_at, sa.bindparam("answered_at")),
+            *(sa.bindparam(name, type_=db.responses.c[name].type) for name in _ANSWER_COLUMNS),
+        ).where(
+            db.participants.c.id == sa.bindparam("pid"),
+            db.participants.c.state == db.State.ACTIVE,
+            db.participants.c.next_index == sa.bindparam("trial_index"),
+            db.participants.c.n_trials > sa.bindparam("trial_index") + 1,
+        ),
+    )
+)
 
 
 def _state():
@@ -83,8 +100,13 @@ def _inject() -> dict[str, Any]:
         return text.get(lang) or next(iter(text.values()))
 
     other = next((x for x in langs if x != lang), None)
-    return {"t": ui(lang), "lang": lang, "other_lang": other, "local": local,
-            "protocol": _state().protocol}
+    return {
+        "t": ui(lang),
+        "lang": lang,
+        "other_lang": other,
+        "local": local,
+        "protocol": _state().protocol,
+    }
 
 
 def current_participant() -> Row | None:
@@ -100,8 +122,7 @@ def current_participant() -> Row | None:
 
 def participant_stimuli(p: Row | None) -> frozenset[str]:
     """The stimulus ids of ``p``'s trial order (none before consent)."""
-    return _state().order_stimuli(p.trial_order) if p is not None and p.trial_order \
-        else frozenset()
+    return _state().order_stimuli(p.trial_order) if p is not None and p.trial_order else frozenset()
 
 
 _PLATFORM_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
@@ -117,18 +138,25 @@ def _platform_entry() -> None:
         return
     for name, value in given.items():
         if not _PLATFORM_ID.fullmatch(value):
-            abort(400, description=f"field '{name}': {value[:70]!r} is not a platform id "
-                                   "(1-64 letters, digits, '-' or '_')")
+            abort(
+                400,
+                description=f"field '{name}': {value[:70]!r} is not a platform id "
+                "(1-64 letters, digits, '-' or '_')",
+            )
     session["platform"] = given
     pid = given.get(names[0])
     if pid is None:
         return
     pt = db.participants.c
     with db.reading(_state().engine) as conn:
-        row = conn.execute(sa.select(pt.token).where(
-            pt.platform_pid == pid,
-            pt.state.in_((db.State.ACTIVE, db.State.COMPLETED, db.State.SCREENED_OUT)))
-            .order_by(pt.id)).first()
+        row = conn.execute(
+            sa.select(pt.token)
+            .where(
+                pt.platform_pid == pid,
+                pt.state.in_((db.State.ACTIVE, db.State.COMPLETED, db.State.SCREENED_OUT)),
+            )
+            .order_by(pt.id)
+        ).first()
     if row is not None:
         session.permanent = True
         session["ptoken"] = row.token
@@ -141,14 +169,16 @@ def welcome():
     lang = request.args.get("lang")
     if lang is not None:
         if lang not in _state().protocol.languages:
-            abort(400, description=f"unknown language {lang!r}; this study offers "
-                                   f"{list(_state().protocol.languages)}")
+            abort(
+                400,
+                description=f"unknown language {lang!r}; this study offers "
+                f"{list(_state().protocol.languages)}",
+            )
         session["lang"] = lang
         return redirect(url_for(".welcome"))
     p = current_participant()
     resumable = p is not None and p.state == db.State.ACTIVE
-    return render_template("welcome.html", resumable=resumable,
-                           ready=_state().stimuli.ready)
+    return render_template("welcome.html", resumable=resumable, ready=_state().stimuli.ready)
 
 
 @bp.get("/info")
@@ -189,8 +219,12 @@ def consent_post():
     if decision == "decline":
         values = _participant_values(token, state=db.State.DECLINED)
     else:
-        values = _participant_values(token, state=db.State.ACTIVE, consent_at=now_iso(),
-                                     consent_version=str(st.protocol.consent["version"]))
+        values = _participant_values(
+            token,
+            state=db.State.ACTIVE,
+            consent_at=now_iso(),
+            consent_version=str(st.protocol.consent["version"]),
+        )
     with db.writing(st.engine) as conn:
         if decision == "decline":
             _insert_participant(conn, values)
@@ -200,7 +234,7 @@ def consent_post():
     session["ptoken"] = token
     screenout = st.protocol.recruitment.screenout_url
     if decision == "decline" and screenout:
-        return redirect(screenout)              # back to the platform, not counted
+        return redirect(screenout)  # back to the platform, not counted
     return redirect(url_for(".declined" if decision == "decline" else ".instructions"))
 
 
@@ -209,12 +243,18 @@ def _participant_values(token: str, state: str, **values: Any) -> dict[str, Any]
     now = now_iso()
     ids = session.get("platform") or {}
     names = _state().protocol.recruitment.id_names
-    return {"code": "P" + secrets.token_hex(5), "token": token, "state": state,
-            "language": _lang(), "created_at": now, "last_seen_at": now,
-            "platform_ids": json.dumps(ids) if ids else None,
-            "platform_pid": ids.get(names[0]) if names else None,
-            "device": json.dumps(session["device"]) if "device" in session else None,
-            **values}
+    return {
+        "code": "P" + secrets.token_hex(5),
+        "token": token,
+        "state": state,
+        "language": _lang(),
+        "created_at": now,
+        "last_seen_at": now,
+        "platform_ids": json.dumps(ids) if ids else None,
+        "platform_pid": ids.get(names[0]) if names else None,
+        "device": json.dumps(session["device"]) if "device" in session else None,
+        **values,
+    }
 
 
 def _insert_participant(conn: Connection, values: dict[str, Any]) -> int:
@@ -234,8 +274,7 @@ def check():
     p = current_participant()
     if p is not None:
         return redirect(url_for(".consent"))
-    src = url_for("stimuli.serve", key=st.stimuli.key(st.check_video)) \
-        if st.check_video else None
+    src = url_for("stimuli.serve", key=st.stimuli.key(st.check_video)) if st.check_video else None
     return render_template("check.html", device=device, src=src)
 
 
@@ -257,9 +296,11 @@ def check_post():
     problems = device_problems(measured, st.protocol.quality.device)
     if not problems:
         return redirect(url_for(".consent"))
-    values = _participant_values(secrets.token_urlsafe(32), state=db.State.SCREENED_OUT,
-                                 screen_out_reason="device check: "
-                                 + "; ".join(problems)[:180])
+    values = _participant_values(
+        secrets.token_urlsafe(32),
+        state=db.State.SCREENED_OUT,
+        screen_out_reason="device check: " + "; ".join(problems)[:180],
+    )
     with db.writing(st.engine) as conn:
         _insert_participant(conn, values)
     session.permanent = True
@@ -303,14 +344,19 @@ def trial_payload(p: Row, index: int) -> dict[str, Any]:
     nxt = store.key(trials[order[index + 1]].stimulus_id) if index + 1 < len(order) else None
     instruction = st.protocol.quality.catch(t.catch_id).instruction if t.catch_id else None
     lang = _lang()
-    return {"index": index, "measured": len(order) - 1, "practice": index == 0,
-            "instruction": instruction and (instruction.get(lang)
-                                            or next(iter(instruction.values()))),
-            "kind": entry.kind, "mime": entry.mime, "width": entry.width,
-            "height": entry.height,
-            "src": url_for("stimuli.serve", key=store.key(t.stimulus_id)),
-            "next_src": url_for("stimuli.serve", key=nxt) if nxt else None,
-            "progress": round(index / len(order), 4)}
+    return {
+        "index": index,
+        "measured": len(order) - 1,
+        "practice": index == 0,
+        "instruction": instruction and (instruction.get(lang) or next(iter(instruction.values()))),
+        "kind": entry.kind,
+        "mime": entry.mime,
+        "width": entry.width,
+        "height": entry.height,
+        "src": url_for("stimuli.serve", key=store.key(t.stimulus_id)),
+        "next_src": url_for("stimuli.serve", key=nxt) if nxt else None,
+        "progress": round(index / len(order), 4),
+    }
 
 
 def _gate(p: Row | None):
@@ -335,11 +381,12 @@ def trial():
     if gate is not None:
         return gate
     engine, now = _state().engine, now_iso()
-    if _SERVED(engine, pid=p.id, now=now) is None:             # not SQLite
+    if _SERVED(engine, pid=p.id, now=now) is None:  # not SQLite
         with db.writing(engine) as conn:
             conn.execute(_SERVED.stmt, {"pid": p.id, "now": now})
-    return render_template("trial.html", trial=trial_payload(p, p.next_index),
-                           questions=_state().protocol.questions)
+    return render_template(
+        "trial.html", trial=trial_payload(p, p.next_index), questions=_state().protocol.questions
+    )
 
 
 @bp.post("/trial")
@@ -367,16 +414,30 @@ def submit():
     t = st.trials_by_id[order[index]] if index < len(order) else None
 
     def stored_values(now: str) -> dict[str, Any]:
-        return {"trial_index": index, "stimulus_id": t.stimulus_id, "practice": index == 0,
-                "role": t.role, "character": t.character, "method": t.method,
-                "emotion": t.emotion, "actor": t.actor, "kind": t.kind, "answered_at": now,
-                "catch_id": t.catch_id, **answer}
+        return {
+            "trial_index": index,
+            "stimulus_id": t.stimulus_id,
+            "practice": index == 0,
+            "role": t.role,
+            "character": t.character,
+            "method": t.method,
+            "emotion": t.emotion,
+            "actor": t.actor,
+            "kind": t.kind,
+            "answered_at": now,
+            "catch_id": t.catch_id,
+            **answer,
+        }
 
     # The usual answer: the current trial, not a catch trial (its answer may screen out),
     # not the last (it completes the session). Stored by one statement, or not at all.
-    if (t is not None and not t.catch_id and index == p.next_index
-            and index + 1 < p.n_trials
-            and _ANSWER_NOW(st.engine, pid=p.id, **stored_values(now_iso())) == 1):
+    if (
+        t is not None
+        and not t.catch_id
+        and index == p.next_index
+        and index + 1 < p.n_trials
+        and _ANSWER_NOW(st.engine, pid=p.id, **stored_values(now_iso())) == 1
+    ):
         return _acknowledge(p, wants_json, stored=True, next_index=index + 1)
     stored = screened = False
     with db.writing(st.engine) as conn:
@@ -385,26 +446,49 @@ def submit():
         if row.state != db.State.ACTIVE and not (row.state in closed and index < row.next_index):
             abort(409, description="this session is not open for answers")
         if index > row.next_index or index >= row.n_trials:
-            abort(409, description=f"trial {index} is not the current trial "
-                                   f"({row.next_index}); reload the page")
+            abort(
+                409,
+                description=f"trial {index} is not the current trial "
+                f"({row.next_index}); reload the page",
+            )
         if index == row.next_index:
             now = now_iso()
-            conn.execute(_INSERT_RESPONSE, {"participant_id": row.id,
-                                            "presented_at": row.presented_at or now,
-                                            **stored_values(now)})
+            conn.execute(
+                _INSERT_RESPONSE,
+                {
+                    "participant_id": row.id,
+                    "presented_at": row.presented_at or now,
+                    **stored_values(now),
+                },
+            )
             reason = catch_screen_out(conn, st.protocol.quality, row.id) if t.catch_id else None
             if reason is not None:
-                conn.execute(db.participants.update().where(db.participants.c.id == row.id)
-                             .values(next_index=index + 1, last_seen_at=now,
-                                     state=db.State.SCREENED_OUT, screen_out_reason=reason))
+                conn.execute(
+                    db.participants.update()
+                    .where(db.participants.c.id == row.id)
+                    .values(
+                        next_index=index + 1,
+                        last_seen_at=now,
+                        state=db.State.SCREENED_OUT,
+                        screen_out_reason=reason,
+                    )
+                )
                 screened = True
             elif index + 1 < row.n_trials:
                 conn.execute(_ADVANCE, {"pid": row.id, "next_index": index + 1, "now": now})
             else:
-                conn.execute(db.participants.update().where(db.participants.c.id == row.id)
-                             .values(next_index=index + 1, last_seen_at=now, presented_at=now,
-                                     state=db.State.COMPLETED, completed_at=now,
-                                     completion_code=secrets.token_hex(4).upper()))
+                conn.execute(
+                    db.participants.update()
+                    .where(db.participants.c.id == row.id)
+                    .values(
+                        next_index=index + 1,
+                        last_seen_at=now,
+                        presented_at=now,
+                        state=db.State.COMPLETED,
+                        completed_at=now,
+                        completion_code=secrets.token_hex(4).upper(),
+                    )
+                )
             stored = True
             next_index = index + 1
         else:
@@ -413,17 +497,22 @@ def submit():
     return _acknowledge(row, wants_json, stored, next_index, screened)
 
 
-def _acknowledge(p: Row, wants_json: bool, stored: bool, next_index: int,
-                 screened: bool = False):
+def _acknowledge(p: Row, wants_json: bool, stored: bool, next_index: int, screened: bool = False):
     """The answer to a stored (or already stored) answer: the next trial, or where to go."""
     if not wants_json:
         return redirect(url_for(".trial"))
     if screened:
-        return jsonify(ok=True, stored=stored, done=True, done_url=url_for(".screened_out"),
-                       next=None)
+        return jsonify(
+            ok=True, stored=stored, done=True, done_url=url_for(".screened_out"), next=None
+        )
     done = next_index >= p.n_trials
-    return jsonify(ok=True, stored=stored, done=done, done_url=url_for(".done"),
-                   next=None if done else trial_payload(p, next_index))
+    return jsonify(
+        ok=True,
+        stored=stored,
+        done=done,
+        done_url=url_for(".done"),
+        next=None if done else trial_payload(p, next_index),
+    )
 
 
 @bp.get("/done")
@@ -432,7 +521,7 @@ def done():
     if p is None or p.state != db.State.COMPLETED:
         return redirect(url_for(".welcome"))
     completion = _state().protocol.recruitment.completion_url
-    if completion:                              # back to the platform, with the code
+    if completion:  # back to the platform, with the code
         return redirect(completion.replace("{code}", p.completion_code))
     return render_template("done.html", code=p.completion_code)
 

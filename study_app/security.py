@@ -9,12 +9,13 @@ from collections.abc import Callable
 
 from flask import Flask, abort, g, redirect, request, session, url_for
 
-__all__ = ["csrf_token", "install", "login_required", "CSP", "csp", "BodyDeadline",
-           "BODY_SECONDS"]
+__all__ = ["csrf_token", "install", "login_required", "CSP", "csp", "BodyDeadline", "BODY_SECONDS"]
 
-CSP = ("default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self'; "
-       "media-src 'self'; connect-src 'self'; object-src 'none'; base-uri 'none'; "
-       "frame-ancestors 'none'; form-action 'self'")
+CSP = (
+    "default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self'; "
+    "media-src 'self'; connect-src 'self'; object-src 'none'; base-uri 'none'; "
+    "frame-ancestors 'none'; form-action 'self'"
+)
 
 
 def csrf_token() -> str:
@@ -29,8 +30,11 @@ def _check_csrf() -> None:
         return
     sent = request.form.get("csrf_token") or request.headers.get("X-CSRF-Token") or ""
     if not session.get("csrf") or not hmac.compare_digest(sent, session["csrf"]):
-        abort(400, description="the form's security token is missing or expired; reload "
-                               "the page and try again")
+        abort(
+            400,
+            description="the form's security token is missing or expired; reload "
+            "the page and try again",
+        )
 
 
 def csp(form_targets: tuple[str, ...] = ()) -> str:
@@ -53,8 +57,9 @@ def _headers(resp):
 
 
 def install(app: Flask, form_targets: tuple[str, ...] = ()) -> None:
-    app.config.update(SESSION_COOKIE_HTTPONLY=True, SESSION_COOKIE_SAMESITE="Lax",
-                      EMOSTUDY_CSP=csp(form_targets))
+    app.config.update(
+        SESSION_COOKIE_HTTPONLY=True, SESSION_COOKIE_SAMESITE="Lax", EMOSTUDY_CSP=csp(form_targets)
+    )
     app.before_request(_check_csrf)
     app.after_request(_headers)
     app.jinja_env.globals["csrf_token"] = csrf_token
@@ -74,7 +79,7 @@ def login_required(view: Callable) -> Callable:
     return wrapped
 
 
-BODY_SECONDS = 5.0      # a request body must arrive within this long
+BODY_SECONDS = 5.0  # a request body must arrive within this long
 
 
 class ExecutionSlots:
@@ -120,7 +125,7 @@ class BodyDeadline:
             length = int(environ.get("CONTENT_LENGTH") or 0)
         except ValueError:
             length = 0
-        if length <= 0 or length > self.max_bytes:   # too large: the app answers 413
+        if length <= 0 or length > self.max_bytes:  # too large: the app answers 413
             return self.app(environ, start_response)
         sock = environ.get("gunicorn.socket")
         deadline = time.monotonic() + self.seconds
@@ -138,8 +143,9 @@ class BodyDeadline:
                 chunks.append(chunk)
                 got += len(chunk)
         except (TimeoutError, OSError):
-            start_response("408 Request Timeout", [("Content-Type", "text/plain"),
-                                                    ("Connection", "close")])
+            start_response(
+                "408 Request Timeout", [("Content-Type", "text/plain"), ("Connection", "close")]
+            )
             return [b"the request body did not arrive in time\n"]
         finally:
             if sock is not None:

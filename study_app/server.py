@@ -28,8 +28,9 @@ def freeze_startup_objects() -> None:
     gc.freeze()
 
 
-def serve(app, host: str = "127.0.0.1", port: int = 5000, workers: int = 1,
-          threads: int = 16) -> None:
+def serve(
+    app, host: str = "127.0.0.1", port: int = 5000, workers: int = 1, threads: int = 16
+) -> None:
     """Block serving ``app`` with gunicorn's threaded workers.
 
     (waitress was tried first: with more than one thread its throughput fell to a third under
@@ -57,12 +58,21 @@ def serve(app, host: str = "127.0.0.1", port: int = 5000, workers: int = 1,
 
     class _Server(BaseApplication):
         def load_config(self) -> None:
-            for key, value in {"bind": f"{host}:{port}", "workers": workers,
-                               "threads": threads, "worker_class": "gthread",
-                               "timeout": 60, "graceful_timeout": 10, "keepalive": 30,
-                               "reuse_port": True,
-                               "accesslog": None, "errorlog": "-", "loglevel": "warning",
-                               "preload_app": False, "post_fork": post_fork}.items():
+            for key, value in {
+                "bind": f"{host}:{port}",
+                "workers": workers,
+                "threads": threads,
+                "worker_class": "gthread",
+                "timeout": 60,
+                "graceful_timeout": 10,
+                "keepalive": 30,
+                "reuse_port": True,
+                "accesslog": None,
+                "errorlog": "-",
+                "loglevel": "warning",
+                "preload_app": False,
+                "post_fork": post_fork,
+            }.items():
                 self.cfg.set(key, value)
 
         def load(self):
@@ -76,15 +86,17 @@ def check_port_free(host: str, port: int) -> None:
     included, whose workers' ``SO_REUSEPORT`` sockets would let a second one share it).
     ``SO_REUSEADDR`` lets the test bind past connections of an earlier server that are
     closing (TIME_WAIT); on Linux it still fails where a socket listens."""
-    for family, kind, proto, _, address in socket.getaddrinfo(host, port,
-                                                              type=socket.SOCK_STREAM):
+    for family, kind, proto, _, address in socket.getaddrinfo(host, port, type=socket.SOCK_STREAM):
         with socket.socket(family, kind, proto) as s:
             s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             try:
                 s.bind(address)
             except OSError as exc:
-                raise OSError(exc.errno, f"{host}:{port} is in use ({exc.strerror}): "
-                              f"stop the server there or choose another --port") from None
+                raise OSError(
+                    exc.errno,
+                    f"{host}:{port} is in use ({exc.strerror}): "
+                    f"stop the server there or choose another --port",
+                ) from None
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -103,14 +115,31 @@ class ServerProcess:
     200
     """
 
-    def __init__(self, serve_args: Sequence[str], instance: str | Path, port: int | None = None,
-                 env: dict[str, str] | None = None, log: str | Path | None = None,
-                 startup_timeout: float = 30.0, command: Sequence[str] | None = None):
+    def __init__(
+        self,
+        serve_args: Sequence[str],
+        instance: str | Path,
+        port: int | None = None,
+        env: dict[str, str] | None = None,
+        log: str | Path | None = None,
+        startup_timeout: float = 30.0,
+        command: Sequence[str] | None = None,
+    ):
         self.port = port or free_port()
         self.url = f"http://127.0.0.1:{self.port}"
-        self.args = [sys.executable, "-m", "emostudy", "serve", *serve_args,
-                     "--instance", str(instance), "--host", "127.0.0.1",
-                     "--port", str(self.port)]
+        self.args = [
+            sys.executable,
+            "-m",
+            "emostudy",
+            "serve",
+            *serve_args,
+            "--instance",
+            str(instance),
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(self.port),
+        ]
         if command is not None:  # another server for the same app (benchmarks compare them)
             self.args = [a.replace("{port}", str(self.port)) for a in command]
         self.env = {**os.environ, **(env or {})}
@@ -121,13 +150,16 @@ class ServerProcess:
     def start(self) -> ServerProcess:
         out = open(self.log, "ab") if self.log else subprocess.DEVNULL  # noqa: SIM115
         # A session of its own, so that kill() takes the master and its workers at once.
-        self.proc = subprocess.Popen(self.args, env=self.env, stdout=out,
-                                     stderr=subprocess.STDOUT, start_new_session=True)
+        self.proc = subprocess.Popen(
+            self.args, env=self.env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True
+        )
         deadline = time.monotonic() + self.startup_timeout
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
-                raise RuntimeError(f"emostudy serve exited with {self.proc.returncode}"
-                                   + (f"; see {self.log}" if self.log else ""))
+                raise RuntimeError(
+                    f"emostudy serve exited with {self.proc.returncode}"
+                    + (f"; see {self.log}" if self.log else "")
+                )
             try:
                 with urllib.request.urlopen(self.url + "/healthz", timeout=1) as r:
                     if r.status == 200:
@@ -135,8 +167,9 @@ class ServerProcess:
             except OSError:
                 time.sleep(0.1)
         self.stop()
-        raise RuntimeError(f"emostudy serve did not answer on {self.url} in "
-                           f"{self.startup_timeout:.0f} s")
+        raise RuntimeError(
+            f"emostudy serve did not answer on {self.url} in {self.startup_timeout:.0f} s"
+        )
 
     def kill(self) -> None:
         """SIGKILL to every process of the server, as a crash would stop it: no clean-up."""

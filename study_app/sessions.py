@@ -18,15 +18,29 @@ from study_app.design import choose_condition, participant_seed, trial_order, wi
 __all__ = ["start_session", "catch_screen_out"]
 
 # Places held per condition (the dropout rule): completed, or active and seen since `stale`.
-_HOLDING = (sa.select(db.participants.c.condition, sa.func.count())
-            .where(sa.or_(db.participants.c.state == db.State.COMPLETED,
-                          sa.and_(db.participants.c.state == db.State.ACTIVE,
-                                  db.participants.c.last_seen_at >= sa.bindparam("stale"))))
-            .group_by(db.participants.c.condition))
-_ASSIGN = (db.participants.update().where(db.participants.c.id == sa.bindparam("pid"))
-           .values(condition=sa.bindparam("condition"), seed=sa.bindparam("seed"),
-                   n_trials=sa.bindparam("n_trials"),
-                   trial_order=sa.bindparam("trial_order")))
+_HOLDING = (
+    sa.select(db.participants.c.condition, sa.func.count())
+    .where(
+        sa.or_(
+            db.participants.c.state == db.State.COMPLETED,
+            sa.and_(
+                db.participants.c.state == db.State.ACTIVE,
+                db.participants.c.last_seen_at >= sa.bindparam("stale"),
+            ),
+        )
+    )
+    .group_by(db.participants.c.condition)
+)
+_ASSIGN = (
+    db.participants.update()
+    .where(db.participants.c.id == sa.bindparam("pid"))
+    .values(
+        condition=sa.bindparam("condition"),
+        seed=sa.bindparam("seed"),
+        n_trials=sa.bindparam("n_trials"),
+        trial_order=sa.bindparam("trial_order"),
+    )
+)
 
 
 def start_session(conn: Connection, st, values: dict[str, Any]) -> int:
@@ -45,9 +59,16 @@ def start_session(conn: Connection, st, values: dict[str, Any]) -> int:
     practice, trials, catch = st.session_trials[condition]
     measured = trial_order(trials, seed, proto.randomization.no_immediate_repeat)
     order = [practice, *with_catch_trials(measured, catch, seed)]
-    conn.execute(_ASSIGN, {"pid": pid, "condition": condition, "seed": seed,
-                           "n_trials": len(order),
-                           "trial_order": json.dumps([t.order_key for t in order])})
+    conn.execute(
+        _ASSIGN,
+        {
+            "pid": pid,
+            "condition": condition,
+            "seed": seed,
+            "n_trials": len(order),
+            "trial_order": json.dumps([t.order_key for t in order]),
+        },
+    )
     return pid
 
 
@@ -57,11 +78,19 @@ def catch_screen_out(conn: Connection, q, participant_id: int) -> str | None:
     if q.on_catch_failure != "screen_out":
         return None
     r = db.responses.c
-    rows = conn.execute(sa.select(r.catch_id, r.response_expression, r.intensity, r.appeal)
-                        .where(r.participant_id == participant_id, r.catch_id.is_not(None))
-                        ).mappings().all()
+    rows = (
+        conn.execute(
+            sa.select(r.catch_id, r.response_expression, r.intensity, r.appeal).where(
+                r.participant_id == participant_id, r.catch_id.is_not(None)
+            )
+        )
+        .mappings()
+        .all()
+    )
     failed = [row["catch_id"] for row in rows if not q.catch(row["catch_id"]).passed(row)]
     if len(failed) <= q.max_catch_failures:
         return None
-    return (f"failed {len(failed)} of {len(rows)} catch trials ({', '.join(failed)}); "
-            f"{q.max_catch_failures} allowed")
+    return (
+        f"failed {len(failed)} of {len(rows)} catch trials ({', '.join(failed)}); "
+        f"{q.max_catch_failures} allowed"
+    )

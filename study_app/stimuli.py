@@ -39,8 +39,8 @@ class StimulusStore:
     problem: str | None = None
     _by_key: dict[str, StimulusEntry] = field(default_factory=dict)
     _key_of: dict[str, str] = field(default_factory=dict)
-    _stat: dict[str, tuple[int, int]] = field(default_factory=dict)   # id → (size, mtime_ns)
-    changed: dict[str, str] = field(default_factory=dict)              # id → what is wrong
+    _stat: dict[str, tuple[int, int]] = field(default_factory=dict)  # id → (size, mtime_ns)
+    changed: dict[str, str] = field(default_factory=dict)  # id → what is wrong
 
     def path_of(self, entry: StimulusEntry) -> Path:
         # Entries come from the folder's manifest, so a store with entries has a folder.
@@ -49,11 +49,14 @@ class StimulusStore:
         return self.folder / entry.path
 
     @classmethod
-    def open(cls, folder: str | Path | None, protocol: Protocol, secret: bytes,
-             verify: bool = True) -> StimulusStore:
+    def open(
+        cls, folder: str | Path | None, protocol: Protocol, secret: bytes, verify: bool = True
+    ) -> StimulusStore:
         store = cls(Path(folder).resolve() if folder else None, secret)
-        how = ("build one with `emostudy stimuli build --protocol PROTOCOL --out DIR`, then "
-               "`emostudy serve --stimuli DIR`")
+        how = (
+            "build one with `emostudy stimuli build --protocol PROTOCOL --out DIR`, then "
+            "`emostudy serve --stimuli DIR`"
+        )
         if folder is None:
             store.problem = f"no stimulus folder was given; {how}"
             return store
@@ -65,8 +68,10 @@ class StimulusStore:
             return store
         missing = missing_for_protocol(store.manifest, protocol)
         if missing:
-            store.problem = (f"{Path(folder) / 'manifest.json'}: lacks {len(missing)} stimuli "
-                             f"the protocol needs (e.g. {missing[:3]}); {how}")
+            store.problem = (
+                f"{Path(folder) / 'manifest.json'}: lacks {len(missing)} stimuli "
+                f"the protocol needs (e.g. {missing[:3]}); {how}"
+            )
         for e in store.manifest.stimuli:
             key = hmac.new(secret, e.id.encode(), hashlib.sha256).hexdigest()[:24]
             store._by_key[key] = e
@@ -94,7 +99,7 @@ class StimulusStore:
         if st.st_size != entry.bytes or sha256_file(path) != entry.sha256:
             self.changed[entry.id] = f"{path}: changed since the manifest was made"
             return False
-        self._stat[entry.id] = now              # touched, same bytes: fine
+        self._stat[entry.id] = now  # touched, same bytes: fine
         return True
 
     @property
@@ -108,8 +113,10 @@ class StimulusStore:
             return self.problem
         if self.changed:
             first = next(iter(self.changed.values()))
-            return (f"{len(self.changed)} stimulus file(s) changed while serving, e.g. {first}; "
-                    "rebuild the stimuli (emostudy stimuli build) and restart the server")
+            return (
+                f"{len(self.changed)} stimulus file(s) changed while serving, e.g. {first}; "
+                "rebuild the stimuli (emostudy stimuli build) and restart the server"
+            )
         return None
 
     def key(self, stimulus_id: str) -> str:
@@ -138,8 +145,9 @@ def serve(key: str):
         abort(404)
     if not store.verified(entry):
         abort(503, description="this stimulus changed on the server; the study is paused")
-    resp = send_file(store.path_of(entry), mimetype=entry.mime, conditional=True,
-                     etag=entry.sha256, max_age=3600)
+    resp = send_file(
+        store.path_of(entry), mimetype=entry.mime, conditional=True, etag=entry.sha256, max_age=3600
+    )
     resp.cache_control.private = True
     resp.cache_control.public = False
     return resp

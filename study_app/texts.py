@@ -15,7 +15,7 @@ UI: dict[str, dict[str, str]] = {
         "decline": "I do not agree",
         "declined_title": "Thank you",
         "declined_body": "You chose not to take part. Nothing about you was stored. "
-                         "You may close this window.",
+        "You may close this window.",
         "instructions_title": "Instructions",
         "begin_practice": "Begin the practice trial",
         "practice": "Practice trial — not scored",
@@ -24,11 +24,11 @@ UI: dict[str, dict[str, str]] = {
         "saving": "Saving…",
         "retrying": "Connection problem — retrying, your answer is kept…",
         "keys_hint": "Keys: 1–8 expression, then 1–7 intensity, then 1–7 attractiveness; "
-                     "Backspace goes back; Enter submits.",
+        "Backspace goes back; Enter submits.",
         "video_error": "This video could not be played. Please answer as best you can; the "
-                       "trial is marked for the experimenter.",
+        "trial is marked for the experimenter.",
         "image_error": "This image could not be shown. Please answer as best you can; the "
-                       "trial is marked for the experimenter.",
+        "trial is marked for the experimenter.",
         "play": "▶ Play the video",
         "done_title": "Thank you!",
         "done_body": "You have completed the study. Your completion code is:",
@@ -38,11 +38,11 @@ UI: dict[str, dict[str, str]] = {
         "error_title": "Something went wrong",
         "check_title": "Checking your browser",
         "check_body": "One moment: we check that your window is large enough and that "
-                      "videos play here.",
+        "videos play here.",
         "check_done": "Done, continuing…",
         "screened_title": "Thank you",
         "screened_body": "This study cannot continue on this device or session, as its "
-                         "checks require. You may close this window.",
+        "checks require. You may close this window.",
         "attention": "Attention check",
         "language": "中文",
     },
@@ -66,7 +66,7 @@ UI: dict[str, dict[str, str]] = {
         "saving": "正在保存…",
         "retrying": "连接出现问题，正在重试，您的回答已保留…",
         "keys_hint": "按键：1–8 选择表情，然后 1–7 选择强度，再 1–7 选择吸引力；"
-                     "退格键返回；回车提交。",
+        "退格键返回；回车提交。",
         "video_error": "该视频无法播放。请尽量作答；此题会被标记给实验人员。",
         "image_error": "该图片无法显示。请尽量作答；此题会被标记给实验人员。",
         "play": "▶ 播放视频",

@@ -11,6 +11,9 @@ import os
 from study_app.app import create_app
 from study_app.server import freeze_startup_objects
 
-app = create_app(os.environ["EMOSTUDY_PROTOCOL"], os.environ.get("EMOSTUDY_STIMULI"),
-                 seed=int(os.environ.get("EMOSTUDY_SEED", "0")))
+app = create_app(
+    os.environ["EMOSTUDY_PROTOCOL"],
+    os.environ.get("EMOSTUDY_STIMULI"),
+    seed=int(os.environ.get("EMOSTUDY_SEED", "0")),
+)
 freeze_startup_objects()

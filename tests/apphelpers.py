@@ -24,20 +24,35 @@ def consent(client) -> Page:
     welcome = page(client.get("/"))
     info = page(client.get(welcome.links["start"]))
     form = page(client.get(info.links["next"]))
-    instr = page(client.post("/consent", data={"csrf_token": form.hidden["csrf_token"],
-                                               "decision": "agree"}, follow_redirects=True))
+    instr = page(
+        client.post(
+            "/consent",
+            data={"csrf_token": form.hidden["csrf_token"], "decision": "agree"},
+            follow_redirects=True,
+        )
+    )
     return page(client.get(instr.links["begin"]))
 
 
-def answer(trial: dict, expression: str = "anger", intensity: int = 5, appeal: int = 4,
-           **extra) -> dict:
-    return {"trial_index": trial["index"], "response_expression": expression,
-            "intensity": intensity, "appeal": appeal, "rt_ms": 1234.5, **extra}
+def answer(
+    trial: dict, expression: str = "anger", intensity: int = 5, appeal: int = 4, **extra
+) -> dict:
+    return {
+        "trial_index": trial["index"],
+        "response_expression": expression,
+        "intensity": intensity,
+        "appeal": appeal,
+        "rt_ms": 1234.5,
+        **extra,
+    }
 
 
 def submit(client, token: str, trial: dict, **kw):
-    return client.post("/trial", data={"csrf_token": token, **answer(trial, **kw)},
-                       headers={"Accept": "application/json"})
+    return client.post(
+        "/trial",
+        data={"csrf_token": token, **answer(trial, **kw)},
+        headers={"Accept": "application/json"},
+    )
 
 
 def complete(client, n: int | None = None) -> tuple[Page, list[dict]]:
@@ -57,7 +72,7 @@ def write_small_protocol(folder: Path, condition: str = "media") -> Path:
     between factor is called ``condition``."""
     text = (ROOT / "protocols" / "mm23.yaml").read_text()
     if condition != "media":
-        text = re.sub(r"\bmedia\b", condition, text)   # the factor, its uses and its texts
+        text = re.sub(r"\bmedia\b", condition, text)  # the factor, its uses and its texts
     spec = yaml.safe_load(text)
     spec["id"] = "mm23_small"
     spec["factors"]["emotion"]["levels"] = ["neutral", "happiness"]
@@ -80,8 +95,10 @@ def wait_until_playing_or_failed(page, timeout_s: float = 15.0) -> None:
     busy machine the keyboard is faster than the first decoded frame."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        if page.input_value("input[name=video_started_ms]") or \
-                page.locator("#video-error").is_visible():
+        if (
+            page.input_value("input[name=video_started_ms]")
+            or page.locator("#video-error").is_visible()
+        ):
             return
         page.wait_for_timeout(50)
     raise AssertionError(f"trial {trial_index(page)}: the clip neither played nor failed")

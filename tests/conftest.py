@@ -31,36 +31,44 @@ def browser_context(tmp_path):
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as pw:
+
         def new_context():
             profile = tmp_path / f"profile-{len(list(tmp_path.glob('profile-*')))}"
             return launch_chromium(pw, profile, viewport={"width": 1280, "height": 900})
+
         yield new_context
 
 
 def _need(path: Path) -> Path:
     if not path.exists():
-        pytest.skip(f"{path} is absent: these tests read the shared reference files from "
-                    "../shared beside the project (CI has them)")
+        pytest.skip(
+            f"{path} is absent: these tests read the shared reference files from "
+            "../shared beside the project (CI has them)"
+        )
     return path
 
 
 @pytest.fixture
 def ref():
     """ref(case) -> (data, json) for a case of ../shared/stats-refs."""
+
     def load(case: str):
         _need(REFS)
         data = pd.read_csv(REFS / f"{case}.csv")
         return data, json.loads((REFS / f"{case}.json").read_text())
+
     return load
 
 
 @pytest.fixture(scope="session")
 def mm23():
     from emostudy.protocol import load_protocol
+
     return load_protocol(PROTOCOL)
 
 
 # -- study app ----------------------------------------------------------------------------
+
 
 def _pg_bin(name: str) -> str | None:
     import glob
@@ -98,16 +106,49 @@ def postgres_server():
         shutil.chown(data, "postgres")
         prefix = ["runuser", "-u", "postgres", "--"]
     port = free_port()
-    subprocess.run([*prefix, initdb, "-D", str(data / "db"), "-A", "trust", "-U", "emostudy",
-                    "--no-sync", "-E", "UTF8"], check=True, capture_output=True)
+    subprocess.run(
+        [
+            *prefix,
+            initdb,
+            "-D",
+            str(data / "db"),
+            "-A",
+            "trust",
+            "-U",
+            "emostudy",
+            "--no-sync",
+            "-E",
+            "UTF8",
+        ],
+        check=True,
+        capture_output=True,
+    )
     opts = f"-p {port} -k {data} -c listen_addresses=127.0.0.1 -c fsync=off -c max_connections=300"
-    subprocess.run([*prefix, pg_ctl, "-D", str(data / "db"), "-o", opts, "-l",
-                    str(data / "log"), "-w", "-t", "60", "start"], check=True, capture_output=True)
+    subprocess.run(
+        [
+            *prefix,
+            pg_ctl,
+            "-D",
+            str(data / "db"),
+            "-o",
+            opts,
+            "-l",
+            str(data / "log"),
+            "-w",
+            "-t",
+            "60",
+            "start",
+        ],
+        check=True,
+        capture_output=True,
+    )
     try:
         yield f"postgresql+psycopg://emostudy@127.0.0.1:{port}/postgres"
     finally:
-        subprocess.run([*prefix, pg_ctl, "-D", str(data / "db"), "-m", "immediate", "stop"],
-                       capture_output=True)
+        subprocess.run(
+            [*prefix, pg_ctl, "-D", str(data / "db"), "-m", "immediate", "stop"],
+            capture_output=True,
+        )
         shutil.rmtree(data, ignore_errors=True)
 
 
@@ -137,8 +178,13 @@ def cards(tmp_path_factory, mm23):
     """Manifest-complete test-card stimuli for mm23, one video deliberately corrupt."""
     from stimuli_gen.render.cards import build_cards
 
-    return build_cards(mm23, tmp_path_factory.mktemp("stimuli") / "cards", size=48,
-                       frames=12, corrupt=[CORRUPT_VIDEO])
+    return build_cards(
+        mm23,
+        tmp_path_factory.mktemp("stimuli") / "cards",
+        size=48,
+        frames=12,
+        corrupt=[CORRUPT_VIDEO],
+    )
 
 
 CORRUPT_VIDEO = "bruno-baseline-fear-a01-video"
@@ -149,9 +195,14 @@ def make_app(tmp_path, mm23, cards):
     from study_app import create_app
 
     def make(database_url: str | None = None, stimuli=cards, **kw):
-        return create_app(mm23, stimuli, database_url=database_url
-                          or f"sqlite:///{tmp_path / 'study.sqlite'}",
-                          instance_path=tmp_path / "instance", **kw)
+        return create_app(
+            mm23,
+            stimuli,
+            database_url=database_url or f"sqlite:///{tmp_path / 'study.sqlite'}",
+            instance_path=tmp_path / "instance",
+            **kw,
+        )
+
     return make
 
 
@@ -167,7 +218,7 @@ def no_library_left():
     os.environ.pop(ENV, None)
 
 
-@pytest.fixture(scope="module")    # per module: a module may train into the library
+@pytest.fixture(scope="module")  # per module: a module may train into the library
 def heads(tmp_path_factory):
     """Our ARKit-named head as glTF (PascalCase names), VRM 1.0 (``_L``/``_R``) and VRM 0.x
     (facing -Z), imported into one library."""
@@ -176,15 +227,20 @@ def heads(tmp_path_factory):
 
     root = tmp_path_factory.mktemp("byo")
     files = {}
-    for cid, spelling, vrm, ext in (("head41", "pascal", None, "glb"),
-                                    ("head42", "suffix", "1.0", "vrm"),
-                                    ("head43", "camel", "0.x", "vrm")):
+    for cid, spelling, vrm, ext in (
+        ("head41", "pascal", None, "glb"),
+        ("head42", "suffix", "1.0", "vrm"),
+        ("head43", "camel", "0.x", "vrm"),
+    ):
         h = arkit_head(cid[-2:], spelling)
-        files[cid] = save_standard_glb(h.mesh, root / f"{cid}.{ext}", cid, h.bones,
-                                       expressions=h.expressions, vrm=vrm)
+        files[cid] = save_standard_glb(
+            h.mesh, root / f"{cid}.{ext}", cid, h.bones, expressions=h.expressions, vrm=vrm
+        )
     library = root / "library"
-    reports = {cid: import_character(f, cid, library, sex="male" if cid == "head41"
-                                     else "female") for cid, f in files.items()}
+    reports = {
+        cid: import_character(f, cid, library, sex="male" if cid == "head41" else "female")
+        for cid, f in files.items()
+    }
     return root, library, files, reports
 
 

@@ -16,9 +16,13 @@ ROOT = Path(__file__).resolve().parents[1]
 FEAT_WHEEL = ROOT / ".tools" / "wheels" / "py_feat-2.1.5-py2.py3-none-any.whl"
 DATA = "feat/tests/data/"
 # py-feat's labelled photos (the label is in the name) and the study's word for it.
-LABELLED = {"0-f1-su-ph.jpg": "surprise", "0-f15-hao-ph.jpg": "happiness",
-            "15-f13-anc-ph.jpg": "anger", "45-m7-di-ph.jpg": "disgust"}
-VIDEO = "WolfgangLanger_Pexels.mp4"      # sadness (0–6 s), then happiness (from 10 s)
+LABELLED = {
+    "0-f1-su-ph.jpg": "surprise",
+    "0-f15-hao-ph.jpg": "happiness",
+    "15-f13-anc-ph.jpg": "anger",
+    "45-m7-di-ph.jpg": "disgust",
+}
+VIDEO = "WolfgangLanger_Pexels.mp4"  # sadness (0–6 s), then happiness (from 10 s)
 
 
 def feat_file(name: str) -> bytes:
@@ -42,8 +46,9 @@ def labelled_photos() -> list[tuple[str, np.ndarray, str]]:
     neutral portrait."""
     from stimuli_gen.frontend.samples import real_face
 
-    return [(n, photo(n), e) for n, e in LABELLED.items()] + \
-        [("grace_hopper.jpg", real_face(), "neutral")]
+    return [(n, photo(n), e) for n, e in LABELLED.items()] + [
+        ("grace_hopper.jpg", real_face(), "neutral")
+    ]
 
 
 def video_path(folder: Path) -> Path:

@@ -18,4 +18,5 @@ def check(actual: float, printed: float, what: str) -> None:
     assert actual is not None and not math.isnan(actual), f"{what}: we computed nothing"
     tol = printed_tolerance(printed)
     assert abs(actual - printed) <= tol, (
-        f"{what}: computed {actual!r}, reference printed {printed!r} (tolerance {tol:.3g})")
+        f"{what}: computed {actual!r}, reference printed {printed!r} (tolerance {tol:.3g})"
+    )

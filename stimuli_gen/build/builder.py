@@ -50,20 +50,26 @@ __all__ = ["BuildSettings", "build_stimuli", "apex_frame", "GENERATOR"]
 
 GENERATOR = {"name": "emostudy.stimuli_gen.build", "version": "1", "seed": 0}
 # Shapes that move with speech or blinks, not with the emotion (left out of the apex rule).
-_NOT_EXPRESSION = {"eyeBlinkLeft", "eyeBlinkRight", "jawOpen", "mouthClose", "mouthFunnel",
-                   "mouthPucker"}
+_NOT_EXPRESSION = {
+    "eyeBlinkLeft",
+    "eyeBlinkRight",
+    "jawOpen",
+    "mouthClose",
+    "mouthFunnel",
+    "mouthPucker",
+}
 _EXPRESSION = np.array([n not in _NOT_EXPRESSION for n in ARKIT_52])
 
 
 @dataclass(frozen=True)
 class BuildSettings:
     size: int = 512
-    clip_samples: int = 0          # MSAA for clips (H.264 softens edges anyway)
-    still_samples: int = 4         # MSAA for stills
+    clip_samples: int = 0  # MSAA for clips (H.264 softens edges anyway)
+    still_samples: int = 4  # MSAA for stills
     fps: float = OUTPUT_FPS
-    seed: int = 0                  # of the generated recordings
-    keyframe_fps: float | None = None   # Interpolation's keyframe rate (None: the models')
-    track: bool = False            # track the videos' faces instead of reading their CSVs
+    seed: int = 0  # of the generated recordings
+    keyframe_fps: float | None = None  # Interpolation's keyframe rate (None: the models')
+    track: bool = False  # track the videos' faces instead of reading their CSVs
 
 
 def apex_frame(weights: np.ndarray, emotion: str) -> int:
@@ -96,8 +102,9 @@ def _render_stimulus(job: dict) -> tuple[int, int]:
     path.parent.mkdir(parents=True, exist_ok=True)
     if job["character"] == HUMAN:
         frames, fps = input_frames(Path(job["recording"]))
-        grid = np.minimum(np.round(np.arange(job["n_out"]) / job["fps"] * fps).astype(int),
-                          len(frames) - 1)
+        grid = np.minimum(
+            np.round(np.arange(job["n_out"]) / job["fps"] * fps).astype(int), len(frames) - 1
+        )
         if job["kind"] == "video":
             encode_mp4(frames[grid], path, fps=job["fps"])
         else:
@@ -129,10 +136,16 @@ def _clip_frames(ch, renderer, controls: np.ndarray, size: int):
         yield frame
 
 
-def build_stimuli(protocol, out: str | Path, performances: str | Path | None = None,
-                  models: str | Path = MODELS_DIR, settings: BuildSettings = BuildSettings(),
-                  workers: int | None = None, progress: Progress | None = None,
-                  log: Callable[[str], None] = print) -> tuple[Path, bool]:
+def build_stimuli(
+    protocol,
+    out: str | Path,
+    performances: str | Path | None = None,
+    models: str | Path = MODELS_DIR,
+    settings: BuildSettings = BuildSettings(),
+    workers: int | None = None,
+    progress: Progress | None = None,
+    log: Callable[[str], None] = print,
+) -> tuple[Path, bool]:
     """Build (or reuse) the stimulus folder ``out`` for ``protocol``.
 
     ``performances``: a RAVDESS-layout folder with the takes; ``None`` generates them into
@@ -147,8 +160,9 @@ def build_stimuli(protocol, out: str | Path, performances: str | Path | None = N
         use_library(protocol.character_library)
     needed = needed_stimuli(protocol)
     takes = {(t.actor, t.emotion) for t in needed}
-    performances, recordings = _take_recordings(out, performances, takes, settings, workers,
-                                                progress, log)
+    performances, recordings = _take_recordings(
+        out, performances, takes, settings, workers, progress, log
+    )
     models_dir = Path(models)
     inputs = _inputs_sha256(needed, models_dir, performances, recordings, settings)
     old = _reusable(out, inputs)
@@ -158,17 +172,16 @@ def build_stimuli(protocol, out: str | Path, performances: str | Path | None = N
     take_jobs = _take_jobs(needed, recordings, models_dir, settings)
     # One pool for both steps: the workers keep their models, characters and GL contexts.
     with worker_pool(workers) as pool:
-        solved = dict(zip(sorted(takes), pool.run(_solve_take, take_jobs,
-                                                  progress, "solutions"),
-                          strict=True))
+        solved = dict(
+            zip(sorted(takes), pool.run(_solve_take, take_jobs, progress, "solutions"), strict=True)
+        )
         jobs, entries = _stimulus_jobs(needed, solved, recordings, settings)
         with atomic_directory(out) as tmp:
             for job, e in zip(jobs, entries, strict=True):
                 job["out"] = str(tmp / e["path"])
             # Clips before stills, so that no worker is left with a long clip at the end.
             order = sorted(range(len(jobs)), key=lambda i: jobs[i]["kind"] != "video")
-            done = pool.run(_render_stimulus, [jobs[i] for i in order],
-                            progress, "stimuli")
+            done = pool.run(_render_stimulus, [jobs[i] for i in order], progress, "stimuli")
             sizes = [size for _, size in sorted(zip(order, done, strict=True))]
             for e, (w, hgt) in zip(entries, sizes, strict=True):
                 e.update(width=w, height=hgt)
@@ -180,17 +193,24 @@ def build_stimuli(protocol, out: str | Path, performances: str | Path | None = N
     return out, False
 
 
-def _take_recordings(out: Path, performances, takes: set, settings: BuildSettings,
-                     workers: int | None, progress: Progress | None, log
-                     ) -> tuple[Path, dict[tuple[str, str], Path]]:
+def _take_recordings(
+    out: Path,
+    performances,
+    takes: set,
+    settings: BuildSettings,
+    workers: int | None,
+    progress: Progress | None,
+    log,
+) -> tuple[Path, dict[tuple[str, str], Path]]:
     """(the performances folder, each take's recording): the given folder's, or generated
     into ``.<out>-performances`` (kept, and reused while complete)."""
     from stimuli_gen.humans.recordings import write_ravdess
 
     if performances is not None:
         performances = Path(performances)
-        recordings = find_recordings(performances, takes,
-                                     tuple(INPUT_KINDS) if settings.track else (".mp4",))
+        recordings = find_recordings(
+            performances, takes, tuple(INPUT_KINDS) if settings.track else (".mp4",)
+        )
         if settings.track:
             _check_blendshape_inputs(recordings.values(), log)
         return performances, recordings
@@ -201,8 +221,16 @@ def _take_recordings(out: Path, performances, takes: set, settings: BuildSetting
         actors = sorted({a for a, _ in takes})
         emotions = sorted({e for _, e in takes})
         log(f"generating {len(actors) * len(emotions)} human recordings in {performances}")
-        write_ravdess(performances, actors, emotions, ("normal",), settings.size,
-                      settings.seed, progress, workers)
+        write_ravdess(
+            performances,
+            actors,
+            emotions,
+            ("normal",),
+            settings.size,
+            settings.seed,
+            progress,
+            workers,
+        )
         return performances, find_recordings(performances, takes)
 
 
@@ -219,27 +247,40 @@ def _check_blendshape_inputs(paths, log) -> None:
                 log(f"{Path(path).name}: no {', '.join(track.filled)}; filled with 0")
 
 
-def _inputs_sha256(needed, models_dir: Path, performances: Path, recordings: dict,
-                   settings: BuildSettings) -> str:
+def _inputs_sha256(
+    needed, models_dir: Path, performances: Path, recordings: dict, settings: BuildSettings
+) -> str:
     """What the set is made from (the manifest's ``inputs_sha256``): the stimuli, settings,
     models, character assets, tracker models (when tracking) and recordings."""
     h = hashlib.sha256()
-    h.update(json.dumps({"generator": GENERATOR, "settings": asdict(settings),
-                         "stimuli": [t.stimulus_id for t in needed]}).encode())
+    h.update(
+        json.dumps(
+            {
+                "generator": GENERATOR,
+                "settings": asdict(settings),
+                "stimuli": [t.stimulus_id for t in needed],
+            }
+        ).encode()
+    )
     _hash_files(h, models_dir, [p for p in models_dir.iterdir() if p.is_file()])
     _hash_files(h, ASSETS, [p for p in ASSETS.rglob("*") if p.is_file()])
     for cid in sorted({t.character for t in needed}):
-        folder = find_character(cid)         # an imported character: its files and models
+        folder = find_character(cid)  # an imported character: its files and models
         if folder is not None:
             _hash_files(h, folder.parent, [p for p in folder.rglob("*") if p.is_file()])
     if settings.track:
         from stimuli_gen.frontend.tracker import TRACKER_DIR
 
         _hash_files(h, TRACKER_DIR, [p for p in TRACKER_DIR.iterdir() if p.is_file()])
-    rec_files = [p for mp4 in recordings.values()
-                 for p in (_with_names_file(mp4) if settings.track else
-                           (mp4, mp4.with_suffix(".csv"),
-                            mp4.with_name(mp4.stem + ".landmarks.csv")))]
+    rec_files = [
+        p
+        for mp4 in recordings.values()
+        for p in (
+            _with_names_file(mp4)
+            if settings.track
+            else (mp4, mp4.with_suffix(".csv"), mp4.with_name(mp4.stem + ".landmarks.csv"))
+        )
+    ]
     _hash_files(h, performances, rec_files)
     return h.hexdigest()
 
@@ -248,8 +289,14 @@ def _with_names_file(path: Path) -> tuple[Path, ...]:
     """A recording and, for a ``.npy`` of weights, the names file that says its columns."""
     if path.suffix.lower() != ".npy":
         return (path,)
-    return (path, *(p for p in (path.with_suffix(".names.json"), path.with_suffix(".names.txt"))
-                     if p.is_file()))
+    return (
+        path,
+        *(
+            p
+            for p in (path.with_suffix(".names.json"), path.with_suffix(".names.txt"))
+            if p.is_file()
+        ),
+    )
 
 
 def _reusable(out: Path, inputs: str):
@@ -264,39 +311,63 @@ def _reusable(out: Path, inputs: str):
     return old if old.inputs_sha256 == inputs else None
 
 
-def _take_jobs(needed, recordings: dict, models_dir: Path, settings: BuildSettings
-               ) -> list[dict]:
+def _take_jobs(needed, recordings: dict, models_dir: Path, settings: BuildSettings) -> list[dict]:
     """One job per take: its recording and the methods and characters it is needed for."""
     methods_needed = sorted({t.method for t in needed} - {HUMAN})
     characters = sorted({t.character for t in needed} - {HUMAN})
-    return [{"recording": str(recordings[key]), "models": str(models_dir),
-             "methods": [m for m in methods_needed
-                         if any(t.method == m and (t.actor, t.emotion) == key for t in needed)],
-             "characters": characters, "emotion": key[1],
-             "settings": asdict(settings)} for key in sorted(recordings)]
+    return [
+        {
+            "recording": str(recordings[key]),
+            "models": str(models_dir),
+            "methods": [
+                m
+                for m in methods_needed
+                if any(t.method == m and (t.actor, t.emotion) == key for t in needed)
+            ],
+            "characters": characters,
+            "emotion": key[1],
+            "settings": asdict(settings),
+        }
+        for key in sorted(recordings)
+    ]
 
 
-def _solve_take(job: dict) -> tuple[int, int, dict[str, dict[str, np.ndarray]],
-                                    np.ndarray | None, np.ndarray]:
+def _solve_take(
+    job: dict,
+) -> tuple[int, int, dict[str, dict[str, np.ndarray]], np.ndarray | None, np.ndarray]:
     """Worker: one recording through each method it is needed for; returns the apex frame,
     the number of output frames, {method: {character: frames × controllers}}, for a
     tracked recording which source frames had a face (else ``None``), and its weights at
     the output rate."""
     settings = BuildSettings(**job["settings"])
     models = per_process(("models", job["models"]), lambda: Models(Path(job["models"])))
-    solvers = {m: per_process(("method", m, job["models"], tuple(job["characters"]),
-                               settings.fps, settings.keyframe_fps),
-                              functools.partial(make_method, m, models, job["characters"],
-                                                settings))
-               for m in job["methods"]}
+    solvers = {
+        m: per_process(
+            (
+                "method",
+                m,
+                job["models"],
+                tuple(job["characters"]),
+                settings.fps,
+                settings.keyframe_fps,
+            ),
+            functools.partial(make_method, m, models, job["characters"], settings),
+        )
+        for m in job["methods"]
+    }
     found = None
     if settings.track:
         take, found = tracked_input(Path(job["recording"]))
     else:
         take = read_take(Path(job["recording"]))
     w24 = BlendshapeTrack(take.weights, take.fps).resample(settings.fps).weights
-    return (apex_frame(w24, job["emotion"]), len(w24),
-            {m: solvers[m].run(take) for m in job["methods"]}, found, w24)
+    return (
+        apex_frame(w24, job["emotion"]),
+        len(w24),
+        {m: solvers[m].run(take) for m in job["methods"]},
+        found,
+        w24,
+    )
 
 
 def _write_tracking(folder: Path, solved: dict, recordings: dict) -> None:
@@ -306,10 +377,14 @@ def _write_tracking(folder: Path, solved: dict, recordings: dict) -> None:
     rows = {}
     for key, (_, _, _, found, _) in sorted(solved.items()):
         missing = np.flatnonzero(~found).tolist()
-        rows[Path(recordings[key]).name] = {"frames": int(len(found)),
-                                             "frames_without_face": missing}
-    atomic_write_text(folder / "tracking.json", json.dumps(
-        {"schema": "emostudy.tracking/1", "recordings": rows}, indent=1) + "\n")
+        rows[Path(recordings[key]).name] = {
+            "frames": int(len(found)),
+            "frames_without_face": missing,
+        }
+    atomic_write_text(
+        folder / "tracking.json",
+        json.dumps({"schema": "emostudy.tracking/1", "recordings": rows}, indent=1) + "\n",
+    )
 
 
 def _write_curves(folder: Path, needed, solved: dict, fps: float) -> None:
@@ -327,12 +402,19 @@ def _write_curves(folder: Path, needed, solved: dict, fps: float) -> None:
             names[t.character] = character(t.character).rig.names
         apex, _, controls, _, w24 = solved[(t.actor, t.emotion)]
         frames = np.arange(len(w24)) if t.kind == "video" else np.array([apex])
-        write_curves(folder / "curves" / f"{t.stimulus_id}.csv", frames, fps, w24[frames],
-                     names[t.character], controls[t.method][t.character][frames])
+        write_curves(
+            folder / "curves" / f"{t.stimulus_id}.csv",
+            frames,
+            fps,
+            w24[frames],
+            names[t.character],
+            controls[t.method][t.character][frames],
+        )
 
 
-def _stimulus_jobs(needed, solved: dict, recordings: dict, settings: BuildSettings
-                   ) -> tuple[list[dict], list[dict]]:
+def _stimulus_jobs(
+    needed, solved: dict, recordings: dict, settings: BuildSettings
+) -> tuple[list[dict], list[dict]]:
     """One render job and one manifest entry per needed stimulus."""
     jobs, entries = [], []
     for t in needed:
@@ -340,16 +422,31 @@ def _stimulus_jobs(needed, solved: dict, recordings: dict, settings: BuildSettin
         apex, n_out, controls, *_ = solved[key]
         ext, mime = ("mp4", "video/mp4") if t.kind == "video" else ("png", "image/png")
         rel = f"{t.kind}/{t.stimulus_id}.{ext}"
-        job = {"kind": t.kind, "character": t.character, "apex": apex,
-               "n_out": n_out, "fps": settings.fps, "size": settings.size,
-               "clip_samples": settings.clip_samples, "still_samples": settings.still_samples,
-               "recording": str(recordings[key])}
+        job = {
+            "kind": t.kind,
+            "character": t.character,
+            "apex": apex,
+            "n_out": n_out,
+            "fps": settings.fps,
+            "size": settings.size,
+            "clip_samples": settings.clip_samples,
+            "still_samples": settings.still_samples,
+            "recording": str(recordings[key]),
+        }
         if t.character != HUMAN:
             job["controls"] = controls[t.method][t.character]
         jobs.append(job)
-        entry = {"id": t.stimulus_id, "kind": t.kind, "role": t.role,
-                 "character": t.character, "method": t.method, "emotion": t.emotion,
-                 "actor": t.actor, "path": rel, "mime": mime}
+        entry = {
+            "id": t.stimulus_id,
+            "kind": t.kind,
+            "role": t.role,
+            "character": t.character,
+            "method": t.method,
+            "emotion": t.emotion,
+            "actor": t.actor,
+            "path": rel,
+            "mime": mime,
+        }
         if t.kind == "video":
             entry.update(fps=settings.fps, frames=n_out)
         entries.append(entry)

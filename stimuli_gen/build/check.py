@@ -64,8 +64,7 @@ def _read(job: tuple) -> list[float]:
     models = per_process(("models", models_dir), lambda: Models(models_dir))
     frames = stimulus_frames(path, kind)
     if character == HUMAN:
-        return [float(p) for p in observe_inputs(models.human_classifier,
-                                                 _faces(frames, path))]
+        return [float(p) for p in observe_inputs(models.human_classifier, _faces(frames, path))]
     observer = _observer_file(models, character)
     clf = per_process(("observer", str(observer)), lambda: ExpressionClassifier(observer))
     return [float(p) for p in observe(clf, frames)]
@@ -83,8 +82,12 @@ def _observer_file(models, character: str) -> Path:
     return models.folder / models.config["files"]["observer"]
 
 
-def check_stimuli(stimuli: str | Path, models: str | Path | None = None,
-                  workers: int | None = None, progress: Progress | None = None) -> dict:
+def check_stimuli(
+    stimuli: str | Path,
+    models: str | Path | None = None,
+    workers: int | None = None,
+    progress: Progress | None = None,
+) -> dict:
     """Read every stimulus of a built folder (see the module docstring); returns the JSON
     contract as a dict."""
     from emostudy.parallel import run_jobs
@@ -93,15 +96,21 @@ def check_stimuli(stimuli: str | Path, models: str | Path | None = None,
     stimuli = Path(stimuli)
     manifest = load_manifest(stimuli, verify=True)
     models_dir = str(Path(models or MODELS_DIR))
-    jobs = [(str(stimuli / e.path), e.kind, e.character, models_dir)
-            for e in manifest.stimuli]
+    jobs = [(str(stimuli / e.path), e.kind, e.character, models_dir) for e in manifest.stimuli]
     probs = run_jobs(_read, jobs, workers, progress, "stimuli read")
     rows = []
     for e, p in zip(manifest.stimuli, probs, strict=True):
-        rows.append({"stimulus_id": e.id, "method": e.method, "character": e.character,
-                     "kind": e.kind, "emotion": e.emotion,
-                     "answer": EMOTIONS[int(np.argmax(p))],
-                     "probabilities": dict(zip(EMOTIONS, p, strict=True))})
+        rows.append(
+            {
+                "stimulus_id": e.id,
+                "method": e.method,
+                "character": e.character,
+                "kind": e.kind,
+                "emotion": e.emotion,
+                "answer": EMOTIONS[int(np.argmax(p))],
+                "probabilities": dict(zip(EMOTIONS, p, strict=True)),
+            }
+        )
     return {"schema": CHECK_SCHEMA, "stimuli": rows, "summary": summary_rows(rows)}
 
 
@@ -110,8 +119,10 @@ def summary_rows(rows: list[dict]) -> list[dict]:
     neutral."""
     out: dict[tuple[str, str], dict[str, Any]] = {}
     for r in rows:
-        s = out.setdefault((r["method"], r["kind"]), {"method": r["method"], "kind": r["kind"],
-                                                     "n": 0, "correct": 0, "neutral": 0})
+        s = out.setdefault(
+            (r["method"], r["kind"]),
+            {"method": r["method"], "kind": r["kind"], "n": 0, "correct": 0, "neutral": 0},
+        )
         s["n"] += 1
         s["correct"] += r["answer"] == r["emotion"]
         s["neutral"] += r["answer"] == "neutral"
@@ -138,8 +149,10 @@ def report_text(result: dict) -> str:
     the confusion matrices and the stimuli that do not read as intended."""
     lines = ["method          kind   n   as intended   as neutral"]
     for s in result["summary"]:
-        lines.append(f"{s['method']:15} {s['kind']:5} {s['n']:3}   "
-                     f"{s['correct']:3} ({s['correct'] / s['n']:4.0%})     {s['neutral']:3}")
+        lines.append(
+            f"{s['method']:15} {s['kind']:5} {s['n']:3}   "
+            f"{s['correct']:3} ({s['correct'] / s['n']:4.0%})     {s['neutral']:3}"
+        )
     by: dict[tuple[str, str], list[int]] = {}
     for r in result["stimuli"]:
         if r["character"] != HUMAN:
@@ -147,18 +160,28 @@ def report_text(result: dict) -> str:
             n[0] += 1
             n[1] += r["answer"] == r["emotion"]
     lines += ["", "character       method          n   as intended"]
-    lines += [f"{c:15} {m:15} {n:3}   {k:3} ({k / n:4.0%})"
-              for (c, m), (n, k) in sorted(by.items())]
+    lines += [
+        f"{c:15} {m:15} {n:3}   {k:3} ({k / n:4.0%})" for (c, m), (n, k) in sorted(by.items())
+    ]
     short = [e[:4] for e in EMOTIONS]
     for s in result["summary"]:
         m = confusion(result["stimuli"], s["method"], s["kind"])
-        lines += ["", f"{s['method']} / {s['kind']} (rows: intended; columns: read as)",
-                  "      " + " ".join(f"{c:>4}" for c in short)]
-        lines += [f"{short[i]:>5} " + " ".join(f"{v:4d}" for v in row)
-                  for i, row in enumerate(m) if row.sum()]
+        lines += [
+            "",
+            f"{s['method']} / {s['kind']} (rows: intended; columns: read as)",
+            "      " + " ".join(f"{c:>4}" for c in short),
+        ]
+        lines += [
+            f"{short[i]:>5} " + " ".join(f"{v:4d}" for v in row)
+            for i, row in enumerate(m)
+            if row.sum()
+        ]
     wrong = [r for r in result["stimuli"] if r["answer"] != r["emotion"]]
     lines += ["", f"{len(wrong)} of {len(result['stimuli'])} stimuli do not read as intended:"]
-    lines += [f"  {r['stimulus_id']}: read as {r['answer']} "
-              f"(p = {r['probabilities'][r['answer']]:.2f}; "
-              f"{r['emotion']} {r['probabilities'][r['emotion']]:.2f})" for r in wrong]
+    lines += [
+        f"  {r['stimulus_id']}: read as {r['answer']} "
+        f"(p = {r['probabilities'][r['answer']]:.2f}; "
+        f"{r['emotion']} {r['probabilities'][r['emotion']]:.2f})"
+        for r in wrong
+    ]
     return "\n".join(lines)

@@ -30,24 +30,28 @@ class CurvesError(InputError):
 @dataclass
 class Curves:
     character: str
-    frames: np.ndarray          # output frame numbers
-    times: np.ndarray           # seconds
-    weights: np.ndarray         # N × 52 ARKit
-    controls: np.ndarray        # N × C
+    frames: np.ndarray  # output frame numbers
+    times: np.ndarray  # seconds
+    weights: np.ndarray  # N × 52 ARKit
+    controls: np.ndarray  # N × C
     controllers: list[str]
 
 
-def write_curves(path: str | Path, frames: np.ndarray, fps: float, weights: np.ndarray,
-                 controllers: list[str], controls: np.ndarray) -> Path:
+def write_curves(
+    path: str | Path,
+    frames: np.ndarray,
+    fps: float,
+    weights: np.ndarray,
+    controllers: list[str],
+    controls: np.ndarray,
+) -> Path:
     """Write the curves of one stimulus (``controllers``: its character's, rig order)."""
     names = controllers
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["frame", "time_s", *(f"arkit.{a}" for a in ARKIT_52),
-                *(f"rig.{c}" for c in names)])
+    w.writerow(["frame", "time_s", *(f"arkit.{a}" for a in ARKIT_52), *(f"rig.{c}" for c in names)])
     for f, wt, c in zip(frames, weights, controls, strict=True):
-        w.writerow([int(f), f"{f / fps:.6f}", *(f"{v:.6f}" for v in wt),
-                    *(f"{v:.6f}" for v in c)])
+        w.writerow([int(f), f"{f / fps:.6f}", *(f"{v:.6f}" for v in wt), *(f"{v:.6f}" for v in c)])
     return atomic_write_text(path, buf.getvalue())
 
 
@@ -64,9 +68,14 @@ def read_curves(path: str | Path, character: str) -> Curves:
         raise CurvesError(f"{path}: cannot read: {exc}") from None
     if not rows or rows[0] != want:
         got = rows[0] if rows else []
-        bad = next((f"column {k + 1} is {g!r}, expected {w!r}" for k, (g, w) in
-                    enumerate(zip(got, want, strict=False)) if g != w),
-                   f"{len(got)} columns, expected {len(want)}")
+        bad = next(
+            (
+                f"column {k + 1} is {g!r}, expected {w!r}"
+                for k, (g, w) in enumerate(zip(got, want, strict=False))
+                if g != w
+            ),
+            f"{len(got)} columns, expected {len(want)}",
+        )
         raise CurvesError(f"{path}: header: {bad} (the curves of {character!r})")
     if len(rows) < 2:
         raise CurvesError(f"{path}: no frames")
@@ -83,5 +92,11 @@ def read_curves(path: str | Path, character: str) -> Curves:
                 raise CurvesError(f"{path}: row {r}, {want[k]}: {v!r} is not finite")
     if np.any(np.diff(data[:, 1]) <= 0):
         raise CurvesError(f"{path}: time_s must increase from row to row")
-    return Curves(character, data[:, 0].astype(int), data[:, 1], data[:, 2:2 + 52],
-                  data[:, 2 + 52:], list(names))
+    return Curves(
+        character,
+        data[:, 0].astype(int),
+        data[:, 1],
+        data[:, 2 : 2 + 52],
+        data[:, 2 + 52 :],
+        list(names),
+    )

@@ -42,8 +42,12 @@ def _multiply(q: np.ndarray, r: np.ndarray) -> np.ndarray:
     """Quaternion products q ⊗ r (r applied first)."""
     x1, y1, z1, w1 = q.T
     x2, y2, z2, w2 = r.T
-    return np.c_[w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2, w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-                 w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2, w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2]
+    return np.c_[
+        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+    ]
 
 
 def animation_channels(ch, controls: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -63,7 +67,7 @@ def animation_channels(ch, controls: np.ndarray) -> tuple[np.ndarray, dict[str, 
             angles[j][k] = v
     _, meta = skin_of(mesh)
     turns: dict[str, np.ndarray] = {}
-    for j, joint in mesh.joints.items():    # the mesh's order: a bone's first joint first
+    for j, joint in mesh.joints.items():  # the mesh's order: a bone's first joint first
         q = _quaternion(joint.axis, angles[j])
         bone = meta[j]["bone"]
         turns[bone] = q if bone not in turns else _multiply(q, turns[bone])
@@ -72,6 +76,7 @@ def animation_channels(ch, controls: np.ndarray) -> tuple[np.ndarray, dict[str, 
 
 def _clips(ch, clips: list[tuple[str, np.ndarray, np.ndarray]]):
     """The ``extend`` of ``save_glb`` that adds one animation per (name, times, controls)."""
+
     def extend(gltf: dict, node_of: dict, add) -> None:
         gltf["animations"] = []
         for name, times, controls in clips:
@@ -79,22 +84,30 @@ def _clips(ch, clips: list[tuple[str, np.ndarray, np.ndarray]]):
             t = add(times.reshape(-1, 1), "SCALAR")
             samplers, channels = [], []
             if targets.shape[1]:
-                samplers.append({"input": t, "output": add(targets.reshape(-1, 1), "SCALAR"),
-                                 "interpolation": "LINEAR"})
+                samplers.append(
+                    {
+                        "input": t,
+                        "output": add(targets.reshape(-1, 1), "SCALAR"),
+                        "interpolation": "LINEAR",
+                    }
+                )
                 channels.append({"sampler": 0, "target": {"node": 0, "path": "weights"}})
             for bone, q in turns.items():
-                samplers.append({"input": t, "output": add(q, "VEC4"),
-                                 "interpolation": "LINEAR"})
-                channels.append({"sampler": len(samplers) - 1,
-                                 "target": {"node": node_of[bone], "path": "rotation"}})
-            gltf["animations"].append({"name": name, "samplers": samplers,
-                                       "channels": channels})
+                samplers.append({"input": t, "output": add(q, "VEC4"), "interpolation": "LINEAR"})
+                channels.append(
+                    {
+                        "sampler": len(samplers) - 1,
+                        "target": {"node": node_of[bone], "path": "rotation"},
+                    }
+                )
+            gltf["animations"].append({"name": name, "samplers": samplers, "channels": channels})
 
     return extend
 
 
-def export_animation(stimuli: str | Path, out: str | Path, fmt: str = "gltf",
-                     progress: Progress | None = None) -> list[Path]:
+def export_animation(
+    stimuli: str | Path, out: str | Path, fmt: str = "gltf", progress: Progress | None = None
+) -> list[Path]:
     """Write the animation of every character stimulus of ``stimuli`` into ``out``."""
     from stimuli_gen.build.curves import read_curves
     from stimuli_gen.characters.assets_io import character
@@ -107,8 +120,10 @@ def export_animation(stimuli: str | Path, out: str | Path, fmt: str = "gltf",
     entries = [e for e in manifest.stimuli if e.character != HUMAN]
     missing = [e.id for e in entries if not (stimuli / "curves" / f"{e.id}.csv").is_file()]
     if missing:
-        raise InputError(f"{stimuli}: no curves/ for {len(missing)} stimuli ({missing[0]}, …): "
-                         "built before export-animation existed; build it again")
+        raise InputError(
+            f"{stimuli}: no curves/ for {len(missing)} stimuli ({missing[0]}, …): "
+            "built before export-animation existed; build it again"
+        )
     if out.resolve() == stimuli.resolve() or stimuli.resolve() in out.resolve().parents:
         raise InputError(f"--out {out}: must be outside the stimulus folder")
     written = []
@@ -122,7 +137,8 @@ def export_animation(stimuli: str | Path, out: str | Path, fmt: str = "gltf",
                 written.append(out / f"{e.id}.csv")
             else:
                 clips.setdefault(e.character, []).append(
-                    (e.id, curves.times - curves.times[0], curves.controls))
+                    (e.id, curves.times - curves.times[0], curves.controls)
+                )
         for cid, these in track(list(clips.items()), progress, "characters"):
             ch = character(cid)
             save_glb(ch.mesh, tmp / f"{cid}.glb", cid, extend=_clips(ch, these))

@@ -22,8 +22,15 @@ from stimuli_gen.humans.arkit import read_blendshapes, read_livelinkface
 from stimuli_gen.humans.ravdess import ravdess_name, scan_ravdess
 from stimuli_gen.methods.base import Take
 
-__all__ = ["RecordingError", "INPUT_KINDS", "STILL_SECONDS", "find_recordings", "read_take",
-           "input_frames", "tracked_input"]
+__all__ = [
+    "RecordingError",
+    "INPUT_KINDS",
+    "STILL_SECONDS",
+    "find_recordings",
+    "read_take",
+    "input_frames",
+    "tracked_input",
+]
 
 
 class RecordingError(InputError):
@@ -32,30 +39,51 @@ class RecordingError(InputError):
 
 # What ``--input`` reads, best first when a take has several: a video is tracked, a photo
 # is tracked once and held, a Live Link Face CSV alone is rendered on the take's actor.
-INPUT_KINDS = {".mp4": "video", ".mov": "video", ".mkv": "video", ".webm": "video",
-               ".avi": "video", ".png": "photo", ".jpg": "photo", ".jpeg": "photo",
-               ".csv": "blendshapes", ".npy": "blendshapes", ".json": "blendshapes"}
-STILL_SECONDS = 3.5                 # how long a photo or a CSV-less still is held
+INPUT_KINDS = {
+    ".mp4": "video",
+    ".mov": "video",
+    ".mkv": "video",
+    ".webm": "video",
+    ".avi": "video",
+    ".png": "photo",
+    ".jpg": "photo",
+    ".jpeg": "photo",
+    ".csv": "blendshapes",
+    ".npy": "blendshapes",
+    ".json": "blendshapes",
+}
+STILL_SECONDS = 3.5  # how long a photo or a CSV-less still is held
 
 
-def find_recordings(folder: Path, takes: set[tuple[str, str]],
-                extensions: tuple[str, ...] = (".mp4",)) -> dict[tuple[str, str], Path]:
+def find_recordings(
+    folder: Path, takes: set[tuple[str, str]], extensions: tuple[str, ...] = (".mp4",)
+) -> dict[tuple[str, str], Path]:
     """The normal-intensity, statement-2, first-repetition recording of each (actor,
     emotion); with several ``extensions``, the first in that order."""
     rank = {e: k for k, e in enumerate(extensions)}
     found: dict[tuple[str, str], Path] = {}
-    for r in scan_ravdess(folder, modality="video", intensity="normal", statement=2,
-                          repetition=1, extensions=extensions):
+    for r in scan_ravdess(
+        folder,
+        modality="video",
+        intensity="normal",
+        statement=2,
+        repetition=1,
+        extensions=extensions,
+    ):
         key = (r.actor, r.emotion)
-        assert r.path is not None             # scan_ravdess names files
+        assert r.path is not None  # scan_ravdess names files
         if key not in found or rank[r.path.suffix.lower()] < rank[found[key].suffix.lower()]:
             found[key] = r.path
     missing = sorted(takes - set(found))
     if missing:
-        names = [ravdess_name("video", "speech", e, "normal", 2, 1, a) + extensions[0]
-                 for a, e in missing[:5]]
-        raise FileNotFoundError(f"{folder}: no recording for {len(missing)} take(s) the protocol "
-                                f"needs, e.g. {', '.join(names)}")
+        names = [
+            ravdess_name("video", "speech", e, "normal", 2, 1, a) + extensions[0]
+            for a, e in missing[:5]
+        ]
+        raise FileNotFoundError(
+            f"{folder}: no recording for {len(missing)} take(s) the protocol "
+            f"needs, e.g. {', '.join(names)}"
+        )
     return {k: found[k] for k in takes}
 
 
@@ -71,8 +99,10 @@ def read_take(mp4: Path) -> Take:
     csv, lm_csv = mp4.with_suffix(".csv"), mp4.with_name(mp4.stem + ".landmarks.csv")
     for f in (csv, lm_csv):
         if not f.is_file():
-            raise FileNotFoundError(f"{f}: missing beside {mp4.name} (each recording needs its "
-                                    "Live Link Face CSV and its landmarks CSV)")
+            raise FileNotFoundError(
+                f"{f}: missing beside {mp4.name} (each recording needs its "
+                "Live Link Face CSV and its landmarks CSV)"
+            )
     try:
         n_video, video_fps = video_info(mp4)
     except ValueError as exc:
@@ -81,18 +111,25 @@ def read_take(mp4: Path) -> Take:
     try:
         rows = np.loadtxt(lm_csv, delimiter=",", skiprows=1, ndmin=2)
     except ValueError as exc:
-        raise RecordingError(f"{lm_csv}: not a landmarks CSV (frame, x0, y0, … x67, y67): "
-                             f"{exc}") from None
+        raise RecordingError(
+            f"{lm_csv}: not a landmarks CSV (frame, x0, y0, … x67, y67): {exc}"
+        ) from None
     if rows.shape[1] != 1 + 136:
-        raise RecordingError(f"{lm_csv}: expected frame + 68 x/y pairs per row, got "
-                             f"{rows.shape[1]} columns")
+        raise RecordingError(
+            f"{lm_csv}: expected frame + 68 x/y pairs per row, got {rows.shape[1]} columns"
+        )
     if not np.isfinite(rows).all():
         bad = int(np.argwhere(~np.isfinite(rows))[0][0]) + 2
         raise RecordingError(f"{lm_csv}:row {bad}: a landmark is NaN or infinite")
     n = min(n_video, track.n_frames, len(rows))
     landmarks = rows[:n, 1:].reshape(n, 68, 2)
-    return Take(track.weights[:n], landmarks, lambda idx: _video_faces(mp4, landmarks, idx),
-                video_fps, mp4.stem)
+    return Take(
+        track.weights[:n],
+        landmarks,
+        lambda idx: _video_faces(mp4, landmarks, idx),
+        video_fps,
+        mp4.stem,
+    )
 
 
 def _video_faces(mp4: Path, landmarks: np.ndarray, idx) -> np.ndarray:
@@ -128,7 +165,7 @@ def input_frames(path: Path) -> tuple[np.ndarray, float]:
     else:
         frames, fps = rendered_csv(path)[0], 30.0
     h, w = frames.shape[1:3]
-    return frames[:, :h - h % 2, :w - w % 2], fps
+    return frames[:, : h - h % 2, : w - w % 2], fps
 
 
 def rendered_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -142,8 +179,16 @@ def rendered_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     def render() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         name = parse_ravdess_name(path)
         track = read_blendshapes(path, fps=30.0)
-        perf = Performance(name.actor, name.emotion, "normal", 1, track.weights,
-                           np.zeros((track.n_frames, 3)), 0, 30.0)
+        perf = Performance(
+            name.actor,
+            name.emotion,
+            "normal",
+            1,
+            track.weights,
+            np.zeros((track.n_frames, 3)),
+            0,
+            30.0,
+        )
         frames, marks = render_performance(perf, shared_renderer(512, 4))
         return frames, marks, track.weights
 
@@ -162,8 +207,7 @@ def tracked_input(path: Path):
     kind = INPUT_KINDS.get(path.suffix.lower(), "video")
     if kind == "blendshapes":
         frames, marks, weights = rendered_csv(path)
-        take = Take(weights, marks, lambda idx: face_inputs(frames, marks, idx), 30.0,
-                    path.stem)
+        take = Take(weights, marks, lambda idx: face_inputs(frames, marks, idx), 30.0, path.stem)
         return take, np.ones(len(weights), dtype=bool)
     tracker = per_process("face-tracker", FaceTracker)
     blendshapes = per_process("face-blendshapes", FaceBlendshapes)
@@ -172,9 +216,14 @@ def tracked_input(path: Path):
         if kind == "photo":
             one, found = tracked_take(frames[:1], fps, path.stem, tracker, blendshapes)
             n = len(frames)
-            take = Take(np.repeat(one.weights, n, 0), np.repeat(one.landmarks, n, 0),
-                        lambda idx: one.inputs(np.zeros(len(idx), dtype=int)), fps, path.stem,
-                        tracked=True)
+            take = Take(
+                np.repeat(one.weights, n, 0),
+                np.repeat(one.landmarks, n, 0),
+                lambda idx: one.inputs(np.zeros(len(idx), dtype=int)),
+                fps,
+                path.stem,
+                tracked=True,
+            )
             return take, np.repeat(found, n)
         return tracked_take(frames, fps, path.stem, tracker, blendshapes)
     except ValueError as exc:

@@ -42,22 +42,34 @@ import numpy as np
 
 from emostudy.vocabulary import EMOTIONS
 
-__all__ = ["observe", "observe_inputs", "stimulus_frames", "Readings", "PerceivingPolicy",
-           "make_policy", "Traits"]
+__all__ = [
+    "observe",
+    "observe_inputs",
+    "stimulus_frames",
+    "Readings",
+    "PerceivingPolicy",
+    "make_policy",
+    "Traits",
+]
 
 
 @dataclass(frozen=True)
 class Traits:
-    temperature: float      # > 1 flattens the observer's probabilities (less decisive)
-    neutral_bias: float     # probability mass moved to "neutral"
-    lapse: float            # chance of a random answer
+    temperature: float  # > 1 flattens the observer's probabilities (less decisive)
+    neutral_bias: float  # probability mass moved to "neutral"
+    lapse: float  # chance of a random answer
     intensity_offset: float
     appeal_offset: float
 
     @classmethod
     def draw(cls, rng: random.Random) -> Traits:
-        return cls(rng.uniform(0.8, 1.6), rng.uniform(0.0, 0.25), rng.uniform(0.02, 0.08),
-                   rng.gauss(0.0, 0.6), rng.gauss(0.0, 0.8))
+        return cls(
+            rng.uniform(0.8, 1.6),
+            rng.uniform(0.0, 0.25),
+            rng.uniform(0.02, 0.08),
+            rng.gauss(0.0, 0.6),
+            rng.gauss(0.0, 0.8),
+        )
 
 
 def observe(observer, frames: np.ndarray) -> np.ndarray:
@@ -121,10 +133,10 @@ class Readings:
                     self.reused += 1
                     return self._done[key]
                 event = self._pending.get(key)
-                if event is None:                   # this thread judges it
+                if event is None:  # this thread judges it
                     event = self._pending[key] = threading.Event()
                     break
-            event.wait()                            # another bot is judging it
+            event.wait()  # another bot is judging it
         try:
             t0 = time.perf_counter()
             frames = _decode(stimulus, kind)
@@ -143,9 +155,11 @@ class Readings:
             event.set()
 
     def summary(self) -> str:
-        return (f"the observer judged {self.judged} distinct stimuli (decoding "
-                f"{self.decode_s:.1f} s, classifier {self.judge_s:.1f} s); "
-                f"{self.reused} answers reused those readings")
+        return (
+            f"the observer judged {self.judged} distinct stimuli (decoding "
+            f"{self.decode_s:.1f} s, classifier {self.judge_s:.1f} s); "
+            f"{self.reused} answers reused those readings"
+        )
 
 
 class PerceivingPolicy:
@@ -154,8 +168,13 @@ class PerceivingPolicy:
     The participants made by :meth:`participant` share this policy's :class:`Readings`.
     """
 
-    def __init__(self, models: str | Path | None = None, traits: Traits | None = None,
-                 observer=None, readings: Readings | None = None):
+    def __init__(
+        self,
+        models: str | Path | None = None,
+        traits: Traits | None = None,
+        observer=None,
+        readings: Readings | None = None,
+    ):
         if observer is None and readings is None:
             from stimuli_gen.methods.models import MODELS_DIR, Models
             from stimuli_gen.methods.networks import ExpressionClassifier
@@ -168,8 +187,7 @@ class PerceivingPolicy:
 
     def participant(self, seed: int) -> PerceivingPolicy:
         """This policy for one participant, with traits drawn from their seed."""
-        return PerceivingPolicy(traits=Traits.draw(random.Random(seed)),
-                                readings=self.readings)
+        return PerceivingPolicy(traits=Traits.draw(random.Random(seed)), readings=self.readings)
 
     def perceive(self, stimulus: bytes, kind: str) -> np.ndarray:
         """The observer's 7 probabilities for a stimulus (judged once per run)."""
@@ -188,7 +206,7 @@ class PerceivingPolicy:
         q[0] += t.neutral_bias
         out: dict[str, Any] = {}
         for qid, values in view.options.items():
-            if set(EMOTIONS) <= set(values):            # the expression question
+            if set(EMOTIONS) <= set(values):  # the expression question
                 if rng.random() < t.lapse:
                     out[qid] = rng.choice(values)
                 else:
@@ -196,8 +214,9 @@ class PerceivingPolicy:
         strength = 1.0 - p[0]
         top = np.sort(p)[::-1]
         clarity = float(top[0] - top[1])
-        scales = [(qid, vals) for qid, vals in view.options.items()
-                  if not set(EMOTIONS) <= set(vals)]
+        scales = [
+            (qid, vals) for qid, vals in view.options.items() if not set(EMOTIONS) <= set(vals)
+        ]
         for qid, values in scales:
             lo, hi = int(values[0]), int(values[-1])
             if "appeal" in qid or "attract" in qid:

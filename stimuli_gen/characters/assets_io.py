@@ -48,9 +48,22 @@ def build_assets(root: Path = BUILT, progress: Progress | None = None) -> list[P
         d = _char_dir(cid, root)
         written.append(save_glb(ch.mesh, d / f"{cid}.glb", cid))
         written.append(ch.rig.save(d / "rig.json"))
-        written.append(atomic_write_text(d / "poses.json", json.dumps(
-            {"schema": "emostudy.poses/1", "character": cid, "emotions": ch.key_poses,
-             "arkit": ch.arkit_poses}, indent=1, sort_keys=True) + "\n"))
+        written.append(
+            atomic_write_text(
+                d / "poses.json",
+                json.dumps(
+                    {
+                        "schema": "emostudy.poses/1",
+                        "character": cid,
+                        "emotions": ch.key_poses,
+                        "arkit": ch.arkit_poses,
+                    },
+                    indent=1,
+                    sort_keys=True,
+                )
+                + "\n",
+            )
+        )
         written.append(save_visibility(find_visible(ch), d / "visible.json"))
     for aid in ACTOR_IDS:
         a = load_actor(aid)
@@ -71,24 +84,36 @@ def character(cid: str, root: Path = BUILT) -> Character:
 
         folder = find_character(cid)
         if folder is None:
-            where = (f"not in the character library {', '.join(map(str, library_dirs()))}"
-                     if library_dirs() else "and no character library is in use (the "
-                     "protocol's character_library, or --library)")
-            raise LibraryError(f"unknown character {cid!r}: not one of ours "
-                               f"({', '.join(CHARACTER_IDS)}), {where}")
+            where = (
+                f"not in the character library {', '.join(map(str, library_dirs()))}"
+                if library_dirs()
+                else "and no character library is in use (the "
+                "protocol's character_library, or --library)"
+            )
+            raise LibraryError(
+                f"unknown character {cid!r}: not one of ours ({', '.join(CHARACTER_IDS)}), {where}"
+            )
         return load_library_character(folder)
     d = _char_dir(cid, root)
     if not (d / f"{cid}.glb").exists():
-        raise FileNotFoundError(f"{d / (cid + '.glb')}: not built; run `emostudy characters "
-                                "build`")
+        raise FileNotFoundError(f"{d / (cid + '.glb')}: not built; run `emostudy characters build`")
     spec = character_specs()["characters"][cid]
     poses = json.loads((d / "poses.json").read_text(encoding="utf-8"))
-    return Character(cid, spec["role"], spec["sex"], face_params(spec["face"]),
-                     load_glb(d / f"{cid}.glb"), Rig.load(d / "rig.json"), poses["emotions"],
-                     poses["arkit"], load_visibility(d / "visible.json"))
+    return Character(
+        cid,
+        spec["role"],
+        spec["sex"],
+        face_params(spec["face"]),
+        load_glb(d / f"{cid}.glb"),
+        Rig.load(d / "rig.json"),
+        poses["emotions"],
+        poses["arkit"],
+        load_visibility(d / "visible.json"),
+    )
 
 
 def actor(aid: str, root: Path = BUILT) -> Actor:
     spec = character_specs()["actors"][aid]
-    return Actor(aid, spec["sex"], face_params(spec["face"]),
-                 load_glb(root / "actors" / f"actor_{aid}.glb"))
+    return Actor(
+        aid, spec["sex"], face_params(spec["face"]), load_glb(root / "actors" / f"actor_{aid}.glb")
+    )

@@ -24,9 +24,21 @@ from stimuli_gen.characters.mesh import Mesh
 from stimuli_gen.characters.rig import Controller, Corrective, Driver, Rig
 from stimuli_gen.humans.arkit import ARKIT_52
 
-__all__ = ["ASSETS", "Character", "Actor", "character_specs", "expressions", "build_character",
-           "load_actor", "shape_pose", "solve_pose", "face_params", "prototype_weights",
-           "CHARACTER_IDS", "ACTOR_IDS"]
+__all__ = [
+    "ASSETS",
+    "Character",
+    "Actor",
+    "character_specs",
+    "expressions",
+    "build_character",
+    "load_actor",
+    "shape_pose",
+    "solve_pose",
+    "face_params",
+    "prototype_weights",
+    "CHARACTER_IDS",
+    "ACTOR_IDS",
+]
 
 ASSETS = Path(__file__).resolve().parent / "assets"
 CHARACTER_IDS = ("nova", "tess", "bruno", "kip")
@@ -66,8 +78,7 @@ def shape_pose(spec: dict[str, float]) -> tuple[dict[str, float], dict[str, floa
 
 
 def face_params(spec: dict) -> FaceParams:
-    fields: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v
-                              for k, v in spec.items()}
+    fields: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in spec.items()}
     return FaceParams(**fields)
 
 
@@ -92,19 +103,27 @@ def solve_pose(rig: Rig, spec: dict[str, float]) -> dict[str, float]:
     from scipy.optimize import least_squares
 
     want = _shape_vector(*shape_pose(spec))
-    scale = np.r_[np.ones(len(SHAPES)), np.full(len(JOINTS), 2.0)]   # radians weigh more
+    scale = np.r_[np.ones(len(SHAPES)), np.full(len(JOINTS), 2.0)]  # radians weigh more
 
     def residual(x):
-        return np.r_[(_shape_vector(*rig.evaluate(x)) - want) * scale, 0.01 * x / np.maximum(
-            rig.upper - rig.lower, 1e-9)]
+        return np.r_[
+            (_shape_vector(*rig.evaluate(x)) - want) * scale,
+            0.01 * x / np.maximum(rig.upper - rig.lower, 1e-9),
+        ]
 
     x0 = np.clip(np.zeros(len(rig.names)), rig.lower, rig.upper)
     # Central differences: the curves kink at 0, where a one-sided step sees a flat side.
-    res = least_squares(residual, x0, bounds=(rig.lower, rig.upper + 1e-12), diff_step=1e-3,
-                        jac="3-point",
-                        xtol=1e-10, ftol=1e-10, max_nfev=2000)
-    return {n: round(float(v), 4) for n, v in zip(rig.names, res.x, strict=True)
-            if abs(v) > 1e-4}
+    res = least_squares(
+        residual,
+        x0,
+        bounds=(rig.lower, rig.upper + 1e-12),
+        diff_step=1e-3,
+        jac="3-point",
+        xtol=1e-10,
+        ftol=1e-10,
+        max_nfev=2000,
+    )
+    return {n: round(float(v), 4) for n, v in zip(rig.names, res.x, strict=True) if abs(v) > 1e-4}
 
 
 @dataclass
@@ -112,23 +131,34 @@ class Character:
     id: str
     role: str
     sex: str
-    params: FaceParams | None        # None for an imported character (no parametric face)
+    params: FaceParams | None  # None for an imported character (no parametric face)
     mesh: Mesh
     rig: Rig
     key_poses: dict[str, dict[str, float]] = field(default_factory=dict)
     arkit_poses: dict[str, dict[str, float]] = field(default_factory=dict)
-    visible: object = None      # stimuli_gen.characters.visibility.Visibility, from visible.json
+    visible: object = None  # stimuli_gen.characters.visibility.Visibility, from visible.json
 
     def pose(self, controls: dict[str, float] | np.ndarray) -> np.ndarray:
         return self.mesh.pose(*self.rig.evaluate(controls))
 
-    def render(self, renderer, controls: dict[str, float] | np.ndarray,
-               out: np.ndarray | None = None, layout: str = "rgb") -> np.ndarray:
+    def render(
+        self,
+        renderer,
+        controls: dict[str, float] | np.ndarray,
+        out: np.ndarray | None = None,
+        layout: str = "rgb",
+    ) -> np.ndarray:
         """This character posed by ``controls``, as ``renderer`` draws it (only the
         triangles its camera can see, when ``visible`` was computed for that camera), into
         ``out`` when given, in ``layout`` (:meth:`Renderer.render`)."""
-        return renderer.render(self.pose(controls), self.mesh.colors, self.mesh.faces,
-                               visible=self.visible, out=out, layout=layout)
+        return renderer.render(
+            self.pose(controls),
+            self.mesh.colors,
+            self.mesh.faces,
+            visible=self.visible,
+            out=out,
+            layout=layout,
+        )
 
 
 @dataclass

@@ -22,31 +22,57 @@ __all__ = ["FaceParams", "build_face", "SHAPES", "JOINTS"]
 
 SIDES = ("L", "R")
 SHAPES = tuple(
-    [f"{s}_{side}" for s in ("browInnerUp", "browOuterUp", "browDown", "cheekRaise",
-                             "noseSneer", "smile", "frown", "stretch", "upperLipUp",
-                             "lowerLipDown") for side in SIDES]
-    + ["pucker", "funnel", "press", "mouthOpen"])
-JOINTS = ("jaw", "lidUpper_L", "lidUpper_R", "lidLower_L", "lidLower_R", "eyeYaw_L",
-          "eyeYaw_R", "eyePitch_L", "eyePitch_R", "headPitch", "headYaw", "headRoll")
+    [
+        f"{s}_{side}"
+        for s in (
+            "browInnerUp",
+            "browOuterUp",
+            "browDown",
+            "cheekRaise",
+            "noseSneer",
+            "smile",
+            "frown",
+            "stretch",
+            "upperLipUp",
+            "lowerLipDown",
+        )
+        for side in SIDES
+    ]
+    + ["pucker", "funnel", "press", "mouthOpen"]
+)
+JOINTS = (
+    "jaw",
+    "lidUpper_L",
+    "lidUpper_R",
+    "lidLower_L",
+    "lidLower_R",
+    "eyeYaw_L",
+    "eyeYaw_R",
+    "eyePitch_L",
+    "eyePitch_R",
+    "headPitch",
+    "headYaw",
+    "headRoll",
+)
 
 
 @dataclass(frozen=True)
 class FaceParams:
-    head: tuple[float, float, float] = (1.0, 1.15, 0.95)    # ellipsoid radii
-    jaw_width: float = 0.85           # lower face narrowing (1 = none)
+    head: tuple[float, float, float] = (1.0, 1.15, 0.95)  # ellipsoid radii
+    jaw_width: float = 0.85  # lower face narrowing (1 = none)
     skin: tuple[float, float, float] = (0.96, 0.80, 0.68)
     hair: tuple[float, float, float] = (0.35, 0.20, 0.12)
     iris: tuple[float, float, float] = (0.20, 0.45, 0.75)
     lips: tuple[float, float, float] = (0.80, 0.40, 0.42)
     brow_color: tuple[float, float, float] = (0.28, 0.17, 0.10)
     eye_radius: float = 0.24
-    eye_spacing: float = 0.36         # half distance between eye centres
+    eye_spacing: float = 0.36  # half distance between eye centres
     eye_height: float = 0.12
     brow_thickness: float = 0.05
     nose: tuple[float, float, float] = (0.10, 0.13, 0.12)
-    mouth_width: float = 0.30         # half width
-    mouth_height: float = -0.45       # y of the lip line
-    hair_style: str = "bob"           # bob | bun | short | beanie
+    mouth_width: float = 0.30  # half width
+    mouth_height: float = -0.45  # y of the lip line
+    hair_style: str = "bob"  # bob | bun | short | beanie
     extras: dict = field(default_factory=dict)
 
 
@@ -60,18 +86,20 @@ def _head_shape(p: FaceParams):
     def shape(d: np.ndarray) -> np.ndarray:
         # Narrow the lower face towards the chin (a stylized jaw line).
         low = np.clip(-d[:, 1], 0, 1)
-        return 1 - (1 - p.jaw_width) * low ** 1.5 * (np.abs(d[:, 0]) + 0.2)
+        return 1 - (1 - p.jaw_width) * low**1.5 * (np.abs(d[:, 0]) + 0.2)
+
     return shape
 
 
 def _eye_colors(p: FaceParams):
     def color(d: np.ndarray) -> np.ndarray:
-        c = d[:, 2]   # how far a point of the eyeball faces forward
+        c = d[:, 2]  # how far a point of the eyeball faces forward
         out = np.tile([0.98, 0.98, 0.98], (len(d), 1))
         out[c > 0.86] = p.iris
         out[c > 0.955] = (0.05, 0.05, 0.07)
-        out[(c > 0.985) & (d[:, 1] > 0.0)] = (1.0, 1.0, 1.0)   # a catch light
+        out[(c > 0.985) & (d[:, 1] > 0.0)] = (1.0, 1.0, 1.0)  # a catch light
         return out
+
     return color
 
 
@@ -90,40 +118,53 @@ def build_face(p: FaceParams) -> Mesh:
     """The head mesh with the shapes of :data:`SHAPES` and joints of :data:`JOINTS`."""
     rx, ry, rz = p.head
     parts: dict[str, Mesh] = {}
-    parts["skin"] = ellipsoid((0, 0, 0), p.head, 72, 54, p.skin, shape=_head_shape(p),
-                              keep=_front(-0.45))
+    parts["skin"] = ellipsoid(
+        (0, 0, 0), p.head, 72, 54, p.skin, shape=_head_shape(p), keep=_front(-0.45)
+    )
     er = p.eye_radius
     ez = {}
     for side, sx in (("L", 1), ("R", -1)):
         cx, cy = sx * p.eye_spacing, p.eye_height
         cz = _surface_z(p, cx, cy) - 0.45 * er
         ez[side] = np.array([cx, cy, cz])
-        parts[f"eye_{side}"] = ellipsoid(ez[side], (er, er, er), 40, 28, _eye_colors(p),
-                                         keep=_front(-0.6))
+        parts[f"eye_{side}"] = ellipsoid(
+            ez[side], (er, er, er), 40, 28, _eye_colors(p), keep=_front(-0.6)
+        )
         # Lids: caps of a slightly larger sphere; rotating them about the eye's centre
         # closes or opens the eye.
-        parts[f"lidUpper_{side}"] = ellipsoid(ez[side], (er * 1.07,) * 3, 40, 14, p.skin,
-                                              v_range=(0.0, np.radians(62)))
-        parts[f"lidLower_{side}"] = ellipsoid(ez[side], (er * 1.05,) * 3, 40, 8, p.skin,
-                                              v_range=(np.radians(140), np.pi))
+        parts[f"lidUpper_{side}"] = ellipsoid(
+            ez[side], (er * 1.07,) * 3, 40, 14, p.skin, v_range=(0.0, np.radians(62))
+        )
+        parts[f"lidLower_{side}"] = ellipsoid(
+            ez[side], (er * 1.05,) * 3, 40, 8, p.skin, v_range=(np.radians(140), np.pi)
+        )
         by = cy + er * 1.25
         parts[f"brow_{side}"] = ellipsoid(
-            (cx, by, _surface_z(p, cx, by) + 0.01), (er * 1.05, p.brow_thickness, 0.05), 24,
-            10, p.brow_color)
-        parts[f"ear_{side}"] = ellipsoid((sx * rx * 0.97, -0.02, -0.1), (0.1, 0.2, 0.14),
-                                         16, 10, tuple(np.array(p.skin) * 0.95))
+            (cx, by, _surface_z(p, cx, by) + 0.01),
+            (er * 1.05, p.brow_thickness, 0.05),
+            24,
+            10,
+            p.brow_color,
+        )
+        parts[f"ear_{side}"] = ellipsoid(
+            (sx * rx * 0.97, -0.02, -0.1), (0.1, 0.2, 0.14), 16, 10, tuple(np.array(p.skin) * 0.95)
+        )
     ny = p.eye_height - er * 1.2
-    parts["nose"] = ellipsoid((0, ny, _surface_z(p, 0, ny) + 0.02), p.nose, 24, 16,
-                              tuple(np.array(p.skin) * 0.97))
+    parts["nose"] = ellipsoid(
+        (0, ny, _surface_z(p, 0, ny) + 0.02), p.nose, 24, 16, tuple(np.array(p.skin) * 0.97)
+    )
     my, mw = p.mouth_height, p.mouth_width
     mz = _surface_z(p, 0, my)
-    parts["mouthInside"] = ellipsoid((0, my, mz + 0.005), (mw * 0.92, 0.03, 0.01), 32, 10,
-                                     (0.35, 0.08, 0.1))
-    parts["teeth"] = ellipsoid((0, my + 0.01, mz + 0.012), (mw * 0.72, 0.035, 0.01), 32, 8,
-                               (0.98, 0.98, 0.95))
+    parts["mouthInside"] = ellipsoid(
+        (0, my, mz + 0.005), (mw * 0.92, 0.03, 0.01), 32, 10, (0.35, 0.08, 0.1)
+    )
+    parts["teeth"] = ellipsoid(
+        (0, my + 0.01, mz + 0.012), (mw * 0.72, 0.035, 0.01), 32, 8, (0.98, 0.98, 0.95)
+    )
     parts["lipUpper"] = ellipsoid((0, my + 0.035, mz + 0.02), (mw, 0.04, 0.05), 36, 12, p.lips)
-    parts["lipLower"] = ellipsoid((0, my - 0.04, mz + 0.015), (mw * 0.9, 0.045, 0.05), 36,
-                                  12, p.lips)
+    parts["lipLower"] = ellipsoid(
+        (0, my - 0.04, mz + 0.015), (mw * 0.9, 0.045, 0.05), 36, 12, p.lips
+    )
     _add_hair(parts, p)
     mesh = merge(parts)
     _add_shapes(mesh, p, ez)
@@ -134,17 +175,40 @@ def _add_hair(parts: dict[str, Mesh], p: FaceParams) -> None:
     rx, ry, rz = p.head
     grow = 1.06
     if p.hair_style == "beanie":
-        parts["hat"] = ellipsoid((0, 0.1, -0.02), (rx * grow, ry * grow, rz * grow), 64, 30,
-                                 p.hair, v_range=(0, np.radians(56)))
-        parts["brim"] = ellipsoid((0, ry * 0.58, -0.02), (rx * 0.98, 0.09, rz * 0.93), 64, 8,
-                                  tuple(np.array(p.hair) * 0.8))
-        parts["pompom"] = ellipsoid((0, ry * 1.13, -0.05), (0.2, 0.18, 0.2), 20, 14,
-                                    tuple(np.minimum(np.array(p.hair) * 1.4, 1)))
+        parts["hat"] = ellipsoid(
+            (0, 0.1, -0.02),
+            (rx * grow, ry * grow, rz * grow),
+            64,
+            30,
+            p.hair,
+            v_range=(0, np.radians(56)),
+        )
+        parts["brim"] = ellipsoid(
+            (0, ry * 0.58, -0.02),
+            (rx * 0.98, 0.09, rz * 0.93),
+            64,
+            8,
+            tuple(np.array(p.hair) * 0.8),
+        )
+        parts["pompom"] = ellipsoid(
+            (0, ry * 1.13, -0.05),
+            (0.2, 0.18, 0.2),
+            20,
+            14,
+            tuple(np.minimum(np.array(p.hair) * 1.4, 1)),
+        )
         return
     reach = {"bob": 118, "bun": 72, "short": 64}[p.hair_style]
-    parts["hair"] = ellipsoid((0, 0.04, -0.05), (rx * grow, ry * grow, rz * grow), 64, 36,
-                              p.hair, v_range=(0, np.radians(reach)),
-                              shape=_fringe(p.hair_style), keep=_front(-0.65))
+    parts["hair"] = ellipsoid(
+        (0, 0.04, -0.05),
+        (rx * grow, ry * grow, rz * grow),
+        64,
+        36,
+        p.hair,
+        v_range=(0, np.radians(reach)),
+        shape=_fringe(p.hair_style),
+        keep=_front(-0.65),
+    )
     if p.hair_style == "bun":
         parts["bun"] = ellipsoid((0, ry * 1.08, -0.35), (0.34, 0.3, 0.32), 28, 18, p.hair)
 
@@ -157,6 +221,7 @@ def _fringe(style: str):
         r = np.ones(len(d))
         r[(front > cut) & (d[:, 1] < 0.75)] = 0.9  # tucked behind the face's surface
         return r
+
     return shape
 
 
@@ -181,22 +246,29 @@ def _add_shapes(mesh: Mesh, p: FaceParams, eye_centers: dict[str, np.ndarray]) -
         j.weights = j.weights.astype(np.float32)
 
 
-def _side_shapes(target, pos: np.ndarray, g: dict, p: FaceParams,
-                 eye_centers: dict[str, np.ndarray]) -> None:
+def _side_shapes(
+    target, pos: np.ndarray, g: dict, p: FaceParams, eye_centers: dict[str, np.ndarray]
+) -> None:
     """Each side's brows, cheek, nose and lip corners."""
     er = p.eye_radius
     for side, sx in (("L", 1), ("R", -1)):
         b = g[f"brow_{side}"]
-        bx = (pos[b, 0] - sx * p.eye_spacing) * sx / er       # −1 inner … +1 outer
+        bx = (pos[b, 0] - sx * p.eye_spacing) * sx / er  # −1 inner … +1 outer
         inner = np.clip(0.5 - 0.5 * bx, 0, 1)[:, None]
         outer = np.clip(0.5 + 0.5 * bx, 0, 1)[:, None]
         target(f"browInnerUp_{side}", b, inner * [0, 0.16, 0.0])
         target(f"browOuterUp_{side}", b, outer * [0, 0.13, 0.0])
         # Lowered and drawn together, the inner ends most: the V of anger. They come
         # forward as they drop, to stay in front of the upper lid.
-        target(f"browDown_{side}", b, np.c_[-sx * 0.07 * inner[:, 0],
-                                            -0.03 - 0.17 * inner[:, 0] ** 1.5,
-                                            0.04 + 0.14 * inner[:, 0]])
+        target(
+            f"browDown_{side}",
+            b,
+            np.c_[
+                -sx * 0.07 * inner[:, 0],
+                -0.03 - 0.17 * inner[:, 0] ** 1.5,
+                0.04 + 0.14 * inner[:, 0],
+            ],
+        )
         # Cheeks rise under the eye; the lower lid follows.
         s = g["skin"]
         c = eye_centers[side]
@@ -217,9 +289,12 @@ def _side_shapes(target, pos: np.ndarray, g: dict, p: FaceParams,
             target(f"stretch_{side}", v, scale * corner * [sx * 0.1, -0.02, -0.02])
         half = np.clip(pos[g["lipUpper"], 0] * sx / p.mouth_width + 0.3, 0, 1)[:, None]
         target(f"upperLipUp_{side}", g["lipUpper"], half * [0, 0.1, 0.01])
-        target(f"upperLipUp_{side}", g["mouthInside"],
-               np.clip(pos[g["mouthInside"], 0] * sx / p.mouth_width + 0.3, 0, 1)[:, None]
-               * [0, 0.04, 0])
+        target(
+            f"upperLipUp_{side}",
+            g["mouthInside"],
+            np.clip(pos[g["mouthInside"], 0] * sx / p.mouth_width + 0.3, 0, 1)[:, None]
+            * [0, 0.04, 0],
+        )
         half = np.clip(pos[g["lipLower"], 0] * sx / p.mouth_width + 0.3, 0, 1)[:, None]
         target(f"lowerLipDown_{side}", g["lipLower"], half * [0, -0.07, 0.01])
 
@@ -229,12 +304,21 @@ def _mouth_shapes(target, pos: np.ndarray, g: dict, p: FaceParams) -> None:
     my = p.mouth_height
     for lip, sign in (("lipUpper", 1), ("lipLower", -1)):
         v = g[lip]
-        target("pucker", v, np.c_[-pos[v, 0] * 0.45, np.full(len(v), -sign * 0.01),
-                                  np.full(len(v), 0.08)])
-        target("funnel", v, np.c_[-pos[v, 0] * 0.3, np.full(len(v), sign * 0.04),
-                                  np.full(len(v), 0.06)])
-        target("press", v, np.c_[np.zeros(len(v)), np.full(len(v), -sign * 0.015),
-                                 np.full(len(v), -0.01)])
+        target(
+            "pucker",
+            v,
+            np.c_[-pos[v, 0] * 0.45, np.full(len(v), -sign * 0.01), np.full(len(v), 0.08)],
+        )
+        target(
+            "funnel",
+            v,
+            np.c_[-pos[v, 0] * 0.3, np.full(len(v), sign * 0.04), np.full(len(v), 0.06)],
+        )
+        target(
+            "press",
+            v,
+            np.c_[np.zeros(len(v)), np.full(len(v), -sign * 0.015), np.full(len(v), -0.01)],
+        )
     v = g["mouthInside"]
     below = (pos[v, 1] < my + 0.01)[:, None]
     target("mouthOpen", v, below * np.array([0.0, -0.02, 0.0]))
@@ -242,8 +326,9 @@ def _mouth_shapes(target, pos: np.ndarray, g: dict, p: FaceParams) -> None:
     target("funnel", v, np.c_[-pos[v, 0] * 0.3, (pos[v, 1] - my) * 2.0, np.full(len(v), 0.06)])
 
 
-def _add_joints(mesh: Mesh, pos: np.ndarray, p: FaceParams,
-                eye_centers: dict[str, np.ndarray]) -> None:
+def _add_joints(
+    mesh: Mesh, pos: np.ndarray, p: FaceParams, eye_centers: dict[str, np.ndarray]
+) -> None:
     """The jaw, lids, eyes and head as joints with per-vertex weights."""
     g, my = mesh.groups, p.mouth_height
     # The opening grows downwards with the jaw: its vertices below the lip line follow the
@@ -254,8 +339,9 @@ def _add_joints(mesh: Mesh, pos: np.ndarray, p: FaceParams,
     jaw_w[inside] = np.clip((my + 0.03 - pos[inside, 1]) / 0.06, 0, 1)
     s = g["skin"]
     jaw_w[s] = np.clip((my - 0.02 - pos[s, 1]) / 0.25, 0, 1) * (pos[s, 2] > -0.2)
-    mesh.joints["jaw"] = Joint(np.array([0.0, p.eye_height - 0.1, -0.35]),
-                               np.array([1.0, 0.0, 0.0]), jaw_w)
+    mesh.joints["jaw"] = Joint(
+        np.array([0.0, p.eye_height - 0.1, -0.35]), np.array([1.0, 0.0, 0.0]), jaw_w
+    )
     for side in SIDES:
         c = eye_centers[side]
         for lid in ("lidUpper", "lidLower"):
@@ -266,10 +352,14 @@ def _add_joints(mesh: Mesh, pos: np.ndarray, p: FaceParams,
         w = np.zeros(len(pos))
         w[g[f"eye_{side}"]] = 1.0
         mesh.joints[f"eyeYaw_{side}"] = Joint(eye_centers[side], np.array([0.0, 1.0, 0.0]), w)
-        mesh.joints[f"eyePitch_{side}"] = Joint(eye_centers[side], np.array([-1.0, 0.0, 0.0]),
-                                                w.copy())
+        mesh.joints[f"eyePitch_{side}"] = Joint(
+            eye_centers[side], np.array([-1.0, 0.0, 0.0]), w.copy()
+        )
     neck = np.array([0.0, -p.head[1] * 0.9, -0.2])
     everything = np.ones(len(pos))
-    for name, axis in (("headPitch", (-1.0, 0, 0)), ("headYaw", (0, 1.0, 0)),
-                       ("headRoll", (0, 0, 1.0))):
+    for name, axis in (
+        ("headPitch", (-1.0, 0, 0)),
+        ("headYaw", (0, 1.0, 0)),
+        ("headRoll", (0, 0, 1.0)),
+    ):
         mesh.joints[name] = Joint(neck, np.array(axis), everything)

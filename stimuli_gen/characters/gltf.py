@@ -31,15 +31,25 @@ from stimuli_gen.characters.mesh import Joint, Mesh
 
 __all__ = ["load_glb", "GltfError", "GltfDocument"]
 
-_COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32,
-              5126: np.float32}
+_COMPONENT = {
+    5120: np.int8,
+    5121: np.uint8,
+    5122: np.int16,
+    5123: np.uint16,
+    5125: np.uint32,
+    5126: np.float32,
+}
 _WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 
 
 # Required extensions whose data this reader reads as they are: quantised accessors are
 # plain accessors; a texture transform or material extension only changes the look.
-_READABLE = {"KHR_mesh_quantization", "KHR_texture_transform", "KHR_materials_unlit",
-             "KHR_materials_emissive_strength"}
+_READABLE = {
+    "KHR_mesh_quantization",
+    "KHR_texture_transform",
+    "KHR_materials_unlit",
+    "KHR_materials_emissive_strength",
+}
 
 
 class GltfError(InputError):
@@ -53,9 +63,11 @@ def _node_matrix(node: dict) -> np.ndarray:
     t[:3, 3] = node.get("translation", [0, 0, 0])
     x, y, z, w = node.get("rotation", [0, 0, 0, 1])
     r = np.eye(4)
-    r[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                 [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                 [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
+    r[:3, :3] = [
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ]
     s = np.diag([*node.get("scale", [1, 1, 1]), 1.0])
     return t @ r @ s
 
@@ -84,10 +96,13 @@ class GltfDocument:
             raise GltfError(f"{self.path}: glTF version {version or '(none)'}, need 2.0")
         unknown = sorted(set(self.json.get("extensionsRequired", [])) - _READABLE)
         if unknown:
-            raise GltfError(f"{self.path}: needs {', '.join(unknown)}, which this reader does "
-                            "not decode; export it again without compression")
-        self.buffers = [self._buffer(k, b, blob) for k, b in
-                        enumerate(self.json.get("buffers", []))]
+            raise GltfError(
+                f"{self.path}: needs {', '.join(unknown)}, which this reader does "
+                "not decode; export it again without compression"
+            )
+        self.buffers = [
+            self._buffer(k, b, blob) for k, b in enumerate(self.json.get("buffers", []))
+        ]
 
     def _binary(self, data: bytes) -> tuple[dict, bytes | None]:
         if len(data) < 20:
@@ -96,16 +111,20 @@ class GltfDocument:
         if version != 2:
             raise GltfError(f"{self.path}: binary glTF version {version}, need 2")
         if total > len(data):
-            raise GltfError(f"{self.path}: truncated: the header declares {total} bytes, "
-                            f"the file has {len(data)}")
+            raise GltfError(
+                f"{self.path}: truncated: the header declares {total} bytes, "
+                f"the file has {len(data)}"
+            )
         off, gltf, blob = 12, None, None
         while off + 8 <= total:
             length, kind = struct.unpack_from("<II", data, off)
             if off + 8 + length > total:
                 name = {0x4E4F534A: "JSON", 0x004E4942: "BIN"}.get(kind, hex(kind))
-                raise GltfError(f"{self.path}: truncated {name} chunk: it declares {length} "
-                                f"bytes, {total - off - 8} remain")
-            chunk = data[off + 8: off + 8 + length]
+                raise GltfError(
+                    f"{self.path}: truncated {name} chunk: it declares {length} "
+                    f"bytes, {total - off - 8} remain"
+                )
+            chunk = data[off + 8 : off + 8 + length]
             if kind == 0x4E4F534A:
                 gltf = self._parse_json(chunk)
             elif kind == 0x004E4942 and blob is None:
@@ -129,8 +148,10 @@ class GltfDocument:
         data = (blob or b"") if uri is None else self.resource(uri, f"buffers[{k}]")
         need = int(spec.get("byteLength", 0))
         if len(data) < need:
-            raise GltfError(f"{self.path}: truncated: buffers[{k}] declares {need} bytes, "
-                            f"the file has {len(data)}")
+            raise GltfError(
+                f"{self.path}: truncated: buffers[{k}] declares {need} bytes, "
+                f"the file has {len(data)}"
+            )
         return data
 
     def resource(self, uri: str, where: str) -> bytes:
@@ -143,14 +164,12 @@ class GltfDocument:
             try:
                 return base64.b64decode(uri.split(",", 1)[1], validate=True)
             except (IndexError, binascii.Error):
-                raise GltfError(f"{self.path}: {where}: a data URI that is not "
-                                "base64") from None
+                raise GltfError(f"{self.path}: {where}: a data URI that is not base64") from None
         from urllib.parse import unquote
 
         name = Path(unquote(uri))
         if name.is_absolute() or ".." in name.parts or ":" in uri.split("/")[0]:
-            raise GltfError(f"{self.path}: {where}: uri {uri!r} must be a file beside the "
-                            ".gltf")
+            raise GltfError(f"{self.path}: {where}: uri {uri!r} must be a file beside the .gltf")
         try:
             return (self.path.parent / name).read_bytes()
         except OSError:
@@ -165,14 +184,13 @@ class GltfDocument:
         except GltfError:
             raise
         except (KeyError, IndexError, TypeError, AttributeError, ValueError) as exc:
-            raise GltfError(f"{self.path}: malformed glTF ({type(exc).__name__}: {exc})") \
-                from None
+            raise GltfError(f"{self.path}: malformed glTF ({type(exc).__name__}: {exc})") from None
 
     def view_bytes(self, index: int, where: str) -> bytes:
         """The bytes of buffer view ``index`` (an embedded image, say)."""
         length = self.json["bufferViews"][index]["byteLength"]
         buf, start = self._view(index, 0, length, where)
-        return buf[start:start + length]
+        return buf[start : start + length]
 
     def _view(self, index: int, offset: int, nbytes: int, where: str) -> tuple[bytes, int]:
         try:
@@ -181,10 +199,12 @@ class GltfDocument:
         except (KeyError, IndexError, TypeError):
             raise GltfError(f"{self.path}: {where}: bufferView {index} does not exist") from None
         start = view.get("byteOffset", 0) + offset
-        if start + nbytes > view.get("byteOffset", 0) + view["byteLength"] or \
-                start + nbytes > len(buf):
-            raise GltfError(f"{self.path}: {where} reads past the end of its buffer "
-                            "(truncated file?)")
+        if start + nbytes > view.get("byteOffset", 0) + view["byteLength"] or start + nbytes > len(
+            buf
+        ):
+            raise GltfError(
+                f"{self.path}: {where} reads past the end of its buffer (truncated file?)"
+            )
         return buf, start
 
     def accessor(self, index: int) -> np.ndarray:
@@ -199,12 +219,14 @@ class GltfDocument:
             raise GltfError(f"{self.path}: {where} is missing or malformed") from None
         if "bufferView" in acc:
             stride = self.json["bufferViews"][acc["bufferView"]].get(
-                "byteStride", dtype.itemsize * width)
+                "byteStride", dtype.itemsize * width
+            )
             nbytes = stride * max(count - 1, 0) + dtype.itemsize * width if count else 0
             buf, start = self._view(acc["bufferView"], acc.get("byteOffset", 0), nbytes, where)
             raw = np.frombuffer(buf, dtype=np.uint8, count=nbytes, offset=start)
-            rows = np.lib.stride_tricks.as_strided(raw, (count, dtype.itemsize * width),
-                                                   (stride, 1))
+            rows = np.lib.stride_tricks.as_strided(
+                raw, (count, dtype.itemsize * width), (stride, 1)
+            )
             out = np.ascontiguousarray(rows).view(dtype).reshape(count, width).copy()
         else:
             out = np.zeros((count, width), dtype=dtype)
@@ -212,17 +234,24 @@ class GltfDocument:
             sp = acc["sparse"]
             n = int(sp["count"])
             itype = np.dtype(_COMPONENT[sp["indices"]["componentType"]])
-            buf, start = self._view(sp["indices"]["bufferView"],
-                                    sp["indices"].get("byteOffset", 0), n * itype.itemsize,
-                                    where + ".sparse.indices")
+            buf, start = self._view(
+                sp["indices"]["bufferView"],
+                sp["indices"].get("byteOffset", 0),
+                n * itype.itemsize,
+                where + ".sparse.indices",
+            )
             idx = np.frombuffer(buf, dtype=itype, count=n, offset=start).astype(np.int64)
-            buf, start = self._view(sp["values"]["bufferView"],
-                                    sp["values"].get("byteOffset", 0),
-                                    n * width * dtype.itemsize, where + ".sparse.values")
+            buf, start = self._view(
+                sp["values"]["bufferView"],
+                sp["values"].get("byteOffset", 0),
+                n * width * dtype.itemsize,
+                where + ".sparse.values",
+            )
             if n and (idx.min() < 0 or idx.max() >= count):
                 raise GltfError(f"{self.path}: {where}: sparse indices out of range")
-            out[idx] = np.frombuffer(buf, dtype=dtype, count=n * width,
-                                     offset=start).reshape(-1, width)
+            out[idx] = np.frombuffer(buf, dtype=dtype, count=n * width, offset=start).reshape(
+                -1, width
+            )
         if acc.get("normalized") and dtype.kind in "ui":
             out = out.astype(np.float32) / np.iinfo(dtype.name).max
         return out
@@ -260,15 +289,20 @@ def _load_ours(doc: GltfDocument) -> Mesh:
     prim = m["primitives"][0]
     a = prim["attributes"]
     extras = m.get("extras", {})
-    mesh = Mesh(doc.accessor(a["POSITION"]), doc.accessor(a["COLOR_0"]),
-                doc.accessor(prim["indices"]).reshape(-1, 3).astype(np.uint32))
+    mesh = Mesh(
+        doc.accessor(a["POSITION"]),
+        doc.accessor(a["COLOR_0"]),
+        doc.accessor(prim["indices"]).reshape(-1, 3).astype(np.uint32),
+    )
     for name, t in zip(extras.get("targetNames", []), prim.get("targets", []), strict=True):
         mesh.targets[name] = doc.accessor(t["POSITION"])
     if extras.get("joints"):
         if "skins" not in doc.json:
-            raise GltfError(f"{doc.path}: written by an older emostudy (joints as _W_ "
-                            "attributes); build it again (`emostudy characters build`, or "
-                            "`characters import` for your own)")
+            raise GltfError(
+                f"{doc.path}: written by an older emostudy (joints as _W_ "
+                "attributes); build it again (`emostudy characters build`, or "
+                "`characters import` for your own)"
+            )
         skin = doc.json["skins"][doc.json["nodes"][0]["skin"]]
         bone_index = {doc.json["nodes"][j]["name"]: k for k, j in enumerate(skin["joints"])}
         jj, ww = doc.accessor(a["JOINTS_0"]), doc.accessor(a["WEIGHTS_0"])

@@ -35,12 +35,18 @@ class _Builder:
         self.views.append(view)
         return len(self.views) - 1
 
-    def accessor(self, array: np.ndarray, kind: str, target: int | None = 34962,
-                 minmax: bool = False) -> int:
-        comp = {np.dtype(np.float32): 5126, np.dtype(np.uint32): 5125,
-                np.dtype(np.uint16): 5123}[array.dtype]
-        acc = {"bufferView": self.view(np.ascontiguousarray(array).tobytes(), target),
-               "componentType": comp, "count": int(array.shape[0]), "type": kind}
+    def accessor(
+        self, array: np.ndarray, kind: str, target: int | None = 34962, minmax: bool = False
+    ) -> int:
+        comp = {np.dtype(np.float32): 5126, np.dtype(np.uint32): 5125, np.dtype(np.uint16): 5123}[
+            array.dtype
+        ]
+        acc = {
+            "bufferView": self.view(np.ascontiguousarray(array).tobytes(), target),
+            "componentType": comp,
+            "count": int(array.shape[0]),
+            "type": kind,
+        }
         if minmax:
             acc["min"] = array.min(axis=0).tolist()
             acc["max"] = array.max(axis=0).tolist()
@@ -49,14 +55,23 @@ class _Builder:
 
     def sparse(self, delta: np.ndarray) -> int:
         rows = np.flatnonzero(np.any(delta != 0, axis=1)).astype(np.uint32)
-        acc = {"componentType": 5126, "count": int(delta.shape[0]), "type": "VEC3",
-               "min": delta.min(axis=0).tolist(), "max": delta.max(axis=0).tolist()}
+        acc = {
+            "componentType": 5126,
+            "count": int(delta.shape[0]),
+            "type": "VEC3",
+            "min": delta.min(axis=0).tolist(),
+            "max": delta.max(axis=0).tolist(),
+        }
         if len(rows):
-            acc["sparse"] = {"count": int(len(rows)),
-                             "indices": {"bufferView": self.view(rows.tobytes()),
-                                         "componentType": 5125},
-                             "values": {"bufferView": self.view(
-                                 np.ascontiguousarray(delta[rows], dtype=np.float32).tobytes())}}
+            acc["sparse"] = {
+                "count": int(len(rows)),
+                "indices": {"bufferView": self.view(rows.tobytes()), "componentType": 5125},
+                "values": {
+                    "bufferView": self.view(
+                        np.ascontiguousarray(delta[rows], dtype=np.float32).tobytes()
+                    )
+                },
+            }
         else:
             acc["min"] = acc["max"] = [0.0, 0.0, 0.0]
         self.accessors.append(acc)
@@ -77,8 +92,15 @@ class Bone:
 
 # Our joints → the bone that carries them (two eye rotations turn one eyeball; the three
 # head rotations, one head); a joint not named here is its own bone.
-_BONE_OF = {"eyeYaw_L": "eye_L", "eyePitch_L": "eye_L", "eyeYaw_R": "eye_R",
-            "eyePitch_R": "eye_R", "headPitch": "head", "headYaw": "head", "headRoll": "head"}
+_BONE_OF = {
+    "eyeYaw_L": "eye_L",
+    "eyePitch_L": "eye_L",
+    "eyeYaw_R": "eye_R",
+    "eyePitch_R": "eye_R",
+    "headPitch": "head",
+    "headYaw": "head",
+    "headRoll": "head",
+}
 
 
 def skin_of(mesh: Mesh) -> tuple[list[Bone], dict]:
@@ -92,18 +114,26 @@ def skin_of(mesh: Mesh) -> tuple[list[Bone], dict]:
     for jname, j in mesh.joints.items():
         everywhere = bool(np.all(j.weights == 1.0))
         bname = _BONE_OF.get(jname, jname)
-        meta[jname] = {"bone": bname, "origin": [float(v) for v in j.origin],
-                       "axis": [float(v) for v in j.axis], "all": everywhere}
+        meta[jname] = {
+            "bone": bname,
+            "origin": [float(v) for v in j.origin],
+            "axis": [float(v) for v in j.axis],
+            "all": everywhere,
+        }
         if bname in bones:
             other = bones[bname]
             same = (other.weights is None) == everywhere and (
-                everywhere or (other.weights is not None
-                               and np.array_equal(other.weights, j.weights)))
+                everywhere
+                or (other.weights is not None and np.array_equal(other.weights, j.weights))
+            )
             if not same or not np.array_equal(other.origin, j.origin):
                 raise GltfError(f"joints of bone {bname!r} differ in pivot or weights")
             continue
-        bones[bname] = Bone(bname, np.asarray(j.origin, dtype=np.float64),
-                            None if everywhere else np.asarray(j.weights, dtype=np.float32))
+        bones[bname] = Bone(
+            bname,
+            np.asarray(j.origin, dtype=np.float64),
+            None if everywhere else np.asarray(j.weights, dtype=np.float32),
+        )
     roots = [b for b in bones.values() if b.weights is None]
     if len(roots) > 1:
         raise GltfError(f"more than one bone moves every vertex: {[b.name for b in roots]}")
@@ -114,32 +144,46 @@ def skin_of(mesh: Mesh) -> tuple[list[Bone], dict]:
     return [root, *children], meta
 
 
-def save_glb(mesh: Mesh, path: str | Path, name: str, bones: list[Bone] | None = None,
-             extend=None, generator: str = "emostudy.stimuli_gen") -> Path:
+def save_glb(
+    mesh: Mesh,
+    path: str | Path,
+    name: str,
+    bones: list[Bone] | None = None,
+    extend=None,
+    generator: str = "emostudy.stimuli_gen",
+) -> Path:
     """Write ``mesh`` as a .glb (atomically), its joints as a skin (:func:`skin_of`), or the
     skin of ``bones``; ``extend(gltf, node_of_bone, add)`` may add to the JSON (VRM, an
     animation), ``add(array, type)`` storing a float array as an accessor."""
     b = _Builder()
     pos = np.ascontiguousarray(mesh.positions, dtype=np.float32)
     n = len(pos)
-    attributes = {"POSITION": b.accessor(pos, "VEC3", minmax=True),
-                  "NORMAL": b.accessor(_unit_normals(pos, mesh.faces), "VEC3"),
-                  "COLOR_0": b.accessor(np.ascontiguousarray(mesh.colors, np.float32), "VEC3")}
+    attributes = {
+        "POSITION": b.accessor(pos, "VEC3", minmax=True),
+        "NORMAL": b.accessor(_unit_normals(pos, mesh.faces), "VEC3"),
+        "COLOR_0": b.accessor(np.ascontiguousarray(mesh.colors, np.float32), "VEC3"),
+    }
     meta: dict = {}
     if bones is None:
         bones, meta = skin_of(mesh)
     if bones:
         attributes["JOINTS_0"], attributes["WEIGHTS_0"] = _skin_attributes(b, bones, n)
-    indices = b.accessor(np.ascontiguousarray(mesh.faces, np.uint32).reshape(-1), "SCALAR",
-                         target=34963)
-    targets = [{"POSITION": b.sparse(np.asarray(t, dtype=np.float32))}
-               for t in mesh.targets.values()]
+    indices = b.accessor(
+        np.ascontiguousarray(mesh.faces, np.uint32).reshape(-1), "SCALAR", target=34963
+    )
+    targets = [
+        {"POSITION": b.sparse(np.asarray(t, dtype=np.float32))} for t in mesh.targets.values()
+    ]
     groups = {k: [int(v[0]), int(len(v))] for k, v in mesh.groups.items()}
     for k, v in mesh.groups.items():
         if not np.array_equal(v, np.arange(v[0], v[0] + len(v))):
             raise GltfError(f"group {k!r} is not a contiguous vertex range")
-    primitive: dict[str, Any] = {"attributes": attributes, "indices": indices, "mode": 4,
-                                 "material": 0}
+    primitive: dict[str, Any] = {
+        "attributes": attributes,
+        "indices": indices,
+        "mode": 4,
+        "material": 0,
+    }
     if targets:
         primitive["targets"] = targets
     extras: dict[str, Any] = {"targetNames": list(mesh.targets)}
@@ -156,7 +200,8 @@ def save_glb(mesh: Mesh, path: str | Path, name: str, bones: list[Bone] | None =
     for bone in bones:
         parent = by_name[bone.parent] if bone.parent else None
         local = np.asarray(bone.origin, dtype=np.float64) - (
-            parent.origin if parent is not None else 0.0)
+            parent.origin if parent is not None else 0.0
+        )
         node: dict[str, Any] = {"name": bone.name}
         if np.any(local):
             node["translation"] = [float(v) for v in local]
@@ -167,11 +212,24 @@ def save_glb(mesh: Mesh, path: str | Path, name: str, bones: list[Bone] | None =
             nodes[node_of[parent.name]].setdefault("children", []).append(node_of[bone.name])
     gltf: dict[str, Any] = {
         "asset": {"version": "2.0", "generator": generator},
-        "scene": 0, "scenes": [{"nodes": roots}], "nodes": nodes,
-        "materials": [{"name": "toon", "pbrMetallicRoughness": {
-            "baseColorFactor": [1, 1, 1, 1], "metallicFactor": 0.0, "roughnessFactor": 1.0}}],
+        "scene": 0,
+        "scenes": [{"nodes": roots}],
+        "nodes": nodes,
+        "materials": [
+            {
+                "name": "toon",
+                "pbrMetallicRoughness": {
+                    "baseColorFactor": [1, 1, 1, 1],
+                    "metallicFactor": 0.0,
+                    "roughnessFactor": 1.0,
+                },
+            }
+        ],
         "meshes": [{"name": name, "primitives": [primitive], "extras": extras}],
-        "buffers": [{"byteLength": 0}], "bufferViews": b.views, "accessors": b.accessors}
+        "buffers": [{"byteLength": 0}],
+        "bufferViews": b.views,
+        "accessors": b.accessors,
+    }
     if targets:
         gltf["meshes"][0]["weights"] = [0.0] * len(targets)
     if bones:
@@ -179,14 +237,25 @@ def save_glb(mesh: Mesh, path: str | Path, name: str, bones: list[Bone] | None =
         for i, bone in enumerate(bones):
             ibm[i, :3, 3] = -np.asarray(bone.origin, dtype=np.float32)
         nodes[0]["skin"] = 0
-        gltf["skins"] = [{"joints": [node_of[bone.name] for bone in bones],
-                          "skeleton": node_of[bones[0].name],
-                          "inverseBindMatrices": b.accessor(np.ascontiguousarray(
-                              np.transpose(ibm, (0, 2, 1)).reshape(len(bones), 16)), "MAT4",
-                              target=None)}]
+        gltf["skins"] = [
+            {
+                "joints": [node_of[bone.name] for bone in bones],
+                "skeleton": node_of[bones[0].name],
+                "inverseBindMatrices": b.accessor(
+                    np.ascontiguousarray(np.transpose(ibm, (0, 2, 1)).reshape(len(bones), 16)),
+                    "MAT4",
+                    target=None,
+                ),
+            }
+        ]
     if extend is not None:
-        extend(gltf, node_of, lambda a, kind: b.accessor(
-            np.ascontiguousarray(a, dtype=np.float32), kind, target=None, minmax=True))
+        extend(
+            gltf,
+            node_of,
+            lambda a, kind: b.accessor(
+                np.ascontiguousarray(a, dtype=np.float32), kind, target=None, minmax=True
+            ),
+        )
     gltf["buffers"][0]["byteLength"] = len(b.blob)
     js = json.dumps(gltf, separators=(",", ":")).encode()
     js += b" " * (-len(js) % 4)
@@ -215,8 +284,9 @@ def _skin_attributes(b: _Builder, bones: list[Bone], n: int) -> tuple[int, int]:
             w[:, k] = bone.weights
     own = w.sum(1, dtype=np.float64)
     if own.max() > 1.0 + 1e-6:
-        raise GltfError(f"vertex {int(own.argmax())} has bone weights summing to "
-                        f"{own.max():.3f} (at most 1)")
+        raise GltfError(
+            f"vertex {int(own.argmax())} has bone weights summing to {own.max():.3f} (at most 1)"
+        )
     if (w > 0).sum(1).max() > 3:
         raise GltfError("a vertex follows more than three bones besides the root")
     w[:, root] = np.float32(1.0) - w.sum(1)

@@ -17,7 +17,7 @@ from stimuli_gen.humans.arkit import ARKIT_52
 
 __all__ = ["CharacterImportError", "setup_poses", "emotion_poses", "poses_yaml", "ARKIT_RIG"]
 
-ARKIT_RIG = 30                              # ARKit shapes matched: an ARKit-named rig
+ARKIT_RIG = 30  # ARKit shapes matched: an ARKit-named rig
 
 
 class CharacterImportError(InputError):
@@ -27,15 +27,21 @@ class CharacterImportError(InputError):
 def _check_pose(pose: dict, rig: Rig, where: str) -> dict[str, float]:
     unknown = sorted(set(pose) - set(rig.names))
     if unknown:
-        raise CharacterImportError(f"{where}: unknown controller(s) {unknown} (this character's: "
-                           f"{', '.join(rig.names[:12])}{', …' if len(rig.names) > 12 else ''})")
+        raise CharacterImportError(
+            f"{where}: unknown controller(s) {unknown} (this character's: "
+            f"{', '.join(rig.names[:12])}{', …' if len(rig.names) > 12 else ''})"
+        )
     return {k: float(v) for k, v in pose.items()}
 
 
-def setup_poses(rig: Rig, targets: list[str], vrm_ex: dict[str, dict],
-                bone_poses: dict[str, dict[str, float]], mapping: dict,
-                map_path: str | Path | None
-                ) -> tuple[dict[str, list[str]], dict[str, dict[str, float]]]:
+def setup_poses(
+    rig: Rig,
+    targets: list[str],
+    vrm_ex: dict[str, dict],
+    bone_poses: dict[str, dict[str, float]],
+    mapping: dict,
+    map_path: str | Path | None,
+) -> tuple[dict[str, list[str]], dict[str, dict[str, float]]]:
     """The ARKit setup poses: name matches, then VRM presets, then the bones' poses, then
     the map file's; and which targets matched each ARKit name."""
     arkit_of: dict[str, list[str]] = {}
@@ -43,8 +49,7 @@ def setup_poses(rig: Rig, targets: list[str], vrm_ex: dict[str, dict],
         a = mapping["names"].get(t) or arkit_name(t)
         if a:
             arkit_of.setdefault(a, []).append(t)
-    arkit: dict[str, dict[str, float]] = {a: {t: 1.0 for t in ts} for a, ts in
-                                          arkit_of.items()}
+    arkit: dict[str, dict[str, float]] = {a: {t: 1.0 for t in ts} for a, ts in arkit_of.items()}
     for name, binds in vrm_ex.items():
         for a in VRM_PRESETS.get(name.lower(), ("", ()))[1]:
             if a not in arkit and binds:
@@ -56,8 +61,14 @@ def setup_poses(rig: Rig, targets: list[str], vrm_ex: dict[str, dict],
     return arkit_of, arkit
 
 
-def emotion_poses(rig: Rig, arkit: dict[str, dict[str, float]], vrm_ex: dict[str, dict],
-                   targets: list[str], mapped: dict, map_path) -> tuple[dict, dict]:
+def emotion_poses(
+    rig: Rig,
+    arkit: dict[str, dict[str, float]],
+    vrm_ex: dict[str, dict],
+    targets: list[str],
+    mapped: dict,
+    map_path,
+) -> tuple[dict, dict]:
     """The seven key poses and where each came from (see the module docstring)."""
     from stimuli_gen.characters.catalog import prototype_weights
 
@@ -72,8 +83,9 @@ def emotion_poses(rig: Rig, arkit: dict[str, dict[str, float]], vrm_ex: dict[str
                 if v and a in arkit:
                     x += v * rig.vector(arkit[a])
             x = np.clip(x, lo, hi)
-            poses[e] = {n: round(float(v), 4) for n, v in zip(rig.names, x, strict=True)
-                        if abs(v) > 1e-4}
+            poses[e] = {
+                n: round(float(v), 4) for n, v in zip(rig.names, x, strict=True) if abs(v) > 1e-4
+            }
             source[e] = "FACS prototypes"
     for name, binds in vrm_ex.items():
         preset = VRM_PRESETS.get(name.lower(), ("", ()))[0] or emotion_name(name)
@@ -92,14 +104,20 @@ def emotion_poses(rig: Rig, arkit: dict[str, dict[str, float]], vrm_ex: dict[str
             f"no key pose for {', '.join(missing)}: the rig has {len(arkit)} of the 52 ARKit "
             f"shapes (FACS prototypes need {ARKIT_RIG}) and no expression named for "
             f"{'them' if len(missing) > 1 else 'it'}; give them in a map file (--map) as "
-            f"emotions: {{{missing[0]}: {{<controller>: <value>, …}}}}")
+            f"emotions: {{{missing[0]}: {{<controller>: <value>, …}}}}"
+        )
     return {e: poses[e] for e in EMOTIONS}, {e: source[e] for e in EMOTIONS}
 
 
 def poses_yaml(cid: str, emotions: dict, arkit: dict, sources: dict) -> str:
-    head = (f"# {cid}: its seven emotion key poses and its ARKit setup poses, in its own\n"
-            "# controllers (rig.json). Edit them; `emostudy train --character` reads them.\n"
-            "# Where each key pose came from: "
-            + "; ".join(f"{e} {s}" for e, s in sources.items()) + "\n")
-    return head + yaml.safe_dump({"schema": "emostudy.poses/1", "character": cid,
-                                  "emotions": emotions, "arkit": arkit}, sort_keys=False)
+    head = (
+        f"# {cid}: its seven emotion key poses and its ARKit setup poses, in its own\n"
+        "# controllers (rig.json). Edit them; `emostudy train --character` reads them.\n"
+        "# Where each key pose came from: "
+        + "; ".join(f"{e} {s}" for e, s in sources.items())
+        + "\n"
+    )
+    return head + yaml.safe_dump(
+        {"schema": "emostudy.poses/1", "character": cid, "emotions": emotions, "arkit": arkit},
+        sort_keys=False,
+    )

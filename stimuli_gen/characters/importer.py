@@ -62,8 +62,8 @@ ID_PATTERN = r"^[a-z][a-z0-9_]{0,31}$"
 # Where our characters' heads sit in the study camera (nova's skin box): imported heads are
 # fitted into it.
 HEAD_CENTRE = np.array([0.0, 0.07, 0.19])
-HEAD_SIZE = np.array([2.14, 2.37])          # width, height
-JAW_OPEN, EYE_YAW, EYE_PITCH = 0.3, 0.35, 0.25   # bone ranges (radians)
+HEAD_SIZE = np.array([2.14, 2.37])  # width, height
+JAW_OPEN, EYE_YAW, EYE_PITCH = 0.3, 0.35, 0.25  # bone ranges (radians)
 # The study camera sees |y| < 1.7 at the head; a head turn or nod stays well inside these.
 CROP_BELOW, CROP_SIDE = -2.6, 3.0
 
@@ -73,10 +73,10 @@ class ImportReport:
     id: str
     source: str
     targets: list[str]
-    arkit: dict[str, list[str]]                 # ARKit shape → the controllers of its pose
-    unmatched: list[str]                        # targets that match no ARKit shape
-    bones: dict[str, str]                       # jaw/eye/head → node name
-    emotions: dict[str, str]                    # emotion → where its key pose came from
+    arkit: dict[str, list[str]]  # ARKit shape → the controllers of its pose
+    unmatched: list[str]  # targets that match no ARKit shape
+    bones: dict[str, str]  # jaw/eye/head → node name
+    emotions: dict[str, str]  # emotion → where its key pose came from
     framing: dict
     landmarks: str = ""
     skipped: list[str] = field(default_factory=list)
@@ -84,19 +84,19 @@ class ImportReport:
 
     def text(self) -> str:
         missing = [a for a in ARKIT_52 if a not in self.arkit]
-        lines = [f"{self.id}: from {self.source}" + (f" (VRM {self.vrm})" if self.vrm else ""),
-                 f"  morph targets: {len(self.targets)}; ARKit setup poses: "
-                 f"{len(self.arkit)} of 52",
-                 f"  ARKit shapes with no setup pose ({len(missing)}): "
-                 f"{', '.join(missing) if missing else 'none'}",
-                 f"  targets that match no ARKit shape ({len(self.unmatched)}): "
-                 f"{', '.join(self.unmatched) if self.unmatched else 'none'}",
-                 f"  bones: {', '.join(f'{k}={v}' for k, v in self.bones.items()) or 'none'}",
-                 "  emotion key poses: " + ", ".join(f"{e} from {s}"
-                                                     for e, s in self.emotions.items()),
-                 f"  framing: scale {self.framing['scale']:.4g}, facing "
-                 f"{self.framing['facing']}, head from {self.framing['head']}",
-                 f"  landmarks: {self.landmarks}"]
+        lines = [
+            f"{self.id}: from {self.source}" + (f" (VRM {self.vrm})" if self.vrm else ""),
+            f"  morph targets: {len(self.targets)}; ARKit setup poses: {len(self.arkit)} of 52",
+            f"  ARKit shapes with no setup pose ({len(missing)}): "
+            f"{', '.join(missing) if missing else 'none'}",
+            f"  targets that match no ARKit shape ({len(self.unmatched)}): "
+            f"{', '.join(self.unmatched) if self.unmatched else 'none'}",
+            f"  bones: {', '.join(f'{k}={v}' for k, v in self.bones.items()) or 'none'}",
+            "  emotion key poses: " + ", ".join(f"{e} from {s}" for e, s in self.emotions.items()),
+            f"  framing: scale {self.framing['scale']:.4g}, facing "
+            f"{self.framing['facing']}, head from {self.framing['head']}",
+            f"  landmarks: {self.landmarks}",
+        ]
         lines += [f"  left out: {s}" for s in self.skipped]
         return "\n".join(lines)
 
@@ -112,8 +112,10 @@ def _read_map(path: Path | None) -> dict:
     except yaml.YAMLError as exc:
         raise CharacterImportError(f"{path}: the map file is not YAML: {exc}") from None
     if not isinstance(data, dict) or set(data) - {"names", "arkit", "emotions"}:
-        raise CharacterImportError(f"{path}: a map file has the keys names, arkit and emotions "
-                           f"(got {sorted(data) if isinstance(data, dict) else type(data)})")
+        raise CharacterImportError(
+            f"{path}: a map file has the keys names, arkit and emotions "
+            f"(got {sorted(data) if isinstance(data, dict) else type(data)})"
+        )
     out = {k: data.get(k) or {} for k in ("names", "arkit", "emotions")}
     for k, v in out["names"].items():
         if v not in ARKIT_52:
@@ -121,11 +123,14 @@ def _read_map(path: Path | None) -> dict:
     for section, known in (("arkit", ARKIT_52), ("emotions", EMOTIONS)):
         for k, pose in out[section].items():
             if k not in known:
-                raise CharacterImportError(f"{path}: {section}.{k}: not "
-                                   f"{'an ARKit shape' if section == 'arkit' else 'an emotion'}"
-                                   f" (one of {', '.join(known[:7])}, …)")
+                raise CharacterImportError(
+                    f"{path}: {section}.{k}: not "
+                    f"{'an ARKit shape' if section == 'arkit' else 'an emotion'}"
+                    f" (one of {', '.join(known[:7])}, …)"
+                )
             if not isinstance(pose, dict) or not all(
-                    isinstance(v, (int, float)) for v in pose.values()):
+                isinstance(v, (int, float)) for v in pose.values()
+            ):
                 raise CharacterImportError(f"{path}: {section}.{k}: give controller: value pairs")
     return out
 
@@ -156,8 +161,11 @@ def _vrm(doc: GltfDocument, scene: Scene) -> tuple[str, dict[str, int], dict[str
             if "bone" in b and "node" in b:
                 bones[b["bone"]] = int(b["node"])
         for g in v.get("blendShapeMaster", {}).get("blendShapeGroups", []):
-            name = g.get("presetName") if g.get("presetName") not in (None, "unknown") \
+            name = (
+                g.get("presetName")
+                if g.get("presetName") not in (None, "unknown")
                 else g.get("name", "")
+            )
             binds = {}
             for bnd in g.get("binds", []):
                 t = scene.slots.get(("mesh", bnd.get("mesh"), bnd.get("index")))
@@ -171,9 +179,12 @@ def _vrm(doc: GltfDocument, scene: Scene) -> tuple[str, dict[str, int], dict[str
 def _named_bones(doc: GltfDocument) -> dict[str, int]:
     """Head, jaw and eye nodes found by name (for files without VRM's humanoid)."""
     out: dict[str, int] = {}
-    rules = {"head": r"(^|[^a-z])head$", "jaw": r"jaw",
-             "leftEye": r"(left[ _.]?eye|eye[ _.]?(left|l)$|^l[ _.]eye)",
-             "rightEye": r"(right[ _.]?eye|eye[ _.]?(right|r)$|^r[ _.]eye)"}
+    rules = {
+        "head": r"(^|[^a-z])head$",
+        "jaw": r"jaw",
+        "leftEye": r"(left[ _.]?eye|eye[ _.]?(left|l)$|^l[ _.]eye)",
+        "rightEye": r"(right[ _.]?eye|eye[ _.]?(right|r)$|^r[ _.]eye)",
+    }
     for i, node in enumerate(doc.json.get("nodes", [])):
         name = str(node.get("name", "")).lower().split(":")[-1]
         if "end" in name or "mesh" in node:
@@ -185,8 +196,7 @@ def _named_bones(doc: GltfDocument) -> dict[str, int]:
 
 
 # -- framing -------------------------------------------------------------------------------------
-def _frame(scene: Scene, head: int | None, facing: str | None, vrm: str) -> tuple[np.ndarray,
-                                                                                  dict]:
+def _frame(scene: Scene, head: int | None, facing: str | None, vrm: str) -> tuple[np.ndarray, dict]:
     """The 4 × 4 map from the file's world space into the study camera's head frame."""
     moved = np.zeros(len(scene.positions), dtype=bool)
     for t in scene.targets.values():
@@ -202,7 +212,7 @@ def _frame(scene: Scene, head: int | None, facing: str | None, vrm: str) -> tupl
             inside, source = moved, "the region its morph targets move"
     if facing is None:
         if vrm == "0.x":
-            facing = "-z"        # VRM 0.x avatars face -Z (1.0 and glTF: +Z)
+            facing = "-z"  # VRM 0.x avatars face -Z (1.0 and glTF: +Z)
         else:
             n = vertex_normals(scene.positions, scene.faces)[moved]
             facing = "-z" if n[:, 2].sum() < 0 else "+z"
@@ -213,8 +223,9 @@ def _frame(scene: Scene, head: int | None, facing: str | None, vrm: str) -> tupl
     lo, hi = p.min(0), p.max(0)
     size = hi - lo
     if size[0] <= 0 or size[1] <= 0:
-        raise CharacterImportError(f"{scene.doc.path}: the head has no extent (all its vertices at "
-                           "one point?)")
+        raise CharacterImportError(
+            f"{scene.doc.path}: the head has no extent (all its vertices at one point?)"
+        )
     scale = float(min(HEAD_SIZE[0] / size[0], HEAD_SIZE[1] / size[1]))
     m = np.eye(4)
     m[:3, :3] = scale * np.eye(3)
@@ -234,15 +245,20 @@ def _crop(mesh: Mesh) -> tuple[Mesh, int]:
     used = np.unique(faces)
     new = np.full(len(p), -1, dtype=np.int64)
     new[used] = np.arange(len(used))
-    out = Mesh(p[used], mesh.colors[used], new[faces].astype(np.uint32),
-               {k: v[used] for k, v in mesh.targets.items()})
+    out = Mesh(
+        p[used],
+        mesh.colors[used],
+        new[faces].astype(np.uint32),
+        {k: v[used] for k, v in mesh.targets.items()},
+    )
     out.joints = {k: Joint(j.origin, j.axis, j.weights[used]) for k, j in mesh.joints.items()}
     return out, int((~keep).sum())
 
 
 # -- the rig --------------------------------------------------------------------------------------
-def _joints(scene: Scene, bones: dict[str, int], frame: np.ndarray, targets: list[str]
-            ) -> tuple[dict[str, Joint], list[Controller]]:
+def _joints(
+    scene: Scene, bones: dict[str, int], frame: np.ndarray, targets: list[str]
+) -> tuple[dict[str, Joint], list[Controller]]:
     """Jaw and eye bones → joints (rotations in the head frame) and their controllers."""
     joints: dict[str, Joint] = {}
     ctrls: list[Controller] = []
@@ -273,7 +289,7 @@ def _bone_poses(joints: dict[str, Joint]) -> dict[str, dict[str, float]]:
         out["jawOpen"] = {"jaw": JAW_OPEN}
     for side, name in (("L", "Left"), ("R", "Right")):
         if f"eyeYaw_{side}" in joints:
-            out_sign = 1.0 if side == "L" else -1.0     # the subject's left is +x
+            out_sign = 1.0 if side == "L" else -1.0  # the subject's left is +x
             out[f"eyeLookOut{name}"] = {f"eyeYaw_{side}": out_sign * EYE_YAW}
             out[f"eyeLookIn{name}"] = {f"eyeYaw_{side}": -out_sign * EYE_YAW}
         if f"eyePitch_{side}" in joints:
@@ -286,37 +302,45 @@ def _check_arguments(cid: str, sex: str, facing: str | None) -> None:
     from stimuli_gen.characters.catalog import CHARACTER_IDS
 
     if not re.match(ID_PATTERN, cid) or cid in CHARACTER_IDS or cid == HUMAN:
-        raise CharacterImportError(f"--id {cid!r}: an id is lower-case letters, digits and _ "
-                                   f"(starting with a letter), and not one of ours "
-                                   f"({', '.join(CHARACTER_IDS)}) or 'human'")
+        raise CharacterImportError(
+            f"--id {cid!r}: an id is lower-case letters, digits and _ "
+            f"(starting with a letter), and not one of ours "
+            f"({', '.join(CHARACTER_IDS)}) or 'human'"
+        )
     if sex not in ("female", "male"):
         raise CharacterImportError(f"--sex {sex!r}: female or male")
     if facing not in (None, "+z", "-z"):
         raise CharacterImportError(f"--facing {facing!r}: +z or -z")
 
 
-def _head(scene: Scene, frame: np.ndarray, bones: dict[str, int], targets: list[str], cid: str
-          ) -> tuple[Mesh, Rig]:
+def _head(
+    scene: Scene, frame: np.ndarray, bones: dict[str, int], targets: list[str], cid: str
+) -> tuple[Mesh, Rig]:
     """The mesh in the head frame, cropped to the study camera, and its rig: a controller
     per morph target (0–1) and per bone rotation."""
     lin, off = frame[:3, :3], frame[:3, 3]
-    mesh = Mesh((scene.positions @ lin.T + off).astype(np.float32),
-                scene.colors.astype(np.float32), scene.faces.astype(np.uint32))
+    mesh = Mesh(
+        (scene.positions @ lin.T + off).astype(np.float32),
+        scene.colors.astype(np.float32),
+        scene.faces.astype(np.uint32),
+    )
     mesh.targets = {k: (v @ lin.T).astype(np.float32) for k, v in scene.targets.items()}
     joints, bone_ctrls = _joints(scene, bones, frame, targets)
     mesh.joints = joints
     mesh, cropped = _crop(mesh)
     if cropped:
-        scene.skipped.append(f"{cropped} triangles out of the study camera's frame (the "
-                             "body below the head)")
+        scene.skipped.append(
+            f"{cropped} triangles out of the study camera's frame (the body below the head)"
+        )
     controllers = [Controller(t, 0.0, 1.0, 0.0) for t in targets] + bone_ctrls
     drivers = [Driver(t, t, ((0.0, 0.0), (1.0, 1.0))) for t in targets]
     drivers += [Driver(c.name, c.name, ((c.min, c.min), (c.max, c.max))) for c in bone_ctrls]
     return mesh, Rig(cid, controllers, drivers, [], tuple(joints))
 
 
-def _write_entry(folder: Path, ch, report: ImportReport, arkit_of: dict, sources: dict,
-                 path: Path) -> None:
+def _write_entry(
+    folder: Path, ch, report: ImportReport, arkit_of: dict, sources: dict, path: Path
+) -> None:
     """The library entry, whole or not at all (see the module docstring)."""
     from stimuli_gen.characters.visibility import find_visible, save_visibility
     from stimuli_gen.render.sheet import character_sheet
@@ -326,28 +350,58 @@ def _write_entry(folder: Path, ch, report: ImportReport, arkit_of: dict, sources
     with atomic_directory(folder) as tmp:
         save_glb(mesh, tmp / f"{cid}.glb", cid)
         ch.rig.save(tmp / "rig.json")
-        atomic_write_text(tmp / "poses.yaml", poses_yaml(cid, ch.key_poses, ch.arkit_poses,
-                                                         sources))
-        atomic_write_text(tmp / "landmarks.json", json.dumps(
-            {"schema": "emostudy.landmarks/1", "vertices": mesh.landmarks.tolist(),
-             "source": report.landmarks}) + "\n")
+        atomic_write_text(
+            tmp / "poses.yaml", poses_yaml(cid, ch.key_poses, ch.arkit_poses, sources)
+        )
+        atomic_write_text(
+            tmp / "landmarks.json",
+            json.dumps(
+                {
+                    "schema": "emostudy.landmarks/1",
+                    "vertices": mesh.landmarks.tolist(),
+                    "source": report.landmarks,
+                }
+            )
+            + "\n",
+        )
         ch.visible = find_visible(ch)
         save_visibility(ch.visible, tmp / "visible.json")
-        character_sheet(tmp / "preview.png", 192, [ch])     # to look at before training
-        atomic_write_text(tmp / "character.yaml", yaml.safe_dump({
-            "schema": "emostudy.character/1", "id": cid, "sex": ch.sex,
-            "source": {"file": path.name, "sha256": digest, "vrm": report.vrm or None},
-            "framing": {k: (round(v, 6) if isinstance(v, float) else v)
-                        for k, v in report.framing.items()},
-            "matched": {"arkit": {a: ts for a, ts in sorted(arkit_of.items())},
-                        "unmatched": report.unmatched, "bones": report.bones,
-                        "emotions": sources}}, sort_keys=False, allow_unicode=True))
+        character_sheet(tmp / "preview.png", 192, [ch])  # to look at before training
+        atomic_write_text(
+            tmp / "character.yaml",
+            yaml.safe_dump(
+                {
+                    "schema": "emostudy.character/1",
+                    "id": cid,
+                    "sex": ch.sex,
+                    "source": {"file": path.name, "sha256": digest, "vrm": report.vrm or None},
+                    "framing": {
+                        k: (round(v, 6) if isinstance(v, float) else v)
+                        for k, v in report.framing.items()
+                    },
+                    "matched": {
+                        "arkit": {a: ts for a, ts in sorted(arkit_of.items())},
+                        "unmatched": report.unmatched,
+                        "bones": report.bones,
+                        "emotions": sources,
+                    },
+                },
+                sort_keys=False,
+                allow_unicode=True,
+            ),
+        )
 
 
 # -- the command ----------------------------------------------------------------------------------
-def import_character(path: str | Path, cid: str, library: str | Path, sex: str = "female",
-                     map_path: str | Path | None = None, facing: str | None = None,
-                     progress: Progress | None = None) -> ImportReport:
+def import_character(
+    path: str | Path,
+    cid: str,
+    library: str | Path,
+    sex: str = "female",
+    map_path: str | Path | None = None,
+    facing: str | None = None,
+    progress: Progress | None = None,
+) -> ImportReport:
     """Import ``path`` as character ``cid`` into ``library`` (see the module docstring)."""
     from stimuli_gen.characters.catalog import Character
 
@@ -357,38 +411,58 @@ def import_character(path: str | Path, cid: str, library: str | Path, sex: str =
     doc = GltfDocument(path)
     scene = read_scene(doc)
     if not scene.targets:
-        raise CharacterImportError(f"{path}: no morph targets: a character is driven through "
-                                   "its blend shapes (add them in Blender: Shape Keys)")
+        raise CharacterImportError(
+            f"{path}: no morph targets: a character is driven through "
+            "its blend shapes (add them in Blender: Shape Keys)"
+        )
     targets = list(scene.targets)
     unknown = sorted(set(mapping["names"]) - set(targets))
     if unknown:
         more = ", …" if len(targets) > 10 else ""
-        raise CharacterImportError(f"{map_path}: names: {unknown} are not morph targets of "
-                                   f"{path} (it has {', '.join(targets[:10])}{more})")
+        raise CharacterImportError(
+            f"{map_path}: names: {unknown} are not morph targets of "
+            f"{path} (it has {', '.join(targets[:10])}{more})"
+        )
     with doc.checked():
         vrm, bones, vrm_ex = _vrm(doc, scene)
         for k, v in _named_bones(doc).items():
             bones.setdefault(k, v)
     frame, framing = _frame(scene, bones.get("head"), facing, vrm)
     mesh, rig = _head(scene, frame, bones, targets, cid)
-    arkit_of, arkit = setup_poses(rig, targets, vrm_ex, _bone_poses(mesh.joints), mapping,
-                                  map_path)
-    if not arkit_of and not mapping["emotions"] and not mapping["arkit"] \
-            and not any(map(emotion_name, [*targets, *vrm_ex])):
-        raise CharacterImportError(f"{path}: none of its {len(targets)} morph targets "
-                                   f"({', '.join(targets[:8])}{', …' if len(targets) > 8 else ''})"
-                                   " matches an ARKit shape or an emotion; name them in a map "
-                                   "file (--map) under names: and emotions:")
-    emotions, sources = emotion_poses(rig, arkit, vrm_ex, targets, mapping["emotions"],
-                                      map_path)
+    arkit_of, arkit = setup_poses(rig, targets, vrm_ex, _bone_poses(mesh.joints), mapping, map_path)
+    if (
+        not arkit_of
+        and not mapping["emotions"]
+        and not mapping["arkit"]
+        and not any(map(emotion_name, [*targets, *vrm_ex]))
+    ):
+        raise CharacterImportError(
+            f"{path}: none of its {len(targets)} morph targets "
+            f"({', '.join(targets[:8])}{', …' if len(targets) > 8 else ''})"
+            " matches an ARKit shape or an emotion; name them in a map "
+            "file (--map) under names: and emotions:"
+        )
+    emotions, sources = emotion_poses(rig, arkit, vrm_ex, targets, mapping["emotions"], map_path)
     arkit = {a: arkit[a] for a in ARKIT_52 if a in arkit}
     ch = Character(cid, "secondary", sex, None, mesh, rig, emotions, arkit)
     mesh.landmarks, lm_source = landmark_vertices_of(ch)
     setup = {a: arkit_of.get(a) or sorted(arkit[a]) for a in arkit}
-    report = ImportReport(cid, str(path), targets, setup,
-                          [t for t in targets if not (mapping["names"].get(t) or arkit_name(t))],
-                          {k: doc.json["nodes"][v].get("name", str(v)) for k, v in bones.items()
-                           if k in ("head", "jaw", "leftEye", "rightEye")},
-                          sources, framing, lm_source, scene.skipped, vrm)
+    report = ImportReport(
+        cid,
+        str(path),
+        targets,
+        setup,
+        [t for t in targets if not (mapping["names"].get(t) or arkit_name(t))],
+        {
+            k: doc.json["nodes"][v].get("name", str(v))
+            for k, v in bones.items()
+            if k in ("head", "jaw", "leftEye", "rightEye")
+        },
+        sources,
+        framing,
+        lm_source,
+        scene.skipped,
+        vrm,
+    )
     _write_entry(Path(library) / cid, ch, report, arkit_of, sources, path)
     return report

@@ -72,17 +72,21 @@ def landmark_vertices(mesh: Mesh) -> np.ndarray:
         pts.append(int(nose[int(np.argmax(score))]))
     for side in ("R", "L"):
         up, low = g[f"lidUpper_{side}"], g[f"lidLower_{side}"]
-        rim = up[pos[up, 1] <= np.percentile(pos[up, 1], 15)]           # the lid's edge
+        rim = up[pos[up, 1] <= np.percentile(pos[up, 1], 15)]  # the lid's edge
         rim = rim[pos[rim, 2] > np.median(pos[rim, 2])]
         lrim = low[pos[low, 1] >= np.percentile(pos[low, 1], 85)]
         lrim = lrim[pos[lrim, 2] > np.median(pos[lrim, 2])]
         x0, x1 = pos[rim, 0].min(), pos[rim, 0].max()
         c0 = _pick(pos, rim, -pos[rim, 0])
         c1 = _pick(pos, rim, pos[rim, 0])
-        t1, t2 = (_pick(pos, rim, -np.abs(pos[rim, 0] - x)) for x in
-                  (x0 + (x1 - x0) / 3, x0 + 2 * (x1 - x0) / 3))
-        b2, b1 = (_pick(pos, lrim, -np.abs(pos[lrim, 0] - x)) for x in
-                  (x0 + 2 * (x1 - x0) / 3, x0 + (x1 - x0) / 3))
+        t1, t2 = (
+            _pick(pos, rim, -np.abs(pos[rim, 0] - x))
+            for x in (x0 + (x1 - x0) / 3, x0 + 2 * (x1 - x0) / 3)
+        )
+        b2, b1 = (
+            _pick(pos, lrim, -np.abs(pos[lrim, 0] - x))
+            for x in (x0 + 2 * (x1 - x0) / 3, x0 + (x1 - x0) / 3)
+        )
         pts += [c0, t1, t2, c1, b2, b1]
     lu, ll = g["lipUpper"], g["lipLower"]
     x0, x1 = pos[lu, 0].min(), pos[lu, 0].max()
@@ -91,7 +95,7 @@ def landmark_vertices(mesh: Mesh) -> np.ndarray:
     pts += _along(pos, lu, np.linspace(x0, x1, 7)[1:-1], "top")
     pts.append(corner_l)
     pts += _along(pos, ll, np.linspace(x1, x0, 7)[1:-1], "bottom")
-    pts.append(_pick(pos, lu, -pos[lu, 0] * 0.9 - pos[lu, 1]))            # inner corners
+    pts.append(_pick(pos, lu, -pos[lu, 0] * 0.9 - pos[lu, 1]))  # inner corners
     pts += _along(pos, lu, np.linspace(x0, x1, 5)[1:-1], "bottom")
     pts.append(_pick(pos, lu, pos[lu, 0] * 0.9 - pos[lu, 1]))
     pts += _along(pos, ll, np.linspace(x1, x0, 5)[1:-1], "top")

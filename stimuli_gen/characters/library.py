@@ -20,8 +20,14 @@ import yaml
 
 from emostudy.errors import InputError
 
-__all__ = ["use_library", "library_dirs", "find_character", "load_library_character",
-           "character_models", "ENV"]
+__all__ = [
+    "use_library",
+    "library_dirs",
+    "find_character",
+    "load_library_character",
+    "character_models",
+    "ENV",
+]
 
 ENV = "EMOSTUDY_CHARACTER_LIBRARY"
 
@@ -38,8 +44,10 @@ def use_library(path: str | Path | None) -> None:
         return
     path = Path(path).resolve()
     if not path.is_dir():
-        raise LibraryError(f"{path}: no such character library (a folder made by "
-                           "`emostudy characters import --library`)")
+        raise LibraryError(
+            f"{path}: no such character library (a folder made by "
+            "`emostudy characters import --library`)"
+        )
     os.environ[ENV] = str(path)
 
 
@@ -89,7 +97,14 @@ def load_library_character(folder: str | Path):
                 rig.vector(pose or {})
             except InputError as exc:
                 raise LibraryError(f"{d / 'poses.yaml'}: {section}.{name}: {exc}") from None
-    return Character(cid, "secondary", meta["sex"], None, mesh, rig,
-                     {k: dict(v or {}) for k, v in poses["emotions"].items()},
-                     {k: dict(v or {}) for k, v in (poses.get("arkit") or {}).items()},
-                     load_visibility(d / "visible.json"))
+    return Character(
+        cid,
+        "secondary",
+        meta["sex"],
+        None,
+        mesh,
+        rig,
+        {k: dict(v or {}) for k, v in poses["emotions"].items()},
+        {k: dict(v or {}) for k, v in (poses.get("arkit") or {}).items()},
+        load_visibility(d / "visible.json"),
+    )

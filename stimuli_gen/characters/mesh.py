@@ -20,19 +20,19 @@ F32 = np.float32
 
 @dataclass
 class Joint:
-    origin: np.ndarray            # (3,) pivot
-    axis: np.ndarray              # (3,) unit rotation axis
-    weights: np.ndarray           # (V,) in [0, 1]
+    origin: np.ndarray  # (3,) pivot
+    axis: np.ndarray  # (3,) unit rotation axis
+    weights: np.ndarray  # (V,) in [0, 1]
 
 
 @dataclass
 class Mesh:
-    positions: np.ndarray                      # (V, 3) float32
-    colors: np.ndarray                         # (V, 3) float32 in [0, 1]
-    faces: np.ndarray                          # (F, 3) uint32
-    targets: dict[str, np.ndarray] = field(default_factory=dict)   # name → (V, 3) offsets
+    positions: np.ndarray  # (V, 3) float32
+    colors: np.ndarray  # (V, 3) float32 in [0, 1]
+    faces: np.ndarray  # (F, 3) uint32
+    targets: dict[str, np.ndarray] = field(default_factory=dict)  # name → (V, 3) offsets
     joints: dict[str, Joint] = field(default_factory=dict)
-    groups: dict[str, np.ndarray] = field(default_factory=dict)    # name → vertex indices
+    groups: dict[str, np.ndarray] = field(default_factory=dict)  # name → vertex indices
     # The 68 landmark vertices of an imported face (ours are found from the groups).
     landmarks: np.ndarray | None = None
 
@@ -66,8 +66,9 @@ class Mesh:
             cached = self._supports[key] = (values, flat, np.ascontiguousarray(offsets).reshape(-1))
         return cached[1], cached[2]
 
-    def _joint_support(self, name: str, weights: np.ndarray) -> tuple[np.ndarray | slice,
-                                                                       np.ndarray]:
+    def _joint_support(
+        self, name: str, weights: np.ndarray
+    ) -> tuple[np.ndarray | slice, np.ndarray]:
         """(the rows a joint moves, their weights as a float64 column), kept per joint: the
         products a float32 weight gives, without casting it in every frame."""
         key = ("joint", name)
@@ -81,8 +82,11 @@ class Mesh:
     def n_vertices(self) -> int:
         return len(self.positions)
 
-    def pose(self, target_weights: Mapping[str, float] | None = None,
-             joint_angles: Mapping[str, float] | None = None) -> np.ndarray:
+    def pose(
+        self,
+        target_weights: Mapping[str, float] | None = None,
+        joint_angles: Mapping[str, float] | None = None,
+    ) -> np.ndarray:
         """Posed vertex positions: morph targets first, then joints (radians), each in the
         mesh's own order (so a head turn comes after the jaw it carries)."""
         tw, ja = dict(target_weights or {}), dict(joint_angles or {})
@@ -101,14 +105,15 @@ class Mesh:
                 index.append(flat_index)
                 values.append(tw[name] * flat_offsets)
         if index:
-            np.add.at(p.reshape(-1), np.concatenate(index),
-                      np.concatenate(values, dtype=np.float64))   # one dtype: the fast loop
+            np.add.at(
+                p.reshape(-1), np.concatenate(index), np.concatenate(values, dtype=np.float64)
+            )  # one dtype: the fast loop
         for name, j in self.joints.items():
             angle = ja.get(name)
             if not angle:
                 continue
             rows, weights = self._joint_support(name, j.weights)
-            q = p[rows]                     # a view for a run of rows (a head turn)
+            q = p[rows]  # a view for a run of rows (a head turn)
             # q + w · (((q − origin) R^T + origin) − q), with two temporaries instead of six.
             moved = (q - j.origin) @ rotation(j.axis, angle).T
             moved += j.origin
@@ -126,13 +131,18 @@ def rotation(axis: np.ndarray, angle: float) -> np.ndarray:
     x, y, z = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
     c, s = np.cos(angle), np.sin(angle)
     C = 1 - c
-    return np.array([[c + x * x * C, x * y * C - z * s, x * z * C + y * s],
-                     [y * x * C + z * s, c + y * y * C, y * z * C - x * s],
-                     [z * x * C - y * s, z * y * C + x * s, c + z * z * C]])
+    return np.array(
+        [
+            [c + x * x * C, x * y * C - z * s, x * z * C + y * s],
+            [y * x * C + z * s, c + y * y * C, y * z * C - x * s],
+            [z * x * C - y * s, z * y * C + x * s, c + z * z * C],
+        ]
+    )
 
 
-def vertex_normals(positions: np.ndarray, faces: np.ndarray,
-                   only: np.ndarray | None = None) -> np.ndarray:
+def vertex_normals(
+    positions: np.ndarray, faces: np.ndarray, only: np.ndarray | None = None
+) -> np.ndarray:
     """Area-weighted vertex normals; with ``only`` (sorted vertex indices, kept as one
     array) just those vertices get theirs, the same bits, from just the faces they touch
     (the rest are zero)."""
@@ -165,14 +175,17 @@ def _face_tables(faces: np.ndarray) -> tuple:
         rows = f.reshape(-1)
         cols = np.repeat(np.arange(n_faces), 3)
         n_vertices = int(rows.max()) + 1 if n_faces else 0
-        incidence = csr_matrix((np.ones(len(rows)), (rows, cols)),
-                               shape=(n_vertices, n_faces))
+        incidence = csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n_vertices, n_faces))
         incidence.sort_indices()
         if len(_FACE_TABLES) > 16:
             _FACE_TABLES.clear()
-        cached = _FACE_TABLES[id(faces)] = (faces, np.ascontiguousarray(f[:, 0]),
-                                            np.ascontiguousarray(f[:, 1]),
-                                            np.ascontiguousarray(f[:, 2]), incidence)
+        cached = _FACE_TABLES[id(faces)] = (
+            faces,
+            np.ascontiguousarray(f[:, 0]),
+            np.ascontiguousarray(f[:, 1]),
+            np.ascontiguousarray(f[:, 2]),
+            incidence,
+        )
     return cached[1:]
 
 
@@ -190,16 +203,20 @@ def _subset_tables(faces: np.ndarray, only: np.ndarray) -> tuple:
         sub = (diags(wanted.astype(float)) @ incidence[:, touching]).tocsr()
         sub.eliminate_zeros()
         sub.sort_indices()
-        cached = _FACE_TABLES[key] = (faces, only, f0[touching], f1[touching], f2[touching],
-                                      sub)
+        cached = _FACE_TABLES[key] = (faces, only, f0[touching], f1[touching], f2[touching], sub)
     return cached[2:]
 
 
-def ellipsoid(center: Iterable[float], radii: Iterable[float], nu: int = 48, nv: int = 32,
-              color: Iterable[float] | Callable[[np.ndarray], np.ndarray] = (0.8, 0.8, 0.8),
-              shape: Callable[[np.ndarray], np.ndarray] | None = None,
-              v_range: tuple[float, float] = (0.0, np.pi),
-              keep: Callable[[np.ndarray], np.ndarray] | None = None) -> Mesh:
+def ellipsoid(
+    center: Iterable[float],
+    radii: Iterable[float],
+    nu: int = 48,
+    nv: int = 32,
+    color: Iterable[float] | Callable[[np.ndarray], np.ndarray] = (0.8, 0.8, 0.8),
+    shape: Callable[[np.ndarray], np.ndarray] | None = None,
+    v_range: tuple[float, float] = (0.0, np.pi),
+    keep: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> Mesh:
     """A UV ellipsoid; ``shape`` maps unit-sphere directions (N, 3) to radius factors,
     ``color`` is a colour or a function of the unit directions; ``v_range`` cuts a cap
     (polar angle from +y); ``keep`` (directions → bool) drops the other vertices and their
@@ -212,8 +229,9 @@ def ellipsoid(center: Iterable[float], radii: Iterable[float], nu: int = 48, nv:
     d = d.reshape(-1, 3)
     r = shape(d)[:, None] if shape is not None else 1.0
     pos = center + d * radii * r
-    cols = color(d) if callable(color) else np.tile(np.asarray(color, dtype=np.float64),
-                                                    (len(d), 1))
+    cols = (
+        color(d) if callable(color) else np.tile(np.asarray(color, dtype=np.float64), (len(d), 1))
+    )
     quads: list[tuple[int, int, int]] = []
     for i in range(nv):
         for j in range(nu):
@@ -239,5 +257,4 @@ def merge(parts: Mapping[str, Mesh]) -> Mesh:
         faces.append(m.faces + start)
         groups[name] = np.arange(start, start + m.n_vertices)
         start += m.n_vertices
-    return Mesh(np.concatenate(pos), np.concatenate(col), np.concatenate(faces),
-                groups=groups)
+    return Mesh(np.concatenate(pos), np.concatenate(col), np.concatenate(faces), groups=groups)

@@ -21,17 +21,24 @@ _SIDE = re.compile(r"^(?P<stem>.*?)[_.\s-]?(?P<side>left|right|l|r)$")
 # VRM presets → what they are in our terms: an emotion, or ARKit shapes at 1.
 VRM_PRESETS: dict[str, tuple[str, tuple[str, ...]]] = {
     # 1.0 names                           0.x names
-    "happy": ("happiness", ()), "joy": ("happiness", ()),
+    "happy": ("happiness", ()),
+    "joy": ("happiness", ()),
     "angry": ("anger", ()),
-    "sad": ("sadness", ()), "sorrow": ("sadness", ()),
+    "sad": ("sadness", ()),
+    "sorrow": ("sadness", ()),
     "surprised": ("surprise", ()),
     "neutral": ("neutral", ()),
     "blink": ("", ("eyeBlinkLeft", "eyeBlinkRight")),
-    "blinkleft": ("", ("eyeBlinkLeft",)), "blink_l": ("", ("eyeBlinkLeft",)),
-    "blinkright": ("", ("eyeBlinkRight",)), "blink_r": ("", ("eyeBlinkRight",)),
-    "aa": ("", ("jawOpen",)), "a": ("", ("jawOpen",)),
-    "ou": ("", ("mouthFunnel",)), "u": ("", ("mouthFunnel",)),
-    "oh": ("", ("mouthPucker",)), "o": ("", ("mouthPucker",)),
+    "blinkleft": ("", ("eyeBlinkLeft",)),
+    "blink_l": ("", ("eyeBlinkLeft",)),
+    "blinkright": ("", ("eyeBlinkRight",)),
+    "blink_r": ("", ("eyeBlinkRight",)),
+    "aa": ("", ("jawOpen",)),
+    "a": ("", ("jawOpen",)),
+    "ou": ("", ("mouthFunnel",)),
+    "u": ("", ("mouthFunnel",)),
+    "oh": ("", ("mouthPucker",)),
+    "o": ("", ("mouthPucker",)),
     "ih": ("", ("mouthStretchLeft", "mouthStretchRight")),
     "i": ("", ("mouthStretchLeft", "mouthStretchRight")),
     "lookup": ("", ("eyeLookUpLeft", "eyeLookUpRight")),
@@ -39,12 +46,27 @@ VRM_PRESETS: dict[str, tuple[str, tuple[str, ...]]] = {
 }
 
 # Names users give emotion targets (RobotExpressive's Angry, Sad, Surprised).
-_EMOTION_WORDS = {"neutral": "neutral", "angry": "anger", "anger": "anger", "mad": "anger",
-                  "sad": "sadness", "sadness": "sadness", "sorrow": "sadness",
-                  "fear": "fear", "afraid": "fear", "scared": "fear", "fearful": "fear",
-                  "disgust": "disgust", "disgusted": "disgust",
-                  "happy": "happiness", "happiness": "happiness", "joy": "happiness",
-                  "smile": "happiness", "surprise": "surprise", "surprised": "surprise"}
+_EMOTION_WORDS = {
+    "neutral": "neutral",
+    "angry": "anger",
+    "anger": "anger",
+    "mad": "anger",
+    "sad": "sadness",
+    "sadness": "sadness",
+    "sorrow": "sadness",
+    "fear": "fear",
+    "afraid": "fear",
+    "scared": "fear",
+    "fearful": "fear",
+    "disgust": "disgust",
+    "disgusted": "disgust",
+    "happy": "happiness",
+    "happiness": "happiness",
+    "joy": "happiness",
+    "smile": "happiness",
+    "surprise": "surprise",
+    "surprised": "surprise",
+}
 
 
 def _key(name: str) -> str:
@@ -74,7 +96,7 @@ def _strip_path(name: str) -> str:
     name = re.split(r"[|:/]", name.strip())[-1]
     side = re.search(r"\.([lLrR])$", name)
     if side:
-        return name[:side.start()].split(".")[-1] + "_" + side.group(1)
+        return name[: side.start()].split(".")[-1] + "_" + side.group(1)
     return name.split(".")[-1]
 
 

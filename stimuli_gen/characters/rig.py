@@ -39,7 +39,7 @@ class Controller:
 class Driver:
     controller: str
     shape: str
-    curve: tuple[tuple[float, float], ...]    # (controller value, shape value), x ascending
+    curve: tuple[tuple[float, float], ...]  # (controller value, shape value), x ascending
 
 
 @dataclass(frozen=True)
@@ -55,7 +55,7 @@ class Rig:
     controllers: list[Controller]
     drivers: list[Driver]
     correctives: list[Corrective] = field(default_factory=list)
-    joints: tuple[str, ...] = ()             # shapes that are joint angles, not weights
+    joints: tuple[str, ...] = ()  # shapes that are joint angles, not weights
 
     def __post_init__(self) -> None:
         names = [c.name for c in self.controllers]
@@ -67,8 +67,10 @@ class Rig:
                 raise RigError(f"{self.character}: driver of unknown controller {d.controller}")
             xs = [x for x, _ in d.curve]
             if len(xs) < 2 or xs != sorted(xs):
-                raise RigError(f"{self.character}: {d.controller}→{d.shape}: the curve needs "
-                               "two or more points in ascending order")
+                raise RigError(
+                    f"{self.character}: {d.controller}→{d.shape}: the curve needs "
+                    "two or more points in ascending order"
+                )
         for c in self.correctives:
             if not set(c.controllers) <= known:
                 raise RigError(f"{self.character}: corrective on unknown {c.controllers}")
@@ -92,8 +94,9 @@ class Rig:
             raise RigError(f"{self.character}: unknown controller(s) {sorted(unknown)}")
         return np.array([values.get(c.name, c.default) for c in self.controllers], float)
 
-    def evaluate(self, x: np.ndarray | Mapping[str, float]
-                 ) -> tuple[dict[str, float], dict[str, float]]:
+    def evaluate(
+        self, x: np.ndarray | Mapping[str, float]
+    ) -> tuple[dict[str, float], dict[str, float]]:
         """(morph target weights, joint angles) for a controller vector or mapping."""
         if isinstance(x, Mapping):
             x = self.vector(x)
@@ -112,26 +115,43 @@ class Rig:
 
     # -- storage ----------------------------------------------------------------------------
     def to_dict(self) -> dict:
-        return {"schema": "emostudy.rig/1", "character": self.character,
-                "controllers": [asdict(c) for c in self.controllers],
-                "drivers": [{"controller": d.controller, "shape": d.shape,
-                             "curve": [list(p) for p in d.curve]} for d in self.drivers],
-                "correctives": [{"controllers": list(c.controllers), "shape": c.shape,
-                                 "gain": c.gain} for c in self.correctives],
-                "joints": list(self.joints)}
+        return {
+            "schema": "emostudy.rig/1",
+            "character": self.character,
+            "controllers": [asdict(c) for c in self.controllers],
+            "drivers": [
+                {"controller": d.controller, "shape": d.shape, "curve": [list(p) for p in d.curve]}
+                for d in self.drivers
+            ],
+            "correctives": [
+                {"controllers": list(c.controllers), "shape": c.shape, "gain": c.gain}
+                for c in self.correctives
+            ],
+            "joints": list(self.joints),
+        }
 
     @classmethod
     def from_dict(cls, data: dict, source: str = "rig") -> Rig:
         if data.get("schema") != "emostudy.rig/1":
             raise RigError(f"{source}: schema must be 'emostudy.rig/1'")
         try:
-            return cls(data["character"], [Controller(**c) for c in data["controllers"]],
-                       [Driver(d["controller"], d["shape"],
-                               tuple((float(x), float(y)) for x, y in d["curve"]))
-                        for d in data["drivers"]],
-                       [Corrective(tuple(c["controllers"]), c["shape"], float(c["gain"]))
-                        for c in data.get("correctives", [])],
-                       tuple(data.get("joints", ())))
+            return cls(
+                data["character"],
+                [Controller(**c) for c in data["controllers"]],
+                [
+                    Driver(
+                        d["controller"],
+                        d["shape"],
+                        tuple((float(x), float(y)) for x, y in d["curve"]),
+                    )
+                    for d in data["drivers"]
+                ],
+                [
+                    Corrective(tuple(c["controllers"]), c["shape"], float(c["gain"]))
+                    for c in data.get("correctives", [])
+                ],
+                tuple(data.get("joints", ())),
+            )
         except (KeyError, TypeError) as exc:
             raise RigError(f"{source}: malformed rig: {exc}") from None
 

@@ -31,20 +31,23 @@ __all__ = ["Scene", "read_scene"]
 @dataclass
 class Scene:
     doc: GltfDocument
-    positions: np.ndarray                       # V × 3, world
-    colors: np.ndarray                          # V × 3 in [0, 1]
-    faces: np.ndarray                           # F × 3
-    targets: dict[str, np.ndarray]              # name → V × 3 offsets, world
-    owner: np.ndarray                           # V: the mesh node each vertex comes from
-    skin: dict[int, np.ndarray]                 # joint node → V skin weights
-    world: dict[int, np.ndarray]                # node → 4 × 4 world matrix
+    positions: np.ndarray  # V × 3, world
+    colors: np.ndarray  # V × 3 in [0, 1]
+    faces: np.ndarray  # F × 3
+    targets: dict[str, np.ndarray]  # name → V × 3 offsets, world
+    owner: np.ndarray  # V: the mesh node each vertex comes from
+    skin: dict[int, np.ndarray]  # joint node → V skin weights
+    world: dict[int, np.ndarray]  # node → 4 × 4 world matrix
     # (mesh index, target index) and (node index, target index) → target name
     slots: dict[tuple[str, int, int], str] = field(default_factory=dict)
-    skipped: list[str] = field(default_factory=list)   # primitives left out, and why
+    skipped: list[str] = field(default_factory=list)  # primitives left out, and why
 
     def mesh(self) -> Mesh:
-        m = Mesh(self.positions.astype(np.float32), self.colors.astype(np.float32),
-                 self.faces.astype(np.uint32))
+        m = Mesh(
+            self.positions.astype(np.float32),
+            self.colors.astype(np.float32),
+            self.faces.astype(np.uint32),
+        )
         m.targets = {k: v.astype(np.float32) for k, v in self.targets.items()}
         return m
 
@@ -73,12 +76,14 @@ class Scene:
 
 
 def _names(gm: dict, prim: dict) -> list[str]:
-    return list(gm.get("extras", {}).get("targetNames") or
-                prim.get("extras", {}).get("targetNames") or [])
+    return list(
+        gm.get("extras", {}).get("targetNames") or prim.get("extras", {}).get("targetNames") or []
+    )
 
 
-def _texture_colors(doc: GltfDocument, material: dict, prim: dict, images: dict
-                    ) -> np.ndarray | None:
+def _texture_colors(
+    doc: GltfDocument, material: dict, prim: dict, images: dict
+) -> np.ndarray | None:
     """The base-colour texture (RGBA, 0–1) sampled at the vertices' UVs (nearest texel,
     repeat)."""
     info = material.get("pbrMetallicRoughness", {}).get("baseColorTexture")
@@ -147,8 +152,9 @@ def _gather(doc: GltfDocument) -> Scene:
         try:
             gm = meshes[node["mesh"]]
         except (IndexError, TypeError):
-            raise GltfError(f"{doc.path}: nodes[{i}] names mesh {node['mesh']}, which does "
-                            "not exist") from None
+            raise GltfError(
+                f"{doc.path}: nodes[{i}] names mesh {node['mesh']}, which does not exist"
+            ) from None
         skin = js["skins"][node["skin"]] if "skin" in node else None
         for pk, prim in enumerate(gm.get("primitives", [])):
             where = f"meshes[{node['mesh']}] ({gm.get('name', '')}) primitive {pk}"
@@ -170,20 +176,22 @@ def _gather(doc: GltfDocument) -> Scene:
             else:
                 linear, weights = np.broadcast_to(world[i], (n, 4, 4)), {}
             p = np.einsum("vij,vj->vi", linear[:, :3, :3], p) + linear[:, :3, 3]
-            idx = (doc.accessor(prim["indices"]).reshape(-1) if "indices" in prim
-                   else np.arange(n))
+            idx = doc.accessor(prim["indices"]).reshape(-1) if "indices" in prim else np.arange(n)
             if len(idx) % 3 or (len(idx) and (idx.max() >= n)):
-                raise GltfError(f"{doc.path}: {where}: indices do not make triangles of its "
-                                f"{n} vertices")
-            base = np.asarray(mat.get("pbrMetallicRoughness", {}).get(
-                "baseColorFactor", [0.8, 0.8, 0.8, 1.0]), dtype=np.float64)
+                raise GltfError(
+                    f"{doc.path}: {where}: indices do not make triangles of its {n} vertices"
+                )
+            base = np.asarray(
+                mat.get("pbrMetallicRoughness", {}).get("baseColorFactor", [0.8, 0.8, 0.8, 1.0]),
+                dtype=np.float64,
+            )
             c = np.tile(np.r_[base[:3], base[3] if len(base) > 3 else 1.0], (n, 1))
             tex = _texture_colors(doc, mat, prim, images)
             if tex is not None:
                 c = c * tex
             if "COLOR_0" in a:
                 vc = doc.accessor(a["COLOR_0"]).astype(np.float64)
-                c[:, :vc.shape[1]] *= vc
+                c[:, : vc.shape[1]] *= vc
             tri = idx.reshape(-1, 3)
             if alpha_mode == "MASK":
                 # Cut-out parts (lashes, lines): the triangles whose texels are mostly kept.
@@ -201,8 +209,10 @@ def _gather(doc: GltfDocument) -> Scene:
                 if "POSITION" in t:
                     d = doc.accessor(t["POSITION"]).astype(np.float64)
                     if len(d) != n:
-                        raise GltfError(f"{doc.path}: {where}: morph target {name!r} has "
-                                        f"{len(d)} offsets for {n} vertices")
+                        raise GltfError(
+                            f"{doc.path}: {where}: morph target {name!r} has "
+                            f"{len(d)} offsets for {n} vertices"
+                        )
                     part[name] = np.einsum("vij,vj->vi", linear[:, :3, :3], d)
             pos.append(p)
             col.append(np.clip(c, 0.0, 1.0))
@@ -216,28 +226,40 @@ def _gather(doc: GltfDocument) -> Scene:
     targets: dict[str, np.ndarray] = {}
     for s, n, part in parts:
         for name, d in part.items():
-            targets.setdefault(name, np.zeros((start, 3)))[s:s + n] = d
+            targets.setdefault(name, np.zeros((start, 3)))[s : s + n] = d
     skin_w: dict[int, np.ndarray] = {}
     for s, n, weights in skin_parts:
         for j, w in weights.items():
-            skin_w.setdefault(j, np.zeros(start))[s:s + n] += w
-    return Scene(doc, np.concatenate(pos), np.concatenate(col), np.concatenate(faces),
-                 targets, np.concatenate(owner), skin_w, world, slots, skipped)
+            skin_w.setdefault(j, np.zeros(start))[s : s + n] += w
+    return Scene(
+        doc,
+        np.concatenate(pos),
+        np.concatenate(col),
+        np.concatenate(faces),
+        targets,
+        np.concatenate(owner),
+        skin_w,
+        world,
+        slots,
+        skipped,
+    )
 
 
-def _skin_matrices(doc: GltfDocument, skin: dict, prim: dict, world: dict, n: int
-                   ) -> tuple[np.ndarray, dict[int, np.ndarray]]:
+def _skin_matrices(
+    doc: GltfDocument, skin: dict, prim: dict, world: dict, n: int
+) -> tuple[np.ndarray, dict[int, np.ndarray]]:
     """Per-vertex blended skinning matrices at the bind pose, and each joint node's
     per-vertex weight."""
     joints = skin.get("joints", [])
     if "inverseBindMatrices" in skin:
         ibm = doc.accessor(skin["inverseBindMatrices"]).astype(np.float64).reshape(-1, 4, 4)
-        ibm = np.transpose(ibm, (0, 2, 1))           # glTF matrices are column-major
+        ibm = np.transpose(ibm, (0, 2, 1))  # glTF matrices are column-major
     else:
         ibm = np.tile(np.eye(4), (len(joints), 1, 1))
     if len(ibm) < len(joints):
-        raise GltfError(f"{doc.path}: a skin has {len(joints)} joints and {len(ibm)} "
-                        "inverse bind matrices")
+        raise GltfError(
+            f"{doc.path}: a skin has {len(joints)} joints and {len(ibm)} inverse bind matrices"
+        )
     mats = np.stack([world.get(j, np.eye(4)) @ ibm[k] for k, j in enumerate(joints)])
     a = prim["attributes"]
     blend = np.zeros((n, 4, 4))
@@ -250,8 +272,9 @@ def _skin_matrices(doc: GltfDocument, skin: dict, prim: dict, world: dict, n: in
         jj = doc.accessor(a[f"JOINTS_{k}"]).astype(np.int64)
         ww = doc.accessor(a[f"WEIGHTS_{k}"]).astype(np.float64)
         if jj.size and jj.max() >= len(joints):
-            raise GltfError(f"{doc.path}: JOINTS_{k} names joint {int(jj.max())} of a skin "
-                            f"with {len(joints)}")
+            raise GltfError(
+                f"{doc.path}: JOINTS_{k} names joint {int(jj.max())} of a skin with {len(joints)}"
+            )
         for c in range(jj.shape[1]):
             w = ww[:, c]
             blend += w[:, None, None] * mats[jj[:, c]]

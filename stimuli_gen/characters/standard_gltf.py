@@ -28,72 +28,132 @@ __all__ = ["save_standard_glb", "arkit_head", "ArkitHead"]
 
 @dataclass
 class ArkitHead:
-    mesh: Mesh                             # targets named by ARKit (camelCase)
+    mesh: Mesh  # targets named by ARKit (camelCase)
     bones: list[Bone]
-    expressions: dict[str, dict[str, float]] = field(default_factory=dict)   # VRM presets
+    expressions: dict[str, dict[str, float]] = field(default_factory=dict)  # VRM presets
 
 
-def save_standard_glb(mesh: Mesh, path: str | Path, name: str, bones: list[Bone],
-                      expressions: dict[str, dict[str, float]] | None = None,
-                      vrm: str | None = None) -> Path:
+def save_standard_glb(
+    mesh: Mesh,
+    path: str | Path,
+    name: str,
+    bones: list[Bone],
+    expressions: dict[str, dict[str, float]] | None = None,
+    vrm: str | None = None,
+) -> Path:
     """Write ``mesh`` with a skin of ``bones`` (the one with ``weights=None`` takes what the
     others leave) as a .glb, or as a ``.vrm`` with ``vrm="1.0"`` or ``"0.x"`` (which faces
     -Z, as VRM 0.x avatars do: the mesh and bones are turned about Y)."""
     if vrm == "0.x":
         turn = np.diag([-1.0, 1.0, -1.0])
-        mesh = Mesh(mesh.positions @ turn.T.astype(np.float32), mesh.colors, mesh.faces,
-                    {k: t @ turn.T.astype(np.float32) for k, t in mesh.targets.items()})
+        mesh = Mesh(
+            mesh.positions @ turn.T.astype(np.float32),
+            mesh.colors,
+            mesh.faces,
+            {k: t @ turn.T.astype(np.float32) for k, t in mesh.targets.items()},
+        )
         bones = [replace(b, origin=turn @ b.origin) for b in bones]
     names = list(mesh.targets)
     add = None if vrm is None else {"1.0": _add_vrm1, "0.x": _add_vrm0}.get(vrm)
     if vrm is not None and add is None:
         raise ValueError(f"vrm must be '1.0' or '0.x', not {vrm!r}")
-    extend = None if add is None else (
-        lambda gltf, node_of, _: add(gltf, name, bones, node_of, names, expressions or {}))
-    return save_glb(mesh, path, name, bones=bones, extend=extend,
-                    generator="emostudy standard_gltf")
+    extend = (
+        None
+        if add is None
+        else (lambda gltf, node_of, _: add(gltf, name, bones, node_of, names, expressions or {}))
+    )
+    return save_glb(
+        mesh, path, name, bones=bones, extend=extend, generator="emostudy standard_gltf"
+    )
 
 
 # VRM 0.x has presets for these; the others are groups with presetName "unknown".
-_VRM0_PRESET = {"happy": "joy", "angry": "angry", "sad": "sorrow", "blink": "blink",
-                "aa": "a"}
+_VRM0_PRESET = {"happy": "joy", "angry": "angry", "sad": "sorrow", "blink": "blink", "aa": "a"}
 
 
-def _add_vrm0(gltf: dict, name: str, bones: list[Bone], index: dict, names: list[str],
-              expressions: dict[str, dict[str, float]]) -> None:
+def _add_vrm0(
+    gltf: dict,
+    name: str,
+    bones: list[Bone],
+    index: dict,
+    names: list[str],
+    expressions: dict[str, dict[str, float]],
+) -> None:
     slot = {t: k for k, t in enumerate(names)}
-    groups = [{"name": preset.capitalize(), "presetName": _VRM0_PRESET.get(preset, "unknown"),
-               "binds": [{"mesh": 0, "index": slot[t], "weight": round(100 * float(v), 2)}
-                         for t, v in binds.items() if v > 0], "isBinary": False}
-              for preset, binds in expressions.items()]
+    groups = [
+        {
+            "name": preset.capitalize(),
+            "presetName": _VRM0_PRESET.get(preset, "unknown"),
+            "binds": [
+                {"mesh": 0, "index": slot[t], "weight": round(100 * float(v), 2)}
+                for t, v in binds.items()
+                if v > 0
+            ],
+            "isBinary": False,
+        }
+        for preset, binds in expressions.items()
+    ]
     gltf["extensionsUsed"] = ["VRM"]
-    gltf["extensions"] = {"VRM": {
-        "specVersion": "0.0", "exporterVersion": "emostudy",
-        "meta": {"title": name, "version": "1", "author": "emostudy",
-                 "allowedUserName": "Everyone", "licenseName": "CC0"},
-        "humanoid": {"humanBones": [{"bone": b.vrm, "node": index[b.name], "useDefaultValues":
-                                     True} for b in bones if b.vrm]},
-        "blendShapeMaster": {"blendShapeGroups": groups}}}
+    gltf["extensions"] = {
+        "VRM": {
+            "specVersion": "0.0",
+            "exporterVersion": "emostudy",
+            "meta": {
+                "title": name,
+                "version": "1",
+                "author": "emostudy",
+                "allowedUserName": "Everyone",
+                "licenseName": "CC0",
+            },
+            "humanoid": {
+                "humanBones": [
+                    {"bone": b.vrm, "node": index[b.name], "useDefaultValues": True}
+                    for b in bones
+                    if b.vrm
+                ]
+            },
+            "blendShapeMaster": {"blendShapeGroups": groups},
+        }
+    }
 
 
-def _add_vrm1(gltf: dict, name: str, bones: list[Bone], index: dict, names: list[str],
-             expressions: dict[str, dict[str, float]]) -> None:
+def _add_vrm1(
+    gltf: dict,
+    name: str,
+    bones: list[Bone],
+    index: dict,
+    names: list[str],
+    expressions: dict[str, dict[str, float]],
+) -> None:
     slot = {t: k for k, t in enumerate(names)}
     presets = {}
     for preset, binds in expressions.items():
-        presets[preset] = {"morphTargetBinds": [{"node": 0, "index": slot[t],
-                                                 "weight": round(float(v), 4)}
-                                                for t, v in binds.items() if v > 0],
-                           "isBinary": False}
+        presets[preset] = {
+            "morphTargetBinds": [
+                {"node": 0, "index": slot[t], "weight": round(float(v), 4)}
+                for t, v in binds.items()
+                if v > 0
+            ],
+            "isBinary": False,
+        }
     gltf["extensionsUsed"] = ["VRMC_vrm"]
-    gltf["extensions"] = {"VRMC_vrm": {
-        "specVersion": "1.0",
-        "meta": {"name": name, "version": "1", "authors": ["emostudy"],
-                 "licenseUrl": "https://vrm.dev/licenses/1.0/",
-                 "avatarPermission": "everyone", "commercialUsage": "corporation",
-                 "allowRedistribution": True, "modification": "allowModificationRedistribution"},
-        "humanoid": {"humanBones": {b.vrm: {"node": index[b.name]} for b in bones if b.vrm}},
-        "expressions": {"preset": presets}}}
+    gltf["extensions"] = {
+        "VRMC_vrm": {
+            "specVersion": "1.0",
+            "meta": {
+                "name": name,
+                "version": "1",
+                "authors": ["emostudy"],
+                "licenseUrl": "https://vrm.dev/licenses/1.0/",
+                "avatarPermission": "everyone",
+                "commercialUsage": "corporation",
+                "allowRedistribution": True,
+                "modification": "allowModificationRedistribution",
+            },
+            "humanoid": {"humanBones": {b.vrm: {"node": index[b.name]} for b in bones if b.vrm}},
+            "expressions": {"preset": presets},
+        }
+    }
 
 
 def arkit_head(aid: str = "41", spelling: str = "camel") -> ArkitHead:
@@ -108,9 +168,12 @@ def arkit_head(aid: str = "41", spelling: str = "camel") -> ArkitHead:
     from stimuli_gen.humans.identities import generated_params
 
     sex, params = generated_params(aid)
-    params = replace(params, eye_radius=params.eye_radius * 1.45,
-                     head=(params.head[0] * 1.06, params.head[1] * 0.94, params.head[2]),
-                     mouth_width=params.mouth_width * 1.15)
+    params = replace(
+        params,
+        eye_radius=params.eye_radius * 1.45,
+        head=(params.head[0] * 1.06, params.head[1] * 0.94, params.head[2]),
+        mouth_width=params.mouth_width * 1.15,
+    )
     face = Actor(aid, sex, params, build_face(params))
     m = face.mesh
     base = face.pose(np.zeros(len(ARKIT_52))).astype(np.float64)
@@ -121,22 +184,41 @@ def arkit_head(aid: str = "41", spelling: str = "camel") -> ArkitHead:
         targets[_spell(a, spelling)] = (face.pose(one) - base).astype(np.float32)
     mesh = Mesh(base.astype(np.float32), m.colors, m.faces, targets)
     j = m.joints
-    bones = [Bone("Hips", np.array([0.0, -2.2, -0.2]), np.zeros(len(base)), vrm="hips"),
-             Bone("Spine", np.array([0.0, -1.8, -0.2]), np.zeros(len(base)), "Hips", "spine"),
-             Bone("Head", np.asarray(j["headPitch"].origin, float), None, "Spine", "head"),
-             Bone("Jaw", np.asarray(j["jaw"].origin, float), j["jaw"].weights, "Head", "jaw"),
-             Bone("LeftEye", np.asarray(j["eyeYaw_L"].origin, float), j["eyeYaw_L"].weights,
-                  "Head", "leftEye"),
-             Bone("RightEye", np.asarray(j["eyeYaw_R"].origin, float), j["eyeYaw_R"].weights,
-                  "Head", "rightEye")]
+    bones = [
+        Bone("Hips", np.array([0.0, -2.2, -0.2]), np.zeros(len(base)), vrm="hips"),
+        Bone("Spine", np.array([0.0, -1.8, -0.2]), np.zeros(len(base)), "Hips", "spine"),
+        Bone("Head", np.asarray(j["headPitch"].origin, float), None, "Spine", "head"),
+        Bone("Jaw", np.asarray(j["jaw"].origin, float), j["jaw"].weights, "Head", "jaw"),
+        Bone(
+            "LeftEye",
+            np.asarray(j["eyeYaw_L"].origin, float),
+            j["eyeYaw_L"].weights,
+            "Head",
+            "leftEye",
+        ),
+        Bone(
+            "RightEye",
+            np.asarray(j["eyeYaw_R"].origin, float),
+            j["eyeYaw_R"].weights,
+            "Head",
+            "rightEye",
+        ),
+    ]
     expressions = {}
-    for preset, emotion in (("happy", "happiness"), ("angry", "anger"), ("sad", "sadness"),
-                            ("surprised", "surprise")):
+    for preset, emotion in (
+        ("happy", "happiness"),
+        ("angry", "anger"),
+        ("sad", "sadness"),
+        ("surprised", "surprise"),
+    ):
         w = prototype_weights(emotion)
-        expressions[preset] = {_spell(a, spelling): float(v)
-                               for a, v in zip(ARKIT_52, w, strict=True) if v > 0.05}
-    expressions["blink"] = {_spell("eyeBlinkLeft", spelling): 1.0,
-                            _spell("eyeBlinkRight", spelling): 1.0}
+        expressions[preset] = {
+            _spell(a, spelling): float(v) for a, v in zip(ARKIT_52, w, strict=True) if v > 0.05
+        }
+    expressions["blink"] = {
+        _spell("eyeBlinkLeft", spelling): 1.0,
+        _spell("eyeBlinkRight", spelling): 1.0,
+    }
     expressions["aa"] = {_spell("jawOpen", spelling): 1.0}
     return ArkitHead(mesh, bones, expressions)
 
@@ -146,7 +228,11 @@ def _spell(name: str, spelling: str) -> str:
         return name[0].upper() + name[1:]
     if spelling == "suffix":
         for side, s in (("Left", "_L"), ("Right", "_R")):
-            if name.endswith(side) and name not in ("mouthLeft", "mouthRight", "jawLeft",
-                                                    "jawRight"):
+            if name.endswith(side) and name not in (
+                "mouthLeft",
+                "mouthRight",
+                "jawLeft",
+                "jawRight",
+            ):
                 return name[: -len(side)] + s
     return name

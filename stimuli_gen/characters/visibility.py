@@ -46,9 +46,10 @@ void main() {
 @dataclass(frozen=True)
 class Visibility:
     """The triangles (indices into the mesh's faces) each pass draws, for one camera."""
-    camera: dict            # eye, target, fov of the camera the sets are valid for
-    surface: np.ndarray     # face indices drawn shaded
-    ink: np.ndarray         # face indices drawn as the outline hull
+
+    camera: dict  # eye, target, fov of the camera the sets are valid for
+    surface: np.ndarray  # face indices drawn shaded
+    ink: np.ndarray  # face indices drawn as the outline hull
     n_faces: int
 
     def matches(self, camera, n_faces: int) -> bool:
@@ -57,16 +58,17 @@ class Visibility:
     def vertices(self, faces: np.ndarray) -> np.ndarray:
         """The vertices either pass draws (sorted; the same array on every call)."""
         if "_vertices" not in self.__dict__:
-            used = np.unique(np.concatenate([faces[self.surface].ravel(),
-                                             faces[self.ink].ravel()]))
+            used = np.unique(np.concatenate([faces[self.surface].ravel(), faces[self.ink].ravel()]))
             object.__setattr__(self, "_vertices", used)
         return self.__dict__["_vertices"]
 
 
 def _camera_dict(camera) -> dict:
-    return {"eye": [round(float(x), 6) for x in camera.eye],
-            "target": [round(float(x), 6) for x in camera.target],
-            "fov": round(float(camera.fov), 6)}
+    return {
+        "eye": [round(float(x), 6) for x in camera.eye],
+        "target": [round(float(x), 6) for x in camera.target],
+        "fov": round(float(camera.fov), 6),
+    }
 
 
 def _ranges(indices: np.ndarray) -> list[list[int]]:
@@ -89,9 +91,13 @@ def _dilate(mask: np.ndarray, faces: np.ndarray, n_vertices: int, rings: int) ->
     """Add every triangle that shares a vertex with one in ``mask``, ``rings`` times."""
     from scipy.sparse import csr_matrix
 
-    inc = csr_matrix((np.ones(faces.size), (np.repeat(np.arange(len(faces)), 3),
-                                            faces.reshape(-1).astype(np.int64))),
-                     shape=(len(faces), n_vertices))
+    inc = csr_matrix(
+        (
+            np.ones(faces.size),
+            (np.repeat(np.arange(len(faces)), 3), faces.reshape(-1).astype(np.int64)),
+        ),
+        shape=(len(faces), n_vertices),
+    )
     for _ in range(rings):
         mask = (inc @ ((inc.T @ mask.astype(float)) > 0).astype(float)) > 0
     return mask
@@ -115,7 +121,7 @@ def id_pass(r, faces: np.ndarray, n_vertices: int) -> Iterator[Callable[[np.ndar
 
     n = len(faces)
     ctx = r.ctx
-    with ctx:     # this renderer's GL context, whichever was made last
+    with ctx:  # this renderer's GL context, whichever was made last
         prog = ctx.program(vertex_shader=r.vertex_shader, fragment_shader=_ID_FRAGMENT)
         prog["mvp"].write(r.mvp.T.astype("f4").tobytes())
         ibo = ctx.buffer(np.ascontiguousarray(faces, dtype="u4").tobytes())
@@ -123,8 +129,7 @@ def id_pass(r, faces: np.ndarray, n_vertices: int) -> Iterator[Callable[[np.ndar
         vao = ctx.vertex_array(prog, [(vbo, "3f 3f", "in_pos", "in_normal")], index_buffer=ibo)
 
         def draw(pos: np.ndarray) -> np.ndarray:
-            vbo.write(np.concatenate([pos, vertex_normals(pos, faces)], 1)
-                      .astype("f4").tobytes())
+            vbo.write(np.concatenate([pos, vertex_normals(pos, faces)], 1).astype("f4").tobytes())
             r.msaa.use()
             ctx.clear(0.0, 0.0, 0.0, 0.0)
             ctx.enable(ctx.DEPTH_TEST | ctx.CULL_FACE)
@@ -133,8 +138,11 @@ def id_pass(r, faces: np.ndarray, n_vertices: int) -> Iterator[Callable[[np.ndar
                 prog["base"].value, prog["inflate"].value = base, inflate
                 vao.render()
             px = np.frombuffer(r.msaa.read(components=4), np.uint8).reshape(r.size, r.size, 4)
-            return (px[..., 0].astype(np.int64) | (px[..., 1].astype(np.int64) << 8)
-                    | (px[..., 2].astype(np.int64) << 16))[::-1]
+            return (
+                px[..., 0].astype(np.int64)
+                | (px[..., 1].astype(np.int64) << 8)
+                | (px[..., 2].astype(np.int64) << 16)
+            )[::-1]
 
         try:
             yield draw
@@ -143,8 +151,15 @@ def id_pass(r, faces: np.ndarray, n_vertices: int) -> Iterator[Callable[[np.ndar
                 obj.release()
 
 
-def find_visible(character, size: int = 1024, rings: int = 1, n_random: int = 400,
-                 n_corners: int = 100, seed: int = 0, renderer=None) -> Visibility:
+def find_visible(
+    character,
+    size: int = 1024,
+    rings: int = 1,
+    n_random: int = 400,
+    n_corners: int = 100,
+    seed: int = 0,
+    renderer=None,
+) -> Visibility:
     """Render triangle ids over the key poses, the ARKit setup poses and
     :func:`probe_poses`; keep what shows, plus ``rings`` of neighbours."""
     from stimuli_gen.render.renderer import Renderer
@@ -153,8 +168,11 @@ def find_visible(character, size: int = 1024, rings: int = 1, n_random: int = 40
     mesh = character.mesh
     n = len(mesh.faces)
     seen = np.zeros(2 * n, dtype=bool)
-    poses = [*character.key_poses.values(), *character.arkit_poses.values(),
-             *probe_poses(character.rig, n_random, n_corners, seed)]
+    poses = [
+        *character.key_poses.values(),
+        *character.arkit_poses.values(),
+        *probe_poses(character.rig, n_random, n_corners, seed),
+    ]
     with id_pass(r, mesh.faces, mesh.n_vertices) as draw:
         for controls in poses:
             ids = draw(character.pose(controls)).reshape(-1)
@@ -165,9 +183,20 @@ def find_visible(character, size: int = 1024, rings: int = 1, n_random: int = 40
 
 
 def save_visibility(vis: Visibility, path: Path) -> Path:
-    return atomic_write_text(path, json.dumps({
-        "schema": SCHEMA, "camera": vis.camera, "n_faces": vis.n_faces,
-        "surface": _ranges(vis.surface), "ink": _ranges(vis.ink)}, indent=None) + "\n")
+    return atomic_write_text(
+        path,
+        json.dumps(
+            {
+                "schema": SCHEMA,
+                "camera": vis.camera,
+                "n_faces": vis.n_faces,
+                "surface": _ranges(vis.surface),
+                "ink": _ranges(vis.ink),
+            },
+            indent=None,
+        )
+        + "\n",
+    )
 
 
 def load_visibility(path: Path) -> Visibility | None:
@@ -177,5 +206,6 @@ def load_visibility(path: Path) -> Visibility | None:
     d = json.loads(path.read_text(encoding="utf-8"))
     if d.get("schema") != SCHEMA:
         raise ValueError(f"{path}: schema {d.get('schema')!r}, expected {SCHEMA!r}")
-    return Visibility(d["camera"], _from_ranges(d["surface"]), _from_ranges(d["ink"]),
-                      int(d["n_faces"]))
+    return Visibility(
+        d["camera"], _from_ranges(d["surface"]), _from_ranges(d["ink"]), int(d["n_faces"])
+    )

@@ -44,8 +44,9 @@ __all__ = ["LivePipeline", "LiveStats", "frame_source", "run_live"]
 STAGES = ("track", "blendshapes", "solution", "render")
 
 
-def frame_source(video: str | None = None, camera: int | None = None
-                 ) -> tuple[Iterator[np.ndarray], float]:
+def frame_source(
+    video: str | None = None, camera: int | None = None
+) -> tuple[Iterator[np.ndarray], float]:
     """(frames as H × W × 3 uint8, frames per second) from a file or /dev/video<camera>."""
     import imageio_ffmpeg
 
@@ -59,8 +60,7 @@ def frame_source(video: str | None = None, camera: int | None = None
         device = f"/dev/video{camera}"
         if not Path(device).exists():
             raise FileNotFoundError(f"{device}: no such camera")
-        reader = imageio_ffmpeg.read_frames(device, pix_fmt="rgb24",
-                                            input_params=["-f", "v4l2"])
+        reader = imageio_ffmpeg.read_frames(device, pix_fmt="rgb24", input_params=["-f", "v4l2"])
     meta = next(reader)
     w, h = meta["size"]
     fps = float(meta.get("fps") or 30.0)
@@ -70,9 +70,15 @@ def frame_source(video: str | None = None, camera: int | None = None
 class LivePipeline:
     """One frame in, the character's picture out, with the time of each stage."""
 
-    def __init__(self, character: str, method: str, size: int = 384,
-                 models_dir: str | Path | None = None, fps: float = 24.0,
-                 spin: bool = True):
+    def __init__(
+        self,
+        character: str,
+        method: str,
+        size: int = 384,
+        models_dir: str | Path | None = None,
+        fps: float = 24.0,
+        spin: bool = True,
+    ):
         from stimuli_gen.characters.assets_io import character as built_character
         from stimuli_gen.frontend.blendshapes import FaceBlendshapes
         from stimuli_gen.frontend.tracker import FaceTracker
@@ -153,15 +159,22 @@ class LivePipeline:
         return out, ms, found
 
 
-def preview(frame: np.ndarray, character: np.ndarray, points: np.ndarray | None,
-            ms: dict[str, float], fps: float, method: str) -> np.ndarray:
+def preview(
+    frame: np.ndarray,
+    character: np.ndarray,
+    points: np.ndarray | None,
+    ms: dict[str, float],
+    fps: float,
+    method: str,
+) -> np.ndarray:
     """The input (scaled to the character's height, its landmarks drawn) beside the
     character, with the latencies written under them."""
     size = character.shape[0]
     h, w = frame.shape[:2]
     scale = size / h
-    left = Image.fromarray(frame).resize((max(1, round(w * scale)), size),
-                                         Image.Resampling.BILINEAR)
+    left = Image.fromarray(frame).resize(
+        (max(1, round(w * scale)), size), Image.Resampling.BILINEAR
+    )
     draw = ImageDraw.Draw(left)
     if points is not None:
         for x, y in points * scale:
@@ -170,8 +183,9 @@ def preview(frame: np.ndarray, character: np.ndarray, points: np.ndarray | None,
     canvas.paste(left, (0, 0))
     canvas.paste(Image.fromarray(character), (left.width, 0))
     text = "  ".join(f"{k} {v:5.1f} ms" for k, v in ms.items())
-    ImageDraw.Draw(canvas).text((6, size + 5), f"{method}  {fps:4.1f} fps  {text}",
-                                fill=(230, 230, 230))
+    ImageDraw.Draw(canvas).text(
+        (6, size + 5), f"{method}  {fps:4.1f} fps  {text}", fill=(230, 230, 230)
+    )
     return np.asarray(canvas)
 
 
@@ -181,7 +195,7 @@ class LiveStats:
     frames_shown: int = 0
     frames_without_face: int = 0
     started: float = field(default_factory=time.monotonic)
-    ms: dict = field(default_factory=dict)          # stage -> mean ms
+    ms: dict = field(default_factory=dict)  # stage -> mean ms
     source_fps: float = 0.0
     done: bool = False
 
@@ -189,10 +203,15 @@ class LiveStats:
         return self.frames_shown / max(time.monotonic() - self.started, 1e-9)
 
     def to_dict(self) -> dict:
-        return {"frames_read": self.frames_read, "frames_shown": self.frames_shown,
-                "frames_without_face": self.frames_without_face,
-                "fps": round(self.rate(), 2), "source_fps": self.source_fps,
-                "ms": {k: round(v, 2) for k, v in self.ms.items()}, "done": self.done}
+        return {
+            "frames_read": self.frames_read,
+            "frames_shown": self.frames_shown,
+            "frames_without_face": self.frames_without_face,
+            "fps": round(self.rate(), 2),
+            "source_fps": self.source_fps,
+            "ms": {k: round(v, 2) for k, v in self.ms.items()},
+            "done": self.done,
+        }
 
 
 class _Follower(threading.Thread):
@@ -202,8 +221,15 @@ class _Follower(threading.Thread):
     at most, so every frame followed is shown, in order. The renderer's GL context stays
     in the caller's thread: an EGL context is current in one thread at a time."""
 
-    def __init__(self, frames: Iterable[np.ndarray], fps: float, pipeline: LivePipeline,
-                 stats: LiveStats, paced: bool, seconds: float | None):
+    def __init__(
+        self,
+        frames: Iterable[np.ndarray],
+        fps: float,
+        pipeline: LivePipeline,
+        stats: LiveStats,
+        paced: bool,
+        seconds: float | None,
+    ):
         import queue
 
         super().__init__(daemon=True, name="live-follower")
@@ -234,11 +260,10 @@ class _Follower(threading.Thread):
                 stats.frames_read = k + 1
                 due = start + k / fps
                 now = time.monotonic()
-                if self.stop.is_set() or (self.seconds is not None
-                                          and now - start >= self.seconds):
+                if self.stop.is_set() or (self.seconds is not None and now - start >= self.seconds):
                     break
                 if self.paced and now > due + 1.0 / fps:
-                    continue                          # behind: drop this frame
+                    continue  # behind: drop this frame
                 if self.paced and now < due:
                     time.sleep(due - now)
                 ms, found = pipeline.follow(frame)
@@ -246,7 +271,7 @@ class _Follower(threading.Thread):
                 points = to68(pipeline.face.points) if pipeline.face is not None else None
                 if not self._hand_over((frame, pipeline.controls.copy(), points, ms)):
                     break
-        except BaseException as exc:                  # raised again in the caller's thread
+        except BaseException as exc:  # raised again in the caller's thread
             self.error = exc
         finally:
             self._hand_over(None)
@@ -254,7 +279,7 @@ class _Follower(threading.Thread):
     def halt(self) -> None:
         self.stop.set()
         if isinstance(self.frames, BrowserFrames):
-            self.frames.close()                      # wakes a wait for the next frame
+            self.frames.close()  # wakes a wait for the next frame
         self.join(timeout=10)
 
 
@@ -269,7 +294,7 @@ class _CtrlC:
 
     def __init__(self) -> None:
         self.holding = self.pending = False
-        self.previous: Any = None       # the SIGINT handler before ours
+        self.previous: Any = None  # the SIGINT handler before ours
 
     def __enter__(self) -> _CtrlC:
         if threading.current_thread() is threading.main_thread():
@@ -298,9 +323,16 @@ class _CtrlC:
             raise KeyboardInterrupt
 
 
-def run_live(frames: Iterable[np.ndarray], fps: float, pipeline: LivePipeline,
-             port: int | None = None, record: str | Path | None = None,
-             seconds: float | None = None, paced: bool = True, log=print) -> LiveStats:
+def run_live(
+    frames: Iterable[np.ndarray],
+    fps: float,
+    pipeline: LivePipeline,
+    port: int | None = None,
+    record: str | Path | None = None,
+    seconds: float | None = None,
+    paced: bool = True,
+    log=print,
+) -> LiveStats:
     """Drive ``pipeline`` with ``frames`` at their real pace until they end (or
     ``seconds``); serve the preview on ``port`` and record it to ``record``.
 
@@ -310,9 +342,12 @@ def run_live(frames: Iterable[np.ndarray], fps: float, pipeline: LivePipeline,
     (docs/benchmarks.md)."""
     stats, latest = LiveStats(source_fps=fps), LatestFrame()
     camera = frames if isinstance(frames, BrowserFrames) else None
-    paced = paced and camera is None          # the browser's frames come in real time
-    server = serve(latest, stats, port, pipeline.character.id, pipeline.method,
-                   camera=camera) if port is not None else None
+    paced = paced and camera is None  # the browser's frames come in real time
+    server = (
+        serve(latest, stats, port, pipeline.character.id, pipeline.method, camera=camera)
+        if port is not None
+        else None
+    )
     if server is not None:
         log(f"preview at http://127.0.0.1:{server.server_address[1]}/")
     follower = _Follower(frames, fps, pipeline, stats, paced, seconds)
@@ -338,7 +373,7 @@ def run_live(frames: Iterable[np.ndarray], fps: float, pipeline: LivePipeline,
             if follower.error is not None:
                 raise follower.error
         except KeyboardInterrupt:
-            pass                                          # Ctrl-C: how a camera session ends
+            pass  # Ctrl-C: how a camera session ends
         except BaseException:
             failed = True
             raise
@@ -350,8 +385,8 @@ def run_live(frames: Iterable[np.ndarray], fps: float, pipeline: LivePipeline,
                 camera.close()
             if writer is not None and tmp is not None and record is not None:
                 with contextlib.suppress(KeyboardInterrupt), ctrl_c.held():
-                    writer.close()                        # a second Ctrl-C waits for it
-                if failed:                                # no half-written recording
+                    writer.close()  # a second Ctrl-C waits for it
+                if failed:  # no half-written recording
                     tmp.unlink(missing_ok=True)
                 else:
                     tmp.replace(record)
@@ -361,8 +396,9 @@ def run_live(frames: Iterable[np.ndarray], fps: float, pipeline: LivePipeline,
     return stats
 
 
-def _record(writer: Any, tmp: Path | None, record: str | Path, view: np.ndarray,
-            fps: float) -> tuple[Any, Path]:
+def _record(
+    writer: Any, tmp: Path | None, record: str | Path, view: np.ndarray, fps: float
+) -> tuple[Any, Path]:
     import imageio_ffmpeg
 
     if writer is None or tmp is None:
@@ -370,11 +406,16 @@ def _record(writer: Any, tmp: Path | None, record: str | Path, view: np.ndarray,
         tmp = record.with_name(f".{record.name}.tmp.mp4")
         h, w = view.shape[:2]
         writer = imageio_ffmpeg.write_frames(
-            str(tmp), (w - w % 2, h - h % 2), fps=fps, codec="libx264",
-            pix_fmt_out="yuv420p", macro_block_size=1,
+            str(tmp),
+            (w - w % 2, h - h % 2),
+            fps=fps,
+            codec="libx264",
+            pix_fmt_out="yuv420p",
+            macro_block_size=1,
             output_params=["-movflags", "+faststart", "-preset", "veryfast"],
-            ffmpeg_log_level="error")
+            ffmpeg_log_level="error",
+        )
         writer.send(None)
     h, w = view.shape[:2]
-    writer.send(np.ascontiguousarray(view[:h - h % 2, :w - w % 2]))
+    writer.send(np.ascontiguousarray(view[: h - h % 2, : w - w % 2]))
     return writer, tmp

@@ -43,7 +43,7 @@ class BrowserFrames:
     def __init__(self, idle_s: float = 10.0):
         import secrets
 
-        self.token = secrets.token_urlsafe(24)   # in the page; a frame must carry it
+        self.token = secrets.token_urlsafe(24)  # in the page; a frame must carry it
         self.idle_s = idle_s
         self.cond = threading.Condition()
         self.frame: np.ndarray | None = None
@@ -58,12 +58,14 @@ class BrowserFrames:
         try:
             img = Image.open(io.BytesIO(body))
             if max(img.size) > cls.MAX_SIDE or min(img.size) < 16:
-                raise FrameError(f"a frame of {img.size[0]}x{img.size[1]} is outside "
-                                 f"16..{cls.MAX_SIDE} pixels a side")
+                raise FrameError(
+                    f"a frame of {img.size[0]}x{img.size[1]} is outside "
+                    f"16..{cls.MAX_SIDE} pixels a side"
+                )
             return np.asarray(img.convert("RGB"))
         except FrameError:
             raise
-        except Exception as exc:            # PIL raises many kinds for a broken file
+        except Exception as exc:  # PIL raises many kinds for a broken file
             raise FrameError(f"the JPEG cannot be decoded: {exc}") from None
 
     def put(self, frame: np.ndarray, wait_s: float = 0.0) -> None:
@@ -84,13 +86,15 @@ class BrowserFrames:
     def __iter__(self) -> Iterator[np.ndarray]:
         while True:
             with self.cond:
-                got = self.cond.wait_for(lambda: self.frame is not None or self.closed,
-                                         self.idle_s if self.received else None)
+                got = self.cond.wait_for(
+                    lambda: self.frame is not None or self.closed,
+                    self.idle_s if self.received else None,
+                )
                 if self.closed or not got:
                     return
                 frame, self.frame = self.frame, None
-                self.cond.notify_all()                # the poster waits for this
-            if frame is not None:                     # (it is: closed has returned)
+                self.cond.notify_all()  # the poster waits for this
+            if frame is not None:  # (it is: closed has returned)
                 yield frame
 
 
@@ -126,8 +130,15 @@ class PreviewServer(ThreadingHTTPServer):
 
     daemon_threads = True
 
-    def __init__(self, address: tuple[str, int], latest: LatestFrame, stats: Any,
-                 character: str, method: str, camera: BrowserFrames | None = None):
+    def __init__(
+        self,
+        address: tuple[str, int],
+        latest: LatestFrame,
+        stats: Any,
+        character: str,
+        method: str,
+        camera: BrowserFrames | None = None,
+    ):
         self.latest, self.stats, self.camera = latest, stats, camera
         self.character, self.method = character, method
         super().__init__(address, _Handler)
@@ -138,9 +149,9 @@ class _Handler(BaseHTTPRequestHandler):
 
     server: PreviewServer
 
-    timeout = 5.0                               # a stalled client cannot hold a thread
+    timeout = 5.0  # a stalled client cannot hold a thread
 
-    def log_message(self, *args) -> None:       # quiet: the terminal shows progress
+    def log_message(self, *args) -> None:  # quiet: the terminal shows progress
         pass
 
     def do_POST(self) -> None:
@@ -152,8 +163,7 @@ class _Handler(BaseHTTPRequestHandler):
             self._send(b"not found\n", "text/plain", 404)
             return
         if not hmac.compare_digest(self.headers.get("X-Live-Token", ""), camera.token):
-            self._send(b"frames come from this server's page (X-Live-Token)\n",
-                       "text/plain", 403)
+            self._send(b"frames come from this server's page (X-Live-Token)\n", "text/plain", 403)
             return
         length = self.headers.get("Content-Length", "")
         if not length.isascii() or not length.isdigit():
@@ -168,7 +178,7 @@ class _Handler(BaseHTTPRequestHandler):
             return
         try:
             body = self.rfile.read(int(length))
-        except TimeoutError:                    # promised a body, did not send it
+        except TimeoutError:  # promised a body, did not send it
             self.close_connection = True
             self._send(b"the frame did not arrive in time\n", "text/plain", 408)
             return
@@ -196,10 +206,10 @@ class _Handler(BaseHTTPRequestHandler):
         srv = self.server
         camera, latest = srv.camera, srv.latest
         if self.path == "/":
-            cam = (_page("camera.html").substitute(token=camera.token)
-                   if camera is not None else "")
-            page = _page("index.html").substitute(character=html.escape(srv.character),
-                                                  method=html.escape(srv.method), camera=cam)
+            cam = _page("camera.html").substitute(token=camera.token) if camera is not None else ""
+            page = _page("index.html").substitute(
+                character=html.escape(srv.character), method=html.escape(srv.method), camera=cam
+            )
             self._send(page.encode(), "text/html; charset=utf-8")
         elif self.path == "/camera.js" and camera is not None:
             self._send((PAGE_DIR / "camera.js").read_bytes(), "text/javascript; charset=utf-8")
@@ -220,23 +230,32 @@ class _Handler(BaseHTTPRequestHandler):
             try:
                 while True:
                     jpeg, new = latest.wait(serial)
-                    if new == serial:           # closed, or no frame for a while
+                    if new == serial:  # closed, or no frame for a while
                         if latest.closed:
                             break
                         continue
                     serial = new
-                    self.wfile.write(b"--frame\r\nContent-Type: image/jpeg\r\n"
-                                     + f"Content-Length: {len(jpeg)}\r\n\r\n".encode()
-                                     + jpeg + b"\r\n")
+                    self.wfile.write(
+                        b"--frame\r\nContent-Type: image/jpeg\r\n"
+                        + f"Content-Length: {len(jpeg)}\r\n\r\n".encode()
+                        + jpeg
+                        + b"\r\n"
+                    )
             except (BrokenPipeError, ConnectionResetError):
                 pass
         else:
             self._send(f"{self.path}: not found\n".encode(), "text/plain", 404)
 
 
-
-def serve(latest: LatestFrame, stats: Any, port: int, character: str, method: str,
-          host: str = "127.0.0.1", camera: BrowserFrames | None = None) -> PreviewServer:
+def serve(
+    latest: LatestFrame,
+    stats: Any,
+    port: int,
+    character: str,
+    method: str,
+    host: str = "127.0.0.1",
+    camera: BrowserFrames | None = None,
+) -> PreviewServer:
     """Start the preview server in a thread; returns it (``shutdown()`` stops it). With a
     ``camera``, the page also captures the browser's webcam and posts its frames there.
     ``stats`` is the run's :class:`~stimuli_gen.frontend.live.LiveStats`."""

@@ -14,10 +14,16 @@ import numpy as np
 
 from stimuli_gen.frontend.tracker import FaceTracker, to68
 
-__all__ = ["STUDY_SIZE", "mean_frontal_face", "definition_offset", "registration", "register",
-           "study_points"]
+__all__ = [
+    "STUDY_SIZE",
+    "mean_frontal_face",
+    "definition_offset",
+    "registration",
+    "register",
+    "study_points",
+]
 
-STUDY_SIZE = 512                   # the frame the pipeline's landmarks are in
+STUDY_SIZE = 512  # the frame the pipeline's landmarks are in
 
 
 @lru_cache(maxsize=1)
@@ -86,6 +92,6 @@ def register(frame: np.ndarray, points68: np.ndarray) -> tuple[np.ndarray, np.nd
     from stimuli_gen.frontend.tracker import warp
 
     m = registration(points68)
-    inverse = np.linalg.inv(np.r_[m, [[0, 0, 1]]])[:2]      # study frame → image
+    inverse = np.linalg.inv(np.r_[m, [[0, 0, 1]]])[:2]  # study frame → image
     img = warp(frame, inverse, STUDY_SIZE)
     return img, np.asarray(points68) @ m[:, :2].T + m[:, 2]

@@ -30,21 +30,27 @@ from stimuli_gen.frontend.tracker import FaceTracker, eye_centres, to68
 
 __all__ = ["Tracked", "track_frames", "tracked_take", "kept", "HOLD_S", "FADE_S"]
 
-HOLD_S, FADE_S = 0.5, 0.25         # the dropped-face policy: hold, then fade to neutral
+HOLD_S, FADE_S = 0.5, 0.25  # the dropped-face policy: hold, then fade to neutral
 
 
 @dataclass
 class Tracked:
-    weights: np.ndarray      # T × 52
-    landmarks: np.ndarray    # T × 68 × 2 (held like the weights where no face was found)
-    found: np.ndarray        # T, bool: a face was tracked in this frame
+    weights: np.ndarray  # T × 52
+    landmarks: np.ndarray  # T × 68 × 2 (held like the weights where no face was found)
+    found: np.ndarray  # T, bool: a face was tracked in this frame
     fps: float
-    eyes: np.ndarray         # T × 2 × 2: the iris centres (tracker.eye_centres), held likewise
+    eyes: np.ndarray  # T × 2 × 2: the iris centres (tracker.eye_centres), held likewise
 
 
-def track_frames(frames, fps: float, tracker: FaceTracker | None = None,
-                 blendshapes: FaceBlendshapes | None = None, hold_s: float = HOLD_S,
-                 fade_s: float = FADE_S, progress: Progress | None = None) -> Tracked:
+def track_frames(
+    frames,
+    fps: float,
+    tracker: FaceTracker | None = None,
+    blendshapes: FaceBlendshapes | None = None,
+    hold_s: float = HOLD_S,
+    fade_s: float = FADE_S,
+    progress: Progress | None = None,
+) -> Tracked:
     """Track each frame (an iterable of H × W × 3 uint8) and estimate its weights."""
     tracker = tracker or FaceTracker()
     blendshapes = blendshapes or FaceBlendshapes()
@@ -59,8 +65,9 @@ def track_frames(frames, fps: float, tracker: FaceTracker | None = None,
     est = iter(blendshapes(np.stack([f.points for f in faces if f is not None])))
     weights = [next(est) if f is not None else None for f in faces]
     # The 68 points and the two iris centres are held together where a face is lost.
-    marks = [np.vstack([to68(f.points), eye_centres(f.points)]) if f is not None else None
-             for f in faces]
+    marks = [
+        np.vstack([to68(f.points), eye_centres(f.points)]) if f is not None else None for f in faces
+    ]
     w, m = _fill_gaps(weights, marks, fps, hold_s, fade_s)
     return Tracked(w, m[:, :68], found, fps, m[:, 68:])
 
@@ -84,8 +91,7 @@ def _fill_gaps(weights: list, marks: list, fps: float, hold_s: float, fade_s: fl
     return np.stack(w_out), np.stack(m_out)
 
 
-def kept(seconds_without_face: float, hold_s: float = HOLD_S, fade_s: float = FADE_S
-         ) -> float:
+def kept(seconds_without_face: float, hold_s: float = HOLD_S, fade_s: float = FADE_S) -> float:
     """How much of the last face is kept that long after it was lost: all of it for
     ``hold_s``, then linearly less, none after ``hold_s + fade_s``."""
     t = seconds_without_face - hold_s
@@ -94,10 +100,14 @@ def kept(seconds_without_face: float, hold_s: float = HOLD_S, fade_s: float = FA
     return max(0.0, 1.0 - t / fade_s) if fade_s > 0 else 0.0
 
 
-def tracked_take(frames: np.ndarray, fps: float, name: str = "",
-                 tracker: FaceTracker | None = None,
-                 blendshapes: FaceBlendshapes | None = None,
-                 progress: Progress | None = None):
+def tracked_take(
+    frames: np.ndarray,
+    fps: float,
+    name: str = "",
+    tracker: FaceTracker | None = None,
+    blendshapes: FaceBlendshapes | None = None,
+    progress: Progress | None = None,
+):
     """A :class:`stimuli_gen.methods.Take` from video frames of a real face: weights from
     the blendshape network, landmarks registered to the mean frontal face, the face inputs of the
     human-face classifier.

@@ -34,9 +34,16 @@ def _render_and_track(job: tuple) -> np.ndarray:
     return points
 
 
-def tracked_set(identities, weights, head, size: int = 384, workers: int | None = None,
-                progress: Progress | None = None, desc: str = "renders",
-                chunk: int = 50) -> np.ndarray:
+def tracked_set(
+    identities,
+    weights,
+    head,
+    size: int = 384,
+    workers: int | None = None,
+    progress: Progress | None = None,
+    desc: str = "renders",
+    chunk: int = 50,
+) -> np.ndarray:
     """The tracked mesh points (N × 478 × 3, NaN where no face was found) of renders of
     ``identities`` (one per row) with those ARKit ``weights`` and ``head`` poses."""
     from emostudy.parallel import run_jobs
@@ -46,7 +53,7 @@ def tracked_set(identities, weights, head, size: int = 384, workers: int | None 
     for aid in sorted(set(ids.tolist())):
         rows = np.flatnonzero(ids == aid)
         for s in range(0, len(rows), chunk):
-            part = rows[s:s + chunk]
+            part = rows[s : s + chunk]
             jobs.append((part, (aid, weights[part], head[part], size)))
     out = run_jobs(_render_and_track, [j for _, j in jobs], workers, progress, desc)
     points = np.full((len(ids), MESH_POINTS, 3), np.nan)

@@ -33,32 +33,101 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["Detection", "Face", "FaceTracker", "IRIS_CENTRES", "MESH_POINTS", "MESH_TO_68",
-           "TRACKER_DIR", "eye_centres", "to68", "warp"]
+__all__ = [
+    "Detection",
+    "Face",
+    "FaceTracker",
+    "IRIS_CENTRES",
+    "MESH_POINTS",
+    "MESH_TO_68",
+    "TRACKER_DIR",
+    "eye_centres",
+    "to68",
+    "warp",
+]
 
 TRACKER_DIR = Path(__file__).resolve().parent / "models"
-MESH_POINTS, CROP = 478, 256       # the Face Landmarker's mesh: its points and input side
+MESH_POINTS, CROP = 478, 256  # the Face Landmarker's mesh: its points and input side
 
 # The 68-point convention (iBUG order, subject's right first) as face-mesh vertices. Each
 # vertex was chosen as the mesh's point on the same facial feature; tests measure the
 # distance to the true 68 points on our rendered actors (docs/frontend.md).
-MESH_TO_68 = np.array([
-    127, 234, 93, 132, 58, 172, 136, 150, 152, 379, 365, 397, 288, 361, 323, 454, 356,  # jaw
-    70, 63, 105, 66, 107,                        # right brow, outer -> inner
-    336, 296, 334, 293, 300,                     # left brow, inner -> outer
-    168, 197, 5, 4,                              # nose bridge, top -> tip
-    98, 97, 2, 326, 327,                         # nose base, right -> left
-    33, 160, 158, 133, 153, 144,                 # right eye
-    362, 385, 387, 263, 373, 380,                # left eye
-    61, 39, 37, 0, 267, 269, 291,                # upper outer lip, right -> left
-    405, 314, 17, 84, 181,                       # lower outer lip, left -> right
-    78, 82, 13, 312, 308,                        # upper inner lip
-    317, 14, 87,                                 # lower inner lip, left -> right
-])
+MESH_TO_68 = np.array(
+    [
+        127,
+        234,
+        93,
+        132,
+        58,
+        172,
+        136,
+        150,
+        152,
+        379,
+        365,
+        397,
+        288,
+        361,
+        323,
+        454,
+        356,  # jaw
+        70,
+        63,
+        105,
+        66,
+        107,  # right brow, outer -> inner
+        336,
+        296,
+        334,
+        293,
+        300,  # left brow, inner -> outer
+        168,
+        197,
+        5,
+        4,  # nose bridge, top -> tip
+        98,
+        97,
+        2,
+        326,
+        327,  # nose base, right -> left
+        33,
+        160,
+        158,
+        133,
+        153,
+        144,  # right eye
+        362,
+        385,
+        387,
+        263,
+        373,
+        380,  # left eye
+        61,
+        39,
+        37,
+        0,
+        267,
+        269,
+        291,  # upper outer lip, right -> left
+        405,
+        314,
+        17,
+        84,
+        181,  # lower outer lip, left -> right
+        78,
+        82,
+        13,
+        312,
+        308,  # upper inner lip
+        317,
+        14,
+        87,  # lower inner lip, left -> right
+    ]
+)
 assert len(MESH_TO_68) == 68
 
 
-IRIS_CENTRES = (468, 473)          # the subject's right, then left iris centre
+IRIS_CENTRES = (468, 473)  # the subject's right, then left iris centre
 
 
 def eye_centres(points: np.ndarray) -> np.ndarray:
@@ -77,16 +146,16 @@ def to68(points: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Detection:
-    box: np.ndarray          # x0, y0, x1, y1 in image pixels
-    keypoints: np.ndarray    # 6 × 2: right eye, left eye, nose, mouth, right ear, left ear
+    box: np.ndarray  # x0, y0, x1, y1 in image pixels
+    keypoints: np.ndarray  # 6 × 2: right eye, left eye, nose, mouth, right ear, left ear
     score: float
 
 
 @dataclass(frozen=True)
 class Face:
-    points: np.ndarray       # 478 × 3: x, y in image pixels; z in the crop's pixel scale
-    presence: float          # the mesh network's face probability
-    detected: bool           # True when this frame ran the detector
+    points: np.ndarray  # 478 × 3: x, y in image pixels; z in the crop's pixel scale
+    presence: float  # the mesh network's face probability
+    detected: bool  # True when this frame ran the detector
 
 
 def _anchors() -> np.ndarray:
@@ -113,16 +182,27 @@ def warp(image: np.ndarray, matrix: np.ndarray, size: int) -> np.ndarray:
     m = np.asarray(matrix, dtype=np.float64)
     # Pillow maps output pixel (x, y) to input (a x + b y + c, d x + e y + f), both in
     # pixel-edge coordinates, the same convention as ours.
-    return np.asarray(Image.fromarray(np.ascontiguousarray(image)).transform(
-        (size, size), Image.Transform.AFFINE, data=tuple(m.ravel()),
-        resample=Image.Resampling.BILINEAR))
+    return np.asarray(
+        Image.fromarray(np.ascontiguousarray(image)).transform(
+            (size, size),
+            Image.Transform.AFFINE,
+            data=tuple(m.ravel()),
+            resample=Image.Resampling.BILINEAR,
+        )
+    )
 
 
 class FaceTracker:
     """The two networks and the logic between them; one onnxruntime session each."""
 
-    def __init__(self, folder: str | Path = TRACKER_DIR, min_score: float = 0.5,
-                 min_presence: float = 0.5, threads: int = 1, spin: bool = True):
+    def __init__(
+        self,
+        folder: str | Path = TRACKER_DIR,
+        min_score: float = 0.5,
+        min_presence: float = 0.5,
+        threads: int = 1,
+        spin: bool = True,
+    ):
         """``threads`` per network; with ``spin`` off, onnxruntime's threads sleep between
         their parts of the work instead of spinning (costs a little when the cores are
         free, saves CPU when a browser shares them)."""
@@ -133,15 +213,18 @@ class FaceTracker:
             if not (folder / f).is_file():
                 raise FileNotFoundError(
                     f"{folder / f}: missing; it is committed with the project (re-create it "
-                    "with scripts/convert_mediapipe.py)")
+                    "with scripts/convert_mediapipe.py)"
+                )
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = threads
         if not spin:
             opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        self._det = ort.InferenceSession(str(folder / "face_detector.onnx"), opts,
-                                         providers=["CPUExecutionProvider"])
-        self._mesh = ort.InferenceSession(str(folder / "face_landmarks.onnx"), opts,
-                                          providers=["CPUExecutionProvider"])
+        self._det = ort.InferenceSession(
+            str(folder / "face_detector.onnx"), opts, providers=["CPUExecutionProvider"]
+        )
+        self._mesh = ort.InferenceSession(
+            str(folder / "face_landmarks.onnx"), opts, providers=["CPUExecutionProvider"]
+        )
         self.min_score, self.min_presence = min_score, min_presence
         self.anchors = _anchors()
 
@@ -154,8 +237,7 @@ class FaceTracker:
         ox, oy = (side - w) / 2, (side - h) / 2
         m = np.array([[side / 128, 0, -ox], [0, side / 128, -oy]])
         x = warp(image, m, 128) / 127.5 - 1.0
-        reg, cls = self._det.run(None, {self._det.get_inputs()[0].name:
-                                        x[None].astype(np.float32)})
+        reg, cls = self._det.run(None, {self._det.get_inputs()[0].name: x[None].astype(np.float32)})
         reg, scores = reg[0] / 128.0, _sigmoid(cls[0, :, 0])
         keep = np.flatnonzero(scores >= self.min_score)
         if len(keep) == 0:
@@ -163,8 +245,9 @@ class FaceTracker:
         a = self.anchors[keep]
         r = reg[keep]
         cx, cy = r[:, 0] + a[:, 0], r[:, 1] + a[:, 1]
-        boxes = np.stack([cx - r[:, 2] / 2, cy - r[:, 3] / 2, cx + r[:, 2] / 2,
-                          cy + r[:, 3] / 2], 1)
+        boxes = np.stack(
+            [cx - r[:, 2] / 2, cy - r[:, 3] / 2, cx + r[:, 2] / 2, cy + r[:, 3] / 2], 1
+        )
         kps = r[:, 4:16].reshape(-1, 6, 2) + a[:, None, :]
         out = []
         for members, score in _weighted_nms(boxes, scores[keep]):
@@ -173,8 +256,13 @@ class FaceTracker:
             kp = (kps[members] * wts[:, :, None]).sum(0) / wts.sum()
             to_px = np.array([side, side])
             shift = np.array([ox, oy])
-            out.append(Detection(np.r_[box[:2] * to_px - shift, box[2:] * to_px - shift],
-                                 kp * to_px - shift, float(score)))
+            out.append(
+                Detection(
+                    np.r_[box[:2] * to_px - shift, box[2:] * to_px - shift],
+                    kp * to_px - shift,
+                    float(score),
+                )
+            )
         return out
 
     # -- the face mesh ---------------------------------------------------------------
@@ -201,16 +289,18 @@ class FaceTracker:
         side = 1.5 * max(hi - lo)
         return centre, side, angle
 
-    def _mesh_at(self, image: np.ndarray, centre: np.ndarray, side: float,
-                 angle: float) -> tuple[np.ndarray, float]:
+    def _mesh_at(
+        self, image: np.ndarray, centre: np.ndarray, side: float, angle: float
+    ) -> tuple[np.ndarray, float]:
         c, s = np.cos(angle), np.sin(angle)
         scale = side / CROP
         # crop pixel (u, v) -> image: centre + R · (scale · ((u, v) − CROP / 2))
         rot = np.array([[c, -s], [s, c]]) * scale
         m = np.c_[rot, centre - rot @ np.array([CROP / 2, CROP / 2])]
         crop = warp(image, m, CROP) / 255.0
-        pts, presence, _ = self._mesh.run(None, {self._mesh.get_inputs()[0].name:
-                                                 crop[None].astype(np.float32)})
+        pts, presence, _ = self._mesh.run(
+            None, {self._mesh.get_inputs()[0].name: crop[None].astype(np.float32)}
+        )
         p = pts.reshape(MESH_POINTS, 3)
         xy = p[:, :2] @ rot.T + m[:, 2]
         return np.c_[xy, p[:, 2] * scale], float(_sigmoid(presence.reshape(-1))[0])

@@ -33,35 +33,95 @@ import numpy as np
 
 from emostudy.errors import InputError
 
-__all__ = ["ARKIT_52", "BlendshapeTrack", "BlendshapeFileError", "read_livelinkface",
-           "read_mediapipe_pbtxt", "read_blendshape_csv", "read_blendshape_array",
-           "read_blendshapes", "canonical_name", "BLENDSHAPE_SUFFIXES", "GAZE"]
+__all__ = [
+    "ARKIT_52",
+    "BlendshapeTrack",
+    "BlendshapeFileError",
+    "read_livelinkface",
+    "read_mediapipe_pbtxt",
+    "read_blendshape_csv",
+    "read_blendshape_array",
+    "read_blendshapes",
+    "canonical_name",
+    "BLENDSHAPE_SUFFIXES",
+    "GAZE",
+]
 
 BLENDSHAPE_SUFFIXES = (".csv", ".pbtxt", ".npy", ".json")
-_FILLABLE = ("tongueOut",)        # shapes MediaPipe does not estimate: 0 when absent
-_IGNORED = {"_neutral"}           # MediaPipe's extra category
+_FILLABLE = ("tongueOut",)  # shapes MediaPipe does not estimate: 0 when absent
+_IGNORED = {"_neutral"}  # MediaPipe's extra category
 
 # Apple's ARFaceAnchor.BlendShapeLocation names, in the order of its documentation.
 ARKIT_52: tuple[str, ...] = (
-    "eyeBlinkLeft", "eyeLookDownLeft", "eyeLookInLeft", "eyeLookOutLeft", "eyeLookUpLeft",
-    "eyeSquintLeft", "eyeWideLeft", "eyeBlinkRight", "eyeLookDownRight", "eyeLookInRight",
-    "eyeLookOutRight", "eyeLookUpRight", "eyeSquintRight", "eyeWideRight", "jawForward",
-    "jawLeft", "jawRight", "jawOpen", "mouthClose", "mouthFunnel", "mouthPucker", "mouthLeft",
-    "mouthRight", "mouthSmileLeft", "mouthSmileRight", "mouthFrownLeft", "mouthFrownRight",
-    "mouthDimpleLeft", "mouthDimpleRight", "mouthStretchLeft", "mouthStretchRight",
-    "mouthRollLower", "mouthRollUpper", "mouthShrugLower", "mouthShrugUpper", "mouthPressLeft",
-    "mouthPressRight", "mouthLowerDownLeft", "mouthLowerDownRight", "mouthUpperUpLeft",
-    "mouthUpperUpRight", "browDownLeft", "browDownRight", "browInnerUp", "browOuterUpLeft",
-    "browOuterUpRight", "cheekPuff", "cheekSquintLeft", "cheekSquintRight", "noseSneerLeft",
-    "noseSneerRight", "tongueOut",
+    "eyeBlinkLeft",
+    "eyeLookDownLeft",
+    "eyeLookInLeft",
+    "eyeLookOutLeft",
+    "eyeLookUpLeft",
+    "eyeSquintLeft",
+    "eyeWideLeft",
+    "eyeBlinkRight",
+    "eyeLookDownRight",
+    "eyeLookInRight",
+    "eyeLookOutRight",
+    "eyeLookUpRight",
+    "eyeSquintRight",
+    "eyeWideRight",
+    "jawForward",
+    "jawLeft",
+    "jawRight",
+    "jawOpen",
+    "mouthClose",
+    "mouthFunnel",
+    "mouthPucker",
+    "mouthLeft",
+    "mouthRight",
+    "mouthSmileLeft",
+    "mouthSmileRight",
+    "mouthFrownLeft",
+    "mouthFrownRight",
+    "mouthDimpleLeft",
+    "mouthDimpleRight",
+    "mouthStretchLeft",
+    "mouthStretchRight",
+    "mouthRollLower",
+    "mouthRollUpper",
+    "mouthShrugLower",
+    "mouthShrugUpper",
+    "mouthPressLeft",
+    "mouthPressRight",
+    "mouthLowerDownLeft",
+    "mouthLowerDownRight",
+    "mouthUpperUpLeft",
+    "mouthUpperUpRight",
+    "browDownLeft",
+    "browDownRight",
+    "browInnerUp",
+    "browOuterUpLeft",
+    "browOuterUpRight",
+    "cheekPuff",
+    "cheekSquintLeft",
+    "cheekSquintRight",
+    "noseSneerLeft",
+    "noseSneerRight",
+    "tongueOut",
 )
 _INDEX = {n.lower(): i for i, n in enumerate(ARKIT_52)}
 # Where the eyes look (eyeLook…, both eyes): not an expression's part.
 GAZE: tuple[int, ...] = tuple(i for i, n in enumerate(ARKIT_52) if n.startswith("eyeLook"))
 _TIMECODE = re.compile(r"^(\d{1,2}):(\d{2}):(\d{2})[:;.](\d{1,3}(?:\.\d+)?)$")
 _TIMECODE_RATES = (24, 25, 30, 48, 50, 60, 120)
-_LLF_EXTRA = {"headyaw", "headpitch", "headroll", "lefteyeyaw", "lefteyepitch", "lefteyeroll",
-              "righteyeyaw", "righteyepitch", "righteyeroll"}
+_LLF_EXTRA = {
+    "headyaw",
+    "headpitch",
+    "headroll",
+    "lefteyeyaw",
+    "lefteyepitch",
+    "lefteyeroll",
+    "righteyeyaw",
+    "righteyepitch",
+    "righteyeroll",
+}
 _TOLERANCE = 1e-6  # trackers print 1.0000001 for 1
 
 
@@ -82,7 +142,7 @@ class BlendshapeTrack:
     weights: np.ndarray
     fps: float
     source: str = ""
-    filled: tuple[str, ...] = ()    # shapes the file lacked, set to 0
+    filled: tuple[str, ...] = ()  # shapes the file lacked, set to 0
 
     def __post_init__(self) -> None:
         w = np.asarray(self.weights, dtype=np.float64)
@@ -118,18 +178,21 @@ def _on_grid(times: np.ndarray, weights: np.ndarray, fps: float, source: str) ->
     return BlendshapeTrack(out, fps, source)
 
 
-def _check_values(values: np.ndarray, names: list[str], source: str,
-                  first_row: int = 2) -> np.ndarray:
+def _check_values(
+    values: np.ndarray, names: list[str], source: str, first_row: int = 2
+) -> np.ndarray:
     bad = ~np.isfinite(values)
     if bad.any():
         r, c = np.argwhere(bad)[0]
-        raise BlendshapeFileError(f"{source}:row {r + first_row}: column '{names[c]}': "
-                                  "is not a number")
+        raise BlendshapeFileError(
+            f"{source}:row {r + first_row}: column '{names[c]}': is not a number"
+        )
     out_of = (values < -_TOLERANCE) | (values > 1 + _TOLERANCE)
     if out_of.any():
         r, c = np.argwhere(out_of)[0]
-        raise BlendshapeFileError(f"{source}:row {r + first_row}: column '{names[c]}': "
-                                  f"{values[r, c]:g} is outside [0, 1]")
+        raise BlendshapeFileError(
+            f"{source}:row {r + first_row}: column '{names[c]}': {values[r, c]:g} is outside [0, 1]"
+        )
     return np.clip(values, 0.0, 1.0)
 
 
@@ -147,20 +210,26 @@ def _read_rows(path: Path) -> tuple[list[str], list[list[str]]]:
     return [h.strip() for h in rows[0]], rows[1:]
 
 
-def _matrix(path: Path, header: list[str], rows: list[list[str]], columns: dict[str, int],
-            ) -> np.ndarray:
+def _matrix(
+    path: Path,
+    header: list[str],
+    rows: list[list[str]],
+    columns: dict[str, int],
+) -> np.ndarray:
     """Rows × 52 floats from the named ``columns`` (ARKit name → column index)."""
     out = np.zeros((len(rows), len(ARKIT_52)))
     for r, row in enumerate(rows):
         if len(row) != len(header):
-            raise BlendshapeFileError(f"{path}:row {r + 2}: has {len(row)} fields, the header "
-                                      f"has {len(header)}")
+            raise BlendshapeFileError(
+                f"{path}:row {r + 2}: has {len(row)} fields, the header has {len(header)}"
+            )
         for name, c in columns.items():
             try:
                 out[r, ARKIT_52.index(name)] = float(row[c])
             except ValueError:
-                raise BlendshapeFileError(f"{path}:row {r + 2}: column '{header[c]}': "
-                                          f"{row[c]!r} is not a number") from None
+                raise BlendshapeFileError(
+                    f"{path}:row {r + 2}: column '{header[c]}': {row[c]!r} is not a number"
+                ) from None
     names = [header[columns[n]] if n in columns else n for n in ARKIT_52]
     return _check_values(out, names, str(path))
 
@@ -181,13 +250,17 @@ def _shape_columns(path: Path, header: list[str], skip: set[str]) -> dict[str, i
         else:
             columns[name] = c
     if unknown:
-        raise BlendshapeFileError(f"{path}: unknown column(s) {unknown[:5]}; expected the 52 "
-                                  "ARKit blendshape names (e.g. mouthSmileLeft)")
+        raise BlendshapeFileError(
+            f"{path}: unknown column(s) {unknown[:5]}; expected the 52 "
+            "ARKit blendshape names (e.g. mouthSmileLeft)"
+        )
     missing = [n for n in ARKIT_52 if n not in columns and n not in _FILLABLE]
     if missing:
-        raise BlendshapeFileError(f"{path}: missing column(s) {missing[:5]}"
-                                  f"{' …' if len(missing) > 5 else ''} "
-                                  f"({len(missing)} of the 52 ARKit names)")
+        raise BlendshapeFileError(
+            f"{path}: missing column(s) {missing[:5]}"
+            f"{' …' if len(missing) > 5 else ''} "
+            f"({len(missing)} of the 52 ARKit names)"
+        )
     return columns
 
 
@@ -200,8 +273,9 @@ def _timecode_seconds(path: Path, values: list[str], rate: float | None) -> np.n
     for r, v in enumerate(values):
         m = _TIMECODE.match(v.strip())
         if not m:
-            raise BlendshapeFileError(f"{path}:row {r + 2}: column 'Timecode': {v!r} is not "
-                                      "HH:MM:SS:FF.fff")
+            raise BlendshapeFileError(
+                f"{path}:row {r + 2}: column 'Timecode': {v!r} is not HH:MM:SS:FF.fff"
+            )
         parts.append([float(g) for g in m.groups()])
     tc = np.array(parts)
     if rate is None:
@@ -210,8 +284,10 @@ def _timecode_seconds(path: Path, values: list[str], rate: float | None) -> np.n
         top = tc[:, 3].max()
         rate = next((r for r in _TIMECODE_RATES if top < r), None)
         if rate is None:
-            raise BlendshapeFileError(f"{path}: column 'Timecode': frame numbers up to {top:g} "
-                                      "fit no standard rate; pass the timecode rate")
+            raise BlendshapeFileError(
+                f"{path}: column 'Timecode': frame numbers up to {top:g} "
+                "fit no standard rate; pass the timecode rate"
+            )
     secs = tc[:, 0] * 3600 + tc[:, 1] * 60 + tc[:, 2] + tc[:, 3] / rate
     if np.any(np.diff(secs) <= 0):
         r = int(np.flatnonzero(np.diff(secs) <= 0)[0]) + 3
@@ -219,8 +295,9 @@ def _timecode_seconds(path: Path, values: list[str], rate: float | None) -> np.n
     return secs
 
 
-def read_livelinkface(path: str | Path, fps: float = 30.0,
-                      timecode_rate: float | None = None) -> BlendshapeTrack:
+def read_livelinkface(
+    path: str | Path, fps: float = 30.0, timecode_rate: float | None = None
+) -> BlendshapeTrack:
     """A Live Link Face CSV, resampled to ``fps``.
 
     >>> track = read_livelinkface("../shared/fixtures/livelinkface/"
@@ -232,8 +309,9 @@ def read_livelinkface(path: str | Path, fps: float = 30.0,
     header, rows = _read_rows(path)
     lower = [h.lower() for h in header]
     if "timecode" not in lower or "blendshapecount" not in lower:
-        raise BlendshapeFileError(f"{path}: not a Live Link Face CSV (needs 'Timecode' and "
-                                  "'BlendShapeCount' columns)")
+        raise BlendshapeFileError(
+            f"{path}: not a Live Link Face CSV (needs 'Timecode' and 'BlendShapeCount' columns)"
+        )
     columns = _shape_columns(path, header, {"timecode", "blendshapecount"} | _LLF_EXTRA)
     weights = _matrix(path, header, rows, columns)
     secs = _timecode_seconds(path, [r[lower.index("timecode")] for r in rows], timecode_rate)
@@ -258,19 +336,25 @@ def read_blendshape_csv(path: str | Path, fps: float = 30.0) -> BlendshapeTrack:
         try:
             secs = np.array([float(r[c]) for r in rows]) * scale
         except ValueError:
-            raise BlendshapeFileError(f"{path}: column '{header[c]}' must be "
-                                      f"{'seconds' if scale == 1 else 'milliseconds'}") from None
+            raise BlendshapeFileError(
+                f"{path}: column '{header[c]}' must be "
+                f"{'seconds' if scale == 1 else 'milliseconds'}"
+            ) from None
         if len(rows) > 1 and np.any(np.diff(secs) <= 0):
             r = int(np.flatnonzero(np.diff(secs) <= 0)[0]) + 3
             raise BlendshapeFileError(f"{path}:row {r}: column '{header[c]}' does not increase")
-        track = _on_grid(secs, weights, fps, str(path)) if len(rows) > 1 else \
-            BlendshapeTrack(weights, fps, str(path))
+        track = (
+            _on_grid(secs, weights, fps, str(path))
+            if len(rows) > 1
+            else BlendshapeTrack(weights, fps, str(path))
+        )
         return BlendshapeTrack(track.weights, fps, str(path), filled)
     if "frame" in lower:
         c = lower.index("frame")
         frames = [r[c].strip() for r in rows]
-        expected = [str(int(frames[0]) + i) for i in range(len(frames))] \
-            if frames[0].isdigit() else []
+        expected = (
+            [str(int(frames[0]) + i) for i in range(len(frames))] if frames[0].isdigit() else []
+        )
         if frames != expected:
             raise BlendshapeFileError(f"{path}: column 'frame' must count up by one")
     return BlendshapeTrack(weights, fps, str(path), filled)
@@ -332,8 +416,10 @@ def _array_names(path: Path) -> tuple[list[str], Path]:
         else:
             names = [line.strip() for line in text.splitlines() if line.strip()]
         return names, names_path
-    raise BlendshapeFileError(f"{path}: no names file beside it ({path.stem}.names.json or "
-                              f"{path.stem}.names.txt, the shape of each column)")
+    raise BlendshapeFileError(
+        f"{path}: no names file beside it ({path.stem}.names.json or "
+        f"{path.stem}.names.txt, the shape of each column)"
+    )
 
 
 def read_blendshape_array(path: str | Path, fps: float = 30.0) -> BlendshapeTrack:
@@ -357,15 +443,17 @@ def read_blendshape_array(path: str | Path, fps: float = 30.0) -> BlendshapeTrac
         except (ValueError, UnicodeDecodeError) as exc:
             raise BlendshapeFileError(f"{path}: not JSON: {exc}") from None
         if not isinstance(doc, dict) or "names" not in doc or "weights" not in doc:
-            raise BlendshapeFileError(f"{path}: expected {{\"names\": [...], \"weights\": "
-                                      "[[...], ...]}")
+            raise BlendshapeFileError(
+                f'{path}: expected {{"names": [...], "weights": [[...], ...]}}'
+            )
         names, rows = doc["names"], doc["weights"]
         if not isinstance(names, list) or not isinstance(rows, list):
             raise BlendshapeFileError(f"{path}: 'names' and 'weights' must be lists")
         for r, row in enumerate(rows):
             if not isinstance(row, list) or len(row) != len(names):
-                raise BlendshapeFileError(f"{path}: weights row {r}: needs {len(names)} "
-                                          "numbers, one per name")
+                raise BlendshapeFileError(
+                    f"{path}: weights row {r}: needs {len(names)} numbers, one per name"
+                )
         try:
             values = np.array(rows, dtype=float)
         except (TypeError, ValueError):
@@ -373,8 +461,10 @@ def read_blendshape_array(path: str | Path, fps: float = 30.0) -> BlendshapeTrac
         fps = float(doc.get("fps", fps))
         where = str(path)
     if values.ndim != 2 or values.shape[1] != len(names) or not len(values):
-        raise BlendshapeFileError(f"{where}: expected frames × {len(names)} values (one "
-                                  f"column per name), got shape {values.shape}")
+        raise BlendshapeFileError(
+            f"{where}: expected frames × {len(names)} values (one "
+            f"column per name), got shape {values.shape}"
+        )
     columns = _shape_columns(path, [str(n) for n in names], set())
     weights = np.zeros((len(values), len(ARKIT_52)))
     for name, c in columns.items():

@@ -20,8 +20,17 @@ import numpy as np
 
 from stimuli_gen.humans.arkit import ARKIT_52
 
-__all__ = ["CaptureStats", "measure", "realistic", "partial", "mixed",
-           "STATS_FILE", "load_stats", "PAIRS", "REGIONS"]
+__all__ = [
+    "CaptureStats",
+    "measure",
+    "realistic",
+    "partial",
+    "mixed",
+    "STATS_FILE",
+    "load_stats",
+    "PAIRS",
+    "REGIONS",
+]
 
 STATS_FILE = Path(__file__).resolve().parent / "capture_stats.json"
 _IDX = {n: i for i, n in enumerate(ARKIT_52)}
@@ -31,16 +40,29 @@ _BLINK = (_IDX["eyeBlinkLeft"], _IDX["eyeBlinkRight"])
 _JAW = _IDX["jawOpen"]
 # The face's regions, as a person may move one and not another: the angry woman of a py-feat
 # photo lowers her brows and presses her lips, where our anger also raises the upper lip.
-_PREFIXES = {"brows": ("brow",), "lids": ("eyeBlink", "eyeSquint", "eyeWide"),
-             "cheeks": ("cheek", "nose"),
-             "corners": ("mouthSmile", "mouthFrown", "mouthDimple", "mouthStretch"),
-             "lips": ("mouthUpperUp", "mouthLowerDown", "mouthRoll", "mouthShrug",
-                      "mouthPress", "mouthFunnel", "mouthPucker", "mouthClose", "mouthLeft",
-                      "mouthRight"),
-             "jaw": ("jaw",)}
-REGIONS = {g: tuple(i for i, n in enumerate(ARKIT_52) if n.startswith(p))
-           for g, p in _PREFIXES.items()}
-ACTIVE = 0.1           # a channel moves in a take when its 95th − 10th percentile exceeds it
+_PREFIXES = {
+    "brows": ("brow",),
+    "lids": ("eyeBlink", "eyeSquint", "eyeWide"),
+    "cheeks": ("cheek", "nose"),
+    "corners": ("mouthSmile", "mouthFrown", "mouthDimple", "mouthStretch"),
+    "lips": (
+        "mouthUpperUp",
+        "mouthLowerDown",
+        "mouthRoll",
+        "mouthShrug",
+        "mouthPress",
+        "mouthFunnel",
+        "mouthPucker",
+        "mouthClose",
+        "mouthLeft",
+        "mouthRight",
+    ),
+    "jaw": ("jaw",),
+}
+REGIONS = {
+    g: tuple(i for i, n in enumerate(ARKIT_52) if n.startswith(p)) for g, p in _PREFIXES.items()
+}
+ACTIVE = 0.1  # a channel moves in a take when its 95th − 10th percentile exceeds it
 
 
 @dataclass
@@ -48,15 +70,15 @@ class CaptureStats:
     """Per channel (ARKit-52 order) unless said otherwise; every number from real tracks."""
 
     sources: list[str]
-    rest_mean: list[float]       # the resting level: a take's 10th percentile, mean over takes
-    rest_sd: list[float]         # …its SD over takes
-    log_gain_sd: float           # SD over takes of log(95th − 10th percentile), active channels
-    asymmetry_sd: float          # SD of (L − R) / (L + R) over frames where a pair is active
-    noise_sd: list[float]        # SD of w − its 5-frame running median
-    blinks_per_s: float          # eyeBlink crossings of 0.5 (both eyes' mean)
-    speech_jaw_sd: float         # SD of jawOpen minus its 0.5 s running mean, in speech takes
-    active_channels: float       # weights that move in a take (span above ACTIVE), mean…
-    active_channels_sd: float    # …and SD over takes
+    rest_mean: list[float]  # the resting level: a take's 10th percentile, mean over takes
+    rest_sd: list[float]  # …its SD over takes
+    log_gain_sd: float  # SD over takes of log(95th − 10th percentile), active channels
+    asymmetry_sd: float  # SD of (L − R) / (L + R) over frames where a pair is active
+    noise_sd: list[float]  # SD of w − its 5-frame running median
+    blinks_per_s: float  # eyeBlink crossings of 0.5 (both eyes' mean)
+    speech_jaw_sd: float  # SD of jawOpen minus its 0.5 s running mean, in speech takes
+    active_channels: float  # weights that move in a take (span above ACTIVE), mean…
+    active_channels_sd: float  # …and SD over takes
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), indent=1) + "\n"
@@ -73,8 +95,9 @@ def _running(x: np.ndarray, k: int, fn) -> np.ndarray:
     return fn(win, axis=-1)
 
 
-def measure(tracks: dict[str, np.ndarray], fps: float, speech: Set[str] = frozenset()
-            ) -> CaptureStats:
+def measure(
+    tracks: dict[str, np.ndarray], fps: float, speech: Set[str] = frozenset()
+) -> CaptureStats:
     """The statistics of capture tracks (name → T × 52 at ``fps``); ``speech`` names the
     tracks in which the person speaks."""
     if not tracks:
@@ -110,7 +133,8 @@ def measure(tracks: dict[str, np.ndarray], fps: float, speech: Set[str] = frozen
         logs = np.log(spans)
         per_channel = [np.nanstd(c) for c in logs.T if np.sum(~np.isnan(c)) >= 2]
     return CaptureStats(
-        sources=sorted(tracks), rest_mean=rests.mean(0).round(4).tolist(),
+        sources=sorted(tracks),
+        rest_mean=rests.mean(0).round(4).tolist(),
         rest_sd=rests.std(0).round(4).tolist(),
         log_gain_sd=round(float(np.mean(per_channel)) if per_channel else 0.0, 4),
         asymmetry_sd=round(float(np.std(asym)) if asym else 0.0, 4),
@@ -118,7 +142,8 @@ def measure(tracks: dict[str, np.ndarray], fps: float, speech: Set[str] = frozen
         blinks_per_s=round(blinks / seconds, 4),
         speech_jaw_sd=round(float(np.mean(jaw)) if jaw else 0.0, 4),
         active_channels=round(float(np.mean(active)), 4),
-        active_channels_sd=round(float(np.std(active)), 4))
+        active_channels_sd=round(float(np.std(active)), 4),
+    )
 
 
 def _moving(w: np.ndarray) -> np.ndarray:
@@ -126,8 +151,9 @@ def _moving(w: np.ndarray) -> np.ndarray:
     return hi - lo > ACTIVE
 
 
-def _coactive(w: np.ndarray, fps: float, rng: np.random.Generator, stats: CaptureStats
-              ) -> np.ndarray:
+def _coactive(
+    w: np.ndarray, fps: float, rng: np.random.Generator, stats: CaptureStats
+) -> np.ndarray:
     """Weights that move in a real take but not in ours: a real face moves more of the 52
     at once (21–32 in the measured takes, against about 15 in a generated one), e.g.
     mouthUpperUp with a broad smile, the eyes looking down while crying. Enough idle
@@ -153,8 +179,9 @@ def _coactive(w: np.ndarray, fps: float, rng: np.random.Generator, stats: Captur
     return extra
 
 
-def realistic(weights: np.ndarray, fps: float, rng: np.random.Generator,
-              stats: CaptureStats) -> np.ndarray:
+def realistic(
+    weights: np.ndarray, fps: float, rng: np.random.Generator, stats: CaptureStats
+) -> np.ndarray:
     """One capture-like version of a clean T × 52 track: the weights that move along with
     the expression (:func:`_coactive`), a person's resting levels and gain, a bias to one
     side, extra blinks and speech at the measured rates, and noise. Each draw is a
@@ -182,8 +209,9 @@ def realistic(weights: np.ndarray, fps: float, rng: np.random.Generator,
         start, length = rng.uniform(0, t / fps / 2), rng.uniform(1.0, t / fps)
         on = (time >= start) & (time < start + length)
         rate = rng.uniform(3, 6)
-        jaw[on] = (0.5 - 0.5 * np.cos(2 * np.pi * rate * (time[on] - start))) \
-            * stats.speech_jaw_sd * 2.0
+        jaw[on] = (
+            (0.5 - 0.5 * np.cos(2 * np.pi * rate * (time[on] - start))) * stats.speech_jaw_sd * 2.0
+        )
     w = w * gain
     w[:, _BLINK[0]] = np.maximum(w[:, _BLINK[0]], extra)
     w[:, _BLINK[1]] = np.maximum(w[:, _BLINK[1]], extra)
@@ -211,8 +239,9 @@ def partial(weights: np.ndarray, rng: np.random.Generator, drop: float) -> np.nd
     return w
 
 
-def mixed(weights: np.ndarray, donor: np.ndarray, rng: np.random.Generator,
-          share: float = 0.5) -> np.ndarray:
+def mixed(
+    weights: np.ndarray, donor: np.ndarray, rng: np.random.Generator, share: float = 0.5
+) -> np.ndarray:
     """A clean T × 52 track with some of its regions (:data:`REGIONS`) taken from another
     take of the same length (``donor``, another emotion of the same performer): each region
     that moves in either is the donor's with probability ``share``, and at least one
@@ -228,7 +257,7 @@ def mixed(weights: np.ndarray, donor: np.ndarray, rng: np.random.Generator,
     if len(active) < 2:
         return w
     take = rng.random(len(active)) < share
-    if take.all() or not take.any():               # flip one: some of each take
+    if take.all() or not take.any():  # flip one: some of each take
         take[rng.integers(len(active))] = not take.all()
     for idx, theirs in zip(active, take, strict=True):
         if theirs:

@@ -20,15 +20,30 @@ from emostudy.seeds import rng_for
 from stimuli_gen.characters.catalog import expressions
 from stimuli_gen.humans.arkit import ARKIT_52
 
-__all__ = ["Performance", "generate", "add_syllable", "random_expression", "random_face",
-           "INTENSITY", "SYLLABLES", "write_livelinkface"]
+__all__ = [
+    "Performance",
+    "generate",
+    "add_syllable",
+    "random_expression",
+    "random_face",
+    "INTENSITY",
+    "SYLLABLES",
+    "write_livelinkface",
+]
 
 FPS = 30.0
 DURATION = 3.5
 INTENSITY = {"normal": 0.6, "strong": 1.0}
 # "Dogs are sit-ting by the door": (vowel viseme, stressed). o: rounded, a: open, i: spread.
-SYLLABLES = (("o", True), ("a", False), ("i", True), ("i", False), ("a", True), ("a", False),
-             ("o", True))
+SYLLABLES = (
+    ("o", True),
+    ("a", False),
+    ("i", True),
+    ("i", False),
+    ("a", True),
+    ("a", False),
+    ("o", True),
+)
 _IDX = {n: i for i, n in enumerate(ARKIT_52)}
 
 
@@ -38,9 +53,9 @@ class Performance:
     emotion: str
     intensity: str
     repetition: int
-    weights: np.ndarray          # T × 52
-    head: np.ndarray             # T × 3 (yaw, pitch, roll) radians
-    apex_frame: int              # where the expression's envelope peaks (mid-clip if neutral)
+    weights: np.ndarray  # T × 52
+    head: np.ndarray  # T × 3 (yaw, pitch, roll) radians
+    apex_frame: int  # where the expression's envelope peaks (mid-clip if neutral)
     fps: float = FPS
 
 
@@ -109,12 +124,18 @@ def add_syllable(w: np.ndarray, vowel: str, stressed: bool, pulse, closing) -> N
     w[..., _IDX["mouthClose"]] += 0.1 * closing
 
 
-def generate(actor: str, emotion: str, intensity: str = "normal", repetition: int = 1,
-             seed: int = 0, apex: np.ndarray | None = None) -> Performance:
+def generate(
+    actor: str,
+    emotion: str,
+    intensity: str = "normal",
+    repetition: int = 1,
+    seed: int = 0,
+    apex: np.ndarray | None = None,
+) -> Performance:
     """One seeded performance; the same arguments give the same numbers. ``apex`` (52
     weights at the apex, before the intensity) stands for the emotion's prototype: the
     take keeps its timing, speech, blinks and head motion."""
-    person = rng_for("actor", seed, actor)               # the actor's style, fixed per actor
+    person = rng_for("actor", seed, actor)  # the actor's style, fixed per actor
     gains = {au: float(person.uniform(0.8, 1.15)) for au in expressions()["action_units"]}
     onset, hold = person.uniform(0.35, 0.6), person.uniform(1.6, 2.1)
     take = rng_for("take", seed, actor, emotion, intensity, repetition)
@@ -128,7 +149,7 @@ def generate(actor: str, emotion: str, intensity: str = "normal", repetition: in
     w = np.outer(env, face * INTENSITY[intensity])
     # Speech: one jaw pulse per syllable, with its vowel's lip shape.
     speech_start = take.uniform(0.8, 1.0)
-    rate = person.uniform(4.0, 5.0)                  # syllables per second
+    rate = person.uniform(4.0, 5.0)  # syllables per second
     for k, (vowel, stressed) in enumerate(SYLLABLES):
         centre = speech_start + (k + 0.5) / rate
         pulse = np.exp(-0.5 * ((t - centre) / (0.32 / rate)) ** 2)
@@ -143,9 +164,11 @@ def generate(actor: str, emotion: str, intensity: str = "normal", repetition: in
         blink_t += take.uniform(2.5, 4.0)
     # Small head motion: a slow sway plus a nod on the stressed syllables.
     phase = take.uniform(0, 2 * np.pi, 3)
-    head = np.c_[0.04 * np.sin(2 * np.pi * 0.3 * t + phase[0]),
-                 0.025 * np.sin(2 * np.pi * 0.45 * t + phase[1]),
-                 0.015 * np.sin(2 * np.pi * 0.2 * t + phase[2])]
+    head = np.c_[
+        0.04 * np.sin(2 * np.pi * 0.3 * t + phase[0]),
+        0.025 * np.sin(2 * np.pi * 0.45 * t + phase[1]),
+        0.015 * np.sin(2 * np.pi * 0.2 * t + phase[2]),
+    ]
     w = np.clip(w, 0.0, 1.0)
     apex_frame = int(np.argmax(env)) if emotion != "neutral" else n // 2
     return Performance(actor, emotion, intensity, repetition, w, head, apex_frame, FPS)
@@ -161,12 +184,20 @@ def _timecode(seconds: float, fps: float) -> str:
 def write_livelinkface(perf: Performance, path: str | Path, start_s: float = 3600.0) -> Path:
     """The performance as a Live Link Face CSV (PascalCase names, head rotations)."""
     pascal = [n[0].upper() + n[1:] for n in ARKIT_52]
-    extra = ["HeadYaw", "HeadPitch", "HeadRoll", "LeftEyeYaw", "LeftEyePitch", "LeftEyeRoll",
-             "RightEyeYaw", "RightEyePitch", "RightEyeRoll"]
+    extra = [
+        "HeadYaw",
+        "HeadPitch",
+        "HeadRoll",
+        "LeftEyeYaw",
+        "LeftEyePitch",
+        "LeftEyeRoll",
+        "RightEyeYaw",
+        "RightEyePitch",
+        "RightEyeRoll",
+    ]
     lines = [",".join(["Timecode", "BlendShapeCount", *pascal, *extra])]
     for f in range(len(perf.weights)):
         vals = [f"{v:.10f}" for v in perf.weights[f]]
         head = [f"{v:.10f}" for v in perf.head[f]] + ["0.0000000000"] * 6
-        lines.append(",".join([_timecode(start_s + f / perf.fps, perf.fps), "61", *vals,
-                               *head]))
+        lines.append(",".join([_timecode(start_s + f / perf.fps, perf.fps), "61", *vals, *head]))
     return atomic_write_text(path, "\n".join(lines) + "\n")

@@ -19,18 +19,32 @@ from pathlib import Path
 
 from emostudy.errors import InputError
 
-__all__ = ["RavdessName", "RavdessNameError", "parse_ravdess_name", "ravdess_name",
-           "scan_ravdess", "EMOTION_CODES", "PAPER_SELECTION"]
+__all__ = [
+    "RavdessName",
+    "RavdessNameError",
+    "parse_ravdess_name",
+    "ravdess_name",
+    "scan_ravdess",
+    "EMOTION_CODES",
+    "PAPER_SELECTION",
+]
 
 MODALITIES = {"01": "audio-video", "02": "video", "03": "audio"}
 CHANNELS = {"01": "speech", "02": "song"}
 # RAVDESS codes → our emotion names; calm (02) has no counterpart in the study's seven.
-EMOTION_CODES = {"01": "neutral", "02": "calm", "03": "happiness", "04": "sadness",
-                 "05": "anger", "06": "fear", "07": "disgust", "08": "surprise"}
+EMOTION_CODES = {
+    "01": "neutral",
+    "02": "calm",
+    "03": "happiness",
+    "04": "sadness",
+    "05": "anger",
+    "06": "fear",
+    "07": "disgust",
+    "08": "surprise",
+}
 INTENSITIES = {"01": "normal", "02": "strong"}
 STATEMENTS = {"01": "Kids are talking by the door", "02": "Dogs are sitting by the door"}
-PAPER_SELECTION = {"modality": "video", "channel": "speech", "intensity": "normal",
-                   "statement": 2}
+PAPER_SELECTION = {"modality": "video", "channel": "speech", "intensity": "normal", "statement": 2}
 
 _NAME = re.compile(r"^(\d\d)-(\d\d)-(\d\d)-(\d\d)-(\d\d)-(\d\d)-(\d\d)$")
 
@@ -41,13 +55,13 @@ class RavdessNameError(InputError):
 
 @dataclass(frozen=True)
 class RavdessName:
-    modality: str      # audio-video | video | audio
-    channel: str       # speech | song
-    emotion: str       # neutral | calm | happiness | sadness | anger | fear | disgust | surprise
-    intensity: str     # normal | strong
-    statement: int     # 1 | 2
-    repetition: int    # 1 | 2
-    actor: str         # "01".."99" (RAVDESS: 01..24)
+    modality: str  # audio-video | video | audio
+    channel: str  # speech | song
+    emotion: str  # neutral | calm | happiness | sadness | anger | fear | disgust | surprise
+    intensity: str  # normal | strong
+    statement: int  # 1 | 2
+    repetition: int  # 1 | 2
+    actor: str  # "01".."99" (RAVDESS: 01..24)
     path: Path | None = None
 
     @property
@@ -56,8 +70,15 @@ class RavdessName:
 
     @property
     def stem(self) -> str:
-        return ravdess_name(self.modality, self.channel, self.emotion, self.intensity,
-                            self.statement, self.repetition, self.actor)
+        return ravdess_name(
+            self.modality,
+            self.channel,
+            self.emotion,
+            self.intensity,
+            self.statement,
+            self.repetition,
+            self.actor,
+        )
 
 
 def _code(table: dict[str, str], value: str, what: str) -> str:
@@ -67,18 +88,32 @@ def _code(table: dict[str, str], value: str, what: str) -> str:
     raise ValueError(f"unknown {what} {value!r}; one of {list(table.values())}")
 
 
-def ravdess_name(modality: str, channel: str, emotion: str, intensity: str, statement: int,
-                 repetition: int, actor: str) -> str:
+def ravdess_name(
+    modality: str,
+    channel: str,
+    emotion: str,
+    intensity: str,
+    statement: int,
+    repetition: int,
+    actor: str,
+) -> str:
     """The file stem for these levels (``ravdess_name("video", "speech", "anger", "normal",
     2, 1, "03")`` → ``02-01-05-01-02-01-03``)."""
     if not (str(actor).isascii() and str(actor).isdigit() and 1 <= int(actor) <= 99):
         raise RavdessNameError(f"actor {actor!r} is not 01..99")
     if emotion == "neutral" and intensity == "strong":
         raise ValueError("RAVDESS has no strong-intensity neutral")
-    return "-".join([_code(MODALITIES, modality, "modality"), _code(CHANNELS, channel, "channel"),
-                     _code(EMOTION_CODES, emotion, "emotion"),
-                     _code(INTENSITIES, intensity, "intensity"), f"{int(statement):02d}",
-                     f"{int(repetition):02d}", f"{int(actor):02d}"])
+    return "-".join(
+        [
+            _code(MODALITIES, modality, "modality"),
+            _code(CHANNELS, channel, "channel"),
+            _code(EMOTION_CODES, emotion, "emotion"),
+            _code(INTENSITIES, intensity, "intensity"),
+            f"{int(statement):02d}",
+            f"{int(repetition):02d}",
+            f"{int(actor):02d}",
+        ]
+    )
 
 
 def parse_ravdess_name(name: str | Path) -> RavdessName:
@@ -88,28 +123,46 @@ def parse_ravdess_name(name: str | Path) -> RavdessName:
     if not m:
         raise RavdessNameError(f"{path.name}: not a RAVDESS name (MM-VV-EE-II-SS-RR-AA)")
     mm, vv, ee, ii, ss, rr, aa = m.groups()
-    checks = [(mm, MODALITIES, "modality"), (vv, CHANNELS, "vocal channel"),
-              (ee, EMOTION_CODES, "emotion"), (ii, INTENSITIES, "intensity"),
-              (ss, STATEMENTS, "statement"), (rr, {"01": "", "02": ""}, "repetition")]
+    checks = [
+        (mm, MODALITIES, "modality"),
+        (vv, CHANNELS, "vocal channel"),
+        (ee, EMOTION_CODES, "emotion"),
+        (ii, INTENSITIES, "intensity"),
+        (ss, STATEMENTS, "statement"),
+        (rr, {"01": "", "02": ""}, "repetition"),
+    ]
     for code, table, what in checks:
         if code not in table:
-            raise RavdessNameError(f"{path.name}: {what} code {code} is not one of "
-                                   f"{sorted(table)}")
+            raise RavdessNameError(f"{path.name}: {what} code {code} is not one of {sorted(table)}")
     if aa == "00":
         raise RavdessNameError(f"{path.name}: actor 00 is not 01..99")
     if ee == "01" and ii == "02":
         raise RavdessNameError(f"{path.name}: RAVDESS has no strong-intensity neutral")
     if vv == "02" and ee in ("07", "08"):
         raise RavdessNameError(f"{path.name}: RAVDESS song has no disgust or surprise")
-    return RavdessName(MODALITIES[mm], CHANNELS[vv], EMOTION_CODES[ee], INTENSITIES[ii],
-                       int(ss), int(rr), aa, path if path.parent != Path(".") else None)
+    return RavdessName(
+        MODALITIES[mm],
+        CHANNELS[vv],
+        EMOTION_CODES[ee],
+        INTENSITIES[ii],
+        int(ss),
+        int(rr),
+        aa,
+        path if path.parent != Path(".") else None,
+    )
 
 
-def scan_ravdess(root: str | Path, modality: str | None = "video", channel: str | None = None,
-                 emotions: Iterable[str] | None = None, intensity: str | None = None,
-                 statement: int | None = None, repetition: int | None = None,
-                 actors: Iterable[str] | None = None,
-                 extensions: tuple[str, ...] = (".mp4", ".wav", ".csv")) -> list[RavdessName]:
+def scan_ravdess(
+    root: str | Path,
+    modality: str | None = "video",
+    channel: str | None = None,
+    emotions: Iterable[str] | None = None,
+    intensity: str | None = None,
+    statement: int | None = None,
+    repetition: int | None = None,
+    actors: Iterable[str] | None = None,
+    extensions: tuple[str, ...] = (".mp4", ".wav", ".csv"),
+) -> list[RavdessName]:
     """Recordings under ``root`` (``Actor_XX/`` folders or flat) that match every filter.
 
     Files whose names are not RAVDESS names are skipped; a name under an ``Actor_XX`` folder
@@ -133,14 +186,26 @@ def scan_ravdess(root: str | Path, modality: str | None = "video", channel: str 
         if folder and folder.group(1) != rec.actor:
             raise RavdessNameError(f"{path}: actor {rec.actor} inside {path.parent.name}/")
         rec = RavdessName(**{**rec.__dict__, "path": path})
-        if (modality and rec.modality != modality) or (channel and rec.channel != channel) \
-                or (emotions is not None and rec.emotion not in emotions) \
-                or (intensity and rec.intensity != intensity) \
-                or (statement and rec.statement != statement) \
-                or (repetition and rec.repetition != repetition) \
-                or (actors is not None and rec.actor not in actors):
+        if (
+            (modality and rec.modality != modality)
+            or (channel and rec.channel != channel)
+            or (emotions is not None and rec.emotion not in emotions)
+            or (intensity and rec.intensity != intensity)
+            or (statement and rec.statement != statement)
+            or (repetition and rec.repetition != repetition)
+            or (actors is not None and rec.actor not in actors)
+        ):
             continue
         found.append(rec)
     order = list(EMOTION_CODES.values())
-    return sorted(found, key=lambda r: (r.actor, order.index(r.emotion), r.intensity,
-                                        r.statement, r.repetition, r.path.suffix if r.path else ""))
+    return sorted(
+        found,
+        key=lambda r: (
+            r.actor,
+            order.index(r.emotion),
+            r.intensity,
+            r.statement,
+            r.repetition,
+            r.path.suffix if r.path else "",
+        ),
+    )

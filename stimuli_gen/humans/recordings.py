@@ -26,8 +26,9 @@ from stimuli_gen.render.video import encode_mp4
 __all__ = ["render_performance", "write_ravdess"]
 
 
-def render_performance(perf: Performance, renderer: Renderer, actor=None
-                       ) -> tuple[np.ndarray, np.ndarray]:
+def render_performance(
+    perf: Performance, renderer: Renderer, actor=None
+) -> tuple[np.ndarray, np.ndarray]:
     """(T × H × W × 3 frames, T × 68 × 2 landmarks) of a performance on its actor's face."""
     actor = actor or identity(perf.actor)
     lm = landmark_vertices(actor.mesh)
@@ -65,22 +66,37 @@ def _record(job: tuple) -> Path:
     return Path(f"Actor_{a}") / f"{stem}.mp4"
 
 
-def write_ravdess(out: str | Path, actors: Iterable[str] = ("01", "02", "03", "04"),
-                  emotions: Iterable[str] = EMOTIONS,
-                  intensities: Iterable[str] = ("normal", "strong"), size: int = 512,
-                  seed: int = 0, progress: Progress | None = None,
-                  workers: int | None = None) -> list[Path]:
+def write_ravdess(
+    out: str | Path,
+    actors: Iterable[str] = ("01", "02", "03", "04"),
+    emotions: Iterable[str] = EMOTIONS,
+    intensities: Iterable[str] = ("normal", "strong"),
+    size: int = 512,
+    seed: int = 0,
+    progress: Progress | None = None,
+    workers: int | None = None,
+) -> list[Path]:
     """Generate, render and write every recording; the folder is replaced whole.
 
     Actors 01–04 are the authored ones; any other two-digit id is a generated identity
     (``humans.identity``). ``progress`` shows the finished recordings.
     """
-    jobs = [(a, e, i) for a in actors for e in emotions for i in intensities
-            if not (e == "neutral" and i == "strong")]
+    jobs = [
+        (a, e, i)
+        for a in actors
+        for e in emotions
+        for i in intensities
+        if not (e == "neutral" and i == "strong")
+    ]
     out = Path(out)
     with atomic_directory(out) as tmp:
         for a in dict.fromkeys(a for a, _, _ in jobs):
             (tmp / f"Actor_{a}").mkdir(exist_ok=True)
-        done = run_jobs(_record, [(str(tmp), a, e, i, size, seed) for a, e, i in jobs],
-                        workers, progress, "recordings")
+        done = run_jobs(
+            _record,
+            [(str(tmp), a, e, i, size, seed) for a, e, i in jobs],
+            workers,
+            progress,
+            "recordings",
+        )
     return [out / rel for rel in done]

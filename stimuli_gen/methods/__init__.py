@@ -7,13 +7,24 @@ The names below load their module on first use (``emostudy.lazy``).
 
 from emostudy.lazy import attach
 
-__getattr__, __dir__, __all__ = attach(__name__, {
-    "base": ["Take", "Frame", "Method", "METHOD_CLASSES", "OUTPUT_FPS", "output_frames",
-             "make_method", "available_methods"],
-    "baseline": ["CorrespondenceMap", "Baseline"],
-    "blendshape": ["Blendshape"],
-    "features": ["FEATURE_NAMES", "register_affine", "geometric_features", "FeatureSpace"],
-    "interpolation": ["Interpolation"],
-    "models": ["Models", "MODELS_DIR"],
-    "networks": ["OnnxModel", "ExpressionClassifier"],
-})
+__getattr__, __dir__, __all__ = attach(
+    __name__,
+    {
+        "base": [
+            "Take",
+            "Frame",
+            "Method",
+            "METHOD_CLASSES",
+            "OUTPUT_FPS",
+            "output_frames",
+            "make_method",
+            "available_methods",
+        ],
+        "baseline": ["CorrespondenceMap", "Baseline"],
+        "blendshape": ["Blendshape"],
+        "features": ["FEATURE_NAMES", "register_affine", "geometric_features", "FeatureSpace"],
+        "interpolation": ["Interpolation"],
+        "models": ["Models", "MODELS_DIR"],
+        "networks": ["OnnxModel", "ExpressionClassifier"],
+    },
+)

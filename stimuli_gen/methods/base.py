@@ -22,8 +22,16 @@ from typing import ClassVar
 
 import numpy as np
 
-__all__ = ["Take", "Frame", "Method", "METHOD_CLASSES", "OUTPUT_FPS", "output_frames",
-           "make_method", "available_methods"]
+__all__ = [
+    "Take",
+    "Frame",
+    "Method",
+    "METHOD_CLASSES",
+    "OUTPUT_FPS",
+    "output_frames",
+    "make_method",
+    "available_methods",
+]
 
 OUTPUT_FPS = 24.0
 
@@ -37,12 +45,12 @@ class Take:
     ``landmarks`` are the 68 points per source frame, in the 512² study frame.
     """
 
-    weights: np.ndarray                          # T × 52 ARKit weights at ``fps``
-    landmarks: np.ndarray                        # T × 68 × 2 pixels (512² frame)
-    inputs: Callable[[np.ndarray], np.ndarray]   # frame indices → K × 64 × 64 uint8 faces
+    weights: np.ndarray  # T × 52 ARKit weights at ``fps``
+    landmarks: np.ndarray  # T × 68 × 2 pixels (512² frame)
+    inputs: Callable[[np.ndarray], np.ndarray]  # frame indices → K × 64 × 64 uint8 faces
     fps: float
     name: str = ""
-    tracked: bool = False    # landmarks from the face tracker, not from a render
+    tracked: bool = False  # landmarks from the face tracker, not from a render
 
     @property
     def duration(self) -> float:
@@ -57,10 +65,10 @@ class Frame:
     ``None`` (the live pipeline registers the image only for methods that read it).
     """
 
-    weights: np.ndarray                 # 52 ARKit weights
+    weights: np.ndarray  # 52 ARKit weights
     landmarks: np.ndarray | None = None  # 68 × 2 points in the 512² study frame
-    image: np.ndarray | None = None      # 64 × 64 grey face input (snapshots.face_input)
-    tracked: bool = False                # landmarks from the face tracker
+    image: np.ndarray | None = None  # 64 × 64 grey face input (snapshots.face_input)
+    tracked: bool = False  # landmarks from the face tracker
 
 
 def output_frames(n_source: int, source_fps: float, fps: float = OUTPUT_FPS) -> np.ndarray:
@@ -90,15 +98,19 @@ class Method(ABC):
         if "name" in cls.__dict__:
             # A method with a name is a concrete one: it fails here, where it is defined,
             # not when a build first calls what it lacks.
-            missing = [m for m in ("step", "run")
-                       if getattr(getattr(cls, m), "__isabstractmethod__", False)]
+            missing = [
+                m
+                for m in ("step", "run")
+                if getattr(getattr(cls, m), "__isabstractmethod__", False)
+            ]
             if missing:
-                raise TypeError(f"method {cls.name!r} ({cls.__qualname__}) does not define "
-                                f"{' or '.join(missing)}")
+                raise TypeError(
+                    f"method {cls.name!r} ({cls.__qualname__}) does not define "
+                    f"{' or '.join(missing)}"
+                )
             METHOD_CLASSES[cls.name] = cls
 
-    def __init__(self, models, characters: Sequence[str] | None = None,
-                 fps: float = OUTPUT_FPS):
+    def __init__(self, models, characters: Sequence[str] | None = None, fps: float = OUTPUT_FPS):
         self.models = models
         self.characters = list(characters or [models.primary, *models.secondaries])
         self.fps = fps
@@ -120,8 +132,9 @@ class Method(ABC):
         """A whole take → each character's T × C controllers at ``fps``."""
 
 
-def make_method(name: str, models, characters: Sequence[str] | None = None,
-                settings=None) -> Method:
+def make_method(
+    name: str, models, characters: Sequence[str] | None = None, settings=None
+) -> Method:
     """The method called ``name`` (a key of :data:`METHOD_CLASSES`)."""
     if name not in METHOD_CLASSES:
         _import_every_method()

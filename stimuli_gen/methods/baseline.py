@@ -28,20 +28,26 @@ class CorrespondenceMap:
     """ARKit-52 weights → controller values: ``neutral + W @ (poses - neutral)``, clamped."""
 
     rig: Rig
-    matrix: np.ndarray | None = field(default=None, repr=False)    # 52 × C offsets
-    neutral: np.ndarray | None = field(default=None, repr=False)   # C
+    matrix: np.ndarray | None = field(default=None, repr=False)  # 52 × C offsets
+    neutral: np.ndarray | None = field(default=None, repr=False)  # C
 
-    def fit(self, setup_poses: dict[str, dict[str, float]],
-            neutral: dict[str, float] | None = None) -> CorrespondenceMap:
+    def fit(
+        self, setup_poses: dict[str, dict[str, float]], neutral: dict[str, float] | None = None
+    ) -> CorrespondenceMap:
         """Fit to one setup pose per ARKit shape (the least-squares map of one-hot inputs to
         those poses is the poses' offsets themselves). Shapes without a pose map to 0."""
         missing = [n for n in setup_poses if n not in ARKIT_52]
         if missing:
             raise ValueError(f"setup poses for unknown ARKit shapes {missing[:5]}")
         self.neutral = self.rig.vector(neutral or {})
-        self.matrix = np.stack([self.rig.vector(setup_poses.get(n, {})) - self.neutral
-                                if n in setup_poses else np.zeros(len(self.rig.names))
-                                for n in ARKIT_52])
+        self.matrix = np.stack(
+            [
+                self.rig.vector(setup_poses.get(n, {})) - self.neutral
+                if n in setup_poses
+                else np.zeros(len(self.rig.names))
+                for n in ARKIT_52
+            ]
+        )
         return self
 
     def transform(self, weights: np.ndarray) -> np.ndarray:

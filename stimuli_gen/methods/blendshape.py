@@ -26,15 +26,16 @@ class Blendshape(Method):
 
     name = "blendshape"
 
-    def __init__(self, models, characters=None, fps: float = OUTPUT_FPS,
-                 history: bool = True):
+    def __init__(self, models, characters=None, fps: float = OUTPUT_FPS, history: bool = True):
         super().__init__(models, characters, fps)
         self.n_history = int(models.config["history"]) if history else 0
         # Variants tried and not adopted (docs/decisions/0002): a models folder trained
         # with one is refused, not read as if it were not.
         if models.config.get("input_window", 0) or not models.config.get("gaze_input", True):
-            raise InputError(f"{models.folder / 'config.json'}: trained with input_window or "
-                             "without gaze_input, which this version does not run")
+            raise InputError(
+                f"{models.folder / 'config.json'}: trained with input_window or "
+                "without gaze_input, which this version does not run"
+            )
         # With history: the whole rollout is one ONNX Scan (one call per take).
         self.net = models.session("blendshape_rollout" if history else "blendshape_frame")
         self.start()
@@ -66,13 +67,13 @@ class Blendshape(Method):
         checked against, and the benchmark's alternative)."""
         self.start()
         out = [self.primary_step(w) for w in weights]
-        return np.stack(out) if out else np.empty((0, len(self.models.rig(
-            self.models.primary).names)))
+        return (
+            np.stack(out) if out else np.empty((0, len(self.models.rig(self.models.primary).names)))
+        )
 
     def step(self, frame: Frame) -> dict[str, np.ndarray]:
         primary = self.primary_step(frame.weights)
-        return {cid: c[0] for cid, c in self.models.adapt(primary[None],
-                                                          self.characters).items()}
+        return {cid: c[0] for cid, c in self.models.adapt(primary[None], self.characters).items()}
 
     def run(self, take: Take) -> dict[str, np.ndarray]:
         w = BlendshapeTrack(take.weights, take.fps).resample(self.fps).weights

@@ -28,16 +28,31 @@ import numpy as np
 
 from stimuli_gen.characters.landmarks import SUBSET_49
 
-__all__ = ["FEATURE_NAMES", "register_affine", "geometric_features", "FeatureSpace",
-           "TrackedFeatures", "fit_tracked_map"]
+__all__ = [
+    "FEATURE_NAMES",
+    "register_affine",
+    "geometric_features",
+    "FeatureSpace",
+    "TrackedFeatures",
+    "fit_tracked_map",
+]
 
-FEATURE_NAMES = ("mouth_width", "closed_mouth_height", "nose_width", "right_brow_height",
-                 "left_brow_height", "right_lid_height", "left_lid_height",
-                 "right_lip_height", "left_lip_height")
+FEATURE_NAMES = (
+    "mouth_width",
+    "closed_mouth_height",
+    "nose_width",
+    "right_brow_height",
+    "left_brow_height",
+    "right_lid_height",
+    "left_lid_height",
+    "right_lip_height",
+    "left_lip_height",
+)
 
 
-def register_affine(points: np.ndarray, reference: np.ndarray,
-                    use: tuple[int, ...] = SUBSET_49) -> np.ndarray:
+def register_affine(
+    points: np.ndarray, reference: np.ndarray, use: tuple[int, ...] = SUBSET_49
+) -> np.ndarray:
     """``points`` (68 × 2, or batch × 68 × 2) mapped by the least-squares affine transform
     that takes their ``use`` points onto the reference's."""
     pts = np.asarray(points, dtype=np.float64)
@@ -47,7 +62,7 @@ def register_affine(points: np.ndarray, reference: np.ndarray,
     out = np.empty_like(pts)
     for b, p in enumerate(pts):
         src = np.c_[p[list(use)], np.ones(len(use))]
-        m, *_ = np.linalg.lstsq(src, ref, rcond=None)          # 3 × 2
+        m, *_ = np.linalg.lstsq(src, ref, rcond=None)  # 3 × 2
         out[b] = np.c_[p, np.ones(len(p))] @ m
     return out[0] if single else out
 
@@ -65,17 +80,23 @@ def geometric_features(points: np.ndarray, reference: np.ndarray) -> np.ndarray:
 
     eye_r, eye_l = p[:, 36:42].mean(1), p[:, 42:48].mean(1)
     centre = (p[:, 62] + p[:, 66]) / 2
-    f = np.stack([
-        dist(48, 54),
-        np.maximum(p[:, 66, 1] - p[:, 62, 1], 0.0),
-        dist(31, 35),
-        eye_r[:, 1] - p[:, 19, 1],
-        eye_l[:, 1] - p[:, 24, 1],
-        (dist(37, 41) + dist(38, 40)) / 2,
-        (dist(43, 47) + dist(44, 46)) / 2,
-        centre[:, 1] - p[:, 48, 1],
-        centre[:, 1] - p[:, 54, 1],
-    ], axis=1) / iod
+    f = (
+        np.stack(
+            [
+                dist(48, 54),
+                np.maximum(p[:, 66, 1] - p[:, 62, 1], 0.0),
+                dist(31, 35),
+                eye_r[:, 1] - p[:, 19, 1],
+                eye_l[:, 1] - p[:, 24, 1],
+                (dist(37, 41) + dist(38, 40)) / 2,
+                (dist(43, 47) + dist(44, 46)) / 2,
+                centre[:, 1] - p[:, 48, 1],
+                centre[:, 1] - p[:, 54, 1],
+            ],
+            axis=1,
+        )
+        / iod
+    )
     return f[0] if single else f
 
 
@@ -90,9 +111,9 @@ class FeatureSpace:
     centre are the human set's mean neutral face; for a character, its own neutral face.
     """
 
-    reference: np.ndarray      # 68 × 2 landmarks that points are registered to
-    centre: np.ndarray         # 9
-    scale: np.ndarray          # 9
+    reference: np.ndarray  # 68 × 2 landmarks that points are registered to
+    centre: np.ndarray  # 9
+    scale: np.ndarray  # 9
 
     @classmethod
     def fit(cls, points: np.ndarray, neutral: np.ndarray) -> FeatureSpace:
@@ -107,23 +128,28 @@ class FeatureSpace:
         return (geometric_features(points, self.reference) - self.centre) / self.scale
 
     def to_dict(self) -> dict:
-        return {"reference": self.reference.tolist(),
-                "centre": self.centre.tolist(), "scale": self.scale.tolist()}
+        return {
+            "reference": self.reference.tolist(),
+            "centre": self.centre.tolist(),
+            "scale": self.scale.tolist(),
+        }
 
     @classmethod
     def from_dict(cls, d: dict) -> FeatureSpace:
-        return cls(np.asarray(d["reference"], float), np.asarray(d["centre"], float),
-                   np.asarray(d["scale"], float))
+        return cls(
+            np.asarray(d["reference"], float),
+            np.asarray(d["centre"], float),
+            np.asarray(d["scale"], float),
+        )
 
 
-def fit_tracked_map(tracked: np.ndarray, rendered: np.ndarray, ridge: float = 1e-2
-                    ) -> np.ndarray:
+def fit_tracked_map(tracked: np.ndarray, rendered: np.ndarray, ridge: float = 1e-2) -> np.ndarray:
     """The linear map (10 × 9: nine weights and a bias per feature) that takes the
     normalised features of the tracker's points (N × 9) to those of the same faces'
     landmark vertices (N × 9), by ridge regression."""
     x = np.c_[tracked, np.ones(len(tracked))]
     penalty = ridge * np.eye(x.shape[1])
-    penalty[-1, -1] = 0.0                     # the bias is not shrunk
+    penalty[-1, -1] = 0.0  # the bias is not shrunk
     return np.linalg.solve(x.T @ x + penalty, x.T @ rendered)
 
 
@@ -136,7 +162,7 @@ class TrackedFeatures:
     renders of the human set) corrects that."""
 
     space: FeatureSpace
-    map: np.ndarray            # 10 × 9
+    map: np.ndarray  # 10 × 9
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         z = self.space(points)

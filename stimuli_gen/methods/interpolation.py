@@ -26,13 +26,14 @@ class Interpolation(Method):
     name = "interpolation"
     reads = frozenset({"image", "landmarks"})
 
-    def __init__(self, models, characters=None, fps: float = OUTPUT_FPS,
-                 keyframe_fps: float | None = None):
+    def __init__(
+        self, models, characters=None, fps: float = OUTPUT_FPS, keyframe_fps: float | None = None
+    ):
         super().__init__(models, characters, fps)
         self.keyframe_fps = float(keyframe_fps or models.config["keyframe_fps"])
         self.human = models.space(HUMAN)
         self.transfer = models.session("transfer")
-        self._tracked: Any = None        # the tracked-features space, made when first needed
+        self._tracked: Any = None  # the tracked-features space, made when first needed
 
     @classmethod
     def from_settings(cls, models, characters, settings) -> Interpolation:
@@ -46,8 +47,9 @@ class Interpolation(Method):
             self._tracked = self.models.tracked_space()
         return self._tracked(landmarks)
 
-    def primary_controls(self, faces: np.ndarray, landmarks: np.ndarray,
-                         tracked: bool = False) -> np.ndarray:
+    def primary_controls(
+        self, faces: np.ndarray, landmarks: np.ndarray, tracked: bool = False
+    ) -> np.ndarray:
         """K keyframes (64² face inputs, 68 landmarks in the study frame, by the tracker
         or not) → K × M primary controllers."""
         probs, _ = self.models.human_reader(tracked)(faces)
@@ -64,15 +66,17 @@ class Interpolation(Method):
     def step(self, frame: Frame) -> dict[str, np.ndarray]:
         if frame.image is None or frame.landmarks is None:
             raise ValueError("Interpolation reads each frame's picture and landmarks")
-        primary = self.primary_controls(frame.image[None], frame.landmarks[None],
-                                        frame.tracked)
+        primary = self.primary_controls(frame.image[None], frame.landmarks[None], frame.tracked)
         return {cid: c[0] for cid, c in self.models.adapt(primary, self.characters).items()}
 
     def run(self, take: Take) -> dict[str, np.ndarray]:
         idx = self.keyframes(take)
         key_controls = self.models.adapt(
             self.primary_controls(take.inputs(idx), take.landmarks[idx], take.tracked),
-            self.characters)
+            self.characters,
+        )
         t_key, t_out = idx / take.fps, output_frames(len(take.weights), take.fps, self.fps)
-        return {cid: np.stack([np.interp(t_out, t_key, c[:, j]) for j in range(c.shape[1])],
-                              axis=1) for cid, c in key_controls.items()}
+        return {
+            cid: np.stack([np.interp(t_out, t_key, c[:, j]) for j in range(c.shape[1])], axis=1)
+            for cid, c in key_controls.items()
+        }

@@ -62,8 +62,10 @@ class Models:
         """The human features of tracked faces (real video, photos, the live camera)."""
         m = self.config["features"].get("human_tracked_map")
         if m is None:
-            raise FileNotFoundError(f"{self.folder}: the models have no map for tracked "
-                                    "faces' features; run `emostudy train`")
+            raise FileNotFoundError(
+                f"{self.folder}: the models have no map for tracked "
+                "faces' features; run `emostudy train`"
+            )
         return TrackedFeatures(self.space(HUMAN), np.asarray(m, dtype=np.float64))
 
     @cached_property
@@ -81,8 +83,7 @@ class Models:
     def rendered_human_classifier(self) -> ExpressionClassifier:
         """The same network fine-tuned for our rendered human faces (recordings, a Live
         Link Face CSV rendered on an actor), read from 512² renders."""
-        return self._human_classifier("rendered_human_classifier",
-                                      "human_classifier_renders.onnx")
+        return self._human_classifier("rendered_human_classifier", "human_classifier_renders.onnx")
 
     def human_reader(self, tracked: bool) -> ExpressionClassifier:
         """The human-face classifier for a take: real faces (tracked) or our renders."""
@@ -91,16 +92,18 @@ class Models:
     def _human_classifier(self, key: str, default: str) -> ExpressionClassifier:
         name = self.config["files"].get(key)
         if name is None or not (self.folder / name).is_file():
-            raise FileNotFoundError(f"{self.folder}: no {key.replace('_', ' ')} ({default}); "
-                                    "run `emostudy train`")
+            raise FileNotFoundError(
+                f"{self.folder}: no {key.replace('_', ' ')} ({default}); run `emostudy train`"
+            )
         return ExpressionClassifier(self.folder / name)
 
     def clamp(self, cid: str, controls: np.ndarray) -> np.ndarray:
         rig = self.rig(cid)
         return np.clip(np.asarray(controls, dtype=np.float64), rig.lower, rig.upper)
 
-    def adapt(self, primary_controls: np.ndarray, characters: Sequence[str] | None = None
-              ) -> dict[str, np.ndarray]:
+    def adapt(
+        self, primary_controls: np.ndarray, characters: Sequence[str] | None = None
+    ) -> dict[str, np.ndarray]:
         """Each character's controllers for T × M primary controllers (clamped), through the
         multi-character adaptation networks (default: the primary and every secondary)."""
         out = {}
@@ -124,13 +127,16 @@ class Models:
             if folder is None:
                 known = ", ".join([self.primary, *self.secondaries])
                 raise InputError(
-                    f"unknown character {cid!r} (the models drive {known})" if
-                    find_character(cid) is None else
-                    f"{cid}: imported but not trained; run `emostudy train --character {cid} "
-                    "--library <its library>` (the baseline needs no training)")
+                    f"unknown character {cid!r} (the models drive {known})"
+                    if find_character(cid) is None
+                    else f"{cid}: imported but not trained; run `emostudy train --character {cid} "
+                    "--library <its library>` (the baseline needs no training)"
+                )
             config = json.loads((folder / "config.json").read_text(encoding="utf-8"))
             if config.get("primary") != self.primary:
-                raise InputError(f"{folder}: trained from primary {config.get('primary')!r}, "
-                                 f"these models' primary is {self.primary!r}; train again")
+                raise InputError(
+                    f"{folder}: trained from primary {config.get('primary')!r}, "
+                    f"these models' primary is {self.primary!r}; train again"
+                )
             self._sessions[key] = OnnxModel(folder / config["files"]["adapt"])
         return self._sessions[key]

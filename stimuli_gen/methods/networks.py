@@ -25,8 +25,7 @@ class OnnxModel:
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = 1
         opts.inter_op_num_threads = 1
-        self.session = ort.InferenceSession(str(path), opts,
-                                            providers=["CPUExecutionProvider"])
+        self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
         self.input = self.session.get_inputs()[0].name
         self.outputs = [o.name for o in self.session.get_outputs()]
 
@@ -63,12 +62,14 @@ class ExpressionClassifier:
         if x.ndim == 2:
             x = x[None]
         if x.shape[1:] != (INPUT_SIZE, INPUT_SIZE):
-            raise ValueError(f"expected N × {INPUT_SIZE} × {INPUT_SIZE} grey images, got "
-                             f"{x.shape}; use snapshots.classifier_input (characters) or "
-                             "face_input (human faces) first")
+            raise ValueError(
+                f"expected N × {INPUT_SIZE} × {INPUT_SIZE} grey images, got "
+                f"{x.shape}; use snapshots.classifier_input (characters) or "
+                "face_input (human faces) first"
+            )
         probs, emb = [], []
         for s in range(0, len(x), batch):
-            out = self.model.run(x[s:s + batch])
+            out = self.model.run(x[s : s + batch])
             probs.append(out["probs"])
             emb.append(out["embedding"])
         return np.concatenate(probs), np.concatenate(emb)

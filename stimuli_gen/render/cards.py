@@ -43,8 +43,13 @@ def card_frames(stimulus_id: str, size: int, frames: int) -> np.ndarray:
     return out
 
 
-def build_cards(protocol: Protocol, out: str | Path, size: int = 64, frames: int = 24,
-                corrupt: Iterable[str] = ()) -> Path:
+def build_cards(
+    protocol: Protocol,
+    out: str | Path,
+    size: int = 64,
+    frames: int = 24,
+    corrupt: Iterable[str] = (),
+) -> Path:
     """Write test cards for every stimulus ``protocol`` needs, and ``manifest.json``.
 
     Ids in ``corrupt`` get a video file of garbage bytes (for playback-error tests); the
@@ -56,9 +61,17 @@ def build_cards(protocol: Protocol, out: str | Path, size: int = 64, frames: int
         entries = []
         for t in needed_stimuli(protocol):
             sid = t.stimulus_id
-            levels = {"id": sid, "kind": t.kind, "role": t.role, "character": t.character,
-                      "method": t.method, "emotion": t.emotion, "actor": t.actor,
-                      "width": size, "height": size}
+            levels = {
+                "id": sid,
+                "kind": t.kind,
+                "role": t.role,
+                "character": t.character,
+                "method": t.method,
+                "emotion": t.emotion,
+                "actor": t.actor,
+                "width": size,
+                "height": size,
+            }
             if t.kind == "image":
                 buf = io.BytesIO()
                 Image.fromarray(card_frames(sid, size, 1)[0]).save(buf, format="PNG")
@@ -72,7 +85,8 @@ def build_cards(protocol: Protocol, out: str | Path, size: int = 64, frames: int
                     atomic_write_bytes(tmp / rel, b"\x00\x00\x00\x18ftypmp42" + bytes(2000))
                 else:
                     encode_mp4(card_frames(sid, size, frames), tmp / rel)
-                entries.append({**levels, "path": rel, "mime": "video/mp4", "fps": 24.0,
-                                "frames": frames})
+                entries.append(
+                    {**levels, "path": rel, "mime": "video/mp4", "fps": 24.0, "frames": frames}
+                )
         write_manifest(tmp, entries, GENERATOR)
     return out

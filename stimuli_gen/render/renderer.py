@@ -74,9 +74,10 @@ void main() {
 # by default. The surface and ink shaders write Y' to one target and (Cb, Cr) to another;
 # the matrix and the ink's colour are constants of the program (as uniforms they cost
 # llvmpipe 1.6 ms per 512² frame).
-_BT601 = np.array([[65.481, 128.553, 24.966],
-                   [-37.797, -74.203, 112.0],
-                   [112.0, -93.786, -18.214]]) / 255.0
+_BT601 = (
+    np.array([[65.481, 128.553, 24.966], [-37.797, -74.203, 112.0], [112.0, -93.786, -18.214]])
+    / 255.0
+)
 _BT601_OFFSET = np.array([16.0, 128.0, 128.0]) / 255.0
 LAYOUTS = ("rgb", "i420")
 _YCC_OUT = "layout(location = 0) out float luma;\nlayout(location = 1) out vec2 chroma;"
@@ -112,23 +113,35 @@ def _surface_shader(eye) -> str:
 
 def _ycc_shaders(eye) -> tuple[str, str]:
     """(surface, ink) fragment shaders that write Y' and (Cb, Cr) instead of RGB."""
-    surface = _surface_shader(eye).replace("out vec4 color;", _YCC_OUT).replace(
-        "    color = vec4(min(c, vec3(1.0)), 1.0);",
-        f"    vec3 ycc = mat3({_glsl(_BT601.T)}) * min(c, vec3(1.0))\n"
-        f"               + vec3({_glsl(_BT601_OFFSET)});\n"
-        "    luma = ycc.x;\n    chroma = ycc.yz;")
+    surface = (
+        _surface_shader(eye)
+        .replace("out vec4 color;", _YCC_OUT)
+        .replace(
+            "    color = vec4(min(c, vec3(1.0)), 1.0);",
+            f"    vec3 ycc = mat3({_glsl(_BT601.T)}) * min(c, vec3(1.0))\n"
+            f"               + vec3({_glsl(_BT601_OFFSET)});\n"
+            "    luma = ycc.x;\n    chroma = ycc.yz;",
+        )
+    )
     y, cb, cr = _BT601 @ np.array([0.08, 0.07, 0.09]) + _BT601_OFFSET
-    ink = (f"#version 330\n{_YCC_OUT}\n"
-           f"void main() {{ luma = {y:.9g}; chroma = vec2({cb:.9g}, {cr:.9g}); }}\n")
+    ink = (
+        f"#version 330\n{_YCC_OUT}\n"
+        f"void main() {{ luma = {y:.9g}; chroma = vec2({cb:.9g}, {cr:.9g}); }}\n"
+    )
     assert "luma = ycc.x" in surface
     return surface, ink
 
 
 def perspective(fov_y_deg: float, aspect: float, near: float, far: float) -> np.ndarray:
     f = 1.0 / np.tan(np.radians(fov_y_deg) / 2)
-    return np.array([[f / aspect, 0, 0, 0], [0, f, 0, 0],
-                     [0, 0, (far + near) / (near - far), 2 * far * near / (near - far)],
-                     [0, 0, -1, 0]])
+    return np.array(
+        [
+            [f / aspect, 0, 0, 0],
+            [0, f, 0, 0],
+            [0, 0, (far + near) / (near - far), 2 * far * near / (near - far)],
+            [0, 0, -1, 0],
+        ]
+    )
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
@@ -149,13 +162,13 @@ class Camera:
     Projection needs no GL context, so landmarks of many poses are cheap (CED-2D).
     """
 
-    def __init__(self, size: int = 512, eye=(0.0, 0.15, 6.2), target=(0.0, 0.0, 0.0),
-                 fov: float = 30.0):
+    def __init__(
+        self, size: int = 512, eye=(0.0, 0.15, 6.2), target=(0.0, 0.0, 0.0), fov: float = 30.0
+    ):
         self.size, self.fov = size, float(fov)
         self.eye = np.asarray(eye, dtype=np.float64)
         self.target = np.asarray(target, dtype=np.float64)
-        self.view = look_at(self.eye, self.target,
-                            np.array([0.0, 1.0, 0.0]))
+        self.view = look_at(self.eye, self.target, np.array([0.0, 1.0, 0.0]))
         self.proj = perspective(fov, 1.0, 0.5, 50.0)
         self.mvp = self.proj @ self.view
 
@@ -165,8 +178,9 @@ class Camera:
         p = pts @ self.mvp[:3, :3].T + self.mvp[:3, 3]
         w = pts @ self.mvp[3, :3] + self.mvp[3, 3]
         ndc = p[..., :2] / w[..., None]
-        return np.stack([(ndc[..., 0] + 1) / 2 * self.size, (1 - ndc[..., 1]) / 2 * self.size],
-                        axis=-1)
+        return np.stack(
+            [(ndc[..., 0] + 1) / 2 * self.size, (1 - ndc[..., 1]) / 2 * self.size], axis=-1
+        )
 
 
 def _uniform(prog: Any, name: str) -> Any:
@@ -178,16 +192,17 @@ def _uniform(prog: Any, name: str) -> Any:
 class _Buffers:
     """One mesh's GL objects: a vertex buffer rewritten per frame, the index buffer and a
     vertex array per pass."""
+
     faces: np.ndarray
     n_vertices: int
-    visible: Any                # a Visibility, or None
-    vbo: Any                    # moderngl objects, from here down
+    visible: Any  # a Visibility, or None
+    vbo: Any  # moderngl objects, from here down
     ibo: Any
-    surface: Any                # vertex array of the shaded pass
-    ink: Any                    # vertex array of the outline pass
-    n_surface: int              # indices of each pass in the index buffer
+    surface: Any  # vertex array of the shaded pass
+    ink: Any  # vertex array of the outline pass
+    n_surface: int  # indices of each pass in the index buffer
     n_ink: int
-    ycc: tuple = ()             # the two passes' vertex arrays for I420, made when needed
+    ycc: tuple = ()  # the two passes' vertex arrays for I420, made when needed
 
     def release(self) -> None:
         for obj in (self.surface, self.ink, *self.ycc, self.vbo, self.ibo):
@@ -197,10 +212,12 @@ class _Buffers:
 def _pass_arrays(ctx, surface, ink, vbo, ibo) -> tuple:
     """The vertex arrays of the shaded and the outline pass over one mesh's buffers (the
     outline reads positions and normals only)."""
-    return (ctx.vertex_array(surface, [(vbo, "3f 3f 3f", "in_pos", "in_normal", "in_color")],
-                             index_buffer=ibo),
-            ctx.vertex_array(ink, [(vbo, "3f 3f 12x", "in_pos", "in_normal")],
-                             index_buffer=ibo))
+    return (
+        ctx.vertex_array(
+            surface, [(vbo, "3f 3f 3f", "in_pos", "in_normal", "in_color")], index_buffer=ibo
+        ),
+        ctx.vertex_array(ink, [(vbo, "3f 3f 12x", "in_pos", "in_normal")], index_buffer=ibo),
+    )
 
 
 class _I420Passes:
@@ -211,18 +228,21 @@ class _I420Passes:
 
     def __init__(self, r: Renderer):
         ctx, n = r.ctx, r.size
-        self.surface, self.ink = r.programs(*_ycc_shaders(r.eye),
-                                            mvp=np.diag([1.0, -1.0, 1.0, 1.0]) @ r.mvp)
+        self.surface, self.ink = r.programs(
+            *_ycc_shaders(r.eye), mvp=np.diag([1.0, -1.0, 1.0, 1.0]) @ r.mvp
+        )
         self.luma = ctx.texture((n, n), 1)
         self.chroma = ctx.texture((n, n), 2)
         self.chroma.filter = (ctx.LINEAR, ctx.LINEAR)
         self.target = ctx.framebuffer([self.luma, self.chroma], ctx.depth_renderbuffer((n, n)))
         # glClear gives every target one colour: each plane is cleared through its own.
-        self.clear_luma, self.clear_chroma = (ctx.framebuffer([t])
-                                              for t in (self.luma, self.chroma))
+        self.clear_luma, self.clear_chroma = (
+            ctx.framebuffer([t]) for t in (self.luma, self.chroma)
+        )
         self.background = _BT601 @ np.asarray(r.background) + _BT601_OFFSET
-        self.halved = ctx.framebuffer([ctx.renderbuffer((n // 2, n // 2), 1),
-                                       ctx.renderbuffer((n // 2, n // 2), 1)])
+        self.halved = ctx.framebuffer(
+            [ctx.renderbuffer((n // 2, n // 2), 1), ctx.renderbuffer((n // 2, n // 2), 1)]
+        )
         halve = ctx.program(vertex_shader=_FULL_SCREEN, fragment_shader=_HALVE)
         _uniform(halve, "two_over_size").value = 2.0 / n
         self.halve = ctx.vertex_array(halve, [])
@@ -263,9 +283,16 @@ class Renderer:
     >>> img = Renderer(64).render_mesh(ellipsoid((0, 0, 0), (1, 1, 1)))  # doctest: +SKIP
     """
 
-    def __init__(self, size: int = 512, samples: int = 4, eye=(0.0, 0.15, 6.2),
-                 target=(0.0, 0.0, 0.0), fov: float = 30.0, background=(0.93, 0.93, 0.90),
-                 outline: float = 0.018):
+    def __init__(
+        self,
+        size: int = 512,
+        samples: int = 4,
+        eye=(0.0, 0.15, 6.2),
+        target=(0.0, 0.0, 0.0),
+        fov: float = 30.0,
+        background=(0.93, 0.93, 0.90),
+        outline: float = 0.018,
+    ):
         import moderngl
 
         self.size, self.background, self.outline = size, tuple(background), outline
@@ -278,11 +305,13 @@ class Renderer:
         self.prog, self.ink_prog = self.programs(_surface_shader(self.eye), _INK, self.mvp)
         self.msaa = self.ctx.framebuffer(
             color_attachments=[self.ctx.renderbuffer((size, size), 4, samples=samples)],
-            depth_attachment=self.ctx.depth_renderbuffer((size, size), samples=samples))
+            depth_attachment=self.ctx.depth_renderbuffer((size, size), samples=samples),
+        )
         self.resolved = self.ctx.framebuffer(
-            color_attachments=[self.ctx.renderbuffer((size, size), 4)])
+            color_attachments=[self.ctx.renderbuffer((size, size), 4)]
+        )
         self._cached: _Buffers | None = None
-        self._i420: _I420Passes | None = None            # made on the first I420 frame
+        self._i420: _I420Passes | None = None  # made on the first I420 frame
         # One readback buffer for every frame: RGBA is read without conversion, and a new
         # 1 MB buffer per frame would cost more in page faults than the read itself.
         self._rgba = np.empty((size, size, 4), dtype=np.uint8)
@@ -290,8 +319,9 @@ class Renderer:
     def programs(self, surface: str, ink: str, mvp: np.ndarray) -> tuple:
         """The (shaded, outline) programs of two fragment shaders, with this renderer's
         projection (``mvp``) and outline."""
-        progs = tuple(self.ctx.program(vertex_shader=_VERTEX, fragment_shader=f)
-                      for f in (surface, ink))
+        progs = tuple(
+            self.ctx.program(vertex_shader=_VERTEX, fragment_shader=f) for f in (surface, ink)
+        )
         for prog in progs:
             _uniform(prog, "mvp").write(mvp.T.astype("f4").tobytes())
         _uniform(progs[0], "inflate").value = 0.0
@@ -307,26 +337,40 @@ class Renderer:
         frames; it must not change in place): one index buffer holding the surface pass's
         triangles, then the ink pass's."""
         if visible is not None and not visible.matches(self.camera, len(faces)):
-            visible = None          # computed for another camera: draw everything
+            visible = None  # computed for another camera: draw everything
         b = self._cached
-        if b is not None and b.faces is faces and b.n_vertices == n_vertices \
-                and b.visible is visible:
+        if (
+            b is not None
+            and b.faces is faces
+            and b.n_vertices == n_vertices
+            and b.visible is visible
+        ):
             return b
         if b is not None:
             b.release()
-        surface, ink = (faces, faces) if visible is None else \
-            (faces[visible.surface], faces[visible.ink])
+        surface, ink = (
+            (faces, faces) if visible is None else (faces[visible.surface], faces[visible.ink])
+        )
         vbo = self.ctx.buffer(reserve=n_vertices * 9 * 4, dynamic=True)
-        ibo = self.ctx.buffer(np.ascontiguousarray(np.concatenate([surface, ink]),
-                                                   dtype="u4").tobytes())
+        ibo = self.ctx.buffer(
+            np.ascontiguousarray(np.concatenate([surface, ink]), dtype="u4").tobytes()
+        )
         vao, ink_vao = _pass_arrays(self.ctx, self.prog, self.ink_prog, vbo, ibo)
-        self._cached = _Buffers(faces, n_vertices, visible, vbo, ibo, vao, ink_vao,
-                                3 * len(surface), 3 * len(ink))
+        self._cached = _Buffers(
+            faces, n_vertices, visible, vbo, ibo, vao, ink_vao, 3 * len(surface), 3 * len(ink)
+        )
         return self._cached
 
-    def render(self, positions: np.ndarray, colors: np.ndarray, faces: np.ndarray,
-               normals: np.ndarray | None = None, visible=None,
-               out: np.ndarray | None = None, layout: str = "rgb") -> np.ndarray:
+    def render(
+        self,
+        positions: np.ndarray,
+        colors: np.ndarray,
+        faces: np.ndarray,
+        normals: np.ndarray | None = None,
+        visible=None,
+        out: np.ndarray | None = None,
+        layout: str = "rgb",
+    ) -> np.ndarray:
         """The size × size × 3 image (uint8, top row first), written into ``out`` when given
         (a clip's frames can then share one array).
 
@@ -343,22 +387,29 @@ class Renderer:
         if layout not in LAYOUTS:
             raise ValueError(f"layout must be one of {LAYOUTS}, not {layout!r}")
         if layout == "i420" and (n % 2 or self.samples):
-            raise ValueError(f"an I420 frame needs an even size and no MSAA, not {n} "
-                             f"with {self.samples} samples")
+            raise ValueError(
+                f"an I420 frame needs an even size and no MSAA, not {n} with {self.samples} samples"
+            )
         with self.ctx:
             b = self._buffers(len(positions), faces, visible)
-            visible = b.visible                 # None when computed for another camera
+            visible = b.visible  # None when computed for another camera
             if normals is None:
-                normals = vertex_normals(positions, faces,
-                                         None if visible is None else visible.vertices(faces))
+                normals = vertex_normals(
+                    positions, faces, None if visible is None else visible.vertices(faces)
+                )
             b.vbo.write(np.concatenate([positions, normals, colors], axis=1, dtype="f4"))
             if layout == "i420":
                 if out is None:
                     out = np.empty((n * 3 // 2, n), dtype=np.uint8)
-                elif out.shape != (n * 3 // 2, n) or out.dtype != np.uint8 \
-                        or not out.flags.c_contiguous:
-                    raise ValueError(f"an I420 frame is read into a contiguous "
-                                     f"{n * 3 // 2} x {n} uint8 array, not {out.shape}")
+                elif (
+                    out.shape != (n * 3 // 2, n)
+                    or out.dtype != np.uint8
+                    or not out.flags.c_contiguous
+                ):
+                    raise ValueError(
+                        f"an I420 frame is read into a contiguous "
+                        f"{n * 3 // 2} x {n} uint8 array, not {out.shape}"
+                    )
                 if self._i420 is None:
                     self._i420 = _I420Passes(self)
                 self._i420.draw(self, b, out)

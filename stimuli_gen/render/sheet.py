@@ -25,11 +25,21 @@ def _grid(rows: list[tuple[str, list[np.ndarray]]], size: int) -> bytes:
     draw = ImageDraw.Draw(sheet)
     font = ImageFont.load_default(size=16)
     for j, e in enumerate(EMOTIONS):
-        draw.text((label_w + j * size + size // 2, label_h // 2), e, fill=(20, 20, 20),
-                  anchor="mm", font=font)
+        draw.text(
+            (label_w + j * size + size // 2, label_h // 2),
+            e,
+            fill=(20, 20, 20),
+            anchor="mm",
+            font=font,
+        )
     for i, (name, imgs) in enumerate(rows):
-        draw.text((label_w // 2, label_h + i * size + size // 2), name, fill=(20, 20, 20),
-                  anchor="mm", font=font)
+        draw.text(
+            (label_w // 2, label_h + i * size + size // 2),
+            name,
+            fill=(20, 20, 20),
+            anchor="mm",
+            font=font,
+        )
         for j, img in enumerate(imgs):
             sheet.paste(Image.fromarray(img), (label_w + j * size, label_h + i * size))
     buf = io.BytesIO()
@@ -53,8 +63,15 @@ def actor_sheet(out: str | Path, size: int = 256) -> Path:
     rows = []
     for aid in ACTOR_IDS:
         a = actor(aid)
-        rows.append((f"actor {aid}", [r.render(a.pose(prototype_weights(e)), a.mesh.colors,
-                                               a.mesh.faces) for e in EMOTIONS]))
+        rows.append(
+            (
+                f"actor {aid}",
+                [
+                    r.render(a.pose(prototype_weights(e)), a.mesh.colors, a.mesh.faces)
+                    for e in EMOTIONS
+                ],
+            )
+        )
     return atomic_write_bytes(out, _grid(rows, size))
 
 
@@ -69,11 +86,24 @@ def stimulus_sheet(stimuli: str | Path, out: str | Path, size: int = 160) -> Pat
     for e in stills:
         label = HUMAN if e.character == HUMAN else f"{e.character} {e.method}"
         if e.method == "blendshape" and e.actor == "06":
-            continue                                  # the practice trial
+            continue  # the practice trial
         by_row.setdefault(label, {})[e.emotion] = stimuli / e.path
     blank = np.full((size, size, 3), 255, dtype=np.uint8)
     rows = []
     for label, cells in by_row.items():
-        rows.append((label, [np.asarray(Image.open(cells[em]).convert("RGB").resize(
-            (size, size), Image.Resampling.LANCZOS)) if em in cells else blank for em in EMOTIONS]))
+        rows.append(
+            (
+                label,
+                [
+                    np.asarray(
+                        Image.open(cells[em])
+                        .convert("RGB")
+                        .resize((size, size), Image.Resampling.LANCZOS)
+                    )
+                    if em in cells
+                    else blank
+                    for em in EMOTIONS
+                ],
+            )
+        )
     return atomic_write_bytes(out, _grid(rows, size))

@@ -25,13 +25,20 @@ from emostudy.progress import Progress
 from stimuli_gen.characters.landmarks import landmark_vertices
 from stimuli_gen.render.renderer import Camera, shared_renderer
 
-__all__ = ["INPUT_SIZE", "classifier_input", "face_input", "face_inputs", "classifier_points",
-           "human_snapshots", "character_snapshots"]
+__all__ = [
+    "INPUT_SIZE",
+    "classifier_input",
+    "face_input",
+    "face_inputs",
+    "classifier_points",
+    "human_snapshots",
+    "character_snapshots",
+]
 
 INPUT_SIZE = 64
 RENDER_SIZE = 128
-FACE_RENDER_SIZE = 512             # the study frame, where human faces are cropped from
-CROP = (0.14, 0.09, 0.86, 0.81)     # left, top, right, bottom, as fractions of the frame
+FACE_RENDER_SIZE = 512  # the study frame, where human faces are cropped from
+CROP = (0.14, 0.09, 0.86, 0.81)  # left, top, right, bottom, as fractions of the frame
 CHUNK = 200
 
 
@@ -45,8 +52,9 @@ def classifier_input(image: np.ndarray) -> np.ndarray:
     grey = Image.fromarray(img).convert("L")
     h, w = img.shape[:2]
     box = (CROP[0] * w, CROP[1] * h, CROP[2] * w, CROP[3] * h)
-    return np.asarray(grey.resize((INPUT_SIZE, INPUT_SIZE), Image.Resampling.BOX, box=box),
-                      dtype=np.uint8)
+    return np.asarray(
+        grey.resize((INPUT_SIZE, INPUT_SIZE), Image.Resampling.BOX, box=box), dtype=np.uint8
+    )
 
 
 # The real-face classifier's framing (FER-2013's: a face detector's box and a margin), in
@@ -55,11 +63,12 @@ def classifier_input(image: np.ndarray) -> np.ndarray:
 # 0.29 s below the eyes' midpoint, along the face's own axes. Measured on real photos
 # against the Haar boxes (+10 px) that fer's pipeline crops (scripts/convert_fer.py).
 FACE_SIDE, FACE_DROP = 2.9, 0.29
-FACE_NATIVE = 48                   # FER-2013's resolution: crops pass through it
+FACE_NATIVE = 48  # FER-2013's resolution: crops pass through it
 
 
-def face_input(image: np.ndarray, points68: np.ndarray, eyes: np.ndarray | None = None
-               ) -> np.ndarray:
+def face_input(
+    image: np.ndarray, points68: np.ndarray, eyes: np.ndarray | None = None
+) -> np.ndarray:
     """The real-face classifier's 64 × 64 grey input: the face of an H × W × 3 (or grey
     H × W) uint8 image, framed by its 68 landmarks (in the image's pixels), rotated
     upright, reduced to 48² and scaled up to 64², as FER-2013's faces were.
@@ -72,8 +81,11 @@ def face_input(image: np.ndarray, points68: np.ndarray, eyes: np.ndarray | None 
         raise ValueError(f"expected an H × W (× 3) uint8 image, got {img.shape} {img.dtype}")
     grey = Image.fromarray(img).convert("L") if img.ndim == 3 else Image.fromarray(img)
     pts = np.asarray(points68, dtype=np.float64)
-    left, right = (pts[36:42].mean(0), pts[42:48].mean(0)) if eyes is None else \
-        np.asarray(eyes, dtype=np.float64)
+    left, right = (
+        (pts[36:42].mean(0), pts[42:48].mean(0))
+        if eyes is None
+        else np.asarray(eyes, dtype=np.float64)
+    )
     mid = (left + right) / 2
     iod = max(float(np.linalg.norm(right - left)), 1e-6)
     scale = (iod + float(np.linalg.norm(pts[48:68].mean(0) - mid)) / 1.03) / 2
@@ -83,20 +95,26 @@ def face_input(image: np.ndarray, points68: np.ndarray, eyes: np.ndarray | None 
     corner = mid + FACE_DROP * scale * ey - (ex + ey) * side / 2
     step = side / FACE_NATIVE
     # Output pixel (u, v) samples the image at corner + u·step·ex + v·step·ey.
-    small = grey.transform((FACE_NATIVE, FACE_NATIVE), Image.Transform.AFFINE,
-                           data=(ex[0] * step, ey[0] * step, corner[0],
-                                 ex[1] * step, ey[1] * step, corner[1]),
-                           resample=Image.Resampling.BILINEAR)
-    return np.asarray(small.resize((INPUT_SIZE, INPUT_SIZE), Image.Resampling.BILINEAR),
-                      dtype=np.uint8)
+    small = grey.transform(
+        (FACE_NATIVE, FACE_NATIVE),
+        Image.Transform.AFFINE,
+        data=(ex[0] * step, ey[0] * step, corner[0], ex[1] * step, ey[1] * step, corner[1]),
+        resample=Image.Resampling.BILINEAR,
+    )
+    return np.asarray(
+        small.resize((INPUT_SIZE, INPUT_SIZE), Image.Resampling.BILINEAR), dtype=np.uint8
+    )
 
 
-def face_inputs(frames, landmarks: np.ndarray, idx, eyes: np.ndarray | None = None
-                ) -> np.ndarray:
+def face_inputs(frames, landmarks: np.ndarray, idx, eyes: np.ndarray | None = None) -> np.ndarray:
     """:func:`face_input` of frames ``idx`` (K × 64 × 64): ``frames[i]`` framed by
     ``landmarks[i]`` (and ``eyes[i]``, when given; each in the same image's pixels)."""
-    return np.stack([face_input(frames[i], landmarks[i], None if eyes is None else eyes[i])
-                     for i in np.asarray(idx)])
+    return np.stack(
+        [
+            face_input(frames[i], landmarks[i], None if eyes is None else eyes[i])
+            for i in np.asarray(idx)
+        ]
+    )
 
 
 def classifier_points(points512: np.ndarray) -> np.ndarray:
@@ -143,17 +161,21 @@ def _render_chunk(job: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray | None
     return np.stack(images), np.stack(points), np.stack(faces) if faces else None
 
 
-def _gather(jobs: list[tuple], workers: int | None, progress: Progress | None, desc: str
-            ) -> list:
+def _gather(jobs: list[tuple], workers: int | None, progress: Progress | None, desc: str) -> list:
     # One array per output of the jobs, or None for one they do not make.
     out = run_jobs(_render_chunk, jobs, workers, progress, desc)
-    return [None if out[0][k] is None else np.concatenate([o[k] for o in out])
-            for k in range(3)]
+    return [None if out[0][k] is None else np.concatenate([o[k] for o in out]) for k in range(3)]
 
 
-def human_snapshots(identities: np.ndarray, weights: np.ndarray, head: np.ndarray,
-                    workers: int | None = None, progress: Progress | None = None,
-                    desc: str = "human renders", faces: bool = False) -> tuple[np.ndarray, ...]:
+def human_snapshots(
+    identities: np.ndarray,
+    weights: np.ndarray,
+    head: np.ndarray,
+    workers: int | None = None,
+    progress: Progress | None = None,
+    desc: str = "human renders",
+    faces: bool = False,
+) -> tuple[np.ndarray, ...]:
     """Grey 64² images and 68 landmarks of human faces (one row per sample, in order); with
     ``faces``, also their face inputs (``face_input``) cropped from 512² renders, as from a
     recording's frames."""
@@ -161,22 +183,26 @@ def human_snapshots(identities: np.ndarray, weights: np.ndarray, head: np.ndarra
     for aid in dict.fromkeys(identities.tolist()):
         rows = np.flatnonzero(identities == aid)
         for s in range(0, len(rows), CHUNK):
-            part = rows[s:s + CHUNK]
+            part = rows[s : s + CHUNK]
             jobs.append(("actor", aid, weights[part], head[part], faces, part))
     parts = _gather([j[:5] for j in jobs], workers, progress, desc)
     order = np.concatenate([j[5] for j in jobs])
     out = []
-    for a in parts[:3 if faces else 2]:
+    for a in parts[: 3 if faces else 2]:
         b = np.empty_like(a)
         b[order] = a
         out.append(b)
     return tuple(out)
 
 
-def character_snapshots(cid: str, controls: np.ndarray, workers: int | None = None,
-                        progress: Progress | None = None, desc: str = "character renders"
-                        ) -> tuple[np.ndarray, np.ndarray]:
+def character_snapshots(
+    cid: str,
+    controls: np.ndarray,
+    workers: int | None = None,
+    progress: Progress | None = None,
+    desc: str = "character renders",
+) -> tuple[np.ndarray, np.ndarray]:
     """Grey 64² images and 68 landmarks of a character's controller vectors (in order)."""
-    jobs = [("character", cid, controls[s:s + CHUNK]) for s in range(0, len(controls), CHUNK)]
+    jobs = [("character", cid, controls[s : s + CHUNK]) for s in range(0, len(controls), CHUNK)]
     images, points, _ = _gather(jobs, workers, progress, desc)
     return images, points

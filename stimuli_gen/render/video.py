@@ -14,8 +14,7 @@ from PIL import Image
 
 from emostudy.atomic import atomic_write_bytes
 
-__all__ = ["encode_mp4", "read_frames", "read_frames_at", "video_info", "write_png",
-           "write_y4m"]
+__all__ = ["encode_mp4", "read_frames", "read_frames_at", "video_info", "write_png", "write_y4m"]
 
 
 def encode_mp4(frames: Iterable[np.ndarray], path: Path, fps: float = 24.0) -> None:
@@ -33,29 +32,48 @@ def encode_mp4(frames: Iterable[np.ndarray], path: Path, fps: float = 24.0) -> N
     if first is None:
         raise ValueError(f"{path}: no frames to encode")
     tmp = path.with_name(f".{path.name}.tmp.mp4")
-    if first.ndim == 2:                                  # I420
-        if first.shape[0] % 3 or first.shape[1] % 2:        # H = rows · 2/3 is even
-            raise ValueError(f"{path}: an I420 frame is (H * 3/2) x W with H and W even, "
-                             f"not {first.shape}")
+    if first.ndim == 2:  # I420
+        if first.shape[0] % 3 or first.shape[1] % 2:  # H = rows · 2/3 is even
+            raise ValueError(
+                f"{path}: an I420 frame is (H * 3/2) x W with H and W even, not {first.shape}"
+            )
         (h, w), pix_fmt = (first.shape[0] * 2 // 3, first.shape[1]), "yuv420p"
     else:
         (h, w), pix_fmt = first.shape[:2], "rgb24"
     writer = imageio_ffmpeg.write_frames(
-        str(tmp), (w, h), fps=fps, codec="libx264", pix_fmt_in=pix_fmt,
-        pix_fmt_out="yuv420p", macro_block_size=1,
+        str(tmp),
+        (w, h),
+        fps=fps,
+        codec="libx264",
+        pix_fmt_in=pix_fmt,
+        pix_fmt_out="yuv420p",
+        macro_block_size=1,
         # veryfast with the cheapest subpixel search: 18 % less encode time for 4 % more
         # bytes (docs/benchmarks.md).
-        output_params=["-movflags", "+faststart", "-preset", "veryfast", "-x264-params",
-                       "subme=1", "-threads", "1", "-fflags", "+bitexact", "-map_metadata",
-                       "-1"],
-        ffmpeg_log_level="error")
+        output_params=[
+            "-movflags",
+            "+faststart",
+            "-preset",
+            "veryfast",
+            "-x264-params",
+            "subme=1",
+            "-threads",
+            "1",
+            "-fflags",
+            "+bitexact",
+            "-map_metadata",
+            "-1",
+        ],
+        ffmpeg_log_level="error",
+    )
     try:
         writer.send(None)
         writer.send(np.ascontiguousarray(first))
         for frame in frames:
             if frame.shape != first.shape:
-                raise ValueError(f"{path}: a frame of shape {frame.shape} after frames of "
-                                 f"{first.shape}")
+                raise ValueError(
+                    f"{path}: a frame of shape {frame.shape} after frames of {first.shape}"
+                )
             writer.send(np.ascontiguousarray(frame))
         writer.close()
     except BaseException:
@@ -83,12 +101,31 @@ def video_info(path: str | Path) -> tuple[int, float]:
     (one per frame in MP4 and the like) and reads the rate as ``read_frames`` does."""
     import imageio_ffmpeg
 
-    run = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-nostdin", "-i",
-                          str(path), "-map", "0:v:0", "-c", "copy", "-f", "null", "-"],
-                         capture_output=True, text=True, errors="replace")
+    run = subprocess.run(
+        [
+            imageio_ffmpeg.get_ffmpeg_exe(),
+            "-hide_banner",
+            "-nostdin",
+            "-i",
+            str(path),
+            "-map",
+            "0:v:0",
+            "-c",
+            "copy",
+            "-f",
+            "null",
+            "-",
+        ],
+        capture_output=True,
+        text=True,
+        errors="replace",
+    )
     counts = re.findall(r"frame=\s*(\d+)", run.stderr)
-    streams = [line for line in run.stderr.splitlines()
-               if line.lstrip().startswith("Stream ") and " Video: " in line]
+    streams = [
+        line
+        for line in run.stderr.splitlines()
+        if line.lstrip().startswith("Stream ") and " Video: " in line
+    ]
     if run.returncode != 0 or not counts or not streams:
         last = run.stderr.strip().splitlines()[-1:] or ["no output"]
         raise ValueError(f"{path}: not a readable video ({last[0]})")
@@ -126,14 +163,16 @@ def read_frames_at(path: str | Path, indices: Sequence[int]) -> np.ndarray:
     except OSError:
         raise ValueError(f"{path}: ffmpeg could not decode it") from None
     got = np.empty((len(wanted), h, w, 3), dtype=np.uint8)
-    k = 0                           # frames of ``wanted`` filled so far
+    k = 0  # frames of ``wanted`` filled so far
     for n, frame in enumerate(reader):
         if k < len(wanted) and (selected or n == wanted[k]):
             got[k] = np.frombuffer(frame, dtype=np.uint8).reshape(h, w, 3)
             k += 1
     if k != len(wanted):
-        raise ValueError(f"{path}: {k} of the {len(wanted)} frames asked for could be "
-                         f"decoded (the last asked for is frame {wanted[-1]})")
+        raise ValueError(
+            f"{path}: {k} of the {len(wanted)} frames asked for could be "
+            f"decoded (the last asked for is frame {wanted[-1]})"
+        )
     return got[np.searchsorted(wanted, idx)]
 
 
@@ -145,10 +184,30 @@ def write_y4m(frames: np.ndarray, path: Path, fps: float = 24.0) -> Path:
     frames = np.ascontiguousarray(frames, dtype=np.uint8)
     h, w = frames.shape[1:3]
     proc = subprocess.run(
-        [imageio_ffmpeg.get_ffmpeg_exe(), "-loglevel", "error", "-y", "-f", "rawvideo",
-         "-pix_fmt", "rgb24", "-s", f"{w}x{h}", "-r", f"{fps:g}", "-i", "-", "-pix_fmt",
-         "yuv420p", "-f", "yuv4mpegpipe", str(path)], input=frames.tobytes(),
-        capture_output=True)
+        [
+            imageio_ffmpeg.get_ffmpeg_exe(),
+            "-loglevel",
+            "error",
+            "-y",
+            "-f",
+            "rawvideo",
+            "-pix_fmt",
+            "rgb24",
+            "-s",
+            f"{w}x{h}",
+            "-r",
+            f"{fps:g}",
+            "-i",
+            "-",
+            "-pix_fmt",
+            "yuv420p",
+            "-f",
+            "yuv4mpegpipe",
+            str(path),
+        ],
+        input=frames.tobytes(),
+        capture_output=True,
+    )
     if proc.returncode != 0:
         raise RuntimeError(f"{path}: ffmpeg could not write it: {proc.stderr.decode()[-300:]}")
     return Path(path)
@@ -157,6 +216,7 @@ def write_y4m(frames: np.ndarray, path: Path, fps: float = 24.0) -> Path:
 def write_png(image: np.ndarray, path: Path) -> Path:
     """An H × W × 3 uint8 image as PNG (no timestamps or metadata: stable bytes)."""
     buf = io.BytesIO()
-    Image.fromarray(np.ascontiguousarray(image, dtype=np.uint8)).save(buf, format="PNG",
-                                                                      compress_level=6)
+    Image.fromarray(np.ascontiguousarray(image, dtype=np.uint8)).save(
+        buf, format="PNG", compress_level=6
+    )
     return atomic_write_bytes(path, buf.getvalue())

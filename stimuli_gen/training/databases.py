@@ -33,11 +33,11 @@ __all__ = ["ExpressionDB", "ced3d", "ced2d", "pose_controllers"]
 @dataclass
 class ExpressionDB:
     character: str
-    controls: np.ndarray            # N × C, in the rig's controller order
-    labels: np.ndarray              # N, index into EMOTIONS
-    intensity: np.ndarray           # N, the scale of the key pose
-    landmarks: np.ndarray | None = None   # N × 68 × 2 pixels (CED-2D)
-    features: np.ndarray | None = None    # N × 9 (CED-2D)
+    controls: np.ndarray  # N × C, in the rig's controller order
+    labels: np.ndarray  # N, index into EMOTIONS
+    intensity: np.ndarray  # N, the scale of the key pose
+    landmarks: np.ndarray | None = None  # N × 68 × 2 pixels (CED-2D)
+    features: np.ndarray | None = None  # N × 9 (CED-2D)
 
     def __len__(self) -> int:
         return len(self.labels)
@@ -51,20 +51,34 @@ class ExpressionDB:
 
     def save(self, path: str | Path) -> Path:
         buf = io.BytesIO()
-        arrays: dict[str, Any] = {k: v for k, v in self.__dict__.items()
-                                  if isinstance(v, np.ndarray)}
+        arrays: dict[str, Any] = {
+            k: v for k, v in self.__dict__.items() if isinstance(v, np.ndarray)
+        }
         np.savez(buf, character=np.array(self.character), **arrays)
         return atomic_write_bytes(path, buf.getvalue())
 
     @classmethod
     def load(cls, path: str | Path) -> ExpressionDB:
         with np.load(path) as z:
-            return cls(str(z["character"]), z["controls"], z["labels"], z["intensity"],
-                       z.get("landmarks"), z.get("features"))
+            return cls(
+                str(z["character"]),
+                z["controls"],
+                z["labels"],
+                z["intensity"],
+                z.get("landmarks"),
+                z.get("features"),
+            )
 
 
-POSE_SHAPES = ("eyeYaw_L", "eyeYaw_R", "eyePitch_L", "eyePitch_R", "headPitch", "headYaw",
-               "headRoll")
+POSE_SHAPES = (
+    "eyeYaw_L",
+    "eyeYaw_R",
+    "eyePitch_L",
+    "eyePitch_R",
+    "headPitch",
+    "headYaw",
+    "headRoll",
+)
 
 
 def pose_controllers(rig) -> np.ndarray:
@@ -72,8 +86,14 @@ def pose_controllers(rig) -> np.ndarray:
     drives: dict[str, set[str]] = {}
     for d in rig.drivers:
         drives.setdefault(d.controller, set()).add(d.shape)
-    return np.array([k for k, name in enumerate(rig.names)
-                     if drives.get(name) and drives[name] <= set(POSE_SHAPES)], dtype=int)
+    return np.array(
+        [
+            k
+            for k, name in enumerate(rig.names)
+            if drives.get(name) and drives[name] <= set(POSE_SHAPES)
+        ],
+        dtype=int,
+    )
 
 
 def ced3d(ch: Character, n: int = 10_000, seed: int = 0) -> ExpressionDB:
@@ -101,5 +121,6 @@ def ced2d(db: ExpressionDB, ch: Character, camera: Camera | None = None) -> Expr
     lm = landmark_vertices(ch.mesh)
     ref = camera.project(ch.pose({})[lm])
     points = np.stack([camera.project(ch.pose(c)[lm]) for c in db.controls])
-    return ExpressionDB(db.character, db.controls, db.labels, db.intensity, points,
-                        geometric_features(points, ref))
+    return ExpressionDB(
+        db.character, db.controls, db.labels, db.intensity, points, geometric_features(points, ref)
+    )

@@ -26,8 +26,13 @@ def js_divergence(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     return 0.5 * np.sum(p * np.log(p / m), -1) + 0.5 * np.sum(q * np.log(q / m), -1)
 
 
-def two_step_match(query_probs: np.ndarray, query_geo: np.ndarray, cand_probs: np.ndarray,
-                   cand_geo: np.ndarray, k: int = 30) -> np.ndarray:
+def two_step_match(
+    query_probs: np.ndarray,
+    query_geo: np.ndarray,
+    cand_probs: np.ndarray,
+    cand_geo: np.ndarray,
+    k: int = 30,
+) -> np.ndarray:
     """For each query (Q × C probabilities, Q × F features), the index of its match among
     N candidates. Ties in step 1 are broken by candidate index (stable), in step 2 likewise.
     """
@@ -42,13 +47,17 @@ def two_step_match(query_probs: np.ndarray, query_geo: np.ndarray, cand_probs: n
     return out
 
 
-def combined_match(query_probs: np.ndarray, query_geo: np.ndarray, cand_probs: np.ndarray,
-                   cand_geo: np.ndarray, weight: float = 1.0) -> np.ndarray:
+def combined_match(
+    query_probs: np.ndarray,
+    query_geo: np.ndarray,
+    cand_probs: np.ndarray,
+    cand_geo: np.ndarray,
+    weight: float = 1.0,
+) -> np.ndarray:
     """The one-step alternative: argmin of JS + ``weight`` × L2 (for the comparison table)."""
     qp, qg = np.atleast_2d(query_probs), np.atleast_2d(query_geo)
     out = np.empty(len(qp), dtype=np.int64)
     for i, (p, g) in enumerate(zip(qp, qg, strict=True)):
-        score = js_divergence(p[None], cand_probs) + weight * np.linalg.norm(cand_geo - g,
-                                                                             axis=1)
+        score = js_divergence(p[None], cand_probs) + weight * np.linalg.norm(cand_geo - g, axis=1)
         out[i] = int(np.argmin(score))
     return out

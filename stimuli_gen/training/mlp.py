@@ -50,13 +50,12 @@ class MLP:
         rng = np.random.default_rng(self.seed)
         if not self.weights:
             for a, b in zip(self.sizes[:-1], self.sizes[1:], strict=True):
-                self.weights.append(rng.normal(0, np.sqrt(2 / a), (a, b)))   # He init
+                self.weights.append(rng.normal(0, np.sqrt(2 / a), (a, b)))  # He init
                 self.biases.append(np.zeros(b))
 
     def _scales(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(x_mean, x_sd, y_mean, y_sd), which ``fit`` sets."""
-        if self.x_mean is None or self.x_sd is None or self.y_mean is None \
-                or self.y_sd is None:
+        if self.x_mean is None or self.x_sd is None or self.y_mean is None or self.y_sd is None:
             raise RuntimeError("the network has not been fitted")
         return self.x_mean, self.x_sd, self.y_mean, self.y_sd
 
@@ -67,10 +66,18 @@ class MLP:
             acts.append(np.maximum(z, 0) if k < len(self.weights) - 1 else z)
         return acts
 
-    def fit(self, x: np.ndarray, y: np.ndarray, epochs: int = 50, batch: int = 10,
-            lr: float = 0.01, progress: Progress | None = None,
-            y_range: tuple[np.ndarray, np.ndarray] | None = None,
-            x_noise: np.ndarray | None = None, resume: int = 0) -> list[float]:
+    def fit(
+        self,
+        x: np.ndarray,
+        y: np.ndarray,
+        epochs: int = 50,
+        batch: int = 10,
+        lr: float = 0.01,
+        progress: Progress | None = None,
+        y_range: tuple[np.ndarray, np.ndarray] | None = None,
+        x_noise: np.ndarray | None = None,
+        resume: int = 0,
+    ) -> list[float]:
         """Mini-batch SGD on the loss; returns the loss after each epoch.
 
         ``y_range`` (lower, upper) is needed for eq. 2. ``x_noise`` (an SD per input,
@@ -84,8 +91,9 @@ class MLP:
         if resume:
             if self.x_mean is None or self.loss != "mse":
                 raise ValueError("resume needs a network already trained on the mse loss")
-            return self._sgd(x, (y - self.y_mean) / self.y_sd, epochs, batch, lr, progress,
-                             x_noise, resume)
+            return self._sgd(
+                x, (y - self.y_mean) / self.y_sd, epochs, batch, lr, progress, x_noise, resume
+            )
         self.x_mean, self.x_sd = x.mean(0), _sd(x)
         if self.loss == "eq2":
             if y_range is None:
@@ -101,8 +109,7 @@ class MLP:
             raise ValueError(f"unknown loss {self.loss!r} (mse or eq2)")
         return self._sgd(x, ys, epochs, batch, lr, progress, x_noise)
 
-    def _sgd(self, x, ys, epochs, batch, lr, progress, x_noise, round_: int = 0
-             ) -> list[float]:
+    def _sgd(self, x, ys, epochs, batch, lr, progress, x_noise, round_: int = 0) -> list[float]:
         xs = (x - self.x_mean) / self.x_sd
         noise = None if x_noise is None else np.asarray(x_noise, float) / self.x_sd
         rng = np.random.default_rng(self.seed + 1 + 1000 * round_)
@@ -110,9 +117,12 @@ class MLP:
         for _ in track(range(epochs), progress, "epochs"):
             order = rng.permutation(len(xs))
             for s in range(0, len(xs), batch):
-                idx = order[s:s + batch]
-                xb = xs[idx] if noise is None else xs[idx] + rng.normal(0, 1, (len(idx),
-                                                                             len(noise))) * noise
+                idx = order[s : s + batch]
+                xb = (
+                    xs[idx]
+                    if noise is None
+                    else xs[idx] + rng.normal(0, 1, (len(idx), len(noise))) * noise
+                )
                 acts = self._forward(xb)
                 grad = self._grad(acts[-1], ys[idx]) / len(idx)
                 for k in range(len(self.weights) - 1, -1, -1):
@@ -124,16 +134,27 @@ class MLP:
                     self.biases[k] -= lr * gb
             history.append(self._loss(self._forward(xs)[-1], ys))
             if not np.isfinite(history[-1]):
-                raise FloatingPointError(f"training diverged after {len(history)} epoch(s) "
-                                         f"(loss {history[-1]}); lower the learning rate")
+                raise FloatingPointError(
+                    f"training diverged after {len(history)} epoch(s) "
+                    f"(loss {history[-1]}); lower the learning rate"
+                )
         return history
 
-    def fit_rollout(self, weights: np.ndarray | Sequence[np.ndarray],
-                    targets: np.ndarray | Sequence[np.ndarray], history: int,
-                    start: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-                    epochs: int, lr: float, batch: int = 16,
-                    weights_noise: np.ndarray | None = None, smoothness: float = 0.0,
-                    progress: Progress | None = None) -> list[float]:
+    def fit_rollout(
+        self,
+        weights: np.ndarray | Sequence[np.ndarray],
+        targets: np.ndarray | Sequence[np.ndarray],
+        history: int,
+        start: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        epochs: int,
+        lr: float,
+        batch: int = 16,
+        weights_noise: np.ndarray | None = None,
+        smoothness: float = 0.0,
+        progress: Progress | None = None,
+    ) -> list[float]:
         """Train the network as it runs: on its own rollouts, by backpropagation through
         time (the loss of the whole rolled-out sequence, not of each step given the
         history it happens to have).
@@ -162,8 +183,10 @@ class MLP:
         for w_all, y_all in zip(w_groups, y_groups, strict=True):
             k, t_len, n_w = w_all.shape
             if n_w + history * n_out != self.sizes[0] or y_all.shape != (k, t_len, n_out):
-                raise ValueError(f"{self.sizes[0]} inputs are not {n_w} weights and {history}"
-                                 f" × {n_out} history, or the targets are not K × T × {n_out}")
+                raise ValueError(
+                    f"{self.sizes[0]} inputs are not {n_w} weights and {history}"
+                    f" × {n_out} history, or the targets are not K × T × {n_out}"
+                )
         k_takes = sum(len(w) for w in w_groups)
         lower, upper = np.asarray(lower, float), np.asarray(upper, float)
         rng = np.random.default_rng(self.seed + 7919)
@@ -173,18 +196,21 @@ class MLP:
         n_steps = epochs * sum(-(-len(w) // batch) for w in w_groups)
         history_loss = []
         for _ in track(range(epochs), progress, "rollout epochs"):
-            batches = [(g, order[s:s + batch]) for g, order in
-                       enumerate(rng.permutation(len(w)) for w in w_groups)
-                       for s in range(0, len(order), batch)]
-            if len(w_groups) > 1:          # one length keeps the single array's draws
+            batches = [
+                (g, order[s : s + batch])
+                for g, order in enumerate(rng.permutation(len(w)) for w in w_groups)
+                for s in range(0, len(order), batch)
+            ]
+            if len(w_groups) > 1:  # one length keeps the single array's draws
                 batches = [batches[i] for i in rng.permutation(len(batches))]
             total = 0.0
             for group, idx in batches:
                 w = w_groups[group][idx]
                 if weights_noise is not None:
                     w = w + rng.normal(0, 1, w.shape) * weights_noise
-                loss, grads = self._rollout_grad(w, y_groups[group][idx], history, start, lower,
-                                                 upper, smoothness)
+                loss, grads = self._rollout_grad(
+                    w, y_groups[group][idx], history, start, lower, upper, smoothness
+                )
                 total += loss * len(idx)
                 norm = np.sqrt(sum(float(np.sum(g * g)) for g in grads))
                 scale = min(1.0, 1.0 / max(norm, 1e-12))
@@ -196,17 +222,24 @@ class MLP:
                     m += (1 - beta1) * g
                     v *= beta2
                     v += (1 - beta2) * g * g
-                    p -= rate * (m / (1 - beta1 ** step)) / (np.sqrt(v / (1 - beta2 ** step))
-                                                           + 1e-8)
+                    p -= rate * (m / (1 - beta1**step)) / (np.sqrt(v / (1 - beta2**step)) + 1e-8)
             history_loss.append(total / k_takes)
             if not np.isfinite(history_loss[-1]):
-                raise FloatingPointError(f"rollout training diverged after "
-                                         f"{len(history_loss)} epoch(s); lower the rate")
+                raise FloatingPointError(
+                    f"rollout training diverged after {len(history_loss)} epoch(s); lower the rate"
+                )
         return history_loss
 
-    def _rollout_grad(self, w: np.ndarray, y: np.ndarray, history: int, start: np.ndarray,
-                      lower: np.ndarray, upper: np.ndarray, smoothness: float
-                      ) -> tuple[float, list[np.ndarray]]:
+    def _rollout_grad(
+        self,
+        w: np.ndarray,
+        y: np.ndarray,
+        history: int,
+        start: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        smoothness: float,
+    ) -> tuple[float, list[np.ndarray]]:
         """(loss, its gradient for weights then biases) of one batch of rollouts."""
         x_mean, x_sd, y_mean, y_sd = self._scales()
         b, t_len, n_w = w.shape
@@ -224,11 +257,11 @@ class MLP:
         # The loss in standardised units; d loss / d output per frame, before recurrence.
         err = (outs - y) / y_sd
         n = b * t_len * n_out
-        loss = float(np.sum(err ** 2)) / n
+        loss = float(np.sum(err**2)) / n
         g_out = 2 * err / y_sd / n
         if smoothness and t_len > 2:
             d2 = (outs[:, 2:] - 2 * outs[:, 1:-1] + outs[:, :-2]) / y_sd
-            loss += smoothness * float(np.sum(d2 ** 2)) / n
+            loss += smoothness * float(np.sum(d2**2)) / n
             g2 = 2 * smoothness * d2 / y_sd / n
             g_out[:, 2:] += g2
             g_out[:, 1:-1] -= 2 * g2
@@ -237,7 +270,7 @@ class MLP:
         gb = [np.zeros_like(a) for a in self.biases]
         for t in range(t_len - 1, -1, -1):
             acts, inside = steps[t]
-            grad = g_out[:, t] * inside * y_sd          # d loss / d network output
+            grad = g_out[:, t] * inside * y_sd  # d loss / d network output
             for k in range(len(self.weights) - 1, -1, -1):
                 gw[k] += acts[k].T @ grad
                 gb[k] += grad.sum(0)
@@ -248,7 +281,7 @@ class MLP:
             # Output t - j fed this step's j-th history slot.
             for j in range(1, history + 1):
                 if t - j >= 0:
-                    g_out[:, t - j] += g_x[:, n_w + (j - 1) * n_out:n_w + j * n_out]
+                    g_out[:, t - j] += g_x[:, n_w + (j - 1) * n_out : n_w + j * n_out]
         return loss, [*gw, *gb]
 
     def _grad(self, out: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -282,14 +315,20 @@ class MLP:
         def const(name: str, a: np.ndarray | float):
             return numpy_helper.from_array(np.asarray(a, dtype=np.float32), n(name))
 
-        inits = [const(k, a) for k, a in zip(("x_mean", "x_sd", "y_mean", "y_sd"),
-                                              self._scales(), strict=True)]
-        nodes = [helper.make_node("Sub", [x, n("x_mean")], [n("xc")]),
-                 helper.make_node("Div", [n("xc"), n("x_sd")], [n("h0")])]
+        inits = [
+            const(k, a)
+            for k, a in zip(("x_mean", "x_sd", "y_mean", "y_sd"), self._scales(), strict=True)
+        ]
+        nodes = [
+            helper.make_node("Sub", [x, n("x_mean")], [n("xc")]),
+            helper.make_node("Div", [n("xc"), n("x_sd")], [n("h0")]),
+        ]
         for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             inits += [const(f"W{k}", w), const(f"b{k}", b)]
-            nodes += [helper.make_node("MatMul", [n(f"h{k}"), n(f"W{k}")], [n(f"m{k}")]),
-                      helper.make_node("Add", [n(f"m{k}"), n(f"b{k}")], [n(f"z{k}")])]
+            nodes += [
+                helper.make_node("MatMul", [n(f"h{k}"), n(f"W{k}")], [n(f"m{k}")]),
+                helper.make_node("Add", [n(f"m{k}"), n(f"b{k}")], [n(f"z{k}")]),
+            ]
             if k < len(self.weights) - 1:
                 nodes.append(helper.make_node("Relu", [n(f"z{k}")], [n(f"h{k + 1}")]))
         last = len(self.weights) - 1
@@ -297,13 +336,17 @@ class MLP:
             if self.mass is None:
                 raise RuntimeError("an eq. 2 network has its mass from fit")
             inits.append(const("mass", self.mass))
-            nodes += [helper.make_node("Softmax", [n(f"z{last}")], [n("sm")], axis=-1),
-                      helper.make_node("Mul", [n("sm"), n("mass")], [n(f"u{last}")])]
+            nodes += [
+                helper.make_node("Softmax", [n(f"z{last}")], [n("sm")], axis=-1),
+                helper.make_node("Mul", [n("sm"), n("mass")], [n(f"u{last}")]),
+            ]
             last_out = n(f"u{last}")
         else:
             last_out = n(f"z{last}")
-        nodes += [helper.make_node("Mul", [last_out, n("y_sd")], [n("ys")]),
-                  helper.make_node("Add", [n("ys"), n("y_mean")], [y])]
+        nodes += [
+            helper.make_node("Mul", [last_out, n("y_sd")], [n("ys")]),
+            helper.make_node("Add", [n("ys"), n("y_mean")], [y]),
+        ]
         return nodes, inits
 
     def to_onnx(self, path: str | Path, name: str = "mlp") -> Path:
@@ -312,14 +355,23 @@ class MLP:
 
         nodes, inits = self._onnx_nodes("x", "y")
         graph = helper.make_graph(
-            nodes, name,
+            nodes,
+            name,
             [helper.make_tensor_value_info("x", TensorProto.FLOAT, [None, self.sizes[0]])],
             [helper.make_tensor_value_info("y", TensorProto.FLOAT, [None, self.sizes[-1]])],
-            inits)
+            inits,
+        )
         return _save(graph, path)
 
-    def to_onnx_rollout(self, path: str | Path, history: int, lower: np.ndarray,
-                        upper: np.ndarray, start: np.ndarray, name: str = "rollout") -> Path:
+    def to_onnx_rollout(
+        self,
+        path: str | Path,
+        history: int,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        start: np.ndarray,
+        name: str = "rollout",
+    ) -> Path:
         """The network run autoregressively over a whole sequence, in one ONNX Scan.
 
         The inputs of step t are ``[w_t, y_{t-1}, …, y_{t-history}]`` (newest first; before
@@ -332,17 +384,20 @@ class MLP:
         n_out = self.sizes[-1]
         n_w = self.sizes[0] - history * n_out
         if n_w <= 0:
-            raise ValueError(f"{self.sizes[0]} inputs leave none for the weights beside "
-                             f"{history} × {n_out} history")
+            raise ValueError(
+                f"{self.sizes[0]} inputs leave none for the weights beside "
+                f"{history} × {n_out} history"
+            )
 
         def const(n: str, a, dtype=np.float32):
             return numpy_helper.from_array(np.asarray(a, dtype=dtype), n)
 
         def shift(state: str, new: str, tag: str, out: str) -> list:
             """``out`` = [new, state without its oldest entry] (newest first)."""
-            return [helper.make_node("Slice", [state, "zero", f"keep{tag}", "axis0"],
-                                     [f"older{tag}"]),
-                    helper.make_node("Concat", [new, f"older{tag}"], [out], axis=0)]
+            return [
+                helper.make_node("Slice", [state, "zero", f"keep{tag}", "axis0"], [f"older{tag}"]),
+                helper.make_node("Concat", [new, f"older{tag}"], [out], axis=0),
+            ]
 
         mlp_nodes, mlp_inits = self._onnx_nodes("x2", "yraw")
         body_nodes = [
@@ -353,25 +408,40 @@ class MLP:
             helper.make_node("Min", ["ylo", "upper"], ["y2"]),
             helper.make_node("Squeeze", ["y2", "axis0"], ["y_t"]),
             *shift("past_in", "y_t", "", "past_out"),
-            helper.make_node("Identity", ["y_t"], ["y_out"])]
-        body_inits = [*mlp_inits, const("lower", lower), const("upper", upper),
-                      const("axis0", [0], np.int64), const("zero", [0], np.int64),
-                      const("keep", [(history - 1) * n_out], np.int64)]
+            helper.make_node("Identity", ["y_t"], ["y_out"]),
+        ]
+        body_inits = [
+            *mlp_inits,
+            const("lower", lower),
+            const("upper", upper),
+            const("axis0", [0], np.int64),
+            const("zero", [0], np.int64),
+            const("keep", [(history - 1) * n_out], np.int64),
+        ]
         n_past = history * n_out
         body = helper.make_graph(
-            body_nodes, f"{name}_step",
-            [helper.make_tensor_value_info("past_in", TensorProto.FLOAT, [n_past]),
-             helper.make_tensor_value_info("w_t", TensorProto.FLOAT, [n_w])],
-            [helper.make_tensor_value_info("past_out", TensorProto.FLOAT, [n_past]),
-             helper.make_tensor_value_info("y_out", TensorProto.FLOAT, [n_out])],
-            body_inits)
-        scan = helper.make_node("Scan", ["past0", "weights"], ["past_end", "y"], body=body,
-                                num_scan_inputs=1)
+            body_nodes,
+            f"{name}_step",
+            [
+                helper.make_tensor_value_info("past_in", TensorProto.FLOAT, [n_past]),
+                helper.make_tensor_value_info("w_t", TensorProto.FLOAT, [n_w]),
+            ],
+            [
+                helper.make_tensor_value_info("past_out", TensorProto.FLOAT, [n_past]),
+                helper.make_tensor_value_info("y_out", TensorProto.FLOAT, [n_out]),
+            ],
+            body_inits,
+        )
+        scan = helper.make_node(
+            "Scan", ["past0", "weights"], ["past_end", "y"], body=body, num_scan_inputs=1
+        )
         graph = helper.make_graph(
-            [scan], name,
+            [scan],
+            name,
             [helper.make_tensor_value_info("weights", TensorProto.FLOAT, [None, n_w])],
             [helper.make_tensor_value_info("y", TensorProto.FLOAT, [None, n_out])],
-            [const("past0", np.tile(np.asarray(start, float), history))])
+            [const("past0", np.tile(np.asarray(start, float), history))],
+        )
         return _save(graph, path)
 
 
@@ -385,8 +455,9 @@ def _save(graph, path: str | Path) -> Path:
     import onnx
     from onnx import helper
 
-    model = helper.make_model(graph, producer_name="emostudy",
-                              opset_imports=[helper.make_opsetid("", 17)])
+    model = helper.make_model(
+        graph, producer_name="emostudy", opset_imports=[helper.make_opsetid("", 17)]
+    )
     model.ir_version = 8
     onnx.checker.check_model(model)
     return atomic_write_bytes(path, model.SerializeToString())

@@ -26,8 +26,20 @@ from emostudy.progress import Progress
 __all__ = ["BASE_MODEL", "OnnxNet", "finetune", "export_onnx", "sharpness_temperature"]
 
 BASE_MODEL = Path(__file__).resolve().parents[1] / "frontend" / "models" / "face_expression.onnx"
-_OPS = {"Unsqueeze", "Mul", "Sub", "Conv", "BatchNormalization", "Relu", "MaxPool", "Add",
-        "GlobalAveragePool", "Flatten", "Softmax", "Gather"}
+_OPS = {
+    "Unsqueeze",
+    "Mul",
+    "Sub",
+    "Conv",
+    "BatchNormalization",
+    "Relu",
+    "MaxPool",
+    "Add",
+    "GlobalAveragePool",
+    "Flatten",
+    "Softmax",
+    "Gather",
+}
 
 
 class OnnxNet(torch.nn.Module):
@@ -45,8 +57,7 @@ class OnnxNet(torch.nn.Module):
         bad = {n.op_type for n in g.node} - _OPS
         if bad:
             raise ValueError(f"{path}: ops {sorted(bad)} are not supported")
-        stats = {name for n in g.node if n.op_type == "BatchNormalization"
-                 for name in n.input[3:5]}
+        stats = {name for n in g.node if n.op_type == "BatchNormalization" for name in n.input[3:5]}
         self.params = torch.nn.ParameterDict()
         self.consts: dict[str, torch.Tensor] = {}
         for init in g.initializer:
@@ -82,16 +93,28 @@ class OnnxNet(torch.nn.Module):
             if op == "Unsqueeze":
                 out = ins[0].unsqueeze(int(ins[1][0]))
             elif op in ("Mul", "Sub", "Add"):
-                out = {"Mul": ins[0] * ins[1], "Sub": ins[0] - ins[1],
-                       "Add": ins[0] + ins[1]}[op]
+                out = {"Mul": ins[0] * ins[1], "Sub": ins[0] - ins[1], "Add": ins[0] + ins[1]}[op]
             elif op == "Conv":
-                p = list(a["pads"].ints)          # top, left, bottom, right
+                p = list(a["pads"].ints)  # top, left, bottom, right
                 x = F.pad(ins[0], (p[1], p[3], p[0], p[2]))
-                out = F.conv2d(x, ins[1], ins[2] if len(ins) > 2 else None,
-                               stride=tuple(a["strides"].ints), groups=a["group"].i)
+                out = F.conv2d(
+                    x,
+                    ins[1],
+                    ins[2] if len(ins) > 2 else None,
+                    stride=tuple(a["strides"].ints),
+                    groups=a["group"].i,
+                )
             elif op == "BatchNormalization":
-                out = F.batch_norm(ins[0], ins[3], ins[4], ins[1], ins[2],
-                                   training=self.training, momentum=0.01, eps=a["epsilon"].f)
+                out = F.batch_norm(
+                    ins[0],
+                    ins[3],
+                    ins[4],
+                    ins[1],
+                    ins[2],
+                    training=self.training,
+                    momentum=0.01,
+                    eps=a["epsilon"].f,
+                )
             elif op == "Relu":
                 out = F.relu(ins[0])
             elif op == "MaxPool":
@@ -104,7 +127,7 @@ class OnnxNet(torch.nn.Module):
                 out = ins[0].flatten(1)
             elif op == "Softmax":
                 out = F.softmax(ins[0], dim=1)
-            else:                                  # Gather along the classes
+            else:  # Gather along the classes
                 out = ins[0].index_select(1, ins[1])
             env[node.output[0]] = out
         order = self.consts["study_order"]
@@ -115,9 +138,16 @@ class OnnxNet(torch.nn.Module):
         return sum(((p - self.start[k]) ** 2).sum() for k, p in self.params.items())
 
 
-def finetune(images: np.ndarray, labels: np.ndarray, seed: int = 0, epochs: int = 4,
-             lr: float = 3e-4, anchor: float = 0.01, base: str | Path = BASE_MODEL,
-             progress: Progress | None = None) -> tuple[OnnxNet, list[float]]:
+def finetune(
+    images: np.ndarray,
+    labels: np.ndarray,
+    seed: int = 0,
+    epochs: int = 4,
+    lr: float = 3e-4,
+    anchor: float = 0.01,
+    base: str | Path = BASE_MODEL,
+    progress: Progress | None = None,
+) -> tuple[OnnxNet, list[float]]:
     """Fine-tune the real-face network on N × 64 × 64 face inputs with labels (study order),
     by Adam on cross-entropy + ``anchor`` × L2-SP; seeded and deterministic. Returns the
     network and the mean loss per epoch."""
@@ -129,9 +159,20 @@ def finetune(images: np.ndarray, labels: np.ndarray, seed: int = 0, epochs: int 
     torch.use_deterministic_algorithms(True)
     net = OnnxNet(base)
     x = torch.from_numpy(np.ascontiguousarray(images, dtype=np.float32))
-    history = fit(net, net.params.parameters(), lambda xb: net(xb)[2], x, labels, epochs, lr,
-                  seed, progress, "human classifier: fine-tune on HED",
-                  penalty=lambda: anchor * net.drift(), flip=True)
+    history = fit(
+        net,
+        net.params.parameters(),
+        lambda xb: net(xb)[2],
+        x,
+        labels,
+        epochs,
+        lr,
+        seed,
+        progress,
+        "human classifier: fine-tune on HED",
+        penalty=lambda: anchor * net.drift(),
+        flip=True,
+    )
     return net, history
 
 
@@ -163,10 +204,13 @@ def export_onnx(net: OnnxNet, path: str | Path, temperature: float = 1.0) -> Pat
     if temperature != 1.0:
         g = model.graph
         soft = next(n for n in g.node if n.op_type == "Softmax")
-        g.initializer.append(numpy_helper.from_array(
-            np.array(temperature, dtype=np.float32), "temperature"))
-        g.node.insert(list(g.node).index(soft), helper.make_node(
-            "Div", [soft.input[0], "temperature"], ["tempered_logits"]))
+        g.initializer.append(
+            numpy_helper.from_array(np.array(temperature, dtype=np.float32), "temperature")
+        )
+        g.node.insert(
+            list(g.node).index(soft),
+            helper.make_node("Div", [soft.input[0], "temperature"], ["tempered_logits"]),
+        )
         soft.input[0] = "tempered_logits"
     for init in model.graph.initializer:
         key = init.name.replace(".", "_")

@@ -35,8 +35,9 @@ def make_data(n: int, levels: dict[str, int], seed: int, between: int = 0) -> pd
 def test_one_way_matches_pingouin(seed):
     df = make_data(11, {"a": 4}, seed)
     ours = rm_anova(df, "value", "subject", "a").iloc[0]
-    theirs = pg.rm_anova(df, dv="value", within="a", subject="subject", correction=True,
-                         detailed=True).iloc[0]
+    theirs = pg.rm_anova(
+        df, dv="value", within="a", subject="subject", correction=True, detailed=True
+    ).iloc[0]
     assert pytest.approx(theirs["F"], rel=1e-10) == ours.F
     assert ours.p == pytest.approx(theirs["p_unc"], rel=1e-10)
     assert ours.eps_gg == pytest.approx(theirs["eps"], rel=1e-10)
@@ -50,8 +51,7 @@ def test_one_way_matches_pingouin(seed):
 def test_two_way_matches_pingouin(seed):
     df = make_data(9, {"a": 2, "b": 3}, seed)
     ours = rm_anova(df, "value", "subject", ["a", "b"]).set_index("effect")
-    theirs = pg.rm_anova(df, dv="value", within=["a", "b"], subject="subject").set_index(
-        "Source")
+    theirs = pg.rm_anova(df, dv="value", within=["a", "b"], subject="subject").set_index("Source")
     for eff in ("a", "b", "a * b"):
         o = ours.loc[eff.replace(" * ", ":")]
         assert pytest.approx(theirs.loc[eff, "F"], rel=1e-10) == o.F
@@ -63,8 +63,9 @@ def test_two_way_matches_pingouin(seed):
 def test_mixed_matches_pingouin(seed):
     df = make_data(14, {"a": 3}, seed, between=2)
     ours = rm_anova(df, "value", "subject", "a", "group").set_index("effect")
-    theirs = pg.mixed_anova(df, dv="value", within="a", between="group",
-                            subject="subject").set_index("Source")
+    theirs = pg.mixed_anova(
+        df, dv="value", within="a", between="group", subject="subject"
+    ).set_index("Source")
     for eff, name in (("group", "group"), ("a", "a"), ("group:a", "Interaction")):
         assert ours.loc[eff, "F"] == pytest.approx(theirs.loc[name, "F"], rel=1e-10)
         assert ours.loc[eff, "p"] == pytest.approx(theirs.loc[name, "p_unc"], rel=1e-10)
@@ -86,8 +87,7 @@ def test_three_way_matches_statsmodels(seed):
 def test_posthoc_matches_pingouin_paired_bonferroni():
     df = make_data(12, {"a": 4}, 10)
     ours = pairwise_tests(df, "value", "subject", effect="a", within="a")
-    theirs = pg.pairwise_tests(df, dv="value", within="a", subject="subject",
-                               padjust="bonf")
+    theirs = pg.pairwise_tests(df, dv="value", within="a", subject="subject", padjust="bonf")
     for o, (_, t) in zip(ours.itertuples(), theirs.iterrows(), strict=True):
         assert (t["A"], t["B"]) == (o.A, o.B)
         assert o.t == pytest.approx(t["T"], rel=1e-10)
@@ -109,11 +109,18 @@ def test_invariant_to_row_order_and_relabelling(levels, seed, n):
         mapping = {v: f"x{hash((v, seed)) % 997}_{v}" for v in relabel[f].unique()}
         relabel[f] = relabel[f].map(mapping)
     relabel["subject"] = "p" + relabel["subject"]
-    for other in (rm_anova(shuffled, "value", "subject", list(factors)),
-                  rm_anova(relabel, "value", "subject", list(factors))):
+    for other in (
+        rm_anova(shuffled, "value", "subject", list(factors)),
+        rm_anova(relabel, "value", "subject", list(factors)),
+    ):
         for col in ("F", "p", "eps_gg", "eps_hf", "ges", "mauchly_p"):
-            np.testing.assert_allclose(other[col].astype(float), base[col].astype(float),
-                                       rtol=1e-9, atol=1e-12, equal_nan=True)
+            np.testing.assert_allclose(
+                other[col].astype(float),
+                base[col].astype(float),
+                rtol=1e-9,
+                atol=1e-12,
+                equal_nan=True,
+            )
 
 
 @settings(max_examples=30, deadline=None)
@@ -144,7 +151,10 @@ def test_untestable_sphericity_is_reported_never_faked():
 def test_output_columns_are_the_documented_ones():
     from analysis.anova import ANOVA_COLUMNS
     from analysis.posthoc import POSTHOC_COLUMNS
+
     df = make_data(6, {"a": 3}, 1, between=2)
     assert list(rm_anova(df, "value", "subject", "a", "group").columns) == ANOVA_COLUMNS
-    assert list(pairwise_tests(df, "value", "subject", "a", within="a",
-                               between="group").columns) == POSTHOC_COLUMNS
+    assert (
+        list(pairwise_tests(df, "value", "subject", "a", within="a", between="group").columns)
+        == POSTHOC_COLUMNS
+    )

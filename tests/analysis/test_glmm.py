@@ -31,8 +31,14 @@ def _trials(effect: float, n_subjects: int = 20, seed: int = 0) -> pd.DataFrame:
         for lv, shift in (("a", 0.0), ("b", effect)):
             for i, u in enumerate(items[lv]):
                 p = 1 / (1 + np.exp(-(-0.5 + shift + subj[s] + u)))
-                rows.append({"recognition": float(rng.random() < p), "method": lv,
-                             "participant_id": f"p{s}", "stimulus_id": f"{lv}{i}"})
+                rows.append(
+                    {
+                        "recognition": float(rng.random() < p),
+                        "method": lv,
+                        "participant_id": f"p{s}",
+                        "stimulus_id": f"{lv}{i}",
+                    }
+                )
     return pd.DataFrame(rows)
 
 
@@ -55,8 +61,10 @@ def test_plan_reports_the_model_beside_the_anova():
     assert set(res.glmm) == {("per_media", "media=video"), ("per_media", "media=image")}
     fit, cmp = res.glmm[("per_media", "media=video")]
     assert set(zip(cmp["A"], cmp["B"], strict=True)) == {
-        ("baseline", "interpolation"), ("baseline", "blendshape"),
-        ("interpolation", "blendshape")}
+        ("baseline", "interpolation"),
+        ("baseline", "blendshape"),
+        ("interpolation", "blendshape"),
+    }
     assert cmp["anova_p_adj"].notna().all()
     # The paper's effects: both solutions above the baseline, in both analyses.
     for b in ("interpolation", "blendshape"):
@@ -83,7 +91,8 @@ def test_cbpp_equals_glmer():
     for term, value in lme4["fixed"].items():
         assert est[term] == pytest.approx(value, rel=lme4["fixed_tolerance_relative"]), term
     assert fit.random["variance"].iloc[0] == pytest.approx(
-        lme4["herd_variance"], rel=lme4["herd_variance_tolerance_relative"])
+        lme4["herd_variance"], rel=lme4["herd_variance_tolerance_relative"]
+    )
     assert fit.random["sd"].iloc[0] == pytest.approx(lme4["theta"], rel=6e-4)
     assert fit.n == 842 and fit.converged
 
@@ -97,8 +106,9 @@ def test_cbpp_log_likelihood_as_glmer_defines_it():
     fit = glmm_binomial(data, "y", ["period"], ["herd"])
     assert fit.aic == pytest.approx(-2 * fit.loglik + 2 * 5)
     g = data.groupby(["herd", "period"])["y"].agg(["sum", "count"])
-    log_choose = (gammaln(g["count"] + 1) - gammaln(g["sum"] + 1)
-                  - gammaln(g["count"] - g["sum"] + 1)).sum()
+    log_choose = (
+        gammaln(g["count"] + 1) - gammaln(g["sum"] + 1) - gammaln(g["count"] - g["sum"] + 1)
+    ).sum()
     aic_aggregated = -2 * (fit.loglik + log_choose) + 2 * lme4["aggregated_fit_only"]["aic_df"]
     assert aic_aggregated == pytest.approx(lme4["aggregated_fit_only"]["aic"], abs=5e-4)
 
@@ -125,15 +135,13 @@ def test_cbpp_other_se_routes():
     data, _, printed = _cbpp()
     exact = glmm_binomial(data, "y", ["period"], ["herd"], se="exact")
     se = exact.fixed.set_index("term")["se"]
-    glmm_package = {"(Intercept)": 0.2325, "period2": 0.3066, "period3": 0.3266,
-                    "period4": 0.4274}
+    glmm_package = {"(Intercept)": 0.2325, "period2": 0.3066, "period3": 0.3266, "period4": 0.4274}
     for term, value in glmm_package.items():
         assert se[term] == pytest.approx(value, abs=6e-5), term
     assert max(abs(se[t] - printed["fixed_se"][t]) for t in se.index) > 0.004
     rx = glmm_binomial(data, "y", ["period"], ["herd"], se="rx")
     assert rx.se_route == "rx"
-    assert rx.fixed.set_index("term")["se"].round(4).tolist() == [0.2279, 0.3054, 0.3260,
-                                                                  0.4288]
+    assert rx.fixed.set_index("term")["se"].round(4).tolist() == [0.2279, 0.3054, 0.3260, 0.4288]
     with pytest.raises(ValueError, match="se must be one of"):
         glmm_binomial(data, "y", ["period"], ["herd"], se="hessian")
 
@@ -142,8 +150,12 @@ def test_a_variance_at_zero_falls_back_to_rx_as_glmer_does():
     """A grouping factor with no variance: θ sits on its bound, where glmer's Hessian is
     not usable and its vcov falls back to RX; ours says it did."""
     rng = np.random.default_rng(2)
-    rows = [{"y": int(rng.random() < (0.6 if c == "b" else 0.4)), "cond": c,
-             "subject": f"s{s}"} for s in range(30) for c in ("a", "b") for _ in range(10)]
+    rows = [
+        {"y": int(rng.random() < (0.6 if c == "b" else 0.4)), "cond": c, "subject": f"s{s}"}
+        for s in range(30)
+        for c in ("a", "b")
+        for _ in range(10)
+    ]
     fit = glmm_binomial(pd.DataFrame(rows), "y", ["cond"], ["subject"])
     assert fit.random["sd"].iloc[0] < 1e-4
     assert fit.se_route.startswith("rx (glmer's fallback")
@@ -162,25 +174,39 @@ def test_crossed_groups_recover_both_variances():
         for i in range(40):
             lv = "b" if i % 2 else "a"
             eta = -0.3 + (1.0 if lv == "b" else 0.0) + subj[s] + items[i]
-            rows.append({"y": int(rng.random() < 1 / (1 + np.exp(-eta))), "cond": lv,
-                         "subject": f"s{s}", "item": f"i{i}"})
+            rows.append(
+                {
+                    "y": int(rng.random() < 1 / (1 + np.exp(-eta))),
+                    "cond": lv,
+                    "subject": f"s{s}",
+                    "item": f"i{i}",
+                }
+            )
     data = pd.DataFrame(rows)
     fit = glmm_binomial(data, "y", ["cond"], ["subject", "item"])
     sd = dict(zip(fit.random["group"], fit.random["sd"], strict=True))
-    assert sd["subject"] == pytest.approx(0.8, abs=0.25) and sd["item"] == pytest.approx(0.5, abs=0.25)
+    assert sd["subject"] == pytest.approx(0.8, abs=0.25) and sd["item"] == pytest.approx(
+        0.5, abs=0.25
+    )
     assert fit.fixed.set_index("term").loc["condb", "estimate"] == pytest.approx(1.0, abs=0.4)
     out = fit.to_json()
     assert set(out) == {"method", "fixed", "random", "loglik", "aic", "n"}
-    assert out["method"] == "laplace" and [r["term"] for r in out["fixed"]] == ["(Intercept)", "condb"]
+    assert out["method"] == "laplace" and [r["term"] for r in out["fixed"]] == [
+        "(Intercept)",
+        "condb",
+    ]
     assert [r["group"] for r in out["random"]] == ["subject", "item"]
 
 
-@pytest.mark.parametrize("change, message", [
-    (lambda d: d.assign(y=d["y"] * 2), "must be 0 or 1"),
-    (lambda d: d.drop(columns="herd"), "missing column"),
-    (lambda d: d.assign(period="1"), "needs at least 2 levels"),
-    (lambda d: d.assign(herd=None), "is empty"),
-])
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (lambda d: d.assign(y=d["y"] * 2), "must be 0 or 1"),
+        (lambda d: d.drop(columns="herd"), "missing column"),
+        (lambda d: d.assign(period="1"), "needs at least 2 levels"),
+        (lambda d: d.assign(herd=None), "is empty"),
+    ],
+)
 def test_bad_data_is_named(change, message):
     from analysis._design import DesignError
 
@@ -194,13 +220,43 @@ def test_cli_glmm_json_and_errors(tmp_path, capsys):
 
     path = _need(REFS / "glmm_cbpp_binomial.csv")
     out = tmp_path / "fit.json"
-    assert main(["glmm", str(path), "--dv", "y", "--fixed", "period", "--groups", "herd",
-                 "--json", str(out)]) == 0
+    assert (
+        main(
+            [
+                "glmm",
+                str(path),
+                "--dv",
+                "y",
+                "--fixed",
+                "period",
+                "--groups",
+                "herd",
+                "--json",
+                str(out),
+            ]
+        )
+        == 0
+    )
     fit = json.loads(out.read_text())
     assert fit["n"] == 842 and fit["fixed"][1]["term"] == "period2"
     assert fit["random"] == [{"group": "herd", "variance": pytest.approx(0.41246, rel=6e-4)}]
-    assert main(["glmm", str(path), "--dv", "period", "--fixed", "y", "--groups", "herd",
-                 "--json", str(tmp_path / "no.json")]) == 2
+    assert (
+        main(
+            [
+                "glmm",
+                str(path),
+                "--dv",
+                "period",
+                "--fixed",
+                "y",
+                "--groups",
+                "herd",
+                "--json",
+                str(tmp_path / "no.json"),
+            ]
+        )
+        == 2
+    )
     assert "glmm_cbpp_binomial.csv: column 'period' must be 0 or 1" in capsys.readouterr().err
     assert not (tmp_path / "no.json").exists()
 
@@ -223,8 +279,9 @@ def test_complete_separation_is_named_and_the_report_still_stands(tmp_path):
         glmm_binomial(trials, "recognition", ["method"], ["participant_id", "stimulus_id"])
     protocol = load_protocol(PROTOCOL)
     raw = simulate_raw(protocol, n_participants=12, seed=4)
-    raw.loc[(raw["method"] == "baseline") & (raw["media"] == "video"),
-            "response_expression"] = "other"
+    raw.loc[(raw["method"] == "baseline") & (raw["media"] == "video"), "response_expression"] = (
+        "other"
+    )
     res = run_plan(raw, protocol)
     fit, why = res.glmm[("per_media", "media=video")]
     assert fit is None and "method = baseline" in why

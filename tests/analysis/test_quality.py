@@ -24,12 +24,13 @@ def _protocol(tmp_path, quality: dict):
 
 
 def test_fast_answerers_are_excluded_and_named(tmp_path):
-    protocol = _protocol(tmp_path, {"min_rt_ms": 400, "max_rt_ms": 60000,
-                                    "max_share_out_of_time": 0.2})
+    protocol = _protocol(
+        tmp_path, {"min_rt_ms": 400, "max_rt_ms": 60000, "max_share_out_of_time": 0.2}
+    )
     raw = simulate_raw(protocol, n_participants=12, seed=3)
     fast = raw["participant_id"].unique()[:2]
     clicker = raw["participant_id"].isin(fast) & (raw["trial_index"] % 3 == 0)
-    raw.loc[clicker, "rt_ms"] = 120.0              # a third of their trials: clicking through
+    raw.loc[clicker, "rt_ms"] = 120.0  # a third of their trials: clicking through
     res = run_plan(raw, protocol)
     assert list(res.exclusions["participant_id"]) == list(fast)
     assert "outside 400 ms – 60000 ms" in res.exclusions["reason"].iloc[0]
@@ -64,13 +65,23 @@ def test_catch_trial_failures_are_excluded_from_the_raw_csv_alone(tmp_path):
     excluded, with the reason, and one who also answered out of time gets both reasons."""
     import pandas as pd
 
-    check = {"id": "catch_neutral", "character": "nova", "method": "baseline",
-             "emotion": "anger", "instruction": {"en": "Choose Neutral."},
-             "answer": {"response_expression": "neutral"}}
-    protocol = _protocol(tmp_path, {"min_rt_ms": 400, "max_share_out_of_time": 0.2,
-                                    "catch_trials": [check, {**check, "id": "catch_seven",
-                                                             "answer": {"intensity": 7}}],
-                                    "max_catch_failures": 1})
+    check = {
+        "id": "catch_neutral",
+        "character": "nova",
+        "method": "baseline",
+        "emotion": "anger",
+        "instruction": {"en": "Choose Neutral."},
+        "answer": {"response_expression": "neutral"},
+    }
+    protocol = _protocol(
+        tmp_path,
+        {
+            "min_rt_ms": 400,
+            "max_share_out_of_time": 0.2,
+            "catch_trials": [check, {**check, "id": "catch_seven", "answer": {"intensity": 7}}],
+            "max_catch_failures": 1,
+        },
+    )
     raw = simulate_raw(protocol, n_participants=12, seed=4)
     raw["catch_id"] = ""
     people = raw["participant_id"].unique()
@@ -81,7 +92,7 @@ def test_catch_trial_failures_are_excluded_from_the_raw_csv_alone(tmp_path):
             row = first.copy()
             row["trial_index"] = 1000 + j
             row["catch_id"] = cid
-            fails = k in (0, 1) or (k == 2 and j == 0)   # two fail both, one fails one
+            fails = k in (0, 1) or (k == 2 and j == 0)  # two fail both, one fails one
             row["response_expression"] = "anger" if fails else "neutral"
             row["intensity"] = 3 if fails else 7
             rows.append(row)
@@ -89,12 +100,14 @@ def test_catch_trial_failures_are_excluded_from_the_raw_csv_alone(tmp_path):
     raw.loc[(raw["participant_id"] == people[1]) & (raw["trial_index"] % 2 == 0), "rt_ms"] = 90.0
     res = run_plan(raw, protocol)
     reasons = dict(zip(res.exclusions["participant_id"], res.exclusions["reason"], strict=True))
-    assert sorted(reasons) == sorted(people[:2])            # one failure is allowed
-    assert reasons[people[0]] == ("failed 2 of 2 catch trials (catch_neutral, catch_seven; "
-                                  "1 allowed)")
+    assert sorted(reasons) == sorted(people[:2])  # one failure is allowed
+    assert reasons[people[0]] == (
+        "failed 2 of 2 catch trials (catch_neutral, catch_seven; 1 allowed)"
+    )
     assert reasons[people[1]].startswith("49% of measured trials outside 400 ms – …")
-    assert reasons[people[1]].endswith("; failed 2 of 2 catch trials (catch_neutral, "
-                                       "catch_seven; 1 allowed)")
-    assert not res.scores["catch_id"].ne("").any()           # catch rows are not measured
+    assert reasons[people[1]].endswith(
+        "; failed 2 of 2 catch trials (catch_neutral, catch_seven; 1 allowed)"
+    )
+    assert not res.scores["catch_id"].ne("").any()  # catch rows are not measured
     page = write_report(res, tmp_path / "report", {"path": "raw.csv"}).read_text()
     assert "more than 1 of the 2 catch trials (catch_neutral, catch_seven)" in page

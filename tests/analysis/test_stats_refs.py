@@ -18,7 +18,8 @@ from analysis.assumptions import outliers_by_cell, shapiro_by_cell
 def table(data, j, **kw):
     d = j["design"]
     return rm_anova(data, d["dv"], d["subject"], d["within"], d["between"], **kw).set_index(
-        "effect")
+        "effect"
+    )
 
 
 def test_field_attitude_jasp_anova_and_sphericity(ref):
@@ -27,18 +28,36 @@ def test_field_attitude_jasp_anova_and_sphericity(ref):
     anova, sph = j["expected"][0]["anova"], j["expected"][1]["sphericity"]
     for eff, e in anova.items():
         r = t.loc[eff]
-        for key, ours in [("SS", r.SS), ("df", r.df1), ("MS", r.MS), ("F", r.F), ("p", r.p),
-                          ("df_GG", r.df1_gg), ("MS_GG", r.SS / r.df1_gg), ("p_GG", r.p_gg),
-                          ("df_HF", r.df1_hf), ("MS_HF", r.SS / r.df1_hf), ("p_HF", r.p_hf),
-                          ("SS_error", r.SS_error), ("df_error", r.df2),
-                          ("MS_error", r.MS_error), ("df_error_GG", r.df2_gg),
-                          ("df_error_HF", r.df2_hf)]:
+        for key, ours in [
+            ("SS", r.SS),
+            ("df", r.df1),
+            ("MS", r.MS),
+            ("F", r.F),
+            ("p", r.p),
+            ("df_GG", r.df1_gg),
+            ("MS_GG", r.SS / r.df1_gg),
+            ("p_GG", r.p_gg),
+            ("df_HF", r.df1_hf),
+            ("MS_HF", r.SS / r.df1_hf),
+            ("p_HF", r.p_hf),
+            ("SS_error", r.SS_error),
+            ("df_error", r.df2),
+            ("MS_error", r.MS_error),
+            ("df_error_GG", r.df2_gg),
+            ("df_error_HF", r.df2_hf),
+        ]:
             check(ours, e[key], f"JASP {eff} {key}")
     for eff, e in sph.items():
         r = t.loc[eff]
-        for key, ours in [("W", r.mauchly_W), ("chi2", r.mauchly_chi2), ("df", r.mauchly_df),
-                          ("p", r.mauchly_p), ("eps_GG", r.eps_gg), ("eps_HF", r.eps_hf),
-                          ("eps_LB", r.eps_lb)]:
+        for key, ours in [
+            ("W", r.mauchly_W),
+            ("chi2", r.mauchly_chi2),
+            ("df", r.mauchly_df),
+            ("p", r.mauchly_p),
+            ("eps_GG", r.eps_gg),
+            ("eps_HF", r.eps_hf),
+            ("eps_LB", r.eps_lb),
+        ]:
             check(float(ours), e[key], f"JASP sphericity {eff} {key}")
     resid = subject_error(build_design(data, "value", "subject", ["drink", "imagery"]))
     for key, e in j["expected"][0]["between_subjects_residual"].items():
@@ -86,12 +105,25 @@ def test_field_looks_personality_ez_jasp_apa(ref):
     t = table(data, j)
     for eff, e in j["expected"][0]["anova"].items():
         r = t.loc[eff]
-        for key, ours in [("DFn", r.df1), ("DFd", r.df2), ("SSn", r.SS), ("SSd", r.SS_error),
-                          ("F", r.F), ("p", r.p), ("ges", r.ges)]:
+        for key, ours in [
+            ("DFn", r.df1),
+            ("DFd", r.df2),
+            ("SSn", r.SS),
+            ("SSd", r.SS_error),
+            ("F", r.F),
+            ("p", r.p),
+            ("ges", r.ges),
+        ]:
             check(ours, e[key], f"ez {eff} {key}")
         if "W" in e:
-            for key, ours in [("W", r.mauchly_W), ("p_W", r.mauchly_p), ("GGe", r.eps_gg),
-                              ("p_GG", r.p_gg), ("HFe", r.eps_hf), ("p_HF", r.p_hf)]:
+            for key, ours in [
+                ("W", r.mauchly_W),
+                ("p_W", r.mauchly_p),
+                ("GGe", r.eps_gg),
+                ("p_GG", r.p_gg),
+                ("HFe", r.eps_hf),
+                ("p_HF", r.p_hf),
+            ]:
                 check(ours, e[key], f"ez {eff} {key}")
     between = j["expected"][1]["between"]
     g = t.loc["gender"]
@@ -111,13 +143,25 @@ def test_obk_car_type2(ref):
     block = j["expected"][0]
     for eff, (ss, df1, sse, df2, F, p) in block["univariate_typeII"].items():
         r = t.loc[eff]
-        for key, ours, e in [("SS", r.SS, ss), ("df", r.df1, df1), ("SS_error", r.SS_error, sse),
-                             ("den df", r.df2, df2), ("F", r.F, F), ("p", r.p, p)]:
+        for key, ours, e in [
+            ("SS", r.SS, ss),
+            ("df", r.df1, df1),
+            ("SS_error", r.SS_error, sse),
+            ("den df", r.df2, df2),
+            ("F", r.F, F),
+            ("p", r.p, p),
+        ]:
             check(ours, e, f"car type II {eff} {key}")
     for eff, e in block["sphericity"].items():
         r = t.loc[eff]
-        for key, ours in [("W", r.mauchly_W), ("p_mauchly", r.mauchly_p), ("eps_GG", r.eps_gg),
-                          ("p_GG", r.p_gg), ("eps_HF", r.eps_hf), ("p_HF", r.p_hf)]:
+        for key, ours in [
+            ("W", r.mauchly_W),
+            ("p_mauchly", r.mauchly_p),
+            ("eps_GG", r.eps_gg),
+            ("p_GG", r.p_gg),
+            ("eps_HF", r.eps_hf),
+            ("p_HF", r.p_hf),
+        ]:
             check(ours, e[key], f"car {eff} {key}")
 
 
@@ -128,8 +172,14 @@ def test_obk_afex_type3(ref):
     assert list(t.index) == block["terms"]
     for i, eff in enumerate(block["terms"]):
         r = t.loc[eff]
-        for key, ours in [("num_df", r.df1), ("den_df", r.df2), ("MSE", r.MS_error), ("F", r.F),
-                          ("ges_observed_gender", r.ges), ("p", r.p)]:
+        for key, ours in [
+            ("num_df", r.df1),
+            ("den_df", r.df2),
+            ("MSE", r.MS_error),
+            ("F", r.F),
+            ("ges_observed_gender", r.ges),
+            ("p", r.p),
+        ]:
             check(ours, block[key][i], f"afex {eff} {key}")
     gg = table(data, j, ss_type=3, correction="gg")
     printed = j["expected"][2]
@@ -145,10 +195,21 @@ def test_field_tutor_ez_and_bonferroni(ref):
     data, j = ref("field_tutor_1within")
     r = table(data, j).loc["tutor"]
     e = j["expected"][0]["anova"]["tutor"]
-    for key, ours in [("DFn", r.df1), ("DFd", r.df2), ("SSn", r.SS), ("SSd", r.SS_error),
-                      ("F", r.F), ("p", r.p), ("ges", r.ges), ("W", r.mauchly_W),
-                      ("p_W", r.mauchly_p), ("GGe", r.eps_gg), ("p_GG", r.p_gg),
-                      ("HFe", r.eps_hf), ("p_HF", r.p_hf)]:
+    for key, ours in [
+        ("DFn", r.df1),
+        ("DFd", r.df2),
+        ("SSn", r.SS),
+        ("SSd", r.SS_error),
+        ("F", r.F),
+        ("p", r.p),
+        ("ges", r.ges),
+        ("W", r.mauchly_W),
+        ("p_W", r.mauchly_p),
+        ("GGe", r.eps_gg),
+        ("p_GG", r.p_gg),
+        ("HFe", r.eps_hf),
+        ("p_HF", r.p_hf),
+    ]:
         check(ours, e[key], f"ez tutor {key}")
     ph = pairwise_tests(data, "value", "subject", effect="tutor", within="tutor")
     for pair, p in j["expected"][0]["bonferroni_paired_p_3dp"].items():
@@ -162,8 +223,13 @@ def test_maxwell_delaney_table(ref):
     t = table(data, j)
     for eff, e in j["expected"][0]["anova"].items():
         r = t.loc[eff]
-        for key, ours in [("SS", r.SS), ("SS_error", r.SS_error), ("df", r.df1),
-                          ("df_error", r.df2), ("F_2dp", r.F)]:
+        for key, ours in [
+            ("SS", r.SS),
+            ("SS_error", r.SS_error),
+            ("df", r.df1),
+            ("df_error", r.df2),
+            ("F_2dp", r.F),
+        ]:
             check(ours, e[key], f"M&D {eff} {key}")
 
 
@@ -173,8 +239,15 @@ def test_pingouin_mixed_jasp_jamovi(ref):
     e = j["expected"][0]
     for i, eff in enumerate(e["anova"]["terms"]):
         r = t.loc[eff]
-        for key, ours in [("SS", r.SS), ("DF1", r.df1), ("DF2", r.df2), ("F", r.F),
-                          ("np2", r.np2), ("n2", r.n2), ("ng2", r.ges)]:
+        for key, ours in [
+            ("SS", r.SS),
+            ("DF1", r.df1),
+            ("DF2", r.df2),
+            ("F", r.F),
+            ("np2", r.np2),
+            ("n2", r.n2),
+            ("ng2", r.ges),
+        ]:
             check(ours, e["anova"][key][i], f"JASP/JAMOVI {eff} {key}")
     check(t.loc["time", "eps_gg"], e["sphericity"]["eps_GG_JAMOVI"], "JAMOVI eps GG")
     check(t.loc["time", "p_gg"], e["sphericity"]["p_GG_2dp"], "JAMOVI p GG")
@@ -186,8 +259,14 @@ def test_pingouin_rm_anova2_jamovi_ez(ref):
     for eff, e in j["expected"][0]["anova"].items():
         r = t.loc[eff]
         eps = 1.0 if r.df1 == 1 else r.eps_gg  # JAMOVI prints ε = 1 for one-df effects
-        for key, ours in [("MS", r.MS), ("F", r.F), ("ng2", r.ges), ("eps", eps), ("n2", r.n2),
-                          ("np2", r.np2)]:
+        for key, ours in [
+            ("MS", r.MS),
+            ("F", r.F),
+            ("ng2", r.ges),
+            ("eps", eps),
+            ("n2", r.n2),
+            ("np2", r.np2),
+        ]:
             check(ours, e[key], f"JAMOVI {eff} {key}")
     ez = j["expected"][1]
     for eff, e in ez["epsilon"].items():
@@ -205,16 +284,19 @@ def test_pingouin_rm_anova2_jamovi_ez(ref):
 def test_statsmodels_ez_three_two_one_way(ref):
     data, j = ref("statsmodels_3within")
     e = j["expected"][0]
-    for name, rows, within in [("three_way", slice(None), ["A", "B", "D"]),
-                               ("two_way_rows_0_47_A_B", slice(0, 48), ["A", "B"]),
-                               ("one_way_rows_0_15_B", slice(0, 16), ["B"])]:
+    for name, rows, within in [
+        ("three_way", slice(None), ["A", "B", "D"]),
+        ("two_way_rows_0_47_A_B", slice(0, 48), ["A", "B"]),
+        ("one_way_rows_0_15_B", slice(0, 16), ["B"]),
+    ]:
         t = rm_anova(data.iloc[rows], "value", "subject", within).set_index("effect")
         for eff, vals in e[name].items():
             if eff == "fields":
                 continue
             r = t.loc[eff]
-            for key, ours, ex in zip(["df1", "df2", "F", "p"], [r.df1, r.df2, r.F, r.p], vals,
-                                     strict=True):
+            for key, ours, ex in zip(
+                ["df1", "df2", "F", "p"], [r.df1, r.df2, r.F, r.p], vals, strict=True
+            ):
                 check(ours, ex, f"ez {name} {eff} {key}")
 
 
@@ -223,12 +305,17 @@ def test_toothgrowth_rstatix(ref):
     t = table(data, j)
     for eff, e in j["expected"][0]["anova"].items():
         r = t.loc[eff]
-        for key, ours in [("DFn", r.df1), ("DFd", r.df2), ("F", r.F), ("p", r.p),
-                          ("ges", r.ges)]:
+        for key, ours in [("DFn", r.df1), ("DFd", r.df2), ("F", r.F), ("p", r.p), ("ges", r.ges)]:
             check(ours, e[key], f"rstatix {eff} {key}")
         if "W" in e:
-            for key, ours in [("W", r.mauchly_W), ("p_W", r.mauchly_p), ("GGe", r.eps_gg),
-                              ("p_GG", r.p_gg), ("HFe", r.eps_hf), ("p_HF", r.p_hf)]:
+            for key, ours in [
+                ("W", r.mauchly_W),
+                ("p_W", r.mauchly_p),
+                ("GGe", r.eps_gg),
+                ("p_GG", r.p_gg),
+                ("HFe", r.eps_hf),
+                ("p_HF", r.p_hf),
+            ]:
                 check(ours, e[key], f"rstatix {eff} {key}")
             check(r.df1_gg, e["DF_GG"][0], f"{eff} GG df1")
             check(r.df2_gg, e["DF_GG"][1], f"{eff} GG df2")
@@ -260,17 +347,23 @@ def test_weightloss_rstatix(ref):
         sub = sub.set_index("effect")
         for eff, vals in effects.items():
             r = sub.loc[eff]
-            for key, ours, ex in zip(["DFn", "DFd", "F", "p", "ges"],
-                                     [r.df1_corrected, r.df2_corrected, r.F, r.p_corrected,
-                                      r.ges], vals, strict=True):
+            for key, ours, ex in zip(
+                ["DFn", "DFd", "F", "p", "ges"],
+                [r.df1_corrected, r.df2_corrected, r.F, r.p_corrected, r.ges],
+                vals,
+                strict=True,
+            ):
                 check(ours, ex, f"simple two-way diet={diet} {eff} {key}")
     for cell, vals in e["simple_main_effect_time"].items():
         levels = dict(kv.split("=") for kv in cell.split(","))
         sub = data[(data.diet == levels["diet"]) & (data.exercises == levels["exercises"])]
         r = rm_anova(sub, "value", "subject", "time").set_index("effect").loc["time"]
-        for key, ours, ex in zip(["DFn", "DFd", "F", "p", "ges"],
-                                 [r.df1_corrected, r.df2_corrected, r.F, r.p_corrected, r.ges],
-                                 vals, strict=True):
+        for key, ours, ex in zip(
+            ["DFn", "DFd", "F", "p", "ges"],
+            [r.df1_corrected, r.df2_corrected, r.F, r.p_corrected, r.ges],
+            vals,
+            strict=True,
+        ):
             if cell == "diet=no,exercises=no" and key == "F":
                 # The tutorial printout (a secondary source) shows 1.32 for F = 1.3251; its p
                 # (.286) and ges (.075) match ours as rounded, so allow one unit here.
@@ -283,16 +376,20 @@ def test_weightloss_rstatix(ref):
         check(row.W, w, f"Shapiro W {diet}/{ex_}/{time}")
         check(row.p, p, f"Shapiro p {diet}/{ex_}/{time}")
     out = outliers_by_cell(data, "value", "subject", within)
-    got = sorted((r.diet, r.exercises, r.time, str(r.subject), r.value, r.is_extreme)
-                 for r in out.itertuples())
-    want = sorted((d, x, t_, s, v, False) for d, x, t_, s, v in
-                  e["outliers_is_outlier_none_extreme"])
+    got = sorted(
+        (r.diet, r.exercises, r.time, str(r.subject), r.value, r.is_extreme)
+        for r in out.itertuples()
+    )
+    want = sorted(
+        (d, x, t_, s, v, False) for d, x, t_, s, v in e["outliers_is_outlier_none_extreme"]
+    )
     assert [g[:4] for g in got] == [w[:4] for w in want]
     for g, w in zip(got, want, strict=True):
         check(g[4], w[4], f"outlier value {g[:4]}")
         assert bool(g[5]) is w[5]
-    ph = pairwise_tests(data, "value", "subject", effect="time", within=within,
-                        by=["diet", "exercises"])
+    ph = pairwise_tests(
+        data, "value", "subject", effect="time", within=within, by=["diet", "exercises"]
+    )
     cell = ph[ph.by == "no, yes"]
     for pair, p in e["bonferroni_paired_time_at_diet_no_exercises_yes"].items():
         if pair == "note":

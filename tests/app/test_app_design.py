@@ -11,8 +11,7 @@ from hypothesis import strategies as st
 from study_app.design import choose_condition, participant_seed, trial_order
 
 
-@given(seed=st.integers(0, 2**48), factor=st.sampled_from([None, "character", "emotion",
-                                                           "method"]))
+@given(seed=st.integers(0, 2**48), factor=st.sampled_from([None, "character", "emotion", "method"]))
 @settings(max_examples=40, deadline=None)
 def test_order_is_a_permutation_without_immediate_repeats(mm23, seed, factor):
     trials = mm23.trials("video")

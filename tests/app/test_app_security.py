@@ -18,19 +18,25 @@ def app(make_app, db_url):
 def _login(app, client, password: str = PASSWORD):
     add_user(app.extensions["emostudy"].engine, "ada", PASSWORD)
     form = page(client.get("/admin/login"))
-    return client.post("/admin/login", data={"csrf_token": form.hidden["csrf_token"],
-                                             "name": "ada", "password": password})
+    return client.post(
+        "/admin/login",
+        data={"csrf_token": form.hidden["csrf_token"], "name": "ada", "password": password},
+    )
 
 
 def test_every_admin_route_is_denied_without_login(app):
     client = app.test_client()
-    routes = [r for r in app.url_map.iter_rules() if r.rule.startswith("/admin")
-              and r.endpoint not in ("admin.login", "admin.logout")]
+    routes = [
+        r
+        for r in app.url_map.iter_rules()
+        if r.rule.startswith("/admin") and r.endpoint not in ("admin.login", "admin.logout")
+    ]
     assert len(routes) >= 6
     consent(app.test_client())  # there is data to protect
     import sqlalchemy as sa
 
     from study_app import db
+
     with app.extensions["emostudy"].engine.connect() as conn:
         code = conn.execute(sa.select(db.participants.c.code)).scalar()
     for rule in routes:
@@ -57,17 +63,25 @@ def test_login_dashboard_exports_and_withdraw(app):
     assert p["answered"] == 5 and data["responses"] == 5
     raw = client.get("/admin/export/raw.csv")
     assert raw.status_code == 200 and raw.mimetype == "text/csv"
-    assert raw.data.count(b"\n") == 6 and b"attachment" in raw.headers["Content-Disposition"].encode()
+    assert (
+        raw.data.count(b"\n") == 6 and b"attachment" in raw.headers["Content-Disposition"].encode()
+    )
     assert client.get("/admin/export/wide.csv").status_code == 200
     token = page(dash).hidden["csrf_token"]
-    resp = client.post(f"/admin/participants/{p['code']}/withdraw",
-                       data={"csrf_token": token, "reason": "asked to stop"})
+    resp = client.post(
+        f"/admin/participants/{p['code']}/withdraw",
+        data={"csrf_token": token, "reason": "asked to stop"},
+    )
     assert resp.status_code == 302
     assert client.get("/admin/participants.json").get_json()["responses"] == 0
     audit = client.get("/admin/audit.json").get_json()["audit"]
     assert audit[-1]["action"] == "withdraw"
-    assert audit[-1]["detail"] == {"participant": p["code"], "responses_removed": 5,
-                                   "previous_state": "active", "reason": "asked to stop"}
+    assert audit[-1]["detail"] == {
+        "participant": p["code"],
+        "responses_removed": 5,
+        "previous_state": "active",
+        "reason": "asked to stop",
+    }
     assert client.get("/admin/export/raw.csv").data.count(b"\n") == 1
     # The withdrawn participant can no longer answer.
     assert "continue" not in page(participant.get("/")).links
@@ -81,8 +95,10 @@ def test_login_redirect_stays_on_our_admin_pages(app):
     client = app.test_client()
     add_user(app.extensions["emostudy"].engine, "ada", PASSWORD)
     form = page(client.get("/admin/login"))
-    resp = client.post("/admin/login?next=//evil.example/x", data={
-        "csrf_token": form.hidden["csrf_token"], "name": "ada", "password": PASSWORD})
+    resp = client.post(
+        "/admin/login?next=//evil.example/x",
+        data={"csrf_token": form.hidden["csrf_token"], "name": "ada", "password": PASSWORD},
+    )
     assert resp.headers["Location"] == "/admin/"
 
 
@@ -90,6 +106,7 @@ def test_passwords_are_hashed_and_short_ones_refused(app):
     import sqlalchemy as sa
 
     from study_app import db
+
     engine = app.extensions["emostudy"].engine
     with pytest.raises(ValueError, match="at least 10"):
         add_user(engine, "bob", "short")
@@ -103,8 +120,10 @@ def test_csrf_is_required_on_every_form(app):
     client = app.test_client()
     client.get("/consent")
     assert client.post("/consent", data={"decision": "agree"}).status_code == 400
-    assert client.post("/consent", data={"decision": "agree", "csrf_token": "forged"}
-                       ).status_code == 400
+    assert (
+        client.post("/consent", data={"decision": "agree", "csrf_token": "forged"}).status_code
+        == 400
+    )
     assert client.post("/admin/login", data={"name": "x", "password": "y"}).status_code == 400
 
 
@@ -140,8 +159,14 @@ def test_stimuli_only_by_opaque_key_and_only_ones_own(app, mm23):
     assert part.headers["Content-Range"].startswith("bytes 0-99/")
     # A key one character off (never equal to the real one, whatever its last digit).
     off_by_one = key[:-1] + ("1" if key.endswith("0") else "0")
-    for bad in ("../manifest.json", "..%2Fmanifest.json", "manifest.json", off_by_one,
-                "%2e%2e%2f%2e%2e%2fetc%2fpasswd", "nova-blendshape-anger-a02-video"):
+    for bad in (
+        "../manifest.json",
+        "..%2Fmanifest.json",
+        "manifest.json",
+        off_by_one,
+        "%2e%2e%2f%2e%2e%2fetc%2fpasswd",
+        "nova-blendshape-anger-a02-video",
+    ):
         assert client.get(f"/stimulus/{bad}").status_code == 404, bad
     # Without a participant cookie, and from the other condition: not served.
     assert app.test_client().get(src).status_code == 404
@@ -155,25 +180,42 @@ def test_a_participant_cannot_touch_another_session(app):
     import sqlalchemy as sa
 
     from study_app import db
+
     alice, mallory = app.test_client(), app.test_client()
     complete(alice, n=3)
     first = consent(mallory)
     engine = app.extensions["emostudy"].engine
     with engine.connect() as conn:
-        alice_code = conn.execute(sa.select(db.participants.c.code)
-                                  .order_by(db.participants.c.id)).scalars().first()
+        alice_code = (
+            conn.execute(sa.select(db.participants.c.code).order_by(db.participants.c.id))
+            .scalars()
+            .first()
+        )
     # Mallory's submit can name no participant: the server takes hers from her cookie.
-    resp = mallory.post("/trial", data={"csrf_token": first.hidden["csrf_token"],
-                                        "trial_index": "3", "participant_id": alice_code,
-                                        "response_expression": "anger", "intensity": "1",
-                                        "appeal": "1", "rt_ms": "10"},
-                        headers={"Accept": "application/json"})
+    resp = mallory.post(
+        "/trial",
+        data={
+            "csrf_token": first.hidden["csrf_token"],
+            "trial_index": "3",
+            "participant_id": alice_code,
+            "response_expression": "anger",
+            "intensity": "1",
+            "appeal": "1",
+            "rt_ms": "10",
+        },
+        headers={"Accept": "application/json"},
+    )
     assert resp.status_code == 409
     # A forged cookie is ignored (it is signed).
     forger = app.test_client()
     forger.set_cookie("session", "eyJwdG9rZW4iOiJ4In0.forged.sig")
     assert forger.get("/trial").status_code == 302
     with engine.connect() as conn:
-        counts = dict(conn.execute(sa.select(db.participants.c.code, sa.func.count())
-                                   .join(db.responses).group_by(db.participants.c.code)).all())
+        counts = dict(
+            conn.execute(
+                sa.select(db.participants.c.code, sa.func.count())
+                .join(db.responses)
+                .group_by(db.participants.c.code)
+            ).all()
+        )
     assert counts == {alice_code: 3}

@@ -16,11 +16,16 @@ from study_app.server import ServerProcess
 
 pytestmark = pytest.mark.browser
 ROOT = Path(__file__).resolve().parents[2]
+
+
 @pytest.fixture
 def server(tmp_path, cards):
     instance = tmp_path / "instance"
-    with ServerProcess(["--protocol", str(ROOT / "protocols" / "mm23.yaml"), "--stimuli",
-                        str(cards)], instance=instance, log=tmp_path / "server.log") as srv:
+    with ServerProcess(
+        ["--protocol", str(ROOT / "protocols" / "mm23.yaml"), "--stimuli", str(cards)],
+        instance=instance,
+        log=tmp_path / "server.log",
+    ) as srv:
         srv.instance = instance
         yield srv
 
@@ -38,8 +43,9 @@ def _answer_by_keyboard(page, keys: str = "351") -> None:
     if before == 91:
         page.wait_for_url("**/done", timeout=15000)
     else:
-        expect(page.locator("input[name=trial_index]")).to_have_value(str(before + 1),
-                                                                      timeout=15000)
+        expect(page.locator("input[name=trial_index]")).to_have_value(
+            str(before + 1), timeout=15000
+        )
 
 
 def _session(context, url: str, reload_at: int, shot: Path | None = None) -> str:
@@ -47,13 +53,13 @@ def _session(context, url: str, reload_at: int, shot: Path | None = None) -> str
     errors: list[str] = []
     page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
     page.goto(url + "/")
-    page.keyboard.press("Enter")                   # Start (focused)
+    page.keyboard.press("Enter")  # Start (focused)
     page.wait_for_url("**/info")
-    page.keyboard.press("Enter")                   # Next
+    page.keyboard.press("Enter")  # Next
     page.wait_for_url("**/consent")
-    page.keyboard.press("Enter")                   # I agree (focused)
+    page.keyboard.press("Enter")  # I agree (focused)
     page.wait_for_url("**/instructions")
-    page.keyboard.press("Enter")                   # Begin the practice trial
+    page.keyboard.press("Enter")  # Begin the practice trial
     page.wait_for_url("**/trial")
     kind = "video" if page.locator("video#media").count() else "image"
     while page.url.endswith("/trial"):
@@ -62,7 +68,7 @@ def _session(context, url: str, reload_at: int, shot: Path | None = None) -> str
                 page.screenshot(path=str(shot))
             page.reload()
             page.wait_for_selector("#answer")
-            assert trial_index(page) == reload_at        # resumes at the first unanswered trial
+            assert trial_index(page) == reload_at  # resumes at the first unanswered trial
         _answer_by_keyboard(page)
     assert page.url.endswith("/done")
     assert len(page.locator("#completion-code").inner_text().strip()) == 8
@@ -77,14 +83,16 @@ def test_full_sessions_in_both_conditions_by_keyboard(server, browser_context, t
     kinds = []
     for i in range(2):
         ctx = browser_context()
-        kinds.append(_session(ctx, server.url, reload_at=40 + i,
-                              shot=tmp_path / f"trial-{i}.png"))
+        kinds.append(_session(ctx, server.url, reload_at=40 + i, shot=tmp_path / f"trial-{i}.png"))
         ctx.close()
-    assert sorted(kinds) == ["image", "video"]           # balanced: one each
+    assert sorted(kinds) == ["image", "video"]  # balanced: one each
     engine = db.make_engine(db.default_url(server.instance))
     with engine.connect() as conn:
-        rows = conn.execute(sa.select(db.responses, db.participants.c.condition)
-                            .join(db.participants)).mappings().all()
+        rows = (
+            conn.execute(sa.select(db.responses, db.participants.c.condition).join(db.participants))
+            .mappings()
+            .all()
+        )
     assert len(rows) == 2 * 92
     assert all(r["rt_ms"] > 0 for r in rows)
     assert {(r["intensity"], r["appeal"]) for r in rows} == {(5, 1)}
@@ -110,10 +118,10 @@ def _first_trial_with_script_held(server, browser_context, kind: str, fail_stimu
     """A page at trial 0 of a session in ``kind``'s condition whose trial.js is held (the
     second item is the held requests); with ``fail_stimuli`` every stimulus request fails
     as on a broken network."""
-    for _ in range(2):                       # balanced conditions: one of two is ``kind``'s
+    for _ in range(2):  # balanced conditions: one of two is ``kind``'s
         page = browser_context().new_page()
         held = []
-        page.route("**/static/trial.js*", held.append)   # answered by the test, later
+        page.route("**/static/trial.js*", held.append)  # answered by the test, later
         if fail_stimuli:
             page.route("**/stimulus/**", lambda route: route.abort("connectionreset"))
         page.goto(server.url + "/")
@@ -124,7 +132,7 @@ def _first_trial_with_script_held(server, browser_context, kind: str, fail_stimu
         page.wait_for_selector("#media", state="attached")
         if page.locator("video#media" if kind == "video" else "img#media").count():
             return page, held
-        page.wait_for_timeout(50)            # the other condition's script is let through
+        page.wait_for_timeout(50)  # the other condition's script is let through
         while held:
             held.pop().continue_()
     pytest.fail(f"no session was in the {kind} condition")
@@ -170,7 +178,7 @@ def test_an_image_is_not_shown_before_the_script_times_it(server, browser_contex
     assert page.locator("#media").evaluate(loaded)
     assert not page.locator("#media").is_visible()
     box = page.locator("#media").bounding_box()
-    assert box is not None and box["width"] > 0          # its place is kept
+    assert box is not None and box["width"] > 0  # its place is kept
     held.pop().continue_()
     expect(page.locator("#media")).to_be_visible(timeout=10000)
 
@@ -179,8 +187,11 @@ def _responses(server) -> list:
     """The stored answers, in trial order."""
     engine = db.make_engine(db.default_url(server.instance))
     with engine.connect() as conn:
-        return conn.execute(sa.select(db.responses).order_by(db.responses.c.trial_index)
-                            ).mappings().all()
+        return (
+            conn.execute(sa.select(db.responses).order_by(db.responses.c.trial_index))
+            .mappings()
+            .all()
+        )
 
 
 def test_images_that_fail_before_the_script_listens_are_recorded(server, browser_context):
@@ -189,8 +200,7 @@ def test_images_that_fail_before_the_script_listens_are_recorded(server, browser
     stored as playback errors."""
     from playwright.sync_api import expect
 
-    page, held = _first_trial_with_script_held(server, browser_context, "image",
-                                               fail_stimuli=True)
+    page, held = _first_trial_with_script_held(server, browser_context, "image", fail_stimuli=True)
     _release_when(page, held, "m => m.complete")
     for index in (0, 1):
         expect(page.locator("#video-error")).to_be_visible(timeout=10000)
@@ -205,7 +215,7 @@ def test_images_that_fail_before_the_script_listens_are_recorded(server, browser
 def test_a_clip_the_browser_will_not_start_gets_a_play_button(server, browser_context):
     from playwright.sync_api import expect
 
-    for _ in range(2):                       # balanced conditions: one of two is the video's
+    for _ in range(2):  # balanced conditions: one of two is the video's
         page = browser_context().new_page()
         page.add_init_script(NEEDS_A_TAP)
         _to_first_trial(page, server.url)
@@ -213,7 +223,7 @@ def test_a_clip_the_browser_will_not_start_gets_a_play_button(server, browser_co
             break
     else:
         pytest.fail("no session was in the video condition")
-    for index in (0, 1):                     # the first page's clip, then one the script shows
+    for index in (0, 1):  # the first page's clip, then one the script shows
         expect(page.locator("#play")).to_be_visible(timeout=10000)
         assert page.input_value("input[name=video_started_ms]") == ""
         page.click("#play")
@@ -234,7 +244,7 @@ def test_a_clip_the_browser_will_not_start_gets_a_play_button(server, browser_co
 def test_mouse_answers_and_chinese_on_a_tablet(server, browser_context):
     ctx = browser_context()
     page = ctx.new_page()
-    page.set_viewport_size({"width": 768, "height": 1024})   # an iPad in portrait
+    page.set_viewport_size({"width": 768, "height": 1024})  # an iPad in portrait
     page.goto(server.url + "/?lang=zh")
     assert "欢迎" in page.content()
     page.click("#start")
@@ -243,8 +253,12 @@ def test_mouse_answers_and_chinese_on_a_tablet(server, browser_context):
     page.click("#begin")
     assert "角色表现的是哪种表情" in page.content()
     # Everything to answer fits the tablet's width (no sideways scrolling).
-    for sel in ("#submit", "#q-response_expression label >> nth=-1", "#q-appeal label >> nth=-1",
-                "#media"):
+    for sel in (
+        "#submit",
+        "#q-response_expression label >> nth=-1",
+        "#q-appeal label >> nth=-1",
+        "#media",
+    ):
         box = page.locator(sel).bounding_box()
         assert box is not None and box["x"] >= 0 and box["x"] + box["width"] <= 768, sel
     page.click("#q-response_expression input[value=happiness]")
@@ -252,6 +266,7 @@ def test_mouse_answers_and_chinese_on_a_tablet(server, browser_context):
     page.click("#q-appeal input[value='2']")
     page.click("#submit")
     from playwright.sync_api import expect
+
     expect(page.locator("input[name=trial_index]")).to_have_value("1")
     assert "第 1 题，共 91 题" in page.locator("#counter").inner_text()
     ctx.close()

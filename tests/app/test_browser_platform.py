@@ -28,25 +28,46 @@ def prolific_server(tmp_path, cards):
     from apphelpers import write_small_protocol
 
     spec = yaml.safe_load(write_small_protocol(tmp_path).read_text())
-    spec["recruitment"] = {"platform": "prolific", "completion_url": PROLIFIC_DONE,
-                           "screenout_url": PROLIFIC_OUT}
+    spec["recruitment"] = {
+        "platform": "prolific",
+        "completion_url": PROLIFIC_DONE,
+        "screenout_url": PROLIFIC_OUT,
+    }
     spec["quality"] = {
-        "min_rt_ms": 100, "on_catch_failure": "screen_out", "max_catch_failures": 0,
+        "min_rt_ms": 100,
+        "on_catch_failure": "screen_out",
+        "max_catch_failures": 0,
         "device": {"min_width": 1024, "min_height": 600, "video": True},
         "catch_trials": [
-            {"id": "catch_surprise", "character": "nova", "method": "interpolation",
-             "emotion": "happiness", "answer": {"response_expression": "surprise",
-                                                "intensity": 7},
-             "instruction": {"en": "Whatever the face shows, choose Surprise and "
-                                   "intensity 7.", "zh": "无论这张脸表现什么，请选择“惊讶”和强度 7。"}},
-            {"id": "catch_neutral", "character": "tess", "method": "baseline",
-             "emotion": "neutral", "answer": {"response_expression": "neutral"},
-             "instruction": {"en": "Choose Neutral.", "zh": "请选择“中性”。"}}]}
+            {
+                "id": "catch_surprise",
+                "character": "nova",
+                "method": "interpolation",
+                "emotion": "happiness",
+                "answer": {"response_expression": "surprise", "intensity": 7},
+                "instruction": {
+                    "en": "Whatever the face shows, choose Surprise and intensity 7.",
+                    "zh": "无论这张脸表现什么，请选择“惊讶”和强度 7。",
+                },
+            },
+            {
+                "id": "catch_neutral",
+                "character": "tess",
+                "method": "baseline",
+                "emotion": "neutral",
+                "answer": {"response_expression": "neutral"},
+                "instruction": {"en": "Choose Neutral.", "zh": "请选择“中性”。"},
+            },
+        ],
+    }
     path = tmp_path / "prolific.yaml"
     path.write_text(yaml.safe_dump(spec, allow_unicode=True, sort_keys=False))
     instance = tmp_path / "instance"
-    with ServerProcess(["--protocol", str(path), "--stimuli", str(cards)], instance=instance,
-                       log=tmp_path / "server.log") as srv:
+    with ServerProcess(
+        ["--protocol", str(path), "--stimuli", str(cards)],
+        instance=instance,
+        log=tmp_path / "server.log",
+    ) as srv:
         srv.instance = instance
         yield srv
 
@@ -59,6 +80,7 @@ def _platform_page(context) -> tuple:
     def fulfil(route):
         visited.append(route.request.url)
         route.fulfill(status=200, content_type="text/html", body="<p id=prolific>Prolific</p>")
+
     page.route("https://app.prolific.com/**", fulfil)
     return page, visited
 
@@ -72,11 +94,11 @@ def test_a_prolific_participant_end_to_end(prolific_server, browser_context):
     page, visited = _platform_page(browser_context())
     pid = "5f1a2b3c4d5e6f7a8b9c0d1e"
     page.goto(f"{prolific_server.url}/?PROLIFIC_PID={pid}&STUDY_ID=s42&SESSION_ID=x7")
-    page.keyboard.press("Enter")                   # Start
+    page.keyboard.press("Enter")  # Start
     page.wait_for_url("**/info")
-    page.keyboard.press("Enter")                   # Next → the device check → consent
+    page.keyboard.press("Enter")  # Next → the device check → consent
     page.wait_for_url("**/consent", timeout=20000)
-    page.keyboard.press("Enter")                   # I agree
+    page.keyboard.press("Enter")  # I agree
     page.wait_for_url("**/instructions")
     page.keyboard.press("Enter")
     page.wait_for_url("**/trial")
@@ -100,13 +122,16 @@ def test_a_prolific_participant_end_to_end(prolific_server, browser_context):
     expect(page.locator("#prolific")).to_be_visible()
     assert sorted(instructions) == [  # the app's label, then the protocol's words
         "Attention check: Choose Neutral.",
-        "Attention check: Whatever the face shows, choose Surprise and intensity 7."]
+        "Attention check: Whatever the face shows, choose Surprise and intensity 7.",
+    ]
     engine = db.make_engine(db.default_url(prolific_server.instance))
     with engine.connect() as conn:
         (p,) = conn.execute(sa.select(db.participants)).mappings().all()
-        catch = conn.execute(sa.select(db.responses.c.catch_id, db.responses.c.kind,
-                                       db.responses.c.response_expression)
-                             .where(db.responses.c.catch_id.is_not(None))).all()
+        catch = conn.execute(
+            sa.select(
+                db.responses.c.catch_id, db.responses.c.kind, db.responses.c.response_expression
+            ).where(db.responses.c.catch_id.is_not(None))
+        ).all()
     assert p["state"] == "completed" and p["platform_pid"] == pid
     assert visited == [PROLIFIC_DONE.replace("{code}", p["completion_code"])]
     assert p["n_trials"] == 1 + 14 + 2
@@ -118,7 +143,7 @@ def test_a_prolific_participant_end_to_end(prolific_server, browser_context):
 def _index_or_none(page) -> int | None:
     try:
         return trial_index(page)
-    except Exception:        # navigated away (to the platform)
+    except Exception:  # navigated away (to the platform)
         return None
 
 
@@ -150,7 +175,7 @@ def test_the_device_check_clip_plays_after_a_tap(prolific_server, browser_contex
     expect(page.locator("#play")).to_be_visible(timeout=10000)
     page.click("#play")
     page.wait_for_url("**/consent", timeout=20000)
-    page.click("#agree")                         # the participant's row starts here
+    page.click("#agree")  # the participant's row starts here
     page.wait_for_url("**/instructions")
     assert visited == []
     engine = db.make_engine(db.default_url(prolific_server.instance))

@@ -83,12 +83,23 @@ def test_a_first_row_read_gives_sqlalchemys_row_and_does_not_wait_for_a_write(tm
     """db.FirstRow, the participant lookup of every request, reads SQLite's driver
     directly: the same values and names as SQLAlchemy's row, None for no row, the last
     committed state while a write is open, and the same on an in-memory database."""
-    by_token = db.FirstRow(sa.select(db.participants)
-                           .where(db.participants.c.token == sa.bindparam("token")))
+    by_token = db.FirstRow(
+        sa.select(db.participants).where(db.participants.c.token == sa.bindparam("token"))
+    )
     pt = db.participants
-    rows = [dict(code=f"P{k}", token=f"t{k}", state="active", language="en", seed=2**40 + k,
-                 trial_order='["a", "b"]', created_at="2026-12-23T00:00:00Z",
-                 last_seen_at="2026-12-23T00:00:00Z") for k in range(3)]
+    rows = [
+        dict(
+            code=f"P{k}",
+            token=f"t{k}",
+            state="active",
+            language="en",
+            seed=2**40 + k,
+            trial_order='["a", "b"]',
+            created_at="2026-12-23T00:00:00Z",
+            last_seen_at="2026-12-23T00:00:00Z",
+        )
+        for k in range(3)
+    ]
     for engine in (_engine(tmp_path), db.make_engine("sqlite://")):
         db.create_tables(engine)
         with db.writing(engine) as conn:
@@ -127,8 +138,13 @@ def test_a_first_row_read_gives_sqlalchemys_row_and_does_not_wait_for_a_write(tm
 def test_writers_of_two_processes_take_turns_on_the_lock_file(tmp_path):
     engine = _engine(tmp_path)
     url = str(engine.url)
-    child = subprocess.Popen([sys.executable, "-c", HOLD, url], stdin=subprocess.PIPE,
-                             stdout=subprocess.PIPE, text=True, cwd=os.getcwd())
+    child = subprocess.Popen(
+        [sys.executable, "-c", HOLD, url],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=os.getcwd(),
+    )
     try:
         assert child.stdout.readline().strip() == "held"
         lock_file = tmp_path / "study.sqlite.lock"
@@ -143,7 +159,7 @@ def test_writers_of_two_processes_take_turns_on_the_lock_file(tmp_path):
         child.stdin.write("\n")
         child.stdin.flush()
         assert child.stdout.readline().strip() == "released"
-        with db.writing(engine) as conn:        # free again: this process's turn
+        with db.writing(engine) as conn:  # free again: this process's turn
             conn.execute(db.study.insert().values(key="parent", value="1"))
     finally:
         child.kill()
@@ -156,17 +172,17 @@ def test_a_forked_worker_opens_the_lock_file_anew(tmp_path):
     before the fork would be one open file in both, and the lock would exclude no one."""
     engine = _engine(tmp_path)
     with db.writing(engine):
-        pass                                     # the parent has opened its lock file
+        pass  # the parent has opened its lock file
     go_r, go_w = os.pipe()
     pid = os.fork()
-    if pid == 0:                                 # the worker
+    if pid == 0:  # the worker
         code = 5
         try:
             db.after_fork(engine)
-            os.read(go_r, 1)                     # the parent now holds the write lock
+            os.read(go_r, 1)  # the parent now holds the write lock
             try:
                 fcntl.flock(db._locks(engine).fd(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-                code = 4                         # got it while the parent held it
+                code = 4  # got it while the parent held it
             except BlockingIOError:
                 code = 3
         finally:
@@ -210,10 +226,13 @@ def test_at_most_two_requests_run_the_app_at_once():
     def call(environ) -> None:
         bodies.append(b"".join(outer(environ, lambda *a: None)))
 
-    slow = [threading.Thread(target=call, args=({"CONTENT_LENGTH": "1", "wsgi.input": Slow()},))
-            for _ in range(2)]
-    fast = [threading.Thread(target=call, args=({"wsgi.input": io.BytesIO(b"")},))
-            for _ in range(16)]
+    slow = [
+        threading.Thread(target=call, args=({"CONTENT_LENGTH": "1", "wsgi.input": Slow()},))
+        for _ in range(2)
+    ]
+    fast = [
+        threading.Thread(target=call, args=({"wsgi.input": io.BytesIO(b"")},)) for _ in range(16)
+    ]
     for t in slow + fast:
         t.start()
     for t in fast:
@@ -235,8 +254,9 @@ def test_workers_starting_at_once_make_the_tables_in_turn(db_url, mm23, monkeypa
 
     def slow_has_table(self, *args, **kwargs):
         found = has_table(self, *args, **kwargs)
-        time.sleep(0.02)                     # another worker runs meanwhile
+        time.sleep(0.02)  # another worker runs meanwhile
         return found
+
     monkeypatch.setattr(dialect, "has_table", slow_has_table)
     errors: list[Exception] = []
     engines = [db.make_engine(db_url) for _ in range(4)]
@@ -244,8 +264,9 @@ def test_workers_starting_at_once_make_the_tables_in_turn(db_url, mm23, monkeypa
     def start(engine) -> None:
         try:
             db.init_db(engine, mm23)
-        except Exception as exc:             # the failure is the finding
+        except Exception as exc:  # the failure is the finding
             errors.append(exc)
+
     threads = [threading.Thread(target=start, args=(e,)) for e in engines]
     for t in threads:
         t.start()

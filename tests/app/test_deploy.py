@@ -42,22 +42,43 @@ def _free_port() -> int:
 
 def _certificate(folder: Path) -> tuple[Path, Path]:
     key, cert = folder / "key.pem", folder / "cert.pem"
-    subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "1",
-                    "-subj", "/CN=127.0.0.1", "-addext", "subjectAltName=IP:127.0.0.1",
-                    "-keyout", str(key), "-out", str(cert)], check=True, capture_output=True)
+    subprocess.run(
+        [
+            "openssl",
+            "req",
+            "-x509",
+            "-newkey",
+            "rsa:2048",
+            "-nodes",
+            "-days",
+            "1",
+            "-subj",
+            "/CN=127.0.0.1",
+            "-addext",
+            "subjectAltName=IP:127.0.0.1",
+            "-keyout",
+            str(key),
+            "-out",
+            str(cert),
+        ],
+        check=True,
+        capture_output=True,
+    )
     return key, cert
 
 
 def _nginx_conf(folder: Path, port: int, app_port: int, key: Path, cert: Path) -> Path:
     """The reverse proxy of docs/deploy.md, with its paths in ``folder``."""
     user = "user root;\n" if os.geteuid() == 0 else ""
-    temp = "".join(f"  {k}_temp_path {folder / k};\n"
-                   for k in ("client_body", "proxy", "fastcgi", "uwsgi", "scgi"))
+    temp = "".join(
+        f"  {k}_temp_path {folder / k};\n"
+        for k in ("client_body", "proxy", "fastcgi", "uwsgi", "scgi")
+    )
     conf = folder / "nginx.conf"
     conf.write_text(f"""{user}worker_processes 1;
 daemon off;
-pid {folder / 'nginx.pid'};
-error_log {folder / 'error.log'} warn;
+pid {folder / "nginx.pid"};
+error_log {folder / "error.log"} warn;
 events {{ worker_connections 1024; }}
 http {{
   access_log off;
@@ -111,38 +132,65 @@ def test_nginx_two_workers_postgresql_and_a_killed_worker(tmp_path, cards, postg
     key, cert = _certificate(tmp_path)
     app_port, port = _free_port(), _free_port()
     env = {"EMOSTUDY_PROXY_HOPS": "1", "EMOSTUDY_SECURE_COOKIES": "1"}
-    srv = ServerProcess(["--protocol", str(protocol_file), "--stimuli", str(cards),
-                         "--database", url, "--workers", "2", "--threads", "8"],
-                        instance=tmp_path / "instance", port=app_port, env=env,
-                        log=tmp_path / "server.log")
+    srv = ServerProcess(
+        [
+            "--protocol",
+            str(protocol_file),
+            "--stimuli",
+            str(cards),
+            "--database",
+            url,
+            "--workers",
+            "2",
+            "--threads",
+            "8",
+        ],
+        instance=tmp_path / "instance",
+        port=app_port,
+        env=env,
+        log=tmp_path / "server.log",
+    )
     nginx = None
     with srv:
         try:
-            nginx = subprocess.Popen([NGINX, "-p", str(tmp_path), "-c",
-                                      str(_nginx_conf(tmp_path, port, app_port, key, cert))],
-                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            nginx = subprocess.Popen(
+                [
+                    NGINX,
+                    "-p",
+                    str(tmp_path),
+                    "-c",
+                    str(_nginx_conf(tmp_path, port, app_port, key, cert)),
+                ],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
             proxy = f"https://127.0.0.1:{port}"
             context = ssl.create_default_context(cafile=str(cert))
             deadline = time.monotonic() + 20
             while True:
                 try:
-                    with urllib.request.urlopen(proxy + "/consent", context=context,
-                                                timeout=2) as resp:
+                    with urllib.request.urlopen(
+                        proxy + "/consent", context=context, timeout=2
+                    ) as resp:
                         cookie = resp.headers.get("Set-Cookie", "")
                         break
                 except OSError:
                     assert time.monotonic() < deadline, "nginx did not come up"
                     time.sleep(0.2)
-            assert "Secure" in cookie and "HttpOnly" in cookie     # TLS seen through the proxy
+            assert "Secure" in cookie and "HttpOnly" in cookie  # TLS seen through the proxy
             results = []
-            runner = threading.Thread(target=lambda: results.extend(run_bots(
-                proxy, 100, seed=16, platform="prolific", cafile=str(cert),
-                patience=120.0)))
+            runner = threading.Thread(
+                target=lambda: results.extend(
+                    run_bots(
+                        proxy, 100, seed=16, platform="prolific", cafile=str(cert), patience=120.0
+                    )
+                )
+            )
             runner.start()
-            time.sleep(8)                                  # the bots are under way
+            time.sleep(8)  # the bots are under way
             workers = _children(srv.proc.pid)
             assert len(workers) == 2, workers
-            os.kill(workers[0], signal.SIGKILL)            # gunicorn starts another
+            os.kill(workers[0], signal.SIGKILL)  # gunicorn starts another
             runner.join(timeout=600)
             assert not runner.is_alive(), "the bots did not finish in 10 min"
         finally:
@@ -150,15 +198,29 @@ def test_nginx_two_workers_postgresql_and_a_killed_worker(tmp_path, cards, postg
                 nginx.terminate()
                 nginx.wait(timeout=10)
     assert [r.error for r in results if r.error] == []
-    assert any(r.retries for r in results)                 # the kill was felt
+    assert any(r.retries for r in results)  # the kill was felt
     assert all(r.left_to == DONE.replace("{code}", r.completion_code) for r in results)
     out = tmp_path / "raw.csv"
-    proc = subprocess.run([sys.executable, "-m", "emostudy", "export", "--database", url,
-                           "--protocol", str(protocol_file), "--out", str(out)],
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "emostudy",
+            "export",
+            "--database",
+            url,
+            "--protocol",
+            str(protocol_file),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 0, proc.stderr
     protocol = load_protocol(protocol_file)
-    raw = read_raw_csv(out, protocol)       # rejects a (participant, trial) stored twice
+    raw = read_raw_csv(out, protocol)  # rejects a (participant, trial) stored twice
     assert len(raw) == 100 * 92 and raw.groupby("participant_id").size().eq(92).all()
     rows = list(csv.DictReader(io.StringIO(out.read_text())))
     assert len({r["PROLIFIC_PID"] for r in rows}) == 100

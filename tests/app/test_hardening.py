@@ -23,29 +23,42 @@ def _first(app):
     return client, first.hidden["csrf_token"], first.trial
 
 
-@pytest.mark.parametrize("field, value", [
-    ("trial_index", "²"),                   # str.isdigit() is True, int() raises: was a 500
-    ("trial_index", "9" * 5000),            # int() of 5,000 digits: was a 500
-    ("trial_index", "٣"),                   # Arabic-Indic three
-    ("intensity", "٣"),                     # was stored as 3
-    ("appeal", "５"),                        # full-width five
-    ("rt_ms", "١٢٣٤"),                      # float() reads other scripts' digits too
-    ("rt_ms", "nan"),
-    ("rt_ms", "1e9999"),
-])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("trial_index", "²"),  # str.isdigit() is True, int() raises: was a 500
+        ("trial_index", "9" * 5000),  # int() of 5,000 digits: was a 500
+        ("trial_index", "٣"),  # Arabic-Indic three
+        ("intensity", "٣"),  # was stored as 3
+        ("appeal", "５"),  # full-width five
+        ("rt_ms", "١٢٣٤"),  # float() reads other scripts' digits too
+        ("rt_ms", "nan"),
+        ("rt_ms", "1e9999"),
+    ],
+)
 def test_numbers_are_ascii_digits_within_bounds(app, field, value):
     client, token, trial = _first(app)
-    form = {"csrf_token": token, "trial_index": trial["index"], "response_expression": "anger",
-            "intensity": 5, "appeal": 4, "rt_ms": 1234.5, field: value}
+    form = {
+        "csrf_token": token,
+        "trial_index": trial["index"],
+        "response_expression": "anger",
+        "intensity": 5,
+        "appeal": 4,
+        "rt_ms": 1234.5,
+        field: value,
+    }
     resp = client.post("/trial", data=form, headers={"Accept": "application/json"})
     assert resp.status_code == 400, (field, value, resp.status_code)
     assert field in resp.get_data(as_text=True)
-    assert raw_csv(app.extensions["emostudy"].engine, app.extensions["emostudy"].protocol) \
-        .count("\n") == 1                   # the header only: nothing was stored
+    assert (
+        raw_csv(app.extensions["emostudy"].engine, app.extensions["emostudy"].protocol).count("\n")
+        == 1
+    )  # the header only: nothing was stored
 
 
-@pytest.mark.parametrize("events", ['=HYPERLINK("http://x.test","click")', "+1+1", "-2+3",
-                                    "@SUM(A1)", "\tcmd", "\rcmd"])
+@pytest.mark.parametrize(
+    "events", ['=HYPERLINK("http://x.test","click")', "+1+1", "-2+3", "@SUM(A1)", "\tcmd", "\rcmd"]
+)
 def test_csv_exports_neutralise_formulas(app, events):
     client, token, trial = _first(app)
     assert submit(client, token, trial, playback_events=events).status_code == 200
@@ -56,7 +69,7 @@ def test_csv_exports_neutralise_formulas(app, events):
                 assert not cell.startswith(("=", "+", "@", "\t", "\r")), cell
                 assert not (cell.startswith("-") and not cell[1:2].isdigit()), cell
     rows = list(csv.DictReader(io.StringIO(raw_csv(state.engine, state.protocol))))
-    assert rows[0]["playback_events"] == "'" + events.replace("\r", "\n")   # CR: quoted LF
+    assert rows[0]["playback_events"] == "'" + events.replace("\r", "\n")  # CR: quoted LF
 
 
 def test_a_missing_stimulus_folder_is_named_once(tmp_path, mm23):
@@ -80,9 +93,28 @@ def _tls_server(tmp_path):
     if shutil.which("openssl") is None:
         pytest.skip("openssl is not installed")
     key, cert = tmp_path / "key.pem", tmp_path / "cert.pem"
-    subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "1",
-                    "-subj", "/CN=127.0.0.1", "-addext", "subjectAltName=IP:127.0.0.1",
-                    "-keyout", str(key), "-out", str(cert)], check=True, capture_output=True)
+    subprocess.run(
+        [
+            "openssl",
+            "req",
+            "-x509",
+            "-newkey",
+            "rsa:2048",
+            "-nodes",
+            "-days",
+            "1",
+            "-subj",
+            "/CN=127.0.0.1",
+            "-addext",
+            "subjectAltName=IP:127.0.0.1",
+            "-keyout",
+            str(key),
+            "-out",
+            str(cert),
+        ],
+        check=True,
+        capture_output=True,
+    )
 
     class Handler(BaseHTTPRequestHandler):
         def log_message(self, *args) -> None:
@@ -145,21 +177,39 @@ def test_export_refuses_what_is_not_a_regular_file(app, tmp_path, capsys):
     os.mkfifo(pipe)
     blocker = tmp_path / "a-file"
     blocker.write_text("x")
-    cases = {tmp_path: "is a folder", link: "is a symbolic link",
-             pipe: "not a regular file", blocker / "raw.csv": "cannot write"}
+    cases = {
+        tmp_path: "is a folder",
+        link: "is a symbolic link",
+        pipe: "not a regular file",
+        blocker / "raw.csv": "cannot write",
+    }
     for out, message in cases.items():
-        assert main(["export", "--database", url, "--protocol", str(PROTOCOL),
-                     "--out", str(out)]) == 2, out
+        assert (
+            main(["export", "--database", url, "--protocol", str(PROTOCOL), "--out", str(out)]) == 2
+        ), out
         err = capsys.readouterr().err
         assert message in err and "Traceback" not in err and len(err.splitlines()) == 1
     assert link.is_symlink() and target.read_text() == "keep me\n"
     not_db = tmp_path / "notes.sqlite"
     not_db.write_text("these are my notes, not a database\n" * 20)
-    assert main(["export", "--database", f"sqlite:///{not_db}", "--out",
-                 str(tmp_path / "x.csv")]) == 2
+    assert (
+        main(["export", "--database", f"sqlite:///{not_db}", "--out", str(tmp_path / "x.csv")]) == 2
+    )
     assert "cannot open database" in capsys.readouterr().err
-    assert main(["export", "--database", url, "--protocol", str(PROTOCOL), "--out",
-                 str(tmp_path / "ok.csv")]) == 0
+    assert (
+        main(
+            [
+                "export",
+                "--database",
+                url,
+                "--protocol",
+                str(PROTOCOL),
+                "--out",
+                str(tmp_path / "ok.csv"),
+            ]
+        )
+        == 0
+    )
     assert (tmp_path / "ok.csv").read_text().count("\n") == 2
 
 
@@ -170,8 +220,10 @@ def _login(app, client, name: str = "ada", password: str = PASSWORD):
     from apphelpers import page
 
     form = page(client.get("/admin/login"))
-    return client.post("/admin/login", data={"csrf_token": form.hidden["csrf_token"],
-                                             "name": name, "password": password})
+    return client.post(
+        "/admin/login",
+        data={"csrf_token": form.hidden["csrf_token"], "name": name, "password": password},
+    )
 
 
 def _cookie(client) -> str:
@@ -193,11 +245,11 @@ def test_logout_and_a_password_reset_end_every_session(app):
     assert laptop.post("/admin/logout", data={"csrf_token": token.decode()}).status_code == 302
     thief = app.test_client()
     thief.set_cookie("session", saved)
-    assert thief.get("/admin/participants.json").status_code == 401      # the replay
-    assert other.get("/admin/participants.json").status_code == 401      # every session
+    assert thief.get("/admin/participants.json").status_code == 401  # the replay
+    assert other.get("/admin/participants.json").status_code == 401  # every session
     assert _login(app, other).status_code == 302
     saved = _cookie(other)
-    add_user(engine, "ada", "a new long password")                       # the reset
+    add_user(engine, "ada", "a new long password")  # the reset
     thief.set_cookie("session", saved)
     assert thief.get("/admin/participants.json").status_code == 401
     assert other.get("/admin/export/raw.csv").status_code == 401
@@ -215,28 +267,28 @@ def test_logins_are_throttled_per_account_and_address(app, monkeypatch):
     add_user(app.extensions["emostudy"].engine, "ada", PASSWORD)
     checked = []
     real = admin.check_password_hash
-    monkeypatch.setattr(admin, "check_password_hash",
-                        lambda h, pw: checked.append(pw) or real(h, pw))
+    monkeypatch.setattr(
+        admin, "check_password_hash", lambda h, pw: checked.append(pw) or real(h, pw)
+    )
     clock = [1_000_000.0]
     monkeypatch.setattr("time.time", lambda: clock[0])
     client = app.test_client()
     codes = [_login(app, client, password=f"wrong {k}").status_code for k in range(8)]
     assert codes == [401] * 5 + [401] + [429, 429]
-    assert len(checked) == 6                       # the refused ones never reach the hash
-    resp = _login(app, client)                     # even the right password, for now
+    assert len(checked) == 6  # the refused ones never reach the hash
+    resp = _login(app, client)  # even the right password, for now
     assert resp.status_code == 429 and 1 <= int(resp.headers["Retry-After"]) <= 30
     # Another browser may not try the same account either.
     other = app.test_client()
     assert _login(app, other).status_code == 429
-    clock[0] += 31                                 # the delay has passed
+    clock[0] += 31  # the delay has passed
     assert _login(app, client).status_code == 302
-    assert _login(app, client, password="wrong again").status_code == 401   # count cleared
+    assert _login(app, client, password="wrong again").status_code == 401  # count cleared
 
 
 def test_one_address_guessing_many_accounts_is_throttled(app):
     client = app.test_client()
-    codes = [_login(app, client, name=f"user{k}", password="x" * 12).status_code
-             for k in range(7)]
+    codes = [_login(app, client, name=f"user{k}", password="x" * 12).status_code for k in range(7)]
     assert codes[:6] == [401] * 6 and codes[6] == 429
 
 
@@ -255,13 +307,13 @@ def test_a_stimulus_changed_while_serving_is_not_served(app):
     path = store.folder / entry.path
     original = path.read_bytes()
     try:
-        path.write_bytes(original[:-1] + bytes([original[-1] ^ 1]))     # one bit
+        path.write_bytes(original[:-1] + bytes([original[-1] ^ 1]))  # one bit
         os.utime(path, ns=(1, 1))
         assert client.get(src).status_code == 503
         health = client.get("/healthz")
         assert health.status_code == 503 and not health.get_json()["ok"]
         assert entry.path.split("/")[-1] in health.get_json()["problem"]
-        path.write_bytes(original)                 # put back: still not served by this
+        path.write_bytes(original)  # put back: still not served by this
         assert client.get(src).status_code == 503  # process (restart after a rebuild)
     finally:
         path.write_bytes(original)
@@ -285,16 +337,21 @@ def test_stalled_uploads_do_not_stall_the_server(tmp_path, cards):
     from study_app.server import ServerProcess
 
     instance = tmp_path / "instance"
-    with ServerProcess(["--protocol", str(PROTOCOL), "--stimuli", str(cards)],
-                       instance=instance, log=tmp_path / "server.log") as srv:
+    with ServerProcess(
+        ["--protocol", str(PROTOCOL), "--stimuli", str(cards)],
+        instance=instance,
+        log=tmp_path / "server.log",
+    ) as srv:
         host, port = "127.0.0.1", int(srv.url.rsplit(":", 1)[1])
         stalled = []
         for _ in range(8):
             s = socket.create_connection((host, port), timeout=10)
-            s.sendall(b"POST /trial HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 1000\r\n"
-                      b"Content-Type: application/x-www-form-urlencoded\r\n\r\ntrial_index=1")
+            s.sendall(
+                b"POST /trial HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 1000\r\n"
+                b"Content-Type: application/x-www-form-urlencoded\r\n\r\ntrial_index=1"
+            )
             stalled.append(s)
-        time.sleep(0.5)                                 # they are all in the server now
+        time.sleep(0.5)  # they are all in the server now
         t0 = time.monotonic()
         with urllib.request.urlopen(srv.url + "/healthz", timeout=5) as resp:
             assert resp.status == 200

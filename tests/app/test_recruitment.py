@@ -23,8 +23,7 @@ ENTRY = "/?PROLIFIC_PID=5f1a2b3c4d5e6f7a8b9c0d1e&STUDY_ID=study42&SESSION_ID=ses
 @pytest.fixture
 def prolific(tmp_path):
     spec = yaml.safe_load(PROTOCOL.read_text())
-    spec["recruitment"] = {"platform": "prolific", "completion_url": DONE,
-                           "screenout_url": OUT}
+    spec["recruitment"] = {"platform": "prolific", "completion_url": DONE, "screenout_url": OUT}
     path = tmp_path / "online.yaml"
     path.write_text(yaml.safe_dump(spec, allow_unicode=True, sort_keys=False))
     return load_protocol(path)
@@ -34,8 +33,12 @@ def prolific(tmp_path):
 def app(prolific, cards, tmp_path):
     from study_app import create_app
 
-    return create_app(prolific, cards, database_url=f"sqlite:///{tmp_path / 'study.sqlite'}",
-                      instance_path=tmp_path / "instance")
+    return create_app(
+        prolific,
+        cards,
+        database_url=f"sqlite:///{tmp_path / 'study.sqlite'}",
+        instance_path=tmp_path / "instance",
+    )
 
 
 def test_a_prolific_participant_from_entry_to_the_completion_redirect(app, prolific):
@@ -75,29 +78,31 @@ def test_an_export_without_the_protocol_keeps_the_platform_ids(app, tmp_path, ca
     rows = list(csv.DictReader(io.StringIO(out.read_text())))
     assert set(list(rows[0])[-3:]) == {"PROLIFIC_PID", "STUDY_ID", "SESSION_ID"}
     assert {(r["PROLIFIC_PID"], r["SESSION_ID"]) for r in rows} == {
-        ("5f1a2b3c4d5e6f7a8b9c0d1e", "sess7")}
+        ("5f1a2b3c4d5e6f7a8b9c0d1e", "sess7")
+    }
 
 
 def test_the_same_platform_id_resumes_its_session(app):
     first = app.test_client()
     assert first.get(ENTRY).status_code == 200
     complete(first, n=3)
-    again = app.test_client()                   # another browser, no cookie
+    again = app.test_client()  # another browser, no cookie
     assert again.get(ENTRY).status_code == 200
     resumed = again.get("/consent")
     assert resumed.status_code == 302 and resumed.headers["Location"].endswith("/trial")
     trial = page(again.get("/trial"))
-    assert trial.trial["index"] == 3            # where the first browser stopped
+    assert trial.trial["index"] == 3  # where the first browser stopped
     import sqlalchemy as sa
 
     from study_app import db
+
     with app.extensions["emostudy"].engine.connect() as conn:
-        assert conn.execute(sa.select(sa.func.count()).select_from(db.participants)
-                            ).scalar() == 1
+        assert conn.execute(sa.select(sa.func.count()).select_from(db.participants)).scalar() == 1
 
 
-@pytest.mark.parametrize("query", ["PROLIFIC_PID=%3Cscript%3E", "STUDY_ID=" + "x" * 65,
-                                   "SESSION_ID=a%20b"])
+@pytest.mark.parametrize(
+    "query", ["PROLIFIC_PID=%3Cscript%3E", "STUDY_ID=" + "x" * 65, "SESSION_ID=a%20b"]
+)
 def test_platform_ids_are_validated(app, query):
     resp = app.test_client().get("/?" + query)
     assert resp.status_code == 400
@@ -110,8 +115,9 @@ def test_declining_returns_to_the_platform(app):
     welcome = page(client.get("/"))
     info = page(client.get(welcome.links["start"]))
     form = page(client.get(info.links["next"]))
-    resp = client.post("/consent", data={"csrf_token": form.hidden["csrf_token"],
-                                         "decision": "decline"})
+    resp = client.post(
+        "/consent", data={"csrf_token": form.hidden["csrf_token"], "decision": "decline"}
+    )
     assert resp.status_code == 302 and resp.headers["Location"] == OUT
 
 
@@ -147,12 +153,14 @@ def test_bots_recruited_on_prolific_through_a_real_server(prolific, cards, tmp_p
 
     protocol_file = tmp_path / "online.yaml"
     spec = yaml.safe_load(PROTOCOL.read_text())
-    spec["recruitment"] = {"platform": "prolific", "completion_url": DONE,
-                           "screenout_url": OUT}
+    spec["recruitment"] = {"platform": "prolific", "completion_url": DONE, "screenout_url": OUT}
     protocol_file.write_text(yaml.safe_dump(spec, allow_unicode=True, sort_keys=False))
     instance = tmp_path / "instance"
-    with ServerProcess(["--protocol", str(protocol_file), "--stimuli", str(cards)],
-                       instance=instance, log=tmp_path / "server.log") as srv:
+    with ServerProcess(
+        ["--protocol", str(protocol_file), "--stimuli", str(cards)],
+        instance=instance,
+        log=tmp_path / "server.log",
+    ) as srv:
         results = run_bots(srv.url, 4, seed=2, platform="prolific")
     assert [r.error for r in results] == [None] * 4
     assert all(r.left_to == DONE.replace("{code}", r.completion_code) for r in results)
@@ -161,5 +169,6 @@ def test_bots_recruited_on_prolific_through_a_real_server(prolific, cards, tmp_p
         codes = set(conn.execute(sa.select(db.participants.c.completion_code)).scalars())
     assert {r.completion_code for r in results} == codes
     rows = list(csv.DictReader(io.StringIO(raw_csv(engine, prolific))))
-    assert len({r["PROLIFIC_PID"] for r in rows}) == 4 and all(len(r["PROLIFIC_PID"]) == 24
-                                                                for r in rows)
+    assert len({r["PROLIFIC_PID"] for r in rows}) == 4 and all(
+        len(r["PROLIFIC_PID"]) == 24 for r in rows
+    )

@@ -36,11 +36,10 @@ def test_the_examples_are_found():
 
 @pytest.mark.parametrize("name", MODULES)
 def test_docstring_examples(name, monkeypatch):
-    monkeypatch.chdir(ROOT)              # examples name files as the README does
+    monkeypatch.chdir(ROOT)  # examples name files as the README does
     module = importlib.import_module(name)
     finder = doctest.DocTestFinder(exclude_empty=True)
-    runner = doctest.DocTestRunner(optionflags=doctest.NORMALIZE_WHITESPACE
-                                   | doctest.ELLIPSIS)
+    runner = doctest.DocTestRunner(optionflags=doctest.NORMALIZE_WHITESPACE | doctest.ELLIPSIS)
     tests = finder.find(module, name)
     for test in tests:
         runner.run(test)

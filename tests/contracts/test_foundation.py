@@ -16,17 +16,29 @@ from emostudy.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[2]
 PARTS = ("emostudy", "stimuli_gen", "study_app", "analysis")
-HEAVY = ("flask", "matplotlib", "scipy", "statsmodels", "onnxruntime", "moderngl", "torch",
-         "sqlalchemy", "pandas")
+HEAVY = (
+    "flask",
+    "matplotlib",
+    "scipy",
+    "statsmodels",
+    "onnxruntime",
+    "moderngl",
+    "torch",
+    "sqlalchemy",
+    "pandas",
+)
 
 
 def test_help_loads_no_heavy_library():
-    code = ("import sys, contextlib, io\nfrom emostudy.cli import main\n"
-            "with contextlib.suppress(SystemExit), contextlib.redirect_stdout(io.StringIO()):\n"
-            "    main(['--help'])\n"
-            f"print(__import__('json').dumps([m for m in {HEAVY!r} if m in sys.modules]))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         cwd=ROOT, check=True).stdout
+    code = (
+        "import sys, contextlib, io\nfrom emostudy.cli import main\n"
+        "with contextlib.suppress(SystemExit), contextlib.redirect_stdout(io.StringIO()):\n"
+        "    main(['--help'])\n"
+        f"print(__import__('json').dumps([m for m in {HEAVY!r} if m in sys.modules]))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True
+    ).stdout
     assert json.loads(out) == []
 
 
@@ -46,10 +58,12 @@ def _exception_classes() -> list[str]:
         for path in sorted((ROOT / part).rglob("*.py")):
             module = ".".join(path.relative_to(ROOT).with_suffix("").parts)
             for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-                bases = [getattr(b, "id", getattr(b, "attr", "")) for b in
-                         getattr(node, "bases", [])]
+                bases = [
+                    getattr(b, "id", getattr(b, "attr", "")) for b in getattr(node, "bases", [])
+                ]
                 if isinstance(node, ast.ClassDef) and any(
-                        b.endswith(("Error", "Exception", "Mismatch")) for b in bases):
+                    b.endswith(("Error", "Exception", "Mismatch")) for b in bases
+                ):
                     found.append(f"{module}.{node.name}")
     return found
 
@@ -107,10 +121,20 @@ def test_track_shows_the_items_and_passes_them_through():
     assert list(track([5], None, "none")) == [5]
 
 
-@pytest.mark.parametrize("package", ["analysis", "study_app", "stimuli_gen.characters",
-                                     "stimuli_gen.humans", "stimuli_gen.render",
-                                     "stimuli_gen.methods", "stimuli_gen.training",
-                                     "stimuli_gen.frontend", "stimuli_gen.build"])
+@pytest.mark.parametrize(
+    "package",
+    [
+        "analysis",
+        "study_app",
+        "stimuli_gen.characters",
+        "stimuli_gen.humans",
+        "stimuli_gen.render",
+        "stimuli_gen.methods",
+        "stimuli_gen.training",
+        "stimuli_gen.frontend",
+        "stimuli_gen.build",
+    ],
+)
 def test_every_exported_name_resolves(package):
     mod = importlib.import_module(package)
     assert mod.__all__ == sorted(mod.__all__) and dir(mod) == mod.__all__
@@ -136,8 +160,11 @@ def test_no_part_imports_another_parts_private_names():
                 if other is None or other == part:
                     continue
                 private = [c for c in node.module.split(".") if c.startswith("_")]
-                private += [a.name for a in node.names
-                            if a.name.startswith("_") and not a.name.startswith("__")]
+                private += [
+                    a.name
+                    for a in node.names
+                    if a.name.startswith("_") and not a.name.startswith("__")
+                ]
                 if private:
                     found.append(f"{path.relative_to(ROOT)}: {node.module} {private}")
     assert found == []

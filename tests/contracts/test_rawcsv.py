@@ -33,22 +33,32 @@ def set_cell(row: int, col: str, value: str):
     def fn(df):
         df.loc[row, col] = value
         return df
+
     return fn
 
 
-@pytest.mark.parametrize("fn, message", [
-    (lambda d: d.drop(columns="appeal"), r"missing column\(s\) \['appeal'\]"),
-    (set_cell(3, "intensity", "9"), r"row 5: field 'intensity': '9' is not a whole number in 1\.\.7"),
-    (set_cell(0, "appeal", ""), r"row 2: field 'appeal': is empty"),
-    (set_cell(7, "response_expression", "joy"), r"row 9: field 'response_expression': 'joy' is not one of"),
-    (set_cell(2, "method", "faceware"), r"row 4: field 'method'"),
-    (set_cell(2, "media", "audio"), r"row 4: field 'media'"),
-    (set_cell(5, "practice", "maybe"), r"row 7: field 'practice'"),
-    (set_cell(5, "rt_ms", "-3"), r"row 7: field 'rt_ms'"),
-    (set_cell(5, "presented_at", "yesterday"), r"row 7: field 'presented_at'"),
-    (set_cell(1, "protocol_version", "0.9"), r"row 3: field 'protocol_version'"),
-    (lambda d: pd.concat([d, d.iloc[[10]]]), r"the same participant_id and trial_index"),
-])
+@pytest.mark.parametrize(
+    "fn, message",
+    [
+        (lambda d: d.drop(columns="appeal"), r"missing column\(s\) \['appeal'\]"),
+        (
+            set_cell(3, "intensity", "9"),
+            r"row 5: field 'intensity': '9' is not a whole number in 1\.\.7",
+        ),
+        (set_cell(0, "appeal", ""), r"row 2: field 'appeal': is empty"),
+        (
+            set_cell(7, "response_expression", "joy"),
+            r"row 9: field 'response_expression': 'joy' is not one of",
+        ),
+        (set_cell(2, "method", "faceware"), r"row 4: field 'method'"),
+        (set_cell(2, "media", "audio"), r"row 4: field 'media'"),
+        (set_cell(5, "practice", "maybe"), r"row 7: field 'practice'"),
+        (set_cell(5, "rt_ms", "-3"), r"row 7: field 'rt_ms'"),
+        (set_cell(5, "presented_at", "yesterday"), r"row 7: field 'presented_at'"),
+        (set_cell(1, "protocol_version", "0.9"), r"row 3: field 'protocol_version'"),
+        (lambda d: pd.concat([d, d.iloc[[10]]]), r"the same participant_id and trial_index"),
+    ],
+)
 def test_bad_rows_are_named(raw_file, tmp_path, mm23, fn, message):
     with pytest.raises(RawCsvError, match=message):
         read_raw_csv(edit(raw_file, tmp_path, fn), mm23)

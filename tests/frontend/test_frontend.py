@@ -41,8 +41,7 @@ def test_a_real_face_is_found_and_its_points_are_in_place(tracker):
     assert face.presence > 0.9
     p = to68(face.points)
     x0, y0, x1, y1 = det.box
-    assert ((p[17:, 0] > x0) & (p[17:, 0] < x1) & (p[17:, 1] > y0 - 20)
-            & (p[17:, 1] < y1)).all()
+    assert ((p[17:, 0] > x0) & (p[17:, 0] < x1) & (p[17:, 1] > y0 - 20) & (p[17:, 1] < y1)).all()
     # The subject's right eye is on the image's left; brows above eyes above nose tip
     # above mouth above chin.
     assert p[36:42, 0].mean() < p[42:48, 0].mean()
@@ -51,8 +50,10 @@ def test_a_real_face_is_found_and_its_points_are_in_place(tracker):
     _, q = register(img, p)
     mean = mean_frontal_face()
     iod = np.linalg.norm(mean[36] - mean[45])
-    assert np.linalg.norm(q[[36, 45, 30, 48, 54]] - mean[[36, 45, 30, 48, 54]], axis=1).max() \
+    assert (
+        np.linalg.norm(q[[36, 45, 30, 48, 54]] - mean[[36, 45, 30, 48, 54]], axis=1).max()
         < 0.35 * iod
+    )
 
 
 def _weights(names, row):
@@ -75,8 +76,9 @@ def test_the_blendshape_network_reads_real_faces():
     surprise = _weights(("jawOpen", "browInnerUp"), read["surprise"])
     assert min(surprise.values()) > 0.3, surprise
     assert max(_weights(("jawOpen", "browInnerUp"), read["neutral"]).values()) < 0.2
-    assert min(_weights(("browDownLeft", "browDownRight"), read["anger"]).values()) > \
-        max(_weights(("browDownLeft", "browDownRight"), read["happiness"]).values())
+    assert min(_weights(("browDownLeft", "browDownRight"), read["anger"]).values()) > max(
+        _weights(("browDownLeft", "browDownRight"), read["happiness"]).values()
+    )
     for w in read.values():
         assert w.shape == (52,) and w[ARKIT.index("tongueOut")] == 0.0
 
@@ -117,8 +119,7 @@ def test_a_real_face_with_open_eyes_does_not_blink(tracker):
     from stimuli_gen.humans.arkit import ARKIT_52
 
     tracked = track_frames(real_face_clip(20), 30.0, tracker=tracker)
-    blinks = tracked.weights[:, [ARKIT_52.index("eyeBlinkLeft"),
-                                 ARKIT_52.index("eyeBlinkRight")]]
+    blinks = tracked.weights[:, [ARKIT_52.index("eyeBlinkLeft"), ARKIT_52.index("eyeBlinkRight")]]
     assert blinks.max() < 0.5
     assert tracked.weights.mean() < 0.1
 
@@ -129,8 +130,8 @@ def test_dropped_faces_hold_then_fade_to_neutral():
     weights = [w, None, None, None, None, w]
     marks = [m, None, None, None, None, m * 2]
     out_w, out_m = _fill_gaps(weights, marks, fps=10.0, hold_s=0.2, fade_s=0.2)
-    assert np.allclose(out_w[1:3, 0], 0.8)                  # held for 0.2 s
-    assert np.allclose(out_w[3, 0], 0.4) and np.allclose(out_w[4, 0], 0.0)   # then faded
+    assert np.allclose(out_w[1:3, 0], 0.8)  # held for 0.2 s
+    assert np.allclose(out_w[3, 0], 0.4) and np.allclose(out_w[4, 0], 0.0)  # then faded
     assert np.array_equal(out_m[4], m) and np.array_equal(out_m[5], m * 2)
     # Before the first face: neutral weights at the first face's place.
     out_w, out_m = _fill_gaps([None, w], [None, m], 10.0, 0.2, 0.2)
@@ -139,7 +140,7 @@ def test_dropped_faces_hold_then_fade_to_neutral():
 
 def test_a_real_face_video_is_followed_and_gaps_are_recorded(tracker):
     frames = real_face_clip(12)
-    frames[5:7] = 128                                      # the face leaves the picture
+    frames[5:7] = 128  # the face leaves the picture
     tracked = track_frames(frames, fps=30.0, tracker=tracker)
     assert tracked.found.tolist() == [True] * 5 + [False] * 2 + [True] * 5
     assert tracked.weights.shape == (12, 52) and tracked.landmarks.shape == (12, 68, 2)
@@ -151,8 +152,10 @@ def test_a_real_face_video_is_followed_and_gaps_are_recorded(tracker):
     for k, eye in ((0, slice(36, 42)), (1, slice(42, 48))):
         lo, hi = tracked.landmarks[0, eye].min(0), tracked.landmarks[0, eye].max(0)
         assert (tracked.eyes[0, k] > lo).all() and (tracked.eyes[0, k] < hi).all()
-    assert not np.array_equal(tracked.landmarks[7], tracked.landmarks[4]) or \
-        np.abs(frames[7].astype(int) - frames[4]).max() == 0
+    assert (
+        not np.array_equal(tracked.landmarks[7], tracked.landmarks[4])
+        or np.abs(frames[7].astype(int) - frames[4]).max() == 0
+    )
     with pytest.raises(ValueError, match="no face"):
         track_frames(np.full((3, 64, 64, 3), 128, np.uint8), 30.0, tracker=tracker)
 
@@ -181,22 +184,23 @@ def test_stimuli_build_input_on_real_faces(tmp_path):
         kind = ("video", "photo", "csv")[k % 3]
         if kind == "video":
             encode_mp4(clip, stem.with_suffix(".mp4"), fps=30.0)
-        elif kind == "photo":                     # an odd size, as photos come
+        elif kind == "photo":  # an odd size, as photos come
             Image.fromarray(real_face()[:-1, :-1]).save(stem.with_suffix(".png"))
         else:
             shutil.copy(csv, stem.with_suffix(".csv"))
         kinds[stem.name] = kind
     assert set(kinds.values()) == {"video", "photo", "csv"}
     settings = BuildSettings(size=96, track=True)
-    out, reused = build_stimuli(protocol, tmp_path / "stimuli", performances=folder,
-                                settings=settings, log=lambda _: None)
+    out, reused = build_stimuli(
+        protocol, tmp_path / "stimuli", performances=folder, settings=settings, log=lambda _: None
+    )
     assert not reused
     m = load_manifest(out, verify=True)
     assert missing_for_protocol(m, protocol) == []
-    human = {s.actor + s.emotion: s for s in m.stimuli if s.character == "human"
-             and s.kind == "video"}
-    assert {(s.width, s.height) for s in human.values()} <= {(512, 600), (510, 598),
-                                                              (512, 512)}
+    human = {
+        s.actor + s.emotion: s for s in m.stimuli if s.character == "human" and s.kind == "video"
+    }
+    assert {(s.width, s.height) for s in human.values()} <= {(512, 600), (510, 598), (512, 512)}
     tracking = json.loads((out / "tracking.json").read_text())["recordings"]
     for name, row in tracking.items():
         stem = name.rsplit(".", 1)[0]
@@ -204,8 +208,9 @@ def test_stimuli_build_input_on_real_faces(tmp_path):
         # a photo is held 3.5 s; the CSV (an iPhone's 60 fps capture, 328 rows) is read at 30
         assert row["frames"] == {"video": 30, "photo": 105, "csv": 164}[kinds[stem]]
     # The same inputs again: the set is reused.
-    _, reused = build_stimuli(protocol, tmp_path / "stimuli", performances=folder,
-                              settings=settings, log=lambda _: None)
+    _, reused = build_stimuli(
+        protocol, tmp_path / "stimuli", performances=folder, settings=settings, log=lambda _: None
+    )
     assert reused
 
 
@@ -238,8 +243,10 @@ def test_front_end_and_classifier_recognise_the_actors_emotions(tracker):
         labels.append(label)
     assert len(labels) >= 0.9 * len(s)
     clf = Models().human_classifier
-    acc = {k: float((clf(np.stack(x))[0].argmax(1) == np.array(labels)).mean())
-           for k, x in (("tracked", tracked), ("rendered", rendered))}
+    acc = {
+        k: float((clf(np.stack(x))[0].argmax(1) == np.array(labels)).mean())
+        for k, x in (("tracked", tracked), ("rendered", rendered))
+    }
     assert acc["tracked"] > 0.6 and acc["tracked"] > acc["rendered"] - 0.15, acc
 
 
@@ -249,9 +256,24 @@ def test_build_input_names_a_missing_video(tmp_path):
 
     protocol = write_small_protocol(tmp_path)
     (tmp_path / "real" / "Actor_02").mkdir(parents=True)
-    run = subprocess.run([sys.executable, "-m", "emostudy", "stimuli", "build", "--protocol",
-                          str(protocol), "--out", str(tmp_path / "out"), "--input",
-                          str(tmp_path / "real")], capture_output=True, text=True, timeout=120,
-                         cwd=Path(__file__).resolve().parents[2])
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "emostudy",
+            "stimuli",
+            "build",
+            "--protocol",
+            str(protocol),
+            "--out",
+            str(tmp_path / "out"),
+            "--input",
+            str(tmp_path / "real"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=Path(__file__).resolve().parents[2],
+    )
     assert run.returncode == 2 and ".mp4" in run.stderr, run.stderr
     assert not (tmp_path / "out").exists()

@@ -30,12 +30,15 @@ def _jpeg(w: int, h: int) -> bytes:
     return buf.getvalue()
 
 
-@pytest.mark.parametrize("body, why", [
-    (b"GIF89a" + bytes(100), "not a JPEG"),
-    (_jpeg(64, 64)[:40], "cannot be decoded"),
-    (_jpeg(2100, 20), "2100x20 is outside 16..2048"),
-    (_jpeg(8, 8), "8x8 is outside"),
-])
+@pytest.mark.parametrize(
+    "body, why",
+    [
+        (b"GIF89a" + bytes(100), "not a JPEG"),
+        (_jpeg(64, 64)[:40], "cannot be decoded"),
+        (_jpeg(2100, 20), "2100x20 is outside 16..2048"),
+        (_jpeg(8, 8), "8x8 is outside"),
+    ],
+)
 def test_bad_frames_are_refused(body, why):
     with pytest.raises(FrameError, match=why):
         BrowserFrames.decode(body)
@@ -112,16 +115,16 @@ def test_a_frame_is_answered_when_the_pipeline_takes_it():
     camera = BrowserFrames()
     frame = np.zeros((20, 20, 3), np.uint8)
     t0 = time.monotonic()
-    camera.put(frame, wait_s=0.4)                       # nobody takes it: the bound
+    camera.put(frame, wait_s=0.4)  # nobody takes it: the bound
     assert 0.35 < time.monotonic() - t0 < 2
     taker = threading.Timer(0.3, lambda: next(iter(camera)))
     taker.start()
     t0 = time.monotonic()
-    camera.put(frame, wait_s=5.0)                       # taken after 0.3 s
+    camera.put(frame, wait_s=5.0)  # taken after 0.3 s
     assert 0.25 < time.monotonic() - t0 < 2.5
     taker.join()
     t0 = time.monotonic()
-    camera.put(frame)                                   # no wait asked: at once
+    camera.put(frame)  # no wait asked: at once
     assert time.monotonic() - t0 < 0.2 and camera.received == 3
 
 
@@ -132,15 +135,22 @@ def test_a_stalled_upload_does_not_hold_the_server(camera_server):
 
     camera, port = camera_server
     stalled = socket.create_connection(("127.0.0.1", port))
-    stalled.sendall(b"POST /frame HTTP/1.1\r\nHost: x\r\nX-Live-Token: " + camera.token.encode()
-                    + b"\r\nContent-Length: 5000\r\n\r\n" + b"\xff\xd8" + bytes(100))
+    stalled.sendall(
+        b"POST /frame HTTP/1.1\r\nHost: x\r\nX-Live-Token: "
+        + camera.token.encode()
+        + b"\r\nContent-Length: 5000\r\n\r\n"
+        + b"\xff\xd8"
+        + bytes(100)
+    )
     t0 = time.monotonic()
     body = _jpeg(64, 48)
-    assert _post(port, body, {"Content-Length": str(len(body)),
-                              "X-Live-Token": camera.token})[0] == 200
+    assert (
+        _post(port, body, {"Content-Length": str(len(body)), "X-Live-Token": camera.token})[0]
+        == 200
+    )
     assert time.monotonic() - t0 < 2
     stalled.settimeout(15)
-    assert stalled.recv(200).startswith(b"HTTP/1.0 408")   # after the handler's 5 s
+    assert stalled.recv(200).startswith(b"HTTP/1.0 408")  # after the handler's 5 s
     stalled.close()
     assert camera.received == 1
     _until(lambda: camera.taken)
@@ -176,9 +186,28 @@ def test_the_browser_camera_drives_the_character(fake_camera_file, tmp_path):
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "emostudy", "live", "--browser", "--character", "tess",
-         "--method", "blendshape", "--port", str(port), "--seconds", "25", "--size", "256"],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        [
+            sys.executable,
+            "-m",
+            "emostudy",
+            "live",
+            "--browser",
+            "--character",
+            "tess",
+            "--method",
+            "blendshape",
+            "--port",
+            str(port),
+            "--seconds",
+            "25",
+            "--size",
+            "256",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     camera = (*FAKE_CAMERA_FLAGS, f"--use-file-for-fake-video-capture={fake_camera_file}")
     stats = {}
     try:
@@ -190,11 +219,10 @@ def test_the_browser_camera_drives_the_character(fake_camera_file, tmp_path):
                 try:
                     page.goto(f"http://127.0.0.1:{port}/")
                     break
-                except Exception:                      # the server is still starting
+                except Exception:  # the server is still starting
                     time.sleep(0.5)
             while time.monotonic() < deadline:
-                stats = json.loads(page.request.get(f"http://127.0.0.1:{port}/stats.json")
-                                   .text())
+                stats = json.loads(page.request.get(f"http://127.0.0.1:{port}/stats.json").text())
                 if stats["frames_shown"] >= 30:
                     break
                 time.sleep(0.5)
@@ -206,7 +234,7 @@ def test_the_browser_camera_drives_the_character(fake_camera_file, tmp_path):
         assert "frames sent" in status
         assert stats["frames_without_face"] <= stats["frames_shown"] // 4, stats
         assert frame.status == 200 and jpeg[:2] == b"\xff\xd8"
-        out, err = proc.communicate(timeout=40)      # ends: --seconds, or no frames for 10 s
+        out, err = proc.communicate(timeout=40)  # ends: --seconds, or no frames for 10 s
         assert proc.returncode == 0, err
         assert "frames shown" in out
     finally:

@@ -40,8 +40,7 @@ def test_the_torch_module_is_the_onnx_graph_and_exports_back_to_it(tmp_path):
     np.testing.assert_allclose(p.numpy(), probs, atol=1e-5)
     np.testing.assert_allclose(e.numpy(), emb, atol=1e-4)
     export_onnx(net, tmp_path / "same.onnx")
-    np.testing.assert_allclose(ExpressionClassifier(tmp_path / "same.onnx")(x)[0], probs,
-                               atol=1e-6)
+    np.testing.assert_allclose(ExpressionClassifier(tmp_path / "same.onnx")(x)[0], probs, atol=1e-6)
 
 
 def test_fine_tuning_is_seeded_and_the_anchor_holds_the_weights(tmp_path):
@@ -69,8 +68,7 @@ def photos(tracker):
     for name, img, emotion in labelled_photos():
         face = tracker.find(img)
         assert face is not None, name
-        out.append((name, face_input(img, to68(face.points), eye_centres(face.points)),
-                    emotion))
+        out.append((name, face_input(img, to68(face.points), eye_centres(face.points)), emotion))
     return out
 
 
@@ -86,8 +84,10 @@ def test_the_face_crop_is_upright_whatever_the_roll(tracker):
     rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
     m = np.c_[rot, np.array([w / 2, h / 2]) - rot @ np.array([w / 2, h / 2])]
     rolled = warp(img, m, max(h, w))[:h, :w]
-    crops = [face_input(i, to68(f.points), eye_centres(f.points))
-             for f, i in ((tracker.find(i), i) for i in (img, rolled))]
+    crops = [
+        face_input(i, to68(f.points), eye_centres(f.points))
+        for f, i in ((tracker.find(i), i) for i in (img, rolled))
+    ]
     diff = np.abs(crops[0].astype(float) - crops[1].astype(float))
     assert np.median(diff) < 12, np.median(diff)
 
@@ -96,8 +96,7 @@ def test_the_face_crop_is_upright_whatever_the_roll(tracker):
 def test_real_photos_read_as_labelled(photos, which):
     """The converted network and the committed fine-tuned one read at least 4 of the 5
     labelled real photos (py-feat's four, Grace Hopper's neutral portrait) as labelled."""
-    clf = ExpressionClassifier(BASE_MODEL) if which == "converted" else \
-        Models().human_classifier
+    clf = ExpressionClassifier(BASE_MODEL) if which == "converted" else Models().human_classifier
     probs, _ = clf(np.stack([x for _, x, _ in photos]))
     read = [EMOTIONS[k] for k in probs.argmax(1)]
     right = [r == e for r, (_, _, e) in zip(read, photos, strict=True)]
@@ -139,8 +138,9 @@ def test_tracked_points_are_measured_as_rendered_ones():
     tracked, rendered = _actor_points()
     space = Models().space("human")
     before = np.abs(space(tracked) - space(rendered)).max(axis=0)
-    after = np.abs(space(np.stack([study_points(t) for t in tracked]))
-                   - space(rendered)).max(axis=0)
+    after = np.abs(space(np.stack([study_points(t) for t in tracked])) - space(rendered)).max(
+        axis=0
+    )
     assert before.max() > 3 and after.max() < 1.5, (before.round(2), after.round(2))
 
 
@@ -178,8 +178,9 @@ def test_tracked_features_are_mapped_onto_the_renders():
             perf = generate(aid, emotion)
             targets, joints = face.shapes(perf.weights[len(perf.weights) // 2])
             pos = face.mesh.pose(targets, joints)
-            points = study_points(to68(tracker.find(
-                r.render(pos, face.mesh.colors, face.mesh.faces)).points))
+            points = study_points(
+                to68(tracker.find(r.render(pos, face.mesh.colors, face.mesh.faces)).points)
+            )
             truth = space(cam.project(pos[landmark_vertices(face.mesh)]))
             before.append(space(points) - truth)
             after.append(mapped(points) - truth)
@@ -198,11 +199,14 @@ def test_the_training_faces_are_cropped_as_a_recordings_frames():
     from stimuli_gen.render.renderer import shared_renderer
     from stimuli_gen.render.snapshots import human_snapshots
 
-    w = np.stack([expression_weights(e, 0.8, np.random.default_rng(k))
-                  for k, e in enumerate(("disgust", "happiness"))])
+    w = np.stack(
+        [
+            expression_weights(e, 0.8, np.random.default_rng(k))
+            for k, e in enumerate(("disgust", "happiness"))
+        ]
+    )
     head = np.zeros((2, 3))
-    _, points, faces = human_snapshots(np.array(["01", "01"]), w, head, workers=1,
-                                       faces=True)
+    _, points, faces = human_snapshots(np.array(["01", "01"]), w, head, workers=1, faces=True)
     perf = Performance("01", "disgust", "normal", 1, w, head, 0, 30.0)
     frames, marks = render_performance(perf, shared_renderer(512, samples=0), identity("01"))
     np.testing.assert_allclose(points, marks, atol=1e-3)
@@ -229,8 +233,9 @@ def test_our_recordings_are_read_by_the_rendered_classifier():
         for emotion in EMOTIONS:
             perf = generate(aid, emotion, "normal", 1, seed=0)
             idx = perf.apex_frame + np.array([-6, 0, 6])
-            perf = Performance(aid, emotion, "normal", 1, perf.weights[idx], perf.head[idx],
-                               0, perf.fps)
+            perf = Performance(
+                aid, emotion, "normal", 1, perf.weights[idx], perf.head[idx], 0, perf.fps
+            )
             frames, marks = render_performance(perf, shared_renderer(512, samples=0))
             probs, _ = clf(face_inputs(frames, marks, np.arange(len(idx))))
             right[emotion] += int(np.sum(probs.argmax(1) == EMOTIONS.index(emotion)))

@@ -38,8 +38,10 @@ def _face(renderer, aid, weights):
 
     a = actor(aid)
     pos = a.pose(weights)
-    return (renderer.render(pos, a.mesh.colors, a.mesh.faces),
-            renderer.project(pos[landmark_vertices(a.mesh)]))
+    return (
+        renderer.render(pos, a.mesh.colors, a.mesh.faces),
+        renderer.project(pos[landmark_vertices(a.mesh)]),
+    )
 
 
 def _nme(points68, truth):
@@ -68,8 +70,9 @@ def test_landmarks_on_every_actor_and_emotion(tracker, renderer):
 def test_a_tilted_face_is_cropped_upright(tracker, renderer):
     img, truth = _face(renderer, "03", prototype_weights("happiness"))
     for deg in (20, -25):
-        tilted = np.asarray(Image.fromarray(img).rotate(deg, resample=Image.BILINEAR,
-                                                        fillcolor=(237, 237, 230)))
+        tilted = np.asarray(
+            Image.fromarray(img).rotate(deg, resample=Image.BILINEAR, fillcolor=(237, 237, 230))
+        )
         c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
         d = truth - 256
         moved = np.c_[c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]] + 256
@@ -84,8 +87,7 @@ def test_sleeping_threads_find_the_same_points(tracker, renderer):
     sleeping = FaceTracker(threads=2, spin=False)
     options = sleeping._mesh.get_session_options()
     assert options.get_session_config_entry("session.intra_op.allow_spinning") == "0"
-    np.testing.assert_allclose(sleeping.find(image).points, tracker.find(image).points,
-                               atol=1e-3)
+    np.testing.assert_allclose(sleeping.find(image).points, tracker.find(image).points, atol=1e-3)
 
 
 def test_no_face_in_a_blank_image(tracker):
@@ -102,7 +104,7 @@ def test_video_frames_follow_the_face_and_a_lost_face_is_found_again(tracker, re
     for k in range(0, 60, 6):
         img, truth = _face(renderer, "02", perf.weights[k])
         if k == 30:
-            img = np.full_like(img, 237)            # the face leaves the picture
+            img = np.full_like(img, 237)  # the face leaves the picture
         previous = tracker.step(img, previous)
         faces.append(previous)
         truths.append(truth)

@@ -12,7 +12,7 @@ import numpy
 # Debian's Blender 3.4 importer still writes numpy.bool, which numpy 1.24 removed.
 numpy.bool = bool
 
-path, dump = sys.argv[sys.argv.index("--") + 1:][:2]
+path, dump = sys.argv[sys.argv.index("--") + 1 :][:2]
 bpy.ops.wm.read_factory_settings(use_empty=True)
 bpy.ops.import_scene.gltf(filepath=path)
 scene = bpy.context.scene
@@ -31,13 +31,17 @@ def positions() -> numpy.ndarray:
     return out.reshape(-1, 3)
 
 
-result = {"bones": [b.name for b in armature.data.bones],
-          "shape_keys": len(keys.key_blocks) if keys else 0, "clips": {}}
+result = {
+    "bones": [b.name for b in armature.data.bones],
+    "shape_keys": len(keys.key_blocks) if keys else 0,
+    "clips": {},
+}
 clips = sorted({a.name.rsplit("_", 1)[0] for a in bpy.data.actions})
 for clip in clips:
     for track in list(armature.animation_data.nla_tracks) + (
-            list(keys.animation_data.nla_tracks) if keys and keys.animation_data else []):
-        track.mute = True             # play one clip alone
+        list(keys.animation_data.nla_tracks) if keys and keys.animation_data else []
+    ):
+        track.mute = True  # play one clip alone
     arm_action = bpy.data.actions[f"{clip}_{armature.name}"]
     armature.animation_data.action = arm_action
     if keys and keys.animation_data:
@@ -47,8 +51,7 @@ for clip in clips:
     first = positions()
     scene.frame_set(end)
     last = positions()
-    result["clips"][clip] = {"frames": [start, end],
-                             "moved": float(numpy.abs(last - first).max())}
+    result["clips"][clip] = {"frames": [start, end], "moved": float(numpy.abs(last - first).max())}
     # World space, glTF's axes (Blender turns +Y up into +Z up on import).
     world = numpy.array(mesh.matrix_world)
     w = last @ world[:3, :3].T + world[:3, 3]

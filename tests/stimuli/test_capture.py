@@ -32,18 +32,17 @@ def _track(t: int, seed: int, rest: float = 0.0, noise: float = 0.0) -> np.ndarr
 
 def test_measure_finds_what_was_put_in():
     fps = 24.0
-    tracks = {"a": _track(240, 0, rest=0.2, noise=0.02), "b": _track(240, 1, rest=0.2,
-                                                                      noise=0.02)}
-    for w in tracks.values():                 # two blinks in each 10 s track
+    tracks = {"a": _track(240, 0, rest=0.2, noise=0.02), "b": _track(240, 1, rest=0.2, noise=0.02)}
+    for w in tracks.values():  # two blinks in each 10 s track
         for at in (50, 170):
-            w[at:at + 3, [IDX["eyeBlinkLeft"], IDX["eyeBlinkRight"]]] = 0.9
+            w[at : at + 3, [IDX["eyeBlinkLeft"], IDX["eyeBlinkRight"]]] = 0.9
     s = measure(tracks, fps)
     assert s.sources == ["a", "b"]
     assert abs(s.rest_mean[IDX["browInnerUp"]] - 0.2) < 0.03
     assert 0.012 < s.noise_sd[IDX["browInnerUp"]] < 0.03
     assert s.blinks_per_s == pytest.approx(4 / 20, abs=1e-9)
-    assert s.asymmetry_sd < 0.1                      # the smile is symmetric
-    assert s.speech_jaw_sd == 0.0                    # no track was named as speech
+    assert s.asymmetry_sd < 0.1  # the smile is symmetric
+    assert s.speech_jaw_sd == 0.0  # no track was named as speech
     with pytest.raises(ValueError, match="bad: need T × 52"):
         measure({"bad": np.zeros((10, 51))}, fps)
     with pytest.raises(ValueError, match="no capture tracks"):
@@ -125,8 +124,8 @@ def test_resumed_training_keeps_the_scaling_and_needs_a_trained_network():
 
 
 def test_history_rows_put_the_earlier_inputs_and_outputs_newest_first():
-    w = np.arange(8.0).reshape(4, 2)                  # 4 frames of 2 weights
-    c = 10 + np.arange(4.0)[:, None]                  # 4 frames of 1 controller
+    w = np.arange(8.0).reshape(4, 2)  # 4 frames of 2 weights
+    c = 10 + np.arange(4.0)[:, None]  # 4 frames of 1 controller
     rows = history_rows(w, c, np.array([-1.0]), history=2)
     # [w_t, c_{t-1}, c_{t-2}]; neutral for the outputs before the first frame.
     np.testing.assert_array_equal(rows[0], [0, 1, -1, -1])
@@ -148,7 +147,7 @@ def test_smooth_targets_minimise_the_loss_with_the_second_difference():
         assert loss(t) < loss(t + 1e-3 * rng.normal(size=t.shape))
     np.testing.assert_array_equal(smooth_targets(x, y, 3, 0.0), y)
     with pytest.raises(ValueError, match="at least two"):
-        smooth_targets(x[:, :3 + 4], y, 3, lam)
+        smooth_targets(x[:, : 3 + 4], y, 3, lam)
 
 
 def test_mixed_takes_whole_regions_from_the_donor_and_is_seeded():
@@ -164,15 +163,15 @@ def test_mixed_takes_whole_regions_from_the_donor_and_is_seeded():
             idx = list(idx)
             mine = np.array_equal(w[:, idx], anger[:, idx])
             donor = np.array_equal(w[:, idx], joy[:, idx])
-            assert mine or donor, name                    # a region is one take's, whole
+            assert mine or donor, name  # a region is one take's, whole
             if donor and not mine:
                 theirs.append(name)
             if mine and not donor:
                 own.append(name)
-        assert theirs and own                             # some of each
+        assert theirs and own  # some of each
         seen.add(tuple(theirs))
         rest = [i for i in range(len(ARKIT_52)) if not any(i in r for r in REGIONS.values())]
-        np.testing.assert_array_equal(w[:, rest], anger[:, rest])   # gaze, tongue kept
+        np.testing.assert_array_equal(w[:, rest], anger[:, rest])  # gaze, tongue kept
     assert len(seen) > 3
     with pytest.raises(ValueError, match="shape"):
         mixed(anger, joy[:-1], np.random.default_rng(0))

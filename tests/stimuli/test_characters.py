@@ -41,12 +41,12 @@ def built():
 def test_rigs_differ_as_the_paper_needs(built):
     counts = {cid: len(ch.rig.names) for cid, ch in built.items()}
     assert 25 <= counts["nova"] <= 40
-    assert len(set(counts.values())) == 4                      # each its own count
+    assert len(set(counts.values())) == 4  # each its own count
     ranges = {cid: {(c.min, c.max) for c in ch.rig.controllers} for cid, ch in built.items()}
     assert (-1.0, 1.0) in ranges["tess"] and (0.0, 10.0) in ranges["bruno"]
     assert ranges["nova"] != ranges["bruno"]
     names = [set(ch.rig.names) for ch in built.values()]
-    assert all(a != b for i, a in enumerate(names) for b in names[i + 1:])
+    assert all(a != b for i, a in enumerate(names) for b in names[i + 1 :])
 
 
 def test_rig_is_nonlinear_clamped_and_round_trips(built, tmp_path):
@@ -54,12 +54,12 @@ def test_rig_is_nonlinear_clamped_and_round_trips(built, tmp_path):
     t1, _ = rig.evaluate({"smile_L": 0.2})
     t2, _ = rig.evaluate({"smile_L": 0.4})
     assert t2["smile_L"] == pytest.approx(0.6) and t1["smile_L"] == pytest.approx(0.3)
-    over, _ = rig.evaluate({"smile_L": 5.0})                   # controller clamped to range
+    over, _ = rig.evaluate({"smile_L": 5.0})  # controller clamped to range
     assert over["smile_L"] == 1.0
     _, joints = rig.evaluate({"jaw_open": 1.0, "smile_L": 1.0})
     assert joints["jaw"] == pytest.approx(0.42)
     with_jaw, _ = rig.evaluate({"jaw_open": 1.0, "smile_L": 1.0})
-    assert with_jaw["stretch_L"] == pytest.approx(0.25)        # the corrective
+    assert with_jaw["stretch_L"] == pytest.approx(0.25)  # the corrective
     with pytest.raises(RigError, match="unknown controller"):
         rig.evaluate({"smirk": 1.0})
     rig.save(tmp_path / "rig.json")
@@ -90,8 +90,9 @@ def test_glb_round_trip_is_exact(built, tmp_path):
     for k, j in mesh.joints.items():
         assert np.array_equal(back.joints[k].weights, j.weights)
         assert np.array_equal(back.joints[k].origin, j.origin)
-    assert {k: list(v) for k, v in back.groups.items()} == \
-        {k: list(v) for k, v in mesh.groups.items()}
+    assert {k: list(v) for k, v in back.groups.items()} == {
+        k: list(v) for k, v in mesh.groups.items()
+    }
     assert save_glb(back, tmp_path / "again.glb", "kip").read_bytes() == out.read_bytes()
 
 
@@ -105,17 +106,31 @@ def test_glb_is_valid_for_the_khronos_validator(tmp_path):
     from stimuli_gen.characters.standard_gltf import arkit_head, save_standard_glb
 
     files = [BUILT / "characters" / cid / f"{cid}.glb" for cid in CHARACTER_IDS]
-    ch = character("kip")            # an exported animation clip
+    ch = character("kip")  # an exported animation clip
     controls = np.linspace(ch.rig.lower, ch.rig.upper, 12)
-    files.append(save_glb(ch.mesh, tmp_path / "clip.glb", "kip",
-                          extend=_clips(ch, [("clip", np.arange(12) / 24.0, controls)])))
-    head = arkit_head("41")          # the ARKit head of the importer's proof, glTF and VRM
+    files.append(
+        save_glb(
+            ch.mesh,
+            tmp_path / "clip.glb",
+            "kip",
+            extend=_clips(ch, [("clip", np.arange(12) / 24.0, controls)]),
+        )
+    )
+    head = arkit_head("41")  # the ARKit head of the importer's proof, glTF and VRM
     files.append(save_standard_glb(head.mesh, tmp_path / "head.glb", "head", head.bones))
-    files.append(save_standard_glb(head.mesh, tmp_path / "head.vrm", "head", head.bones,
-                                   head.expressions, vrm="1.0"))
+    files.append(
+        save_standard_glb(
+            head.mesh, tmp_path / "head.vrm", "head", head.bones, head.expressions, vrm="1.0"
+        )
+    )
     for f in files:
-        proc = subprocess.run(["node", str(ROOT / "scripts" / "validate_gltf.mjs"), str(f)],
-                              capture_output=True, text=True, check=True, timeout=120)
+        proc = subprocess.run(
+            ["node", str(ROOT / "scripts" / "validate_gltf.mjs"), str(f)],
+            capture_output=True,
+            text=True,
+            check=True,
+            timeout=120,
+        )
         issues = json.loads(proc.stdout)["issues"]
         assert issues["numErrors"] == 0, (f, issues["messages"][:5])
         # The validator does not know VRM's extension (an info, not a warning).
@@ -138,12 +153,20 @@ def test_foreign_robot_loads_and_renders_angry():
     assert {"Angry", "Surprised", "Sad"} <= set(robot.targets)
     face = np.any(robot.targets["Angry"] != 0, axis=1)
     lo, hi = robot.positions[face].min(0), robot.positions[face].max(0)
-    turn = rotation(np.array([0.0, 1.0, 0.0]), np.pi).T    # it faces -z; our camera looks at +z
+    turn = rotation(np.array([0.0, 1.0, 0.0]), np.pi).T  # it faces -z; our camera looks at +z
     r = Renderer(128)
-    imgs = [r.render((((robot.pose({"Angry": w}) - (lo + hi) / 2) / np.max(hi - lo))
-                      @ turn).astype(np.float32), robot.colors, robot.faces) for w in (0.0, 1.0)]
+    imgs = [
+        r.render(
+            (((robot.pose({"Angry": w}) - (lo + hi) / 2) / np.max(hi - lo)) @ turn).astype(
+                np.float32
+            ),
+            robot.colors,
+            robot.faces,
+        )
+        for w in (0.0, 1.0)
+    ]
     changed = np.any(imgs[0] != imgs[1], axis=2)
-    assert changed.mean() > 0.01                                # the brows and eyes moved
+    assert changed.mean() > 0.01  # the brows and eyes moved
     assert (imgs[1] != r.background[0]).any()
 
 
@@ -176,8 +199,11 @@ def test_the_skin_turns_the_jaw_and_eyes_as_our_joints_do():
     ch = character("nova")
     doc = GltfDocument(BUILT / "characters" / "nova" / "nova.glb")
     nodes = {n["name"]: n for n in doc.json["nodes"]}
-    for bone, joints in (("jaw", {"jaw": 0.3}), ("eye_L", {"eyeYaw_L": 0.25}),
-                         ("head", {"headYaw": -0.2})):
+    for bone, joints in (
+        ("jaw", {"jaw": 0.3}),
+        ("eye_L", {"eyeYaw_L": 0.25}),
+        ("head", {"headYaw": -0.2}),
+    ):
         axis = ch.mesh.joints[next(iter(joints))].axis
         angle = next(iter(joints.values()))
         nodes[bone]["rotation"] = [*(np.sin(angle / 2) * axis), float(np.cos(angle / 2))]

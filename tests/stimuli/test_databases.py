@@ -19,7 +19,7 @@ def test_ced3d_is_seeded_balanced_and_in_range():
     assert np.array_equal(db.controls, ced3d(ch, n=700, seed=1).controls)
     assert not np.array_equal(db.controls, ced3d(ch, n=700, seed=2).controls)
     anger = db.controls[db.labels == EMOTIONS.index("anger")]
-    assert np.std(anger, axis=0).max() > 0.05                   # variation around the pose
+    assert np.std(anger, axis=0).max() > 0.05  # variation around the pose
 
 
 def test_ced2d_landmarks_and_features_tell_emotions_apart(tmp_path):

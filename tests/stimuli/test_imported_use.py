@@ -24,8 +24,10 @@ def _byo_protocol(folder: Path, library: Path, secondary: str) -> Path:
     spec["id"] = "byo_small"
     spec["factors"]["emotion"]["levels"] = ["neutral", "happiness"]
     spec["factors"]["character"]["levels"] = ["nova", secondary]
-    spec["characters"] = [spec["characters"][0],
-                          {"id": secondary, "role": "secondary", "sex": "male", "actor": "01"}]
+    spec["characters"] = [
+        spec["characters"][0],
+        {"id": secondary, "role": "secondary", "sex": "male", "actor": "01"},
+    ]
     spec["trial_sets"][2]["characters"] = [secondary]
     spec["expected_trials"] = 2 + 6 + 6
     spec["character_library"] = "lib"
@@ -58,8 +60,9 @@ def test_train_build_check_and_a_session_with_an_imported_secondary(heads, tmp_p
 
     protocol = load_protocol(_byo_protocol(tmp_path, library, "head41"))
     assert protocol.character_library == str((tmp_path / "lib").resolve())
-    out, _ = build_stimuli(protocol, tmp_path / "stimuli", settings=BuildSettings(size=96),
-                           log=lambda _: None)
+    out, _ = build_stimuli(
+        protocol, tmp_path / "stimuli", settings=BuildSettings(size=96), log=lambda _: None
+    )
     manifest = load_manifest(out, verify=True)
     mine = [e for e in manifest.stimuli if e.character == "head41"]
     assert {e.method for e in mine} == {"baseline", "interpolation", "blendshape"}
@@ -68,9 +71,23 @@ def test_train_build_check_and_a_session_with_an_imported_secondary(heads, tmp_p
     read = {r["stimulus_id"]: r for r in result["stimuli"]}
     assert all(e.id in read for e in mine)
     # The same folder through the CLI, its library from the protocol.
-    assert main(["stimuli", "check", "--stimuli", str(out), "--protocol",
-                 str(tmp_path / "byo.yaml"), "--workers", "1", "--json",
-                 str(tmp_path / "check.json")]) == 0
+    assert (
+        main(
+            [
+                "stimuli",
+                "check",
+                "--stimuli",
+                str(out),
+                "--protocol",
+                str(tmp_path / "byo.yaml"),
+                "--workers",
+                "1",
+                "--json",
+                str(tmp_path / "check.json"),
+            ]
+        )
+        == 0
+    )
     rows = json.loads((tmp_path / "check.json").read_text())["stimuli"]
     assert rows == result["stimuli"]
     printed = capsys.readouterr().out
@@ -83,7 +100,7 @@ def test_train_build_check_and_a_session_with_an_imported_secondary(heads, tmp_p
     first, acks = complete(client)
     trials = [first.trial] + [a["next"] for a in acks if a["next"] is not None]
     assert len(trials) == 15
-    for t in trials:          # every stimulus the session shows is served
+    for t in trials:  # every stimulus the session shows is served
         resp = client.get(t["src"])
         assert resp.status_code == 200 and len(resp.data) > 100, t["src"]
     import io
@@ -110,8 +127,12 @@ def test_methods_drive_an_imported_character_whatever_its_role(heads, tmp_path):
     perf = generate("02", "happiness", "normal", 1, 0)
     from stimuli_gen.methods.base import Take
 
-    take = Take(perf.weights, np.zeros((len(perf.weights), 68, 2)),
-                lambda idx: np.zeros((len(idx), 64, 64), np.uint8), perf.fps)
+    take = Take(
+        perf.weights,
+        np.zeros((len(perf.weights), 68, 2)),
+        lambda idx: np.zeros((len(idx), 64, 64), np.uint8),
+        perf.fps,
+    )
     out = make_method("blendshape", Models(), ["head43", "tess"]).run(take)
     assert set(out) == {"head43", "tess"}
     from stimuli_gen.characters.assets_io import character
@@ -119,7 +140,7 @@ def test_methods_drive_an_imported_character_whatever_its_role(heads, tmp_path):
     rig = character("head43").rig
     assert out["head43"].shape[1] == len(rig.names)
     assert np.all(out["head43"] >= rig.lower) and np.all(out["head43"] <= rig.upper)
-    assert out["head43"].std(0).max() > 0.01          # it moves with the take
+    assert out["head43"].std(0).max() > 0.01  # it moves with the take
 
 
 def test_live_drives_an_imported_character(heads):

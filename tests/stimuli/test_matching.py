@@ -32,10 +32,14 @@ def test_two_step_filter_against_brute_force():
         best = min(order, key=lambda j: (np.sum((cand_g[j] - q_g[i]) ** 2), order.index(j)))
         assert got[i] == best
     # With k = N the filter is pure geometry; with k = 1 pure emotion.
-    assert np.array_equal(two_step_match(q_p, q_g, cand_p, cand_g, k=400),
-                          np.argmin(np.linalg.norm(cand_g[None] - q_g[:, None], axis=2), 1))
-    assert np.array_equal(two_step_match(q_p, q_g, cand_p, cand_g, k=1),
-                          np.argmin(js_divergence(q_p[:, None], cand_p[None]), 1))
+    assert np.array_equal(
+        two_step_match(q_p, q_g, cand_p, cand_g, k=400),
+        np.argmin(np.linalg.norm(cand_g[None] - q_g[:, None], axis=2), 1),
+    )
+    assert np.array_equal(
+        two_step_match(q_p, q_g, cand_p, cand_g, k=1),
+        np.argmin(js_divergence(q_p[:, None], cand_p[None]), 1),
+    )
     assert combined_match(q_p, q_g, cand_p, cand_g).shape == (25,)
 
 
@@ -62,4 +66,4 @@ def test_features_ignore_pose_and_scale_and_see_expressions():
     assert s["closed_mouth_height"] > n["closed_mouth_height"] + 0.05
     assert s["left_brow_height"] > n["left_brow_height"]
     rolled = geometric_features(points("surprise", yaw=0.12), ref)
-    assert np.allclose(rolled, list(s.values()), atol=0.03)   # a head roll barely matters
+    assert np.allclose(rolled, list(s.values()), atol=0.03)  # a head roll barely matters

@@ -87,7 +87,7 @@ def test_rollout_scan_equals_the_stepwise_loop(tmp_path):
     for wt in weights:
         y = np.clip(step(np.concatenate([wt, *past])[None])[0], lo, hi)
         expected.append(y)
-        past = [y, *past[:-1]]             # newest first
+        past = [y, *past[:-1]]  # newest first
     got = roll.run(weights.astype(np.float32))["y"]
     np.testing.assert_allclose(got, np.array(expected), atol=1e-6)
     # The feedback matters: the same weights with another start give other outputs.
@@ -136,15 +136,20 @@ def test_the_committed_models_were_trained_with_the_default_settings():
     record = Models().config["train"]
     assert {k: record[k] for k in defaults} == json.loads(json.dumps(defaults))
     assert {k: v for k, v in record.items() if k not in defaults} == {
-        "input_window": 0, "coactive_versions": 0, "gaze_input": True, "held_faces": 0,
-        "held_frames": 24, "blend_skip": False, "blend_tau": 0.5}
+        "input_window": 0,
+        "coactive_versions": 0,
+        "gaze_input": True,
+        "held_faces": 0,
+        "held_frames": 24,
+        "blend_skip": False,
+        "blend_tau": 0.5,
+    }
 
 
 def test_committed_blendshape_rollout_equals_stepwise():
     bs = Blendshape(Models())
     w = np.random.default_rng(0).random((40, 52)) * 0.5
-    np.testing.assert_allclose(bs.primary_controls(w), bs.primary_controls_stepwise(w),
-                               atol=1e-5)
+    np.testing.assert_allclose(bs.primary_controls(w), bs.primary_controls_stepwise(w), atol=1e-5)
 
 
 @pytest.mark.parametrize("setting", [{"input_window": 1}, {"gaze_input": False}])
@@ -167,7 +172,8 @@ def test_the_committed_blendshape_network_reads_the_gaze():
     from stimuli_gen.humans.arkit import ARKIT_52, GAZE
 
     assert sorted(ARKIT_52[i] for i in GAZE) == sorted(
-        f"eyeLook{d}{s}" for d in ("Up", "Down", "In", "Out") for s in ("Left", "Right"))
+        f"eyeLook{d}{s}" for d in ("Up", "Down", "In", "Out") for s in ("Left", "Right")
+    )
     w = np.random.default_rng(5).random((30, 52)) * 0.5
     looking = w.copy()
     looking[:, list(GAZE)] = 0.9
@@ -184,8 +190,7 @@ def test_interpolation_keyframes_and_linear_inbetweens():
 
     def inputs(idx):
         calls.append(idx)
-        return np.random.default_rng(len(idx)).integers(0, 256, (len(idx), 64, 64)).astype(
-            np.uint8)
+        return np.random.default_rng(len(idx)).integers(0, 256, (len(idx), 64, 64)).astype(np.uint8)
 
     landmarks = np.tile(models.space("human").reference, (n, 1, 1))
     take = Take(np.zeros((n, 52)), landmarks, inputs, fps)
@@ -197,12 +202,13 @@ def test_interpolation_keyframes_and_linear_inbetweens():
     assert len(Interpolation(models, keyframe_fps=2).keyframes(take)) == len(idx) // 2 + 1
     assert set(out) == {models.primary, *models.secondaries}
     primary = out[models.primary]
-    assert primary.shape[0] == 84             # 3.47 s at 24 fps
+    assert primary.shape[0] == 84  # 3.47 s at 24 fps
     t_out = np.arange(84) / 24
     key = interp.models.adapt(interp.primary_controls(inputs(idx), landmarks[idx]))
     for j in range(primary.shape[1]):
-        np.testing.assert_allclose(primary[:, j], np.interp(t_out, idx / fps,
-                                                            key[models.primary][:, j]))
+        np.testing.assert_allclose(
+            primary[:, j], np.interp(t_out, idx / fps, key[models.primary][:, j])
+        )
 
 
 def test_real_faces_and_our_renders_are_read_by_their_own_classifier():
@@ -214,14 +220,17 @@ def test_real_faces_and_our_renders_are_read_by_their_own_classifier():
     rng = np.random.default_rng(5)
     faces = rng.integers(0, 256, (3, 64, 64)).astype(np.uint8)
     landmarks = np.tile(models.space("human").reference, (3, 1, 1))
-    for tracked, clf in ((True, models.human_classifier),
-                         (False, models.rendered_human_classifier)):
+    for tracked, clf in (
+        (True, models.human_classifier),
+        (False, models.rendered_human_classifier),
+    ):
         probs, _ = clf(faces)
         x = np.c_[probs, interp.features(landmarks, tracked)]
         want = models.clamp(models.primary, interp.transfer(x))
         np.testing.assert_allclose(interp.primary_controls(faces, landmarks, tracked), want)
-    assert not np.allclose(models.human_classifier(faces)[0],
-                           models.rendered_human_classifier(faces)[0], atol=1e-3)
+    assert not np.allclose(
+        models.human_classifier(faces)[0], models.rendered_human_classifier(faces)[0], atol=1e-3
+    )
 
 
 def _take_of(perf, models) -> tuple[Take, np.ndarray]:
@@ -260,17 +269,18 @@ def test_every_method_is_found_by_name_and_streams_what_it_runs():
         method.start()
         streamed = [method.step(Frame(w)) for w in w24]
         for cid in whole:
-            np.testing.assert_allclose(np.stack([s[cid] for s in streamed]), whole[cid],
-                                       atol=1e-5, err_msg=f"{name} {cid}")
-        method.start()                     # a new stream forgets the old one's history
-        np.testing.assert_allclose(method.step(Frame(w24[0]))["kip"], whole["kip"][0],
-                                   atol=1e-5)
+            np.testing.assert_allclose(
+                np.stack([s[cid] for s in streamed]), whole[cid], atol=1e-5, err_msg=f"{name} {cid}"
+            )
+        method.start()  # a new stream forgets the old one's history
+        np.testing.assert_allclose(method.step(Frame(w24[0]))["kip"], whole["kip"][0], atol=1e-5)
     interp = make_method("interpolation", models, ["tess"])
     assert interp.reads == {"image", "landmarks"}
     take, grey = _take_of(perf, models)
     idx = interp.keyframes(take)
-    key = interp.models.adapt(interp.primary_controls(grey[idx], take.landmarks[idx]),
-                              ["tess"])["tess"]
+    key = interp.models.adapt(interp.primary_controls(grey[idx], take.landmarks[idx]), ["tess"])[
+        "tess"
+    ]
     for row, k in enumerate(idx[:3]):
         step = interp.step(Frame(perf.weights[k], take.landmarks[k], grey[k]))["tess"]
         np.testing.assert_allclose(step, key[row], atol=1e-6)
@@ -288,8 +298,10 @@ def test_a_fourth_method_is_one_class():
             return {c: self.models.rig(c).vector({}) for c in self.characters}
 
         def run(self, take):
-            return {c: np.tile(v, (len(take.weights), 1))
-                    for c, v in self.step(Frame(take.weights[0])).items()}
+            return {
+                c: np.tile(v, (len(take.weights), 1))
+                for c, v in self.step(Frame(take.weights[0])).items()
+            }
 
     try:
         method = make_method("neutral_test", Models(), ["bruno"])
@@ -304,14 +316,16 @@ def test_a_method_without_step_fails_where_it_is_defined():
     from stimuli_gen.methods.base import Method
 
     with pytest.raises(TypeError, match="'half_test'.*does not define step"):
+
         class Half(Method):
             name = "half_test"
 
             def run(self, take):
                 return {}
+
     assert "half_test" not in METHOD_CLASSES
     with pytest.raises(TypeError, match="abstract"):
-        Method(None)                                  # the interface itself is no method
+        Method(None)  # the interface itself is no method
 
 
 def test_unknown_characters_are_refused_by_the_models():

@@ -12,8 +12,11 @@ from stimuli_gen.training.mlp import MLP
 def _problem(n=600, seed=0):
     rng = np.random.default_rng(seed)
     x = rng.uniform(-1, 1, (n, 6))
-    y = np.c_[np.sin(2 * x[:, 0]) + x[:, 1] * x[:, 2], np.maximum(x[:, 3], 0) - x[:, 4],
-              0.5 * x[:, 5] ** 2]
+    y = np.c_[
+        np.sin(2 * x[:, 0]) + x[:, 1] * x[:, 2],
+        np.maximum(x[:, 3], 0) - x[:, 4],
+        0.5 * x[:, 5] ** 2,
+    ]
     return x, y
 
 
@@ -46,8 +49,6 @@ def test_onnx_matches_numpy(tmp_path):
     assert path.read_bytes() == net.to_onnx(tmp_path / "again.onnx").read_bytes()
 
 
-
-
 def _recurrent_problem(takes=24, frames=30, seed=0):
     """Targets that lag their inputs (y_t = 0.6 y_{t-1} + 0.4 tanh(w_t A)): a network that
     sees only w_t cannot follow them, one that sees its own last outputs can."""
@@ -62,7 +63,7 @@ def _recurrent_problem(takes=24, frames=30, seed=0):
 
 def _history_inputs(w, y, history):
     pad = np.concatenate([np.zeros((len(w), history, y.shape[2])), y], axis=1)
-    past = [pad[:, history - k:pad.shape[1] - k] for k in range(1, history + 1)]
+    past = [pad[:, history - k : pad.shape[1] - k] for k in range(1, history + 1)]
     return np.concatenate([w, *past], axis=2).reshape(-1, w.shape[2] + history * y.shape[2])
 
 
@@ -78,7 +79,7 @@ def _rolled(net, w, history, lo, hi):
 
 def test_rollout_gradient_equals_finite_differences():
     w, y = _recurrent_problem(takes=3, frames=7)
-    h, lo, hi = 2, np.full(2, -0.5), np.full(2, 0.5)        # some outputs clamped
+    h, lo, hi = 2, np.full(2, -0.5), np.full(2, 0.5)  # some outputs clamped
     net = MLP((4 + 2 * h, 8, 8, 2), seed=1)
     net.fit(_history_inputs(w, y, h), y.reshape(-1, 2), epochs=1)
     loss, grads = net._rollout_grad(w, y, h, np.zeros(2), lo, hi, 0.3)
@@ -100,7 +101,7 @@ def test_training_through_the_rollout_brings_it_nearer_the_targets():
     w, y = _recurrent_problem()
     h, lo, hi = 2, np.full(2, -5.0), np.full(2, 5.0)
     net = MLP((4 + 2 * h, 16, 16, 2), seed=2)
-    net.fit(_history_inputs(w, y, h), y.reshape(-1, 2), epochs=3)   # teacher forcing only
+    net.fit(_history_inputs(w, y, h), y.reshape(-1, 2), epochs=3)  # teacher forcing only
     before = np.sqrt(np.mean((_rolled(net, w, h, lo, hi) - y) ** 2))
     losses = net.fit_rollout(w, y, h, np.zeros(2), lo, hi, epochs=30, lr=3e-3, batch=6)
     after = np.sqrt(np.mean((_rolled(net, w, h, lo, hi) - y) ** 2))
@@ -120,20 +121,25 @@ def test_training_through_the_rollout_takes_takes_of_several_lengths():
     def trained(groups_w, groups_y, as_array=False):
         net = MLP((4 + 2 * h, 16, 16, 2), seed=2)
         pairs = list(zip(groups_w, groups_y, strict=True))
-        net.fit(np.vstack([_history_inputs(a, b, h) for a, b in pairs]),
-                np.vstack([b.reshape(-1, 2) for b in groups_y]), epochs=3)
+        net.fit(
+            np.vstack([_history_inputs(a, b, h) for a, b in pairs]),
+            np.vstack([b.reshape(-1, 2) for b in groups_y]),
+            epochs=3,
+        )
         before = [np.sqrt(np.mean((_rolled(net, a, h, lo, hi) - b) ** 2)) for a, b in pairs]
         given = (groups_w[0], groups_y[0]) if as_array else (groups_w, groups_y)
         net.fit_rollout(*given, h, np.zeros(2), lo, hi, epochs=30, lr=3e-3, batch=6)
-        after = [np.sqrt(np.mean((_rolled(net, a, h, lo, hi) - b) ** 2))
-                 for a, b in zip(groups_w, groups_y, strict=True)]
+        after = [
+            np.sqrt(np.mean((_rolled(net, a, h, lo, hi) - b) ** 2))
+            for a, b in zip(groups_w, groups_y, strict=True)
+        ]
         return net, before, after
 
     net, before, after = trained([w, w2], [y, y2])
     assert after[0] < 0.7 * before[0] and after[1] < 0.7 * before[1]
     again, _, _ = trained([w, w2], [y, y2])
     assert all(np.array_equal(u, v) for u, v in zip(net.weights, again.weights, strict=True))
-    alone, _, _ = trained([w], [y])                  # the short takes are trained on too
+    alone, _, _ = trained([w], [y])  # the short takes are trained on too
     assert not np.allclose(alone.weights[0], net.weights[0])
     # one length in a list trains as the array does (the committed networks' batches)
     plain, _, _ = trained([w], [y], as_array=True)

@@ -15,9 +15,11 @@ from stimuli_gen.characters.assets_io import character
 from stimuli_gen.render.renderer import Renderer
 from study_app.bots import TrialView, load_policy
 
-OPTIONS = {"response_expression": (*EMOTIONS, "other"),
-           "intensity": tuple(str(v) for v in range(1, 8)),
-           "appeal": tuple(str(v) for v in range(1, 8))}
+OPTIONS = {
+    "response_expression": (*EMOTIONS, "other"),
+    "intensity": tuple(str(v) for v in range(1, 8)),
+    "appeal": tuple(str(v) for v in range(1, 8)),
+}
 
 
 def _png(img: np.ndarray) -> bytes:
@@ -32,8 +34,10 @@ def stills():
     out = {}
     for cid in ("nova", "kip"):
         ch = character(cid)
-        out[cid] = {e: _png(r.render(ch.pose(ch.key_poses[e]), ch.mesh.colors, ch.mesh.faces))
-                    for e in EMOTIONS}
+        out[cid] = {
+            e: _png(r.render(ch.pose(ch.key_poses[e]), ch.mesh.colors, ch.mesh.faces))
+            for e in EMOTIONS
+        }
     return out
 
 
@@ -61,9 +65,10 @@ def test_answers_follow_the_stimulus(stills):
         clear, clear_int = _recognition(policy, by_emotion, 10)
         # The same trials with every stimulus replaced by the neutral face.
         neutral_only, neutral_int = _recognition(
-            policy, {e: by_emotion["neutral"] for e in by_emotion}, 10)
+            policy, {e: by_emotion["neutral"] for e in by_emotion}, 10
+        )
         assert clear > 0.6, cid
-        assert neutral_only < 0.3, cid            # only the "neutral" trial can be a hit
+        assert neutral_only < 0.3, cid  # only the "neutral" trial can be a hit
         assert np.mean(clear_int) > np.mean(neutral_int) + 1, cid
 
 
@@ -85,8 +90,12 @@ def test_video_is_decoded_and_judged(tmp_path):
     r = Renderer(128, samples=0)
     neutral = ch.pose(ch.key_poses["neutral"])
     happy = ch.pose(ch.key_poses["happiness"])
-    frames = np.stack([r.render(neutral + (happy - neutral) * min(1.0, k / 6), ch.mesh.colors,
-                                ch.mesh.faces) for k in range(12)])
+    frames = np.stack(
+        [
+            r.render(neutral + (happy - neutral) * min(1.0, k / 6), ch.mesh.colors, ch.mesh.faces)
+            for k in range(12)
+        ]
+    )
     encode_mp4(frames, tmp_path / "clip.mp4")
     policy = PerceivingPolicy(traits=Traits(1.0, 0.0, 0.0, 0.0, 0.0))
     probs = policy.perceive((tmp_path / "clip.mp4").read_bytes(), "video")

@@ -18,14 +18,14 @@ def test_same_seed_same_performance_and_actors_differ():
     assert np.array_equal(a.weights, generate("02", "happiness", "normal", seed=3).weights)
     assert not np.array_equal(a.weights, generate("02", "happiness", "normal", seed=4).weights)
     assert not np.array_equal(a.weights, generate("04", "happiness", "normal", seed=3).weights)
-    assert a.weights.shape == (105, 52) and a.fps == 30          # 3.5 s at 30 fps
+    assert a.weights.shape == (105, 52) and a.fps == 30  # 3.5 s at 30 fps
     assert a.weights.min() >= 0 and a.weights.max() <= 1
 
 
 def test_onset_apex_offset_and_intensity():
     p = generate("01", "happiness", "strong", seed=1)
     smile = p.weights[:, COL["mouthSmileLeft"]]
-    assert smile[0] < 0.05 and smile[-1] < 0.2                   # starts and ends near rest
+    assert smile[0] < 0.05 and smile[-1] < 0.2  # starts and ends near rest
     assert smile[p.apex_frame] > 0.8
     normal = generate("01", "happiness", "normal", seed=1)
     assert normal.weights[normal.apex_frame, COL["mouthSmileLeft"]] < smile[p.apex_frame]
@@ -38,8 +38,8 @@ def test_speech_and_blinks():
     p = generate("03", "neutral", "normal", seed=2)
     jaw = p.weights[:, COL["jawOpen"]]
     peaks = np.flatnonzero((jaw[1:-1] > jaw[:-2]) & (jaw[1:-1] > jaw[2:]) & (jaw[1:-1] > 0.1))
-    assert 5 <= len(peaks) <= 8                                   # ~7 syllables
-    assert p.weights[:, COL["eyeBlinkLeft"]].max() > 0.9             # at least one blink
+    assert 5 <= len(peaks) <= 8  # ~7 syllables
+    assert p.weights[:, COL["eyeBlinkLeft"]].max() > 0.9  # at least one blink
     assert np.abs(p.head).max() < 0.1 and np.abs(np.diff(p.head, axis=0)).max() > 0
 
 
@@ -61,8 +61,12 @@ def test_ravdess_folder_layout_and_contents(tmp_path):
         assert lm.iloc[:, 1:].to_numpy().min() >= 0 and lm.iloc[:, 1:].to_numpy().max() <= 64
     assert parse_ravdess_name(written[0]).sex == "male"
     picked = scan_ravdess(out, **PAPER_SELECTION, extensions=(".mp4",))
-    assert [(r.actor, r.emotion) for r in picked] == [("01", "neutral"), ("01", "fear"),
-                                                      ("04", "neutral"), ("04", "fear")]
+    assert [(r.actor, r.emotion) for r in picked] == [
+        ("01", "neutral"),
+        ("01", "fear"),
+        ("04", "neutral"),
+        ("04", "fear"),
+    ]
 
 
 def test_a_random_expression_keeps_the_take_and_replaces_its_face():
@@ -72,7 +76,7 @@ def test_a_random_expression_keeps_the_take_and_replaces_its_face():
     take = generate("05", "anger", repetition=2)
     faces = [random_expression(np.random.default_rng(s)) for s in range(20)]
     np.testing.assert_array_equal(faces[3], random_expression(np.random.default_rng(3)))
-    assert len({tuple(np.flatnonzero(f)) for f in faces}) > 10      # other units each time
+    assert len({tuple(np.flatnonzero(f)) for f in faces}) > 10  # other units each time
     for face in faces:
         moved = set(np.flatnonzero(face))
         assert moved and face.max() <= 1.0
@@ -84,10 +88,20 @@ def test_a_random_expression_keeps_the_take_and_replaces_its_face():
     np.testing.assert_array_equal(free.head, take.head)
     at = take.apex_frame
     unit = np.flatnonzero(faces[0])[0]
-    mouth = {ARKIT_52.index(n) for n in ("jawOpen", "mouthFunnel", "mouthPucker",
-                                         "mouthStretchLeft", "mouthStretchRight",
-                                         "mouthClose", "eyeBlinkLeft", "eyeBlinkRight")}
-    if unit not in mouth:       # speech and blinks add to these
+    mouth = {
+        ARKIT_52.index(n)
+        for n in (
+            "jawOpen",
+            "mouthFunnel",
+            "mouthPucker",
+            "mouthStretchLeft",
+            "mouthStretchRight",
+            "mouthClose",
+            "eyeBlinkLeft",
+            "eyeBlinkRight",
+        )
+    }
+    if unit not in mouth:  # speech and blinks add to these
         assert np.isclose(free.weights[at, unit], min(1.0, faces[0][unit] * INTENSITY["normal"]))
     np.testing.assert_array_equal(generate("05", "anger", repetition=2).weights, take.weights)
 
@@ -105,16 +119,21 @@ def test_a_random_face_is_seeded_and_often_a_prototype_at_some_strength():
     assert (faces[:, rest].max(axis=1) > 0.02).mean() > 0.95
     assert (faces[:, sorted(looks)].max(axis=1) > 0).all()
     # a prototype alone (p 0.6 × 0.5) points the way the prototype does, at its own strength
-    protos = np.array([_prototype(e, {})[rest] for e in
-                       ("anger", "disgust", "fear", "happiness", "sadness", "surprise")])
+    protos = np.array(
+        [
+            _prototype(e, {})[rest]
+            for e in ("anger", "disgust", "fear", "happiness", "sadness", "surprise")
+        ]
+    )
 
-    def unit(x):                       # a face of gaze, lids and jaw alone stays 0
+    def unit(x):  # a face of gaze, lids and jaw alone stays 0
         return x / np.maximum(np.linalg.norm(x, axis=-1, keepdims=True), 1e-12)
 
     cos = unit(faces[:, rest]) @ unit(protos).T
     alone = cos.max(axis=1) > 1 - 1e-9
     assert 0.2 < alone.mean() < 0.4
     strength = np.linalg.norm(faces[alone][:, rest], axis=1) / np.linalg.norm(
-        protos[cos[alone].argmax(axis=1)], axis=1)
+        protos[cos[alone].argmax(axis=1)], axis=1
+    )
     assert strength.min() >= 0.15 - 1e-9 and strength.max() <= 1 + 1e-9
-    assert strength.min() < 0.35 and strength.max() > 0.8       # weak and strong faces
+    assert strength.min() < 0.35 and strength.max() > 0.8  # weak and strong faces

@@ -32,8 +32,7 @@ def test_arkit_names_match_live_link_face_and_mediapipe():
     header = _need(LLF).read_text().splitlines()[0].split(",")
     assert sorted(canonical_name(h) for h in header[2:54]) == sorted(ARKIT_52)
     assert len(set(ARKIT_52)) == 52
-    labels = [line.split('"')[1] for line in _need(MP).read_text().splitlines()
-              if "label:" in line]
+    labels = [line.split('"')[1] for line in _need(MP).read_text().splitlines() if "label:" in line]
     assert set(labels) - {"_neutral"} == set(ARKIT_52) - {"tongueOut"}
 
 
@@ -68,8 +67,7 @@ def test_mediapipe_smile():
 def _plain(tmp_path, rows, header=None):
     header = header or list(ARKIT_52)
     path = tmp_path / "w.csv"
-    path.write_text(",".join(header) + "\n" + "\n".join(",".join(map(str, r)) for r in rows)
-                    + "\n")
+    path.write_text(",".join(header) + "\n" + "\n".join(",".join(map(str, r)) for r in rows) + "\n")
     return path
 
 
@@ -77,20 +75,28 @@ def test_plain_csv_any_case_and_time_column(tmp_path):
     pascal = [n[0].upper() + n[1:] for n in ARKIT_52]
     path = _plain(tmp_path, [[0.1] * 52, [0.3] * 52], header=pascal)
     assert read_blendshape_csv(path).weights.shape == (2, 52)
-    timed = _plain(tmp_path, [[0.0] + [0.0] * 52, [1.0] + [1.0] * 52],
-                   header=["time", *ARKIT_52])
+    timed = _plain(tmp_path, [[0.0] + [0.0] * 52, [1.0] + [1.0] * 52], header=["time", *ARKIT_52])
     track = read_blendshape_csv(timed, fps=10)
     assert track.n_frames == 11 and track.weights[5, 0] == pytest.approx(0.5)
 
 
-@pytest.mark.parametrize("edit, message", [
-    (lambda h, r: (h[:-2], [x[:-2] for x in r]), "missing column(s) ['noseSneerRight']"),
-    (lambda h, r: (h + ["smirk"], [x + [0] for x in r]), "unknown column(s) ['smirk']"),
-    (lambda h, r: (h, [r[0], ["nan"] * 52]), "row 3: column 'eyeBlinkLeft': is not a number"),
-    (lambda h, r: (h, [r[0], [0.2] * 51 + [1.5]]), "row 3: column 'tongueOut': 1.5 is outside [0, 1]"),
-    (lambda h, r: (h, [r[0], [0.2] * 51]), "row 3: has 51 fields"),
-    (lambda h, r: (h, [r[0], ["x"] + [0.2] * 51]), "row 3: column 'eyeBlinkLeft': 'x' is not a number"),
-])
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda h, r: (h[:-2], [x[:-2] for x in r]), "missing column(s) ['noseSneerRight']"),
+        (lambda h, r: (h + ["smirk"], [x + [0] for x in r]), "unknown column(s) ['smirk']"),
+        (lambda h, r: (h, [r[0], ["nan"] * 52]), "row 3: column 'eyeBlinkLeft': is not a number"),
+        (
+            lambda h, r: (h, [r[0], [0.2] * 51 + [1.5]]),
+            "row 3: column 'tongueOut': 1.5 is outside [0, 1]",
+        ),
+        (lambda h, r: (h, [r[0], [0.2] * 51]), "row 3: has 51 fields"),
+        (
+            lambda h, r: (h, [r[0], ["x"] + [0.2] * 51]),
+            "row 3: column 'eyeBlinkLeft': 'x' is not a number",
+        ),
+    ],
+)
 def test_plain_csv_errors_name_file_row_and_column(tmp_path, edit, message):
     header, rows = edit(list(ARKIT_52), [[0.1] * 52, [0.2] * 52])
     path = _plain(tmp_path, rows, header=header)
@@ -129,19 +135,30 @@ REAL_NAMES = {
 @pytest.mark.parametrize("name", sorted(REAL_NAMES))
 def test_real_ravdess_names_parse_and_round_trip(name):
     r = parse_ravdess_name(name)
-    assert (r.modality, r.channel, r.emotion, r.intensity, r.statement, r.repetition,
-            r.actor, r.sex) == REAL_NAMES[name]
+    assert (
+        r.modality,
+        r.channel,
+        r.emotion,
+        r.intensity,
+        r.statement,
+        r.repetition,
+        r.actor,
+        r.sex,
+    ) == REAL_NAMES[name]
     assert r.stem + name[-4:] == name
 
 
-@pytest.mark.parametrize("name, why", [
-    ("02-01-06-01-02-01.mp4", "not a RAVDESS name"),
-    ("04-01-06-01-02-01-12.mp4", "modality code 04"),
-    ("02-01-09-01-02-01-12.mp4", "emotion code 09"),
-    ("02-01-01-02-02-01-12.mp4", "no strong-intensity neutral"),
-    ("02-01-06-01-02-01-00.mp4", "actor 00"),
-    ("02-02-07-01-02-01-12.mp4", "song has no disgust"),
-])
+@pytest.mark.parametrize(
+    "name, why",
+    [
+        ("02-01-06-01-02-01.mp4", "not a RAVDESS name"),
+        ("04-01-06-01-02-01-12.mp4", "modality code 04"),
+        ("02-01-09-01-02-01-12.mp4", "emotion code 09"),
+        ("02-01-01-02-02-01-12.mp4", "no strong-intensity neutral"),
+        ("02-01-06-01-02-01-00.mp4", "actor 00"),
+        ("02-02-07-01-02-01-12.mp4", "song has no disgust"),
+    ],
+)
 def test_bad_ravdess_names(name, why):
     with pytest.raises(RavdessNameError, match=why):
         parse_ravdess_name(name)
@@ -174,10 +191,16 @@ def test_scanner_selects_as_the_paper(tmp_path):
     picked = scan_ravdess(tmp_path, **PAPER_SELECTION, actors=["01", "02"])
     # In RAVDESS code order: 01 neutral, 03 happy, 05 angry.
     assert [(r.actor, r.emotion) for r in picked] == [
-        ("01", "neutral"), ("01", "happiness"), ("01", "anger"),
-        ("02", "neutral"), ("02", "happiness"), ("02", "anger")]
-    assert all(r.modality == "video" and r.statement == 2 and r.intensity == "normal"
-               for r in picked)
+        ("01", "neutral"),
+        ("01", "happiness"),
+        ("01", "anger"),
+        ("02", "neutral"),
+        ("02", "happiness"),
+        ("02", "anger"),
+    ]
+    assert all(
+        r.modality == "video" and r.statement == 2 and r.intensity == "normal" for r in picked
+    )
     (tmp_path / "Actor_01" / "02-01-05-01-02-01-02.mp4").write_bytes(b"")
     with pytest.raises(RavdessNameError, match="inside Actor_01"):
         scan_ravdess(tmp_path)
@@ -193,11 +216,14 @@ def _mediapipe_csv(tmp_path, frames: int = 3):
     pairs = re.findall(r'score:\s*([-+0-9.eE]+)\s*label:\s*"([^"]+)"', text)
     names = [label for _, label in pairs]
     scores = [float(s) for s, _ in pairs]
-    rows = [[f"{1000 * k / 30:.3f}"] + [f"{min(1.0, s * (1 + 0.1 * k)):.6f}" for s in scores]
-            for k in range(frames)]
+    rows = [
+        [f"{1000 * k / 30:.3f}"] + [f"{min(1.0, s * (1 + 0.1 * k)):.6f}" for s in scores]
+        for k in range(frames)
+    ]
     path = tmp_path / "mediapipe.csv"
-    path.write_text(",".join(["timestamp_ms", *names]) + "\n"
-                    + "\n".join(",".join(r) for r in rows) + "\n")
+    path.write_text(
+        ",".join(["timestamp_ms", *names]) + "\n" + "\n".join(",".join(r) for r in rows) + "\n"
+    )
     return path, names, scores
 
 
@@ -208,15 +234,18 @@ def test_a_mediapipe_csv_as_users_export_it(tmp_path):
     assert track.filled == ("tongueOut",) and (track.column("tongueOut") == 0).all()
     first = dict(zip(names, scores, strict=True))
     assert track.weights[0, ARKIT_52.index("mouthSmileLeft")] == pytest.approx(
-        first["mouthSmileLeft"], abs=1e-6)
-    assert track.n_frames == 3                      # 0, 33.3, 66.7 ms at 30 fps
+        first["mouthSmileLeft"], abs=1e-6
+    )
+    assert track.n_frames == 3  # 0, 33.3, 66.7 ms at 30 fps
     # The same frame as the pbtxt gives.
-    np.testing.assert_allclose(track.weights[0], read_mediapipe_pbtxt(MP).weights[0],
-                               atol=1e-6)
+    np.testing.assert_allclose(track.weights[0], read_mediapipe_pbtxt(MP).weights[0], atol=1e-6)
     bad = tmp_path / "bad.csv"
     bad.write_text(path.read_text().replace("\n33.333,", "\n0.000,", 1))
-    with pytest.raises(BlendshapeFileError, match=r"bad.csv:row 3: column 'timestamp_ms' "
-                                                  "does not increase"):
+    with pytest.raises(
+        BlendshapeFileError,
+        match=r"bad.csv:row 3: column 'timestamp_ms' "
+        "does not increase",
+    ):
         read_blendshapes(bad)
 
 
@@ -240,22 +269,39 @@ def test_per_frame_arrays_with_a_names_file(tmp_path):
     assert as_json.fps == 60 and as_json.filled == () and as_json.weights[1, 0] == 0.25
 
 
-@pytest.mark.parametrize("make, message", [
-    (lambda d: np.save(d / "x.npy", np.zeros((3, 52))), "no names file beside it"),
-    (lambda d: (np.save(d / "x.npy", np.zeros((3, 51))),
-                (d / "x.names.txt").write_text("\n".join(ARKIT_52))),
-     r"expected frames × 52 values .* got shape \(3, 51\)"),
-    (lambda d: (np.save(d / "x.npy", np.full((2, 52), 1.5)),
-                (d / "x.names.txt").write_text("\n".join(ARKIT_52))),
-     "row 0: column 'eyeBlinkLeft': 1.5 is outside"),
-    (lambda d: (np.save(d / "x.npy", np.zeros((2, 52))),
-                (d / "x.names.txt").write_text("\n".join(["smile", *ARKIT_52[1:]]))),
-     r"unknown column\(s\) \['smile'\]"),
-    (lambda d: (d / "x.json").write_text('{"names": ["jawOpen"], "weights": [[0.1, 0.2]]}'),
-     "weights row 0: needs 1 numbers"),
-    (lambda d: (d / "x.json").write_text("[1, 2"), "not JSON"),
-    (lambda d: (d / "x.npy").write_bytes(b"not numpy"), "no names file|not a .npy"),
-])
+@pytest.mark.parametrize(
+    "make, message",
+    [
+        (lambda d: np.save(d / "x.npy", np.zeros((3, 52))), "no names file beside it"),
+        (
+            lambda d: (
+                np.save(d / "x.npy", np.zeros((3, 51))),
+                (d / "x.names.txt").write_text("\n".join(ARKIT_52)),
+            ),
+            r"expected frames × 52 values .* got shape \(3, 51\)",
+        ),
+        (
+            lambda d: (
+                np.save(d / "x.npy", np.full((2, 52), 1.5)),
+                (d / "x.names.txt").write_text("\n".join(ARKIT_52)),
+            ),
+            "row 0: column 'eyeBlinkLeft': 1.5 is outside",
+        ),
+        (
+            lambda d: (
+                np.save(d / "x.npy", np.zeros((2, 52))),
+                (d / "x.names.txt").write_text("\n".join(["smile", *ARKIT_52[1:]])),
+            ),
+            r"unknown column\(s\) \['smile'\]",
+        ),
+        (
+            lambda d: (d / "x.json").write_text('{"names": ["jawOpen"], "weights": [[0.1, 0.2]]}'),
+            "weights row 0: needs 1 numbers",
+        ),
+        (lambda d: (d / "x.json").write_text("[1, 2"), "not JSON"),
+        (lambda d: (d / "x.npy").write_bytes(b"not numpy"), "no names file|not a .npy"),
+    ],
+)
 def test_malformed_arrays_are_named(tmp_path, make, message):
     make(tmp_path)
     path = tmp_path / ("x.json" if (tmp_path / "x.json").exists() else "x.npy")

@@ -23,8 +23,12 @@ print(hashlib.sha256(Renderer(128).render_mesh(m).tobytes()).hexdigest())
 
 
 def test_same_inputs_same_bytes_across_processes():
-    runs = {subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True,
-                           check=True).stdout.strip() for _ in range(2)}
+    runs = {
+        subprocess.run(
+            [sys.executable, "-c", SCRIPT], capture_output=True, text=True, check=True
+        ).stdout.strip()
+        for _ in range(2)
+    }
     assert len(runs) == 1
 
 
@@ -35,9 +39,9 @@ def test_render_shows_the_mesh_where_project_says():
     m = ellipsoid((0, 0, 0), (1, 1, 1), color=(1.0, 0.0, 0.0))
     img = r.render_mesh(m)
     assert img.shape == (128, 128, 3) and img.dtype == np.uint8
-    (cx, cy), = r.project(np.array([[0.0, 0.0, 1.0]]))
-    assert img[int(cy), int(cx), 0] > 150 and img[int(cy), int(cx), 1] < 60   # red surface
-    assert tuple(img[2, 2]) == tuple(round(c * 255) for c in r.background)    # background
+    ((cx, cy),) = r.project(np.array([[0.0, 0.0, 1.0]]))
+    assert img[int(cy), int(cx), 0] > 150 and img[int(cy), int(cx), 1] < 60  # red surface
+    assert tuple(img[2, 2]) == tuple(round(c * 255) for c in r.background)  # background
 
 
 def test_faces_point_outward_and_joints_rotate():
@@ -49,8 +53,9 @@ def test_faces_point_outward_and_joints_rotate():
     posed = m.pose(joint_angles={"jaw": np.pi / 2})
     moved = m.positions[:, 1] < 0
     assert np.allclose(posed[~moved], m.positions[~moved])
-    assert np.allclose(np.linalg.norm(posed, axis=1), np.linalg.norm(m.positions, axis=1),
-                       atol=1e-5)
+    assert np.allclose(
+        np.linalg.norm(posed, axis=1), np.linalg.norm(m.positions, axis=1), atol=1e-5
+    )
     two = merge({"a": m, "b": m})
     assert two.n_vertices == 2 * m.n_vertices and list(two.groups) == ["a", "b"]
 
@@ -66,11 +71,11 @@ def test_character_landmarks_follow_the_face():
     r = Renderer(256)
     rest = r.project(ch.pose({})[lm])
     assert rest.min() > 0 and rest.max() < 256
-    assert rest[8, 1] > rest[30, 1] > rest[19, 1]          # chin below nose tip below brow
-    assert rest[36, 0] < rest[45, 0]                         # right eye on the image's left
+    assert rest[8, 1] > rest[30, 1] > rest[19, 1]  # chin below nose tip below brow
+    assert rest[36, 0] < rest[45, 0]  # right eye on the image's left
     shut = r.project(ch.pose({"lids_closed": 10.0})[lm])
-    assert shut[37, 1] > rest[37, 1] + 2                     # the upper lid point came down
-    assert np.allclose(shut[:17], rest[:17])                 # the jaw line did not move
+    assert shut[37, 1] > rest[37, 1] + 2  # the upper lid point came down
+    assert np.allclose(shut[:17], rest[:17])  # the jaw line did not move
 
 
 def test_png_and_mp4_bytes_are_stable(tmp_path):
@@ -95,13 +100,14 @@ def test_a_streamed_clip_is_the_same_file(tmp_path):
     m.joints["turn"] = Joint(np.zeros(3), np.array([0.0, 1.0, 0.0]), np.ones(m.n_vertices))
     r = Renderer(64, samples=0)
     angles = np.linspace(0, 0.6, 5)
-    held = np.stack([r.render(m.pose(joint_angles={"turn": a}), m.colors, m.faces)
-                     for a in angles])
+    held = np.stack([r.render(m.pose(joint_angles={"turn": a}), m.colors, m.faces) for a in angles])
     assert len({f.tobytes() for f in held}) == 5
     frame = np.empty((64, 64, 3), dtype=np.uint8)
     encode_mp4(held, tmp_path / "held.mp4")
-    encode_mp4((r.render(m.pose(joint_angles={"turn": a}), m.colors, m.faces, out=frame)
-                for a in angles), tmp_path / "streamed.mp4")
+    encode_mp4(
+        (r.render(m.pose(joint_angles={"turn": a}), m.colors, m.faces, out=frame) for a in angles),
+        tmp_path / "streamed.mp4",
+    )
     assert (tmp_path / "held.mp4").read_bytes() == (tmp_path / "streamed.mp4").read_bytes()
 
     def failing():
@@ -150,8 +156,10 @@ def test_frames_at_are_the_decoded_frames(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match=r"2 of the 3 frames.*frame 30"):
         read_frames_at(path, [2, 5, 30])
     (tmp_path / "notes.mp4").write_text("not a video\n")
-    for bad in (lambda: video_info(tmp_path / "notes.mp4"),
-                lambda: read_frames_at(tmp_path / "notes.mp4", [0])):
+    for bad in (
+        lambda: video_info(tmp_path / "notes.mp4"),
+        lambda: read_frames_at(tmp_path / "notes.mp4", [0]),
+    ):
         with pytest.raises(ValueError, match="notes.mp4"):
             bad()
 
@@ -168,7 +176,7 @@ def test_render_into_any_array():
     strided = np.zeros((64, 64, 4), dtype=np.uint8)[:, :, :3]
     r.render(m.pose(), m.colors, m.faces, out=strided)
     assert np.array_equal(strided, image)
-    upright = r._rgba[::-1, :, :3]          # the GL rows bottom first, RGBA
+    upright = r._rgba[::-1, :, :3]  # the GL rows bottom first, RGBA
     assert np.array_equal(upright, image)
 
 
@@ -177,10 +185,29 @@ def _ffmpeg_i420(rgb: np.ndarray) -> np.ndarray:
     import imageio_ffmpeg
 
     h, w = rgb.shape[:2]
-    run = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-v", "error", "-f", "rawvideo",
-                          "-pix_fmt", "rgb24", "-s", f"{w}x{h}", "-i", "-", "-f", "rawvideo",
-                          "-pix_fmt", "yuv420p", "-"], input=rgb.tobytes(),
-                         capture_output=True, check=True)
+    run = subprocess.run(
+        [
+            imageio_ffmpeg.get_ffmpeg_exe(),
+            "-v",
+            "error",
+            "-f",
+            "rawvideo",
+            "-pix_fmt",
+            "rgb24",
+            "-s",
+            f"{w}x{h}",
+            "-i",
+            "-",
+            "-f",
+            "rawvideo",
+            "-pix_fmt",
+            "yuv420p",
+            "-",
+        ],
+        input=rgb.tobytes(),
+        capture_output=True,
+        check=True,
+    )
     return np.frombuffer(run.stdout, np.uint8).reshape(h * 3 // 2, w)
 
 
@@ -200,8 +227,8 @@ def test_an_i420_frame_has_the_colours_ffmpeg_would_give():
     assert i420.shape == (192, 128) and i420.dtype == np.uint8
     assert np.array_equal(ch.render(r, x), rgb)
     d = i420.astype(int) - _ffmpeg_i420(rgb)
-    assert np.abs(d[:128]).max() <= 1 and np.abs(d[:128]).mean() < 0.1          # Y'
-    assert np.abs(d[128:]).max() <= 8 and np.abs(d[128:]).mean() < 1.0          # Cb, Cr
+    assert np.abs(d[:128]).max() <= 1 and np.abs(d[:128]).mean() < 0.1  # Y'
+    assert np.abs(d[128:]).max() <= 8 and np.abs(d[128:]).mean() < 1.0  # Cb, Cr
     background = np.full((2, 2, 3), np.round(np.array(r.background) * 255), np.uint8)
     assert abs(int(i420[0, 0]) - int(_ffmpeg_i420(background)[0, 0])) <= 1
     with pytest.raises(ValueError, match="layout must be one of"):
@@ -225,15 +252,21 @@ def test_an_i420_clip_decodes_as_its_rgb_clip_does(tmp_path):
     r = Renderer(64, samples=0)
     poses = [m.pose(joint_angles={"turn": a}) for a in np.linspace(0, 0.6, 5)]
     encode_mp4([r.render(p, m.colors, m.faces) for p in poses], tmp_path / "rgb.mp4")
-    encode_mp4([r.render(p, m.colors, m.faces, layout="i420").copy() for p in poses],
-               tmp_path / "i420.mp4")
+    encode_mp4(
+        [r.render(p, m.colors, m.faces, layout="i420").copy() for p in poses], tmp_path / "i420.mp4"
+    )
     a, _ = read_frames(tmp_path / "rgb.mp4")
     b, fps = read_frames(tmp_path / "i420.mp4")
     assert a.shape == b.shape == (5, 64, 64, 3) and fps == 24.0
     assert np.abs(a.astype(int) - b).mean() < 1.5
     with pytest.raises(ValueError, match=r"bad\.mp4: a frame of shape \(64, 64, 3\)"):
-        encode_mp4([r.render(poses[0], m.colors, m.faces, layout="i420"),
-                    r.render(poses[0], m.colors, m.faces)], tmp_path / "bad.mp4")
+        encode_mp4(
+            [
+                r.render(poses[0], m.colors, m.faces, layout="i420"),
+                r.render(poses[0], m.colors, m.faces),
+            ],
+            tmp_path / "bad.mp4",
+        )
     with pytest.raises(ValueError, match=r"odd\.mp4: an I420 frame"):
         encode_mp4([np.zeros((95, 64), np.uint8)], tmp_path / "odd.mp4")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["i420.mp4", "rgb.mp4"]
@@ -249,7 +282,7 @@ def test_pose_has_the_bits_of_one_shape_at_a_time():
     from stimuli_gen.characters.assets_io import character
     from stimuli_gen.characters.mesh import rotation
 
-    ch = character("kip")                       # has correctives: float64 weights too
+    ch = character("kip")  # has correctives: float64 weights too
     m = ch.mesh
     rng = np.random.default_rng(11)
     for k in range(12):

@@ -14,7 +14,9 @@ from stimuli_gen.methods.interpolation import Interpolation
 from stimuli_gen.methods.models import Models
 from stimuli_gen.training.train import SMALL, retrain_blendshape, train
 
-pytestmark = pytest.mark.slow     # trains the small models once (about 30 s)
+pytestmark = pytest.mark.slow  # trains the small models once (about 30 s)
+
+
 @pytest.fixture(scope="module")
 def small_models(tmp_path_factory):
     out = tmp_path_factory.mktemp("models") / "models"
@@ -27,21 +29,24 @@ def test_every_model_and_its_metrics_are_written(small_models):
     config = json.loads((out / "config.json").read_text())
     for name, file in config["files"].items():
         assert (out / file).is_file(), name
-    assert set(config["features"]) == {"human", "nova", "tess", "bruno", "kip",
-                                       "human_tracked_map"}
+    assert set(config["features"]) == {"human", "nova", "tess", "bruno", "kip", "human_tracked_map"}
     assert np.asarray(config["features"]["human_tracked_map"]).shape == (10, 9)
     assert json.loads((out / "metrics.json").read_text()) == json.loads(json.dumps(metrics))
     assert set(metrics["adaptation"]) == {"tess", "bruno", "kip"}
     assert set(metrics["transfer"]) == {"eq2", "mse"}
     table = metrics["matching_human_primary"]
     assert table[0]["method"].startswith("two-step") and len(table) == 3 + len(
-        SMALL.combined_weights)
+        SMALL.combined_weights
+    )
     assert metrics["databases"]["CCVD"]["frames"] == metrics["databases"]["CBD"]["frames"] > 0
     assert metrics["databases"]["CBD"]["versions_per_take"] == 2 * (1 + SMALL.capture_copies)
     bs = metrics["blendshape"]
     for kind in ("clean", "capture_like", "front_end"):
         assert set(bs[kind]["jitter_mean_abs_second_difference"]) == {
-            "autoregressive", "frame_by_frame", "ccvd"}
+            "autoregressive",
+            "frame_by_frame",
+            "ccvd",
+        }
         assert set(bs[kind]["rmse_vs_ccvd"]) == {"autoregressive", "frame_by_frame"}
     # Even the smoke run's observer reads characters well above chance (1/7; seeded: 0.35).
     assert metrics["observer"]["test_accuracy"] > 0.2
@@ -115,8 +120,9 @@ def test_region_and_mix_versions_are_read_by_the_teacher(small_models, tmp_path)
     out, _ = small_models
     copy = tmp_path / "models"
     shutil.copytree(out, copy)
-    cfg = dataclasses.replace(SMALL, region_versions=1, region_drop=1.0, mix_versions=1,
-                              free_versions=1)
+    cfg = dataclasses.replace(
+        SMALL, region_versions=1, region_drop=1.0, mix_versions=1, free_versions=1
+    )
     config = json.loads((copy / "config.json").read_text())
     run = Run(copy, cfg, None, lambda _: None, config["files"], {}, config)
     data = blendshape_data(run)
@@ -127,22 +133,27 @@ def test_region_and_mix_versions_are_read_by_the_teacher(small_models, tmp_path)
         r = n + k
         assert names[r] == f"{names[k]}-regions0" and actors[r] == actors[k]
         assert cbd[r].shape == cbd[k].shape
-        assert np.all(cbd[r] <= cbd[k] + 1e-12)           # regions at rest or weaker
+        assert np.all(cbd[r] <= cbd[k] + 1e-12)  # regions at rest or weaker
         if not np.array_equal(cbd[r], cbd[k]):
             changed += 1
-            assert not np.array_equal(ccvd[r], ccvd[k])    # the teacher read its render
+            assert not np.array_equal(ccvd[r], ccvd[k])  # the teacher read its render
     assert changed >= n // 2
     # A mix version is its take with whole regions of another of the actor's takes.
     by_name = dict(zip(names[:n], cbd[:n], strict=True))
     for k in range(n):
-        m, f = 2 * n + 2 * k, 2 * n + 2 * k + 1          # each take's mix, then free version
+        m, f = 2 * n + 2 * k, 2 * n + 2 * k + 1  # each take's mix, then free version
         assert names[m] == f"{names[k]}-mix0" and actors[m] == actors[k]
         assert names[f] == f"{names[k]}-free0" and actors[f] == actors[k]
         assert not np.array_equal(cbd[f], cbd[k]) and not np.array_equal(ccvd[f], ccvd[k])
         assert not np.array_equal(cbd[m], cbd[k])
         assert not np.array_equal(ccvd[m], ccvd[k])
-        donors = [w for name, w in by_name.items() if name != names[k]
-                  and name.split("-")[0] == actors[k] and name.split("-")[1] != "neutral"]
+        donors = [
+            w
+            for name, w in by_name.items()
+            if name != names[k]
+            and name.split("-")[0] == actors[k]
+            and name.split("-")[1] != "neutral"
+        ]
         assert any(np.all((cbd[m] == cbd[k]) | (cbd[m] == w)) for w in donors)
     metrics = retrain_blendshape(copy, cfg, log=lambda _: None)
     assert metrics["databases"]["CBD"]["region_versions"] == n
@@ -161,6 +172,12 @@ def test_an_imported_characters_training_shares_the_full_trainings_steps():
     from stimuli_gen.training import character
 
     source = inspect.getsource(character.train_character)
-    for name in ("ced_set", "adaptation_job", "adaptation_metrics", "observer_set",
-                 "observer_metrics", "neutral_landmarks"):
+    for name in (
+        "ced_set",
+        "adaptation_job",
+        "adaptation_metrics",
+        "observer_set",
+        "observer_metrics",
+        "neutral_landmarks",
+    ):
         assert f"{name}(" in source, name

@@ -61,8 +61,10 @@ def test_three_js_loads_our_characters_and_animates_a_target_and_the_jaw(site, t
     need_chromium()
     from playwright.sync_api import sync_playwright
 
-    cases = [{"url": f"/{cid}.glb", "target": "smile_L", "jaw": "jaw", "angle": 0.3}
-             for cid in CHARACTER_IDS]
+    cases = [
+        {"url": f"/{cid}.glb", "target": "smile_L", "jaw": "jaw", "angle": 0.3}
+        for cid in CHARACTER_IDS
+    ]
     with sync_playwright() as pw:
         # Software WebGL (SwiftShader): the machine has no GPU.
         ctx = launch_chromium(pw, tmp_path / "profile", ("--enable-unsafe-swiftshader",))
@@ -107,8 +109,12 @@ def test_exported_clips_play_in_three_js(site, tmp_path):
     moving[:, ch.rig.names.index("smile_L")] = moving[:, ch.rig.names.index("smile_R")] = ramp
     moving[:, ch.rig.names.index("jaw_open")] = ramp
     still = np.zeros_like(moving)
-    save_glb(ch.mesh, Path(site.root) / "clips.glb", "nova",
-             extend=_clips(ch, [("moving", times, moving), ("still", times, still)]))
+    save_glb(
+        ch.mesh,
+        Path(site.root) / "clips.glb",
+        "nova",
+        extend=_clips(ch, [("moving", times, moving), ("still", times, still)]),
+    )
     with sync_playwright() as pw:
         ctx = launch_chromium(pw, tmp_path / "profile", ("--enable-unsafe-swiftshader",))
         try:
@@ -121,8 +127,9 @@ def test_exported_clips_play_in_three_js(site, tmp_path):
     assert set(result) == {"moving", "still"}
     assert abs(result["moving"]["duration"] - 2.0) < 1e-6
     assert any(t.endswith(".morphTargetInfluences") for t in result["moving"]["tracks"])
-    assert any(t.startswith("jaw.") and t.endswith(".quaternion")
-               for t in result["moving"]["tracks"])
+    assert any(
+        t.startswith("jaw.") and t.endswith(".quaternion") for t in result["moving"]["tracks"]
+    )
     assert result["moving"]["change"]["pixels"] > 500
     assert result["moving"]["change"]["mean_row"] > 150
     assert result["still"]["change"]["pixels"] == 0
@@ -152,18 +159,32 @@ def test_exported_clips_play_in_blender(tmp_path):
     moving = np.zeros((25, len(ch.rig.names)))
     for name in ("smile", "jaw"):
         moving[:, ch.rig.names.index(name)] = np.linspace(0, 0.8, 25)
-    glb = save_glb(ch.mesh, tmp_path / "kip.glb", "kip",
-                   extend=_clips(ch, [("moving", times, moving),
-                                      ("still", times, np.zeros_like(moving))]))
-    proc = subprocess.run(["blender", "-b", "--factory-startup", "--python",
-                           str(Path(__file__).parent / "blender_check.py"), "--", str(glb),
-                           str(tmp_path / "dump")], capture_output=True, text=True,
-                          timeout=300)
+    glb = save_glb(
+        ch.mesh,
+        tmp_path / "kip.glb",
+        "kip",
+        extend=_clips(ch, [("moving", times, moving), ("still", times, np.zeros_like(moving))]),
+    )
+    proc = subprocess.run(
+        [
+            "blender",
+            "-b",
+            "--factory-startup",
+            "--python",
+            str(Path(__file__).parent / "blender_check.py"),
+            "--",
+            str(glb),
+            str(tmp_path / "dump"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     line = next((x for x in proc.stdout.splitlines() if x.startswith("RESULT ")), None)
     assert line is not None, proc.stdout[-2000:] + proc.stderr[-2000:]
     result = json.loads(line.removeprefix("RESULT "))
     assert {"head", "jaw", "eye_L", "eye_R"} <= set(result["bones"])
-    assert result["shape_keys"] == len(ch.mesh.targets) + 1           # + Blender's Basis
+    assert result["shape_keys"] == len(ch.mesh.targets) + 1  # + Blender's Basis
     assert set(result["clips"]) == {"moving", "still"}
     assert result["clips"]["moving"]["frames"] == [0, 24]
     assert result["clips"]["moving"]["moved"] > 0.1

@@ -63,7 +63,7 @@ def test_culled_renders_match_full_renders_on_unseen_poses(chars, renderers):
 
 def test_a_smaller_probe_finds_a_subset_of_the_stored_sets(chars):
     ch = chars["bruno"]
-    small = find_visible(ch, n_random=10, n_corners=0)   # the first of the same draws
+    small = find_visible(ch, n_random=10, n_corners=0)  # the first of the same draws
     assert set(small.surface) <= set(ch.visible.surface)
     assert set(small.ink) <= set(ch.visible.ink)
 
@@ -75,16 +75,17 @@ def test_another_camera_draws_every_triangle(chars):
     r = Renderer(128, samples=0, eye=(0.4, 0.15, 6.0))
     pos = ch.pose(ch.key_poses["surprise"])
     assert not ch.visible.matches(r.camera, len(ch.mesh.faces))
-    assert np.array_equal(r.render(pos, ch.mesh.colors, ch.mesh.faces, visible=ch.visible),
-                          r.render(pos, ch.mesh.colors, ch.mesh.faces))
+    assert np.array_equal(
+        r.render(pos, ch.mesh.colors, ch.mesh.faces, visible=ch.visible),
+        r.render(pos, ch.mesh.colors, ch.mesh.faces),
+    )
 
 
 def test_ranges_round_trip_and_file(tmp_path):
     idx = np.array([0, 1, 2, 7, 9, 10, 30])
     assert _ranges(idx) == [[0, 3], [7, 8], [9, 11], [30, 31]]
     assert np.array_equal(_from_ranges(_ranges(idx)), idx)
-    vis = Visibility({"eye": [0, 0.15, 6.2], "target": [0, 0, 0], "fov": 30.0}, idx,
-                     idx[:3], 31)
+    vis = Visibility({"eye": [0, 0.15, 6.2], "target": [0, 0, 0], "fov": 30.0}, idx, idx[:3], 31)
     back = load_visibility(save_visibility(vis, tmp_path / "visible.json"))
     assert np.array_equal(back.surface, idx) and np.array_equal(back.ink, idx[:3])
     assert load_visibility(tmp_path / "absent.json") is None

@@ -24,8 +24,20 @@ def run(*args: str) -> int:
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
     out = tmp_path_factory.mktemp("study")
-    assert run("simulate", "--protocol", PROTOCOL, "--participants", 24, "--seed", 7,
-               "--out", out / "raw.csv") == 0
+    assert (
+        run(
+            "simulate",
+            "--protocol",
+            PROTOCOL,
+            "--participants",
+            24,
+            "--seed",
+            7,
+            "--out",
+            out / "raw.csv",
+        )
+        == 0
+    )
     assert run("analyze", out / "raw.csv", "--protocol", PROTOCOL, "--out", out / "report") == 0
     return out
 
@@ -42,8 +54,15 @@ def test_report_contents(study, mm23):
     per_media = [a for a in data["analyses"] if a["id"] == "per_media"]
     assert len(per_media) == 6  # 3 measures × 2 media
     eff = {e["effect"]: e for e in per_media[0]["effects"]}
-    assert set(eff) == {"method", "character", "emotion", "method:character", "method:emotion",
-                        "character:emotion", "method:character:emotion"}
+    assert set(eff) == {
+        "method",
+        "character",
+        "emotion",
+        "method:character",
+        "method:emotion",
+        "character:emotion",
+        "method:character:emotion",
+    }
     assert (eff["method"]["df1"], eff["method"]["df2"]) == (2, 22)
     assert eff["method:character:emotion"]["sphericity"] == "untestable"
     assert eff["method:character:emotion"]["mauchly_p"] is None
@@ -51,34 +70,55 @@ def test_report_contents(study, mm23):
     # The report's numbers are the analysis of the raw CSV, recomputed here independently.
     raw = read_raw_csv(study / "raw.csv", mm23)
     scores = trial_scores(raw, mm23)
-    video = cell_means(scores[scores.media == "video"], "recognition",
-                       ["method", "character", "emotion"])
+    video = cell_means(
+        scores[scores.media == "video"], "recognition", ["method", "character", "emotion"]
+    )
     direct = rm_anova(video, "value", "participant_id", ["method", "character", "emotion"])
-    first = next(a for a in per_media if a["measure"] == "recognition"
-                 and a["split"] == {"media": "video"})
+    first = next(
+        a for a in per_media if a["measure"] == "recognition" and a["split"] == {"media": "video"}
+    )
     for ours, row in zip(first["effects"], direct.to_dict("records"), strict=True):
         assert ours["F"] == pytest.approx(row["F"], rel=1e-12)
         assert ours["p_corrected"] == pytest.approx(row["p_corrected"], rel=1e-12)
     mixed = next(a for a in data["analyses"] if a["id"] == "mixed")
     assert mixed["effects"][0]["effect"] == "media"
     ph = first["posthoc"]
-    assert {(p["A"], p["B"]) for p in ph} == {("baseline", "interpolation"),
-                                             ("baseline", "blendshape"),
-                                             ("interpolation", "blendshape")}
+    assert {(p["A"], p["B"]) for p in ph} == {
+        ("baseline", "interpolation"),
+        ("baseline", "blendshape"),
+        ("interpolation", "blendshape"),
+    }
     tables = {p.name for p in (report / "tables").iterdir()}
     assert "confusion.csv" in tables and "descriptives.csv" in tables
 
 
 def test_same_inputs_same_bytes(study, tmp_path):
-    assert run("simulate", "--protocol", PROTOCOL, "--participants", 24, "--seed", 7,
-               "--out", tmp_path / "raw.csv") == 0
+    assert (
+        run(
+            "simulate",
+            "--protocol",
+            PROTOCOL,
+            "--participants",
+            24,
+            "--seed",
+            7,
+            "--out",
+            tmp_path / "raw.csv",
+        )
+        == 0
+    )
     assert (tmp_path / "raw.csv").read_bytes() == (study / "raw.csv").read_bytes()
-    assert run("analyze", tmp_path / "raw.csv", "--protocol", PROTOCOL,
-               "--out", tmp_path / "report") == 0
+    assert (
+        run("analyze", tmp_path / "raw.csv", "--protocol", PROTOCOL, "--out", tmp_path / "report")
+        == 0
+    )
 
     def digest(folder):
-        return {p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
-                for p in sorted(folder.rglob("*")) if p.is_file()}
+        return {
+            p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*"))
+            if p.is_file()
+        }
 
     assert digest(tmp_path / "report") == digest(study / "report")
 
@@ -102,8 +142,10 @@ def test_incomplete_participant(study, tmp_path, capsys):
     df.drop(index=victim).to_csv(bad, index=False)
     assert run("analyze", bad, "--protocol", PROTOCOL, "--out", tmp_path / "r1") == 2
     assert "lack values in some within cells: ['P003']" in capsys.readouterr().err
-    assert run("analyze", bad, "--protocol", PROTOCOL, "--out", tmp_path / "r2",
-               "--drop-incomplete") == 0
+    assert (
+        run("analyze", bad, "--protocol", PROTOCOL, "--out", tmp_path / "r2", "--drop-incomplete")
+        == 0
+    )
     assert "dropped incomplete participant(s) ['P003']" in capsys.readouterr().err
     data = json.loads((tmp_path / "r2" / "anova.json").read_text())
     assert any(a["dropped"] == ["P003"] for a in data["analyses"])
@@ -114,13 +156,46 @@ def test_anova_command_json(tmp_path, capsys):
     if not src.exists():
         pytest.skip(f"{src} absent")
     out = tmp_path / "aov.json"
-    assert run("anova", src, "--dv", "value", "--subject", "subject", "--within", "phase",
-               "hour", "--between", "treatment", "gender", "--json", out) == 0
+    assert (
+        run(
+            "anova",
+            src,
+            "--dv",
+            "value",
+            "--subject",
+            "subject",
+            "--within",
+            "phase",
+            "hour",
+            "--between",
+            "treatment",
+            "gender",
+            "--json",
+            out,
+        )
+        == 0
+    )
     effects = json.loads(out.read_text())["effects"]
     assert effects[0]["effect"] == "treatment"
     assert effects[-1]["effect"] == "treatment:gender:phase:hour"
-    required = {"effect", "df1", "df2", "F", "p", "np2", "ges", "mauchly_W", "mauchly_p",
-                "eps_gg", "eps_hf", "eps_lb", "p_gg", "p_hf", "correction", "p_corrected"}
+    required = {
+        "effect",
+        "df1",
+        "df2",
+        "F",
+        "p",
+        "np2",
+        "ges",
+        "mauchly_W",
+        "mauchly_p",
+        "eps_gg",
+        "eps_hf",
+        "eps_lb",
+        "p_gg",
+        "p_hf",
+        "correction",
+        "p_corrected",
+    }
     assert required <= set(effects[0])
     assert effects[0]["mauchly_W"] is None  # between effect: no sphericity
     assert run("anova", src, "--dv", "value", "--subject", "subject", "--within", "phaze") == 2
@@ -130,13 +205,15 @@ def test_anova_command_json(tmp_path, capsys):
 def test_simulate_bad_effects_file(tmp_path, capsys):
     eff = tmp_path / "effects.yaml"
     eff.write_text("participant_sdd: 1\n")
-    assert run("simulate", "--protocol", PROTOCOL, "--effects", eff, "--out",
-               tmp_path / "x.csv") == 2
+    assert (
+        run("simulate", "--protocol", PROTOCOL, "--effects", eff, "--out", tmp_path / "x.csv") == 2
+    )
     assert "unknown key(s) ['participant_sdd']" in capsys.readouterr().err
     assert not (tmp_path / "x.csv").exists()
 
 
 def test_console_script_runs():
-    res = subprocess.run([sys.executable, "-m", "emostudy", "--help"], capture_output=True,
-                         text=True, check=True)
+    res = subprocess.run(
+        [sys.executable, "-m", "emostudy", "--help"], capture_output=True, text=True, check=True
+    )
     assert "analyze" in res.stdout and "anova" in res.stdout and "simulate" in res.stdout

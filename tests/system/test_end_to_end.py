@@ -18,8 +18,14 @@ from stimuli_gen.build.builder import BuildSettings
 def test_small_study_end_to_end(tmp_path):
     protocol = write_small_protocol(tmp_path)
     out = tmp_path / "demo"
-    index = run_demo(protocol, out, participants=6, seed=3, stimuli_kind="build",
-                     build_settings=BuildSettings(size=96))
+    index = run_demo(
+        protocol,
+        out,
+        participants=6,
+        seed=3,
+        stimuli_kind="build",
+        build_settings=BuildSettings(size=96),
+    )
     assert index.is_file()
     raw = read_raw_csv(out / "raw.csv")
     assert raw["participant_id"].nunique() == 6 and len(raw) == 6 * 15
@@ -32,8 +38,10 @@ def test_small_study_end_to_end(tmp_path):
     assert len(happy) and len(calm)
     assert (happy != "neutral").mean() > 0.5 and (calm == "neutral").mean() > 0.5
     again = tmp_path / "again"
-    assert main(["analyze", str(out / "raw.csv"), "--protocol", str(protocol), "--out",
-                 str(again)]) == 0
+    assert (
+        main(["analyze", str(out / "raw.csv"), "--protocol", str(protocol), "--out", str(again)])
+        == 0
+    )
     demo_json = json.loads((out / "report" / "anova.json").read_text())
     cli_json = json.loads((again / "anova.json").read_text())
     assert demo_json["analyses"] == cli_json["analyses"]

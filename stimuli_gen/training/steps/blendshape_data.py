@@ -49,30 +49,56 @@ class BlendshapeData:
 
 
 def _take(perf: Performance, inputs=None, landmarks: np.ndarray | None = None) -> Take:
-    return Take(perf.weights, landmarks if landmarks is not None else
-                np.zeros((len(perf.weights), 68, 2)), inputs, perf.fps,
-                f"{perf.actor}-{perf.emotion}-{perf.intensity}-{perf.repetition}")
+    return Take(
+        perf.weights,
+        landmarks if landmarks is not None else np.zeros((len(perf.weights), 68, 2)),
+        inputs,
+        perf.fps,
+        f"{perf.actor}-{perf.emotion}-{perf.intensity}-{perf.repetition}",
+    )
 
 
 def _versions(takes: list[Performance], names: list[str], cfg) -> list[tuple[Performance, str]]:
     """The region, then per take its mix and free versions, each with its name."""
     from stimuli_gen.humans.capture import mixed, partial
 
-    out = [(replace(perf, weights=partial(perf.weights, rng_for("regions", cfg.seed, name, r),
-                                          cfg.region_drop)), f"{name}-regions{r}")
-           for perf, name in zip(takes, names, strict=True) for r in range(cfg.region_versions)]
+    out = [
+        (
+            replace(
+                perf,
+                weights=partial(
+                    perf.weights, rng_for("regions", cfg.seed, name, r), cfg.region_drop
+                ),
+            ),
+            f"{name}-regions{r}",
+        )
+        for perf, name in zip(takes, names, strict=True)
+        for r in range(cfg.region_versions)
+    ]
     by_key = {(p.actor, p.emotion, p.repetition): p for p in takes}
     for perf, name in zip(takes, names, strict=True):
         for m in range(cfg.mix_versions):
             rng = rng_for("mix", cfg.seed, name, m)
             other = rng.choice([e for e in EMOTIONS if e not in (perf.emotion, "neutral")])
             donor = by_key[(perf.actor, other, perf.repetition)]
-            out.append((replace(perf, weights=mixed(perf.weights, donor.weights, rng)),
-                        f"{name}-mix{m}"))
+            out.append(
+                (replace(perf, weights=mixed(perf.weights, donor.weights, rng)), f"{name}-mix{m}")
+            )
         for f in range(cfg.free_versions):
             face = random_expression(rng_for("free", cfg.seed, name, f))
-            out.append((generate(perf.actor, perf.emotion, perf.intensity, perf.repetition,
-                                 cfg.seed, apex=face), f"{name}-free{f}"))
+            out.append(
+                (
+                    generate(
+                        perf.actor,
+                        perf.emotion,
+                        perf.intensity,
+                        perf.repetition,
+                        cfg.seed,
+                        apex=face,
+                    ),
+                    f"{name}-free{f}",
+                )
+            )
     return out
 
 
@@ -81,31 +107,48 @@ def blendshape_data(run: Run) -> BlendshapeData:
     readings; their counts into ``run.metrics["databases"]``."""
     cfg = run.cfg
     interp = Interpolation(Models(run.tmp), keyframe_fps=cfg.keyframe_fps)
-    takes = [generate(a, e, "normal", rep, cfg.seed) for a in cfg.hevd_actors
-             for e in EMOTIONS for rep in range(1, cfg.hevd_repetitions + 1)]
+    takes = [
+        generate(a, e, "normal", rep, cfg.seed)
+        for a in cfg.hevd_actors
+        for e in EMOTIONS
+        for rep in range(1, cfg.hevd_repetitions + 1)
+    ]
     names = [_take(perf).name for perf in takes]
     versions = _versions(takes, names, cfg)
     n = len(takes)
     takes += [perf for perf, _ in versions]
     names += [name for _, name in versions]
     ccvd = teacher_controls(interp, takes, cfg.workers, run.progress)
-    cbd = [BlendshapeTrack(perf.weights, perf.fps).resample(OUTPUT_FPS).weights
-           for perf in takes]
-    data = BlendshapeData(cbd, ccvd, [perf.actor for perf in takes], names,
-                          _front_end_readings(run, takes[:n], cbd[:n]))
-    run.metrics.setdefault("databases", {}).update({
-        "CBD": {"takes": n, "frames": int(sum(len(w) for w in cbd[:n])),
+    cbd = [BlendshapeTrack(perf.weights, perf.fps).resample(OUTPUT_FPS).weights for perf in takes]
+    data = BlendshapeData(
+        cbd,
+        ccvd,
+        [perf.actor for perf in takes],
+        names,
+        _front_end_readings(run, takes[:n], cbd[:n]),
+    )
+    run.metrics.setdefault("databases", {}).update(
+        {
+            "CBD": {
+                "takes": n,
+                "frames": int(sum(len(w) for w in cbd[:n])),
                 "versions_per_take": 2 * (1 + cfg.capture_copies),
                 "region_versions": n * cfg.region_versions,
                 "mix_versions": n * cfg.mix_versions,
-                "free_versions": n * cfg.free_versions},
-        "CCVD": {"takes": n, "frames": int(sum(len(c) for c in ccvd[:n]))}})
+                "free_versions": n * cfg.free_versions,
+            },
+            "CCVD": {"takes": n, "frames": int(sum(len(c) for c in ccvd[:n]))},
+        }
+    )
     return data
 
 
-def teacher_controls(interp: Interpolation, takes: list[Performance],
-                     workers: int | None = None, progress: Progress | None = None
-                     ) -> list[np.ndarray]:
+def teacher_controls(
+    interp: Interpolation,
+    takes: list[Performance],
+    workers: int | None = None,
+    progress: Progress | None = None,
+) -> list[np.ndarray]:
     """CCVD: the primary's controllers that solution 1 (``interp``) gives each generated
     performance, from its keyframes rendered on the performer and cropped as a
     recording's frames are."""
@@ -113,8 +156,9 @@ def teacher_controls(interp: Interpolation, takes: list[Performance],
     ids = np.concatenate([[perf.actor] * len(idx) for perf, idx in key_jobs])
     kw = np.concatenate([perf.weights[idx] for perf, idx in key_jobs])
     kh = np.concatenate([perf.head[idx] for perf, idx in key_jobs])
-    _, k_pts, k_img = human_snapshots(ids, kw, kh, workers, progress,
-                                      "render HEVD keyframes", faces=True)
+    _, k_pts, k_img = human_snapshots(
+        ids, kw, kh, workers, progress, "render HEVD keyframes", faces=True
+    )
     ccvd, start = [], 0
     for perf, idx in key_jobs:
         sl = slice(start, start + len(idx))
@@ -127,8 +171,9 @@ def teacher_controls(interp: Interpolation, takes: list[Performance],
     return ccvd
 
 
-def _front_end_readings(run: Run, takes: list[Performance], cbd: list[np.ndarray]
-                        ) -> list[np.ndarray]:
+def _front_end_readings(
+    run: Run, takes: list[Performance], cbd: list[np.ndarray]
+) -> list[np.ndarray]:
     """What the front end (MediaPipe's mesh and blendshape network) reads from each take
     rendered at the output rate: a user's video reaches the network through this reader.
     A frame where no face is found keeps the last reading."""
@@ -141,31 +186,42 @@ def _front_end_readings(run: Run, takes: list[Performance], cbd: list[np.ndarray
         t_out = np.arange(len(w)) / OUTPUT_FPS
         heads.append(np.stack([np.interp(t_out, t_in, perf.head[:, j]) for j in range(3)], 1))
     ids = np.concatenate([[perf.actor] * len(w) for perf, w in zip(takes, cbd, strict=True)])
-    points = tracked_set(ids, np.vstack(cbd), np.vstack(heads), workers=run.cfg.workers,
-                         progress=run.progress, desc="track HEVD takes")
+    points = tracked_set(
+        ids,
+        np.vstack(cbd),
+        np.vstack(heads),
+        workers=run.cfg.workers,
+        progress=run.progress,
+        desc="track HEVD takes",
+    )
     read = np.zeros((len(points), 52))
     found = ~np.isnan(points).any(axis=(1, 2))
     read[found] = FaceBlendshapes()(points[found])
     out, start = [], 0
     for w in cbd:
-        r, ok = read[start:start + len(w)], found[start:start + len(w)]
+        r, ok = read[start : start + len(w)], found[start : start + len(w)]
         start += len(w)
-        for i in range(len(r)):          # hold the last reading where no face was found
+        for i in range(len(r)):  # hold the last reading where no face was found
             if not ok[i]:
                 r[i] = r[i - 1] if i else 0.0
         out.append(r)
-    run.metrics["front_end_readings"] = {"frames": int(len(points)),
-                                         "without_a_face": int((~found).sum())}
+    run.metrics["front_end_readings"] = {
+        "frames": int(len(points)),
+        "without_a_face": int((~found).sum()),
+    }
     return out
 
 
-def capture_like(weights: list[np.ndarray], names: list[str], copies: int, seed: int
-                 ) -> list[list[np.ndarray]]:
+def capture_like(
+    weights: list[np.ndarray], names: list[str], copies: int, seed: int
+) -> list[list[np.ndarray]]:
     """For each take, ``copies`` capture-like versions of its weights
     (:func:`stimuli_gen.humans.capture.realistic`, the measured statistics: another person
     and device), seeded by the take's name."""
     from stimuli_gen.humans.capture import load_stats, realistic
 
     stats = load_stats()
-    return [[realistic(w, OUTPUT_FPS, rng_for("cbd", seed, name, c), stats)
-             for c in range(copies)] for w, name in zip(weights, names, strict=True)]
+    return [
+        [realistic(w, OUTPUT_FPS, rng_for("cbd", seed, name, c), stats) for c in range(copies)]
+        for w, name in zip(weights, names, strict=True)
+    ]

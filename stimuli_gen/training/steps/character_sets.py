@@ -13,9 +13,14 @@ from stimuli_gen.training.databases import ExpressionDB, ced3d
 __all__ = ["ced_set"]
 
 
-def ced_set(cid: str, size: int, seed: int, workers: int | None = None,
-            progress: Progress | None = None, desc: str = "render CED-2D"
-            ) -> tuple[ExpressionDB, np.ndarray]:
+def ced_set(
+    cid: str,
+    size: int,
+    seed: int,
+    workers: int | None = None,
+    progress: Progress | None = None,
+    desc: str = "render CED-2D",
+) -> tuple[ExpressionDB, np.ndarray]:
     """``size`` samples of character ``cid``: the database (with its renders' landmarks)
     and the renders (64² grey)."""
     db = ced3d(character(cid), size, seed=seed)

@@ -24,44 +24,61 @@ from stimuli_gen.training.databases import ExpressionDB
 from stimuli_gen.training.steps.human_set import HEDImages
 from stimuli_gen.training.steps.run import Run
 
-__all__ = ["expression_classifier", "human_classifiers", "feature_spaces",
-           "neutral_landmarks"]
+__all__ = ["expression_classifier", "human_classifiers", "feature_spaces", "neutral_landmarks"]
 
 
-def expression_classifier(run: Run, hs: HEDImages, ced: dict[str, ExpressionDB],
-                          c_img: dict[str, np.ndarray], c_test: np.ndarray
-                          ) -> dict[str, np.ndarray]:
+def expression_classifier(
+    run: Run,
+    hs: HEDImages,
+    ced: dict[str, ExpressionDB],
+    c_img: dict[str, np.ndarray],
+    c_test: np.ndarray,
+) -> dict[str, np.ndarray]:
     """3a. Trained on HED, fine-tuned on CED-2D; returns its probabilities of every
     character image."""
     from stimuli_gen.training.classifier import export_onnx, train_classifier
 
     cfg = run.cfg
-    fine = np.concatenate([np.flatnonzero(~c_test)[:cfg.finetune_per_character]
-                           + k * cfg.ced_size for k in range(len(ced))])
+    fine = np.concatenate(
+        [
+            np.flatnonzero(~c_test)[: cfg.finetune_per_character] + k * cfg.ced_size
+            for k in range(len(ced))
+        ]
+    )
     all_img = np.concatenate([c_img[c] for c in ced])
     all_lab = np.concatenate([ced[c].labels for c in ced])
     labels = hs.hed.labels
-    net, hist = train_classifier(hs.images[~hs.test], labels[~hs.test], all_img[fine],
-                                 all_lab[fine], seed=cfg.seed, epochs=cfg.classifier_epochs,
-                                 progress=run.progress)
+    net, hist = train_classifier(
+        hs.images[~hs.test],
+        labels[~hs.test],
+        all_img[fine],
+        all_lab[fine],
+        seed=cfg.seed,
+        epochs=cfg.classifier_epochs,
+        progress=run.progress,
+    )
     export_onnx(net, run.path("classifier"))
     run.write_config()
     models = Models(run.tmp)
-    h_probs, _ = models.classifier(hs.images)        # for its metrics only
+    h_probs, _ = models.classifier(hs.images)  # for its metrics only
     c_probs = {c: models.classifier(c_img[c])[0] for c in ced}
     m = run.metrics["classifier"] = {
         "losses": hist,
         "human_test_accuracy": float(np.mean(h_probs[hs.test].argmax(1) == labels[hs.test])),
-        "character_test_accuracy": {c: float(np.mean(c_probs[c][c_test].argmax(1)
-                                                     == ced[c].labels[c_test]))
-                                    for c in ced}}
-    run.log(f"classifier: human test accuracy {m['human_test_accuracy']:.3f}, characters "
-            f"{m['character_test_accuracy']}")
+        "character_test_accuracy": {
+            c: float(np.mean(c_probs[c][c_test].argmax(1) == ced[c].labels[c_test])) for c in ced
+        },
+    }
+    run.log(
+        f"classifier: human test accuracy {m['human_test_accuracy']:.3f}, characters "
+        f"{m['character_test_accuracy']}"
+    )
     return c_probs
 
 
-def human_classifiers(run: Run, hs: HEDImages, c_probs: dict[str, np.ndarray],
-                      c_test: np.ndarray) -> np.ndarray:
+def human_classifiers(
+    run: Run, hs: HEDImages, c_probs: dict[str, np.ndarray], c_test: np.ndarray
+) -> np.ndarray:
     """3b. The real-face network fine-tuned on HED twice; the rendered one's probabilities
     of every HED image (the HED is renders).
 
@@ -79,15 +96,18 @@ def human_classifiers(run: Run, hs: HEDImages, c_probs: dict[str, np.ndarray],
     from stimuli_gen.render.snapshots import classifier_points, face_input
 
     target = float(np.mean([c_probs[c][~c_test].max(1).mean() for c in c_probs]))
-    real = np.stack([face_input(img, classifier_points(p))
-                     for img, p in zip(hs.images, hs.points, strict=True)])
+    real = np.stack(
+        [face_input(img, classifier_points(p)) for img, p in zip(hs.images, hs.points, strict=True)]
+    )
     _fine_tune_human(run, "human_classifier", real, hs, target, run.cfg.human_anchor)
-    return _fine_tune_human(run, "rendered_human_classifier", hs.faces, hs, target,
-                            run.cfg.render_anchor)
+    return _fine_tune_human(
+        run, "rendered_human_classifier", hs.faces, hs, target, run.cfg.render_anchor
+    )
 
 
-def _fine_tune_human(run: Run, name: str, faces: np.ndarray, hs: HEDImages, target: float,
-                     anchor: float) -> np.ndarray:
+def _fine_tune_human(
+    run: Run, name: str, faces: np.ndarray, hs: HEDImages, target: float, anchor: float
+) -> np.ndarray:
     """One human-face classifier (``run.files[name]``) fine-tuned on HED's training faces
     ``faces``, its temperature and metrics; its probabilities of every HED face."""
     from stimuli_gen.methods.networks import ExpressionClassifier
@@ -99,8 +119,14 @@ def _fine_tune_human(run: Run, name: str, faces: np.ndarray, hs: HEDImages, targ
     )
 
     cfg, test, labels = run.cfg, hs.test, hs.hed.labels
-    net, losses = finetune(faces[~test], labels[~test], seed=cfg.seed,
-                           epochs=cfg.human_epochs, anchor=anchor, progress=run.progress)
+    net, losses = finetune(
+        faces[~test],
+        labels[~test],
+        seed=cfg.seed,
+        epochs=cfg.human_epochs,
+        anchor=anchor,
+        progress=run.progress,
+    )
     path = run.path(name)
     export_onnx(net, path)
     temperature = sharpness_temperature(ExpressionClassifier(path)(faces[~test])[0], target)
@@ -109,14 +135,18 @@ def _fine_tune_human(run: Run, name: str, faces: np.ndarray, hs: HEDImages, targ
     base_probs, _ = ExpressionClassifier(BASE_MODEL)(faces[test])
     h_probs, _ = ExpressionClassifier(path)(faces)
     m = run.metrics[name] = {
-        "losses": losses, "anchor": anchor, "temperature": temperature,
+        "losses": losses,
+        "anchor": anchor,
+        "temperature": temperature,
         "mean_top_probability": float(h_probs[~test].max(1).mean()),
         "character_mean_top_probability": target,
         "hed_test_accuracy": float(np.mean(h_probs[test].argmax(1) == labels[test])),
-        "hed_test_accuracy_before_finetune": float(np.mean(base_probs.argmax(1)
-                                                           == labels[test]))}
-    run.log(f"{name.replace('_', ' ')}: HED test accuracy {m['hed_test_accuracy']:.3f} "
-            f"(before fine-tuning {m['hed_test_accuracy_before_finetune']:.3f})")
+        "hed_test_accuracy_before_finetune": float(np.mean(base_probs.argmax(1) == labels[test])),
+    }
+    run.log(
+        f"{name.replace('_', ' ')}: HED test accuracy {m['hed_test_accuracy']:.3f} "
+        f"(before fine-tuning {m['hed_test_accuracy_before_finetune']:.3f})"
+    )
     return h_probs
 
 
@@ -126,8 +156,9 @@ def neutral_landmarks(cid: str) -> np.ndarray:
     return Camera(512).project(ch.pose({})[landmark_vertices(ch.mesh)])
 
 
-def feature_spaces(run: Run, hs: HEDImages, ced: dict[str, ExpressionDB]
-                   ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+def feature_spaces(
+    run: Run, hs: HEDImages, ced: dict[str, ExpressionDB]
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """3c. The geometric feature spaces (into config.json); the features of every HED
     sample and of every character sample."""
     pts = hs.points
@@ -135,8 +166,7 @@ def feature_spaces(run: Run, hs: HEDImages, ced: dict[str, ExpressionDB]
     for c in ced:
         spaces[c] = FeatureSpace.fit(ced[c].points, neutral_landmarks(c)[None])
     run.config["features"] = {k: v.to_dict() for k, v in spaces.items()}
-    run.config["features"]["human_tracked_map"] = _tracked_map(run, hs,
-                                                               spaces[HUMAN]).tolist()
+    run.config["features"]["human_tracked_map"] = _tracked_map(run, hs, spaces[HUMAN]).tolist()
     run.write_config()
     return spaces[HUMAN](pts), {c: spaces[c](ced[c].points) for c in ced}
 
@@ -152,10 +182,18 @@ def _tracked_map(run: Run, hs: HEDImages, space: FeatureSpace) -> np.ndarray:
 
     cfg, hed = run.cfg, hs.hed
     test = np.isin(hed.identity, HED_IDENTITIES[-2:])
-    rows = np.r_[np.flatnonzero(~test)[:cfg.tracked_map_samples],
-                 np.flatnonzero(test)[:cfg.tracked_map_samples // 5]]
-    points = tracked_set(hed.identity[rows], hed.weights[rows], hed.head[rows],
-                         workers=cfg.workers, progress=run.progress, desc="track human set")
+    rows = np.r_[
+        np.flatnonzero(~test)[: cfg.tracked_map_samples],
+        np.flatnonzero(test)[: cfg.tracked_map_samples // 5],
+    ]
+    points = tracked_set(
+        hed.identity[rows],
+        hed.weights[rows],
+        hed.head[rows],
+        workers=cfg.workers,
+        progress=run.progress,
+        desc="track human set",
+    )
     marks = np.stack([to68(p) for p in points])
     ok = ~np.isnan(marks).any(axis=(1, 2))
     rows, marks = rows[ok], marks[ok]
@@ -165,8 +203,10 @@ def _tracked_map(run: Run, hs: HEDImages, space: FeatureSpace) -> np.ndarray:
     m = fit_tracked_map(tracked[~held], rendered[~held])
     mapped = tracked @ m[:-1] + m[-1]
     run.metrics["tracked_features"] = {
-        "images": int(len(rows)), "held_out": int(held.sum()),
+        "images": int(len(rows)),
+        "held_out": int(held.sum()),
         "rms_error_before_map": float(np.sqrt(np.mean((tracked[held] - rendered[held]) ** 2))),
-        "rms_error_after_map": float(np.sqrt(np.mean((mapped[held] - rendered[held]) ** 2)))}
+        "rms_error_after_map": float(np.sqrt(np.mean((mapped[held] - rendered[held]) ** 2))),
+    }
     run.log(f"tracked features: {run.metrics['tracked_features']}")
     return m

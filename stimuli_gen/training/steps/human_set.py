@@ -28,9 +28,18 @@ class HEDImages:
 def human_set(run: Run) -> HEDImages:
     cfg = run.cfg
     hed = hed_samples(cfg.hed_per_class, seed=cfg.seed)
-    img, pts, faces = human_snapshots(hed.identity, hed.weights, hed.head, cfg.workers,
-                                      run.progress, "render human set", faces=True)
+    img, pts, faces = human_snapshots(
+        hed.identity,
+        hed.weights,
+        hed.head,
+        cfg.workers,
+        run.progress,
+        "render human set",
+        faces=True,
+    )
     test = np.isin(hed.identity, HED_IDENTITIES[-2:])
-    run.log(f"HED: {len(hed)} images of {len(set(hed.identity))} identities "
-            f"({int(test.sum())} held out)")
+    run.log(
+        f"HED: {len(hed)} images of {len(set(hed.identity))} identities "
+        f"({int(test.sum())} held out)"
+    )
     return HEDImages(hed, img, pts, faces, test)

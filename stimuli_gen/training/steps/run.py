@@ -47,8 +47,15 @@ class FitJob:
 def fit(job: FitJob) -> MLP:
     """Worker: the job's network, trained."""
     net = MLP(job.sizes, seed=job.seed, loss=job.loss)
-    net.fit(job.x, job.y, epochs=job.epochs, batch=job.batch, lr=job.lr, y_range=job.y_range,
-            x_noise=job.x_noise)
+    net.fit(
+        job.x,
+        job.y,
+        epochs=job.epochs,
+        batch=job.batch,
+        lr=job.lr,
+        y_range=job.y_range,
+        x_noise=job.x_noise,
+    )
     return net
 
 
@@ -79,13 +86,14 @@ class Run:
 def split(n: int, fraction: float) -> np.ndarray:
     """A boolean test mask: the last ``fraction`` of rows (samples are already shuffled)."""
     test = np.zeros(n, dtype=bool)
-    test[int(round(n * (1 - fraction))):] = True
+    test[int(round(n * (1 - fraction))) :] = True
     return test
 
 
-def controls_error(pred: np.ndarray, true: np.ndarray, lower: np.ndarray,
-                   upper: np.ndarray) -> dict[str, float]:
+def controls_error(
+    pred: np.ndarray, true: np.ndarray, lower: np.ndarray, upper: np.ndarray
+) -> dict[str, float]:
     """Errors in units of each controller's range: mean squared (the paper's "L2 test
     error" per controller) and RMS."""
     d = (pred - true) / np.maximum(upper - lower, 1e-9)
-    return {"mse_per_controller": float(np.mean(d ** 2)), "rmse": float(np.sqrt(np.mean(d ** 2)))}
+    return {"mse_per_controller": float(np.mean(d**2)), "rmse": float(np.sqrt(np.mean(d**2)))}
