@@ -167,11 +167,8 @@ def create_app(
 
     security.install(app, _platform_origins(proto))
     # Flask's documented way to wrap its WSGI app (mypy reads it as replacing a method).
-    app.wsgi_app = security.BodyDeadline(
-        security.ExecutionSlots(  # type: ignore[method-assign]
-            app.wsgi_app, int(app.config.get("EXECUTION_SLOTS", 2))
-        )
-    )
+    slots = security.ExecutionSlots(app.wsgi_app, int(app.config.get("EXECUTION_SLOTS", 2)))
+    app.wsgi_app = security.BodyDeadline(slots)  # type: ignore[method-assign]
     if int(hops):
         # Behind nginx: the client's address (login throttling), scheme and host come from
         # the proxy's X-Forwarded-* headers, trusted for that many hops only.
