@@ -7,14 +7,22 @@ costs a few small matrix products, whatever the number of subjects.
 
 from __future__ import annotations
 
-import functools
 import itertools
 from collections.abc import Sequence
 
 import numpy as np
 import pandas as pd
-from scipy import special
 
+from analysis._anova_algebra import (
+    between_terms,
+    cell_coding,
+    epsilons,
+    f_sf,
+    group_means,
+    hypothesis_ssp,
+    mauchly,
+    within_transform,
+)
 from analysis._design import Design, DesignError, as_factor_list, build_design
 
 __all__ = [
@@ -61,106 +69,6 @@ ANOVA_COLUMNS = [
     "df2_corrected",
     "p_corrected",
 ]
-
-
-def _orthonormal_contrasts(levels: int) -> np.ndarray:
-    """An orthonormal basis (levels × levels-1) of the contrasts orthogonal to the mean."""
-    helmert = np.zeros((levels, levels - 1))
-    for j in range(1, levels):
-        helmert[:j, j - 1] = 1.0
-        helmert[j, j - 1] = -j
-    return helmert / np.linalg.norm(helmert, axis=0)
-
-
-@functools.lru_cache(maxsize=256)
-def _within_transform(levels: tuple[int, ...], subset: tuple[int, ...]) -> np.ndarray:
-    """Kronecker product: contrasts for factors in ``subset``, the normalised mean otherwise."""
-    m = np.ones((1, 1))
-    for i, n in enumerate(levels):
-        part = _orthonormal_contrasts(n) if i in subset else np.full((n, 1), 1 / np.sqrt(n))
-        m = np.kron(m, part)
-    m.setflags(write=False)  # cached: shared between calls
-    return m
-
-
-def _f_sf(F, df1, df2):
-    """Upper tail of the F distribution (scipy.special directly: the stats wrapper is slow)."""
-    return special.fdtrc(df1, df2, F)
-
-
-def _sum_coding(levels: int) -> np.ndarray:
-    """R's contr.sum: levels × (levels-1), last level -1."""
-    return np.vstack([np.eye(levels - 1), -np.ones((1, levels - 1))])
-
-
-def _between_terms(n_between: int) -> list[tuple[int, ...]]:
-    terms: list[tuple[int, ...]] = [()]
-    for r in range(1, n_between + 1):
-        terms.extend(itertools.combinations(range(n_between), r))
-    return terms
-
-
-def _cell_coding(levels: Sequence[int], terms: list[tuple[int, ...]]) -> tuple[np.ndarray, list]:
-    """Rows: between cells (C order); columns: effect-coded terms. Returns (C, column slices)."""
-    cells = list(itertools.product(*[range(n) for n in levels])) if levels else [()]
-    blocks, slices, start = [], [], 0
-    for term in terms:
-        cols = []
-        for cell in cells:
-            row = np.ones(1)
-            for f in term:
-                row = np.kron(row, _sum_coding(levels[f])[cell[f]])
-            cols.append(row)
-        block = np.array(cols)
-        blocks.append(block)
-        slices.append(slice(start, start + block.shape[1]))
-        start += block.shape[1]
-    return np.hstack(blocks), slices
-
-
-def _hypothesis_ssp(A: np.ndarray, means: np.ndarray, sizes: np.ndarray) -> np.ndarray:
-    """SSP of the hypothesis A·(cell means) = 0 in the cell-means model: S × K × K for the
-    S × groups × K cell means of S data sets."""
-    am = A @ means
-    middle = (A / sizes) @ A.T
-    return np.swapaxes(am, -1, -2) @ np.linalg.solve(middle, am)
-
-
-def _mauchly(cov: np.ndarray, df_e: int, n_cells: int):
-    """Mauchly's W, χ², df and p as R's mauchly.test (w2 with the total cell count), for
-    S × d × d covariances: arrays of S, NaN where the covariance is singular."""
-    d = cov.shape[-1]
-    eig = np.linalg.eigvalsh(cov)
-    singular = eig.min(-1) <= eig.max(-1) * 1e-12  # W would be 0 and p meaningless
-    with np.errstate(divide="ignore", invalid="ignore"):
-        log_w = np.sum(np.log(eig), -1) - d * np.log(eig.sum(-1) / d)
-    rho = 1 - (2 * d**2 + d + 2) / (6 * d * df_e)
-    # R uses the number of within cells (not d) in one place of w2; matched on purpose.
-    w2 = (
-        (d + 2)
-        * (d - 1)
-        * (d - 2)
-        * (2 * d**3 + 6 * d**2 + 3 * n_cells + 2)
-        / (288 * (df_e * d * rho) ** 2)
-    )
-    z = -df_e * rho * log_w
-    f = d * (d + 1) // 2 - 1
-    p1 = special.chdtrc(f, z)
-    p2 = special.chdtrc(f + 4, z)
-    p = np.clip(p1 + w2 * (p2 - p1), 0.0, 1.0)
-    nan = np.where(singular, np.nan, 1.0)
-    return np.exp(log_w) * nan, z * nan, f * nan, p * nan
-
-
-def _epsilons(cov: np.ndarray, df_e: int) -> tuple[np.ndarray, np.ndarray]:
-    """Greenhouse–Geisser and Huynh–Feldt ε of S × d × d covariances."""
-    d = cov.shape[-1]
-    gg = np.trace(cov, axis1=-2, axis2=-1) ** 2 / (d * np.einsum("...ij,...ji->...", cov, cov))
-    denom = d * (df_e - d * gg)
-    # car/afex/ez (Lecoutre-corrected) Huynh-Feldt; undefined where the denominator is ≤ 0.
-    with np.errstate(divide="ignore", invalid="ignore"):
-        hf = np.where(denom > 0, ((df_e + 1) * d * gg - 2) / denom, np.nan)
-    return gg, hf
 
 
 def anova_from_design(
@@ -213,12 +121,6 @@ def anova_batch(
     return {r["effect"]: tests["p_corrected"][i] for i, r in enumerate(rows)}
 
 
-def _group_means(Y: np.ndarray, group: np.ndarray, sizes: np.ndarray) -> np.ndarray:
-    """S × groups × K cell means of S × n × K data."""
-    onehot = (group[None, :] == np.arange(len(sizes))[:, None]).astype(float)
-    return np.einsum("gn,snk->sgk", onehot, Y) / sizes[:, None]
-
-
 def _between_hypotheses(design: Design, Y: np.ndarray, ss_type: int):
     """For S data sets (S × n × k) of the design: the error SSP matrices E (S × k × k,
     within the between-subject groups), one hypothesis SSP per between-subject term (type II
@@ -230,20 +132,20 @@ def _between_hypotheses(design: Design, Y: np.ndarray, ss_type: int):
     if df_e < 1:
         raise DesignError(f"no error degrees of freedom: {n} subjects in {n_groups} groups")
 
-    means = _group_means(Y, group, sizes)
+    means = group_means(Y, group, sizes)
     resid = Y - means[:, group]
     E = np.einsum("snk,snl->skl", resid, resid)
 
     b_levels = [len(lv) for lv in design.between_levels]
-    terms = _between_terms(len(design.between))
-    C, slices = _cell_coding(b_levels, terms)
+    terms = between_terms(len(design.between))
+    C, slices = cell_coding(b_levels, terms)
     Cinv = np.linalg.inv(C)  # rows of Cinv give each coefficient as a contrast of cell means
 
     def hyp(term_ids: list[int]) -> np.ndarray:
         if not term_ids:
             return np.zeros((len(Y), k, k))
         rows = np.concatenate([np.arange(C.shape[1])[slices[t]] for t in term_ids])
-        return _hypothesis_ssp(Cinv[rows], means, sizes)
+        return hypothesis_ssp(Cinv[rows], means, sizes)
 
     H = []
     for t, term in enumerate(terms):
@@ -273,7 +175,7 @@ def _effect_rows(
     error_ss_total = np.zeros(len(Y))
     nan = np.full(len(Y), np.nan)
     for stratum in strata:
-        M = _within_transform(w_levels, stratum) if w_levels else np.ones((1, 1))
+        M = within_transform(w_levels, stratum) if w_levels else np.ones((1, 1))
         d = M.shape[1]
         e_s = M.T @ E @ M
         ss_err = np.trace(e_s, axis1=-2, axis2=-1)
@@ -281,9 +183,9 @@ def _effect_rows(
         sph = {}
         if d > 1:
             cov = e_s / df_e
-            gg, hf = _epsilons(cov, df_e)
+            gg, hf = epsilons(cov, df_e)
             if d <= df_e:
-                w, chi2, mdf, mp = _mauchly(cov, df_e, k)
+                w, chi2, mdf, mp = mauchly(cov, df_e, k)
             else:
                 w = chi2 = mp = nan
                 mdf = d * (d + 1) // 2 - 1
@@ -330,7 +232,7 @@ def _tests(col: dict[str, np.ndarray], correction: str, alpha_sphericity: float)
     with np.errstate(divide="ignore", invalid="ignore"):
         F = ms / ms_err
         np2 = ss / (ss + ss_err)
-    p = _f_sf(F, df1, df2)
+    p = f_sf(F, df1, df2)
     multi = d > 1
     testable = multi & ~np.isnan(col["mp"])
     sphericity = np.select(
@@ -341,7 +243,7 @@ def _tests(col: dict[str, np.ndarray], correction: str, alpha_sphericity: float)
     for tag, eps in (("gg", col["gg"]), ("hf", eps_hf_capped)):
         e = np.where(multi, eps, np.nan)
         corr[f"df1_{tag}"], corr[f"df2_{tag}"] = df1 * e, df2 * e
-        corr[f"p_{tag}"] = _f_sf(F, df1 * e, df2 * e)
+        corr[f"p_{tag}"] = f_sf(F, df1 * e, df2 * e)
     if correction == "auto":
         applied = np.where(np.isin(sphericity, ["violated", "untestable"]), "gg", "none")
     else:

@@ -90,12 +90,12 @@ def lock_held(
 
     from flask import has_request_context, request
 
-    from study_app import db
+    from study_app import db_engine
     from study_app.app import create_app
-    from study_app.bots import Page
+    from study_app.bot_http import Page
 
     held: dict[str, list[float]] = {}
-    lock = db._sqlite_lock
+    lock = db_engine.sqlite_lock
 
     @contextlib.contextmanager
     def timed(engine, write: bool = False):
@@ -107,7 +107,7 @@ def lock_held(
                     1000 * (time.perf_counter() - t)
                 )
 
-    db._sqlite_lock = timed
+    db_engine.sqlite_lock = timed
     try:
         app = create_app(PROTOCOL, stimuli, instance_path=work / "lock-held")
         for _ in range(participants):
@@ -131,7 +131,7 @@ def lock_held(
                 ).get_json()
                 trial = ack["next"]
     finally:
-        db._sqlite_lock = lock
+        db_engine.sqlite_lock = lock
     return {kind: pct(ms[3:], 0.5) for kind, ms in held.items()}
 
 

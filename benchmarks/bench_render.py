@@ -146,7 +146,7 @@ def main() -> None:
         est = n_clips * clip + n_clips * render_s / CLIP_FRAMES_24
         print(
             f"  {n_clips} such clips + {n_clips} stills in one process: ~{est:.0f} s "
-            "(the target, <= 90 s on 2 cores, is measured by bench_pipelines.py)"
+            "(the build itself, <= 60 s on 2 cores, is bench_pipelines.py)"
         )
 
 

@@ -1,7 +1,8 @@
 """The study protocol as data: typed, frozen models and one validating loader.
 
-Recruitment and quality are ``emostudy/recruitment.py``, the shared base types
-``emostudy/_schema.py``; every name is importable from here.
+Recruitment and quality are ``emostudy/recruitment.py``, the analysis plan
+``emostudy/analysis_plan.py``, the shared base types ``emostudy/_schema.py``; every name is
+importable from here.
 
 ``load_protocol(path)`` reads a YAML protocol (see ``protocols/mm23.yaml`` and
 ``docs/contracts.md``), validates it once and raises :class:`ProtocolError` naming the file,
@@ -19,6 +20,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from emostudy._schema import RAW_ANSWER_COLUMNS, AnswerColumn, Frozen, LocalText, Name
+from emostudy.analysis_plan import AnalysisPlan, AnovaSpec, Measure
 from emostudy.errors import InputError
 from emostudy.manifest import stimulus_id
 from emostudy.recruitment import PLATFORM_IDS, CatchTrial, DeviceCheck, Quality, Recruitment
@@ -145,45 +147,6 @@ class Assignment(Frozen):
     method: Literal["balanced"] = "balanced"
     # A participant who started but has not answered for this long no longer holds a place.
     stale_after_minutes: int = Field(default=60, gt=0)
-
-
-class Measure(Frozen):
-    kind: Literal["match", "rating"]
-    column: AnswerColumn
-    target: Name | None = None
-    label: str
-
-    @model_validator(mode="after")
-    def _check(self) -> Measure:
-        if self.kind == "match" and not self.target:
-            raise ValueError("a match measure needs a target column (e.g. emotion)")
-        return self
-
-
-class AnovaSpec(Frozen):
-    id: Name
-    title: str
-    roles: tuple[Role, ...] = ("primary", "secondary")
-    split_by: tuple[Name, ...] = ()
-    within: tuple[Name, ...] = Field(min_length=1)
-    between: tuple[Name, ...] = ()
-
-
-class PosthocSpec(Frozen):
-    adjust: Literal["bonferroni", "holm", "none"] = "bonferroni"
-    effects: tuple[Name, ...] = ()
-
-
-class AnalysisPlan(Frozen):
-    measures: dict[Name, Measure] = Field(min_length=1)
-    anovas: tuple[AnovaSpec, ...] = Field(min_length=1)
-    correction: Literal["auto", "gg", "hf", "none"] = "auto"
-    ss_type: Literal[2, 3] = 3
-    alpha: float = Field(default=0.05, gt=0, lt=1)
-    posthoc: PosthocSpec = PosthocSpec()
-    confusion_by: tuple[Name, ...] = ("media", "method")
-    figure_x: Name = "character"
-    figure_hue: Name = "method"
 
 
 class Trial(BaseModel):

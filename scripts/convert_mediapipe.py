@@ -1,4 +1,5 @@
-"""Convert MediaPipe's face detector, face mesh and blendshape network (TFLite) to ONNX, once.
+"""Convert MediaPipe's face detector, face mesh and blendshape network (TFLite) to ONNX, once
+(a one-off script, over 450 lines: three converters and their checks against LiteRT).
 
 - The face detector ships inside the ``mediapipe==0.10.21`` wheel on PyPI (Apache-2.0; later
   releases ship none).

@@ -1,4 +1,5 @@
-"""Build and check stimuli from real faces: the measurements of issues 13 and 14, repeatable.
+"""Build and check stimuli from real faces: the measurements of issues 13 and 14, repeatable
+(one measurement script, over 450 lines: its three input sets and the teacher's probes).
 
 Two input sets, laid out as RAVDESS folders for ``emostudy stimuli build --input`` (nothing
 is copied into the project; ``make tools`` puts the py-feat wheel in .tools/wheels):

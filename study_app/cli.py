@@ -119,7 +119,8 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 def cmd_bots(args: argparse.Namespace) -> int:
     from emostudy.progress import tqdm_progress
-    from study_app.bots import check_url, load_policy, run_bots, timing_summary
+    from study_app.bot_http import check_url
+    from study_app.bots import load_policy, run_bots, timing_summary
 
     check_url(args.url)
     if args.cafile and not Path(args.cafile).is_file():

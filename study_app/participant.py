@@ -1,6 +1,8 @@
-"""The participant's flow: welcome → information → (device check) → consent → assignment →
-instructions → practice → trials (catch trials among them) → completion code. Each answer is
-committed before the next trial is shown. Failing the protocol's checks screens out.
+"""The participant's flow, one route per page, in the order a session goes (one module over
+450 lines so that the flow reads top to bottom; forms.py and sessions.py hold its checks):
+welcome → information → (device check) → consent → assignment → instructions → practice →
+trials (catch trials among them) → completion code. Each answer is committed before the next
+trial is shown. Failing the protocol's checks screens out.
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import yaml
 
-from study_app.bots import Page
+from study_app.bot_http import Page
 
 ROOT = Path(__file__).resolve().parents[1]
 

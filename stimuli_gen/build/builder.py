@@ -20,7 +20,6 @@ manifest records the same inputs (protocol's stimuli, models, assets, recordings
 from __future__ import annotations
 
 import functools
-import hashlib
 import json
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -30,7 +29,7 @@ import numpy as np
 
 from emostudy.atomic import atomic_directory
 from emostudy.cache import per_process
-from emostudy.manifest import ManifestError, load_manifest, needed_stimuli, write_manifest
+from emostudy.manifest import needed_stimuli, write_manifest
 from emostudy.progress import Progress
 from emostudy.vocabulary import HUMAN
 from stimuli_gen.build.inputs import (
@@ -40,8 +39,7 @@ from stimuli_gen.build.inputs import (
     read_take,
     tracked_input,
 )
-from stimuli_gen.characters.catalog import ASSETS
-from stimuli_gen.characters.library import find_character
+from stimuli_gen.build.reuse import inputs_sha256, reusable
 from stimuli_gen.humans.arkit import ARKIT_52, BlendshapeTrack
 from stimuli_gen.methods.base import OUTPUT_FPS, make_method
 from stimuli_gen.methods.models import MODELS_DIR, Models
@@ -84,12 +82,6 @@ def apex_frame(weights: np.ndarray, emotion: str) -> int:
         return len(weights) // 2
     smooth = np.convolve(energy, np.ones(5) / 5, mode="same")
     return int(np.argmax(smooth))
-
-
-def _hash_files(h, root: Path, paths: list[Path]) -> None:
-    for p in sorted(paths):
-        h.update(str(p.relative_to(root)).encode())
-        h.update(hashlib.sha256(p.read_bytes()).digest())
 
 
 def _render_stimulus(job: dict) -> tuple[int, int]:
@@ -164,8 +156,8 @@ def build_stimuli(
         out, performances, takes, settings, workers, progress, log
     )
     models_dir = Path(models)
-    inputs = _inputs_sha256(needed, models_dir, performances, recordings, settings)
-    old = _reusable(out, inputs)
+    inputs = inputs_sha256(needed, models_dir, performances, recordings, settings, GENERATOR)
+    old = reusable(out, inputs)
     if old is not None:
         log(f"{out}: inputs unchanged, reusing {len(old.stimuli)} stimuli")
         return out, True
@@ -245,70 +237,6 @@ def _check_blendshape_inputs(paths, log) -> None:
             track = read_blendshapes(path, fps=30.0)
             if track.filled:
                 log(f"{Path(path).name}: no {', '.join(track.filled)}; filled with 0")
-
-
-def _inputs_sha256(
-    needed, models_dir: Path, performances: Path, recordings: dict, settings: BuildSettings
-) -> str:
-    """What the set is made from (the manifest's ``inputs_sha256``): the stimuli, settings,
-    models, character assets, tracker models (when tracking) and recordings."""
-    h = hashlib.sha256()
-    h.update(
-        json.dumps(
-            {
-                "generator": GENERATOR,
-                "settings": asdict(settings),
-                "stimuli": [t.stimulus_id for t in needed],
-            }
-        ).encode()
-    )
-    _hash_files(h, models_dir, [p for p in models_dir.iterdir() if p.is_file()])
-    _hash_files(h, ASSETS, [p for p in ASSETS.rglob("*") if p.is_file()])
-    for cid in sorted({t.character for t in needed}):
-        folder = find_character(cid)  # an imported character: its files and models
-        if folder is not None:
-            _hash_files(h, folder.parent, [p for p in folder.rglob("*") if p.is_file()])
-    if settings.track:
-        from stimuli_gen.frontend.tracker import TRACKER_DIR
-
-        _hash_files(h, TRACKER_DIR, [p for p in TRACKER_DIR.iterdir() if p.is_file()])
-    rec_files = [
-        p
-        for mp4 in recordings.values()
-        for p in (
-            _with_names_file(mp4)
-            if settings.track
-            else (mp4, mp4.with_suffix(".csv"), mp4.with_name(mp4.stem + ".landmarks.csv"))
-        )
-    ]
-    _hash_files(h, performances, rec_files)
-    return h.hexdigest()
-
-
-def _with_names_file(path: Path) -> tuple[Path, ...]:
-    """A recording and, for a ``.npy`` of weights, the names file that says its columns."""
-    if path.suffix.lower() != ".npy":
-        return (path,)
-    return (
-        path,
-        *(
-            p
-            for p in (path.with_suffix(".names.json"), path.with_suffix(".names.txt"))
-            if p.is_file()
-        ),
-    )
-
-
-def _reusable(out: Path, inputs: str):
-    """The manifest of a complete folder made from the same inputs whose files verify, else
-    ``None``."""
-    if not (out / "manifest.json").is_file():
-        return None
-    try:
-        old = load_manifest(out, verify=True)
-    except ManifestError:
-        return None
-    return old if old.inputs_sha256 == inputs else None
 
 
 def _take_jobs(needed, recordings: dict, models_dir: Path, settings: BuildSettings) -> list[dict]:

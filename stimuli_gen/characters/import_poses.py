@@ -1,6 +1,6 @@
-"""An imported character's poses, in its own controllers: the ARKit setup poses (which the
-baseline needs) and the seven emotion key poses, each with where it came from (see
-:mod:`stimuli_gen.characters.importer`)."""
+"""An imported character's poses, in its own controllers: the map file a user may give, the
+ARKit setup poses (which the baseline needs) and the seven emotion key poses, each with
+where it came from (see :mod:`stimuli_gen.characters.importer`)."""
 
 from __future__ import annotations
 
@@ -15,13 +15,55 @@ from stimuli_gen.characters.names import VRM_PRESETS, arkit_name, emotion_name
 from stimuli_gen.characters.rig import Rig
 from stimuli_gen.humans.arkit import ARKIT_52
 
-__all__ = ["CharacterImportError", "setup_poses", "emotion_poses", "poses_yaml", "ARKIT_RIG"]
+__all__ = [
+    "CharacterImportError",
+    "read_map",
+    "setup_poses",
+    "emotion_poses",
+    "poses_yaml",
+    "ARKIT_RIG",
+]
 
 ARKIT_RIG = 30  # ARKit shapes matched: an ARKit-named rig
 
 
 class CharacterImportError(InputError):
     """A character file or map this importer cannot use (named, with what is wrong)."""
+
+
+# -- reading the map file ---------------------------------------------------------------------
+def read_map(path: Path | None) -> dict:
+    """A map file's names, arkit and emotions sections, checked (empty without a file)."""
+    if path is None:
+        return {"names": {}, "arkit": {}, "emotions": {}}
+    try:
+        data = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
+    except OSError as exc:
+        raise CharacterImportError(f"{path}: cannot read the map file: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise CharacterImportError(f"{path}: the map file is not YAML: {exc}") from None
+    if not isinstance(data, dict) or set(data) - {"names", "arkit", "emotions"}:
+        raise CharacterImportError(
+            f"{path}: a map file has the keys names, arkit and emotions "
+            f"(got {sorted(data) if isinstance(data, dict) else type(data)})"
+        )
+    out = {k: data.get(k) or {} for k in ("names", "arkit", "emotions")}
+    for k, v in out["names"].items():
+        if v not in ARKIT_52:
+            raise CharacterImportError(f"{path}: names.{k}: {v!r} is not an ARKit shape name")
+    for section, known in (("arkit", ARKIT_52), ("emotions", EMOTIONS)):
+        for k, pose in out[section].items():
+            if k not in known:
+                raise CharacterImportError(
+                    f"{path}: {section}.{k}: not "
+                    f"{'an ARKit shape' if section == 'arkit' else 'an emotion'}"
+                    f" (one of {', '.join(known[:7])}, …)"
+                )
+            if not isinstance(pose, dict) or not all(
+                isinstance(v, (int, float)) for v in pose.values()
+            ):
+                raise CharacterImportError(f"{path}: {section}.{k}: give controller: value pairs")
+    return out
 
 
 def _check_pose(pose: dict, rig: Rig, where: str) -> dict[str, float]:

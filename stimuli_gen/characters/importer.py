@@ -40,7 +40,7 @@ import yaml
 
 from emostudy.atomic import atomic_directory, atomic_write_text
 from emostudy.progress import Progress
-from emostudy.vocabulary import EMOTIONS, HUMAN
+from emostudy.vocabulary import HUMAN
 from stimuli_gen.characters.gltf import GltfDocument
 from stimuli_gen.characters.gltf_write import save_glb
 from stimuli_gen.characters.import_landmarks import landmark_vertices_of
@@ -48,6 +48,7 @@ from stimuli_gen.characters.import_poses import (
     CharacterImportError,
     emotion_poses,
     poses_yaml,
+    read_map,
     setup_poses,
 )
 from stimuli_gen.characters.mesh import Joint, Mesh, rotation, vertex_normals
@@ -99,40 +100,6 @@ class ImportReport:
         ]
         lines += [f"  left out: {s}" for s in self.skipped]
         return "\n".join(lines)
-
-
-# -- reading the map file ---------------------------------------------------------------------
-def _read_map(path: Path | None) -> dict:
-    if path is None:
-        return {"names": {}, "arkit": {}, "emotions": {}}
-    try:
-        data = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
-    except OSError as exc:
-        raise CharacterImportError(f"{path}: cannot read the map file: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise CharacterImportError(f"{path}: the map file is not YAML: {exc}") from None
-    if not isinstance(data, dict) or set(data) - {"names", "arkit", "emotions"}:
-        raise CharacterImportError(
-            f"{path}: a map file has the keys names, arkit and emotions "
-            f"(got {sorted(data) if isinstance(data, dict) else type(data)})"
-        )
-    out = {k: data.get(k) or {} for k in ("names", "arkit", "emotions")}
-    for k, v in out["names"].items():
-        if v not in ARKIT_52:
-            raise CharacterImportError(f"{path}: names.{k}: {v!r} is not an ARKit shape name")
-    for section, known in (("arkit", ARKIT_52), ("emotions", EMOTIONS)):
-        for k, pose in out[section].items():
-            if k not in known:
-                raise CharacterImportError(
-                    f"{path}: {section}.{k}: not "
-                    f"{'an ARKit shape' if section == 'arkit' else 'an emotion'}"
-                    f" (one of {', '.join(known[:7])}, …)"
-                )
-            if not isinstance(pose, dict) or not all(
-                isinstance(v, (int, float)) for v in pose.values()
-            ):
-                raise CharacterImportError(f"{path}: {section}.{k}: give controller: value pairs")
-    return out
 
 
 # -- VRM -----------------------------------------------------------------------------------------
@@ -407,7 +374,7 @@ def import_character(
 
     path = Path(path)
     _check_arguments(cid, sex, facing)
-    mapping = _read_map(Path(map_path) if map_path else None)
+    mapping = read_map(Path(map_path) if map_path else None)
     doc = GltfDocument(path)
     scene = read_scene(doc)
     if not scene.targets:

@@ -14,7 +14,7 @@ import time
 
 import sqlalchemy as sa
 
-from study_app import db
+from study_app import db, db_engine
 from study_app.security import BodyDeadline, ExecutionSlots
 
 HOLD = """
@@ -181,7 +181,7 @@ def test_a_forked_worker_opens_the_lock_file_anew(tmp_path):
             db.after_fork(engine)
             os.read(go_r, 1)  # the parent now holds the write lock
             try:
-                fcntl.flock(db._locks(engine).fd(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+                fcntl.flock(db_engine._locks(engine).fd(), fcntl.LOCK_EX | fcntl.LOCK_NB)
                 code = 4  # got it while the parent held it
             except BlockingIOError:
                 code = 3

@@ -45,7 +45,7 @@ def test_help_loads_no_heavy_library():
 # Exceptions that are not the user's input to a command, and where they end instead.
 NOT_INPUT_ERRORS = {
     "study_app.forms.AnswerError": "a participant's form field: a 400 naming it",
-    "study_app.bots.BotError": "the server a bot talks to answered wrongly",
+    "study_app.bot_http.BotError": "the server a bot talks to answered wrongly",
     "stimuli_gen.frontend.live_web.FrameError": "a frame the live page posted: a 400",
 }
 
