@@ -161,8 +161,8 @@ class MLP:
         ``weights`` K × T × W (a frame's ARKit weights) and ``targets`` K × T × N are K
         takes of one length, or lists of such arrays, one per length (each batch is taken
         from one of them; the batches of all come in a shuffled order; a list of one array
-        trains as that array does). The rollout is :meth:`to_onnx_rollout`'s (``start``
-        before the first frame, each output clamped to [lower, upper] before it is fed
+        trains as that array does). The rollout is that of ``mlp_onnx.rollout_graph``
+        (``start`` before the first frame, each output clamped to [lower, upper] before it is fed
         back). The loss is the mean square error of the clamped outputs in the targets'
         standardised units, plus ``smoothness`` × that of their second difference. Adam
         (β 0.9, 0.999) on mini-batches of ``batch`` takes, the rate falling linearly to 0
@@ -308,21 +308,6 @@ class MLP:
         from stimuli_gen.training.mlp_onnx import mlp_graph
 
         return mlp_graph(self, path, name)
-
-    def to_onnx_rollout(
-        self,
-        path: str | Path,
-        history: int,
-        lower: np.ndarray,
-        upper: np.ndarray,
-        start: np.ndarray,
-        name: str = "rollout",
-    ) -> Path:
-        """The network run autoregressively over a whole sequence, in one ONNX Scan
-        (:func:`stimuli_gen.training.mlp_onnx.rollout_graph`)."""
-        from stimuli_gen.training.mlp_onnx import rollout_graph
-
-        return rollout_graph(self, path, history, lower, upper, start, name)
 
 
 def _sd(a: np.ndarray) -> np.ndarray:

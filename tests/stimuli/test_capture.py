@@ -17,6 +17,7 @@ from stimuli_gen.humans.capture import (
     realistic,
 )
 from stimuli_gen.training.mlp import MLP
+from stimuli_gen.training.mlp_onnx import rollout_graph
 from stimuli_gen.training.steps.blendshape_net import history_rows, rollout, smooth_targets
 
 IDX = {n: k for k, n in enumerate(ARKIT_52)}
@@ -103,7 +104,7 @@ def test_the_numpy_rollout_is_the_onnx_rollout(tmp_path):
     net = MLP((n_in, 16, 4), seed=1)
     net.fit(rng.random((200, n_in)), rng.random((200, 4)), epochs=2)
     lo, hi, start = np.zeros(4), np.full(4, 0.7), np.full(4, 0.1)
-    net.to_onnx_rollout(tmp_path / "r.onnx", 3, lo, hi, start)
+    rollout_graph(net, tmp_path / "r.onnx", 3, lo, hi, start)
     w = rng.random((2, 30, 52))
     ours = rollout(net, w, 3, start, lo, hi)
     onnx = OnnxModel(tmp_path / "r.onnx")

@@ -15,6 +15,7 @@ from stimuli_gen.methods.interpolation import Interpolation
 from stimuli_gen.methods.models import MODELS_DIR, Models
 from stimuli_gen.methods.networks import OnnxModel
 from stimuli_gen.training.mlp import MLP
+from stimuli_gen.training.mlp_onnx import rollout_graph
 
 
 def test_eq2_gradient_matches_finite_differences():
@@ -80,7 +81,7 @@ def test_rollout_scan_equals_the_stepwise_loop(tmp_path):
     net.fit(rng.random((200, n_in)), rng.random((200, c)), epochs=2)
     lo, hi, start = np.zeros(c), np.full(c, 0.8), np.full(c, 0.1)
     net.to_onnx(tmp_path / "step.onnx")
-    net.to_onnx_rollout(tmp_path / "roll.onnx", h, lo, hi, start)
+    rollout_graph(net, tmp_path / "roll.onnx", h, lo, hi, start)
     step, roll = OnnxModel(tmp_path / "step.onnx"), OnnxModel(tmp_path / "roll.onnx")
     weights = rng.random((30, w))
     past, expected = [start] * h, []
@@ -91,10 +92,10 @@ def test_rollout_scan_equals_the_stepwise_loop(tmp_path):
     got = roll.run(weights.astype(np.float32))["y"]
     np.testing.assert_allclose(got, np.array(expected), atol=1e-6)
     # The feedback matters: the same weights with another start give other outputs.
-    net.to_onnx_rollout(tmp_path / "roll2.onnx", h, lo, hi, np.zeros(c))
+    rollout_graph(net, tmp_path / "roll2.onnx", h, lo, hi, np.zeros(c))
     assert not np.allclose(OnnxModel(tmp_path / "roll2.onnx")(weights)[:3], got[:3])
     with pytest.raises(ValueError, match="inputs"):
-        net.to_onnx_rollout(tmp_path / "bad.onnx", n_in, lo, hi, start)
+        rollout_graph(net, tmp_path / "bad.onnx", n_in, lo, hi, start)
 
 
 def test_committed_models_are_complete_and_their_metrics_recorded():

@@ -22,6 +22,7 @@ import numpy as np
 from stimuli_gen.characters.assets_io import character
 from stimuli_gen.methods.models import Models
 from stimuli_gen.training.mlp import MLP
+from stimuli_gen.training.mlp_onnx import rollout_graph
 from stimuli_gen.training.steps.blendshape_data import BlendshapeData, capture_like
 from stimuli_gen.training.steps.run import PRIMARY, FitJob, Run, controls_error
 
@@ -212,8 +213,8 @@ def blendshape_networks(run: Run, data: BlendshapeData) -> None:
         )
         run.log(f"blendshape through its rollouts: loss {loss[0]:.4f} -> {loss[-1]:.4f}")
     ar.to_onnx(run.path("blendshape"), "blendshape")
-    ar.to_onnx_rollout(
-        run.path("blendshape_rollout"), cfg.history, lo, hi, neutral, "blendshape_rollout"
+    rollout_graph(
+        ar, run.path("blendshape_rollout"), cfg.history, lo, hi, neutral, "blendshape_rollout"
     )
     fr.to_onnx(run.path("blendshape_frame"), "blendshape_frame")
     run.config.update(history=cfg.history)
