@@ -121,14 +121,21 @@ participants = sa.Table(
     sa.Column("completed_at", sa.String(32)),
     sa.Column("completion_code", sa.String(32)),
     # Recruitment platform ids from the entry URL (JSON {name: value}) and the participant's
-    # id there, by which a returning participant resumes; never used to authenticate.
+    # id there: one row per id (each person once), never a key to a session.
     sa.Column("platform_ids", sa.Text),
-    sa.Column("platform_pid", sa.String(64), index=True),
+    sa.Column("platform_pid", sa.String(64)),
+    # The browser's entry (a random id its first page put in its cookie): one row per entry,
+    # so that a replayed, shared or raced cookie makes no second participant.
+    sa.Column("entry", sa.String(32)),
     # The device check's measurements (JSON) and why the app screened the participant out.
     sa.Column("device", sa.Text),
     sa.Column("screen_out_reason", sa.String(200)),
     sa.Index("ix_participants_state_condition", "state", "condition"),
+    sa.Index("ux_participants_platform_pid", "platform_pid", unique=True),
+    sa.Index("ux_participants_entry", "entry", unique=True),
 )
+# The unique indexes of each person once, made on databases of earlier versions too.
+_ONCE = {"ux_participants_platform_pid": "platform_pid", "ux_participants_entry": "entry"}
 
 responses = sa.Table(
     "responses",
@@ -202,6 +209,7 @@ def create_tables(engine: Engine) -> None:
             "platform_pid": "VARCHAR(64)",
             "device": "TEXT",
             "screen_out_reason": "VARCHAR(200)",
+            "entry": "VARCHAR(32)",
         },
         "responses": {"catch_id": "VARCHAR(64)"},
     }
@@ -212,6 +220,34 @@ def create_tables(engine: Engine) -> None:
             if name not in have:
                 with engine.begin() as conn:
                     conn.execute(sa.text(f"ALTER TABLE {table} ADD COLUMN {name} {kind}"))
+    for index, column in _ONCE.items():
+        _unique_index(engine, index, column)
+
+
+def _unique_index(engine: Engine, index: str, column: str) -> None:
+    """Make ``index`` on participants(``column``); a database whose rows already repeat a
+    value (made by a version before it) is refused, naming them."""
+    with engine.begin() as conn:
+        repeated = (
+            conn.execute(
+                sa.select(participants.c[column])
+                .where(participants.c[column].is_not(None))
+                .group_by(participants.c[column])
+                .having(sa.func.count() > 1)
+                .limit(5)
+            )
+            .scalars()
+            .all()
+        )
+        if repeated:
+            raise DatabaseMismatch(
+                f"{engine.url.render_as_string(hide_password=True)}: participants repeat the "
+                f"{column} {repeated} (a version before each-person-once made them); export "
+                "the data and run the study on a new database"
+            )
+        conn.execute(
+            sa.text(f"CREATE UNIQUE INDEX IF NOT EXISTS {index} ON participants ({column})")
+        )
 
 
 @contextlib.contextmanager

@@ -130,10 +130,23 @@ def participant_stimuli(p: Row | None) -> frozenset[str]:
 _PLATFORM_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
 
+def _entry() -> str:
+    """This browser's entry: a random id its first page puts in its cookie. The one
+    participant row the browser may make stores it in a unique column, so a replayed,
+    shared or raced cookie makes no second session (the database decides, not the cookie)."""
+    entry = session.get("entry")
+    if not isinstance(entry, str):
+        entry = session["entry"] = secrets.token_urlsafe(16)
+    return entry
+
+
 def _platform_entry() -> None:
     """Take the recruitment platform's ids from the entry URL: each is validated (400 naming
-    it otherwise) and kept in the cookie until consent stores them. A participant whose
-    platform id has a session already resumes it (no second session)."""
+    it otherwise) and kept in the cookie until consent stores them (one participant per
+    platform id, a unique column). An id is never a key: a browser that holds a session is
+    not switched to another id's (409), and another browser resumes an id's session only
+    with every id the platform gave that session (Prolific's SESSION_ID, MTurk's
+    assignmentId), which a stranger who knows the participant's id does not have."""
     names = _state().protocol.recruitment.id_names
     given = {n: request.args[n] for n in names if n in request.args}
     if not given:
@@ -145,29 +158,48 @@ def _platform_entry() -> None:
                 description=f"field '{name}': {value[:70]!r} is not a platform id "
                 "(1-64 letters, digits, '-' or '_')",
             )
-    session["platform"] = given
     pid = given.get(names[0])
-    if pid is None:
+    p = current_participant()
+    if p is not None:
+        if pid is not None and p.platform_pid != pid:
+            abort(409, description=ui(_lang())["other_session"])
+        return
+    session["platform"] = given
+    if pid is None or len(names) < 2 or set(given) != set(names):
         return
     pt = db.participants.c
     with db.reading(_state().engine) as conn:
         row = conn.execute(
-            sa.select(pt.token)
-            .where(
+            sa.select(pt.token, pt.platform_ids).where(
                 pt.platform_pid == pid,
                 pt.state.in_((db.State.ACTIVE, db.State.COMPLETED, db.State.SCREENED_OUT)),
             )
-            .order_by(pt.id)
         ).first()
-    if row is not None:
+    if row is not None and json.loads(row.platform_ids or "{}") == given:
         session.permanent = True
         session["ptoken"] = row.token
         g.pop("participant", None)
 
 
+def _insert_once(insert) -> None:
+    """Run ``insert(conn)`` (a participant's first row) in one write transaction; 409 when
+    this browser's entry or its platform id has made one already."""
+    try:
+        with db.writing(_state().engine) as conn:
+            insert(conn)
+    except sa.exc.IntegrityError:
+        abort(409, description=ui(_lang())["taken_part"])
+
+
+def _answered_consent(p: Row | None) -> bool:
+    # Declined or withdrawn: the consent form is answered once per session.
+    return p is not None and p.state in (db.State.DECLINED, db.State.WITHDRAWN)
+
+
 @bp.get("/")
 def welcome():
     _platform_entry()
+    _entry()
     lang = request.args.get("lang")
     if lang is not None:
         if lang not in _state().protocol.languages:
@@ -185,6 +217,7 @@ def welcome():
 
 @bp.get("/info")
 def info():
+    _entry()
     return render_template("info.html")
 
 
@@ -197,8 +230,11 @@ def consent():
         return redirect(url_for(".trial"))
     if p is not None and p.state == db.State.SCREENED_OUT:
         return redirect(url_for(".screened_out"))
+    if _answered_consent(p):
+        abort(409, description=ui(_lang())["taken_part"])
     if _state().protocol.quality.device is not None and "device" not in session:
         return redirect(url_for(".check"))
+    _entry()
     return render_template("consent.html")
 
 
@@ -212,6 +248,10 @@ def consent_post():
         return redirect(url_for(".trial"))  # a second click on "I agree" assigns nothing new
     if p is not None and p.state == db.State.SCREENED_OUT:
         return redirect(url_for(".screened_out"))
+    if _answered_consent(p):
+        abort(409, description=ui(_lang())["taken_part"])
+    if not isinstance(session.get("entry"), str):
+        abort(409, description="start from the study's first page")
     if st.protocol.quality.device is not None and "device" not in session:
         abort(409, description="the device check comes before consent")
     decision = request.form.get("decision")
@@ -227,11 +267,10 @@ def consent_post():
             consent_at=now_iso(),
             consent_version=str(st.protocol.consent["version"]),
         )
-    with db.writing(st.engine) as conn:
-        if decision == "decline":
-            _insert_participant(conn, values)
-        else:
-            start_session(conn, _state(), values)
+    if decision == "decline":
+        _insert_once(lambda conn: _insert_participant(conn, values))
+    else:
+        _insert_once(lambda conn: start_session(conn, st, values))
     session.permanent = True
     session["ptoken"] = token
     screenout = st.protocol.recruitment.screenout_url
@@ -255,6 +294,7 @@ def _participant_values(token: str, state: str, **values: Any) -> dict[str, Any]
         "platform_ids": json.dumps(ids) if ids else None,
         "platform_pid": ids.get(names[0]) if names else None,
         "device": json.dumps(session["device"]) if "device" in session else None,
+        "entry": session.get("entry"),
         **values,
     }
 
@@ -276,6 +316,7 @@ def check():
     p = current_participant()
     if p is not None:
         return redirect(url_for(".consent"))
+    _entry()
     src = url_for("stimuli.serve", key=st.stimuli.key(st.check_video)) if st.check_video else None
     return render_template("check.html", device=device, src=src)
 
@@ -290,6 +331,8 @@ def check_post():
         abort(404)
     if current_participant() is not None:
         return redirect(url_for(".consent"))
+    if not isinstance(session.get("entry"), str):
+        abort(409, description="start from the study's first page")
     try:
         measured = parse_device(request.form)
     except AnswerError as exc:
@@ -303,8 +346,7 @@ def check_post():
         state=db.State.SCREENED_OUT,
         screen_out_reason="device check: " + "; ".join(problems)[:180],
     )
-    with db.writing(st.engine) as conn:
-        _insert_participant(conn, values)
+    _insert_once(lambda conn: _insert_participant(conn, values))
     session.permanent = True
     session["ptoken"] = values["token"]
     return redirect(url_for(".screened_out"))

@@ -35,6 +35,10 @@ UI: dict[str, dict[str, str]] = {
         "closed_title": "The study is not open",
         "closed_body": "Sessions cannot start yet. Please tell the experimenter.",
         "withdrawn_body": "This session was withdrawn by the experimenter.",
+        "taken_part": "You have taken part in this study already, or started it in another "
+        "browser: each person takes part once. Go on in the browser where you started.",
+        "other_session": "This browser holds another participant's session: open the "
+        "study's link in a new private window.",
         "error_title": "Something went wrong",
         "check_title": "Checking your browser",
         "check_body": "One moment: we check that your window is large enough and that "
@@ -75,6 +79,9 @@ UI: dict[str, dict[str, str]] = {
         "closed_title": "研究尚未开放",
         "closed_body": "目前无法开始。请告知实验人员。",
         "withdrawn_body": "该会话已被实验人员撤回。",
+        "taken_part": "您已参加过本研究，或已在另一个浏览器中开始：每人只参加一次。"
+        "请在开始时使用的浏览器中继续。",
+        "other_session": "此浏览器中是另一位参与者的会话：请在新的隐私窗口中打开研究链接。",
         "error_title": "出错了",
         "check_title": "正在检查您的浏览器",
         "check_body": "请稍候：我们正在检查窗口是否足够大，以及视频能否播放。",
