@@ -121,6 +121,13 @@ class BodyDeadline:
         import io
         import time
 
+        if environ.get("HTTP_TRANSFER_ENCODING"):
+            # A chunked body has no length to read against the deadline, and the app would
+            # read it in a server thread at the client's pace. Browsers send lengths.
+            start_response(
+                "411 Length Required", [("Content-Type", "text/plain"), ("Connection", "close")]
+            )
+            return [b"send the request body with a Content-Length\n"]
         try:
             length = int(environ.get("CONTENT_LENGTH") or 0)
         except ValueError:

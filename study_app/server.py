@@ -62,7 +62,7 @@ def serve(
                 "bind": f"{host}:{port}",
                 "workers": workers,
                 "threads": threads,
-                "worker_class": "gthread",
+                "worker_class": "study_app.gthread_guard.GuardedThreadWorker",
                 "timeout": 60,
                 "graceful_timeout": 10,
                 "keepalive": 30,

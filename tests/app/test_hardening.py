@@ -323,11 +323,34 @@ def test_a_stimulus_changed_while_serving_is_not_served(app):
     assert client.get(src).status_code == 200
 
 
+# A request that is not whole by then gets 408 (study_app.gthread_guard.REQUEST_SECONDS).
+_ANSWERED_WITHIN = 10.0 + 3.0
+_ATTACKS = {
+    # half a body, then nothing (issue 16, row 9; issue 47: 8-12 of them froze /healthz)
+    "partial uploads": (
+        20,
+        b"POST /trial HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 1000\r\n"
+        b"Content-Type: application/x-www-form-urlencoded\r\n\r\ntrial_index=1",
+        b"HTTP/1.1 408",
+    ),
+    # a chunked body sent slowly: 4 froze every worker (issue 47)
+    "chunked uploads": (
+        8,
+        b"POST /trial HTTP/1.1\r\nHost: 127.0.0.1\r\nTransfer-Encoding: chunked\r\n"
+        b"Content-Type: application/x-www-form-urlencoded\r\n\r\n5\r\ntrial\r\n",
+        b"HTTP/1.1 411",
+    ),
+    # headers that never end: 40 froze every worker (issue 47)
+    "slow headers": (60, b"GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Slow: a", b"HTTP/1.1 408"),
+}
+
+
 @pytest.mark.slow
-def test_stalled_uploads_do_not_stall_the_server(tmp_path, cards):
-    """Row 9: 8 connections that send half a POST body and wait hung every request,
-    /healthz included, for 100 s or more. Now /healthz answers at once, and each stalled
-    upload is answered 408 within the body deadline (5 s). Only 127.0.0.1; bounded."""
+@pytest.mark.parametrize("attack", list(_ATTACKS))
+def test_slow_clients_do_not_stall_the_server(tmp_path, cards, attack):
+    """Connections that send a request slowly, or half of one, hold no server thread:
+    /healthz answers at once while they wait, and each gets its 408 (or 411) in time.
+    Only 127.0.0.1; bounded in count and time."""
     import socket
     import time
     import urllib.request
@@ -336,29 +359,29 @@ def test_stalled_uploads_do_not_stall_the_server(tmp_path, cards):
 
     from study_app.server import ServerProcess
 
-    instance = tmp_path / "instance"
+    count, sent, answer = _ATTACKS[attack]
     with ServerProcess(
         ["--protocol", str(PROTOCOL), "--stimuli", str(cards)],
-        instance=instance,
+        instance=tmp_path / "instance",
         log=tmp_path / "server.log",
     ) as srv:
         host, port = "127.0.0.1", int(srv.url.rsplit(":", 1)[1])
+        started = time.monotonic()
         stalled = []
-        for _ in range(8):
-            s = socket.create_connection((host, port), timeout=10)
-            s.sendall(
-                b"POST /trial HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 1000\r\n"
-                b"Content-Type: application/x-www-form-urlencoded\r\n\r\ntrial_index=1"
-            )
+        for _ in range(count):
+            s = socket.create_connection((host, port), timeout=_ANSWERED_WITHIN)
+            s.sendall(sent)
             stalled.append(s)
         time.sleep(0.5)  # they are all in the server now
-        t0 = time.monotonic()
-        with urllib.request.urlopen(srv.url + "/healthz", timeout=5) as resp:
-            assert resp.status == 200
-        assert time.monotonic() - t0 < 1.0
-        t0 = time.monotonic()
+        while time.monotonic() - started < 7.0:  # while they wait (and past 5 s, when
+            # the body deadline of the app answered them, and gunicorn lingered on each)
+            t0 = time.monotonic()
+            with urllib.request.urlopen(srv.url + "/healthz", timeout=5) as resp:
+                assert resp.status == 200
+            assert time.monotonic() - t0 < 1.0
+            time.sleep(0.3)
         for s in stalled:
-            answer = s.recv(200)
-            assert answer.startswith(b"HTTP/1.1 408"), answer
+            got = s.recv(200)
+            assert got.startswith(answer), got
             s.close()
-        assert time.monotonic() - t0 < 8.0
+        assert time.monotonic() - started < _ANSWERED_WITHIN

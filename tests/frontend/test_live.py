@@ -258,6 +258,8 @@ def test_ctrl_c_while_a_frame_is_recorded_keeps_a_whole_recording(tmp_path, monk
 
     monkeypatch.setattr(live, "_record", interrupted)
     record = tmp_path / "out.mp4"
+    # (A shell's background job starts with SIGINT ignored: what is put back is what was.)
+    before = signal.getsignal(signal.SIGINT)
     stats = live.run_live(
         iter(real_face_clip(8)),
         24.0,
@@ -269,4 +271,4 @@ def test_ctrl_c_while_a_frame_is_recorded_keeps_a_whole_recording(tmp_path, monk
     assert stats.frames_shown == 3
     frames, _ = read_frames(record)
     assert len(frames) == 3  # the frame on its way is in the file
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # put back
+    assert signal.getsignal(signal.SIGINT) is before  # put back
