@@ -25,7 +25,10 @@ def fmt_num(x: float, digits: int = 3, leading_zero: bool = False) -> str:
 
 
 def fmt_df(x: float) -> str:
-    """Whole df as integers, corrected df with up to three decimals: "2", "30.54"."""
+    """Whole df as integers, corrected df with up to three decimals: "2", "30.54"; "NA" where
+    it is not defined (a correction of data without variance)."""
+    if x is None or math.isnan(x):
+        return "NA"
     return str(int(round(x))) if abs(x - round(x)) < 1e-9 else fmt_num(x, 3, leading_zero=True)
 
 
@@ -52,6 +55,8 @@ def apa_f(row: Mapping, style: str = "mm23") -> str:
     if style == "apa":
 
         def df(x: float) -> str:
+            if math.isnan(x):
+                return "NA"
             return str(int(round(x))) if abs(x - round(x)) < 1e-9 else f"{x:.2f}"
 
         ptxt = "p < .001" if p < 0.001 else f"p = {p:.3f}".replace("0.", ".", 1)

@@ -55,12 +55,14 @@ def cmd_anova(args: argparse.Namespace) -> int:
     from analysis.anova import ANOVA_COLUMNS, CORRECTIONS, anova_from_design
     from analysis.report import effects_json
     from emostudy.atomic import atomic_write_text
+    from emostudy.rawcsv import check_csv_budget
 
     if args.correction not in CORRECTIONS:
         raise UsageError(
             f"--correction must be one of {', '.join(CORRECTIONS)}, got {args.correction!r}"
         )
     path = Path(args.data)
+    check_csv_budget(path)
     try:
         data = pd.read_csv(path)
     except (pd.errors.ParserError, UnicodeDecodeError, pd.errors.EmptyDataError) as exc:
@@ -120,8 +122,10 @@ def cmd_glmm(args: argparse.Namespace) -> int:
     from analysis._design import DesignError
     from analysis.glmm import glmm_binomial
     from emostudy.atomic import atomic_write_text
+    from emostudy.rawcsv import check_csv_budget
 
     path = Path(args.data)
+    check_csv_budget(path)
     try:
         data = pd.read_csv(path, dtype=str, keep_default_na=False, na_values=[""])
     except (pd.errors.ParserError, UnicodeDecodeError, pd.errors.EmptyDataError) as exc:

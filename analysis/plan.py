@@ -124,8 +124,17 @@ def run_plan(
     """
     plan = protocol.analysis
     scores = trial_scores(raw, protocol)
+    if scores.empty:
+        raise DesignError(
+            f"no measured trials to analyse: the {len(raw)} rows are practice or catch trials"
+        )
     excluded = exclusions(scores, protocol, catch_results(raw, protocol))
     scores = scores[~scores["participant_id"].isin(excluded["participant_id"])]
+    if scores.empty:
+        raise DesignError(
+            f"no participant is left to analyse: the quality rules exclude all "
+            f"{len(excluded)} ({'; '.join(excluded['reason'].astype(str).unique()[:3])})"
+        )
     results = StudyResults(protocol=protocol, scores=scores, exclusions=excluded)
     kind_by = protocol.stimulus_kind_by
     jobs = list(plan_analyses(protocol))

@@ -17,6 +17,7 @@ from analysis.figures import figure_confusion, figure_means, save_figure
 from analysis.plan import AnovaResult, StudyResults
 from emostudy import __version__
 from emostudy.atomic import atomic_directory
+from emostudy.rawcsv import csv_text
 from emostudy.vocabulary import HUMAN
 
 __all__ = ["write_report", "effects_json", "to_jsonable"]
@@ -139,7 +140,7 @@ def _paper_section(results: StudyResults, tmp: Path) -> str:
             if len(row):
                 tests[(res.split[kind_by], res.measure)] = apa_f(row.iloc[0].to_dict())
     table = paper_comparison(results.descriptives, tests, kind_by)
-    table.to_csv(tmp / "tables" / "paper_comparison.csv", index=False)
+    _write_table(table, tmp / "tables" / "paper_comparison.csv")
     return (
         "<h2>Beside the paper</h2><p class='note'>The paper's means per method (section "
         "5.5) and the main effect of method in each media condition's repeated-measures "
@@ -167,8 +168,8 @@ def _glmm_section(results: StudyResults, tmp: Path) -> str:
             parts.append(f"{title}<p class='note'>Not fitted: {html.escape(cmp)}</p>")
             continue
         stem = f"glmm_{spec_id}" + (f"_{split.split('=')[-1]}" if split else "")
-        fit.terms.to_csv(tmp / "tables" / f"{stem}_terms.csv", index=False)
-        cmp.to_csv(tmp / "tables" / f"{stem}_vs_anova.csv", index=False)
+        _write_table(fit.terms, tmp / "tables" / f"{stem}_terms.csv")
+        _write_table(cmp, tmp / "tables" / f"{stem}_vs_anova.csv")
         known = cmp[cmp["agree"].notna()]
         agree = int(known["agree"].sum())
         differ = [f"{r['A']} vs {r['B']}" for r in known.to_dict("records") if not r["agree"]]
@@ -261,17 +262,23 @@ def _figures(results: StudyResults, tmp: Path) -> None:
     save_figure(fig5, tmp / "figures" / "figure5_confusion")
 
 
+def _write_table(df: pd.DataFrame, path: Path) -> None:
+    """A table of the report as CSV, its text cells safe for spreadsheets (a participant id
+    such as ``=1+1`` is not run as a formula: ``emostudy.rawcsv.csv_text``)."""
+    path.write_text(csv_text(df), encoding="utf-8")
+
+
 def _tables(results: StudyResults, tmp: Path) -> None:
     """The descriptives, Figure 4's means and the confusion matrices as CSV."""
-    results.descriptives.to_csv(tmp / "tables" / "descriptives.csv", index=False)
-    results.figure_summary.to_csv(tmp / "tables" / "figure4_means.csv", index=False)
+    _write_table(results.descriptives, tmp / "tables" / "descriptives.csv")
+    _write_table(results.figure_summary, tmp / "tables" / "figure4_means.csv")
     conf_rows = []
     for key, m in results.confusion.items():
         long = m.reset_index().melt(id_vars="intended", var_name="perceived", value_name="percent")
         for f, v in zip(results.protocol.analysis.confusion_by, key, strict=True):
             long[f] = v
         conf_rows.append(long)
-    pd.concat(conf_rows).to_csv(tmp / "tables" / "confusion.csv", index=False)
+    _write_table(pd.concat(conf_rows), tmp / "tables" / "confusion.csv")
 
 
 def _anova_sections(results: StudyResults, tmp: Path) -> tuple[list[dict], list[str]]:
@@ -283,11 +290,11 @@ def _anova_sections(results: StudyResults, tmp: Path) -> tuple[list[dict], list[
         stem = f"{i + 1:02d}_{res.spec_id}_{res.measure}" + "".join(
             f"_{v}" for v in res.split.values()
         )
-        res.table.to_csv(tmp / "tables" / f"{stem}_anova.csv", index=False)
+        _write_table(res.table, tmp / "tables" / f"{stem}_anova.csv")
         if not res.posthoc.empty:
-            res.posthoc.to_csv(tmp / "tables" / f"{stem}_posthoc.csv", index=False)
-        res.shapiro.to_csv(tmp / "tables" / f"{stem}_shapiro.csv", index=False)
-        res.outliers.to_csv(tmp / "tables" / f"{stem}_outliers.csv", index=False)
+            _write_table(res.posthoc, tmp / "tables" / f"{stem}_posthoc.csv")
+        _write_table(res.shapiro, tmp / "tables" / f"{stem}_shapiro.csv")
+        _write_table(res.outliers, tmp / "tables" / f"{stem}_outliers.csv")
         analyses_json.append(
             to_jsonable(
                 {

@@ -22,6 +22,7 @@ __all__ = [
     "CODEBOOK",
     "RawCsvError",
     "read_raw_csv",
+    "check_csv_budget",
     "validate_raw",
     "write_raw_csv",
     "raw_csv_text",
@@ -212,9 +213,47 @@ def validate_raw(
     return df
 
 
+# What a raw CSV may take before it is parsed (issue 47: a million columns ran for minutes,
+# one 2 GB line took 6 GB): a study of 5,000 participants × 200 trials is about 300 MB.
+MAX_CSV_BYTES = 1024 * 1024 * 1024
+MAX_LINE_BYTES = 64 * 1024
+MAX_COLUMNS = 256
+
+
+def check_csv_budget(path: Path) -> None:
+    """A regular file within :data:`MAX_CSV_BYTES`, no line over :data:`MAX_LINE_BYTES` and a
+    header of at most :data:`MAX_COLUMNS` columns, checked in one streaming pass."""
+    import os
+    import stat
+
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise RawCsvError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise RawCsvError(f"{path}: cannot read: {exc.strerror}") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise RawCsvError(f"{path}: not a regular file")
+    if st.st_size > MAX_CSV_BYTES:
+        raise RawCsvError(
+            f"{path}: {st.st_size / 2**20:.0f} MB, more than the {MAX_CSV_BYTES // 2**20} MB "
+            "a raw CSV may have"
+        )
+    with open(path, "rb") as f:
+        for n, line in enumerate(iter(lambda: f.readline(MAX_LINE_BYTES + 1), b""), 1):
+            if len(line) > MAX_LINE_BYTES:
+                raise RawCsvError(f"{path}:row {n}: longer than {MAX_LINE_BYTES // 1024} KB")
+            if n == 1 and line.count(b",") >= MAX_COLUMNS:
+                raise RawCsvError(
+                    f"{path}: the header has {line.count(b',') + 1} columns, more than "
+                    f"{MAX_COLUMNS}"
+                )
+
+
 def read_raw_csv(path: str | Path, protocol: Protocol | None = None) -> pd.DataFrame:
     """Read and validate a raw trial CSV (against ``protocol`` when given)."""
     path = Path(path)
+    check_csv_budget(path)
     try:
         df = pd.read_csv(path, dtype=str, keep_default_na=False, encoding="utf-8")
     except FileNotFoundError:

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import math
+import re
 from datetime import UTC, datetime, timedelta
 
 import sqlalchemy as sa
@@ -122,6 +124,16 @@ def _record_failure(conn, keys: list[str], now: float) -> None:
         )
 
 
+_NEXT = re.compile(r"/admin/[A-Za-z0-9_./-]*(\?[A-Za-z0-9_.=&%+-]*)?")
+
+
+@functools.cache
+def _unknown_user_hash() -> str:
+    import secrets
+
+    return generate_password_hash(secrets.token_urlsafe(16))
+
+
 @bp.route("/login", methods=["GET", "POST"])
 def login():
     import time
@@ -133,6 +145,10 @@ def login():
         with db.writing(_state().engine) as conn:
             wait = _locked_for(conn, keys, now)
             user = conn.execute(sa.select(db.users).where(db.users.c.name == name)).first()
+            if wait <= 0:
+                # The attempt counts as a failure in the transaction that let it through,
+                # so parallel attempts cannot all pass one check (a success clears it).
+                _record_failure(conn, keys, now)
         if wait > 0:  # refused before the (costly, 130 ms) password hash is checked
             seconds = math.ceil(wait)
             resp = Response(
@@ -142,12 +158,10 @@ def login():
             )
             resp.headers["Retry-After"] = str(seconds)
             return resp
-        if user is None or not check_password_hash(
-            user.password_hash, request.form.get("password", "")
-        ):
+        # An unknown name costs a password check too: its answer time tells nothing.
+        stored = user.password_hash if user is not None else _unknown_user_hash()
+        if not check_password_hash(stored, request.form.get("password", "")) or user is None:
             error = "Unknown user name or wrong password."
-            with db.writing(_state().engine) as conn:
-                _record_failure(conn, keys, now)
         else:
             with db.writing(_state().engine) as conn:
                 conn.execute(db.login_failures.delete().where(db.login_failures.c.key.in_(keys)))
@@ -155,8 +169,8 @@ def login():
             session["user_id"] = user.id
             session["user_version"] = user.session_version
             target = request.args.get("next", "")
-            # Only our own admin pages, never another host.
-            if not target.startswith("/admin/") or target.startswith("//"):
+            # Only our own admin pages, never another host (nor a header split by CR/LF).
+            if not _NEXT.fullmatch(target):
                 target = url_for(".dashboard")
             return redirect(target)
     with db.reading(_state().engine) as conn:

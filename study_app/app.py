@@ -22,6 +22,9 @@ from study_app.stimuli import StimulusStore
 __all__ = ["create_app", "StudyState"]
 
 
+_CHANGED = "stimuli_changed"  # the study table's key: a stimulus changed while serving
+
+
 @dataclass
 class StudyState:
     protocol: Protocol
@@ -29,6 +32,25 @@ class StudyState:
     stimuli: StimulusStore
     seed: int
     _order_ids: dict[str, frozenset[str]] = field(default_factory=dict, init=False, repr=False)
+
+    def sessions_open(self) -> bool:
+        """Whether a new session may start: the stimuli are ready here, and no worker (of
+        any host on this database) found one of them changed while serving."""
+        if not self.stimuli.ready:
+            return False
+        with db.reading(self.engine) as conn:
+            changed = db.study_info(conn).get(_CHANGED)
+        if changed:
+            self.stimuli.changed.setdefault("(found by another worker)", changed)
+            return False
+        return True
+
+    def stimuli_changed(self, reason: str) -> None:
+        """Record in the database that a stimulus changed: every worker stops starting
+        sessions (each one's store is its own)."""
+        with db.writing(self.engine) as conn:
+            if _CHANGED not in db.study_info(conn):
+                conn.execute(db.study.insert().values(key=_CHANGED, value=reason))
 
     @property
     def condition_factor(self) -> str:
@@ -161,6 +183,9 @@ def create_app(
         stimuli, proto, app.config["SECRET_KEY"].encode(), verify=verify_stimuli
     )
     app.extensions["emostudy"] = StudyState(proto, engine, store, seed)
+    if store.ready:  # a restart with the stimuli whole again opens the study
+        with db.writing(engine) as conn:
+            conn.execute(db.study.delete().where(db.study.c.key == _CHANGED))
 
     from study_app import admin, participant, security
     from study_app import stimuli as stimuli_bp

@@ -281,7 +281,8 @@ def _init_db(engine: Engine, protocol) -> None:
         "condition_factor": protocol.stimulus_kind_by,
     }
     with engine.begin() as conn:
-        have = dict(conn.execute(sa.select(study.c.key, study.c.value)).all())
+        stored = dict(conn.execute(sa.select(study.c.key, study.c.value)).all())
+        have = {k: stored[k] for k in want if k in stored}  # (other keys: the app's state)
         if not have:
             conn.execute(study.insert(), [{"key": k, "value": v} for k, v in want.items()])
         elif have != want:

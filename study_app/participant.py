@@ -212,7 +212,7 @@ def welcome():
         return redirect(url_for(".welcome"))
     p = current_participant()
     resumable = p is not None and p.state == db.State.ACTIVE
-    return render_template("welcome.html", resumable=resumable, ready=_state().stimuli.ready)
+    return render_template("welcome.html", resumable=resumable, ready=_state().sessions_open())
 
 
 @bp.get("/info")
@@ -223,7 +223,7 @@ def info():
 
 @bp.get("/consent")
 def consent():
-    if not _state().stimuli.ready:
+    if not _state().sessions_open():
         return render_template("closed.html"), 503
     p = current_participant()
     if p is not None and p.state in (db.State.ACTIVE, db.State.COMPLETED):
@@ -241,7 +241,7 @@ def consent():
 @bp.post("/consent")
 def consent_post():
     st = _state()
-    if not st.stimuli.ready:
+    if not st.sessions_open():
         return render_template("closed.html"), 503
     p = current_participant()
     if p is not None and p.state in (db.State.ACTIVE, db.State.COMPLETED):
@@ -311,7 +311,7 @@ def check():
     device = st.protocol.quality.device
     if device is None:
         return redirect(url_for(".consent"))
-    if not st.stimuli.ready:
+    if not st.sessions_open():
         return render_template("closed.html"), 503
     p = current_participant()
     if p is not None:
@@ -573,7 +573,9 @@ def done():
 @bp.get("/healthz")
 def healthz():
     """For process supervisors and the tests: up, and whether sessions can start."""
-    store = _state().stimuli
-    body = {"ok": not store.changed, "sessions_open": store.ready, "problem": store.status}
+    st = _state()
+    store = st.stimuli
+    open_ = st.sessions_open()
+    body = {"ok": not store.changed, "sessions_open": open_, "problem": store.public_status}
     # Files changed under a running server: take it out of rotation (they are not served).
     return (body, 503) if store.changed else body

@@ -62,7 +62,22 @@ def install(app: Flask, form_targets: tuple[str, ...] = ()) -> None:
     )
     app.before_request(_check_csrf)
     app.after_request(_headers)
+    app.after_request(_relative_redirect)
     app.jinja_env.globals["csrf_token"] = csrf_token
+
+
+def _relative_redirect(resp):
+    """Werkzeug's routing redirects (``/admin`` → ``/admin/``, ``//`` merged) name the host
+    the request's Host header gave, which a client can forge: they go out as paths, which
+    the browser resolves against the address it asked."""
+    from urllib.parse import urlsplit, urlunsplit
+
+    location = resp.headers.get("Location")
+    if location and 300 <= resp.status_code < 400:
+        url = urlsplit(location)
+        if url.netloc and url.netloc == request.host:
+            resp.headers["Location"] = urlunsplit(("", "", url.path or "/", url.query, ""))
+    return resp
 
 
 def login_required(view: Callable) -> Callable:

@@ -91,13 +91,13 @@ class StimulusStore:
         try:
             st = path.stat()
         except OSError:
-            self.changed[entry.id] = f"{path}: missing"
+            self.changed[entry.id] = f"{entry.path}: missing"
             return False
         now = (st.st_size, st.st_mtime_ns)
         if self._stat.get(entry.id) == now:
             return True
         if st.st_size != entry.bytes or sha256_file(path) != entry.sha256:
-            self.changed[entry.id] = f"{path}: changed since the manifest was made"
+            self.changed[entry.id] = f"{entry.path}: changed since the manifest was made"
             return False
         self._stat[entry.id] = now  # touched, same bytes: fine
         return True
@@ -105,6 +105,18 @@ class StimulusStore:
     @property
     def ready(self) -> bool:
         return self.problem is None and not self.changed
+
+    @property
+    def public_status(self) -> str | None:
+        """What keeps sessions from starting, without the server's paths (for /healthz)."""
+        if self.problem is not None:
+            return (
+                "the stimulus folder is not usable: make it with `emostudy stimuli build` and "
+                "give it with --stimuli (/admin/ names the folder and what is wrong)"
+            )
+        if self.changed:
+            return f"{len(self.changed)} stimulus file(s) changed while serving"
+        return None
 
     @property
     def status(self) -> str | None:
@@ -144,6 +156,7 @@ def serve(key: str):
     if entry.id != state.check_video and entry.id not in participant_stimuli(p):
         abort(404)
     if not store.verified(entry):
+        state.stimuli_changed(store.changed[entry.id])  # every worker pauses the study
         abort(503, description="this stimulus changed on the server; the study is paused")
     resp = send_file(
         store.path_of(entry), mimetype=entry.mime, conditional=True, etag=entry.sha256, max_age=3600

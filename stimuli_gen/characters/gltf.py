@@ -52,8 +52,56 @@ _READABLE = {
 }
 
 
+# What a character file may take before anything is allocated for it (issue 47: crafted
+# files read /dev/zero, took 5 GB for a JSON chunk, or crashed the reader).
+MAX_FILE_BYTES = 512 * 1024 * 1024  # the file, and each buffer or image file beside it
+MAX_JSON_BYTES = 64 * 1024 * 1024
+MAX_VALUES = 64 * 1024 * 1024  # numbers in one accessor (count × width)
+_LISTS = ("buffers", "bufferViews", "accessors", "nodes", "meshes", "materials", "textures",
+          "images", "skins", "scenes", "samplers")  # fmt: skip
+
+
 class GltfError(InputError):
     """A glTF file this reader cannot use."""
+
+
+def read_regular(path: Path, what: str, links: bool = True) -> bytes:
+    """The bytes of a regular file of at most :data:`MAX_FILE_BYTES` (a device, a FIFO, a
+    folder or, with ``links=False``, a symbolic link is refused before it is read)."""
+    import os
+    import stat
+
+    try:
+        st = os.stat(path) if links else os.lstat(path)
+    except FileNotFoundError:
+        raise GltfError(f"{what}: no such file") from None
+    except (OSError, ValueError) as exc:
+        raise GltfError(f"{what}: cannot read: {getattr(exc, 'strerror', None) or exc}") from None
+    if stat.S_ISLNK(st.st_mode):
+        raise GltfError(f"{what}: is a symbolic link; copy the file itself beside the .gltf")
+    if not stat.S_ISREG(st.st_mode):
+        raise GltfError(f"{what}: not a regular file")
+    if st.st_size > MAX_FILE_BYTES:
+        raise GltfError(
+            f"{what}: {st.st_size / 2**20:.0f} MB, more than the {MAX_FILE_BYTES // 2**20} MB "
+            "a character file may have"
+        )
+    try:
+        return path.read_bytes()
+    except OSError as exc:
+        raise GltfError(f"{what}: cannot read: {exc.strerror}") from None
+
+
+def _integer(value, where: str, low: int = 0, high: int | None = None) -> int:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int)
+        or value < low
+        or (high is not None and value > high)
+    ):
+        bounds = f"{low}..{high}" if high is not None else f"≥ {low}"
+        raise GltfError(f"{where} must be a whole number {bounds}, not {value!r}")
+    return value
 
 
 def _node_matrix(node: dict) -> np.ndarray:
@@ -79,19 +127,15 @@ class GltfDocument:
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
-        try:
-            data = self.path.read_bytes()
-        except FileNotFoundError:
-            raise GltfError(f"{self.path}: no such file") from None
-        except OSError as exc:
-            raise GltfError(f"{self.path}: cannot read: {exc.strerror}") from None
+        data = read_regular(self.path, str(self.path))
         if data[:4] == b"glTF":
             self.json, blob = self._binary(data)
         elif data.lstrip()[:1] == b"{":
             self.json, blob = self._parse_json(data), None
         else:
             raise GltfError(f"{self.path}: not a glTF file (neither binary glTF nor glTF JSON)")
-        version = str(self.json.get("asset", {}).get("version", ""))
+        self._check_layout()
+        version = str(self.json["asset"].get("version", ""))
         if not version.startswith("2."):
             raise GltfError(f"{self.path}: glTF version {version or '(none)'}, need 2.0")
         unknown = sorted(set(self.json.get("extensionsRequired", [])) - _READABLE)
@@ -103,6 +147,19 @@ class GltfDocument:
         self.buffers = [
             self._buffer(k, b, blob) for k, b in enumerate(self.json.get("buffers", []))
         ]
+
+    def _check_layout(self) -> None:
+        """The top level's types: what the reader indexes is what the spec says it is."""
+        js = self.json
+        if not isinstance(js.get("asset"), dict):
+            raise GltfError(f"{self.path}: 'asset' must be an object, not {js.get('asset')!r}")
+        for key in _LISTS:
+            items = js.get(key, [])
+            if not isinstance(items, list) or not all(isinstance(x, dict) for x in items):
+                raise GltfError(f"{self.path}: '{key}' must be a list of objects")
+        required = js.get("extensionsRequired", [])
+        if not isinstance(required, list) or not all(isinstance(x, str) for x in required):
+            raise GltfError(f"{self.path}: 'extensionsRequired' must be a list of names")
 
     def _binary(self, data: bytes) -> tuple[dict, bytes | None]:
         if len(data) < 20:
@@ -135,6 +192,11 @@ class GltfDocument:
         return gltf, blob
 
     def _parse_json(self, text: bytes) -> dict:
+        if len(text) > MAX_JSON_BYTES:
+            raise GltfError(
+                f"{self.path}: its JSON has {len(text) / 2**20:.0f} MB, more than the "
+                f"{MAX_JSON_BYTES // 2**20} MB a character's may have"
+            )
         try:
             gltf = json.loads(text)
         except (UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -146,7 +208,7 @@ class GltfDocument:
     def _buffer(self, k: int, spec: dict, blob: bytes | None) -> bytes:
         uri = spec.get("uri")
         data = (blob or b"") if uri is None else self.resource(uri, f"buffers[{k}]")
-        need = int(spec.get("byteLength", 0))
+        need = _integer(spec.get("byteLength", 0), f"{self.path}: buffers[{k}].byteLength")
         if len(data) < need:
             raise GltfError(
                 f"{self.path}: truncated: buffers[{k}] declares {need} bytes, "
@@ -168,12 +230,14 @@ class GltfDocument:
         from urllib.parse import unquote
 
         name = Path(unquote(uri))
-        if name.is_absolute() or ".." in name.parts or ":" in uri.split("/")[0]:
+        if (
+            name.is_absolute()
+            or ".." in name.parts
+            or ":" in uri.split("/")[0]
+            or "\x00" in str(name)
+        ):
             raise GltfError(f"{self.path}: {where}: uri {uri!r} must be a file beside the .gltf")
-        try:
-            return (self.path.parent / name).read_bytes()
-        except OSError:
-            raise GltfError(f"{self.path}: {where}: cannot read {uri!r} beside it") from None
+        return read_regular(self.path.parent / name, f"{self.path}: {where}: {uri!r}", links=False)
 
     @contextlib.contextmanager
     def checked(self) -> Iterator[None]:
@@ -198,7 +262,10 @@ class GltfDocument:
             buf = self.buffers[view["buffer"]]
         except (KeyError, IndexError, TypeError):
             raise GltfError(f"{self.path}: {where}: bufferView {index} does not exist") from None
-        start = view.get("byteOffset", 0) + offset
+        vw = f"{self.path}: bufferViews[{index}]"
+        _integer(offset, f"{self.path}: {where}.byteOffset")
+        start = _integer(view.get("byteOffset", 0), vw + ".byteOffset") + offset
+        _integer(view["byteLength"], vw + ".byteLength")
         if start + nbytes > view.get("byteOffset", 0) + view["byteLength"] or start + nbytes > len(
             buf
         ):
@@ -214,15 +281,23 @@ class GltfDocument:
             acc = self.json["accessors"][index]
             dtype = np.dtype(_COMPONENT[acc["componentType"]])
             width = _WIDTH[acc["type"]]
-            count = int(acc["count"])
+            count = _integer(acc["count"], f"{self.path}: {where}.count", 0, MAX_VALUES // width)
+            offset = _integer(acc.get("byteOffset", 0), f"{self.path}: {where}.byteOffset")
         except (KeyError, IndexError, TypeError):
             raise GltfError(f"{self.path}: {where} is missing or malformed") from None
         if "bufferView" in acc:
-            stride = self.json["bufferViews"][acc["bufferView"]].get(
-                "byteStride", dtype.itemsize * width
+            view = acc["bufferView"]
+            if not isinstance(view, int) or not 0 <= view < len(self.json.get("bufferViews", [])):
+                raise GltfError(f"{self.path}: {where}: bufferView {view!r} does not exist")
+            element = dtype.itemsize * width
+            stride = _integer(
+                self.json["bufferViews"][view].get("byteStride", element),
+                f"{self.path}: bufferViews[{view}].byteStride",
+                element,
+                max(element, 252),
             )
             nbytes = stride * max(count - 1, 0) + dtype.itemsize * width if count else 0
-            buf, start = self._view(acc["bufferView"], acc.get("byteOffset", 0), nbytes, where)
+            buf, start = self._view(view, offset, nbytes, where)
             raw = np.frombuffer(buf, dtype=np.uint8, count=nbytes, offset=start)
             rows = np.lib.stride_tricks.as_strided(
                 raw, (count, dtype.itemsize * width), (stride, 1)
@@ -232,7 +307,7 @@ class GltfDocument:
             out = np.zeros((count, width), dtype=dtype)
         if "sparse" in acc:
             sp = acc["sparse"]
-            n = int(sp["count"])
+            n = _integer(sp["count"], f"{self.path}: {where}.sparse.count", 1, count)
             itype = np.dtype(_COMPONENT[sp["indices"]["componentType"]])
             buf, start = self._view(
                 sp["indices"]["bufferView"],
@@ -265,6 +340,8 @@ class GltfDocument:
             if i in world or depth > 256:
                 raise GltfError(f"{self.path}: the node hierarchy has a cycle at node {i}")
             world[i] = parent @ _node_matrix(nodes[i])
+            if not np.isfinite(world[i]).all():
+                raise GltfError(f"{self.path}: nodes[{i}]: its transform is not finite")
             for c in nodes[i].get("children", []):
                 visit(c, world[i], depth + 1)
 

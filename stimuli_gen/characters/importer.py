@@ -43,6 +43,7 @@ from emostudy.progress import Progress
 from emostudy.vocabulary import HUMAN
 from stimuli_gen.characters.gltf import GltfDocument
 from stimuli_gen.characters.gltf_write import save_glb
+from stimuli_gen.characters.import_framing import check_cost, crop, frame_head
 from stimuli_gen.characters.import_landmarks import landmark_vertices_of
 from stimuli_gen.characters.import_poses import (
     CharacterImportError,
@@ -51,7 +52,7 @@ from stimuli_gen.characters.import_poses import (
     read_map,
     setup_poses,
 )
-from stimuli_gen.characters.mesh import Joint, Mesh, rotation, vertex_normals
+from stimuli_gen.characters.mesh import Joint, Mesh
 from stimuli_gen.characters.names import arkit_name, emotion_name
 from stimuli_gen.characters.rig import Controller, Driver, Rig
 from stimuli_gen.characters.scene import Scene, read_scene
@@ -60,13 +61,7 @@ from stimuli_gen.humans.arkit import ARKIT_52
 __all__ = ["import_character", "ImportReport", "CharacterImportError", "ID_PATTERN"]
 
 ID_PATTERN = r"^[a-z][a-z0-9_]{0,31}$"
-# Where our characters' heads sit in the study camera (nova's skin box): imported heads are
-# fitted into it.
-HEAD_CENTRE = np.array([0.0, 0.07, 0.19])
-HEAD_SIZE = np.array([2.14, 2.37])  # width, height
 JAW_OPEN, EYE_YAW, EYE_PITCH = 0.3, 0.35, 0.25  # bone ranges (radians)
-# The study camera sees |y| < 1.7 at the head; a head turn or nod stays well inside these.
-CROP_BELOW, CROP_SIDE = -2.6, 3.0
 
 
 @dataclass
@@ -162,66 +157,6 @@ def _named_bones(doc: GltfDocument) -> dict[str, int]:
     return out
 
 
-# -- framing -------------------------------------------------------------------------------------
-def _frame(scene: Scene, head: int | None, facing: str | None, vrm: str) -> tuple[np.ndarray, dict]:
-    """The 4 × 4 map from the file's world space into the study camera's head frame."""
-    moved = np.zeros(len(scene.positions), dtype=bool)
-    for t in scene.targets.values():
-        moved |= np.abs(t).sum(1) > 0
-    if head is not None and (scene.bone_weights(head) > 0.5).sum() >= 4:
-        inside, source = scene.bone_weights(head) > 0.5, "its head bone"
-    else:
-        inside = np.isin(scene.owner, np.unique(scene.owner[moved]))
-        source = "the meshes with morph targets"
-        span = np.ptp(scene.positions[inside], axis=0)
-        if span[1] > 3 * np.ptp(scene.positions[moved], axis=0)[1]:
-            # One mesh for the whole body: the morph targets' region is the face.
-            inside, source = moved, "the region its morph targets move"
-    if facing is None:
-        if vrm == "0.x":
-            facing = "-z"  # VRM 0.x avatars face -Z (1.0 and glTF: +Z)
-        else:
-            n = vertex_normals(scene.positions, scene.faces)[moved]
-            facing = "-z" if n[:, 2].sum() < 0 else "+z"
-    turn = np.eye(4)
-    if facing == "-z":
-        turn[:3, :3] = rotation(np.array([0.0, 1.0, 0.0]), np.pi)
-    p = scene.positions[inside] @ turn[:3, :3].T
-    lo, hi = p.min(0), p.max(0)
-    size = hi - lo
-    if size[0] <= 0 or size[1] <= 0:
-        raise CharacterImportError(
-            f"{scene.doc.path}: the head has no extent (all its vertices at one point?)"
-        )
-    scale = float(min(HEAD_SIZE[0] / size[0], HEAD_SIZE[1] / size[1]))
-    m = np.eye(4)
-    m[:3, :3] = scale * np.eye(3)
-    m[:3, 3] = HEAD_CENTRE - scale * (lo + hi) / 2
-    return m @ turn, {"scale": scale, "facing": facing, "head": source}
-
-
-def _crop(mesh: Mesh) -> tuple[Mesh, int]:
-    """The mesh without the triangles far outside the frame (a full-body avatar's body):
-    drawing them would cost every frame and show nothing."""
-    p = mesh.positions
-    inside = (p[:, 1] > CROP_BELOW) & (np.abs(p[:, 0]) < CROP_SIDE)
-    keep = inside[mesh.faces].any(axis=1)
-    if keep.all():
-        return mesh, 0
-    faces = mesh.faces[keep]
-    used = np.unique(faces)
-    new = np.full(len(p), -1, dtype=np.int64)
-    new[used] = np.arange(len(used))
-    out = Mesh(
-        p[used],
-        mesh.colors[used],
-        new[faces].astype(np.uint32),
-        {k: v[used] for k, v in mesh.targets.items()},
-    )
-    out.joints = {k: Joint(j.origin, j.axis, j.weights[used]) for k, j in mesh.joints.items()}
-    return out, int((~keep).sum())
-
-
 # -- the rig --------------------------------------------------------------------------------------
 def _joints(
     scene: Scene, bones: dict[str, int], frame: np.ndarray, targets: list[str]
@@ -294,7 +229,7 @@ def _head(
     mesh.targets = {k: (v @ lin.T).astype(np.float32) for k, v in scene.targets.items()}
     joints, bone_ctrls = _joints(scene, bones, frame, targets)
     mesh.joints = joints
-    mesh, cropped = _crop(mesh)
+    mesh, cropped = crop(mesh)
     if cropped:
         scene.skipped.append(
             f"{cropped} triangles out of the study camera's frame (the body below the head)"
@@ -309,6 +244,7 @@ def _write_entry(
     folder: Path, ch, report: ImportReport, arkit_of: dict, sources: dict, path: Path
 ) -> None:
     """The library entry, whole or not at all (see the module docstring)."""
+    check_cost(ch, path)
     from stimuli_gen.characters.visibility import find_visible, save_visibility
     from stimuli_gen.render.sheet import character_sheet
 
@@ -382,6 +318,13 @@ def import_character(
             f"{path}: no morph targets: a character is driven through "
             "its blend shapes (add them in Blender: Shape Keys)"
         )
+    if not any(np.any(d) for d in scene.targets.values()):
+        raise CharacterImportError(
+            f"{path}: its {len(scene.targets)} morph targets move no vertex (all offsets "
+            "are 0): a character is driven through its blend shapes"
+        )
+    if not all(np.isfinite(d).all() for d in scene.targets.values()):
+        raise CharacterImportError(f"{path}: a morph target has offsets that are not finite")
     targets = list(scene.targets)
     unknown = sorted(set(mapping["names"]) - set(targets))
     if unknown:
@@ -394,7 +337,7 @@ def import_character(
         vrm, bones, vrm_ex = _vrm(doc, scene)
         for k, v in _named_bones(doc).items():
             bones.setdefault(k, v)
-    frame, framing = _frame(scene, bones.get("head"), facing, vrm)
+    frame, framing = frame_head(scene, bones.get("head"), facing, vrm)
     mesh, rig = _head(scene, frame, bones, targets, cid)
     arkit_of, arkit = setup_poses(rig, targets, vrm_ex, _bone_poses(mesh.joints), mapping, map_path)
     if (

@@ -102,6 +102,9 @@ def _texture_colors(
     return image[y, x] / 255.0
 
 
+MAX_TEXELS = 8192 * 8192  # a texture's pixels (VRM avatars ship 2048² to 4096²)
+
+
 def _image(doc: GltfDocument, texture: int, cache: dict) -> np.ndarray | None:
     """Texture ``texture`` decoded (RGBA), once per scene (``cache``)."""
     import io
@@ -121,9 +124,23 @@ def _image(doc: GltfDocument, texture: int, cache: dict) -> np.ndarray | None:
         data = doc.resource(spec["uri"], f"images[{source}]")
     else:
         raise GltfError(f"{doc.path}: images[{source}] has neither a bufferView nor a uri")
+    unreadable = (UnidentifiedImageError, OSError)
+    too_large = (
+        f"{doc.path}: images[{source}] declares more pixels than a character's texture may "
+        f"have ({MAX_TEXELS // 2**20} M)"
+    )
     try:
-        img = np.asarray(Image.open(io.BytesIO(data)).convert("RGBA"))
-    except (UnidentifiedImageError, OSError):
+        opened = Image.open(io.BytesIO(data))  # reads the header only
+    except Image.DecompressionBombError:
+        raise GltfError(too_large) from None
+    except unreadable:
+        raise GltfError(f"{doc.path}: images[{source}] is not an image PIL can read") from None
+    w, h = opened.size
+    if w * h > MAX_TEXELS:
+        raise GltfError(f"{too_large}: {w} x {h}")
+    try:
+        img = np.asarray(opened.convert("RGBA"))
+    except unreadable:
         raise GltfError(f"{doc.path}: images[{source}] is not an image PIL can read") from None
     cache[texture] = img
     return img
@@ -176,6 +193,8 @@ def _gather(doc: GltfDocument) -> Scene:
             else:
                 linear, weights = np.broadcast_to(world[i], (n, 4, 4)), {}
             p = np.einsum("vij,vj->vi", linear[:, :3, :3], p) + linear[:, :3, 3]
+            if not np.isfinite(p).all():
+                raise GltfError(f"{doc.path}: {where}: positions that are not finite")
             idx = doc.accessor(prim["indices"]).reshape(-1) if "indices" in prim else np.arange(n)
             if len(idx) % 3 or (len(idx) and (idx.max() >= n)):
                 raise GltfError(

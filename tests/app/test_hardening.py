@@ -7,7 +7,7 @@ import csv
 import io
 
 import pytest
-from apphelpers import consent, submit
+from apphelpers import consent, page, submit
 
 from study_app.export import raw_csv, wide_csv
 
@@ -286,17 +286,103 @@ def test_logins_are_throttled_per_account_and_address(app, monkeypatch):
     assert _login(app, client, password="wrong again").status_code == 401  # count cleared
 
 
+def test_parallel_wrong_logins_get_no_more_checks(app, monkeypatch):
+    """Issue 47: 30 wrong logins at once had 9 passwords checked instead of 6 (the lock's
+    check and the failure's record were two transactions). The attempt now counts in the
+    transaction that lets it through."""
+    import threading
+
+    import study_app.admin as admin
+    from study_app.admin import FREE_FAILURES, add_user
+
+    add_user(app.extensions["emostudy"].engine, "ada", PASSWORD)
+    checked, lock = [], threading.Lock()
+    real = admin.check_password_hash
+
+    def counted(h, pw):
+        with lock:
+            checked.append(pw)
+        return real(h, pw)
+
+    monkeypatch.setattr(admin, "check_password_hash", counted)
+    forms = []
+    for _ in range(30):
+        client = app.test_client()
+        forms.append((client, page(client.get("/admin/login")).hidden["csrf_token"]))
+    barrier, codes = threading.Barrier(30), []
+
+    def attempt(client, token):
+        barrier.wait(timeout=10)
+        data = {"csrf_token": token, "name": "ada", "password": "wrong"}
+        codes.append(client.post("/admin/login", data=data).status_code)
+
+    threads = [threading.Thread(target=attempt, args=f) for f in forms]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=60)
+    assert len(codes) == 30 and len(checked) <= FREE_FAILURES + 1
+    assert codes.count(429) >= 30 - FREE_FAILURES - 1
+
+
+def test_an_unknown_name_costs_a_password_check_too(app, monkeypatch):
+    """Issue 47: a login took 110 ms for an existing name and 5 ms for an unknown one, which
+    told which names exist."""
+    import study_app.admin as admin
+    from study_app.admin import add_user
+
+    add_user(app.extensions["emostudy"].engine, "ada", PASSWORD)
+    checked = []
+    real = admin.check_password_hash
+    monkeypatch.setattr(
+        admin, "check_password_hash", lambda h, pw: checked.append(h) or real(h, pw)
+    )
+    assert _login(app, app.test_client(), name="nobody", password="x").status_code == 401
+    assert _login(app, app.test_client(), name="ada", password="x").status_code == 401
+    assert len(checked) == 2 and checked[0].split("$")[0] == checked[1].split("$")[0]
+
+
+@pytest.mark.parametrize(
+    "next_", ["/admin/%0d%0aSet-Cookie:%20x=1", "//evil.example/admin/", "/admin/\\evil"]
+)
+def test_the_login_redirect_stays_on_our_admin_pages(app, next_):
+    """A CR/LF in ``next=`` was a 500; another host was never allowed."""
+    from study_app.admin import add_user
+
+    add_user(app.extensions["emostudy"].engine, "ada", PASSWORD)
+    client = app.test_client()
+    form = page(client.get("/admin/login"))
+    resp = client.post(
+        f"/admin/login?next={next_}",
+        data={"csrf_token": form.hidden["csrf_token"], "name": "ada", "password": PASSWORD},
+    )
+    assert resp.status_code == 302 and resp.headers["Location"] == "/admin/"
+
+
+@pytest.mark.parametrize("path", ["/admin//login", "/admin"])
+def test_routing_redirects_do_not_name_a_forged_host(app, path):
+    """Issue 47: ``/admin//login`` with ``Host: evil.example`` was redirected there."""
+    resp = app.test_client().get(path, headers={"Host": "evil.example"})
+    assert resp.status_code == 308
+    assert resp.headers["Location"].startswith("/admin/") and "evil" not in resp.headers["Location"]
+
+
 def test_one_address_guessing_many_accounts_is_throttled(app):
     client = app.test_client()
     codes = [_login(app, client, name=f"user{k}", password="x" * 12).status_code for k in range(7)]
     assert codes[:6] == [401] * 6 and codes[6] == 429
 
 
-def test_a_stimulus_changed_while_serving_is_not_served(app):
+def test_a_stimulus_changed_while_serving_is_not_served(make_app):
     """Row 6: a file changed under the running server was still served, with the old
-    sha256 as its ETag, and /healthz stayed green."""
+    sha256 as its ETag, and /healthz stayed green. Issue 47: with two workers only the one
+    that found it paused (3 of 8 newcomers still consented), and /healthz named the
+    server's paths. ``other`` is a second worker: another app on the same database."""
     import os
 
+    from study_app.admin import overview
+
+    app, other = make_app(), make_app()
     client = app.test_client()
     first = consent(client)
     src = first.trial["src"]
@@ -312,7 +398,14 @@ def test_a_stimulus_changed_while_serving_is_not_served(app):
         assert client.get(src).status_code == 503
         health = client.get("/healthz")
         assert health.status_code == 503 and not health.get_json()["ok"]
-        assert entry.path.split("/")[-1] in health.get_json()["problem"]
+        problem = health.get_json()["problem"]
+        assert "changed" in problem and str(store.folder) not in problem
+        assert entry.path.split("/")[-1] not in problem  # names tell method and emotion
+        with app.test_request_context():
+            assert entry.path in overview()["stimuli_problem"]  # the experimenter's page
+        newcomer = other.test_client()
+        assert newcomer.get("/healthz").status_code == 503
+        assert newcomer.get("/consent").status_code == 503  # no worker starts sessions
         path.write_bytes(original)  # put back: still not served by this
         assert client.get(src).status_code == 503  # process (restart after a rebuild)
     finally:
