@@ -15,6 +15,7 @@ import pandas as pd
 from emostudy.atomic import atomic_write_text
 from emostudy.errors import InputError
 from emostudy.protocol import Protocol
+from emostudy.userfiles import check_regular_file
 from emostudy.vocabulary import EMOTIONS, HUMAN, METHODS, RESPONSES, ROLES
 
 __all__ = [
@@ -223,22 +224,7 @@ MAX_COLUMNS = 256
 def check_csv_budget(path: Path) -> None:
     """A regular file within :data:`MAX_CSV_BYTES`, no line over :data:`MAX_LINE_BYTES` and a
     header of at most :data:`MAX_COLUMNS` columns, checked in one streaming pass."""
-    import os
-    import stat
-
-    try:
-        st = os.stat(path)
-    except FileNotFoundError:
-        raise RawCsvError(f"{path}: no such file") from None
-    except OSError as exc:
-        raise RawCsvError(f"{path}: cannot read: {exc.strerror}") from None
-    if not stat.S_ISREG(st.st_mode):
-        raise RawCsvError(f"{path}: not a regular file")
-    if st.st_size > MAX_CSV_BYTES:
-        raise RawCsvError(
-            f"{path}: {st.st_size / 2**20:.0f} MB, more than the {MAX_CSV_BYTES // 2**20} MB "
-            "a raw CSV may have"
-        )
+    check_regular_file(path, str(path), MAX_CSV_BYTES, RawCsvError)
     with open(path, "rb") as f:
         for n, line in enumerate(iter(lambda: f.readline(MAX_LINE_BYTES + 1), b""), 1):
             if len(line) > MAX_LINE_BYTES:

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from hypothesis import HealthCheck, settings
 
 from emostudy.chromium import CHROMIUM, launch_chromium  # noqa: F401 (the tests' import)
 
@@ -13,6 +14,16 @@ ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
 REFS = SHARED / "stats-refs"
 PROTOCOL = ROOT / "protocols" / "mm23.yaml"
+
+
+# The fuzzers over hostile files (tests/*/test_hostile_*.py): bounded, and the same examples
+# on every run (a failure reproduces).
+FUZZ = settings(
+    max_examples=60,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
+)
 
 
 def need_chromium() -> None:

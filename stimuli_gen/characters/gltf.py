@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from emostudy.errors import InputError
+from emostudy.userfiles import check_regular_file
 from stimuli_gen.characters.mesh import Joint, Mesh
 
 __all__ = ["load_glb", "GltfError", "GltfDocument"]
@@ -68,24 +69,7 @@ class GltfError(InputError):
 def read_regular(path: Path, what: str, links: bool = True) -> bytes:
     """The bytes of a regular file of at most :data:`MAX_FILE_BYTES` (a device, a FIFO, a
     folder or, with ``links=False``, a symbolic link is refused before it is read)."""
-    import os
-    import stat
-
-    try:
-        st = os.stat(path) if links else os.lstat(path)
-    except FileNotFoundError:
-        raise GltfError(f"{what}: no such file") from None
-    except (OSError, ValueError) as exc:
-        raise GltfError(f"{what}: cannot read: {getattr(exc, 'strerror', None) or exc}") from None
-    if stat.S_ISLNK(st.st_mode):
-        raise GltfError(f"{what}: is a symbolic link; copy the file itself beside the .gltf")
-    if not stat.S_ISREG(st.st_mode):
-        raise GltfError(f"{what}: not a regular file")
-    if st.st_size > MAX_FILE_BYTES:
-        raise GltfError(
-            f"{what}: {st.st_size / 2**20:.0f} MB, more than the {MAX_FILE_BYTES // 2**20} MB "
-            "a character file may have"
-        )
+    check_regular_file(path, what, MAX_FILE_BYTES, GltfError, links=links)
     try:
         return path.read_bytes()
     except OSError as exc:

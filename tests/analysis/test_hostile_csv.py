@@ -9,7 +9,8 @@ import csv
 import io
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from conftest import FUZZ
+from hypothesis import given
 from hypothesis import strategies as st
 
 from analysis.simulate import simulate_raw
@@ -95,12 +96,7 @@ def test_report_tables_neutralise_formulas(mm23, tmp_path, capsys):
     assert not [c for c in cells if c.lstrip(" \t").startswith(("=", "@"))]
 
 
-@settings(
-    max_examples=60,
-    deadline=None,
-    derandomize=True,
-    suppress_health_check=[HealthCheck.function_scoped_fixture],
-)
+@FUZZ
 @given(data=st.data())
 def test_mutated_raw_csvs_read_or_fail_with_a_named_error(raw, mm23, tmp_path, data):
     """Up to four cells replaced by anything (text, numbers, quotes, separators, newlines):

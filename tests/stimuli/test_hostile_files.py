@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from conftest import FUZZ
+from hypothesis import given
 from hypothesis import strategies as st
 
 from emostudy.cli import main
@@ -229,12 +230,7 @@ def _paths(node, prefix=()):
             yield from _paths(v, (*prefix, i))
 
 
-@settings(
-    max_examples=60,
-    deadline=None,
-    derandomize=True,
-    suppress_health_check=[HealthCheck.function_scoped_fixture],
-)
+@FUZZ
 @given(data=st.data())
 def test_mutated_files_read_or_fail_with_a_named_error(head, tmp_path, data):
     """Up to three values anywhere in the JSON replaced by anything JSON can hold: the file

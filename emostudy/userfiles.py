@@ -1,0 +1,37 @@
+"""Files users hand the tools are hostile input: before one is read, it must be a regular
+file (not a device, a FIFO or a folder; where asked, not a symbolic link) within a size
+budget, and what is wrong is one error naming it (issue 47)."""
+
+from __future__ import annotations
+
+import os
+import stat
+from pathlib import Path
+
+from emostudy.errors import InputError
+
+__all__ = ["check_regular_file"]
+
+
+def check_regular_file(
+    path: str | Path, what: str, max_bytes: int, error: type[InputError], links: bool = True
+) -> int:
+    """The size of ``path``, a regular file of at most ``max_bytes``; else ``error`` naming
+    ``what``. With ``links=False`` a symbolic link is refused too (a file beside another
+    that points elsewhere, e.g. at /etc/passwd)."""
+    try:
+        st = os.stat(path) if links else os.lstat(path)
+    except FileNotFoundError:
+        raise error(f"{what}: no such file") from None
+    except (OSError, ValueError) as exc:
+        raise error(f"{what}: cannot read: {getattr(exc, 'strerror', None) or exc}") from None
+    if stat.S_ISLNK(st.st_mode):
+        raise error(f"{what}: is a symbolic link; give the file itself")
+    if not stat.S_ISREG(st.st_mode):
+        raise error(f"{what}: not a regular file")
+    if st.st_size > max_bytes:
+        raise error(
+            f"{what}: {st.st_size / 2**20:.0f} MB, more than the {max_bytes // 2**20} MB "
+            "it may have"
+        )
+    return st.st_size
