@@ -24,6 +24,7 @@ from emostudy.analysis_plan import AnalysisPlan, AnovaSpec, Measure
 from emostudy.errors import InputError
 from emostudy.manifest import stimulus_id
 from emostudy.recruitment import PLATFORM_IDS, CatchTrial, DeviceCheck, Quality, Recruitment
+from emostudy.userfiles import MAX_YAML_BYTES, no_yaml_aliases, read_user_text
 from emostudy.vocabulary import EMOTIONS, HUMAN, MEDIA_KINDS, METHODS, RESPONSES, ROLES, Role
 
 __all__ = [
@@ -387,6 +388,7 @@ def _line_of(node: yaml.Node | None, loc: tuple) -> int | None:
 
 def parse_protocol(text: str, source: str = "<protocol>") -> Protocol:
     """Validate protocol YAML ``text``; errors name ``source``, the line and the key."""
+    no_yaml_aliases(text, source, ProtocolError)
     try:
         root = yaml.compose(text, Loader=yaml.SafeLoader)
         raw = yaml.safe_load(text)
@@ -411,10 +413,7 @@ def parse_protocol(text: str, source: str = "<protocol>") -> Protocol:
 def load_protocol(path: str | Path) -> Protocol:
     """Read and validate a protocol YAML file (see :func:`parse_protocol`)."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ProtocolError(f"{path}: cannot read protocol: {exc.strerror}") from None
+    text = read_user_text(path, str(path), MAX_YAML_BYTES, ProtocolError)
     protocol = parse_protocol(text, source=str(path))
     if protocol.character_library is not None:
         library = (path.parent / protocol.character_library).resolve()

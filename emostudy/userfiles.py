@@ -10,7 +10,9 @@ from pathlib import Path
 
 from emostudy.errors import InputError
 
-__all__ = ["check_regular_file"]
+__all__ = ["check_regular_file", "read_user_text", "no_yaml_aliases", "MAX_YAML_BYTES"]
+
+MAX_YAML_BYTES = 4 * 1024 * 1024  # a protocol, a map file (ours are a few KB)
 
 
 def check_regular_file(
@@ -35,3 +37,29 @@ def check_regular_file(
             "it may have"
         )
     return st.st_size
+
+
+def read_user_text(path: str | Path, what: str, max_bytes: int, error: type[InputError]) -> str:
+    """The UTF-8 text of a regular file of at most ``max_bytes`` (see
+    :func:`check_regular_file`)."""
+    check_regular_file(path, what, max_bytes, error)
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise error(f"{what}: cannot read: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise error(f"{what}: not UTF-8 text (byte {exc.start})") from None
+
+
+def no_yaml_aliases(text: str, what: str, error: type[InputError]) -> None:
+    """Refuse YAML anchors and aliases: none of our files needs them, and nested aliases
+    make a few hundred bytes into billions of items for whatever walks them."""
+    import yaml
+
+    try:
+        for event in yaml.parse(text, Loader=yaml.SafeLoader):
+            if isinstance(event, yaml.AliasEvent):
+                line = event.start_mark.line + 1 if event.start_mark else "?"
+                raise error(f"{what}:{line}: YAML aliases (*name) are not accepted")
+    except yaml.YAMLError:
+        return  # the parser that reads it names the error, with its line

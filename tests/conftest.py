@@ -14,6 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
 REFS = SHARED / "stats-refs"
 PROTOCOL = ROOT / "protocols" / "mm23.yaml"
+LLF_FIXTURE = SHARED / "fixtures" / "livelinkface" / "MySlate_3_Jason_Millers_iPhone.csv"
 
 
 # The fuzzers over hostile files (tests/*/test_hostile_*.py): bounded, and the same examples

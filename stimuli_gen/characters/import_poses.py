@@ -10,6 +10,7 @@ import numpy as np
 import yaml
 
 from emostudy.errors import InputError
+from emostudy.userfiles import MAX_YAML_BYTES, no_yaml_aliases, read_user_text
 from emostudy.vocabulary import EMOTIONS
 from stimuli_gen.characters.names import VRM_PRESETS, arkit_name, emotion_name
 from stimuli_gen.characters.rig import Rig
@@ -36,10 +37,10 @@ def read_map(path: Path | None) -> dict:
     """A map file's names, arkit and emotions sections, checked (empty without a file)."""
     if path is None:
         return {"names": {}, "arkit": {}, "emotions": {}}
+    text = read_user_text(path, f"{path} (the map file)", MAX_YAML_BYTES, CharacterImportError)
+    no_yaml_aliases(text, str(path), CharacterImportError)
     try:
-        data = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
-    except OSError as exc:
-        raise CharacterImportError(f"{path}: cannot read the map file: {exc.strerror}") from None
+        data = yaml.safe_load(text) or {}
     except yaml.YAMLError as exc:
         raise CharacterImportError(f"{path}: the map file is not YAML: {exc}") from None
     if not isinstance(data, dict) or set(data) - {"names", "arkit", "emotions"}:

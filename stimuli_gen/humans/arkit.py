@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from emostudy.errors import InputError
+from emostudy.userfiles import check_regular_file, read_user_text
 
 __all__ = [
     "ARKIT_52",
@@ -153,7 +154,17 @@ def _check_values(
     return np.clip(values, 0.0, 1.0)
 
 
+# A blendshape file's budget: an hour of 52 weights at 60 fps is about 40 MB as CSV.
+MAX_TRACK_BYTES = 256 * 1024 * 1024
+
+
+def _checked(path: Path) -> Path:
+    check_regular_file(path, str(path), MAX_TRACK_BYTES, BlendshapeFileError)
+    return path
+
+
 def _read_rows(path: Path) -> tuple[list[str], list[list[str]]]:
+    _checked(path)
     try:
         with open(path, newline="", encoding="utf-8-sig") as fh:
             rows = list(csv.reader(fh))
@@ -327,10 +338,7 @@ def read_mediapipe_pbtxt(path: str | Path, fps: float = 30.0) -> BlendshapeTrack
     ``_neutral`` is dropped; MediaPipe has no ``tongueOut``, which becomes 0.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise BlendshapeFileError(f"{path}: no such file") from None
+    text = read_user_text(path, str(path), MAX_TRACK_BYTES, BlendshapeFileError)
     entries = _PB_ENTRY.findall(text)
     if not entries:
         raise BlendshapeFileError(f"{path}: no 'classification {{ ... }}' entries")
@@ -362,7 +370,7 @@ def _array_names(path: Path) -> tuple[list[str], Path]:
     for names_path in (path.with_suffix(".names.json"), path.with_suffix(".names.txt")):
         if not names_path.is_file():
             continue
-        text = names_path.read_text(encoding="utf-8")
+        text = _checked(names_path).read_text(encoding="utf-8")
         if names_path.suffix == ".json":
             try:
                 names = json.loads(text)
@@ -384,9 +392,7 @@ def read_blendshape_array(path: str | Path, fps: float = 30.0) -> BlendshapeTrac
     ``{"names": [...], "weights": [[...], ...], "fps": 30}`` (``fps`` optional)."""
     import json
 
-    path = Path(path)
-    if not path.is_file():
-        raise BlendshapeFileError(f"{path}: no such file")
+    path = _checked(Path(path))
     if path.suffix.lower() == ".npy":
         names, names_path = _array_names(path)
         try:

@@ -78,7 +78,7 @@ def test_error_line_points_at_the_key():
 
 
 def test_unreadable_protocols(tmp_path):
-    with pytest.raises(ProtocolError, match="cannot read protocol"):
+    with pytest.raises(ProtocolError, match="nope.yaml: no such file"):
         load_protocol(tmp_path / "nope.yaml")
     (tmp_path / "bad.yaml").write_text("id: [unclosed\n")
     with pytest.raises(ProtocolError, match=r"bad\.yaml:\d+: not valid YAML"):
