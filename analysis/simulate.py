@@ -21,7 +21,9 @@ import yaml
 from scipy import optimize, special, stats
 
 from analysis.paper import PAPER_MEANS
+from emostudy.errors import InputError
 from emostudy.protocol import RESPONSES, Protocol
+from emostudy.userfiles import MAX_YAML_BYTES, no_yaml_aliases, read_user_text
 from emostudy.vocabulary import HUMAN
 
 __all__ = [
@@ -98,9 +100,11 @@ def load_effects(path: str | Path) -> SimulationEffects:
     """Read effects from YAML/JSON: any field of :class:`SimulationEffects`; ``means``
     entries override the defaults one by one."""
     path = Path(path)
+    text = read_user_text(path, str(path), MAX_YAML_BYTES, InputError)
+    no_yaml_aliases(text, str(path), InputError)
     try:
-        raw = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
-    except (OSError, yaml.YAMLError) as exc:
+        raw = yaml.safe_load(text) or {}
+    except yaml.YAMLError as exc:
         raise ValueError(f"{path}: cannot read effects: {exc}") from None
     if not isinstance(raw, dict):
         raise ValueError(f"{path}: effects must be a mapping")

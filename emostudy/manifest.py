@@ -15,6 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from emostudy.atomic import atomic_write_text
 from emostudy.errors import InputError
+from emostudy.userfiles import check_regular_file
 from emostudy.vocabulary import Emotion, MediaKind, Method, Role
 
 __all__ = [
@@ -109,10 +110,15 @@ class Manifest(BaseModel):
         return {e.id: e for e in self.stimuli}
 
 
+MAX_MANIFEST_BYTES = 64 * 1024 * 1024  # ours: about 100 kB for 184 stimuli
+
+
 def load_manifest(folder: str | Path, verify: bool = True) -> Manifest:
     """Read ``folder/manifest.json``; with ``verify`` check every file's size and sha256."""
     folder = Path(folder)
     path = folder / "manifest.json"
+    if path.exists():  # (a missing one is said below, with how to make it)
+        check_regular_file(path, str(path), MAX_MANIFEST_BYTES, ManifestError)
     try:
         raw = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:

@@ -18,6 +18,7 @@ import numpy as np
 
 from emostudy.cache import per_process
 from emostudy.errors import InputError
+from emostudy.userfiles import check_regular_file
 from stimuli_gen.humans.arkit import read_blendshapes, read_livelinkface
 from stimuli_gen.humans.ravdess import ravdess_name, scan_ravdess
 from stimuli_gen.methods.base import Take
@@ -145,12 +146,19 @@ def _video_faces(mp4: Path, landmarks: np.ndarray, idx) -> np.ndarray:
     return face_inputs(frames, landmarks[idx], np.arange(len(idx)))
 
 
+# An input's budget: a video of a few minutes, a photo a phone takes (it is held as 105
+# frames: a 12 MP photo takes 3.8 GB).
+MAX_INPUT_BYTES = 2 * 1024**3
+MAX_PHOTO_PIXELS = 16 * 10**6
+
+
 def input_frames(path: Path) -> tuple[np.ndarray, float]:
     """(frames, fps) of an input recording: a video decoded, a photo held for
     ``STILL_SECONDS`` at 30 fps, a Live Link Face CSV rendered on the take's actor. An odd
     width or height loses its last column or row (H.264 in yuv420p needs even sizes)."""
     from stimuli_gen.render.video import read_frames
 
+    check_regular_file(path, str(path), MAX_INPUT_BYTES, RecordingError)
     kind = INPUT_KINDS.get(path.suffix.lower(), "video")
     if kind == "video":
         frames, fps = read_frames(path)
@@ -158,8 +166,14 @@ def input_frames(path: Path) -> tuple[np.ndarray, float]:
         from PIL import Image
 
         try:
-            img = np.asarray(Image.open(path).convert("RGB"))
-        except OSError as exc:
+            opened = Image.open(path)
+            if opened.size[0] * opened.size[1] > MAX_PHOTO_PIXELS:
+                raise RecordingError(
+                    f"{path}: {opened.size[0]} x {opened.size[1]} pixels, more than a photo "
+                    f"may have ({MAX_PHOTO_PIXELS // 10**6} M): resize it"
+                )
+            img = np.asarray(opened.convert("RGB"))
+        except (OSError, Image.DecompressionBombError) as exc:
             raise RecordingError(f"{path}: not an image: {exc}") from None
         frames, fps = np.repeat(img[None], round(STILL_SECONDS * 30), axis=0), 30.0
     else:

@@ -75,3 +75,30 @@ def test_mutated_live_link_face_captures_read_or_fail_with_a_named_error(tmp_pat
         read_blendshapes(path)
     except InputError as exc:
         assert str(path) in str(exc)
+
+
+def test_a_manifest_is_a_regular_file(tmp_path):
+    from emostudy.manifest import load_manifest
+
+    os.mkfifo(tmp_path / "manifest.json")
+    with pytest.raises(InputError, match="manifest.json: not a regular file"):
+        load_manifest(tmp_path)
+
+
+def test_a_photo_of_too_many_pixels_is_refused_before_it_is_held(tmp_path):
+    """A photo is held as 105 frames: its pixels are budgeted before it is decoded."""
+    from PIL import Image
+
+    from stimuli_gen.build.inputs import input_frames
+
+    Image.new("RGB", (5000, 4000)).save(tmp_path / "big.png")
+    with pytest.raises(InputError, match="5000 x 4000 pixels, more than a photo may have"):
+        input_frames(tmp_path / "big.png")
+
+
+def test_simulation_effects_refuse_yaml_aliases(tmp_path):
+    from analysis.simulate import load_effects
+
+    (tmp_path / "effects.yaml").write_text(BOMB)
+    with pytest.raises(InputError, match="effects.yaml:2: YAML aliases"):
+        load_effects(tmp_path / "effects.yaml")
