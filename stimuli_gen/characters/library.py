@@ -19,6 +19,7 @@ import numpy as np
 import yaml
 
 from emostudy.errors import InputError
+from emostudy.userfiles import MAX_YAML_BYTES, no_yaml_aliases, read_user_text
 
 __all__ = [
     "use_library",
@@ -78,10 +79,16 @@ def load_library_character(folder: str | Path):
     from stimuli_gen.characters.visibility import load_visibility
 
     d = Path(folder)
+
+    def text(name: str) -> str:  # the user edits poses.yaml: a file of theirs, checked
+        t = read_user_text(d / name, str(d / name), MAX_YAML_BYTES, LibraryError)
+        no_yaml_aliases(t, str(d / name), LibraryError)
+        return t
+
     try:
-        meta = yaml.safe_load((d / "character.yaml").read_text(encoding="utf-8"))
-        poses = yaml.safe_load((d / "poses.yaml").read_text(encoding="utf-8"))
-        marks = json.loads((d / "landmarks.json").read_text(encoding="utf-8"))
+        meta = yaml.safe_load(text("character.yaml"))
+        poses = yaml.safe_load(text("poses.yaml"))
+        marks = json.loads(text("landmarks.json"))
     except (OSError, yaml.YAMLError, json.JSONDecodeError) as exc:
         raise LibraryError(f"{d}: not a readable library character: {exc}") from None
     cid = meta["id"]

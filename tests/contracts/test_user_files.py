@@ -102,3 +102,16 @@ def test_simulation_effects_refuse_yaml_aliases(tmp_path):
     (tmp_path / "effects.yaml").write_text(BOMB)
     with pytest.raises(InputError, match="effects.yaml:2: YAML aliases"):
         load_effects(tmp_path / "effects.yaml")
+
+
+def test_a_library_characters_poses_refuse_yaml_aliases(tmp_path):
+    """poses.yaml is the user's to edit (characters import says so): checked as theirs."""
+    from stimuli_gen.characters.library import load_library_character
+
+    d = tmp_path / "ava"
+    d.mkdir()
+    (d / "character.yaml").write_text("id: ava\n")
+    (d / "poses.yaml").write_text(BOMB)
+    (d / "landmarks.json").write_text("{}")
+    with pytest.raises(InputError, match="poses.yaml:2: YAML aliases"):
+        load_library_character(d)
