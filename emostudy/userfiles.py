@@ -51,15 +51,40 @@ def read_user_text(path: str | Path, what: str, max_bytes: int, error: type[Inpu
         raise error(f"{what}: not UTF-8 text (byte {exc.start})") from None
 
 
-def no_yaml_aliases(text: str, what: str, error: type[InputError]) -> None:
-    """Refuse YAML anchors and aliases: none of our files needs them, and nested aliases
-    make a few hundred bytes into billions of items for whatever walks them."""
+def no_yaml_aliases(text: str, what: str, error: type[InputError], max_items: int = 10**6) -> None:
+    """Refuse YAML whose aliases expand it past ``max_items`` nodes: nested aliases make a
+    few hundred bytes into billions of items for whatever walks them (a plain alias, as
+    PyYAML's dump writes for a repeated object, is fine), and recursive ones never end."""
     import yaml
 
     try:
-        for event in yaml.parse(text, Loader=yaml.SafeLoader):
-            if isinstance(event, yaml.AliasEvent):
-                line = event.start_mark.line + 1 if event.start_mark else "?"
-                raise error(f"{what}:{line}: YAML aliases (*name) are not accepted")
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
     except yaml.YAMLError:
         return  # the parser that reads it names the error, with its line
+    sizes: dict[int, int] = {}
+    stack = [(root, False)] if root is not None else []
+    open_: set[int] = set()
+    while stack:  # the expanded size of every node, shared nodes counted once each
+        node, done = stack.pop()
+        if id(node) in sizes:
+            continue
+        children = (
+            [x for kv in node.value for x in (kv if isinstance(kv, tuple) else (kv,))]
+            if isinstance(node.value, list)
+            else []
+        )
+        if not done:
+            if id(node) in open_:
+                line = node.start_mark.line + 1
+                raise error(f"{what}:{line}: a YAML alias refers to itself")
+            open_.add(id(node))
+            stack.append((node, True))
+            stack.extend((c, False) for c in children if id(c) not in sizes)
+            continue
+        open_.discard(id(node))
+        sizes[id(node)] = 1 + sum(sizes.get(id(c), 0) for c in children)
+        if sizes[id(node)] > max_items:
+            line = node.start_mark.line + 1
+            raise error(
+                f"{what}:{line}: its YAML aliases expand it to more than {max_items:,} items"
+            )

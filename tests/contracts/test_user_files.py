@@ -21,17 +21,25 @@ BOMB = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
 
 
 def test_protocols_refuse_yaml_aliases():
-    with pytest.raises(ProtocolError, match=r"<protocol>:2: YAML aliases"):
+    with pytest.raises(
+        ProtocolError, match=r"<protocol>:\d+: its YAML aliases expand it to more than"
+    ):
         parse_protocol(BOMB)
 
 
-def test_a_map_file_refuses_yaml_aliases(tmp_path):
+def test_a_map_file_refuses_aliases_that_expand_or_recur(tmp_path):
     from stimuli_gen.characters.import_poses import read_map
 
     mp = tmp_path / "map.yaml"
-    mp.write_text("emotions: &e {happiness: {Smile: 1}}\narkit: *e\n")
-    with pytest.raises(InputError, match="map.yaml:2: YAML aliases"):
+    mp.write_text(BOMB)
+    with pytest.raises(InputError, match=r"map.yaml:\d+: its YAML aliases expand"):
         read_map(mp)
+    mp.write_text("emotions: &e {happiness: *e}\n")
+    with pytest.raises(InputError, match="map.yaml:1: a YAML alias refers to itself"):
+        read_map(mp)
+    # A plain alias (as PyYAML writes a repeated object) is a map file like any other.
+    mp.write_text("arkit: {jawOpen: &p {Smile: 1}}\nemotions: {happiness: *p}\n")
+    assert read_map(mp)["emotions"] == {"happiness": {"Smile": 1}}
 
 
 def test_protocols_and_tracks_are_regular_files(tmp_path):
@@ -100,7 +108,7 @@ def test_simulation_effects_refuse_yaml_aliases(tmp_path):
     from analysis.simulate import load_effects
 
     (tmp_path / "effects.yaml").write_text(BOMB)
-    with pytest.raises(InputError, match="effects.yaml:2: YAML aliases"):
+    with pytest.raises(InputError, match=r"effects.yaml:\d+: its YAML aliases expand"):
         load_effects(tmp_path / "effects.yaml")
 
 
@@ -113,5 +121,5 @@ def test_a_library_characters_poses_refuse_yaml_aliases(tmp_path):
     (d / "character.yaml").write_text("id: ava\n")
     (d / "poses.yaml").write_text(BOMB)
     (d / "landmarks.json").write_text("{}")
-    with pytest.raises(InputError, match="poses.yaml:2: YAML aliases"):
+    with pytest.raises(InputError, match=r"poses.yaml:\d+: its YAML aliases expand"):
         load_library_character(d)
