@@ -23,7 +23,7 @@ from scipy import optimize, special, stats
 from analysis.paper import PAPER_MEANS
 from emostudy.errors import InputError
 from emostudy.protocol import RESPONSES, Protocol
-from emostudy.userfiles import MAX_YAML_BYTES, no_yaml_aliases, read_user_text
+from emostudy.userfiles import MAX_YAML_BYTES, check_yaml_aliases, read_user_text
 from emostudy.vocabulary import HUMAN
 
 __all__ = [
@@ -101,7 +101,7 @@ def load_effects(path: str | Path) -> SimulationEffects:
     entries override the defaults one by one."""
     path = Path(path)
     text = read_user_text(path, str(path), MAX_YAML_BYTES, InputError)
-    no_yaml_aliases(text, str(path), InputError)
+    check_yaml_aliases(text, str(path), InputError)
     try:
         raw = yaml.safe_load(text) or {}
     except yaml.YAMLError as exc:

@@ -24,7 +24,7 @@ from emostudy.analysis_plan import AnalysisPlan, AnovaSpec, Measure
 from emostudy.errors import InputError
 from emostudy.manifest import stimulus_id
 from emostudy.recruitment import PLATFORM_IDS, CatchTrial, DeviceCheck, Quality, Recruitment
-from emostudy.userfiles import MAX_YAML_BYTES, no_yaml_aliases, read_user_text
+from emostudy.userfiles import MAX_YAML_BYTES, check_yaml_aliases, read_user_text
 from emostudy.vocabulary import EMOTIONS, HUMAN, MEDIA_KINDS, METHODS, RESPONSES, ROLES, Role
 
 __all__ = [
@@ -388,7 +388,7 @@ def _line_of(node: yaml.Node | None, loc: tuple) -> int | None:
 
 def parse_protocol(text: str, source: str = "<protocol>") -> Protocol:
     """Validate protocol YAML ``text``; errors name ``source``, the line and the key."""
-    no_yaml_aliases(text, source, ProtocolError)
+    check_yaml_aliases(text, source, ProtocolError)
     try:
         root = yaml.compose(text, Loader=yaml.SafeLoader)
         raw = yaml.safe_load(text)

@@ -10,7 +10,7 @@ import numpy as np
 import yaml
 
 from emostudy.errors import InputError
-from emostudy.userfiles import MAX_YAML_BYTES, no_yaml_aliases, read_user_text
+from emostudy.userfiles import MAX_YAML_BYTES, check_yaml_aliases, read_user_text
 from emostudy.vocabulary import EMOTIONS
 from stimuli_gen.characters.names import VRM_PRESETS, arkit_name, emotion_name
 from stimuli_gen.characters.rig import Rig
@@ -38,7 +38,7 @@ def read_map(path: Path | None) -> dict:
     if path is None:
         return {"names": {}, "arkit": {}, "emotions": {}}
     text = read_user_text(path, f"{path} (the map file)", MAX_YAML_BYTES, CharacterImportError)
-    no_yaml_aliases(text, str(path), CharacterImportError)
+    check_yaml_aliases(text, str(path), CharacterImportError)
     try:
         data = yaml.safe_load(text) or {}
     except yaml.YAMLError as exc:

@@ -19,7 +19,7 @@ import numpy as np
 import yaml
 
 from emostudy.errors import InputError
-from emostudy.userfiles import MAX_YAML_BYTES, no_yaml_aliases, read_user_text
+from emostudy.userfiles import MAX_YAML_BYTES, check_yaml_aliases, read_user_text
 
 __all__ = [
     "use_library",
@@ -82,7 +82,7 @@ def load_library_character(folder: str | Path):
 
     def text(name: str) -> str:  # the user edits poses.yaml: a file of theirs, checked
         t = read_user_text(d / name, str(d / name), MAX_YAML_BYTES, LibraryError)
-        no_yaml_aliases(t, str(d / name), LibraryError)
+        check_yaml_aliases(t, str(d / name), LibraryError)
         return t
 
     try:

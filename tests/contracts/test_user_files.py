@@ -1,6 +1,6 @@
 """The other files users hand the tools (issue 47's rule for every reader): protocols and map
-files refuse YAML aliases (a few hundred bytes that expand to billions of items) and files
-that are not regular; blendshape tracks have a size budget; a fuzzer mutates a real Live
+files refuse YAML aliases that expand them to billions of items (or refer to themselves)
+and files that are not regular; blendshape tracks have a size budget; a fuzzer mutates a real Live
 Link Face capture."""
 
 from __future__ import annotations
