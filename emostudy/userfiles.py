@@ -51,7 +51,9 @@ def read_user_text(path: str | Path, what: str, max_bytes: int, error: type[Inpu
         raise error(f"{what}: not UTF-8 text (byte {exc.start})") from None
 
 
-def check_yaml_aliases(text: str, what: str, error: type[InputError], max_items: int = 10**6) -> None:
+def check_yaml_aliases(
+    text: str, what: str, error: type[InputError], max_items: int = 10**6
+) -> None:
     """Refuse YAML whose aliases expand it past ``max_items`` nodes: nested aliases make a
     few hundred bytes into billions of items for whatever walks them (a plain alias, as
     PyYAML's dump writes for a repeated object, is fine), and recursive ones never end."""
