@@ -126,3 +126,33 @@ NEEDS_A_TAP = """
   };
 }());
 """
+
+
+def self_signed_certificate(folder: Path) -> tuple[Path, Path]:
+    """(key, certificate) for 127.0.0.1, made with openssl, valid for a day."""
+    import subprocess
+
+    key, cert = folder / "key.pem", folder / "cert.pem"
+    subprocess.run(
+        [
+            "openssl",
+            "req",
+            "-x509",
+            "-newkey",
+            "rsa:2048",
+            "-nodes",
+            "-days",
+            "1",
+            "-subj",
+            "/CN=127.0.0.1",
+            "-addext",
+            "subjectAltName=IP:127.0.0.1",
+            "-keyout",
+            str(key),
+            "-out",
+            str(cert),
+        ],
+        check=True,
+        capture_output=True,
+    )
+    return key, cert

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from apphelpers import self_signed_certificate
 from conftest import PROTOCOL
 
 from emostudy.protocol import load_protocol
@@ -38,33 +39,6 @@ def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-def _certificate(folder: Path) -> tuple[Path, Path]:
-    key, cert = folder / "key.pem", folder / "cert.pem"
-    subprocess.run(
-        [
-            "openssl",
-            "req",
-            "-x509",
-            "-newkey",
-            "rsa:2048",
-            "-nodes",
-            "-days",
-            "1",
-            "-subj",
-            "/CN=127.0.0.1",
-            "-addext",
-            "subjectAltName=IP:127.0.0.1",
-            "-keyout",
-            str(key),
-            "-out",
-            str(cert),
-        ],
-        check=True,
-        capture_output=True,
-    )
-    return key, cert
 
 
 def _nginx_conf(folder: Path, port: int, app_port: int, key: Path, cert: Path) -> Path:
@@ -129,7 +103,7 @@ def test_nginx_two_workers_postgresql_and_a_killed_worker(tmp_path, cards, postg
     protocol_file = tmp_path / "online.yaml"
     protocol_file.write_text(yaml.safe_dump(spec, allow_unicode=True, sort_keys=False))
     url = _fresh_pg_database(postgres_server)
-    key, cert = _certificate(tmp_path)
+    key, cert = self_signed_certificate(tmp_path)
     app_port, port = _free_port(), _free_port()
     env = {"EMOSTUDY_PROXY_HOPS": "1", "EMOSTUDY_SECURE_COOKIES": "1"}
     srv = ServerProcess(

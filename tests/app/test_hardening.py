@@ -7,7 +7,7 @@ import csv
 import io
 
 import pytest
-from apphelpers import consent, page, submit
+from apphelpers import consent, page, self_signed_certificate, submit
 
 from study_app.export import raw_csv, wide_csv
 
@@ -86,35 +86,12 @@ def _tls_server(tmp_path):
     not the study's; (server, its CA file). Skips where openssl is missing."""
     import shutil
     import ssl
-    import subprocess
     import threading
     from http.server import BaseHTTPRequestHandler, HTTPServer
 
     if shutil.which("openssl") is None:
         pytest.skip("openssl is not installed")
-    key, cert = tmp_path / "key.pem", tmp_path / "cert.pem"
-    subprocess.run(
-        [
-            "openssl",
-            "req",
-            "-x509",
-            "-newkey",
-            "rsa:2048",
-            "-nodes",
-            "-days",
-            "1",
-            "-subj",
-            "/CN=127.0.0.1",
-            "-addext",
-            "subjectAltName=IP:127.0.0.1",
-            "-keyout",
-            str(key),
-            "-out",
-            str(cert),
-        ],
-        check=True,
-        capture_output=True,
-    )
+    key, cert = self_signed_certificate(tmp_path)
 
     class Handler(BaseHTTPRequestHandler):
         def log_message(self, *args) -> None:
