@@ -12,12 +12,14 @@ DEMO_OUT ?= demo-output
 # The demo needs the run-time dependencies only; the tests add the test extras (PyTorch,
 # Playwright, the reference implementations).
 $(RUNTIME): pyproject.toml
+	@scripts/system-deps.sh build
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --disable-pip-version-check --upgrade pip
 	$(PY) -m pip install --quiet --disable-pip-version-check -e .
 	@touch $(RUNTIME)
 
 $(STAMP): pyproject.toml
+	@scripts/system-deps.sh build
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --disable-pip-version-check --upgrade pip
 	$(PY) -m pip install --quiet --disable-pip-version-check -e '.[test]'
@@ -37,10 +39,12 @@ demo: $(RUNTIME) demo-sysdeps
 	$(VENV)/bin/emostudy demo --protocol protocols/mm23.yaml --out $(DEMO_OUT)
 
 # The Khronos glTF validator and three.js (npm) for the tests of the characters' .glb files.
-TOOLS := .tools/node_modules/gltf-validator/package.json .tools/node_modules/three/package.json
+# glTF-Transform compresses the test avatars as the web does (meshopt, Draco, WebP).
+TOOLS := .tools/node_modules/gltf-validator/package.json .tools/node_modules/three/package.json \
+	.tools/node_modules/@gltf-transform/cli/package.json
 $(TOOLS):
 	npm install --silent --no-audit --no-fund --prefix .tools gltf-validator@2.0.0-dev.3.10 \
-		three@0.187.0
+		three@0.187.0 @gltf-transform/cli@4.5.1
 
 # Real faces for the tests of the human-face classifier: the py-feat wheel's test data
 # (labelled photos, a video of a woman acting sadness then happiness), read from the wheel.

@@ -6,13 +6,18 @@
 #                                 suite runs on SQLite and PostgreSQL), Node.js (the glTF
 #                                 validator, three.js), Blender (its glTF importer plays
 #                                 the exported clips) and nginx (the deploy test): what
-#                                 `make test` needs.
+#                                 `make test` needs;
+#   scripts/system-deps.sh build  a C++ compiler only: what `pip install` needs to build
+#                                 meshoptimizer (an sdist), before anything else.
 set -euo pipefail
 need=()
-for pkg in libegl1 libgl1-mesa-dri libegl-mesa0; do
-  dpkg -s "$pkg" >/dev/null 2>&1 || need+=("$pkg")
-done
-if [ "${1:-all}" != demo ]; then
+command -v g++ >/dev/null 2>&1 || need+=(g++)
+if [ "${1:-all}" != build ]; then
+  for pkg in libegl1 libgl1-mesa-dri libegl-mesa0; do
+    dpkg -s "$pkg" >/dev/null 2>&1 || need+=("$pkg")
+  done
+fi
+if [ "${1:-all}" = all ]; then
   [ -x /usr/bin/chromium ] || need+=(chromium)
   ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || need+=(postgresql)
   command -v npm >/dev/null 2>&1 || need+=(nodejs npm)   # the glTF validator (npm)

@@ -28,6 +28,7 @@ import numpy as np
 
 from emostudy.errors import InputError
 from emostudy.userfiles import check_regular_file
+from stimuli_gen.characters.gltf_codecs import DECODED, DRACO, MESHOPT, draco_arrays, meshopt_view
 from stimuli_gen.characters.mesh import Joint, Mesh
 
 __all__ = ["load_glb", "GltfError", "GltfDocument"]
@@ -41,16 +42,6 @@ _COMPONENT = {
     5126: np.float32,
 }
 _WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
-
-
-# Required extensions whose data this reader reads as they are: quantised accessors are
-# plain accessors; a texture transform or material extension only changes the look.
-_READABLE = {
-    "KHR_mesh_quantization",
-    "KHR_texture_transform",
-    "KHR_materials_unlit",
-    "KHR_materials_emissive_strength",
-}
 
 
 # What a character file may take before anything is allocated for it (issue 47: crafted
@@ -122,15 +113,26 @@ class GltfDocument:
         version = str(self.json["asset"].get("version", ""))
         if not version.startswith("2."):
             raise GltfError(f"{self.path}: glTF version {version or '(none)'}, need 2.0")
-        unknown = sorted(set(self.json.get("extensionsRequired", [])) - _READABLE)
+        unknown = sorted(set(self.json.get("extensionsRequired", [])) - DECODED)
         if unknown:
             raise GltfError(
-                f"{self.path}: needs {', '.join(unknown)}, which this reader does "
-                "not decode; export it again without compression"
+                f"{self.path}: needs {', '.join(unknown)}, which this reader does not decode "
+                f"(it decodes {', '.join(sorted(DECODED))}); export it again without them"
             )
         self.buffers = [
             self._buffer(k, b, blob) for k, b in enumerate(self.json.get("buffers", []))
         ]
+        self._views: dict[int, bytes] = {}  # decoded meshopt views
+        self._draco: dict[int, np.ndarray] = {}  # accessor → decoded Draco array
+        self._draco_of = {  # accessor → (mesh, primitive) whose Draco data holds it
+            acc: (m, p)
+            for m, mesh in enumerate(self.json.get("meshes", []))
+            if isinstance(mesh, dict)
+            for p, prim in enumerate(mesh.get("primitives", []))
+            if isinstance(prim, dict) and DRACO in prim.get("extensions", {})
+            for acc in [*prim.get("attributes", {}).values(), prim.get("indices")]
+            if isinstance(acc, int)
+        }
 
     def _check_layout(self) -> None:
         """The top level's types: what the reader indexes is what the spec says it is."""
@@ -189,8 +191,12 @@ class GltfDocument:
             raise GltfError(f"{self.path}: the glTF JSON is not an object")
         return gltf
 
-    def _buffer(self, k: int, spec: dict, blob: bytes | None) -> bytes:
+    def _buffer(self, k: int, spec: dict, blob: bytes | None) -> bytes | None:
         uri = spec.get("uri")
+        if uri is None and any(
+            (spec.get("extensions", {}).get(e) or {}).get("fallback") for e in MESHOPT
+        ):
+            return None  # a meshopt fallback: only compressed views read it
         data = (blob or b"") if uri is None else self.resource(uri, f"buffers[{k}]")
         need = _integer(spec.get("byteLength", 0), f"{self.path}: buffers[{k}].byteLength")
         if len(data) < need:
@@ -248,11 +254,20 @@ class GltfDocument:
             raise GltfError(f"{self.path}: {where}: bufferView {index} does not exist") from None
         vw = f"{self.path}: bufferViews[{index}]"
         _integer(offset, f"{self.path}: {where}.byteOffset")
-        start = _integer(view.get("byteOffset", 0), vw + ".byteOffset") + offset
+        base = _integer(view.get("byteOffset", 0), vw + ".byteOffset")
         _integer(view["byteLength"], vw + ".byteLength")
-        if start + nbytes > view.get("byteOffset", 0) + view["byteLength"] or start + nbytes > len(
-            buf
-        ):
+        compressed = [e for e in MESHOPT if e in view.get("extensions", {})]
+        if compressed:
+            if index not in self._views:
+                self._views[index] = meshopt_view(self, index, view["extensions"][compressed[0]])
+            buf, base = self._views[index], 0
+        elif buf is None:
+            raise GltfError(
+                f"{self.path}: {where}: bufferView {index} reads a meshopt fallback buffer, "
+                "which holds no data"
+            )
+        start = base + offset
+        if start + nbytes > base + view["byteLength"] or start + nbytes > len(buf):
             raise GltfError(
                 f"{self.path}: {where} reads past the end of its buffer (truncated file?)"
             )
@@ -269,7 +284,9 @@ class GltfDocument:
             offset = _integer(acc.get("byteOffset", 0), f"{self.path}: {where}.byteOffset")
         except (KeyError, IndexError, TypeError):
             raise GltfError(f"{self.path}: {where} is missing or malformed") from None
-        if "bufferView" in acc:
+        if index in self._draco_of:
+            out = self._draco_accessor(index, count, width, dtype)
+        elif "bufferView" in acc:
             view = acc["bufferView"]
             if not isinstance(view, int) or not 0 <= view < len(self.json.get("bufferViews", [])):
                 raise GltfError(f"{self.path}: {where}: bufferView {view!r} does not exist")
@@ -312,8 +329,23 @@ class GltfDocument:
                 -1, width
             )
         if acc.get("normalized") and dtype.kind in "ui":
-            out = out.astype(np.float32) / np.iinfo(dtype.name).max
+            # Signed: c / max, at least -1 (the spec's rule).
+            out = np.maximum(out.astype(np.float32) / np.iinfo(dtype.name).max, -1.0)
         return out
+
+    def _draco_accessor(self, index: int, count: int, width: int, dtype) -> np.ndarray:
+        if index not in self._draco:
+            m, p = self._draco_of[index]
+            prim = self.json["meshes"][m]["primitives"][p]
+            self._draco.update(draco_arrays(self, prim, f"meshes[{m}] primitive {p}"))
+        values = self._draco.get(index)
+        if values is None or values.shape != (count, width):
+            got = "nothing" if values is None else f"{values.shape[0]} × {values.shape[1]}"
+            raise GltfError(
+                f"{self.path}: accessors[{index}] declares {count} × {width} values, its Draco "
+                f"data decodes to {got}"
+            )
+        return values.astype(dtype, copy=True)
 
     def world_matrices(self) -> dict[int, np.ndarray]:
         """Each node of the default scene → its 4 × 4 world matrix (rest transforms)."""

@@ -297,7 +297,7 @@ def _skin_attributes(b: _Builder, bones: list[Bone], n: int) -> tuple[int, int]:
     key[:, root] = np.where(w[:, root] > 0, 1, 2)
     order = np.argsort(key, axis=1, kind="stable")[:, :4]
     rows = np.arange(n)
-    for c in range(4):
+    for c in range(order.shape[1]):  # fewer than four bones: fewer slots to fill
         bone_at = order[:, c]
         used = key[rows, bone_at] < 2
         joints[used, c] = bone_at[used]

@@ -12,7 +12,7 @@ from stimuli_gen.characters.import_poses import CharacterImportError
 from stimuli_gen.characters.mesh import Joint, Mesh, rotation, vertex_normals
 from stimuli_gen.characters.scene import Scene
 
-__all__ = ["frame_head", "crop", "check_cost", "HEAD_CENTRE", "HEAD_SIZE"]
+__all__ = ["frame_head", "framed_faces", "compact", "check_cost", "HEAD_CENTRE", "HEAD_SIZE"]
 
 # Where our characters' heads sit in the study camera (nova's skin box): imported heads are
 # fitted into it.
@@ -91,23 +91,30 @@ def frame_head(
     return m @ turn, {"scale": scale, "facing": facing, "head": source}
 
 
-def crop(mesh: Mesh) -> tuple[Mesh, int]:
-    """The mesh without the triangles far outside the frame (a full-body avatar's body):
-    drawing them would cost every frame and show nothing."""
+def framed_faces(mesh: Mesh, head_and_neck: np.ndarray | None = None) -> np.ndarray:
+    """Which triangles to keep: not those far outside the frame (a full-body avatar's body),
+    which would cost every frame and show nothing. With ``head_and_neck`` (the vertices
+    that follow the neck bone), only the triangles that touch those: the study shows a head
+    and neck, not the shoulders below them."""
     p = mesh.positions
     inside = (p[:, 1] > CROP_BELOW) & (np.abs(p[:, 0]) < CROP_SIDE)
-    keep = inside[mesh.faces].any(axis=1)
-    if keep.all():
-        return mesh, 0
-    faces = mesh.faces[keep]
-    used = np.unique(faces)
-    new = np.full(len(p), -1, dtype=np.int64)
+    if head_and_neck is not None:
+        inside &= head_and_neck
+    return inside[mesh.faces].any(axis=1)
+
+
+def compact(mesh: Mesh) -> Mesh:
+    """The mesh without the vertices no triangle uses."""
+    used = np.unique(mesh.faces)
+    if len(used) == mesh.n_vertices:
+        return mesh
+    new = np.full(mesh.n_vertices, -1, dtype=np.int64)
     new[used] = np.arange(len(used))
     out = Mesh(
-        p[used],
+        mesh.positions[used],
         mesh.colors[used],
-        new[faces].astype(np.uint32),
+        new[mesh.faces].astype(np.uint32),
         {k: v[used] for k, v in mesh.targets.items()},
     )
     out.joints = {k: Joint(j.origin, j.axis, j.weights[used]) for k, j in mesh.joints.items()}
-    return out, int((~keep).sum())
+    return out

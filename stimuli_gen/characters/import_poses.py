@@ -12,7 +12,13 @@ import yaml
 from emostudy.errors import InputError
 from emostudy.userfiles import MAX_YAML_BYTES, check_yaml_aliases, read_user_text
 from emostudy.vocabulary import EMOTIONS
-from stimuli_gen.characters.names import VRM_PRESETS, arkit_name, emotion_name
+from stimuli_gen.characters.names import (
+    VRM_PRESETS,
+    arkit_name,
+    emotion_name,
+    emotion_part,
+    viseme_name,
+)
 from stimuli_gen.characters.rig import Rig
 from stimuli_gen.humans.arkit import ARKIT_52
 
@@ -85,8 +91,8 @@ def setup_poses(
     mapping: dict,
     map_path: str | Path | None,
 ) -> tuple[dict[str, list[str]], dict[str, dict[str, float]]]:
-    """The ARKit setup poses: name matches, then VRM presets, then the bones' poses, then
-    the map file's; and which targets matched each ARKit name."""
+    """The ARKit setup poses: name matches, then VRM presets, then visemes, then the bones'
+    poses, then the map file's; and which targets matched each ARKit name."""
     arkit_of: dict[str, list[str]] = {}
     for t in targets:
         a = mapping["names"].get(t) or arkit_name(t)
@@ -97,6 +103,9 @@ def setup_poses(
         for a in VRM_PRESETS.get(name.lower(), ("", ()))[1]:
             if a not in arkit and binds:
                 arkit[a] = dict(binds)
+    for t in targets:  # a viseme stands in for the mouth shape it makes (aa: jawOpen)
+        for a in VRM_PRESETS.get(viseme_name(t) or "", ("", ()))[1]:
+            arkit.setdefault(a, {t: 1.0})
     for a, pose in bone_poses.items():
         arkit.setdefault(a, pose)
     for a, pose in mapping["arkit"].items():
@@ -112,32 +121,22 @@ def emotion_poses(
     mapped: dict,
     map_path,
 ) -> tuple[dict, dict]:
-    """The seven key poses and where each came from (see the module docstring)."""
-    from stimuli_gen.characters.catalog import prototype_weights
-
+    """The seven key poses and where each came from: the map file's, else the artist's
+    (VRM expressions, then targets named for an emotion, whole or by face part), else
+    FACS prototypes through the ARKit setup poses (the paper's key poses are artists')."""
     poses: dict[str, dict[str, float]] = {"neutral": {}}
     source = {"neutral": "the rest pose"}
-    lo, hi = rig.lower, rig.upper
-    if len(arkit) >= ARKIT_RIG:
-        for e in EMOTIONS[1:]:
-            w = prototype_weights(e)
-            x = np.zeros(len(rig.names))
-            for a, v in zip(ARKIT_52, w, strict=True):
-                if v and a in arkit:
-                    x += v * rig.vector(arkit[a])
-            x = np.clip(x, lo, hi)
-            poses[e] = {
-                n: round(float(v), 4) for n, v in zip(rig.names, x, strict=True) if abs(v) > 1e-4
-            }
-            source[e] = "FACS prototypes"
     for name, binds in vrm_ex.items():
         preset = VRM_PRESETS.get(name.lower(), ("", ()))[0] or emotion_name(name)
         if preset and preset not in source and binds:
             poses[preset], source[preset] = dict(binds), f"VRM expression {name!r}"
-    for t in targets:
-        named = emotion_name(t)
-        if named and named not in source:
-            poses[named], source[named] = {t: 1.0}, f"target {t!r}"
+    for e, (pose, where) in _named_targets(targets).items():
+        if e not in source:
+            poses[e], source[e] = pose, where
+    if len(arkit) >= ARKIT_RIG:
+        for e in EMOTIONS[1:]:
+            if e not in source:
+                poses[e], source[e] = _prototype_pose(rig, arkit, e), "FACS prototypes"
     for e, pose in mapped.items():
         poses[e] = _check_pose(pose, rig, f"{map_path}: emotions.{e}")
         source[e] = "the map file"
@@ -150,6 +149,41 @@ def emotion_poses(
             f"emotions: {{{missing[0]}: {{<controller>: <value>, …}}}}"
         )
     return {e: poses[e] for e in EMOTIONS}, {e: source[e] for e in EMOTIONS}
+
+
+def _named_targets(targets: list[str]) -> dict[str, tuple[dict[str, float], str]]:
+    """Emotion → (pose, source) from targets named for it: a whole-face one
+    (``Fcl_ALL_Angry``, ``Angry``) as it is, else its face parts together
+    (``Fcl_BRW_Angry`` + ``Fcl_EYE_Angry`` + ``Fcl_MTH_Angry``)."""
+    whole: dict[str, str] = {}
+    parts: dict[str, dict[str, str]] = {}
+    for t in targets:
+        e = emotion_name(t)
+        if not e or e == "neutral":
+            continue
+        part = emotion_part(t)
+        if part is None:
+            whole.setdefault(e, t)
+        else:
+            parts.setdefault(e, {}).setdefault(part, t)
+    out = {e: ({t: 1.0}, f"target {t!r}") for e, t in whole.items()}
+    for e, by_part in parts.items():
+        if e not in out:
+            ts = list(by_part.values())
+            out[e] = ({t: 1.0 for t in ts}, "targets " + " + ".join(repr(t) for t in ts))
+    return out
+
+
+def _prototype_pose(rig: Rig, arkit: dict[str, dict[str, float]], emotion: str) -> dict:
+    """Emotion ``emotion``'s FACS prototype through the rig's ARKit setup poses."""
+    from stimuli_gen.characters.catalog import prototype_weights
+
+    x = np.zeros(len(rig.names))
+    for a, v in zip(ARKIT_52, prototype_weights(emotion), strict=True):
+        if v and a in arkit:
+            x += v * rig.vector(arkit[a])
+    x = np.clip(x, rig.lower, rig.upper)
+    return {n: round(float(v), 4) for n, v in zip(rig.names, x, strict=True) if abs(v) > 1e-4}
 
 
 def poses_yaml(cid: str, emotions: dict, arkit: dict, sources: dict) -> str:

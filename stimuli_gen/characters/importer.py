@@ -18,9 +18,12 @@ face tracker finds the landmarks on a render, or our characters' layout when it 
 face), ``visible.json``, ``character.yaml`` (what was matched, from which file) and
 ``preview.png`` (its seven key poses, to look at before training).
 
-Emotion key poses come from ``--map``'s ``emotions``, else, for a rig with enough ARKit
-shapes, from the FACS prototypes through its setup poses, else from VRM emotion presets or
-targets named for an emotion (RobotExpressive's ``Angry``). A map file (YAML)::
+Emotion key poses come from ``--map``'s ``emotions``, else from the artist: VRM expressions
+(happy, angry, sad, surprised), then targets named for an emotion, whole (VRoid's
+``Fcl_ALL_Angry``, RobotExpressive's ``Angry``) or by face part (``Fcl_BRW_Angry`` +
+``Fcl_EYE_Angry`` + ``Fcl_MTH_Angry``); only an emotion the file has none for comes from
+the FACS prototypes through its ARKit setup poses (a rig with enough of them); the report
+says which. Visemes (``viseme_aa``, ``Fcl_MTH_A``) are listed as such. A map file (YAML)::
 
     names: {Blink: eyeBlinkLeft}          # a target's name → the ARKit shape it is
     arkit: {jawOpen: {Surprised: 0.4}}    # setup poses, in the character's controllers
@@ -32,7 +35,7 @@ from __future__ import annotations
 import hashlib
 import json
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -41,9 +44,10 @@ import yaml
 from emostudy.atomic import atomic_directory, atomic_write_text
 from emostudy.progress import Progress
 from emostudy.vocabulary import HUMAN
+from stimuli_gen.characters.bake import bake
 from stimuli_gen.characters.gltf import GltfDocument
 from stimuli_gen.characters.gltf_write import save_glb
-from stimuli_gen.characters.import_framing import check_cost, crop, frame_head
+from stimuli_gen.characters.import_framing import check_cost, compact, frame_head, framed_faces
 from stimuli_gen.characters.import_landmarks import landmark_vertices_of
 from stimuli_gen.characters.import_poses import (
     CharacterImportError,
@@ -53,15 +57,17 @@ from stimuli_gen.characters.import_poses import (
     setup_poses,
 )
 from stimuli_gen.characters.mesh import Joint, Mesh
-from stimuli_gen.characters.names import arkit_name, emotion_name
+from stimuli_gen.characters.names import arkit_name, emotion_name, viseme_name
 from stimuli_gen.characters.rig import Controller, Driver, Rig
 from stimuli_gen.characters.scene import Scene, read_scene
 from stimuli_gen.humans.arkit import ARKIT_52
+from stimuli_gen.render.renderer import Camera
 
 __all__ = ["import_character", "ImportReport", "CharacterImportError", "ID_PATTERN"]
 
 ID_PATTERN = r"^[a-z][a-z0-9_]{0,31}$"
 JAW_OPEN, EYE_YAW, EYE_PITCH = 0.3, 0.35, 0.25  # bone ranges (radians)
+PROBE_TRIANGLES = 60_000
 
 
 @dataclass
@@ -70,13 +76,14 @@ class ImportReport:
     source: str
     targets: list[str]
     arkit: dict[str, list[str]]  # ARKit shape → the controllers of its pose
-    unmatched: list[str]  # targets that match no ARKit shape
+    unmatched: list[str]  # targets no ARKit shape, viseme or emotion, and in no key pose
     bones: dict[str, str]  # jaw/eye/head → node name
     emotions: dict[str, str]  # emotion → where its key pose came from
     framing: dict
     landmarks: str = ""
     skipped: list[str] = field(default_factory=list)
     vrm: str = ""
+    visemes: dict[str, str] = field(default_factory=dict)  # target → viseme
 
     def text(self) -> str:
         missing = [a for a in ARKIT_52 if a not in self.arkit]
@@ -85,7 +92,8 @@ class ImportReport:
             f"  morph targets: {len(self.targets)}; ARKit setup poses: {len(self.arkit)} of 52",
             f"  ARKit shapes with no setup pose ({len(missing)}): "
             f"{', '.join(missing) if missing else 'none'}",
-            f"  targets that match no ARKit shape ({len(self.unmatched)}): "
+            f"  visemes ({len(self.visemes)}): {', '.join(self.visemes) or 'none'}",
+            f"  targets used for nothing ({len(self.unmatched)}): "
             f"{', '.join(self.unmatched) if self.unmatched else 'none'}",
             f"  bones: {', '.join(f'{k}={v}' for k, v in self.bones.items()) or 'none'}",
             "  emotion key poses: " + ", ".join(f"{e} from {s}" for e, s in self.emotions.items()),
@@ -139,13 +147,15 @@ def _vrm(doc: GltfDocument, scene: Scene) -> tuple[str, dict[str, int], dict[str
 
 
 def _named_bones(doc: GltfDocument) -> dict[str, int]:
-    """Head, jaw and eye nodes found by name (for files without VRM's humanoid)."""
+    """Head, neck, jaw and eye nodes found by name (for files without VRM's humanoid)."""
     out: dict[str, int] = {}
     rules = {
         "head": r"(^|[^a-z])head$",
+        "neck": r"(^|[^a-z])neck$",
         "jaw": r"jaw",
-        "leftEye": r"(left[ _.]?eye|eye[ _.]?(left|l)$|^l[ _.]eye)",
-        "rightEye": r"(right[ _.]?eye|eye[ _.]?(right|r)$|^r[ _.]eye)",
+        # LeftEye, Eye_L, L_eye, and VRoid's J_Adj_L_FaceEye
+        "leftEye": r"(left[ _.]?eye|eye[ _.]?(left|l)$|^l[ _.]eye|_l_(face)?eye$)",
+        "rightEye": r"(right[ _.]?eye|eye[ _.]?(right|r)$|^r[ _.]eye|_r_(face)?eye$)",
     }
     for i, node in enumerate(doc.json.get("nodes", [])):
         name = str(node.get("name", "")).lower().split(":")[-1]
@@ -229,10 +239,18 @@ def _head(
     mesh.targets = {k: (v @ lin.T).astype(np.float32) for k, v in scene.targets.items()}
     joints, bone_ctrls = _joints(scene, bones, frame, targets)
     mesh.joints = joints
-    mesh, cropped = crop(mesh)
+    neck = bones.get("neck")
+    follows = scene.bone_weights(neck) >= 0.5 if neck is not None else None
+    if follows is not None and follows.sum() < 4:
+        follows = None  # a neck bone nothing follows: frame by the camera alone
+    keep = framed_faces(mesh, follows)
+    looks = [replace(look, faces=look.faces[keep[look.faces]]) for look in scene.looks]
+    mesh = compact(bake(mesh, looks, Camera(512).project)[0])
+    cropped = int((~keep).sum())
     if cropped:
+        below = "below the neck bone" if follows is not None else "below the head"
         scene.skipped.append(
-            f"{cropped} triangles out of the study camera's frame (the body below the head)"
+            f"{cropped} triangles out of the study camera's frame (the body {below})"
         )
     controllers = [Controller(t, 0.0, 1.0, 0.0) for t in targets] + bone_ctrls
     drivers = [Driver(t, t, ((0.0, 0.0), (1.0, 1.0))) for t in targets]
@@ -267,7 +285,10 @@ def _write_entry(
             )
             + "\n",
         )
-        ch.visible = find_visible(ch)
+        # Probe poses in proportion to the triangles (a baked avatar has many more than our
+        # heads; each probe draws them all): at most 400 random and 100 corner poses.
+        share = min(1.0, PROBE_TRIANGLES / max(len(mesh.faces), 1))
+        ch.visible = find_visible(ch, n_random=int(400 * share), n_corners=int(100 * share))
         save_visibility(ch.visible, tmp / "visible.json")
         character_sheet(tmp / "preview.png", 192, [ch])  # to look at before training
         atomic_write_text(
@@ -284,6 +305,7 @@ def _write_entry(
                     },
                     "matched": {
                         "arkit": {a: ts for a, ts in sorted(arkit_of.items())},
+                        "visemes": report.visemes,
                         "unmatched": report.unmatched,
                         "bones": report.bones,
                         "emotions": sources,
@@ -357,22 +379,31 @@ def import_character(
     ch = Character(cid, "secondary", sex, None, mesh, rig, emotions, arkit)
     mesh.landmarks, lm_source = landmark_vertices_of(ch)
     setup = {a: arkit_of.get(a) or sorted(arkit[a]) for a in arkit}
+    visemes = {t: vis for t in targets if (vis := viseme_name(t))}
+    used = {c for pose in [*emotions.values(), *arkit.values()] for c in pose}
     report = ImportReport(
         cid,
         str(path),
         targets,
         setup,
-        [t for t in targets if not (mapping["names"].get(t) or arkit_name(t))],
+        [
+            t
+            for t in targets
+            if not (mapping["names"].get(t) or arkit_name(t) or emotion_name(t))
+            and t not in visemes
+            and t not in used
+        ],
         {
             k: doc.json["nodes"][v].get("name", str(v))
             for k, v in bones.items()
-            if k in ("head", "jaw", "leftEye", "rightEye")
+            if k in ("head", "neck", "jaw", "leftEye", "rightEye")
         },
         sources,
         framing,
         lm_source,
         scene.skipped,
         vrm,
+        visemes,
     )
     _write_entry(Path(library) / cid, ch, report, arkit_of, sources, path)
     return report

@@ -4,7 +4,9 @@ A morph target matches an ARKit shape whatever the exporter did to the name: a p
 (``blendShape1.eyeBlinkLeft``, ``Head|EyeBlink_L``, ``A01_Brow_Inner_Up``), camelCase or
 PascalCase or snake_case, and sides as ``Left``/``Right``, ``_L``/``_R``, ``.L``/``.R`` or
 ``L``/``R``. VRM's expression presets (0.x ``blendShapeGroups`` and 1.0 ``expressions``)
-are matched by :data:`VRM_PRESETS`.
+are matched by :data:`VRM_PRESETS`. An artist's emotion targets are read whole
+(``Fcl_ALL_Angry``, ``Sad``) or by face part (VRoid's ``Fcl_BRW_Angry``, ``Fcl_EYE_Angry``,
+``Fcl_MTH_Angry``); visemes (Oculus' ``viseme_aa``, VRoid's ``Fcl_MTH_A``) are visemes.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import re
 
 from stimuli_gen.humans.arkit import ARKIT_52
 
-__all__ = ["arkit_name", "emotion_name", "VRM_PRESETS"]
+__all__ = ["arkit_name", "emotion_name", "emotion_part", "viseme_name", "VRM_PRESETS"]
 
 _CANON = {n.lower(): n for n in ARKIT_52}
 _SIDE = re.compile(r"^(?P<stem>.*?)[_.\s-]?(?P<side>left|right|l|r)$")
@@ -106,3 +108,34 @@ def emotion_name(name: str) -> str | None:
     base = _strip_path(name)
     # VRoid spells them Fcl_ALL_Angry, Fcl_ALL_Joy: the last word counts.
     return _EMOTION_WORDS.get(_key(base)) or _EMOTION_WORDS.get(_key(base.split("_")[-1]))
+
+
+# The face part a VRoid-style emotion target moves (Fcl_BRW_Angry: the brows only).
+_PART = re.compile(r"(^|_)(brw|brow|brows|eye|eyes|mth|mouth)_", re.I)
+_OCULUS = ("sil", "pp", "ff", "th", "dd", "kk", "ch", "ss", "nn", "rr", "aa", "e", "i", "o", "u")
+
+
+def emotion_part(name: str) -> str | None:
+    """The face part of an emotion target made by parts (``Fcl_BRW_Angry`` → ``brw``), or
+    None for a whole-face one (``Fcl_ALL_Angry``, ``Angry``).
+
+    >>> emotion_part("Fcl_BRW_Angry"), emotion_part("Fcl_ALL_Angry")
+    ('brw', None)
+    """
+    m = _PART.search(_strip_path(name))
+    return m.group(2).lower() if m and emotion_name(name) else None
+
+
+def viseme_name(name: str) -> str | None:
+    """The viseme a target is (Oculus' ``viseme_aa`` → ``aa``, VRoid's ``Fcl_MTH_A`` →
+    ``a``), or None.
+
+    >>> viseme_name("viseme_PP"), viseme_name("Fcl_MTH_O"), viseme_name("mouthClose")
+    ('pp', 'o', None)
+    """
+    base = _strip_path(name).lower()
+    m = re.fullmatch(r"(?:viseme|vrc\.v)[_ ]?([a-z]+)", base)
+    if m and m.group(1) in _OCULUS:
+        return m.group(1)
+    m = re.fullmatch(r"fcl_mth_([aiueo])", base)
+    return m.group(1) if m else None

@@ -2,12 +2,11 @@
 
 Every triangle primitive of every mesh node of the default scene, in world space: a rigid
 node by its world matrix, a skinned one by its joints' world matrices times their inverse
-bind matrices (the bind pose, as a viewer shows the file before any animation). Colours are
-the material's base colour times its base-colour texture sampled at each vertex (we draw
-vertex colours; a texture's detail between vertices is lost). A blended material
-(``alphaMode`` BLEND: highlights, tears) is left out, because drawn opaque it would cover
-the face; of a cut-out one (MASK: lashes, eye lines) the triangles whose texels are mostly
-kept are drawn.
+bind matrices (the bind pose, as a viewer shows the file before any animation). Each
+primitive's material is kept as a :class:`~stimuli_gen.characters.bake.Look` (base colour
+× vertex colour, the base-colour texture and its UVs, the alpha mode), which
+:func:`~stimuli_gen.characters.bake.bake` turns into the vertex colours we draw;
+:attr:`Scene.colors` is the texture sampled at the file's own vertices.
 
 Morph targets are named from ``mesh.extras.targetNames`` (three.js, Blender) or the
 primitive's ``extras.targetNames``; targets of the same name on several meshes are one
@@ -22,7 +21,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from stimuli_gen.characters.bake import Look, bake, sample
 from stimuli_gen.characters.gltf import GltfDocument, GltfError
+from stimuli_gen.characters.gltf_codecs import texture_image, transformed_uv
 from stimuli_gen.characters.mesh import Mesh
 
 __all__ = ["Scene", "read_scene"]
@@ -41,8 +42,10 @@ class Scene:
     # (mesh index, target index) and (node index, target index) → target name
     slots: dict[tuple[str, int, int], str] = field(default_factory=dict)
     skipped: list[str] = field(default_factory=list)  # primitives left out, and why
+    looks: list[Look] = field(default_factory=list)  # each primitive's material
 
-    def mesh(self) -> Mesh:
+    def raw_mesh(self) -> Mesh:
+        """The gathered mesh as it is: every triangle, the texture at the vertices."""
         m = Mesh(
             self.positions.astype(np.float32),
             self.colors.astype(np.float32),
@@ -50,6 +53,11 @@ class Scene:
         )
         m.targets = {k: v.astype(np.float32) for k, v in self.targets.items()}
         return m
+
+    def mesh(self) -> Mesh:
+        """The mesh to draw at a glance: textures at the vertices, the triangles a cut-out or
+        blended material leaves transparent there dropped (no split: see :func:`bake`)."""
+        return bake(self.raw_mesh(), self.looks, None)[0]
 
     def subtree(self, node: int) -> set[int]:
         nodes = self.doc.json.get("nodes", [])
@@ -81,31 +89,27 @@ def _names(gm: dict, prim: dict) -> list[str]:
     )
 
 
-def _texture_colors(
+def _texture_uv(
     doc: GltfDocument, material: dict, prim: dict, images: dict
-) -> np.ndarray | None:
-    """The base-colour texture (RGBA, 0–1) sampled at the vertices' UVs (nearest texel,
-    repeat)."""
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The base-colour texture (RGBA uint8) and the UVs it is sampled at (through
+    ``KHR_texture_transform``), or None."""
     info = material.get("pbrMetallicRoughness", {}).get("baseColorTexture")
     if info is None:
         return None
-    uv_name = f"TEXCOORD_{info.get('texCoord', 0)}"
+    transform = info.get("extensions", {}).get("KHR_texture_transform", {})
+    uv_name = f"TEXCOORD_{transform.get('texCoord', info.get('texCoord', 0))}"
     if uv_name not in prim["attributes"]:
         return None
     image = _image(doc, info["index"], images)
-    if image is None:
-        return None
-    uv = doc.accessor(prim["attributes"][uv_name]).astype(np.float64)
-    h, w = image.shape[:2]
-    x = np.floor(np.mod(uv[:, 0], 1.0) * w).astype(int).clip(0, w - 1)
-    y = np.floor(np.mod(uv[:, 1], 1.0) * h).astype(int).clip(0, h - 1)
-    return image[y, x] / 255.0
+    uv = transformed_uv(doc.accessor(prim["attributes"][uv_name]).astype(np.float64), info)
+    return image, uv
 
 
 MAX_TEXELS = 8192 * 8192  # a texture's pixels (VRM avatars ship 2048² to 4096²)
 
 
-def _image(doc: GltfDocument, texture: int, cache: dict) -> np.ndarray | None:
+def _image(doc: GltfDocument, texture: int, cache: dict) -> np.ndarray:
     """Texture ``texture`` decoded (RGBA), once per scene (``cache``)."""
     import io
 
@@ -114,7 +118,7 @@ def _image(doc: GltfDocument, texture: int, cache: dict) -> np.ndarray | None:
     if texture in cache:
         return cache[texture]
     try:
-        source = doc.json["textures"][texture]["source"]
+        source = texture_image(doc, texture)
         spec = doc.json["images"][source]
     except (KeyError, IndexError, TypeError):
         raise GltfError(f"{doc.path}: textures[{texture}] names no image") from None
@@ -158,7 +162,9 @@ def _gather(doc: GltfDocument) -> Scene:
     nodes, meshes = js.get("nodes", []), js.get("meshes", [])
     materials = js.get("materials", [])
     world = doc.world_matrices()
-    pos, col, faces, owner, parts = [], [], [], [], []
+    pos, owner, parts = [], [], []
+    faces: list[np.ndarray] = []
+    looks: list[tuple] = []
     slots: dict[tuple[str, int, int], str] = {}
     skin_parts: list[tuple[int, int, dict[int, np.ndarray]]] = []
     skipped: list[str] = []
@@ -180,9 +186,6 @@ def _gather(doc: GltfDocument) -> Scene:
                 continue
             mat = materials[prim["material"]] if "material" in prim else {}
             alpha_mode = mat.get("alphaMode", "OPAQUE")
-            if alpha_mode == "BLEND":
-                skipped.append(f"{where}: material {mat.get('name', '')!r} is blended")
-                continue
             a = prim.get("attributes", {})
             if "POSITION" not in a:
                 raise GltfError(f"{doc.path}: {where} has no POSITION")
@@ -201,25 +204,18 @@ def _gather(doc: GltfDocument) -> Scene:
                     f"{doc.path}: {where}: indices do not make triangles of its {n} vertices"
                 )
             base = np.asarray(
-                mat.get("pbrMetallicRoughness", {}).get("baseColorFactor", [0.8, 0.8, 0.8, 1.0]),
+                mat.get("pbrMetallicRoughness", {}).get("baseColorFactor", [1.0, 1.0, 1.0, 1.0]),
                 dtype=np.float64,
             )
             c = np.tile(np.r_[base[:3], base[3] if len(base) > 3 else 1.0], (n, 1))
-            tex = _texture_colors(doc, mat, prim, images)
-            if tex is not None:
-                c = c * tex
             if "COLOR_0" in a:
                 vc = doc.accessor(a["COLOR_0"]).astype(np.float64)
                 c[:, : vc.shape[1]] *= vc
+            textured = _texture_uv(doc, mat, prim, images)
+            image, uv = textured if textured is not None else (None, None)
             tri = idx.reshape(-1, 3)
-            if alpha_mode == "MASK":
-                # Cut-out parts (lashes, lines): the triangles whose texels are mostly kept.
-                keep = c[tri, 3].mean(1) >= float(mat.get("alphaCutoff", 0.5))
-                if not keep.any():
-                    skipped.append(f"{where}: every triangle is cut out (MASK)")
-                    continue
-                tri = tri[keep]
-            c = c[:, :3]
+            cut = float(mat.get("alphaCutoff", 0.5))
+            looks.append((len(faces), len(tri), start, n, c, uv, image, alpha_mode, cut))
             names = _names(gm, prim)
             part = {}
             for k, t in enumerate(prim.get("targets", [])):
@@ -234,7 +230,6 @@ def _gather(doc: GltfDocument) -> Scene:
                         )
                     part[name] = np.einsum("vij,vj->vi", linear[:, :3, :3], d)
             pos.append(p)
-            col.append(np.clip(c, 0.0, 1.0))
             faces.append(tri.astype(np.int64) + start)
             owner.append(np.full(n, i))
             parts.append((start, n, part))
@@ -242,6 +237,27 @@ def _gather(doc: GltfDocument) -> Scene:
             start += n
     if not pos:
         raise GltfError(f"{doc.path}: no triangle meshes to draw")
+    tint, uvs = np.zeros((start, 4)), np.zeros((start, 2))
+    colors = np.zeros((start, 3))
+    rows = np.cumsum([0] + [len(f) for f in faces])
+    scene_looks = []
+    for k, (_, _, s, n, c, uv, image, mode, cut) in enumerate(looks):
+        tint[s : s + n] = c
+        shown = c
+        if image is not None and uv is not None:
+            uvs[s : s + n] = uv
+            shown = c * sample(image, uv)
+        colors[s : s + n] = np.clip(shown[:, :3], 0.0, 1.0)
+        scene_looks.append(
+            Look(
+                np.arange(rows[k], rows[k + 1]),
+                None if image is None else uvs,
+                tint,
+                image,
+                mode if mode in ("MASK", "BLEND") else "OPAQUE",
+                cut,
+            )
+        )
     targets: dict[str, np.ndarray] = {}
     for s, n, part in parts:
         for name, d in part.items():
@@ -253,7 +269,7 @@ def _gather(doc: GltfDocument) -> Scene:
     return Scene(
         doc,
         np.concatenate(pos),
-        np.concatenate(col),
+        colors,
         np.concatenate(faces),
         targets,
         np.concatenate(owner),
@@ -261,6 +277,7 @@ def _gather(doc: GltfDocument) -> Scene:
         world,
         slots,
         skipped,
+        scene_looks,
     )
 
 

@@ -82,7 +82,11 @@ def test_arkit_heads_import_with_every_shape_and_bone(heads):
             "leftEye": "LeftEye",
             "rightEye": "RightEye",
         }
-        assert set(r.emotions.values()) == {"the rest pose", "FACS prototypes"}
+        # The artist's expressions first (the VRM files'), FACS prototypes for the rest.
+        artist = {"happiness", "anger", "sadness", "surprise"} if r.vrm else set()
+        for e, source in r.emotions.items():
+            want = "VRM expression" if e in artist else "FACS prototypes"
+            assert source.startswith("the rest pose" if e == "neutral" else want), r.text()
         assert r.landmarks.startswith("the face tracker")
         assert sorted(p.name for p in (library / cid).iterdir()) == sorted(
             [
@@ -348,9 +352,9 @@ def test_gltf_json_in_other_units_frames_the_same(heads, tmp_path):
     assert not (lib / "evil").exists()
 
 
-def test_compressed_files_are_refused_and_cut_out_parts_are_kept(heads, tmp_path):
-    """A file that needs Draco is refused by name; a MASK material keeps the triangles its
-    texture keeps; a full-body avatar's body below the frame is left out, and said."""
+def test_unknown_extensions_are_refused_and_cut_out_parts_are_kept(heads, tmp_path):
+    """A file that needs an extension we do not decode is refused by name; a MASK material
+    keeps the triangles its texture keeps."""
     import base64
     import io
 
@@ -373,13 +377,14 @@ def test_compressed_files_are_refused_and_cut_out_parts_are_kept(heads, tmp_path
         (tmp_path / name).write_text(json.dumps(doc))
         return tmp_path / name
 
-    draco = dict(
+    instanced = dict(
         js,
-        extensionsRequired=["KHR_draco_mesh_compression"],
-        extensionsUsed=["KHR_draco_mesh_compression"],
+        extensionsRequired=["EXT_mesh_gpu_instancing"],
+        extensionsUsed=["EXT_mesh_gpu_instancing"],
     )
-    with pytest.raises(GltfError, match="needs KHR_draco_mesh_compression"):
-        import_character(write("draco.gltf", draco), "draco", tmp_path / "lib")
+    with pytest.raises(GltfError, match="needs EXT_mesh_gpu_instancing, which this reader"):
+        import_character(write("instanced.gltf", instanced), "instanced", tmp_path / "lib")
+    assert not (tmp_path / "lib" / "instanced").exists()
     # A MASK material whose texture is transparent on its left half (u < 0.5).
     rgba = np.zeros((4, 4, 4), np.uint8)
     rgba[:, :, :3] = 200
@@ -415,13 +420,15 @@ def test_compressed_files_are_refused_and_cut_out_parts_are_kept(heads, tmp_path
         pbrMetallicRoughness={"baseColorTexture": {"index": 0}, "baseColorFactor": [1, 1, 1, 1]},
     )
     scene = read_scene(GltfDocument(write("mask.gltf", doc)))
-    kept = scene.positions[scene.faces].mean(1)
+    mesh = scene.mesh()
+    kept = mesh.positions[mesh.faces].mean(1)
     full = read_scene(GltfDocument(glb))
-    assert 0.3 < len(scene.faces) / len(full.faces) < 0.7
+    assert len(scene.faces) == len(full.faces)  # read whole, cut when drawn
+    assert 0.3 < len(mesh.faces) / len(full.faces) < 0.7
     assert (kept[:, 0] > -0.05).all()  # only the right half is drawn
     # The texture (200 of 255) darkens the vertex colours: texel × COLOR_0.
-    drawn = np.unique(scene.faces)
-    assert np.allclose(scene.colors[drawn], full.colors[drawn] * 200 / 255, atol=1e-6)
+    drawn = np.unique(mesh.faces)
+    assert np.allclose(mesh.colors[drawn], full.colors[drawn] * 200 / 255, atol=1e-6)
 
 
 def test_a_body_below_the_frame_is_left_out(tmp_path):
