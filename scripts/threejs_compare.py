@@ -20,6 +20,7 @@ import io
 import sys
 import tempfile
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -147,10 +148,12 @@ def main(argv: list[str] | None = None) -> int:
                 src = file or glb
                 (site / f"{cid}.glb").symlink_to(src)
                 light = [float(v) * 5 for v in LIGHT]
+                start = time.perf_counter()
                 shots = page.evaluate(
                     "a => window.renderPoses(a[0], a[1], a[2], a[3])",
                     [f"/{cid}.glb", root.T.reshape(-1).tolist(), light, poses],
                 )
+                per_frame = (time.perf_counter() - start) / len(poses)
                 theirs = [
                     np.asarray(Image.open(io.BytesIO(base64.b64decode(s.split(",")[1]))))[..., :3]
                     for s in shots
@@ -169,7 +172,12 @@ def main(argv: list[str] | None = None) -> int:
                         sheet.paste(Image.fromarray(img).resize((192, 192)), (192 * k, 192 * r))
                 sheet.save(args.out / f"{cid}.png")
                 rows.append((cid, scores))
-                print(cid, " ".join(f"{s:.3f}" for s in scores), flush=True)
+                print(
+                    cid,
+                    " ".join(f"{s:.3f}" for s in scores),
+                    f"(three.js {1000 * per_frame:.0f} ms a frame with the load, PNG included)",
+                    flush=True,
+                )
             ctx.close()
         server.shutdown()
     print("\n| character | " + " | ".join(EMOTIONS) + " | mean |")

@@ -18,8 +18,6 @@ our FACS prototypes, so that a test can tell which source a key pose came from.
 from __future__ import annotations
 
 import io
-import json
-import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from emostudy.atomic import atomic_write_bytes
-from stimuli_gen.characters.gltf_write import _Builder, _unit_normals
+from stimuli_gen.characters.gltf_write import _Builder, _unit_normals, glb_bytes
 from stimuli_gen.humans.arkit import ARKIT_52
 
 __all__ = ["vroid_like", "rpm_like", "AVATARS"]
@@ -546,14 +544,7 @@ def _write(avatar: dict, path: Path, vrm0: bool) -> Path:
     if vrm0:
         gltf["extensionsUsed"] = ["VRM"]
         gltf["extensions"] = {"VRM": _vrm0(avatar, node_of, slots)}
-    gltf["buffers"][0]["byteLength"] = len(b.blob)
-    js = json.dumps(gltf, separators=(",", ":")).encode()
-    js += b" " * (-len(js) % 4)
-    bin_ = bytes(b.blob) + b"\0" * (-len(b.blob) % 4)
-    out = struct.pack("<III", 0x46546C67, 2, 12 + 8 + len(js) + 8 + len(bin_))
-    out += struct.pack("<II", len(js), 0x4E4F534A) + js
-    out += struct.pack("<II", len(bin_), 0x004E4942) + bin_
-    return atomic_write_bytes(path, out)
+    return atomic_write_bytes(path, glb_bytes(gltf, bytes(b.blob)))
 
 
 def vroid_like(path: str | Path, aid: str = "44") -> Path:

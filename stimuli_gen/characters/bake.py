@@ -43,6 +43,7 @@ class Look:
     image: np.ndarray | None
     mode: str = "OPAQUE"  # OPAQUE, MASK or BLEND
     cutoff: float = 0.5
+    emissive: tuple[float, float, float] = (0.0, 0.0, 0.0)  # added after the texture
 
 
 def sample(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
@@ -114,6 +115,7 @@ def bake(
         vs = np.unique(faces)
         arrays["color"][vs] = look.tint[vs]
         if look.image is None or look.uv is None:
+            arrays["color"][vs, :3] += look.emissive
             kept.append(faces)
             continue
         arrays["uv"][vs] = look.uv[vs]
@@ -141,6 +143,7 @@ def bake(
         vs = np.unique(faces)
         texel = sample(look.image, arrays["uv"][vs])
         arrays["color"][vs] = arrays["color"][vs] * texel
+        arrays["color"][vs, :3] += look.emissive
         if look.mode in ("MASK", "BLEND"):
             cutoff = look.cutoff if look.mode == "MASK" else 0.5
             alpha = arrays["color"][:, 3]

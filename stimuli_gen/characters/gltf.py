@@ -119,20 +119,20 @@ class GltfDocument:
                 f"{self.path}: needs {', '.join(unknown)}, which this reader does not decode "
                 f"(it decodes {', '.join(sorted(DECODED))}); export it again without them"
             )
-        self.buffers = [
-            self._buffer(k, b, blob) for k, b in enumerate(self.json.get("buffers", []))
-        ]
         self._views: dict[int, bytes] = {}  # decoded meshopt views
         self._draco: dict[int, np.ndarray] = {}  # accessor → decoded Draco array
-        self._draco_of = {  # accessor → (mesh, primitive) whose Draco data holds it
-            acc: (m, p)
-            for m, mesh in enumerate(self.json.get("meshes", []))
-            if isinstance(mesh, dict)
-            for p, prim in enumerate(mesh.get("primitives", []))
-            if isinstance(prim, dict) and DRACO in prim.get("extensions", {})
-            for acc in [*prim.get("attributes", {}).values(), prim.get("indices")]
-            if isinstance(acc, int)
-        }
+        with self.checked():
+            self.buffers = [
+                self._buffer(k, b, blob) for k, b in enumerate(self.json.get("buffers", []))
+            ]
+            self._draco_of = {  # accessor → (mesh, primitive) whose Draco data holds it
+                acc: (m, p)
+                for m, mesh in enumerate(self.json.get("meshes", []))
+                for p, prim in enumerate(mesh.get("primitives", []))
+                if DRACO in prim.get("extensions", {})
+                for acc in [*prim.get("attributes", {}).values(), prim.get("indices")]
+                if isinstance(acc, int)
+            }
 
     def _check_layout(self) -> None:
         """The top level's types: what the reader indexes is what the spec says it is."""

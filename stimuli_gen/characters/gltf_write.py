@@ -16,7 +16,7 @@ from emostudy.atomic import atomic_write_bytes
 from stimuli_gen.characters.gltf import GltfError
 from stimuli_gen.characters.mesh import Mesh, vertex_normals
 
-__all__ = ["save_glb", "Bone", "skin_of"]
+__all__ = ["save_glb", "glb_bytes", "Bone", "skin_of"]
 
 
 class _Builder:
@@ -256,14 +256,19 @@ def save_glb(
                 np.ascontiguousarray(a, dtype=np.float32), kind, target=None, minmax=True
             ),
         )
-    gltf["buffers"][0]["byteLength"] = len(b.blob)
+    return atomic_write_bytes(path, glb_bytes(gltf, bytes(b.blob)))
+
+
+def glb_bytes(gltf: dict, blob: bytes) -> bytes:
+    """Binary glTF: the header, the JSON chunk and the BIN chunk (``blob``, buffer 0)."""
+    gltf["buffers"][0]["byteLength"] = len(blob)
     js = json.dumps(gltf, separators=(",", ":")).encode()
     js += b" " * (-len(js) % 4)
-    bin_ = bytes(b.blob) + b"\0" * (-len(b.blob) % 4)
+    bin_ = blob + b"\0" * (-len(blob) % 4)
     out = struct.pack("<III", 0x46546C67, 2, 12 + 8 + len(js) + 8 + len(bin_))
     out += struct.pack("<II", len(js), 0x4E4F534A) + js
     out += struct.pack("<II", len(bin_), 0x004E4942) + bin_
-    return atomic_write_bytes(path, out)
+    return out
 
 
 def _unit_normals(pos: np.ndarray, faces: np.ndarray) -> np.ndarray:

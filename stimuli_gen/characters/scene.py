@@ -4,7 +4,8 @@ Every triangle primitive of every mesh node of the default scene, in world space
 node by its world matrix, a skinned one by its joints' world matrices times their inverse
 bind matrices (the bind pose, as a viewer shows the file before any animation). Each
 primitive's material is kept as a :class:`~stimuli_gen.characters.bake.Look` (base colour
-× vertex colour, the base-colour texture and its UVs, the alpha mode), which
+× vertex colour, the base-colour texture and its UVs, the alpha mode, the emissive
+colour), which
 :func:`~stimuli_gen.characters.bake.bake` turns into the vertex colours we draw;
 :attr:`Scene.colors` is the texture sampled at the file's own vertices.
 
@@ -215,7 +216,10 @@ def _gather(doc: GltfDocument) -> Scene:
             image, uv = textured if textured is not None else (None, None)
             tri = idx.reshape(-1, 3)
             cut = float(mat.get("alphaCutoff", 0.5))
-            looks.append((len(faces), len(tri), start, n, c, uv, image, alpha_mode, cut))
+            strength = mat.get("extensions", {}).get("KHR_materials_emissive_strength", {})
+            factor = np.asarray(mat.get("emissiveFactor", [0.0, 0.0, 0.0]), dtype=np.float64)
+            glow = tuple(factor[:3] * float(strength.get("emissiveStrength", 1.0)))
+            looks.append((len(faces), len(tri), start, n, c, uv, image, alpha_mode, cut, glow))
             names = _names(gm, prim)
             part = {}
             for k, t in enumerate(prim.get("targets", [])):
@@ -241,13 +245,13 @@ def _gather(doc: GltfDocument) -> Scene:
     colors = np.zeros((start, 3))
     rows = np.cumsum([0] + [len(f) for f in faces])
     scene_looks = []
-    for k, (_, _, s, n, c, uv, image, mode, cut) in enumerate(looks):
+    for k, (_, _, s, n, c, uv, image, mode, cut, glow) in enumerate(looks):
         tint[s : s + n] = c
         shown = c
         if image is not None and uv is not None:
             uvs[s : s + n] = uv
             shown = c * sample(image, uv)
-        colors[s : s + n] = np.clip(shown[:, :3], 0.0, 1.0)
+        colors[s : s + n] = np.clip(shown[:, :3] + glow, 0.0, 1.0)
         scene_looks.append(
             Look(
                 np.arange(rows[k], rows[k + 1]),
@@ -256,6 +260,7 @@ def _gather(doc: GltfDocument) -> Scene:
                 image,
                 mode if mode in ("MASK", "BLEND") else "OPAQUE",
                 cut,
+                glow,
             )
         )
     targets: dict[str, np.ndarray] = {}

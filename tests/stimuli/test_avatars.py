@@ -172,31 +172,60 @@ def test_landmarks_come_from_the_rig_when_the_tracker_finds_no_face(imported, mo
         assert np.median(err) < tol, (part, np.round(err, 1))
 
 
+def _rewrite(src: Path, out: Path, change) -> Path:
+    """``src`` (binary glTF) with its JSON changed by ``change(json)``, as ``out``."""
+    from stimuli_gen.characters.gltf_write import glb_bytes
+
+    data = src.read_bytes()
+    n = struct.unpack_from("<I", data, 12)[0]
+    js = json.loads(data[20 : 20 + n])
+    change(js)
+    out.write_bytes(glb_bytes(js, data[20 + n + 8 :]))
+    return out
+
+
 def test_ktx2_textures_use_their_fallback_or_are_named(avatars, tmp_path):
     """KTX2 (KHR_texture_basisu) is read through its PNG fallback; without one, the error
     names the texture and what would decode it."""
     src = avatars["rpm", "raw"]
-    data = src.read_bytes()
-    n = struct.unpack_from("<I", data, 12)[0]
-    js, rest = json.loads(data[20 : 20 + n]), data[20 + n :]
 
-    def write(name: str, doc: dict) -> Path:
-        body = json.dumps(doc).encode()
-        body += b" " * (-len(body) % 4)
-        out = struct.pack("<III", 0x46546C67, 2, 12 + 8 + len(body) + len(rest))
-        (tmp_path / name).write_bytes(out + struct.pack("<II", len(body), 0x4E4F534A) + body + rest)
-        return tmp_path / name
+    def fallback(js: dict) -> None:
+        js["textures"][0]["extensions"] = {"KHR_texture_basisu": {"source": 0}}
+        js["extensionsUsed"] = ["KHR_texture_basisu"]
 
-    fallback = json.loads(json.dumps(js))
-    fallback["textures"][0]["extensions"] = {"KHR_texture_basisu": {"source": 0}}
-    fallback["extensionsUsed"] = ["KHR_texture_basisu"]
-    same = read_scene(GltfDocument(write("fallback.glb", fallback)))
+    def only(js: dict) -> None:
+        fallback(js)
+        del js["textures"][0]["source"]
+        js["extensionsRequired"] = ["KHR_texture_basisu"]
+
+    same = read_scene(GltfDocument(_rewrite(src, tmp_path / "fallback.glb", fallback)))
     assert np.array_equal(same.colors, read_scene(GltfDocument(src)).colors)
-    only = json.loads(json.dumps(fallback))
-    del only["textures"][0]["source"]
-    only["extensionsRequired"] = ["KHR_texture_basisu"]
     with pytest.raises(GltfError, match=r"textures\[0\] is KTX2.*no PNG or JPEG fallback"):
-        read_scene(GltfDocument(write("ktx2.glb", only)))
+        read_scene(GltfDocument(_rewrite(src, tmp_path / "ktx2.glb", only)))
+
+
+def test_texture_transforms_and_emissive_colour(avatars, tmp_path):
+    """KHR_texture_transform moves the UVs a texture is sampled at; an emissive colour
+    (times KHR_materials_emissive_strength) adds to the texture's."""
+    from stimuli_gen.characters.bake import sample
+
+    src = avatars["rpm", "raw"]
+    plain = read_scene(GltfDocument(src))
+    skin = plain.looks[0]
+
+    def change(js: dict) -> None:
+        mat = js["materials"][0]
+        mat["pbrMetallicRoughness"]["baseColorTexture"]["extensions"] = {
+            "KHR_texture_transform": {"scale": [2.0, 2.0], "offset": [0.25, 0.0]}
+        }
+        mat["emissiveFactor"] = [0.1, 0.0, 0.0]
+        mat["extensions"] = {"KHR_materials_emissive_strength": {"emissiveStrength": 2.0}}
+
+    moved = read_scene(GltfDocument(_rewrite(src, tmp_path / "moved.glb", change)))
+    vs = np.unique(plain.faces[skin.faces])
+    want = sample(skin.image, skin.uv[vs] * 2.0 + (0.25, 0.0))[:, :3] * skin.tint[vs, :3]
+    want[:, 0] += 0.2
+    assert np.allclose(moved.colors[vs], np.clip(want, 0, 1), atol=1e-6)
 
 
 @pytest.mark.parametrize("how", ["meshopt", "draco"])

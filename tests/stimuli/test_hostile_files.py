@@ -254,3 +254,64 @@ def test_mutated_files_read_or_fail_with_a_named_error(head, tmp_path, data):
         read_scene(GltfDocument(path))
     except InputError as exc:
         assert str(path) in str(exc)
+
+
+@pytest.fixture(scope="module")
+def web_avatar(tmp_path_factory) -> dict[str, tuple[dict, bytes]]:
+    """The Ready Player Me-like avatar compressed as the web does (meshopt + WebP, and
+    Draco): each as its glTF JSON and binary buffer."""
+    from stimuli_gen.characters.avatars import rpm_like, web_compressed
+
+    cli = Path(__file__).resolve().parents[2] / ".tools/node_modules/@gltf-transform/cli/bin/cli.js"
+    if not cli.exists():
+        if os.environ.get("CI"):
+            pytest.fail("glTF-Transform is not installed (make tools)")
+        pytest.skip("make tools installs glTF-Transform")
+    folder = tmp_path_factory.mktemp("web")
+    raw = rpm_like(folder / "rpm.glb")
+    out = {}
+    for how in ("meshopt", "draco"):
+        data = web_compressed(raw, folder / f"{how}.glb", how, cli).read_bytes()
+        n = struct.unpack_from("<I", data, 12)[0]
+        out[how] = json.loads(data[20 : 20 + n]), data[20 + n + 8 :]
+    return out
+
+
+@FUZZ
+@given(data=st.data(), how=st.sampled_from(["meshopt", "draco"]))
+def test_mutated_compressed_files_read_or_fail_with_a_named_error(web_avatar, tmp_path, data, how):
+    """The compression's JSON (the meshopt views, the Draco extension, their accessors)
+    given other values, or bytes of the compressed streams overwritten: the decoders are
+    handed nothing that crashes them; the file reads, or the error names it."""
+    from stimuli_gen.characters.gltf_write import glb_bytes
+    from stimuli_gen.characters.scene import read_scene
+
+    js, blob = web_avatar[how]
+    js = copy.deepcopy(js)
+    paths = [
+        p
+        for p in _paths(js)
+        if p[0] in ("bufferViews", "accessors") or (p[0] == "meshes" and "extensions" in p)
+    ]
+    for _ in range(data.draw(st.integers(0, 2))):
+        where = data.draw(st.sampled_from(paths))
+        node = js
+        try:
+            for k in where[:-1]:
+                node = node[k]
+            node[where[-1]] = data.draw(_VALUES)
+        except (KeyError, IndexError, TypeError):
+            continue
+    raw = bytearray(blob)
+    for _ in range(data.draw(st.integers(0, 8))):
+        at = data.draw(st.integers(0, len(raw) - 1))
+        raw[at] = data.draw(st.integers(0, 255))
+    path = tmp_path / f"{how}.glb"
+    try:
+        path.write_bytes(glb_bytes(js, bytes(raw)))
+    except (TypeError, ValueError):
+        return  # the mutation is not JSON that can be written (NaN keys and the like)
+    try:
+        read_scene(GltfDocument(path))
+    except InputError as exc:
+        assert str(path) in str(exc)
