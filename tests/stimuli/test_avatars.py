@@ -30,12 +30,16 @@ def avatars(tmp_path_factory):
         if os.environ.get("CI"):
             pytest.fail("glTF-Transform is not installed (make tools)")
         pytest.skip("make tools installs glTF-Transform")
+    from stimuli_gen.characters.standard_gltf import arkit_head, save_standard_glb
+
     root = tmp_path_factory.mktemp("avatars")
+    head = arkit_head("41", "suffix")  # as three.js' facecap.glb names them: eyeBlink_L
     files = {
         ("vroid", "raw"): vroid_like(root / "vroid.vrm"),
         ("rpm", "raw"): rpm_like(root / "rpm.glb"),
+        ("head", "raw"): save_standard_glb(head.mesh, root / "head.glb", "head", head.bones),
     }
-    for kind in ("vroid", "rpm"):
+    for kind in ("vroid", "rpm", "head"):
         for how in ("meshopt", "draco"):
             files[kind, how] = web_compressed(
                 files[kind, "raw"], root / f"{kind}_{how}.glb", how, CLI
@@ -66,13 +70,15 @@ def test_compressed_files_decode_to_the_geometry_they_were_made_from(avatars):
     morph targets and skin, within the quantisation's step."""
     from scipy.spatial import cKDTree
 
-    for kind in ("vroid", "rpm"):
+    for kind in ("vroid", "rpm", "head"):
         raw = read_scene(GltfDocument(avatars[kind, "raw"]))
         tree = cKDTree(raw.positions)
         for how, extensions in (
             ("meshopt", {"EXT_meshopt_compression", "KHR_mesh_quantization", "EXT_texture_webp"}),
             ("draco", {"KHR_draco_mesh_compression", "EXT_texture_webp"}),
         ):
+            if kind == "head":  # vertex colours, no texture to turn into WebP
+                extensions = extensions - {"EXT_texture_webp"}
             assert extensions <= set(_json(avatars[kind, how])["extensionsRequired"]), how
             got = read_scene(GltfDocument(avatars[kind, how]))
             d, near = tree.query(got.positions)
