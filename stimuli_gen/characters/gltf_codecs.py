@@ -13,7 +13,8 @@ hands them over and checks what comes back.
 - ``KHR_texture_transform``: the UVs a texture is sampled at, offset, rotated and scaled.
 - ``EXT_texture_webp`` (Pillow decodes WebP) and ``KHR_texture_basisu`` (KTX2): a
   texture's image is its extension's source; KTX2 is used through its PNG/JPEG fallback,
-  and without one it is an error naming what would decode it.
+  and without one it is an error naming what would decode it (we found no KTX2 file or
+  encoder in a registry to test a decoder on).
 """
 
 from __future__ import annotations
@@ -151,9 +152,9 @@ def texture_image(doc: GltfDocument, texture: int) -> int:
     if "KHR_texture_basisu" in ext:
         raise _error(
             doc,
-            f"textures[{texture}] is KTX2 (Basis Universal) with no PNG or JPEG fallback: "
-            "no Python package decodes it; export the textures again as PNG or WebP (or "
-            "decode them with KTX-Software's `ktx extract`)",
+            f"textures[{texture}] is KTX2 (Basis Universal) with no PNG or JPEG fallback, "
+            "which this reader does not decode (PyPI's opengl-basisu or KTX-Software's "
+            "`ktx extract` would); export the textures again as PNG or WebP",
         )
     unknown = ", ".join(sorted(ext)) or "none"
     raise _error(doc, f"textures[{texture}] has no image source (extensions: {unknown})")
