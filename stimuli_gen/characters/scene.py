@@ -104,6 +104,8 @@ def _texture_uv(
         return None
     image = _image(doc, info["index"], images)
     uv = transformed_uv(doc.accessor(prim["attributes"][uv_name]).astype(np.float64), info)
+    if not np.isfinite(uv).all():
+        raise GltfError(f"{doc.path}: {uv_name} (or its texture transform) is not finite")
     return image, uv
 
 

@@ -233,6 +233,14 @@ def test_texture_transforms_and_emissive_colour(avatars, tmp_path):
     want[:, 0] += 0.2
     assert np.allclose(moved.colors[vs], np.clip(want, 0, 1), atol=1e-6)
 
+    def not_finite(js: dict) -> None:
+        change(js)
+        info = js["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"]
+        info["extensions"]["KHR_texture_transform"]["offset"] = [float("nan"), 0.0]
+
+    with pytest.raises(GltfError, match="TEXCOORD_0 .* is not finite"):
+        read_scene(GltfDocument(_rewrite(src, tmp_path / "nan.glb", not_finite)))
+
 
 @pytest.mark.parametrize("how", ["meshopt", "draco"])
 def test_corrupt_compressed_data_is_a_named_error(avatars, tmp_path, how):
