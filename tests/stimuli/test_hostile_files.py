@@ -230,17 +230,11 @@ def _paths(node, prefix=()):
             yield from _paths(v, (*prefix, i))
 
 
-@FUZZ
-@given(data=st.data())
-def test_mutated_files_read_or_fail_with_a_named_error(head, tmp_path, data):
-    """Up to three values anywhere in the JSON replaced by anything JSON can hold: the file
-    reads, or the reader says what is wrong (an InputError); nothing else escapes."""
-    from stimuli_gen.characters.scene import read_scene
-
-    js, blob = head
+def _mutated(js: dict, paths: list, data, least: int, most: int) -> dict:
+    """A copy of ``js`` with ``least`` … ``most`` values at ``paths`` replaced by anything
+    JSON can hold."""
     js = copy.deepcopy(js)
-    paths = list(_paths(js))
-    for _ in range(data.draw(st.integers(1, 3))):
+    for _ in range(data.draw(st.integers(least, most))):
         where = data.draw(st.sampled_from(paths))
         node = js
         try:
@@ -249,6 +243,18 @@ def test_mutated_files_read_or_fail_with_a_named_error(head, tmp_path, data):
             node[where[-1]] = data.draw(_VALUES)
         except (KeyError, IndexError, TypeError):
             continue  # an earlier mutation replaced the way there
+    return js
+
+
+@FUZZ
+@given(data=st.data())
+def test_mutated_files_read_or_fail_with_a_named_error(head, tmp_path, data):
+    """Up to three values anywhere in the JSON replaced by anything JSON can hold: the file
+    reads, or the reader says what is wrong (an InputError); nothing else escapes."""
+    from stimuli_gen.characters.scene import read_scene
+
+    js, blob = head
+    js = _mutated(js, list(_paths(js)), data, 1, 3)
     path = _write(tmp_path, js, blob)
     try:
         read_scene(GltfDocument(path))
@@ -287,21 +293,12 @@ def test_mutated_compressed_files_read_or_fail_with_a_named_error(web_avatar, tm
     from stimuli_gen.characters.scene import read_scene
 
     js, blob = web_avatar[how]
-    js = copy.deepcopy(js)
     paths = [
         p
         for p in _paths(js)
         if p[0] in ("bufferViews", "accessors") or (p[0] == "meshes" and "extensions" in p)
     ]
-    for _ in range(data.draw(st.integers(0, 2))):
-        where = data.draw(st.sampled_from(paths))
-        node = js
-        try:
-            for k in where[:-1]:
-                node = node[k]
-            node[where[-1]] = data.draw(_VALUES)
-        except (KeyError, IndexError, TypeError):
-            continue
+    js = _mutated(js, paths, data, 0, 2)
     raw = bytearray(blob)
     for _ in range(data.draw(st.integers(0, 8))):
         at = data.draw(st.integers(0, len(raw) - 1))
