@@ -27,7 +27,7 @@ __all__ = ["Look", "bake", "sample"]
 
 SCREEN_PX = 3.0  # split while the median edge is longer (pixels at the study camera)
 DETAIL = 4 / 255  # … and the texture shows more than this between the vertices
-MAX_LEVELS = 4
+MAX_LEVELS = 6  # a low-poly file's large triangles need them all
 MAX_TRIANGLES = 400_000  # all primitives together, after the bake
 
 

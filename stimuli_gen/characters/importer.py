@@ -246,6 +246,11 @@ def _head(
     keep = framed_faces(mesh, follows)
     looks = [replace(look, faces=look.faces[keep[look.faces]]) for look in scene.looks]
     mesh = compact(bake(mesh, looks, Camera(512).project)[0])
+    if not len(mesh.faces):
+        raise CharacterImportError(
+            f"{scene.doc.path}: nothing to draw: every triangle in the study camera's frame "
+            "is transparent (alpha under its material's cut-off) or there is none"
+        )
     cropped = int((~keep).sum())
     if cropped:
         below = "below the neck bone" if follows is not None else "below the head"

@@ -140,9 +140,8 @@ def _render(library: Path, cid: str) -> tuple[np.ndarray, np.ndarray, object]:
 
 
 def test_irises_brows_and_texture_detail_are_drawn(imported):
-    """The blended irises and brows are there (they were white and missing), the painted
-    skin keeps its grain (a per-vertex sampling smoothed it), and the frame holds a head
-    and neck, not shoulders."""
+    """The blended irises and brows are there (they were white and missing), and the frame
+    holds a head and neck, not shoulders (texture detail: the bake's own test below)."""
     library, _ = imported
     for cid in ("vroidweb", "rpmweb"):
         image, pts, ch = _render(library, cid)
@@ -154,8 +153,6 @@ def test_irises_brows_and_texture_detail_are_drawn(imported):
         cheek = pts[[41, 48]].mean(0).round().astype(int)  # between eye and mouth: skin
         below_brow = grey[brow[1] - 3 : brow[1] + 4, brow[0] - 3 : brow[0] + 4].min()
         assert below_brow < grey[cheek[1], cheek[0]] - 40, (cid, "brow")
-        forehead = grey[int(pts[19, 1]) - 40 : int(pts[19, 1]) - 25, 236:276]
-        assert forehead.std() > 1.0, (cid, "texture grain")
         # No shoulders: the bottom rows of the frame are background at their sides.
         bottom = image[-40:, :100].astype(float)
         assert np.abs(bottom - image[0, 0]).max() < 10, cid
@@ -240,6 +237,61 @@ def test_texture_transforms_and_emissive_colour(avatars, tmp_path):
 
     with pytest.raises(GltfError, match="TEXCOORD_0 .* is not finite"):
         read_scene(GltfDocument(_rewrite(src, tmp_path / "nan.glb", not_finite)))
+
+
+def test_a_file_whose_every_triangle_is_transparent_is_named(avatars, tmp_path):
+    from stimuli_gen.characters.importer import CharacterImportError, import_character
+
+    def clear(js: dict) -> None:
+        for mat in js["materials"]:
+            mat["alphaMode"] = "MASK"
+            mat["pbrMetallicRoughness"]["baseColorFactor"] = [1.0, 1.0, 1.0, 0.0]
+
+    path = _rewrite(avatars["rpm", "raw"], tmp_path / "clear.glb", clear)
+    with pytest.raises(CharacterImportError, match="nothing to draw: every triangle"):
+        import_character(path, "clear", tmp_path / "lib")
+    assert not (tmp_path / "lib" / "clear").exists()
+
+
+def test_the_bake_draws_a_texture_to_the_pixel_and_cuts_what_its_alpha_cuts():
+    """A quad of two triangles with a checkerboard texture: sampled at its four corners it
+    is one colour; baked, the render shows the board; as MASK with a checkerboard alpha,
+    the transparent squares are left out."""
+    from stimuli_gen.characters.bake import Look, bake
+    from stimuli_gen.characters.import_framing import compact
+    from stimuli_gen.characters.mesh import Mesh
+    from stimuli_gen.render.renderer import Camera, Renderer
+
+    pos = np.array([[-1, -1, 0.5], [1, -1, 0.5], [1, 1, 0.5], [-1, 1, 0.5]], np.float32)
+    uv = np.array([[0, 1], [1, 1], [1, 0], [0, 0]], np.float64)
+    quad = Mesh(pos, np.ones((4, 3), np.float32), np.array([[0, 1, 2], [0, 2, 3]], np.uint32))
+    cells = (np.indices((64, 64)) // 8).sum(0) % 2  # 8 × 8 squares of 8 texels
+    image = np.full((64, 64, 4), 255, np.uint8)
+    image[..., :3] = np.where(cells[..., None] == 1, 230, 30)
+    cam, r = Camera(512), Renderer(512)
+    corners = cam.project(pos).round().astype(int)
+    (x0, y0), (x1, y1) = corners.min(0) + 6, corners.max(0) - 6
+    # What each pixel of the quad should show: the square its UV falls in.
+    ys, xs = np.mgrid[y0:y1, x0:x1]
+    u = (xs - corners[:, 0].min()) / np.ptp(corners[:, 0])
+    v = (ys - corners[:, 1].min()) / np.ptp(corners[:, 1])
+    want = (np.floor(u * 8) + np.floor(v * 8)) % 2 == 1
+
+    def drawn(mode: str):
+        look = Look(np.arange(2), uv, np.ones((4, 4)), image, mode)
+        baked = compact(bake(quad, [look], cam.project)[0])  # as the importer does
+        img = r.render(baked.positions, baked.colors, baked.faces).astype(float).mean(2)
+        return baked, img[y0:y1, x0:x1]
+
+    plain, _ = bake(quad, [Look(np.arange(2), uv, np.ones((4, 4)), image)], None)
+    assert np.ptp(plain.colors) < 1e-9  # the corners alone: one colour
+    baked, img = drawn("OPAQUE")
+    light = img > img.mean()
+    assert (light == want).mean() > 0.9
+    image[..., 3] = np.where(cells == 1, 255, 0)
+    _, img = drawn("MASK")
+    background = abs(img - 255 * np.mean(r.background))
+    assert ((background < 3) == ~want).mean() > 0.85
 
 
 @pytest.mark.parametrize("how", ["meshopt", "draco"])
