@@ -5,9 +5,8 @@ node by its world matrix, a skinned one by its joints' world matrices times thei
 bind matrices (the bind pose, as a viewer shows the file before any animation). Each
 primitive's material is kept as a :class:`~stimuli_gen.characters.bake.Look` (base colour
 × vertex colour, the base-colour texture and its UVs, the alpha mode, the emissive
-colour), which
-:func:`~stimuli_gen.characters.bake.bake` turns into the vertex colours we draw;
-:attr:`Scene.colors` is the texture sampled at the file's own vertices.
+colour), which :func:`~stimuli_gen.characters.bake.bake` turns into the vertex colours we
+draw; :attr:`Scene.colors` is the texture sampled at the file's own vertices.
 
 Morph targets are named from ``mesh.extras.targetNames`` (three.js, Blender) or the
 primitive's ``extras.targetNames``; targets of the same name on several meshes are one
@@ -221,7 +220,7 @@ def _gather(doc: GltfDocument) -> Scene:
             strength = mat.get("extensions", {}).get("KHR_materials_emissive_strength", {})
             factor = np.asarray(mat.get("emissiveFactor", [0.0, 0.0, 0.0]), dtype=np.float64)
             glow = tuple(factor[:3] * float(strength.get("emissiveStrength", 1.0)))
-            looks.append((len(faces), len(tri), start, n, c, uv, image, alpha_mode, cut, glow))
+            looks.append((start, n, c, uv, image, alpha_mode, cut, glow))
             names = _names(gm, prim)
             part = {}
             for k, t in enumerate(prim.get("targets", [])):
@@ -247,7 +246,7 @@ def _gather(doc: GltfDocument) -> Scene:
     colors = np.zeros((start, 3))
     rows = np.cumsum([0] + [len(f) for f in faces])
     scene_looks = []
-    for k, (_, _, s, n, c, uv, image, mode, cut, glow) in enumerate(looks):
+    for k, (s, n, c, uv, image, mode, cut, glow) in enumerate(looks):
         tint[s : s + n] = c
         shown = c
         if image is not None and uv is not None:
