@@ -83,25 +83,30 @@ def _ours(cid: str, library: Path | None):
     return ch, glb, poses
 
 
-def _avatars(tmp: Path) -> list[tuple[str, Path, np.ndarray, Path]]:
-    """The test avatars compressed and imported: (id, file, root matrix, library)."""
+def _imported(path: Path, cid: str, library: Path, map_path: Path | None = None):
+    """``path`` imported into ``library``: (id, file, the importer's root matrix, library)."""
     from stimuli_gen.characters import importer
-    from stimuli_gen.characters.avatars import rpm_like, vroid_like, web_compressed
     from stimuli_gen.characters.gltf import GltfDocument
     from stimuli_gen.characters.scene import read_scene
 
-    library = tmp / "library"
+    importer.import_character(path, cid, library, map_path=map_path)
+    doc = GltfDocument(path)
+    scene = read_scene(doc)
+    vrm, bones, _ = importer._vrm(doc, scene)
+    for k, v in importer._named_bones(doc).items():
+        bones.setdefault(k, v)
+    frame, _ = importer.frame_head(scene, bones.get("head"), None, vrm)
+    return cid, path, frame, library
+
+
+def _avatars(tmp: Path) -> list[tuple[str, Path, np.ndarray, Path]]:
+    """The test avatars compressed and imported."""
+    from stimuli_gen.characters.avatars import rpm_like, vroid_like, web_compressed
+
     out = []
     for cid, make, ext in (("vroid_like", vroid_like, "vrm"), ("rpm_like", rpm_like, "glb")):
         web = web_compressed(make(tmp / f"{cid}.{ext}"), tmp / f"{cid}_web.glb", "meshopt", CLI)
-        importer.import_character(web, cid, library)
-        doc = GltfDocument(web)
-        scene = read_scene(doc)
-        vrm, bones, _ = importer._vrm(doc, scene)
-        for k, v in importer._named_bones(doc).items():
-            bones.setdefault(k, v)
-        frame, _ = importer.frame_head(scene, bones.get("head"), None, vrm)
-        out.append((cid, web, frame, library))
+        out.append(_imported(web, cid, tmp / "library"))
     return out
 
 
@@ -120,6 +125,13 @@ def _serve(folder: Path):
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "images" / "threejs")
+    ap.add_argument(
+        "--file",
+        action="append",
+        default=[],
+        metavar="PATH:ID[:MAP]",
+        help="compare this character file instead (imported with its map file, if given)",
+    )
     args = ap.parse_args(argv)
     from playwright.sync_api import sync_playwright
 
@@ -135,7 +147,13 @@ def main(argv: list[str] | None = None) -> int:
         site.mkdir()
         (site / "index.html").write_bytes(PAGE.read_bytes())
         (site / "three").symlink_to(THREE, target_is_directory=True)
-        jobs = [(cid, None, np.eye(4), None) for cid in CHARACTER_IDS] + _avatars(tmp)
+        if args.file:
+            jobs = []
+            for spec in args.file:
+                path, cid, *mp = spec.split(":")
+                jobs.append(_imported(Path(path), cid, tmp / "library", *map(Path, mp)))
+        else:
+            jobs = [(cid, None, np.eye(4), None) for cid in CHARACTER_IDS] + _avatars(tmp)
         server = _serve(site)
         url = f"http://127.0.0.1:{server.server_address[1]}"
         with sync_playwright() as pw:
